@@ -1,0 +1,15 @@
+"""RoadAhead's numeric core: from suspension signals to ISO 8608 classes and IRI.
+
+Usable on its own (in a car, a notebook or the CLI); it imports nothing from
+``app``. The chain follows the thesis in ``shared/seed`` with the corrections
+of ``shared/docs/method.md``:
+
+``vehicle`` (quarter car, damper map) -> ``observer`` (H-infinity synthesis,
+Kalman baseline) -> ``chain`` (the linear filter from sensors to the rebuilt
+road, run as second-order sections) -> ``spatial`` (distance, resampling) ->
+``spectrum`` (Welch PSD) -> ``iso8608`` (classes, fits, octave bands) and
+``iri`` (ASTM E1926) -> ``pipeline`` (windows, streaming) ; ``simulate``
+makes roads, cars and sensors for tests, benchmarks and the demo.
+"""
+
+__version__ = "0.1.0"

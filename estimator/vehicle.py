@@ -1,0 +1,302 @@
+"""Quarter-car parameters and the controllable (CCD) damper map.
+
+One sign convention throughout (``shared/docs/method.md`` section 1): states
+``x = [z_s, zdot_s, z_us, zdot_us]`` [m, m/s, m, m/s], deflection
+``d = z_s - z_us`` (extension positive), deflection velocity
+``v = zdot_s - zdot_us`` and ``F`` the damper's *resisting* force, which has
+the sign of ``v``::
+
+    m_s  zddot_s  = -k_s d - F
+    m_us zddot_us =  k_s d + F - k_t (z_us - z_r)
+
+The damper map is the table of the v1 contract (``shared/docs/api-v1.md``,
+"Vehicle models"): ``force_n[i][j]`` at ``current_a[i]`` and
+``velocity_mps[j]``, bilinear between grid points, clamped outside it.
+
+References
+----------
+.. [1] Madhusudhana, "Road profile estimation and classification", Chalmers
+   (``shared/seed``), eq. 2.1-2.2 and Table 2.1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Mapping
+
+import numpy as np
+
+__all__ = [
+    "VehicleModelError",
+    "DamperMap",
+    "QuarterCar",
+    "VehicleModel",
+    "THESIS_QUARTER_CAR",
+]
+
+
+class VehicleModelError(ValueError):
+    """A vehicle model or damper map that cannot describe a real suspension."""
+
+
+def _as_positive(name: str, value: Any) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise VehicleModelError(f"{name} must be a number, {value!r} was given") from None
+    if not np.isfinite(x) or x <= 0.0:
+        raise VehicleModelError(f"{name} must be positive and finite, {value!r} was given")
+    return x
+
+
+def _strictly_ascending(name: str, values: Any) -> np.ndarray:
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim != 1 or arr.size < 2:
+        raise VehicleModelError(f"{name} must be a list of at least 2 numbers, shape {arr.shape} was given")
+    if not np.all(np.isfinite(arr)):
+        raise VehicleModelError(f"{name} must be finite")
+    if np.any(np.diff(arr) <= 0.0):
+        raise VehicleModelError(f"{name} must be strictly ascending, {arr.tolist()} was given")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class DamperMap:
+    """Resisting force of a controllable damper over velocity and coil current.
+
+    Parameters
+    ----------
+    velocity_mps : array-like, shape (J,)
+        Deflection velocity grid, strictly ascending. [m/s]
+    current_a : array-like, shape (I,)
+        Coil current grid, strictly ascending. [A]
+    force_n : array-like, shape (I, J)
+        Resisting force at each (current, velocity); it has the sign of the
+        velocity (positive in extension). [N]
+
+    Examples
+    --------
+    >>> m = DamperMap([-1, 0, 1], [0.5, 1.5], [[-800, 0, 600], [-2400, 0, 1800]])
+    >>> float(m.force_n(0.5, 1.0))
+    600.0
+    """
+
+    velocity_mps: np.ndarray
+    current_a: np.ndarray
+    force_table_n: np.ndarray
+
+    def __init__(self, velocity_mps: Any, current_a: Any, force_n: Any):
+        v = _strictly_ascending("damper.velocity_mps", velocity_mps)
+        i = _strictly_ascending("damper.current_a", current_a)
+        try:
+            f = np.asarray(force_n, dtype=float)
+        except (TypeError, ValueError):
+            raise VehicleModelError("damper.force_n must be a table of numbers (one row per current)") from None
+        if f.shape != (i.size, v.size):
+            raise VehicleModelError(
+                f"damper.force_n must have one row per current and one column per velocity, "
+                f"shape ({i.size}, {v.size}); shape {f.shape} was given"
+            )
+        if not np.all(np.isfinite(f)):
+            raise VehicleModelError("damper.force_n must be finite")
+        # A damper only dissipates: its resisting force never opposes the velocity's sign.
+        if np.any(f * np.sign(v)[None, :] < 0.0):
+            raise VehicleModelError("damper.force_n must have the sign of the velocity (a damper resists motion)")
+        if i.size < 1:
+            raise VehicleModelError("damper.current_a must not be empty")
+        object.__setattr__(self, "velocity_mps", v)
+        object.__setattr__(self, "current_a", i)
+        object.__setattr__(self, "force_table_n", f)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "DamperMap":
+        try:
+            return cls(data["velocity_mps"], data["current_a"], data["force_n"])
+        except KeyError as exc:
+            raise VehicleModelError(f"damper.{exc.args[0]} is missing") from None
+
+    def to_dict(self) -> dict:
+        return {
+            "velocity_mps": self.velocity_mps.tolist(),
+            "current_a": self.current_a.tolist(),
+            "force_n": self.force_table_n.tolist(),
+        }
+
+    def force_n(self, velocity_mps: Any, current_a: Any) -> np.ndarray:
+        """Bilinear, clamped lookup of the resisting force. [N]
+
+        Vectorised over equal-shaped (or broadcastable) velocity and current.
+        Rows are first interpolated along velocity with ``np.interp`` (which
+        clamps at the ends), then blended linearly between the two bracketing
+        currents (clamped likewise).
+        """
+        v = np.asarray(velocity_mps, dtype=float)
+        c = np.asarray(current_a, dtype=float)
+        v, c = np.broadcast_arrays(v, c)
+        grid_c = self.current_a
+        if grid_c.size == 1:
+            return np.interp(v, self.velocity_mps, self.force_table_n[0])
+        # Clamp the current to the grid: outside it the map is held constant.
+        c_clamped = np.clip(c, grid_c[0], grid_c[-1])
+        k = np.clip(np.searchsorted(grid_c, c_clamped, side="right") - 1, 0, grid_c.size - 2)
+        t = (c_clamped - grid_c[k]) / (grid_c[k + 1] - grid_c[k])
+        rows = np.stack([np.interp(v, self.velocity_mps, row) for row in self.force_table_n])
+        lo = np.take_along_axis(rows, k[None, ...], axis=0)[0]
+        hi = np.take_along_axis(rows, (k + 1)[None, ...], axis=0)[0]
+        return lo + t * (hi - lo)
+
+    def nominal_damping_n_s_per_m(self) -> float:
+        """Least-squares linear damping coefficient of the whole map. [N s/m]
+
+        The slope through the origin fitted to every table point; the
+        observer puts it into its ``A`` matrix (method.md section 2: no poles
+        on the imaginary axis) and feeds the remainder ``F - b0 v`` as a known
+        input.
+        """
+        # Typical suspension velocities are below 0.5 m/s; fit there when the grid allows.
+        near = np.abs(self.velocity_mps) <= 0.5
+        if np.count_nonzero(near & (self.velocity_mps != 0.0)) < 2:
+            near = np.ones_like(near)
+        v = np.broadcast_to(self.velocity_mps[near], (self.force_table_n.shape[0], int(near.sum())))
+        b0 = float(np.sum(v * self.force_table_n[:, near]) / np.sum(v * v))
+        return max(b0, 1.0)  # a zero map (all forces 0) still needs some damping in A
+
+    def scaled(self, factor: float) -> "DamperMap":
+        """The same map with every force multiplied by ``factor`` (for model-error studies)."""
+        return DamperMap(self.velocity_mps, self.current_a, self.force_table_n * factor)
+
+
+@dataclass(frozen=True)
+class QuarterCar:
+    """One axle's quarter car: masses, stiffnesses and its damper map.
+
+    Parameters
+    ----------
+    sprung_mass_kg, unsprung_mass_kg : float
+        Quarter of the body, and wheel with hub. [kg]
+    spring_stiffness_n_per_m, tire_stiffness_n_per_m : float
+        Suspension spring and tyre vertical stiffness. [N/m]
+    damper : DamperMap
+    """
+
+    sprung_mass_kg: float
+    unsprung_mass_kg: float
+    spring_stiffness_n_per_m: float
+    tire_stiffness_n_per_m: float
+    damper: DamperMap = field(compare=False)
+
+    def __post_init__(self):
+        for name in ("sprung_mass_kg", "unsprung_mass_kg", "spring_stiffness_n_per_m", "tire_stiffness_n_per_m"):
+            object.__setattr__(self, name, _as_positive(name, getattr(self, name)))
+        if not isinstance(self.damper, DamperMap):
+            raise VehicleModelError("damper must be a DamperMap")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, where: str = "axle") -> "QuarterCar":
+        if not isinstance(data, Mapping):
+            raise VehicleModelError(f"{where} must be an object")
+        missing = [k for k in ("sprung_mass_kg", "unsprung_mass_kg", "spring_stiffness_n_per_m",
+                               "tire_stiffness_n_per_m", "damper") if k not in data]
+        if missing:
+            raise VehicleModelError(f"{where}: missing {', '.join(missing)}")
+        try:
+            return cls(
+                data["sprung_mass_kg"], data["unsprung_mass_kg"], data["spring_stiffness_n_per_m"],
+                data["tire_stiffness_n_per_m"], DamperMap.from_dict(data["damper"]),
+            )
+        except VehicleModelError as exc:
+            raise VehicleModelError(f"{where}: {exc}") from None
+
+    def to_dict(self) -> dict:
+        return {
+            "sprung_mass_kg": self.sprung_mass_kg,
+            "unsprung_mass_kg": self.unsprung_mass_kg,
+            "spring_stiffness_n_per_m": self.spring_stiffness_n_per_m,
+            "tire_stiffness_n_per_m": self.tire_stiffness_n_per_m,
+            "damper": self.damper.to_dict(),
+        }
+
+    def perturbed(self, *, mass_factor: float = 1.0, stiffness_factor: float = 1.0,
+                  damper_factor: float = 1.0) -> "QuarterCar":
+        """A car differing from this one by the given factors (for model-error studies)."""
+        return replace(
+            self,
+            sprung_mass_kg=self.sprung_mass_kg * mass_factor,
+            unsprung_mass_kg=self.unsprung_mass_kg * mass_factor,
+            spring_stiffness_n_per_m=self.spring_stiffness_n_per_m * stiffness_factor,
+            tire_stiffness_n_per_m=self.tire_stiffness_n_per_m * stiffness_factor,
+            damper=self.damper.scaled(damper_factor),
+        )
+
+    def key(self) -> tuple:
+        """A hashable identity of the parameters, for caching observers."""
+        d = self.damper
+        return (self.sprung_mass_kg, self.unsprung_mass_kg, self.spring_stiffness_n_per_m,
+                self.tire_stiffness_n_per_m, d.velocity_mps.tobytes(), d.current_a.tobytes(),
+                d.force_table_n.tobytes())
+
+    def body_frequency_hz(self) -> float:
+        ks, kt = self.spring_stiffness_n_per_m, self.tire_stiffness_n_per_m
+        return float(np.sqrt(ks * kt / (ks + kt) / self.sprung_mass_kg) / (2 * np.pi))
+
+    def wheel_hop_frequency_hz(self) -> float:
+        return float(np.sqrt((self.spring_stiffness_n_per_m + self.tire_stiffness_n_per_m)
+                             / self.unsprung_mass_kg) / (2 * np.pi))
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """A car model: a quarter car per axle (the body of ``POST /v1/vehicle-models``)."""
+
+    name: str
+    front: QuarterCar
+    rear: QuarterCar
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "VehicleModel":
+        if not isinstance(data, Mapping):
+            raise VehicleModelError("a vehicle model must be a JSON object")
+        name = data.get("name")
+        if not isinstance(name, str) or not name.strip():
+            raise VehicleModelError("name must be a non-empty string")
+        axles = data.get("axles")
+        if not isinstance(axles, Mapping) or "front" not in axles:
+            raise VehicleModelError("axles.front is missing")
+        unknown = set(axles) - {"front", "rear"}
+        if unknown:
+            raise VehicleModelError(f"axles: unknown axle(s) {sorted(unknown)}; only front and rear")
+        front = QuarterCar.from_dict(axles["front"], where="axles.front")
+        rear = QuarterCar.from_dict(axles["rear"], where="axles.rear") if axles.get("rear") is not None else front
+        return cls(name=name, front=front, rear=rear)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "axles": {"front": self.front.to_dict(), "rear": self.rear.to_dict()}}
+
+    def axle(self, which: str) -> QuarterCar:
+        if which == "front":
+            return self.front
+        if which == "rear":
+            return self.rear
+        raise VehicleModelError(f"axle must be front or rear, {which!r} was given")
+
+
+def _thesis_damper() -> DamperMap:
+    """A CCD map shaped like thesis figure 2.1 (digressive, softer in compression).
+
+    The thesis prints no table; this one is ours, for the thesis car's demo
+    and tests: a slope of 2500-7000 N s/m near zero velocity over 0.3-1.8 A.
+    """
+    v = np.round(np.linspace(-1.5, 1.5, 31), 6)
+    currents = np.array([0.3, 0.8, 1.3, 1.8])
+    rows = []
+    for c in currents:
+        c_lin = 2500.0 + 3000.0 * (c - 0.3)  # slope near zero velocity [N s/m]
+        v_knee = 0.15  # digressive knee [m/s]
+        mag = c_lin * v_knee * np.log1p(np.abs(v) / v_knee)
+        asym = np.where(v > 0.0, 1.0, 0.7)  # rebound (extension) stiffer than compression
+        rows.append(np.sign(v) * mag * asym)
+    return DamperMap(v, currents, np.array(rows))
+
+
+#: Thesis Table 2.1 quarter car (m_s, m_us, k_s, k_t) with the damper of ``_thesis_damper``.
+THESIS_QUARTER_CAR = QuarterCar(608.7, 52.611, 45356.3, 286882.0, _thesis_damper())
