@@ -71,6 +71,14 @@ class ProcessingConfig:
         The spectrum is reported only where the chain passes at least 10 % of
         the road's power (|H| >= 0.32), so the correction never divides by a
         near-zero gain.
+    sensor_noise_accel_mps2, sensor_noise_deflection_m : 0.02, 1e-4
+        Assumed white sensor noise per sample (standard deviation) of a
+        production car's accelerometer and ride-height sensor. Its spectrum
+        through the chain is known; it is subtracted from the estimate, and
+        bins where it exceeds ``1 / min_snr`` of the estimate are not used
+        (a smooth road at low speed would otherwise read high: measured
+        here, class A at 8 m/s gave 1.2-1.4 times the true Gd(n0)).
+    min_snr : 3.0
     """
 
     spacing_m: float = 0.05
@@ -81,6 +89,9 @@ class ProcessingConfig:
     moving_average_taps: int = 3
     min_response_power: float = 0.1
     band_hz: tuple[float, float] = TEMPORAL_BAND_HZ
+    sensor_noise_accel_mps2: float = 0.02
+    sensor_noise_deflection_m: float = 1e-4
+    min_snr: float = 3.0
 
     def __post_init__(self):
         if not self.spacing_m > 0:
@@ -223,6 +234,9 @@ class TripProcessor:
         # |H(f)|^2 on a log grid, interpolated per window
         self._f_tab = np.geomspace(0.01, 0.5 * self.fs, 1200)
         self._h2_tab = np.abs(self.chain.road_gain(self._f_tab, force_measured=force_measured)) ** 2
+        self._noise_tab = self.chain.noise_gain_sq(
+            self._f_tab, noise_deflection_m=cfg.sensor_noise_deflection_m,
+            noise_accel_mps2=cfg.sensor_noise_accel_mps2) + 1e-30
 
     # -- input ---------------------------------------------------------------
     def feed(self, *, sprung_accel_mps2, deflection_m, speed_mps, damper_current_a=None,
@@ -300,6 +314,24 @@ class TripProcessor:
         h2 = np.exp(np.interp(np.log(np.maximum(f, 1e-9)), np.log(self._f_tab), np.log(self._h2_tab)))
         return h2.mean(axis=0) * moving_average_gain(n, self.config.moving_average_taps, self.config.spacing_m)
 
+    def _noise_psd(self, n: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+        """Spatial PSD of the assumed sensor noise in the rebuilt, averaged profile [m^3]: ``v G(n v)``."""
+        qs = np.quantile(speeds, np.linspace(0.03, 0.97, 16))
+        f = np.outer(qs, n)
+        g = np.exp(np.interp(np.log(np.maximum(f, 1e-9)), np.log(self._f_tab), np.log(self._noise_tab)))
+        return (g * qs[:, None]).mean(axis=0) * moving_average_gain(
+            n, self.config.moving_average_taps, self.config.spacing_m)
+
+    def _corrected(self, psd, speeds, lo, hi):
+        """Divide a Welch PSD by the chain's response after removing the noise; NaN outside the band."""
+        cfg = self.config
+        n = np.maximum(psd.n_cycles_per_m, 1e-9)
+        gain = self._response_power(n, speeds)
+        noise = self._noise_psd(n, speeds)
+        ok = ((psd.n_cycles_per_m >= lo) & (psd.n_cycles_per_m <= hi) & (gain >= cfg.min_response_power)
+              & (psd.gd_m3 >= cfg.min_snr * noise))
+        return np.where(ok, (psd.gd_m3 - noise) / np.where(gain > 0, gain, 1.0), np.nan), ok
+
     def _window(self, k: int, z: np.ndarray, t: np.ndarray, v: np.ndarray) -> Window | None:
         cfg = self.config
         if not np.all(np.isfinite(z)):
@@ -310,13 +342,9 @@ class TripProcessor:
         lo, hi = seen_band_cycles_per_m(float(v.min()), float(v.max()), cfg.band_hz)
         lo = max(lo, welch.n_min_resolved_cycles_per_m) if np.isfinite(lo) else lo
         n = welch.n_cycles_per_m
-        gain = self._response_power(np.maximum(n, 1e-9), v)
-        ok = (n >= lo) & (n <= hi) & (gain >= cfg.min_response_power)
-        gd = np.where(ok, welch.gd_m3 / np.where(gain > 0, gain, 1.0), np.nan)
-        gain_w = self._response_power(np.maximum(whole.n_cycles_per_m, 1e-9), v)
+        gd, ok = self._corrected(welch, v, lo, hi)
         lo_w = max(lo, whole.n_min_resolved_cycles_per_m) if np.isfinite(lo) else lo
-        ok_w = (whole.n_cycles_per_m >= lo_w) & (whole.n_cycles_per_m <= hi) & (gain_w >= cfg.min_response_power)
-        per = np.where(ok_w, whole.gd_m3 / np.where(gain_w > 0, gain_w, 1.0), np.nan)
+        per, _ = self._corrected(whole, v, lo_w, hi)
         fit = free = None
         band_n = n[ok]
         if band_n.size >= 3:

@@ -711,63 +711,76 @@ class ControlLaw:
 
 
 # --------------------------------------------------------------------------- compiled core
+#
+# The leaf helpers are compiled with ``_nrt=False``: they never allocate, and
+# without numba's runtime their array arguments carry no atomic reference
+# counting, which otherwise cost ~40 ns per call here (measured: 48 ns vs 9 ns
+# per damper lookup). The RK4 stages are a chain of dependent evaluations, so
+# the loop is latency-bound: reciprocals replace divisions where the result
+# need not match numpy bit for bit.
 
 
-@njit(cache=True)
-def _damper_force(v, c, vel, cgrid, table, slopes):  # pragma: no cover - compiled
-    """``DamperMap.force_n`` for one (velocity, current), with the same arithmetic.
+@njit(cache=True, _nrt=False)
+def _current_bracket(c, cgrid):  # pragma: no cover - compiled
+    """(k, t): the current clamped to the grid, its bracket and blend weight.
 
-    Each row as ``np.interp(v, vel, row)`` (clamped ends; ``slope * (v -
-    vel[j]) + row[j]`` inside, ``slopes`` precomputed as numpy does), then
-    blended linearly between the two bracketing currents (clamped). One
-    velocity search serves both rows.
+    As ``DamperMap.force_n``: ``k = searchsorted(grid, c, 'right') - 1``
+    clipped to ``[0, I - 2]``, ``t = (c - grid[k]) / (grid[k + 1] - grid[k])``.
+    (DamperMap guarantees at least two currents.)
+    """
+    ni = cgrid.shape[0]
+    cc = c
+    if cc < cgrid[0]:
+        cc = cgrid[0]
+    elif cc > cgrid[ni - 1]:
+        cc = cgrid[ni - 1]
+    k = 0
+    while k < ni - 2 and cgrid[k + 1] <= cc:
+        k += 1
+    return k, (cc - cgrid[k]) / (cgrid[k + 1] - cgrid[k])
+
+
+@njit(cache=True, _nrt=False)
+def _damper_force_kt(v, k, t, vel, vel_scale, table, slopes):  # pragma: no cover - compiled
+    """Map force at velocity v between current rows k and k + 1 (weight t).
+
+    Each row as ``np.interp(v, vel, row)`` computes it (held beyond the ends;
+    ``slope * (v - vel[j]) + row[j]`` inside, with numpy's slopes), then
+    ``lo + t * (hi - lo)``. ``vel_scale = (J - 1) / (vel[-1] - vel[0])``
+    only seeds the bracket search; the search itself is exact for any
+    ascending grid.
     """
     nj = vel.shape[0]
-    ni = cgrid.shape[0]
-    # Where v falls: -1 left of the grid, -2 right of it, else the bracket's lower index.
     if v <= vel[0]:
-        j = -1
+        lo_f = table[k, 0]
+        hi_f = table[k + 1, 0]
     elif v >= vel[nj - 1]:
-        j = -2
+        lo_f = table[k, nj - 1]
+        hi_f = table[k + 1, nj - 1]
     else:
-        # Guess from a uniform spacing, then step to the bracket vel[j] <= v < vel[j + 1]
-        # (exact for any ascending grid; one guess is right for a uniform one).
-        j = int((v - vel[0]) / (vel[nj - 1] - vel[0]) * (nj - 1))
+        j = int((v - vel[0]) * vel_scale)
         if j > nj - 2:
             j = nj - 2
         while j > 0 and vel[j] > v:
             j -= 1
         while j < nj - 2 and vel[j + 1] <= v:
             j += 1
-    if ni == 1:
-        k = 0
-        t = 0.0
-    else:
-        # Clamp the current to the grid, as DamperMap.force_n does.
-        if c < cgrid[0]:
-            c = cgrid[0]
-        elif c > cgrid[ni - 1]:
-            c = cgrid[ni - 1]
-        k = 0  # searchsorted(right) - 1, clipped to [0, ni - 2]
-        while k < ni - 2 and cgrid[k + 1] <= c:
-            k += 1
-        t = (c - cgrid[k]) / (cgrid[k + 1] - cgrid[k])
-    if j == -1:
-        lo_f = table[k, 0]
-        hi_f = table[k + 1, 0] if ni > 1 else lo_f
-    elif j == -2:
-        lo_f = table[k, nj - 1]
-        hi_f = table[k + 1, nj - 1] if ni > 1 else lo_f
-    elif v == vel[j]:
-        lo_f = table[k, j]
-        hi_f = table[k + 1, j] if ni > 1 else lo_f
-    else:
-        dv = v - vel[j]
-        lo_f = slopes[k, j] * dv + table[k, j]
-        hi_f = slopes[k + 1, j] * dv + table[k + 1, j] if ni > 1 else lo_f
-    if ni == 1:
-        return lo_f
+        if v == vel[j]:
+            lo_f = table[k, j]
+            hi_f = table[k + 1, j]
+        else:
+            dv = v - vel[j]
+            lo_f = slopes[k, j] * dv + table[k, j]
+            hi_f = slopes[k + 1, j] * dv + table[k + 1, j]
     return lo_f + t * (hi_f - lo_f)
+
+
+@njit(cache=True, _nrt=False)
+def _damper_force(v, c, vel, cgrid, table, slopes):  # pragma: no cover - compiled
+    """``DamperMap.force_n`` for one (velocity, current), same arithmetic. [N]"""
+    k, t = _current_bracket(c, cgrid)
+    scale = (vel.shape[0] - 1) / (vel[vel.shape[0] - 1] - vel[0])
+    return _damper_force_kt(v, k, t, vel, scale, table, slopes)
 
 
 def _slopes(damper: DamperMap) -> np.ndarray:
@@ -784,69 +797,70 @@ def _damper_force_many(v, c, vel, cgrid, table, slopes):  # pragma: no cover - c
     return out
 
 
-@njit(cache=True)
-def _road_height(x, x0, dx, z):  # pragma: no cover - compiled
+@njit(cache=True, _nrt=False)
+def _road_height(x, x0, inv_dx, z):  # pragma: no cover - compiled
     """Road height and slope at distance x, linear on the grid, held beyond it."""
     n = z.shape[0]
-    u = (x - x0) / dx
+    u = (x - x0) * inv_dx
     if u <= 0.0:
         return z[0], 0.0
     i = int(u)
     if i >= n - 1:
         return z[n - 1], 0.0
     dz = z[i + 1] - z[i]
-    return z[i] + (u - i) * dz, dz / dx
+    return z[i] + (u - i) * dz, dz * inv_dx
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _motion(t, dt, v, xn):  # pragma: no cover - compiled
     """Distance and speed at time t from a piecewise-linear speed on a uniform grid."""
     n = v.shape[0]
     i = int(t / dt)
     if i >= n - 1:
-        i = n - 1
-        return xn[i] + v[i] * (t - i * dt), v[i]
+        return xn[n - 1] + v[n - 1] * (t - (n - 1) * dt), v[n - 1]
     tau = t - i * dt
     acc = (v[i + 1] - v[i]) / dt
     return xn[i] + (v[i] + 0.5 * acc * tau) * tau, v[i] + acc * tau
 
 
-@njit(cache=True)
-def _rhs(zs, vs, zus, vus, zr, zrd, cur, p, vel, cgrid, table, slopes):  # pragma: no cover - compiled
-    """Accelerations of both masses, damper force and tyre load."""
-    m_s = p[0]
-    m_us = p[1]
-    k_s = p[2]
-    k_t = p[3]
-    c_t = p[4]
-    f0 = p[5]
+@njit(cache=True, _nrt=False)
+def _rhs(zs, vs, zus, vus, zr, zrd, k, t, p, vel, vel_scale, table, slopes):  # pragma: no cover - compiled
+    """Accelerations of both masses, damper force and tyre load.
+
+    ``p = [1/m_s, 1/m_us, k_s, k_t, c_t, F0, liftoff]``; (k, t) the current's bracket.
+    """
     d = zs - zus
-    F = _damper_force(vs - vus, cur, vel, cgrid, table, slopes)
-    dyn = k_t * (zr - zus) + c_t * (zrd - vus)  # tyre load minus the static load [N]
-    if p[6] > 0.5 and dyn < -f0:
-        dyn = -f0  # lift-off: the tyre cannot pull
-    a_s = (-k_s * d - F) / m_s
-    a_us = (k_s * d + F + dyn) / m_us
-    return a_s, a_us, F, f0 + dyn
+    F = _damper_force_kt(vs - vus, k, t, vel, vel_scale, table, slopes)
+    dyn = p[3] * (zr - zus) + p[4] * (zrd - vus)  # tyre load minus the static load [N]
+    if p[6] > 0.5 and dyn < -p[5]:
+        dyn = -p[5]  # lift-off: the tyre cannot pull
+    a_s = (-p[2] * d - F) * p[0]
+    a_us = (p[2] * d + F + dyn) * p[1]
+    return a_s, a_us, F, p[5] + dyn
 
 
-# Output channels of the compiled loop (columns of `out`).
+# Output channels of the compiled loop (rows of `out`).
 _CH = ("z_s", "zd_s", "z_us", "zd_us", "zdd_s", "zdd_us", "force", "current", "z_r", "x", "speed",
        "tire_load", "accel_aa", "defl_aa", "current_cmd")
 _C = {name: i for i, name in enumerate(_CH)}
 
 
 @njit(cache=True)
-def _drive_kernel(n_out, substeps, h, p, road_x0, road_dx, road_z, spd_dt, spd_v, spd_x,
+def _drive_kernel(n_out, substeps, h, p, road_x0, road_inv_dx, road_z, spd_dt, spd_v, spd_x,
                   vel, cgrid, table, slopes, ctrl, aa_mode, aa_b, aa_a, out):  # pragma: no cover - compiled
+    """The fine-step loop: RK4, controller, coil lag, anti-alias; fills ``out[channel, sample]``.
+
+    Returns the number of internal steps with tyre load <= 0.
+    """
     mode = int(ctrl[0])
     i_min = ctrl[2]
     i_max = ctrl[3]
     v_sat = ctrl[4]
     ctrl_steps = int(ctrl[5])
     alpha = ctrl[6]
+    vel_scale = (vel.shape[0] - 1) / (vel[vel.shape[0] - 1] - vel[0])
     x, sp = _motion(0.0, spd_dt, spd_v, spd_x)
-    zr, slope = _road_height(x, road_x0, road_dx, road_z)
+    zr, slope = _road_height(x, road_x0, road_inv_dx, road_z)
     zrd = sp * slope
     zs = zr  # start at rest in static equilibrium over the road
     zus = zr
@@ -863,11 +877,13 @@ def _drive_kernel(n_out, substeps, h, p, road_x0, road_dx, road_z, spd_dt, spd_v
     cnt = 0
     n_lift = 0
     k = 0
+    ctrl_count = 0
     half = 0.5 * h
+    sixth = h / 6.0
     for j in range(n_out):
         for s in range(substeps):
             t = k * h
-            if mode == 1 and k % ctrl_steps == 0:
+            if mode == 1 and ctrl_count == 0:
                 vrel = vs - vus
                 if vs * vrel > 0.0:
                     r = abs(vs) / v_sat
@@ -876,7 +892,11 @@ def _drive_kernel(n_out, substeps, h, p, road_x0, road_dx, road_z, spd_dt, spd_v
                     i_cmd = i_min + (i_max - i_min) * r
                 else:
                     i_cmd = i_min
-            a1s, a1us, F, N = _rhs(zs, vs, zus, vus, zr, zrd, i_coil, p, vel, cgrid, table, slopes)
+            ctrl_count += 1
+            if ctrl_count == ctrl_steps:
+                ctrl_count = 0
+            kc, tc = _current_bracket(i_coil, cgrid)  # the coil current is held over the step
+            a1s, a1us, F, N = _rhs(zs, vs, zus, vus, zr, zrd, kc, tc, p, vel, vel_scale, table, slopes)
             if N <= 0.0:
                 n_lift += 1
             d = zs - zus
@@ -897,49 +917,48 @@ def _drive_kernel(n_out, substeps, h, p, road_x0, road_dx, road_z, spd_dt, spd_v
                 ya = a1s
                 yd = d
             if s == 0:
-                o = out[j]
-                o[0] = zs
-                o[1] = vs
-                o[2] = zus
-                o[3] = vus
-                o[4] = a1s
-                o[5] = a1us
-                o[6] = F
-                o[7] = i_coil
-                o[8] = zr
-                o[9] = x
-                o[10] = sp
-                o[11] = N
-                o[12] = ya
-                o[13] = yd
-                o[14] = i_cmd
+                out[0, j] = zs
+                out[1, j] = vs
+                out[2, j] = zus
+                out[3, j] = vus
+                out[4, j] = a1s
+                out[5, j] = a1us
+                out[6, j] = F
+                out[7, j] = i_coil
+                out[8, j] = zr
+                out[9, j] = x
+                out[10, j] = sp
+                out[11, j] = N
+                out[12, j] = ya
+                out[13, j] = yd
+                out[14, j] = i_cmd
                 if aa_mode == 2:
                     suma = 0.0
                     sumd = 0.0
                     cnt = 0
-            # RK4 over [t, t + h]; the road at the half and full step.
+            # RK4 over [t, t + h]; the road at the half and the full step.
             x2, sp2 = _motion(t + half, spd_dt, spd_v, spd_x)
-            zr2, sl2 = _road_height(x2, road_x0, road_dx, road_z)
+            zr2, sl2 = _road_height(x2, road_x0, road_inv_dx, road_z)
             zrd2 = sp2 * sl2
             x3, sp3 = _motion(t + h, spd_dt, spd_v, spd_x)
-            zr3, sl3 = _road_height(x3, road_x0, road_dx, road_z)
+            zr3, sl3 = _road_height(x3, road_x0, road_inv_dx, road_z)
             zrd3 = sp3 * sl3
-            b2s, b2us, _, _ = _rhs(zs + half * vs, vs + half * a1s, zus + half * vus, vus + half * a1us,
-                                   zr2, zrd2, i_coil, p, vel, cgrid, table, slopes)
             v2s = vs + half * a1s
             v2us = vus + half * a1us
-            b3s, b3us, _, _ = _rhs(zs + half * v2s, vs + half * b2s, zus + half * v2us, vus + half * b2us,
-                                   zr2, zrd2, i_coil, p, vel, cgrid, table, slopes)
+            b2s, b2us, _, _ = _rhs(zs + half * vs, v2s, zus + half * vus, v2us,
+                                   zr2, zrd2, kc, tc, p, vel, vel_scale, table, slopes)
             v3s = vs + half * b2s
             v3us = vus + half * b2us
-            b4s, b4us, _, _ = _rhs(zs + h * v3s, vs + h * b3s, zus + h * v3us, vus + h * b3us,
-                                   zr3, zrd3, i_coil, p, vel, cgrid, table, slopes)
+            b3s, b3us, _, _ = _rhs(zs + half * v2s, v3s, zus + half * v2us, v3us,
+                                   zr2, zrd2, kc, tc, p, vel, vel_scale, table, slopes)
             v4s = vs + h * b3s
             v4us = vus + h * b3us
-            zs += h / 6.0 * (vs + 2.0 * v2s + 2.0 * v3s + v4s)
-            zus += h / 6.0 * (vus + 2.0 * v2us + 2.0 * v3us + v4us)
-            vs += h / 6.0 * (a1s + 2.0 * b2s + 2.0 * b3s + b4s)
-            vus += h / 6.0 * (a1us + 2.0 * b2us + 2.0 * b3us + b4us)
+            b4s, b4us, _, _ = _rhs(zs + h * v3s, v4s, zus + h * v3us, v4us,
+                                   zr3, zrd3, kc, tc, p, vel, vel_scale, table, slopes)
+            zs += sixth * (vs + 2.0 * v2s + 2.0 * v3s + v4s)
+            zus += sixth * (vus + 2.0 * v2us + 2.0 * v3us + v4us)
+            vs += sixth * (a1s + 2.0 * b2s + 2.0 * b3s + b4s)
+            vus += sixth * (a1us + 2.0 * b2us + 2.0 * b3us + b4us)
             zr = zr3
             zrd = zrd3
             x = x3
@@ -1373,16 +1392,16 @@ def simulate_drive(car: QuarterCar, road: Road, *, speed_mps: Any, sample_rate_h
                      control.current_a if control.current_a is not None else i_lo,
                      i_lo, i_hi, control.saturation_velocity_mps, float(ctrl_steps), alpha])
     f0 = (car.sprung_mass_kg + car.unsprung_mass_kg) * STANDARD_GRAVITY_MPS2
-    p = np.array([car.sprung_mass_kg, car.unsprung_mass_kg, car.spring_stiffness_n_per_m,
+    p = np.array([1.0 / car.sprung_mass_kg, 1.0 / car.unsprung_mass_kg, car.spring_stiffness_n_per_m,
                   car.tire_stiffness_n_per_m, _non_negative("tire_damping_n_s_per_m", tire_damping_n_s_per_m),
                   f0, 1.0 if tire_liftoff else 0.0])
     aa_b, aa_a = _antialias_coefficients(sensor, fs, substeps)
-    out = np.empty((n_out, len(_CH)))
-    n_lift = _drive_kernel(n_out, substeps, h, p, road.start_m, road.spacing_m, road.elevation_m, dt, v_grid, xn,
+    out = np.empty((len(_CH), n_out))
+    n_lift = _drive_kernel(n_out, substeps, h, p, road.start_m, 1.0 / road.spacing_m, road.elevation_m, dt, v_grid, xn,
                            damper.velocity_mps, damper.current_a, np.ascontiguousarray(damper.force_table_n),
                            _slopes(damper), ctrl, _ANTIALIAS_MODES[sensor.antialias], aa_b, aa_a, out)
 
-    col = {name: out[:, i].copy() for name, i in _C.items()}
+    col = {name: out[i] for name, i in _C.items()}
     t = np.arange(n_out) / fs
     s = sensor
     # Accelerometer: front end, then bias (constant + random walk), white noise, quantisation.
@@ -1407,7 +1426,7 @@ def simulate_drive(car: QuarterCar, road: Road, *, speed_mps: Any, sample_rate_h
         sample_rate_hz=fs, time_s=t, sprung_accel_mps2=accel, deflection_m=defl, damper_current_a=current,
         measured_damper_force_n=force_meas, measured_speed_mps=speed_meas, damper_force_n=col["force"],
         speed_mps=col["speed"], distance_m=col["x"], road_elevation_at_tyre_m=col["z_r"],
-        states=out[:, 0:4].copy(), true_sprung_accel_mps2=col["zdd_s"], true_unsprung_accel_mps2=col["zdd_us"],
+        states=out[0:4].T.copy(), true_sprung_accel_mps2=col["zdd_s"], true_unsprung_accel_mps2=col["zdd_us"],
         true_deflection_m=col["z_s"] - col["z_us"], applied_current_a=col["current"],
         commanded_current_a=col["current_cmd"], tire_load_n=col["tire_load"], gps=gps, car=car,
         model_car=car if model_car is None else model_car, road=road, sensor=sensor, control=control,
