@@ -33,15 +33,17 @@ damper's resisting force with the sign of ``v``::
     m_s  zdd_s  = -k_s d - F
     m_us zdd_us =  k_s d + F + (N - F0)
 
-which, while the tyre is in contact and ``c_t = 0``, is eq. 2.1-2.2 of [1]
+(plus, optionally, a bump-stop force beside ``k_s d`` beyond a travel
+limit), which, while the tyre is in contact and ``c_t = 0``, is eq. 2.1-2.2 of [1]
 (``N - F0 = -k_t (z_us - z_r)``). The road under the tyre at time ``t`` is
 ``z_r(x(t))`` with ``x(t) = start_m + integral of speed``, interpolated
 linearly on the road's fine grid.
 
 Why numba: a nonlinear ODE (clamped table lookup, lift-off, a controller
 with held output) over millions of internal steps cannot be vectorised over
-time; a Python loop runs at ~1e5 steps per second, the compiled loop
-(``@njit(cache=True)``) at tens of millions.
+time (each step needs the last); a Python loop manages ~1e5 RK4 steps per
+second, the compiled loop (``@njit(cache=True)``) ~1.4e7 here, i.e. about
+1400 simulated seconds per wall second at 500 Hz out (10 kHz inside).
 
 Constants
 ---------
@@ -80,7 +82,7 @@ import math
 import uuid
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timedelta, timezone
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from numba import njit
@@ -492,7 +494,7 @@ def speed_profile(cruise_mps: float, *, duration_s: float, stops_s: Sequence[flo
 
     ``v(t) = (cruise + swing sin(2 pi t / period)) e(t)``, where the envelope
     ``e`` falls as a half cosine from 1 to 0 before each stop (peak
-    deceleration ``decel_mps2`` at the highest speed), is exactly 0 for
+    deceleration ``decel_mps2``, plus what the swing adds), is exactly 0 for
     ``stop_hold_s`` and rises back as a half cosine (peak ``accel_mps2``).
 
     Parameters
@@ -532,14 +534,18 @@ def speed_profile(cruise_mps: float, *, duration_s: float, stops_s: Sequence[flo
     period = _positive("swing_period_s", swing_period_s)
     t = np.arange(int(math.ceil(duration / dt)) + 1) * dt
     base = cruise + swing * np.sin(2.0 * np.pi * t / period)
-    vmax = cruise + swing
-    t_brake = math.pi * vmax / (2.0 * dec)  # half-cosine ramp of peak slope vmax*pi/(2T)
-    t_go = math.pi * vmax / (2.0 * acc)
+
+    def base_at(tt):
+        return cruise + swing * math.sin(2.0 * math.pi * tt / period)
+
     env = np.ones_like(t)
     for t0 in stops_s:
         t0 = float(t0)
         if not (0.0 <= t0 <= duration):
             raise ValueError(f"stops_s must lie within 0-{duration} s, {t0!r} was given")
+        # Half-cosine ramps: a ramp of length T from speed V has peak slope V pi / (2 T).
+        t_brake = math.pi * base_at(t0) / (2.0 * dec)
+        t_go = math.pi * base_at(t0 + hold) / (2.0 * acc)
         e = np.ones_like(t)
         brake = (t >= t0 - t_brake) & (t < t0)
         e[brake] = 0.5 * (1.0 + np.cos(np.pi * (t[brake] - (t0 - t_brake)) / t_brake))
@@ -548,6 +554,7 @@ def speed_profile(cruise_mps: float, *, duration_s: float, stops_s: Sequence[flo
         e[go] = 0.5 * (1.0 - np.cos(np.pi * (t[go] - t0 - hold) / t_go))
         env *= e
     if start_from_rest:
+        t_go = math.pi * base_at(0.0) / (2.0 * acc)
         go = t < t_go
         env[go] *= 0.5 * (1.0 - np.cos(np.pi * t[go] / t_go))
     return SpeedProfile(t, base * env)
@@ -827,15 +834,21 @@ def _motion(t, dt, v, xn):  # pragma: no cover - compiled
 def _rhs(zs, vs, zus, vus, zr, zrd, k, t, p, vel, vel_scale, table, slopes):  # pragma: no cover - compiled
     """Accelerations of both masses, damper force and tyre load.
 
-    ``p = [1/m_s, 1/m_us, k_s, k_t, c_t, F0, liftoff]``; (k, t) the current's bracket.
+    ``p = [1/m_s, 1/m_us, k_s, k_t, c_t, F0, liftoff, travel, k_bump]``; (k, t)
+    the current's bracket. Past ``+-travel`` a bump stop adds ``k_bump`` to the spring.
     """
     d = zs - zus
     F = _damper_force_kt(vs - vus, k, t, vel, vel_scale, table, slopes)
+    fb = 0.0  # bump-stop force, acting like the spring (with d)
+    if d > p[7]:
+        fb = p[8] * (d - p[7])
+    elif d < -p[7]:
+        fb = p[8] * (d + p[7])
     dyn = p[3] * (zr - zus) + p[4] * (zrd - vus)  # tyre load minus the static load [N]
     if p[6] > 0.5 and dyn < -p[5]:
         dyn = -p[5]  # lift-off: the tyre cannot pull
-    a_s = (-p[2] * d - F) * p[0]
-    a_us = (p[2] * d + F + dyn) * p[1]
+    a_s = (-p[2] * d - F - fb) * p[0]
+    a_us = (p[2] * d + F + fb + dyn) * p[1]
     return a_s, a_us, F, p[5] + dyn
 
 
@@ -857,7 +870,7 @@ def _drive_kernel(n_out, substeps, h, p, road_x0, road_inv_dx, road_z, spd_dt, s
     i_max = ctrl[3]
     v_sat = ctrl[4]
     ctrl_steps = int(ctrl[5])
-    alpha = ctrl[6]
+    lag = ctrl[6]
     vel_scale = (vel.shape[0] - 1) / (vel[vel.shape[0] - 1] - vel[0])
     x, sp = _motion(0.0, spd_dt, spd_v, spd_x)
     zr, slope = _road_height(x, road_x0, road_inv_dx, road_z)
@@ -895,6 +908,7 @@ def _drive_kernel(n_out, substeps, h, p, road_x0, road_inv_dx, road_z, spd_dt, s
             ctrl_count += 1
             if ctrl_count == ctrl_steps:
                 ctrl_count = 0
+            i_coil = i_cmd + lag * (i_coil - i_cmd)  # first-order coil lag, then held over the step
             kc, tc = _current_bracket(i_coil, cgrid)  # the coil current is held over the step
             a1s, a1us, F, N = _rhs(zs, vs, zus, vus, zr, zrd, kc, tc, p, vel, vel_scale, table, slopes)
             if N <= 0.0:
@@ -963,7 +977,6 @@ def _drive_kernel(n_out, substeps, h, p, road_x0, road_inv_dx, road_z, spd_dt, s
             zrd = zrd3
             x = x3
             sp = sp3
-            i_coil += alpha * (i_cmd - i_coil)
             k += 1
     return n_lift
 
@@ -1271,6 +1284,7 @@ def simulate_drive(car: QuarterCar, road: Road, *, speed_mps: Any, sample_rate_h
                    start_m: float | None = None, sensor: SensorSpec | None = None,
                    control: ControlLaw | None = None, internal_rate_hz: float | None = None,
                    tire_liftoff: bool = True, tire_damping_n_s_per_m: float = 0.0,
+                   travel_limit_m: float | None = None, bump_stop_stiffness_n_per_m: float | None = None,
                    start_lat_lon: tuple[float, float] = (57.7, 11.97), heading_deg: float = 45.0,
                    curve_radius_m: float | None = None, gps_rate_hz: float = 10.0, gps_noise_m: float = 3.0,
                    gps_noise_correlation_s: float = 10.0, gps_speed_noise_mps: float = 0.1,
@@ -1315,6 +1329,11 @@ def simulate_drive(car: QuarterCar, road: Road, *, speed_mps: Any, sample_rate_h
         Whether the tyre load is clamped at zero (False: a linear tyre that pulls).
     tire_damping_n_s_per_m : float, default 0
         Tyre damping ``c_t`` (the estimator's model has none). [N s/m]
+    travel_limit_m : float, optional
+        Free travel from the static position each way; beyond it a linear
+        bump stop of ``bump_stop_stiffness_n_per_m`` (default 10 k_s) acts.
+        Default: unlimited (classes F-H at speed then deflect far more than a
+        real suspension, ~0.1 m, could). [m]
     start_lat_lon, heading_deg : GPS start [deg] and initial course [deg from north].
     curve_radius_m : float, optional
         Constant-curvature path (positive turns right); default straight. [m]
@@ -1387,14 +1406,17 @@ def simulate_drive(car: QuarterCar, road: Road, *, speed_mps: Any, sample_rate_h
     i_hi = float(damper.current_a[-1]) if control.max_current_a is None else float(control.max_current_a)
     ctrl_steps = max(1, int(round(fi / control.rate_hz)))
     tau = control.current_time_constant_s
-    alpha = 1.0 if tau == 0.0 else -math.expm1(-h / tau)  # exact first-order step for a held command
+    lag = 0.0 if tau == 0.0 else math.exp(-h / tau)  # exact first-order step for a held command
     ctrl = np.array([0.0 if control.kind == "constant" else 1.0,
                      control.current_a if control.current_a is not None else i_lo,
-                     i_lo, i_hi, control.saturation_velocity_mps, float(ctrl_steps), alpha])
+                     i_lo, i_hi, control.saturation_velocity_mps, float(ctrl_steps), lag])
     f0 = (car.sprung_mass_kg + car.unsprung_mass_kg) * STANDARD_GRAVITY_MPS2
     p = np.array([1.0 / car.sprung_mass_kg, 1.0 / car.unsprung_mass_kg, car.spring_stiffness_n_per_m,
                   car.tire_stiffness_n_per_m, _non_negative("tire_damping_n_s_per_m", tire_damping_n_s_per_m),
-                  f0, 1.0 if tire_liftoff else 0.0])
+                  f0, 1.0 if tire_liftoff else 0.0,
+                  math.inf if travel_limit_m is None else _positive("travel_limit_m", travel_limit_m),
+                  _non_negative("bump_stop_stiffness_n_per_m", bump_stop_stiffness_n_per_m)
+                  if bump_stop_stiffness_n_per_m is not None else 10.0 * car.spring_stiffness_n_per_m])
     aa_b, aa_a = _antialias_coefficients(sensor, fs, substeps)
     out = np.empty((len(_CH), n_out))
     n_lift = _drive_kernel(n_out, substeps, h, p, road.start_m, 1.0 / road.spacing_m, road.elevation_m, dt, v_grid, xn,

@@ -1,0 +1,1 @@
+"""RoadAhead application layer: the ``roadahead`` command line (:mod:`app.cli`)."""

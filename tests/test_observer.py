@@ -1,0 +1,99 @@
+"""Observers and the chain, proven by simulation: drive a model over a known road, get the road back."""
+
+import time
+
+import control
+import numpy as np
+import pytest
+from scipy import signal
+
+from estimator import simulate as sim
+from estimator.chain import build_chain, chain_for, clear_chain_cache
+from estimator.observer import ObserverWeights, SynthesisError, hinf_observer, quarter_car_plant
+from estimator.vehicle import THESIS_QUARTER_CAR as CAR
+
+
+def test_hinf_synthesis_reports_gamma_and_is_stable():
+    d = hinf_observer(CAR)
+    assert np.isfinite(d.gamma) and d.gamma > 0
+    assert np.all(np.real(np.linalg.eigvals(np.asarray(d.system.A))) < 0)
+    assert d.synthesis_seconds < 5.0
+
+
+def test_observer_recovers_linear_plant_states():
+    """Linear plant, exact outputs, known force remainder: the velocities come back (method.md: sign of K)."""
+    d = hinf_observer(CAR)
+    g = quarter_car_plant(CAR, d.b0_n_s_per_m)
+    fs = 1000.0
+    t = np.arange(0, 30, 1 / fs)
+    rng = np.random.default_rng(0)
+    # band-limited road (0.3-30 Hz) and a force remainder
+    sos = signal.butter(2, [0.3, 30], btype="band", fs=fs, output="sos")
+    zr = signal.sosfilt(sos, rng.standard_normal(t.size)) * 0.01
+    u_f = 200 * np.sin(2 * np.pi * 1.3 * t)
+    y = control.forced_response(g, t, np.vstack([u_f, zr])).outputs
+    est = control.forced_response(d.system, t, np.vstack([y[0], y[1], y[2], u_f])).outputs
+    k = int(5 * fs)
+    rel = np.std(est[:, k:] - y[3:, k:], axis=1) / np.std(y[3:, k:], axis=1)
+    assert rel[1] < 0.05  # sprung velocity
+    assert rel[3] < 0.15  # unsprung velocity, the input of the rebuild (measured 0.116)
+
+
+def test_synthesis_failure_has_a_reason_and_is_bounded():
+    # A zero road level makes the problem degenerate: it must fail (or time out) with a reason.
+    bad = ObserverWeights(road_gd_n0_m3=0.0, noise_accel_mps2=0.0)
+    t0 = time.perf_counter()
+    with pytest.raises(SynthesisError):
+        hinf_observer(CAR, bad, timeout_s=3.0)
+    assert time.perf_counter() - t0 < 10.0
+
+
+def test_sos_chain_equals_state_space_chain():
+    ch = build_chain(CAR, 500.0)
+    disc = control.c2d(ch.continuous, 1 / 500.0, method="tustin")
+    f = np.geomspace(0.1, 200, 50)
+    h_ss = np.asarray(control.frequency_response(disc, 2 * np.pi * f).complex).reshape(4, -1)
+    assert np.max(np.abs(ch._chain_response(f) - h_ss) / np.abs(h_ss)) < 1e-5  # both evaluated in float64; measured 4e-6
+
+
+@pytest.mark.parametrize("fs", [200.0, 500.0, 2000.0])
+def test_road_gain_is_near_unity_in_the_band(fs):
+    ch = chain_for(CAR, fs)
+    h = np.abs(ch.road_gain(np.geomspace(0.5, 25, 30)))
+    assert h.min() > 0.6 and h.max() < 2.0
+
+
+def test_chain_rebuilds_the_simulated_road_spectrum():
+    """Nonlinear, noisy simulation: the rebuilt road's PSD over the true one equals the predicted |H|^2."""
+    fs = 500.0
+    rng = np.random.default_rng(3)
+    road = sim.iso8608_road("C", length_m=1400, rng=rng)
+    drive = sim.simulate_drive(CAR, road, speed_mps=20.0, sample_rate_hz=fs, rng=rng, duration_s=60.0)
+    ch = chain_for(CAR, fs)
+    z, _, _, _ = ch.run(deflection_m=drive.deflection_m, sprung_accel_mps2=drive.sprung_accel_mps2,
+                        damper_current_a=drive.damper_current_a)
+    k = int(5 * fs)
+    f, p_est = signal.welch(z[k:], fs, nperseg=4096)
+    _, p_true = signal.welch(drive.road_elevation_at_tyre_m[k:], fs, nperseg=4096)
+    pred = np.abs(ch.road_gain(f)) ** 2
+    band = (f > 1.0) & (f < 25.0)
+    ratio = p_est[band] / p_true[band] / pred[band]
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.1)
+    assert np.percentile(ratio, 90) < 1.6
+
+
+def test_chain_cache_hits():
+    clear_chain_cache()
+    t0 = time.perf_counter()
+    a = chain_for(CAR, 400.0)
+    cold = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    b = chain_for(CAR, 400.0)
+    warm = time.perf_counter() - t0
+    assert a is b and warm < cold / 10
+    assert chain_for(CAR, 400.0, kind="kalman") is not a
+
+
+def test_sample_rate_out_of_range():
+    with pytest.raises(ValueError, match="sample_rate_hz must be 50-5000"):
+        build_chain(CAR, 20.0)

@@ -1,0 +1,82 @@
+"""Pipeline: windows, streaming (chunked equals whole), stops, GPS of the window centre."""
+
+import numpy as np
+import pytest
+
+from estimator import simulate as sim
+from estimator.pipeline import ProcessingConfig, TripProcessor, process_drive
+from estimator.vehicle import THESIS_QUARTER_CAR as CAR
+
+
+@pytest.fixture(scope="module")
+def drive():
+    rng = np.random.default_rng(11)
+    road = sim.iso8608_road("D", length_m=1500, rng=rng)
+    speed = sim.speed_profile(18.0, duration_s=70.0, stops_s=(35.0,), swing_mps=3.0)
+    return sim.simulate_drive(CAR, road, speed_mps=speed, sample_rate_hz=500.0, rng=rng)
+
+
+def _feed(d, chunk):
+    n = d.n_samples
+    lat, lon, hd = d.gps.at(d.time_s) if hasattr(d.gps, "at") else (None, None, None)
+    return process_drive(CAR, d.sample_rate_hz, sprung_accel_mps2=d.sprung_accel_mps2,
+                         deflection_m=d.deflection_m, speed_mps=d.measured_speed_mps,
+                         damper_current_a=d.damper_current_a, lat=lat, lon=lon, heading_deg=hd,
+                         chunk_samples=chunk or n)
+
+
+def test_chunked_equals_whole_within_one_percent(drive):
+    whole = _feed(drive, None)
+    assert len(whole.windows) >= 10
+    for chunk in (5000, 1237):  # 10 s chunks, and an odd size that cuts everywhere
+        part = _feed(drive, chunk)
+        assert [w.index for w in part.windows] == [w.index for w in whole.windows]
+        for a, b in zip(whole.windows, part.windows):
+            assert a.iso_class == b.iso_class
+            assert b.gd_n0_m3 == pytest.approx(a.gd_n0_m3, rel=0.01)
+            assert b.iri_m_per_km == pytest.approx(a.iri_m_per_km, rel=0.01)
+        assert part.fit.gd_n0_m3 == pytest.approx(whole.fit.gd_n0_m3, rel=0.01)
+
+
+def test_a_stop_contributes_nothing_and_breaks_nothing(drive):
+    res = _feed(drive, 5000)
+    # the stop lies around 35 s; no window holds a sample slower than the minimum speed
+    v = drive.measured_speed_mps
+    t_slow = drive.time_s[v < ProcessingConfig().min_speed_mps]
+    assert t_slow.size > 0
+    starts = np.array([w.start_m for w in res.windows])
+    assert np.all(np.diff(starts) > 0)
+    # windows around the stop are missing: indices are not contiguous
+    idx = [w.index for w in res.windows]
+    assert max(idx) - min(idx) + 1 > len(idx)
+    assert res.fit.iso_class == "D"
+    assert all(np.isfinite(w.gd_n0_m3) for w in res.windows)
+
+
+def test_window_fields_and_gps_centre(drive):
+    res = _feed(drive, None)
+    w = res.windows[3]
+    assert w.end_m - w.start_m == pytest.approx(100.0)
+    assert res.windows[4].start_m - w.start_m == pytest.approx(50.0)
+    assert 0.011 <= w.n_min_cycles_per_m < w.n_max_cycles_per_m <= 2.83
+    d = w.to_dict()
+    for key in ("start_m", "end_m", "lat", "lon", "heading_deg", "iso_class", "gd_n0_m3", "iri_m_per_km"):
+        assert key in d
+    if d["lat"] is not None:
+        assert abs(d["lat"] - 57.7) < 0.05 and abs(d["heading_deg"] - 45.0) < 20.0
+
+
+def test_unequal_lengths_are_refused():
+    tp = TripProcessor(CAR, 500.0)
+    with pytest.raises(ValueError, match="one length"):
+        tp.feed(sprung_accel_mps2=np.zeros(10), deflection_m=np.zeros(9), speed_mps=np.zeros(10),
+                damper_current_a=np.zeros(10))
+
+
+def test_force_input_gives_the_same_class(drive):
+    a = _feed(drive, None)
+    b = process_drive(CAR, drive.sample_rate_hz, sprung_accel_mps2=drive.sprung_accel_mps2,
+                      deflection_m=drive.deflection_m, speed_mps=drive.measured_speed_mps,
+                      damper_force_n=drive.measured_damper_force_n)
+    assert b.fit.iso_class == a.fit.iso_class
+    assert b.fit.gd_n0_m3 == pytest.approx(a.fit.gd_n0_m3, rel=0.25)
