@@ -597,7 +597,20 @@ def process(
 # =========================================================================== profile analyze
 
 
-def _analyze_profile(path: Path, elevation_unit: str, segment_m: float, spacing_m: Optional[float]) -> dict:
+def _auto_segment_m(length_m: float) -> float:
+    """Welch segment for a profile: long enough to resolve ISO 8608's lowest band edge, at most half the profile.
+
+    The lowest trusted bin is ``MIN_RESOLVED_BIN / segment`` (estimator.spectrum), so a segment of
+    ``3 / 0.011 = 273 m`` reaches 0.011 cycles/m; half the profile leaves three 50 %-overlapping segments.
+    """
+    from estimator import spectrum
+    from estimator.iso8608 import ISO8608_BAND_CYCLES_PER_M
+
+    return min(spectrum.MIN_RESOLVED_BIN / ISO8608_BAND_CYCLES_PER_M[0], length_m / 2.0)
+
+
+def _analyze_profile(path: Path, elevation_unit: str, segment_m: Optional[float],
+                     spacing_m: Optional[float]) -> dict:
     from estimator import iri as iri_mod
     from estimator import iso8608, spectrum
     from estimator.profile_io import ELEVATION_UNITS_M, ProfileError, load_profile, resample_uniform
@@ -605,7 +618,7 @@ def _analyze_profile(path: Path, elevation_unit: str, segment_m: float, spacing_
     if elevation_unit not in ELEVATION_UNITS_M:
         raise CliError(f"--elevation-unit must be one of {', '.join(sorted(ELEVATION_UNITS_M))}, "
                        f"{elevation_unit!r} was given")
-    if not (math.isfinite(segment_m) and segment_m > 0):
+    if segment_m is not None and not (math.isfinite(segment_m) and segment_m > 0):
         raise CliError(f"--segment-m must be positive, {segment_m!r} was given")
     _existing_file(path, "profile")
     try:
@@ -628,6 +641,8 @@ def _analyze_profile(path: Path, elevation_unit: str, segment_m: float, spacing_
         iri = iri_mod.iri_m_per_km(yu, dx)
     except ProfileError as exc:
         raise CliError(f"{too_short}: {exc}" if length < need + 2 * dx else f"profile {path}: {exc}") from None
+    if segment_m is None:
+        segment_m = _auto_segment_m(length)
     warnings: list[str] = []
     iso: dict[str, Any] = {"iso_class": None, "gd_n0_m3": None, "waviness": None, "gd_n0_free_m3": None,
                            "iso_class_free": None, "n_min_cycles_per_m": None, "n_max_cycles_per_m": None,
@@ -693,8 +708,10 @@ def _profile_summary(r: dict) -> str:
 def profile_analyze(
     path: Path = typer.Argument(..., help="Two columns: distance [m] and elevation (comma or whitespace)."),
     elevation_unit: str = typer.Option("m", "--elevation-unit", help="Unit of the elevation column: m or mm."),
-    segment_m: float = typer.Option(50.0, "--segment-m",
-                                    help="Welch segment length [m]; the fit starts at 3 / segment cycles/m."),
+    segment_m: Optional[float] = typer.Option(
+        None, "--segment-m",
+        help="Welch segment length [m]; the fit starts at 3 / segment cycles/m. "
+             "Default: min(273 m, half the profile), which reaches ISO 8608's 0.011 cycles/m."),
     spacing_m: Optional[float] = typer.Option(None, "--spacing-m",
                                               help="Resample spacing [m] (default: the file's median spacing)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),

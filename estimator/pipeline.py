@@ -279,10 +279,10 @@ class TripProcessor:
         taps = self.config.moving_average_taps
         if taps <= 1 or z.size == 0:
             return z
+        if self._ma_tail.size < taps - 1:  # trip start: hold the first value as history
+            self._ma_tail = np.concatenate((np.full(taps - 1 - self._ma_tail.size, z[0]), self._ma_tail))
         full = np.concatenate((self._ma_tail, z))
         out = np.convolve(full, np.ones(taps) / taps, mode="valid")  # ends at full[-1]
-        if out.size < z.size:  # trip start: the first points have no full history
-            out = np.concatenate((np.full(z.size - out.size, np.nan), out))
         self._ma_tail = full[-(taps - 1):]
         return out[-z.size:]
 

@@ -93,7 +93,7 @@ def test_process_npz_json(drive):
     assert 1.7 < iso["waviness"] < 2.3
     assert 0.0 < iso["n_min_cycles_per_m"] < iso["n_max_cycles_per_m"]
     assert math.isfinite(out["iri_m_per_km"])
-    assert len(out["windows"]) == 10
+    assert len(out["windows"]) == 11  # 630 m: windows start every 50 m from 0 to 500 m
     assert {w["iso_class"] for w in out["windows"]} <= {"B", "C", "D"}
     assert out["samples"] == out["input"]["duration_s"] * 500
     assert {"iso_class", "gd_m3", "n_c_cycles_per_m", "complete"} <= set(out["octave_bands"][0])
@@ -124,38 +124,41 @@ def test_process_human_summary(drive):
 
 
 def test_profile_1_both_fits():
+    """PROVENANCE.md: a free fit over 0.011-2 cycles/m gives about class B (w ~ 2.8), w = 2 about A.
+
+    The default segment (min(273 m, half the profile) = 272 m) reaches 0.011 cycles/m; the
+    figures pinned are the ones measured (tolerances: a few per cent, the fit is deterministic).
+    """
     out = ok_json("profile", "analyze", need(PROFILE_1))
     assert out["length_m"] == pytest.approx(544.0)
     assert out["iri_m_per_km"] == pytest.approx(3.335, abs=0.005)
     iso = out["iso8608"]
-    # Measured with the default 50 m Welch segments (fit band 0.06-2 cycles/m):
-    assert iso["iso_class"] == "A"  # w = 2: Gd(n0) ~ 25e-6 m^3
-    assert iso["gd_n0_m3"] == pytest.approx(25.1e-6, rel=0.02)
-    assert iso["iso_class_free"] == "C"  # w ~ 3.06, Gd(n0) ~ 169e-6 m^3
-    assert iso["waviness"] == pytest.approx(3.06, abs=0.02)
-    assert iso["gd_n0_free_m3"] == pytest.approx(169e-6, rel=0.02)
-    assert [b["iso_class"] for b in out["octave_bands"] if b["complete"]] == ["B", "B", "B", "A"]
-
-
-def test_profile_1_long_segments_reach_provenance_class_b():
-    # PROVENANCE.md: a free fit from 0.011 cycles/m gives about class B (w ~ 2.8); that band
-    # needs segments of 3 / 0.011 = 272 m. Fixed w = 2 stays class A.
-    iso = ok_json("profile", "analyze", need(PROFILE_1), "--segment-m", "272")["iso8608"]
     assert iso["iso_class"] == "A"
+    assert iso["gd_n0_m3"] == pytest.approx(22.9e-6, rel=0.02)
     assert iso["iso_class_free"] == "B"
     assert iso["waviness"] == pytest.approx(2.87, abs=0.03)
+    assert iso["gd_n0_free_m3"] == pytest.approx(100e-6, rel=0.03)
 
 
-def test_wtp46_iri_finite():
+def test_profile_1_short_segments_change_the_free_class():
+    # With 50 m segments the band starts at 0.06 cycles/m and the free fit lands in C (w ~ 3.06).
+    iso = ok_json("profile", "analyze", need(PROFILE_1), "--segment-m", "50")["iso8608"]
+    assert iso["iso_class"] == "A"
+    assert iso["gd_n0_m3"] == pytest.approx(25.1e-6, rel=0.02)
+    assert iso["iso_class_free"] == "C"
+    assert iso["waviness"] == pytest.approx(3.06, abs=0.02)
+
+
+def test_wtp46_iri_and_segment_errors():
     r = run("profile", "analyze", need(WTP46), "--elevation-unit", "mm", "--json")
     assert r.exit_code == 0, r.stderr
     out = json.loads(r.stdout)
-    assert math.isfinite(out["iri_m_per_km"])
     assert out["iri_m_per_km"] == pytest.approx(1.5557, abs=1e-3)
-    # 40 m is shorter than the default 50 m segment: no ISO fit, a warning on stderr only.
-    assert out["iso8608"]["iso_class"] is None and "shorter than one Welch segment" in r.stderr
-    short = ok_json("profile", "analyze", WTP46, "--elevation-unit", "mm", "--segment-m", "20")
-    assert short["iso8608"]["iso_class"] is not None
+    assert out["iso8608"]["iso_class"] == "A"  # a 20 mm bump on a flat road
+    # a segment longer than the profile: no ISO fit, a warning on stderr only
+    r = run("profile", "analyze", WTP46, "--elevation-unit", "mm", "--segment-m", "60", "--json")
+    assert r.exit_code == 0
+    assert json.loads(r.stdout)["iso8608"]["iso_class"] is None and "shorter than one Welch segment" in r.stderr
 
 
 # --------------------------------------------------------------------------- bad input
