@@ -88,6 +88,7 @@ import numpy as np
 from numba import njit
 from scipy import signal
 
+from .iso8608 import ISO8608_CLASSES, N0_CYCLES_PER_M
 from .vehicle import DamperMap, QuarterCar
 
 __all__ = [
@@ -115,20 +116,11 @@ __all__ = [
 #: Standard acceleration of gravity (3rd CGPM, 1901). [m/s^2]
 STANDARD_GRAVITY_MPS2 = 9.80665
 
-#: ISO 8608 reference spatial frequency [2]. [cycles/m]
-ISO8608_N0_CYCLES_PER_M = 0.1
+#: ISO 8608 reference spatial frequency [2]: the one table lives in ``estimator.iso8608``. [cycles/m]
+ISO8608_N0_CYCLES_PER_M = N0_CYCLES_PER_M
 
-#: ISO 8608 classes: the geometric mean Gd(n0) of each class [2] (method.md section 4). [m^3]
-ISO8608_CLASS_GD_N0_M3 = {
-    "A": 16e-6,
-    "B": 64e-6,
-    "C": 256e-6,
-    "D": 1024e-6,
-    "E": 4096e-6,
-    "F": 16384e-6,
-    "G": 65536e-6,
-    "H": 262144e-6,
-}
+#: ISO 8608 classes: the geometric mean Gd(n0) of each class [2], from ``estimator.iso8608``. [m^3]
+ISO8608_CLASS_GD_N0_M3 = {c.letter: c.mean_gd_n0_m3 for c in ISO8608_CLASSES}
 
 #: WGS84 ellipsoid (NIMA TR8350.2). [m], [-]
 WGS84_SEMI_MAJOR_AXIS_M = 6378137.0
