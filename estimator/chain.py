@@ -50,6 +50,13 @@ TWO_PI = 2.0 * np.pi
 _DERIVATIVE_CUTOFF_HZ = 60.0
 #: At low sample rates the cut-off is capped at this fraction of the sample rate.
 _DERIVATIVE_CUTOFF_MAX_FRACTION_OF_FS = 0.3
+#: Anti-alias low-pass on the rebuilt road before it is resampled in space: a 4th-order
+#: Butterworth at 40 Hz, above the 30 Hz road band. Without it the chain's high-frequency
+#: noise (it differentiates the deflection) folds into the ISO band on the 5 cm grid:
+#: measured here, 0.1 mm of deflection noise read a class A road at 8 m/s 1.3-1.4 times
+#: too rough although its in-band share was under 1 %.
+OUTPUT_LOWPASS_HZ = 40.0
+OUTPUT_LOWPASS_ORDER = 4
 
 
 def _derivative_cutoff_hz(fs: float) -> float:
@@ -107,6 +114,7 @@ class ChainState:
 
     velocity_zi: np.ndarray
     input_zi: list[np.ndarray]
+    output_zi: np.ndarray
     samples_seen: int = 0
 
 
@@ -124,6 +132,7 @@ class RoadChain:
     input_sos: tuple[np.ndarray, ...] = field(repr=False)
     velocity_sos: np.ndarray = field(repr=False)
     velocity_continuous: control.StateSpace = field(repr=False)
+    output_sos: np.ndarray = field(repr=False, default=None)
     build_seconds: float = 0.0
 
     # -- running -----------------------------------------------------------
@@ -133,6 +142,7 @@ class RoadChain:
         return ChainState(
             velocity_zi=np.zeros((self.velocity_sos.shape[0], 2)),
             input_zi=[np.zeros((s.shape[0], 2)) for s in self.input_sos],
+            output_zi=np.zeros((self.output_sos.shape[0], 2)),
         )
 
     def deflection_velocity(self, deflection_m: np.ndarray, state: ChainState) -> np.ndarray:
@@ -150,6 +160,7 @@ class RoadChain:
         for j, x in enumerate((deflection_m, sprung_accel_mps2, velocity_mps, force_n)):
             y, state.input_zi[j] = signal.sosfilt(self.input_sos[j], x, zi=state.input_zi[j])
             out = y if out is None else out + y
+        out, state.output_zi = signal.sosfilt(self.output_sos, out, zi=state.output_zi)
         state.samples_seen += len(deflection_m)
         return out
 
@@ -170,12 +181,14 @@ class RoadChain:
 
     # -- frequency responses ----------------------------------------------
     def _chain_response(self, f_hz: np.ndarray) -> np.ndarray:
-        """Discrete chain's response per input, shape (4, len(f)) (inputs d, a_s, v, F)."""
+        """Discrete chain's response per input, shape (4, len(f)) (inputs d, a_s, v, F), output low-pass included."""
         z = np.exp(1j * TWO_PI * np.asarray(f_hz, dtype=float) / self.sample_rate_hz)
         out = np.empty((4, z.size), dtype=complex)
+        w = TWO_PI * np.asarray(f_hz) / self.sample_rate_hz
+        _, h_out = signal.sosfreqz(self.output_sos, worN=w)
         for j, sos in enumerate(self.input_sos):
-            _, h = signal.sosfreqz(sos, worN=TWO_PI * np.asarray(f_hz) / self.sample_rate_hz)
-            out[j] = h
+            _, h = signal.sosfreqz(sos, worN=w)
+            out[j] = h * h_out
         del z
         return out
 
@@ -206,19 +219,41 @@ class RoadChain:
         t = self._chain_response(f)
         return t[0] * g_d + t[1] * g_a + t[2] * v_meas + t[3] * force
 
-    def noise_gain_sq(self, f_hz, *, noise_deflection_m: float, noise_accel_mps2: float) -> np.ndarray:
-        """One-sided PSD of the road estimate caused by white sensor noise [m^2/Hz].
+    def noise_components(self, f_hz) -> dict[str, np.ndarray]:
+        """Power gains from white sensor noise to the rebuilt road, by path, at ``f_hz``.
 
-        ``noise_*`` are noise standard deviations per sample; their one-sided
-        density is ``sigma^2 * 2 / fs``.
+        Deflection noise reaches the road directly, through the derived
+        velocity, and through the damper force computed from that velocity
+        at the map's local slope ``s = dF/dv``; its power gain is
+        ``|h0 + s h1|^2 = a + b s + c s^2`` with ``h0 = T_d + T_v D``,
+        ``h1 = T_F D`` (``D`` the differentiator). Returns ``a``, ``b``, ``c``,
+        the accelerometer's ``|T_a|^2`` and a measured force's ``|T_F|^2``.
         """
         f = np.atleast_1d(np.asarray(f_hz, dtype=float))
         t = self._chain_response(f)
         dv = self.velocity_response(f)
+        h0 = t[0] + t[2] * dv
+        h1 = t[3] * dv
+        return {"a": np.abs(h0) ** 2, "b": 2.0 * np.real(np.conj(h0) * h1), "c": np.abs(h1) ** 2,
+                "accel": np.abs(t[1]) ** 2, "force": np.abs(t[3]) ** 2}
+
+    def noise_gain_sq(self, f_hz, *, noise_deflection_m: float, noise_accel_mps2: float,
+                      slope_mean_n_s_per_m: float | None = None, slope_sq_mean: float | None = None,
+                      noise_force_n: float = 0.0) -> np.ndarray:
+        """One-sided PSD of the road estimate caused by white sensor noise [m^2/Hz].
+
+        ``noise_*`` are noise standard deviations per sample; their one-sided
+        density is ``sigma^2 * 2 / fs``. The damper map's slope moments
+        ``E[s]``, ``E[s^2]`` default to the nominal ``b0`` (pass 0 when the
+        force is measured, with its noise as ``noise_force_n``).
+        """
+        c = self.noise_components(f_hz)
         b0 = self.design.b0_n_s_per_m
-        h_d = t[0] + (t[2] + b0 * t[3]) * dv
-        fs = self.sample_rate_hz
-        return (np.abs(h_d) ** 2 * noise_deflection_m**2 + np.abs(t[1]) ** 2 * noise_accel_mps2**2) * 2.0 / fs
+        m1 = b0 if slope_mean_n_s_per_m is None else slope_mean_n_s_per_m
+        m2 = b0 * b0 if slope_sq_mean is None else slope_sq_mean
+        d_gain = c["a"] + c["b"] * m1 + c["c"] * m2
+        return (d_gain * noise_deflection_m**2 + c["accel"] * noise_accel_mps2**2
+                + c["force"] * noise_force_n**2) * 2.0 / self.sample_rate_hz
 
 
 def build_chain(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
@@ -236,7 +271,8 @@ def build_chain(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
     vel_c = _filtered_derivative(cutoff)
     vel_d = control.c2d(vel_c, 1.0 / fs, method="tustin")
     vel_sos = _siso_to_sos(vel_d, fs)
-    return RoadChain(car, fs, design, cont, sos, vel_sos, vel_c, time.perf_counter() - t0)
+    out_sos = signal.butter(OUTPUT_LOWPASS_ORDER, min(OUTPUT_LOWPASS_HZ, 0.4 * fs), fs=fs, output="sos")
+    return RoadChain(car, fs, design, cont, sos, vel_sos, vel_c, out_sos, time.perf_counter() - t0)
 
 
 _CACHE: dict[tuple, RoadChain] = {}

@@ -48,6 +48,10 @@ __all__ = ["ProcessingConfig", "Window", "DriveResult", "TripProcessor", "proces
 #: Fixed log-spaced spatial-frequency grid on which windows report their PSD for
 #: pooling across passes: 6 bins per octave over ISO 8608's band. [cycles/m]
 POOL_GRID_EDGES = np.geomspace(0.011, 2.83, int(round(6 * np.log2(2.83 / 0.011))) + 1)
+#: The damper map's local slope (for the noise model) is sampled on every 8th sample of the trip.
+SLOPE_DECIMATION = 8
+#: Half-step of the central difference giving the map's slope. [m/s]
+SLOPE_STEP_MPS = 0.01
 
 
 @dataclass(frozen=True)
@@ -75,9 +79,13 @@ class ProcessingConfig:
         Assumed white sensor noise per sample (standard deviation) of a
         production car's accelerometer and ride-height sensor. Its spectrum
         through the chain is known; it is subtracted from the estimate, and
-        bins where it exceeds ``1 / min_snr`` of the estimate are not used
-        (a smooth road at low speed would otherwise read high: measured
-        here, class A at 8 m/s gave 1.2-1.4 times the true Gd(n0)).
+        bins where it exceeds ``1 / min_snr`` of the estimate are not used.
+        Deflection noise also reaches the force through the derived velocity
+        at the map's local slope, which for a digressive damper near zero
+        velocity is well above the nominal ``b0``; the slope's moments are
+        measured per window (``SLOPE_DECIMATION``).
+    sensor_noise_force_n : 20.0
+        The same for a measured damper force.
     min_snr : 3.0
     """
 
@@ -91,6 +99,7 @@ class ProcessingConfig:
     band_hz: tuple[float, float] = TEMPORAL_BAND_HZ
     sensor_noise_accel_mps2: float = 0.02
     sensor_noise_deflection_m: float = 1e-4
+    sensor_noise_force_n: float = 20.0
     min_snr: float = 3.0
 
     def __post_init__(self):
@@ -233,10 +242,10 @@ class TripProcessor:
         self._len_pts = int(round(cfg.window_length_m / cfg.spacing_m))
         # |H(f)|^2 on a log grid, interpolated per window
         self._f_tab = np.geomspace(0.01, 0.5 * self.fs, 1200)
-        self._h2_tab = np.abs(self.chain.road_gain(self._f_tab, force_measured=force_measured)) ** 2
-        self._noise_tab = self.chain.noise_gain_sq(
-            self._f_tab, noise_deflection_m=cfg.sensor_noise_deflection_m,
-            noise_accel_mps2=cfg.sensor_noise_accel_mps2) + 1e-30
+        self._h2_tab = np.abs(self.chain.road_gain(self._f_tab, force_measured=force_measured)) ** 2 + 1e-30
+        self._noise_parts = self.chain.noise_components(self._f_tab)
+        self._slope_t: list[np.ndarray] = []  # damper-map slope dF/dv, every SLOPE_DECIMATION-th sample
+        self._slope_s: list[np.ndarray] = []
 
     # -- input ---------------------------------------------------------------
     def feed(self, *, sprung_accel_mps2, deflection_m, speed_mps, damper_current_a=None,
@@ -261,6 +270,14 @@ class TripProcessor:
         road, _vel, _force, self.state = self.chain.run(
             deflection_m=d, sprung_accel_mps2=a, damper_current_a=damper_current_a,
             damper_force_n=damper_force_n, state=self.state)
+        if damper_force_n is None:
+            pick = np.nonzero((self.samples + np.arange(a.size)) % SLOPE_DECIMATION == 0)[0]
+            vel, cur = _vel[pick], np.asarray(damper_current_a, dtype=float)[pick]
+            dmap = self.car.damper
+            slope = (dmap.force_n(vel + SLOPE_STEP_MPS, cur) - dmap.force_n(vel - SLOPE_STEP_MPS, cur)) / (
+                2 * SLOPE_STEP_MPS)
+            self._slope_t.append(t[pick])
+            self._slope_s.append(slope)
         t1 = time.perf_counter()
         g, z, tg = self.resampler.feed(t, v, road)
         vg = np.interp(tg, t, v) if g.size else np.empty(0)
@@ -301,6 +318,11 @@ class TripProcessor:
                 self.windows.append(w)
                 out.append(w)
             self._next_window += 1
+        if self._slope_t and self._buf_t.size:
+            keep_from = self._buf_t[min(self._next_window * self._step_pts - self._buf_start,
+                                        self._buf_t.size - 1)] - 1.0
+            ts, ss = np.concatenate(self._slope_t), np.concatenate(self._slope_s)
+            self._slope_t, self._slope_s = [ts[ts >= keep_from]], [ss[ts >= keep_from]]
         drop = self._next_window * self._step_pts - self._buf_start
         if drop > 0:
             self._buf_z, self._buf_t, self._buf_v = self._buf_z[drop:], self._buf_t[drop:], self._buf_v[drop:]
@@ -314,20 +336,40 @@ class TripProcessor:
         h2 = np.exp(np.interp(np.log(np.maximum(f, 1e-9)), np.log(self._f_tab), np.log(self._h2_tab)))
         return h2.mean(axis=0) * moving_average_gain(n, self.config.moving_average_taps, self.config.spacing_m)
 
-    def _noise_psd(self, n: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+    def _noise_table(self, t_from: float, t_to: float) -> np.ndarray:
+        """Temporal noise PSD of the rebuilt road on ``_f_tab`` for the window's time span [m^2/Hz]."""
+        cfg, c = self.config, self._noise_parts
+        if self.force_measured:
+            m1 = m2 = 0.0
+        else:
+            m1 = m2 = None
+            if self._slope_t:
+                ts, ss = np.concatenate(self._slope_t), np.concatenate(self._slope_s)
+                sel = ss[(ts >= t_from) & (ts <= t_to)]
+                if sel.size:
+                    m1, m2 = float(sel.mean()), float(np.mean(sel * sel))
+            if m1 is None:
+                m1 = self.chain.design.b0_n_s_per_m
+                m2 = m1 * m1
+        sigma_f = cfg.sensor_noise_force_n if self.force_measured else 0.0
+        d_gain = c["a"] + c["b"] * m1 + c["c"] * m2
+        return (d_gain * cfg.sensor_noise_deflection_m**2 + c["accel"] * cfg.sensor_noise_accel_mps2**2
+                + c["force"] * sigma_f**2) * 2.0 / self.fs + 1e-30
+
+    def _noise_psd(self, n: np.ndarray, speeds: np.ndarray, table: np.ndarray) -> np.ndarray:
         """Spatial PSD of the assumed sensor noise in the rebuilt, averaged profile [m^3]: ``v G(n v)``."""
         qs = np.quantile(speeds, np.linspace(0.03, 0.97, 16))
         f = np.outer(qs, n)
-        g = np.exp(np.interp(np.log(np.maximum(f, 1e-9)), np.log(self._f_tab), np.log(self._noise_tab)))
+        g = np.exp(np.interp(np.log(np.maximum(f, 1e-9)), np.log(self._f_tab), np.log(table)))
         return (g * qs[:, None]).mean(axis=0) * moving_average_gain(
             n, self.config.moving_average_taps, self.config.spacing_m)
 
-    def _corrected(self, psd, speeds, lo, hi):
+    def _corrected(self, psd, speeds, lo, hi, noise_table):
         """Divide a Welch PSD by the chain's response after removing the noise; NaN outside the band."""
         cfg = self.config
         n = np.maximum(psd.n_cycles_per_m, 1e-9)
         gain = self._response_power(n, speeds)
-        noise = self._noise_psd(n, speeds)
+        noise = self._noise_psd(n, speeds, noise_table)
         ok = ((psd.n_cycles_per_m >= lo) & (psd.n_cycles_per_m <= hi) & (gain >= cfg.min_response_power)
               & (psd.gd_m3 >= cfg.min_snr * noise))
         return np.where(ok, (psd.gd_m3 - noise) / np.where(gain > 0, gain, 1.0), np.nan), ok
@@ -342,9 +384,10 @@ class TripProcessor:
         lo, hi = seen_band_cycles_per_m(float(v.min()), float(v.max()), cfg.band_hz)
         lo = max(lo, welch.n_min_resolved_cycles_per_m) if np.isfinite(lo) else lo
         n = welch.n_cycles_per_m
-        gd, ok = self._corrected(welch, v, lo, hi)
+        noise_table = self._noise_table(float(t.min()), float(t.max()))
+        gd, ok = self._corrected(welch, v, lo, hi, noise_table)
         lo_w = max(lo, whole.n_min_resolved_cycles_per_m) if np.isfinite(lo) else lo
-        per, _ = self._corrected(whole, v, lo_w, hi)
+        per, _ = self._corrected(whole, v, lo_w, hi, noise_table)
         fit = free = None
         band_n = n[ok]
         if band_n.size >= 3:

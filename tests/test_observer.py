@@ -53,6 +53,8 @@ def test_sos_chain_equals_state_space_chain():
     disc = control.c2d(ch.continuous, 1 / 500.0, method="tustin")
     f = np.geomspace(0.1, 200, 50)
     h_ss = np.asarray(control.frequency_response(disc, 2 * np.pi * f).complex).reshape(4, -1)
+    _, h_out = signal.sosfreqz(ch.output_sos, worN=2 * np.pi * f / 500.0)  # the anti-alias low-pass
+    h_ss = h_ss * h_out
     assert np.max(np.abs(ch._chain_response(f) - h_ss) / np.abs(h_ss)) < 1e-5  # both evaluated in float64; measured 4e-6
 
 
