@@ -52,6 +52,8 @@ POOL_GRID_EDGES = np.geomspace(0.011, 2.83, int(round(6 * np.log2(2.83 / 0.011))
 SLOPE_DECIMATION = 8
 #: Half-step of the central difference giving the map's slope. [m/s]
 SLOPE_STEP_MPS = 0.01
+#: GPS fixes kept for placing window centres; per-sample positions are thinned to this rate. [Hz]
+GPS_KEEP_HZ = 10.0
 
 
 @dataclass(frozen=True)
@@ -235,7 +237,7 @@ class TripProcessor:
         self._buf_start = 0  # grid index of _buf_z[0]
         self._ma_tail = np.empty(0)  # last taps-1 raw grid values (for the causal moving average)
         self._next_window = 0
-        self._gps: list[tuple[np.ndarray, ...]] = []
+        self._gps = np.empty((4, 0))  # rows t_s, lat, lon, heading_deg (NaN if unknown), pruned as windows pass
         self.windows: list[Window] = []
         self.samples = 0
         self._step_pts = int(round(cfg.window_step_m / cfg.spacing_m))
@@ -263,9 +265,7 @@ class TripProcessor:
                              f"shapes {a.shape}, {d.shape}, {v.shape} were given")
         t = (self.samples + np.arange(a.size)) / self.fs
         if lat is not None and lon is not None:
-            tg = t if gps_time_s is None else np.asarray(gps_time_s, dtype=float)
-            hd = np.full(len(tg), np.nan) if heading_deg is None else np.asarray(heading_deg, dtype=float)
-            self._gps.append((tg, np.asarray(lat, dtype=float), np.asarray(lon, dtype=float), hd))
+            self._add_gps(t if gps_time_s is None else np.asarray(gps_time_s, dtype=float), lat, lon, heading_deg)
         t0 = time.perf_counter()
         road, _vel, _force, self.state = self.chain.run(
             deflection_m=d, sprung_accel_mps2=a, damper_current_a=damper_current_a,
@@ -290,6 +290,20 @@ class TripProcessor:
         self.seconds["filter"] += t1 - t0
         self.seconds["spatial"] += t2 - t1
         return self._emit_windows()
+
+    def _add_gps(self, t_s, lat, lon, heading_deg) -> None:
+        """Keep GPS fixes at most ``GPS_KEEP_HZ`` (per-sample positions are thinned) for the window centres."""
+        t_s = np.asarray(t_s, dtype=float)
+        hd = np.full(t_s.size, np.nan) if heading_deg is None else np.asarray(heading_deg, dtype=float)
+        fix = np.vstack([t_s, np.asarray(lat, dtype=float), np.asarray(lon, dtype=float), hd])
+        dt = (t_s[-1] - t_s[0]) / (t_s.size - 1) if t_s.size > 1 else 0.0
+        if dt > 0:
+            step = max(1, int(round(1.0 / (GPS_KEEP_HZ * dt))))
+            keep = np.zeros(t_s.size, dtype=bool)
+            keep[::step] = True
+            keep[-1] = True
+            fix = fix[:, keep]
+        self._gps = np.hstack([self._gps, fix])
 
     def _moving_average(self, z: np.ndarray) -> np.ndarray:
         """Causal ``taps``-point moving average, continuous across chunks (NaN propagates)."""
@@ -323,6 +337,9 @@ class TripProcessor:
                                         self._buf_t.size - 1)] - 1.0
             ts, ss = np.concatenate(self._slope_t), np.concatenate(self._slope_s)
             self._slope_t, self._slope_s = [ts[ts >= keep_from]], [ss[ts >= keep_from]]
+            if self._gps.shape[1] > 2:  # keep one fix before the oldest buffered time
+                first = max(0, int(np.searchsorted(self._gps[0], keep_from)) - 1)
+                self._gps = self._gps[:, first:]
         drop = self._next_window * self._step_pts - self._buf_start
         if drop > 0:
             self._buf_z, self._buf_t, self._buf_v = self._buf_z[drop:], self._buf_t[drop:], self._buf_v[drop:]
@@ -406,11 +423,10 @@ class TripProcessor:
         iri = self._window_iri(z, v, band) if fit is not None else None
         center_t = float(np.interp(len(z) / 2, np.arange(len(z)), t))
         lat = lon = hdg = None
-        if self._gps:
-            tg = np.concatenate([g[0] for g in self._gps])
-            lat = float(np.interp(center_t, tg, np.concatenate([g[1] for g in self._gps])))
-            lon = float(np.interp(center_t, tg, np.concatenate([g[2] for g in self._gps])))
-            hd = np.concatenate([g[3] for g in self._gps])
+        if self._gps.shape[1]:
+            tg, la, lo_, hd = self._gps
+            lat = float(np.interp(center_t, tg, la))
+            lon = float(np.interp(center_t, tg, lo_))
             if np.all(np.isfinite(hd)):
                 hdg = _circular_interp(center_t, tg, hd)
         return Window(
