@@ -233,6 +233,10 @@ def dlsim_baseline(chain, x, n_base, repeats):
     t0 = time.perf_counter()
     disc = control.c2d(chain.continuous, 1.0 / fs, method="tustin")
     vel = control.c2d(chain.velocity_continuous, 1.0 / fs, method="tustin")
+    out_sos = getattr(chain, "output_sos", None)
+    if out_sos is not None:  # the output low-pass on the rebuilt road, in series, as state space too
+        lp = control.ss(*signal.zpk2ss(*signal.sos2zpk(out_sos)), 1.0 / fs)
+        disc = control.series(disc, lp)
     t_c2d = time.perf_counter() - t0
     obs = (np.asarray(disc.A), np.asarray(disc.B), np.asarray(disc.C), np.asarray(disc.D), 1.0 / fs)
     velm = (np.asarray(vel.A), np.asarray(vel.B), np.asarray(vel.C), np.asarray(vel.D), 1.0 / fs)
@@ -257,7 +261,18 @@ def dlsim_baseline(chain, x, n_base, repeats):
         "rel_rms_observer": rel_rms(y_obs[:, 0], road_sos),
         "rel_rms_chain": rel_rms(y_dl[:, 0], road_sos),
         "rel_rms_velocity": rel_rms(v_dl, v_sos),
+        "output_lowpass_sections": 0 if out_sos is None else int(out_sos.shape[0]),
     }
+
+
+def n_sections(chain, velocity=False) -> str | int:
+    """Second-order sections per sample: the 4 input paths (+ output low-pass) (+ velocity)."""
+    paths = [s.shape[0] for s in chain.input_sos]
+    out = getattr(chain, "output_sos", None)
+    n_out = 0 if out is None else out.shape[0]
+    if velocity:
+        return int(sum(paths) + n_out + chain.velocity_sos.shape[0])
+    return f"{sum(paths)} in 4 paths ({'+'.join(map(str, paths))})" + (f" + {n_out} output low-pass" if n_out else "")
 
 
 def _timed(fn) -> float:
@@ -309,7 +324,7 @@ def synthesis(rates, repeats):
                 "hinfsyn_child_s": statistics.median(h[1] for h in hinf), "gamma": hinf[0][2],
                 "build_chain_cold_s": statistics.median(builds), "chain_for_cold_s": statistics.median(colds),
                 "chain_for_cached_s": statistics.median(cached),
-                "sections": int(sum(s.shape[0] for s in ch.input_sos) + ch.velocity_sos.shape[0]),
+                "sections": n_sections(ch, velocity=True),
             })
     clear_chain_cache()
     return rows
@@ -465,12 +480,12 @@ def main(argv=None) -> int:
           f"{filter_rate / dl_chain_rate:.0f}")
     t.add("  deflection velocity (1 SOS)", fmt_s(tv), f"{msps(n, tv):.1f}", "")
     t.add("  damper map (DamperMap.force_n)", fmt_s(tf), f"{msps(n, tf):.1f}", "")
-    t.add(f"  observer + rebuild ({sum(s.shape[0] for s in chain.input_sos)} SOS in 4 paths)", fmt_s(tr),
+    t.add(f"  observer + rebuild SOS: {n_sections(chain)}", fmt_s(tr),
           f"{msps(n, tr):.1f}", "")
     t.add("filter stage, one call on all samples", fmt_s(t_one), f"{msps(n, t_one):.2f}", "")
     t.add(f"dlsim chain on {n_base:,} samples (v, map, observer)", fmt_s(base["dlsim_chain_s"]),
           f"{dl_chain_rate / 1e6:.3f}", "1.0")
-    t.add(f"dlsim observer only ({base['states']} states, 4 inputs)", fmt_s(base["dlsim_observer_s"]),
+    t.add(f"dlsim observer only ({base['states']} states, 4 inputs{', incl. output low-pass' if base['output_lowpass_sections'] else ''})", fmt_s(base["dlsim_observer_s"]),
           f"{dl_obs_rate / 1e6:.3f}", "")
     t.add(f"SOS observer only, same {n_base:,} samples", fmt_s(base["sos_observer_s"]),
           f"{sos_obs_rate / 1e6:.1f}", f"{sos_obs_rate / dl_obs_rate:.0f} (vs dlsim obs)")

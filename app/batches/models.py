@@ -1,0 +1,62 @@
+"""Measurement batches (the source of truth for their state) and per-trip estimator state."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text
+from sqlalchemy.orm import Mapped, mapped_column
+
+from app.db import Base, utcnow
+
+
+class Batch(Base):
+    __tablename__ = "batches"
+
+    batch_id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    vehicle_id: Mapped[str] = mapped_column(ForeignKey("vehicles.id"), index=True)
+    trip_id: Mapped[str] = mapped_column(String(200))
+    seq: Mapped[int] = mapped_column(Integer)
+    body_sha256: Mapped[str] = mapped_column(String(64))
+    body_gz: Mapped[bytes] = mapped_column(LargeBinary)  # canonical JSON, gzip-compressed
+    sample_rate_hz: Mapped[float] = mapped_column(Float)
+    n_samples: Mapped[int] = mapped_column(Integer)
+    start_time: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    status: Mapped[str] = mapped_column(String(16), default="queued", index=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    received_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    claimed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    claim_token: Mapped[str | None] = mapped_column(String(36), nullable=True)
+    processed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    processing_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+    __table_args__ = (Index("ix_batches_trip", "vehicle_id", "trip_id", "seq"),)
+
+
+class BatchSegment(Base):
+    """What one batch contributed to which segment (``GET /v1/batches/{id}`` lists it)."""
+
+    __tablename__ = "batch_segments"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    batch_id: Mapped[str] = mapped_column(ForeignKey("batches.batch_id", ondelete="CASCADE"), index=True)
+    segment_id: Mapped[str] = mapped_column(String(64), index=True)
+    corner: Mapped[str] = mapped_column(String(2))
+    iso_class: Mapped[str | None] = mapped_column(String(1), nullable=True)
+    gd_n0_m3: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+
+class TripState(Base):
+    """The estimator's state for one corner of one trip, carried from chunk to chunk."""
+
+    __tablename__ = "trip_states"
+
+    vehicle_id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    trip_id: Mapped[str] = mapped_column(String(200), primary_key=True)
+    corner: Mapped[str] = mapped_column(String(2), primary_key=True)
+    next_seq: Mapped[int] = mapped_column(Integer, default=0)
+    last_segment_id: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    state: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
+    version: Mapped[int] = mapped_column(Integer, default=0)
+    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)

@@ -1,0 +1,47 @@
+"""Service settings: one pydantic-settings class, environment prefix ``ROADAHEAD_``.
+
+``ADMIN_TOKEN`` has no default: admin calls are refused until it is set, and a
+placeholder value is refused outright (the full-stack-fastapi-template rule).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+_PLACEHOLDERS = {"changeme", "change-me", "secret", "admin", "password", "token"}
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="ROADAHEAD_", extra="ignore")
+
+    database_url: str = "sqlite:///./roadahead.db"
+    broker_url: str | None = None  # unset: the in-process worker; set: Celery on this broker
+    admin_token: SecretStr | None = None
+    max_body_bytes: int = Field(32 * 1024 * 1024, gt=0)  # also the cap on an inflated gzip body
+    worker_threads: int = Field(2, ge=1, le=64)
+    chunk_wait_s: float = Field(600.0, ge=0)  # how long a chunk waits for its missing predecessor
+    sweep_interval_s: float = Field(5.0, gt=0)
+    stuck_after_s: float = Field(300.0, gt=0)  # a batch 'processing' this long is taken as orphaned
+    recency_tau_days: float = Field(180.0, gt=0)  # pooling weight e-folding time
+    h3_resolution: int = Field(10, ge=7, le=12)
+
+    @field_validator("admin_token")
+    @classmethod
+    def _no_placeholder(cls, v: SecretStr | None) -> SecretStr | None:
+        if v is not None:
+            raw = v.get_secret_value()
+            if raw.strip().lower() in _PLACEHOLDERS or len(raw) < 16:
+                raise ValueError("ROADAHEAD_ADMIN_TOKEN must be a real secret of at least 16 characters")
+        return v
+
+    @property
+    def embedded(self) -> bool:
+        return not self.broker_url
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()
