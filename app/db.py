@@ -30,6 +30,14 @@ def utcnow() -> datetime:
     return datetime.now(timezone.utc)
 
 
+def iso_utc(t: datetime | None) -> str | None:
+    """RFC 3339 UTC (``...Z``); SQLite returns naive datetimes, which are UTC here."""
+    if t is None:
+        return None
+    t = t.replace(tzinfo=timezone.utc) if t.tzinfo is None else t.astimezone(timezone.utc)
+    return t.isoformat().replace("+00:00", "Z")
+
+
 def normalize_url(url: str) -> str:
     """``postgresql://`` -> the psycopg 3 driver."""
     if url.startswith("postgresql://") or url.startswith("postgres://"):

@@ -340,6 +340,7 @@ _BUCKETS = [  # (label, file suffix, function name); cumulative times, nested en
     ("  Welch: welch_displacement_psd", "spectrum.py", "welch_displacement_psd"),
     ("    of it scipy.signal.welch", "_spectral_py.py", "welch"),
     ("    of it welch_equivalent_dof", "spectrum.py", "welch_equivalent_dof"),
+    ("  noise table: TripProcessor._noise_table", "pipeline.py", "_noise_table"),
     ("  correction: TripProcessor._corrected", "pipeline.py", "_corrected"),
     ("    response power: _response_power (also in IRI)", "pipeline.py", "_response_power"),
     ("    noise power: _noise_psd", "pipeline.py", "_noise_psd"),
@@ -471,10 +472,11 @@ def main(argv=None) -> int:
     t.add("whole chain: TripProcessor.feed x {} + finish".format(len(range(0, n, chunk))), fmt_s(t_whole),
           f"{whole_rate / 1e6:.2f}", f"{whole_rate / dl_chain_rate:.1f}")
     t.add("  of it: TripProcessor() with cached chain", fmt_s(t_init), "", "")
-    t.add("  of it: filter (RoadChain.run)", fmt_s(secs["filter"]), f"{msps(n, secs['filter']):.2f}", "")
-    t.add("  of it: spatial (resample, moving average, buffers)", fmt_s(secs["spatial"]),
+    t.add("  of it: seconds['filter'] (RoadChain.run, damper slope)", fmt_s(secs["filter"]),
+          f"{msps(n, secs['filter']):.2f}", "")
+    t.add("  of it: seconds['spatial'] (resample, moving average)", fmt_s(secs["spatial"]),
           f"{msps(n, secs['spatial']):.2f}", "")
-    t.add(f"  of it: windows + finish ({nw} windows, {secs['spectrum'] / max(nw, 1) * 1e3:.2f} ms each)",
+    t.add(f"  of it: seconds['spectrum'] (windows + finish: {nw}, {secs['spectrum'] / max(nw, 1) * 1e3:.2f} ms each)",
           fmt_s(secs["spectrum"]), f"{msps(n, secs['spectrum']):.2f}", "")
     t.add("filter stage alone: RoadChain.run in chunks", fmt_s(t_filter), f"{filter_rate / 1e6:.2f}",
           f"{filter_rate / dl_chain_rate:.0f}")

@@ -249,6 +249,19 @@ class TripProcessor:
         self._slope_t: list[np.ndarray] = []  # damper-map slope dF/dv, every SLOPE_DECIMATION-th sample
         self._slope_s: list[np.ndarray] = []
 
+    # -- persistence ---------------------------------------------------------
+    def __getstate__(self) -> dict:
+        """Picklable state for carrying a trip across processes: the chain is rebuilt (cached) on load."""
+        state = self.__dict__.copy()
+        chain = state.pop("chain")
+        state["_chain_spec"] = (chain.design.kind, chain.design.weights)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        kind, weights = state.pop("_chain_spec")
+        self.__dict__.update(state)
+        self.chain = chain_for(self.car, self.fs, kind=kind, weights=weights)
+
     # -- input ---------------------------------------------------------------
     def feed(self, *, sprung_accel_mps2, deflection_m, speed_mps, damper_current_a=None,
              damper_force_n=None, lat=None, lon=None, heading_deg=None, gps_time_s=None) -> list[Window]:

@@ -80,3 +80,17 @@ def test_force_input_gives_the_same_class(drive):
                       damper_force_n=drive.measured_damper_force_n)
     assert b.fit.iso_class == a.fit.iso_class
     assert b.fit.gd_n0_m3 == pytest.approx(a.fit.gd_n0_m3, rel=0.25)
+
+
+def test_processor_pickles_mid_trip_and_continues_identically(drive):
+    import pickle
+
+    half = drive.n_samples // 2
+    kw = lambda sl: dict(sprung_accel_mps2=drive.sprung_accel_mps2[sl], deflection_m=drive.deflection_m[sl],
+                         speed_mps=drive.measured_speed_mps[sl], damper_current_a=drive.damper_current_a[sl])
+    a = TripProcessor(CAR, drive.sample_rate_hz)
+    a.feed(**kw(slice(0, half)))
+    b = pickle.loads(pickle.dumps(a))
+    wa = a.feed(**kw(slice(half, None)))
+    wb = b.feed(**kw(slice(half, None)))
+    assert [w.gd_n0_m3 for w in wa] == [w.gd_n0_m3 for w in wb]

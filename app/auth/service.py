@@ -1,0 +1,56 @@
+"""Bearer tokens: made once, stored as SHA-256 hashes, compared in constant time."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+import uuid
+from dataclasses import dataclass
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.auth.models import Token
+from app.db import utcnow
+
+
+@dataclass(frozen=True)
+class Principal:
+    role: str  # admin | vehicle | viewer
+    token_id: str | None = None
+    vehicle_id: str | None = None
+
+
+def hash_token(raw: str) -> str:
+    return hashlib.sha256(raw.encode("utf-8")).hexdigest()
+
+
+def new_token_value(prefix: str) -> str:
+    return f"ra_{prefix}_{secrets.token_urlsafe(32)}"
+
+
+def create_token(*, session: Session, role: str, label: str = "", vehicle_id: str | None = None) -> tuple[Token, str]:
+    raw = new_token_value(role[:3])
+    row = Token(id=str(uuid.uuid4()), token_hash=hash_token(raw), role=role, label=label, vehicle_id=vehicle_id)
+    session.add(row)
+    return row, raw
+
+
+def authenticate(*, session: Session, raw: str, admin_token: str | None) -> Principal | None:
+    """The principal of a raw token, or None. Admin first (constant-time), then the stored hashes."""
+    digest = hash_token(raw)
+    if admin_token is not None and hmac.compare_digest(digest, hash_token(admin_token)):
+        return Principal("admin")
+    row = session.scalars(select(Token).where(Token.token_hash == digest)).first()
+    if row is None or row.revoked_at is not None or not hmac.compare_digest(row.token_hash, digest):
+        return None
+    return Principal(row.role, row.id, row.vehicle_id)
+
+
+def revoke(*, session: Session, token_id: str) -> bool:
+    row = session.get(Token, token_id)
+    if row is None or row.revoked_at is not None:
+        return False
+    row.revoked_at = utcnow()
+    return True

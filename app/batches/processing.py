@@ -1,0 +1,207 @@
+"""Processing one batch: claim it, run the estimator with the trip's carried state, pool, mark done.
+
+Idempotent and safe to run twice or concurrently (a task takes a batch id
+and re-fetches): a batch is *claimed* by an atomic update (queued, or
+processing for longer than ``stuck_after_s``, to ``processing`` with a fresh
+claim token); the pooling, the trip state and ``done`` are written in one
+transaction that only commits while the claim is still ours, so a batch
+processed twice is counted once.
+
+Order within a trip: chunk ``seq`` continues the estimator state left by
+``seq - 1``. A chunk whose predecessor has not arrived waits (it stays
+queued; the sweep retries it) up to ``chunk_wait_s`` after it was received,
+then is processed on a fresh state; a chunk that arrives after its
+successors were processed (late) is processed on a fresh state too.
+"""
+
+from __future__ import annotations
+
+import logging
+import pickle
+import time
+import uuid
+from dataclasses import dataclass
+from datetime import timedelta, timezone
+
+import numpy as np
+from sqlalchemy import or_, select, update
+from sqlalchemy.orm import Session
+
+from app.batches.models import Batch, TripState
+from app.batches.service import load_body
+from app.batches.validation import validate_batch
+from app.db import Database, utcnow
+from app.segments.service import pass_time, pool_windows
+from app.settings import Settings
+from app.vehicles.models import Vehicle, VehicleModelRow
+from estimator.pipeline import TripProcessor
+from estimator.vehicle import VehicleModel
+
+log = logging.getLogger("roadahead.worker")
+
+AXLE_OF_CORNER = {"FL": "front", "FR": "front", "RL": "rear", "RR": "rear"}
+
+
+@dataclass
+class Outcome:
+    status: str  # done | failed | deferred | skipped
+    detail: str = ""
+    next_batch_id: str | None = None
+    seconds: float = 0.0
+    samples: int = 0
+
+
+def _claim(session: Session, batch_id: str, stuck_after_s: float) -> str | None:
+    token = str(uuid.uuid4())
+    now = utcnow()
+    res = session.execute(
+        update(Batch)
+        .where(Batch.batch_id == batch_id,
+               or_(Batch.status == "queued",
+                   (Batch.status == "processing") & (Batch.claimed_at < now - timedelta(seconds=stuck_after_s))))
+        .values(status="processing", claimed_at=now, claim_token=token, attempts=Batch.attempts + 1))
+    session.commit()
+    return token if res.rowcount == 1 else None
+
+
+def _release(session: Session, batch_id: str, token: str) -> None:
+    session.execute(update(Batch).where(Batch.batch_id == batch_id, Batch.claim_token == token)
+                    .values(status="queued", claim_token=None, claimed_at=None))
+    session.commit()
+
+
+def _fail(db: Database, batch_id: str, token: str, message: str) -> None:
+    with db.session() as s:
+        s.execute(update(Batch).where(Batch.batch_id == batch_id, Batch.claim_token == token)
+                  .values(status="failed", error=message[:2000], processed_at=utcnow(), claim_token=None))
+        s.commit()
+
+
+def _aware(t):
+    return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
+
+
+def process_batch(*, db: Database, settings: Settings, batch_id: str) -> Outcome:
+    t0 = time.perf_counter()
+    with db.session() as s:
+        token = _claim(s, batch_id, settings.stuck_after_s)
+        if token is None:
+            return Outcome("skipped", "not queued (done, failed, or being processed)")
+        batch = s.get(Batch, batch_id)
+        try:
+            decision = _order_decision(s, batch, settings)
+        except Exception as exc:  # noqa: BLE001 - any failure is recorded on the batch
+            _fail(db, batch_id, token, f"{type(exc).__name__}: {exc}")
+            return Outcome("failed", str(exc))
+        if decision == "wait":
+            _release(s, batch_id, token)
+            return Outcome("deferred", "waiting for the previous chunk")
+    try:
+        return _run(db=db, settings=settings, batch_id=batch_id, token=token, continue_state=decision == "continue",
+                    t0=t0)
+    except Exception as exc:  # noqa: BLE001 - one bad batch never stops the others
+        log.exception("batch %s failed", batch_id)
+        _fail(db, batch_id, token, f"{type(exc).__name__}: {exc}")
+        return Outcome("failed", str(exc))
+
+
+def _trip_next_seq(s: Session, batch: Batch) -> int:
+    states = s.scalars(select(TripState).where(TripState.vehicle_id == batch.vehicle_id,
+                                               TripState.trip_id == batch.trip_id)).all()
+    return max((st.next_seq for st in states), default=0)
+
+
+def _order_decision(s: Session, batch: Batch, settings: Settings) -> str:
+    """``continue`` (seq is next), ``fresh`` (a gap waited out, or a late chunk) or ``wait``.
+
+    One chunk of a trip at a time: among the trip's batches being processed,
+    only the one with the smallest ``(seq, batch_id)`` goes on; the others
+    wait (every claimant computes the same order, so exactly one proceeds).
+    """
+    fresh_claim = utcnow() - timedelta(seconds=settings.stuck_after_s)
+    others = s.execute(select(Batch.seq, Batch.batch_id).where(
+        Batch.vehicle_id == batch.vehicle_id, Batch.trip_id == batch.trip_id, Batch.status == "processing",
+        Batch.batch_id != batch.batch_id, Batch.claimed_at >= fresh_claim)).all()
+    if any((o.seq, o.batch_id) < (batch.seq, batch.batch_id) for o in others):
+        return "wait"
+    nxt = _trip_next_seq(s, batch)
+    if batch.seq == nxt:
+        return "continue"
+    if batch.seq < nxt:
+        return "fresh"  # late: its successors were processed without it
+    waited = (utcnow() - _aware(batch.received_at)).total_seconds()
+    prev = s.scalars(select(Batch).where(Batch.vehicle_id == batch.vehicle_id, Batch.trip_id == batch.trip_id,
+                                         Batch.seq == batch.seq - 1)).first()
+    if prev is not None and prev.status in ("queued", "processing") and waited < settings.chunk_wait_s:
+        return "wait"
+    if prev is None and waited < settings.chunk_wait_s:
+        return "wait"
+    return "fresh"
+
+
+def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continue_state: bool, t0: float) -> Outcome:
+    with db.session() as s:
+        batch = s.get(Batch, batch_id)
+        vehicle = s.get(Vehicle, batch.vehicle_id)
+        model = VehicleModel.from_dict(s.get(VehicleModelRow, vehicle.vehicle_model_id).body)
+        parsed = validate_batch(load_body(batch))
+        fs = parsed.sample_rate_hz
+        t = np.arange(parsed.n_samples) / fs
+        speed = np.interp(t, parsed.gps_t_s, parsed.gps_speed_mps)
+        lat = np.interp(t, parsed.gps_t_s, parsed.gps_lat)
+        lon = np.interp(t, parsed.gps_t_s, parsed.gps_lon)
+        rad = np.deg2rad(parsed.gps_heading_deg)
+        heading = np.rad2deg(np.arctan2(np.interp(t, parsed.gps_t_s, np.sin(rad)),
+                                        np.interp(t, parsed.gps_t_s, np.cos(rad)))) % 360.0
+        states = {st.corner: st for st in s.scalars(select(TripState).where(
+            TripState.vehicle_id == batch.vehicle_id, TripState.trip_id == batch.trip_id))}
+        primary = sorted(parsed.corners)[0]
+        results = {}
+        for name, corner in parsed.corners.items():
+            car = model.axle(AXLE_OF_CORNER[name])
+            st = states.get(name)
+            tp = None
+            if continue_state and st is not None and st.state is not None:
+                tp = pickle.loads(st.state)
+                if tp.fs != fs or tp.car.key() != car.key():
+                    tp = None
+            if tp is None:
+                tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None)
+            t_before = tp.samples / fs
+            windows = tp.feed(sprung_accel_mps2=corner.sprung_accel_mps2, deflection_m=corner.deflection_m,
+                              speed_mps=speed, damper_current_a=corner.damper_current_a,
+                              damper_force_n=corner.damper_force_n, lat=lat, lon=lon, heading_deg=heading)
+            results[name] = (tp, windows, t_before)
+        start = _aware(batch.start_time)
+        # one transaction: pooling, trip states, done -- only while the claim is ours
+        for name, (tp, windows, t_before) in results.items():
+            st = states.get(name)
+            prev_seg = st.last_segment_id if (st is not None and continue_state) else None
+            _visited, last = pool_windows(
+                session=s, batch_id=batch_id, vehicle_id=batch.vehicle_id, corner=name, windows=windows,
+                window_time=lambda w, tb=t_before: pass_time(start, w.center_time_s - tb),
+                tau_days=settings.recency_tau_days, h3_resolution=settings.h3_resolution,
+                count_passes=name == primary, previous_segment_id=prev_seg)
+            if st is None:
+                st = TripState(vehicle_id=batch.vehicle_id, trip_id=batch.trip_id, corner=name, next_seq=0,
+                               version=0)
+                s.add(st)
+            if batch.seq >= st.next_seq:  # a late chunk does not rewind the trip
+                st.state = pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL)
+                st.next_seq = batch.seq + 1
+                st.last_segment_id = last
+            st.version = (st.version or 0) + 1
+            st.updated_at = utcnow()
+        seconds = time.perf_counter() - t0
+        res = s.execute(update(Batch).where(Batch.batch_id == batch_id, Batch.claim_token == token,
+                                            Batch.status == "processing")
+                        .values(status="done", error=None, processed_at=utcnow(), claim_token=None,
+                                processing_seconds=seconds))
+        if res.rowcount != 1:
+            s.rollback()
+            return Outcome("skipped", "the claim was taken over; nothing written")
+        s.commit()
+        nxt = s.scalars(select(Batch.batch_id).where(Batch.vehicle_id == batch.vehicle_id,
+                                                     Batch.trip_id == batch.trip_id, Batch.seq == batch.seq + 1,
+                                                     Batch.status == "queued")).first()
+        return Outcome("done", next_batch_id=nxt, seconds=seconds, samples=parsed.n_samples * len(parsed.corners))

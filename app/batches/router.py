@@ -1,0 +1,83 @@
+"""HTTP edge of batches: size limits before reading whole, gzip with an inflated-size cap, 415, 422, 409."""
+
+from __future__ import annotations
+
+import json
+import zlib
+
+from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
+
+from app.batches import service
+from app.batches.models import Batch
+from app.batches.schemas import BatchAccepted, BatchOut
+from app.batches.validation import BatchInvalid, validate_batch
+from app.deps import PrincipalDep, SessionDep, VehicleDep
+from app.problems import Problem
+
+router = APIRouter(prefix="/v1", tags=["batches"])
+
+_BODY_SCHEMA = {"$ref": "#/components/schemas/BatchIn"}  # filled in by app.main's OpenAPI hook
+
+
+async def read_body_limited(request: Request, limit: int) -> bytes:
+    """The request body, inflated if gzip, refused with 413 as soon as it passes ``limit`` bytes."""
+    declared = request.headers.get("content-length")
+    encoding = request.headers.get("content-encoding", "identity").lower().strip()
+    if encoding not in ("identity", "gzip", ""):
+        raise Problem(415, f"Content-Encoding {encoding!r} is not supported (use gzip or none)")
+    if encoding != "gzip" and declared is not None and declared.isdigit() and int(declared) > limit:
+        raise Problem(413, f"the body is larger than {limit} bytes")
+    inflater = zlib.decompressobj(16 + zlib.MAX_WBITS) if encoding == "gzip" else None
+    out = bytearray()
+    async for chunk in request.stream():
+        if inflater is None:
+            out += chunk
+        else:
+            try:
+                out += inflater.decompress(chunk, limit + 1 - len(out))
+                while inflater.unconsumed_tail and len(out) <= limit:
+                    out += inflater.decompress(inflater.unconsumed_tail, limit + 1 - len(out))
+            except zlib.error:
+                raise Problem(400, "the gzip body is corrupt") from None
+        if len(out) > limit:
+            raise Problem(413, f"the body is larger than {limit} bytes" + (" once inflated" if inflater else ""))
+    if inflater is not None and not inflater.eof:
+        raise Problem(400, "the gzip body is truncated")
+    return bytes(out)
+
+
+@router.post("/batches", status_code=202, response_model=BatchAccepted,
+             responses={200: {"model": BatchOut, "description": "the same batch was already stored"},
+                        409: {"description": "same batch_id, different body"}, 413: {}, 415: {}, 422: {}},
+             openapi_extra={"requestBody": {"required": True,
+                                            "content": {"application/json": {"schema": _BODY_SCHEMA}}}})
+async def post_batch(request: Request, session: SessionDep, vehicle: VehicleDep):
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype != "application/json":
+        raise Problem(415, f"Content-Type must be application/json, {ctype or 'none'} was given")
+    raw = await read_body_limited(request, request.app.state.settings.max_body_bytes)
+    try:
+        doc = json.loads(raw)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise Problem(422, "the body is not valid JSON", errors=[{"path": "$", "message": str(exc)[:200]}]) from None
+    try:
+        parsed = validate_batch(doc)
+    except BatchInvalid as exc:
+        raise Problem(422, f"{len(exc.errors)} invalid field(s)", errors=exc.errors) from None
+    batch, created = service.store_batch(session=session, vehicle_id=vehicle.vehicle_id, doc=doc, parsed=parsed)
+    if not created:
+        return JSONResponse(service.batch_out(session=session, batch=batch), status_code=200)
+    request.app.state.dispatcher.dispatch(batch.batch_id)  # only after the commit
+    request.app.state.metrics.batches_received.inc()
+    return BatchAccepted(batch_id=batch.batch_id, status=batch.status, status_url=f"/v1/batches/{batch.batch_id}")
+
+
+@router.get("/batches/{batch_id}", response_model=BatchOut)
+def get_batch(batch_id: str, session: SessionDep, principal: PrincipalDep):
+    if principal.role not in ("admin", "vehicle"):
+        raise Problem(403, "batches are read by their vehicle or the admin")
+    batch = session.get(Batch, batch_id)
+    if batch is None or (principal.role == "vehicle" and batch.vehicle_id != principal.vehicle_id):
+        raise Problem(404, f"batch {batch_id} not found")
+    return service.batch_out(session=session, batch=batch)

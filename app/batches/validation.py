@@ -1,0 +1,204 @@
+"""Decoding and validating a measurement batch (v1 contract), every problem named by its JSON path.
+
+Validation is done on numpy arrays (fast for large batches); the pydantic
+schema in ``schemas.py`` documents the same body in the OpenAPI document.
+"""
+
+from __future__ import annotations
+
+import math
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timezone
+
+import numpy as np
+
+CORNERS = ("FL", "FR", "RL", "RR")
+SAMPLE_RATE_RANGE_HZ = (50.0, 5000.0)
+#: GPS at least 1 Hz: no gap between fixes longer than this. [s]
+MAX_GPS_GAP_S = 1.0 + 1e-6
+
+
+@dataclass
+class Corner:
+    name: str
+    sprung_accel_mps2: np.ndarray
+    deflection_m: np.ndarray
+    damper_current_a: np.ndarray | None
+    damper_force_n: np.ndarray | None
+
+
+@dataclass
+class ParsedBatch:
+    batch_id: str
+    trip_id: str
+    seq: int
+    start_time: datetime
+    sample_rate_hz: float
+    corners: dict[str, Corner]
+    gps_t_s: np.ndarray
+    gps_lat: np.ndarray
+    gps_lon: np.ndarray
+    gps_speed_mps: np.ndarray
+    gps_heading_deg: np.ndarray
+
+    @property
+    def n_samples(self) -> int:
+        return next(iter(self.corners.values())).deflection_m.size
+
+
+class BatchInvalid(ValueError):
+    def __init__(self, errors: list[dict]):
+        super().__init__(f"{len(errors)} invalid field(s)")
+        self.errors = errors
+
+
+def parse_rfc3339(value: str) -> datetime:
+    s = value.strip()
+    if s.endswith(("Z", "z")):
+        s = s[:-1] + "+00:00"
+    dt = datetime.fromisoformat(s)
+    if dt.tzinfo is None:
+        raise ValueError("a time zone is required")
+    return dt.astimezone(timezone.utc)
+
+
+def _array(errors, path, value, *, min_len=1):
+    if not isinstance(value, list):
+        errors.append({"path": path, "message": "must be an array of numbers"})
+        return None
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        errors.append({"path": path, "message": "must be an array of numbers"})
+        return None
+    if arr.ndim != 1:
+        errors.append({"path": path, "message": "must be a flat array of numbers"})
+        return None
+    if arr.size < min_len:
+        errors.append({"path": path, "message": f"must have at least {min_len} values"})
+        return None
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        i = int(np.argmax(bad))
+        errors.append({"path": f"{path}[{i}]", "message": "must be a finite number (NaN or infinite given)"})
+        return None
+    return arr
+
+
+def validate_batch(doc) -> ParsedBatch:
+    """Validate a decoded JSON batch; raises :class:`BatchInvalid` with every problem found."""
+    errors: list[dict] = []
+    if not isinstance(doc, dict):
+        raise BatchInvalid([{"path": "$", "message": "the body must be a JSON object"}])
+    for key in ("batch_id", "trip_id", "seq", "start_time", "sample_rate_hz", "corners", "gps"):
+        if key not in doc:
+            errors.append({"path": f"$.{key}", "message": "is required"})
+    batch_id = doc.get("batch_id")
+    if "batch_id" in doc:
+        try:
+            batch_id = str(uuid.UUID(str(batch_id)))
+        except ValueError:
+            errors.append({"path": "$.batch_id", "message": "must be a UUID"})
+    trip_id = doc.get("trip_id")
+    if "trip_id" in doc and (not isinstance(trip_id, str) or not trip_id or len(trip_id) > 200):
+        errors.append({"path": "$.trip_id", "message": "must be a non-empty string of at most 200 characters"})
+    seq = doc.get("seq")
+    if "seq" in doc and (not isinstance(seq, int) or isinstance(seq, bool) or seq < 0):
+        errors.append({"path": "$.seq", "message": "must be an integer >= 0"})
+    start = None
+    if "start_time" in doc:
+        try:
+            start = parse_rfc3339(doc["start_time"])
+        except (TypeError, ValueError, AttributeError):
+            errors.append({"path": "$.start_time", "message": "must be an RFC 3339 time with a zone"})
+    fs = doc.get("sample_rate_hz")
+    if "sample_rate_hz" in doc:
+        if not isinstance(fs, (int, float)) or isinstance(fs, bool) or not math.isfinite(fs) \
+                or not SAMPLE_RATE_RANGE_HZ[0] <= fs <= SAMPLE_RATE_RANGE_HZ[1]:
+            errors.append({"path": "$.sample_rate_hz", "message": "must be a number from 50 to 5000"})
+            fs = None
+        else:
+            fs = float(fs)
+    corners: dict[str, Corner] = {}
+    raw_corners = doc.get("corners")
+    if "corners" in doc:
+        if not isinstance(raw_corners, dict) or not raw_corners:
+            errors.append({"path": "$.corners", "message": "must be an object with at least one of FL, FR, RL, RR"})
+        else:
+            length = None
+            for name, c in raw_corners.items():
+                base = f"$.corners.{name}"
+                if name not in CORNERS:
+                    errors.append({"path": base, "message": "unknown corner: use FL, FR, RL or RR"})
+                    continue
+                if not isinstance(c, dict):
+                    errors.append({"path": base, "message": "must be an object"})
+                    continue
+                unknown = set(c) - {"sprung_accel_mps2", "deflection_m", "damper_current_a", "damper_force_n"}
+                for u in sorted(unknown):
+                    errors.append({"path": f"{base}.{u}", "message": "unknown field"})
+                arrs = {}
+                for key in ("sprung_accel_mps2", "deflection_m"):
+                    if key not in c:
+                        errors.append({"path": f"{base}.{key}", "message": "is required"})
+                    else:
+                        arrs[key] = _array(errors, f"{base}.{key}", c[key])
+                has_i, has_f = "damper_current_a" in c, "damper_force_n" in c
+                if has_i == has_f:
+                    errors.append({"path": f"{base}.damper_current_a",
+                                   "message": "give exactly one of damper_current_a and damper_force_n"})
+                for key in ("damper_current_a", "damper_force_n"):
+                    if key in c:
+                        arrs[key] = _array(errors, f"{base}.{key}", c[key])
+                for key, arr in arrs.items():
+                    if arr is None:
+                        continue
+                    if length is None:
+                        length = arr.size
+                    elif arr.size != length:
+                        errors.append({"path": f"{base}.{key}",
+                                       "message": f"has {arr.size} values; every corner array must have {length}"})
+                if all(arrs.get(k) is not None for k in ("sprung_accel_mps2", "deflection_m")) and has_i != has_f:
+                    corners[name] = Corner(name, arrs["sprung_accel_mps2"], arrs["deflection_m"],
+                                           arrs.get("damper_current_a"), arrs.get("damper_force_n"))
+            if length is not None and fs is not None and length < fs:
+                errors.append({"path": "$.corners", "message": f"under one second of samples ({length} at {fs:g} Hz)"})
+    gps = doc.get("gps")
+    g = {}
+    if "gps" in doc:
+        if not isinstance(gps, dict):
+            errors.append({"path": "$.gps", "message": "must be an object"})
+        else:
+            for key in ("t_s", "lat", "lon", "speed_mps", "heading_deg"):
+                if key not in gps:
+                    errors.append({"path": f"$.gps.{key}", "message": "is required"})
+                else:
+                    g[key] = _array(errors, f"$.gps.{key}", gps[key])
+            sizes = {k: a.size for k, a in g.items() if a is not None}
+            if sizes and len(set(sizes.values())) > 1:
+                n_t = sizes.get("t_s", max(sizes.values()))
+                for k, n in sizes.items():
+                    if n != n_t:
+                        errors.append({"path": f"$.gps.{k}", "message": f"has {n} values; gps.t_s has {n_t}"})
+            t = g.get("t_s")
+            if t is not None:
+                if t.size < 2:
+                    errors.append({"path": "$.gps.t_s", "message": "fewer than two GPS fixes"})
+                elif np.any(np.diff(t) <= 0):
+                    i = int(np.argmax(np.diff(t) <= 0)) + 1
+                    errors.append({"path": f"$.gps.t_s[{i}]", "message": "must increase in time"})
+                elif np.max(np.diff(t)) > MAX_GPS_GAP_S:
+                    i = int(np.argmax(np.diff(t))) + 1
+                    errors.append({"path": f"$.gps.t_s[{i}]", "message": "GPS must be at least 1 Hz (a gap over 1 s)"})
+            for key, lo, hi in (("lat", -90, 90), ("lon", -180, 180), ("speed_mps", 0, 150), ("heading_deg", 0, 360)):
+                a = g.get(key)
+                if a is not None:
+                    bad = (a < lo) | (a > hi) if key != "heading_deg" else (a < lo) | (a >= hi)
+                    if bad.any():
+                        i = int(np.argmax(bad))
+                        errors.append({"path": f"$.gps.{key}[{i}]", "message": f"out of range [{lo}, {hi}]"})
+    if errors:
+        raise BatchInvalid(errors)
+    return ParsedBatch(batch_id, trip_id, seq, start, fs, corners, g["t_s"], g["lat"], g["lon"],
+                       g["speed_mps"], g["heading_deg"])

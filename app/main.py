@@ -1,0 +1,79 @@
+"""The FastAPI application factory: ``create_app()``; uvicorn serves ``app.main:create_app --factory``."""
+
+from __future__ import annotations
+
+import time
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+
+from app import problems
+from app.batches.router import router as batches_router
+from app.db import Database
+from app.ops.metrics import Metrics
+from app.ops.router import router as ops_router
+from app.roadahead.router import router as roadahead_router
+from app.segments.router import router as segments_router
+from app.settings import Settings, get_settings
+from app.vehicles.router import router as vehicles_router
+from app.worker.dispatch import CeleryDispatcher, EmbeddedDispatcher, Sweeper
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        db = Database(settings.database_url)
+        metrics = Metrics()
+        dispatcher = EmbeddedDispatcher(db, settings, metrics) if settings.embedded else CeleryDispatcher(settings)
+        sweeper = Sweeper(db=db, settings=settings, dispatcher=dispatcher)
+        app.state.db, app.state.settings, app.state.metrics = db, settings, metrics
+        app.state.dispatcher = dispatcher
+        sweeper.start()
+        try:
+            yield
+        finally:
+            sweeper.stop()
+            dispatcher.close()
+            db.dispose()
+
+    app = FastAPI(title="RoadAhead", version="1.0.0", lifespan=lifespan,
+                  description="Road roughness (ISO 8608, IRI) from cars' suspension sensors: the v1 contract.")
+    problems.install(app)
+
+    @app.middleware("http")
+    async def _measure(request: Request, call_next):
+        t0 = time.perf_counter()
+        response = await call_next(request)
+        route = request.scope.get("route")
+        path = getattr(route, "path", "unmatched")
+        m = request.app.state.metrics
+        m.requests.labels(request.method, path, str(response.status_code)).inc()
+        m.latency.labels(request.method, path).observe(time.perf_counter() - t0)
+        return response
+
+    for r in (ops_router, vehicles_router, batches_router, segments_router, roadahead_router):
+        app.include_router(r)
+
+    def openapi():
+        if app.openapi_schema is None:
+            from fastapi.openapi.utils import get_openapi
+
+            from app.batches.schemas import BatchIn
+
+            schema = get_openapi(title=app.title, version=app.version, description=app.description,
+                                 routes=app.routes)
+            comps = schema.setdefault("components", {}).setdefault("schemas", {})
+            full = BatchIn.model_json_schema(ref_template="#/components/schemas/{model}")
+            comps.update(full.pop("$defs", {}))
+            comps["BatchIn"] = full
+            body = schema["paths"]["/v1/batches"]["post"]["requestBody"]["content"]["application/json"]
+            body["schema"] = {"$ref": "#/components/schemas/BatchIn"}
+            schema["components"]["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer"}}
+            schema["security"] = [{"bearer": []}]
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi
+    return app

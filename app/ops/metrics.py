@@ -1,0 +1,40 @@
+"""Prometheus metrics: requests, latencies, batches by status, queue depth, processing time."""
+
+from __future__ import annotations
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+from sqlalchemy import func, select
+
+from app.batches.models import Batch
+
+
+class Metrics:
+    def __init__(self):
+        self.registry = CollectorRegistry()
+        self.requests = Counter("roadahead_http_requests_total", "HTTP requests", ["method", "route", "status"],
+                                registry=self.registry)
+        self.latency = Histogram("roadahead_http_request_seconds", "HTTP request latency", ["method", "route"],
+                                 buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 10),
+                                 registry=self.registry)
+        self.batches_received = Counter("roadahead_batches_received_total", "Batches accepted (202)",
+                                        registry=self.registry)
+        self.batches = Gauge("roadahead_batches", "Batches by status", ["status"], registry=self.registry)
+        self.queue_depth = Gauge("roadahead_queue_depth", "Batches queued or processing", registry=self.registry)
+        self.processing = Histogram("roadahead_batch_processing_seconds", "Time to process one batch",
+                                    buckets=(0.01, 0.05, 0.1, 0.25, 0.5, 1, 2, 5, 10, 30, 60),
+                                    registry=self.registry)
+        self.outcomes = Counter("roadahead_batch_outcomes_total", "Processing outcomes", ["outcome"],
+                                registry=self.registry)
+
+    def observe_outcome(self, out) -> None:
+        self.outcomes.labels(out.status).inc()
+        if out.status == "done":
+            self.processing.observe(out.seconds)
+
+    def render(self, db) -> bytes:
+        with db.session() as s:
+            counts = dict(s.execute(select(Batch.status, func.count()).group_by(Batch.status)).all())
+        for status in ("queued", "processing", "done", "failed"):
+            self.batches.labels(status).set(counts.get(status, 0))
+        self.queue_depth.set(counts.get("queued", 0) + counts.get("processing", 0))
+        return generate_latest(self.registry)

@@ -1,0 +1,69 @@
+"""RFC 9457 problem documents for every error, and the project's own exceptions.
+
+Third-party exceptions are translated at the boundary (here) into problems;
+validation errors name each bad field by its JSON path.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+PROBLEM_JSON = "application/problem+json"
+_TITLES = {400: "Bad Request", 401: "Unauthorized", 403: "Forbidden", 404: "Not Found", 405: "Method Not Allowed",
+           409: "Conflict", 413: "Content Too Large", 415: "Unsupported Media Type", 422: "Unprocessable Content",
+           500: "Internal Server Error", 503: "Service Unavailable"}
+
+
+class Problem(Exception):
+    """An error the API answers with a problem document."""
+
+    def __init__(self, status: int, detail: str, *, title: str | None = None, type_: str = "about:blank",
+                 errors: list[dict] | None = None, headers: dict | None = None):
+        super().__init__(detail)
+        self.status, self.detail, self.errors, self.headers = status, detail, errors, headers
+        self.title = title or _TITLES.get(status, "Error")
+        self.type = type_
+
+
+def json_path(loc: tuple | list) -> str:
+    """``("body", "corners", "FL", "deflection_m", 3)`` -> ``$.corners.FL.deflection_m[3]``."""
+    out = "$"
+    for part in loc:
+        if part in ("body",) and out == "$":
+            continue
+        out += f"[{part}]" if isinstance(part, int) else f".{part}"
+    return out
+
+
+def problem_response(status: int, detail: str, *, title: str | None = None, type_: str = "about:blank",
+                     errors: list[dict] | None = None, headers: dict | None = None) -> JSONResponse:
+    body: dict[str, Any] = {"type": type_, "title": title or _TITLES.get(status, "Error"), "status": status,
+                            "detail": detail}
+    if errors is not None:
+        body["errors"] = errors
+    return JSONResponse(body, status_code=status, media_type=PROBLEM_JSON, headers=headers)
+
+
+def install(app: FastAPI) -> None:
+    @app.exception_handler(Problem)
+    async def _problem(_req: Request, exc: Problem):
+        return problem_response(exc.status, exc.detail, title=exc.title, type_=exc.type, errors=exc.errors,
+                                headers=exc.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_req: Request, exc: RequestValidationError):
+        errors = [{"path": json_path(e.get("loc", ())), "message": e.get("msg", "invalid")} for e in exc.errors()]
+        return problem_response(422, f"{len(errors)} invalid field(s)", errors=errors)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(_req: Request, exc: StarletteHTTPException):
+        return problem_response(exc.status_code, str(exc.detail), headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def _unexpected(_req: Request, exc: Exception):  # never leak a traceback
+        return problem_response(500, f"internal error ({type(exc).__name__})")

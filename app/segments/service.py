@@ -1,0 +1,249 @@
+"""Segments: keyed by an H3 cell and a direction of travel; passes pooled into a weighted spectrum.
+
+Key. A window goes to the segment of its centre's H3 cell (resolution 10,
+cells about 130 m across) whose mean heading is within
+``HEADING_MATCH_DEG`` of the window's heading; if none, a new segment is made
+in that cell with id ``<cell>-<heading sector>`` (16 sectors of 22.5 deg).
+Opposite directions differ by about 180 deg and never match; passes up to
+30 deg apart do (60 deg tolerance); keys are stable (an id never changes)
+and shard by cell.
+
+Pooling. Each window adds its PSD, on the fixed log grid
+``estimator.pipeline.POOL_GRID_EDGES``, with weight ``dof * exp((t - t0)/tau)``
+(``tau`` = ``ROADAHEAD_RECENCY_TAU_DAYS``): a sum, so pooling is commutative
+and segments merge by adding; recent passes weigh more. The class, Gd(n0) and
+waviness are refitted from the pooled spectrum (Whittle fits of
+``estimator.iso8608``); IRI is the weighted mean of the windows'.
+
+Confidence, 0-1: ``(1 - exp(-passes / 3)) * exp(-spread) * coverage`` where
+``spread`` is the standard deviation of ln Gd(n0) between passes (a factor 2
+between passes halves it) and ``coverage`` the share of ISO 8608's band (in
+octaves) the pooled spectrum covers.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from datetime import datetime, timedelta, timezone
+
+import h3
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.batches.models import BatchSegment
+from app.db import iso_utc
+from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle
+from estimator import iso8608
+from estimator.pipeline import POOL_GRID_EDGES, Window
+
+HEADING_MATCH_DEG = 60.0
+SECTORS = 16
+POOL_N = np.sqrt(POOL_GRID_EDGES[:-1] * POOL_GRID_EDGES[1:])  # geometric bin centres [cycles/m]
+_T0 = datetime(2026, 1, 1, tzinfo=timezone.utc)
+_ISO_OCTAVES = math.log2(iso8608.ISO8608_BAND_CYCLES_PER_M[1] / iso8608.ISO8608_BAND_CYCLES_PER_M[0])
+EARTH_RADIUS_M = 6371008.8
+
+
+def heading_diff_deg(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def find_segment(*, session: Session, cell: str, heading_deg: float, cache: dict) -> Segment | None:
+    cands = cache.get(cell)
+    if cands is None:
+        cands = list(session.scalars(select(Segment).where(Segment.cell == cell)))
+        cache[cell] = cands
+    best = min(cands, key=lambda s: heading_diff_deg(s.heading_deg, heading_deg), default=None)
+    if best is not None and heading_diff_deg(best.heading_deg, heading_deg) <= HEADING_MATCH_DEG:
+        return best
+    return None
+
+
+def _new_segment(*, session: Session, cell: str, heading_deg: float, cache: dict) -> Segment:
+    sector = int(heading_deg % 360.0 // (360.0 / SECTORS))
+    base = f"{cell}-{sector:02d}"
+    seg_id, k = base, 1
+    while session.get(Segment, seg_id) is not None:
+        k += 1
+        seg_id = f"{base}-{k}"
+    lat, lon = h3.cell_to_latlng(cell)
+    nbins = POOL_N.size
+    seg = Segment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
+                  lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
+                  psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
+                  log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0)
+    session.add(seg)
+    session.flush()
+    cache.setdefault(cell, []).append(seg)
+    return seg
+
+
+def recency_weight(t: datetime, tau_days: float) -> float:
+    return math.exp((t - _T0).total_seconds() / (tau_days * 86400.0))
+
+
+def refit(seg: Segment) -> None:
+    """Class, Gd(n0), waviness, band and confidence from the pooled sums."""
+    w = np.asarray(seg.psd_w, dtype=float)
+    ws = np.asarray(seg.psd_wsum, dtype=float)
+    ok = w > 0
+    if np.count_nonzero(ok) >= 3:
+        n, g = POOL_N[ok], ws[ok] / w[ok]
+        band = (float(n.min()), float(n.max()))
+        try:
+            fit = iso8608.fit_gd_n0(n, g, dof=w[ok] / w[ok].max(), band=band)
+            seg.gd_n0_m3, seg.iso_class = fit.gd_n0_m3, fit.iso_class
+            try:
+                seg.waviness = iso8608.fit_free_waviness(n, g, dof=w[ok] / w[ok].max(), band=band).waviness
+            except iso8608.Iso8608Error:
+                seg.waviness = None
+        except iso8608.Iso8608Error:
+            pass
+        seg.n_min_cycles_per_m, seg.n_max_cycles_per_m = band
+        coverage = min(1.0, math.log2(band[1] / band[0]) / _ISO_OCTAVES) if band[1] > band[0] else 0.0
+    else:
+        coverage = 0.0
+    seg.iri_m_per_km = seg.iri_wsum / seg.iri_w if seg.iri_w > 0 else None
+    spread = 0.0
+    if seg.passes >= 2:
+        mean = seg.log_gd_sum / seg.passes
+        spread = math.sqrt(max(0.0, seg.log_gd_sq_sum / seg.passes - mean * mean))
+    seg.confidence = float((1.0 - math.exp(-seg.passes / 3.0)) * math.exp(-spread) * coverage)
+
+
+def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: str, windows: list[Window],
+                 window_time, tau_days: float, h3_resolution: int, count_passes: bool,
+                 previous_segment_id: str | None, speed_by_window=None) -> tuple[list[str], str | None]:
+    """Pool one corner's windows of one batch; returns the segment sequence visited and the last segment.
+
+    ``window_time(w)`` gives a window's absolute time. ``count_passes``: this
+    corner counts traversals (one corner per car does). A traversal that
+    continues the previous chunk's last segment is not counted again.
+    """
+    cache: dict = {}
+    visited: list[str] = []
+    per_segment: dict[str, list[Window]] = defaultdict(list)
+    for w in windows:
+        if w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None:
+            continue
+        cell = h3.latlng_to_cell(w.lat, w.lon, h3_resolution)
+        seg = find_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache) or \
+            _new_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache)
+        t = window_time(w)
+        rw = recency_weight(t, tau_days)
+        dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
+        val = np.nan_to_num(np.asarray(w.pool_gd_m3, dtype=float))
+        wt = dof * rw
+        seg.psd_wsum = (np.asarray(seg.psd_wsum) + wt * val).tolist()
+        seg.psd_w = (np.asarray(seg.psd_w) + wt).tolist()
+        if w.iri_m_per_km is not None and math.isfinite(w.iri_m_per_km):
+            seg.iri_wsum += rw * w.iri_m_per_km
+            seg.iri_w += rw
+        rad = math.radians(w.heading_deg)
+        seg.heading_x += math.sin(rad)
+        seg.heading_y += math.cos(rad)
+        seg.heading_deg = math.degrees(math.atan2(seg.heading_x, seg.heading_y)) % 360.0
+        seg.lat_sum += w.lat
+        seg.lon_sum += w.lon
+        seg.n_windows += 1
+        seg.lat, seg.lon = seg.lat_sum / seg.n_windows, seg.lon_sum / seg.n_windows
+        if seg.updated_at is None or t > _aware(seg.updated_at):
+            seg.updated_at = t
+        if not visited or visited[-1] != seg.segment_id:
+            visited.append(seg.segment_id)
+        per_segment[seg.segment_id].append(w)
+    # traversals, history, vehicles, batch contributions
+    for seg_id, ws in per_segment.items():
+        seg = session.get(Segment, seg_id)
+        gds = [w.gd_n0_m3 for w in ws if w.gd_n0_m3]
+        gd = float(np.exp(np.mean(np.log(gds)))) if gds else None
+        step_m = ws[0].end_m - ws[0].start_m if ws else 100.0
+        continuing = seg_id == previous_segment_id and visited and visited[0] == seg_id
+        if count_passes and not continuing:
+            seg.passes += 1
+            if gd:
+                seg.log_gd_sum += math.log(gd)
+                seg.log_gd_sq_sum += math.log(gd) ** 2
+            # a segment's length: the mean length of road its passes covered (windows are 50 m apart)
+            covered = max(step_m / 2.0, len(ws) * step_m / 2.0)
+            seg.length_m = seg.length_m + (covered - seg.length_m) / seg.passes
+            session.add(SegmentPass(segment_id=seg_id, batch_id=batch_id, vehicle_id=vehicle_id, corner=corner,
+                                    passed_at=window_time(ws[0]), windows=len(ws),
+                                    iso_class=iso8608.iso_class(gd) if gd else None, gd_n0_m3=gd,
+                                    waviness=_mean([w.waviness for w in ws]),
+                                    iri_m_per_km=_mean([w.iri_m_per_km for w in ws]),
+                                    speed_mps=_mean([w.mean_speed_mps for w in ws])))
+            if session.get(SegmentVehicle, (seg_id, vehicle_id)) is None:
+                session.add(SegmentVehicle(segment_id=seg_id, vehicle_id=vehicle_id))
+                seg.vehicles += 1
+        refit(seg)
+        session.add(BatchSegment(batch_id=batch_id, segment_id=seg_id, corner=corner,
+                                 iso_class=iso8608.iso_class(gd) if gd else None, gd_n0_m3=gd))
+    # successor links along the traversal, including across the chunk boundary
+    if count_passes:
+        chain = ([previous_segment_id] if previous_segment_id else []) + visited
+        for a, b in zip(chain, chain[1:]):
+            if a == b:
+                continue
+            link = session.get(SegmentLink, (a, b))
+            if link is None:
+                session.add(SegmentLink(from_segment_id=a, to_segment_id=b, count=1))
+            else:
+                link.count += 1
+    return visited, (visited[-1] if visited else previous_segment_id)
+
+
+def _mean(xs):
+    xs = [x for x in xs if x is not None and math.isfinite(x)]
+    return float(np.mean(xs)) if xs else None
+
+
+def _aware(t: datetime) -> datetime:
+    return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
+
+
+def offset_point(lat: float, lon: float, heading_deg: float, distance_m: float) -> tuple[float, float]:
+    """The point ``distance_m`` from (lat, lon) along ``heading_deg`` (local flat-earth, fine for < 1 km)."""
+    rad = math.radians(heading_deg)
+    dlat = distance_m * math.cos(rad) / EARTH_RADIUS_M
+    dlon = distance_m * math.sin(rad) / (EARTH_RADIUS_M * math.cos(math.radians(lat)))
+    return lat + math.degrees(dlat), lon + math.degrees(dlon)
+
+
+def feature(seg: Segment, *, detail: bool = False, session: Session | None = None, history_limit: int = 50,
+            history_offset: int = 0) -> dict:
+    half = max(seg.length_m, 25.0) / 2.0
+    a = offset_point(seg.lat, seg.lon, seg.heading_deg, -half)
+    b = offset_point(seg.lat, seg.lon, seg.heading_deg, half)
+    props = {
+        "segment_id": seg.segment_id, "iso_class": seg.iso_class, "gd_n0_m3": seg.gd_n0_m3,
+        "waviness": seg.waviness, "iri_m_per_km": seg.iri_m_per_km, "heading_deg": round(seg.heading_deg, 2),
+        "length_m": round(max(seg.length_m, 25.0), 1), "passes": seg.passes, "vehicles": seg.vehicles,
+        "confidence": round(seg.confidence, 3), "n_min_cycles_per_m": seg.n_min_cycles_per_m,
+        "n_max_cycles_per_m": seg.n_max_cycles_per_m, "updated_at": iso_utc(seg.updated_at),
+    }
+    feat = {"type": "Feature", "id": seg.segment_id,
+            "geometry": {"type": "LineString", "coordinates": [[a[1], a[0]], [b[1], b[0]]]},
+            "properties": props}
+    if detail:
+        w, ws = np.asarray(seg.psd_w), np.asarray(seg.psd_wsum)
+        ok = w > 0
+        n, g = POOL_N[ok], ws[ok] / w[ok]
+        feat["psd"] = {"n_cycles_per_m": n.tolist(), "gd_m3": g.tolist()}
+        bands = iso8608.octave_bands(n, g, band=(float(n.min()), float(n.max()))) if n.size >= 2 else []
+        feat["octave_bands"] = [{"n_c_cycles_per_m": b_.n_c_cycles_per_m, "gd_m3": b_.gd_m3, "iso_class": b_.iso_class}
+                                for b_ in bands if b_.n_bins > 0]
+        rows = session.scalars(select(SegmentPass).where(SegmentPass.segment_id == seg.segment_id)
+                               .order_by(SegmentPass.passed_at.desc(), SegmentPass.id.desc())
+                               .offset(history_offset).limit(history_limit)).all()
+        feat["history"] = [{"passed_at": iso_utc(r.passed_at), "batch_id": r.batch_id,
+                            "vehicle_id": r.vehicle_id, "corner": r.corner, "iso_class": r.iso_class,
+                            "gd_n0_m3": r.gd_n0_m3, "waviness": r.waviness, "iri_m_per_km": r.iri_m_per_km,
+                            "speed_mps": r.speed_mps, "windows": r.windows} for r in rows]
+    return feat
+
+
+def pass_time(start: datetime, seconds: float) -> datetime:
+    return start + timedelta(seconds=float(seconds))

@@ -1,0 +1,64 @@
+"""Registering vehicle models, vehicles and viewer tokens."""
+
+from __future__ import annotations
+
+import uuid
+
+from sqlalchemy.orm import Session
+
+from app.auth.service import create_token, revoke
+from app.auth.models import Token
+from app.db import iso_utc, utcnow
+from app.problems import Problem
+from app.vehicles.models import Vehicle, VehicleModelRow
+from estimator.vehicle import VehicleModel, VehicleModelError
+
+
+def register_model(*, session: Session, body: dict) -> VehicleModelRow:
+    try:
+        vm = VehicleModel.from_dict(body)
+    except VehicleModelError as exc:
+        field = str(exc).split(":")[0] if ":" in str(exc) else "axles"
+        raise Problem(422, str(exc), errors=[{"path": f"$.{field}", "message": str(exc)}]) from None
+    row = VehicleModelRow(id=str(uuid.uuid4()), name=vm.name, body=vm.to_dict())
+    session.add(row)
+    session.commit()
+    return row
+
+
+def model_out(row: VehicleModelRow) -> dict:
+    return {"id": row.id, "name": row.name, "axles": row.body["axles"], "created_at": iso_utc(row.created_at)}
+
+
+def register_vehicle(*, session: Session, vehicle_model_id: str, label: str) -> tuple[Vehicle, str]:
+    if session.get(VehicleModelRow, vehicle_model_id) is None:
+        raise Problem(422, f"vehicle_model_id {vehicle_model_id!r} does not exist",
+                      errors=[{"path": "$.vehicle_model_id", "message": "unknown vehicle model"}])
+    vehicle = Vehicle(id=str(uuid.uuid4()), vehicle_model_id=vehicle_model_id, label=label)
+    session.add(vehicle)
+    session.flush()
+    _token, raw = create_token(session=session, role="vehicle", label=label, vehicle_id=vehicle.id)
+    session.commit()
+    return vehicle, raw
+
+
+def revoke_vehicle(*, session: Session, vehicle_id: str) -> None:
+    vehicle = session.get(Vehicle, vehicle_id)
+    if vehicle is None or vehicle.revoked_at is not None:
+        raise Problem(404, f"vehicle {vehicle_id} not found")
+    vehicle.revoked_at = utcnow()
+    for tok in session.query(Token).filter(Token.vehicle_id == vehicle_id, Token.revoked_at.is_(None)):
+        tok.revoked_at = utcnow()
+    session.commit()
+
+
+def create_viewer_token(*, session: Session, label: str) -> tuple[Token, str]:
+    row, raw = create_token(session=session, role="viewer", label=label)
+    session.commit()
+    return row, raw
+
+
+def revoke_token(*, session: Session, token_id: str) -> None:
+    if not revoke(session=session, token_id=token_id):
+        raise Problem(404, f"token {token_id} not found")
+    session.commit()
