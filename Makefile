@@ -18,16 +18,10 @@ $(STAMP): pyproject.toml
 test: venv
 	$(BIN)/python -m pytest -q
 
-# The offline demo of the estimator until the service lands (issue 3): simulate a fleet's
-# drives over roads of several classes, then classify them with `roadahead process`.
+# The embedded service on 127.0.0.1:8000 with a simulated fleet driven through it over HTTP;
+# prints the map URL and a viewer token, and keeps serving until Ctrl-C.
 demo: venv
-	@mkdir -p out/demo
-	$(BIN)/roadahead example-model out/demo/model.json
-	@for c in B C D; do \
-	  $(BIN)/roadahead simulate out/demo/drive-$$c.npz --class $$c --speed-mps 20 --sample-rate-hz 500 --length-m 1500 --seed 1 >/dev/null && \
-	  echo "== simulated class $$c road, estimated:" && \
-	  $(BIN)/roadahead process --model out/demo/model.json out/demo/drive-$$c.npz | head -6; \
-	done
+	$(BIN)/roadahead demo --host 127.0.0.1 --port 8000
 
 bench: venv
 	$(BIN)/python benchmarks/bench_chain.py

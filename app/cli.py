@@ -835,3 +835,7 @@ def main(
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Show the version."),
 ) -> None:
     """Road roughness (ISO 8608, IRI) from a car's suspension sensors or a measured profile."""
+
+
+# The service's commands (serve, worker, db, admin, reprocess, demo) register themselves on ``app``.
+from app import cli_service  # noqa: E402,F401  (after ``app`` and the helpers exist)

@@ -1464,3 +1464,27 @@ def simulate_model_error(model_car: QuarterCar, road: Road, *, mass_factor: floa
                                    stiffness_factor=_positive("stiffness_factor", stiffness_factor),
                                    damper_factor=_positive("damper_factor", damper_factor))
     return simulate_drive(true_car, road, model_car=model_car, **kwargs)
+
+
+def sectioned_road(sections: Sequence[tuple[str | float, float]], *, rng: np.random.Generator | int | None,
+                   spacing_m: float = 0.01, waviness: float = 2.0) -> tuple[Road, np.ndarray]:
+    """A road made of sections of given classes and lengths, joined without steps.
+
+    ``sections`` is ``[(class or Gd(n0), length_m), ...]``; each is an
+    :func:`iso8608_road`, shifted to start where the previous one ended.
+    Returns the road and the section boundaries (distances from the start, [m]).
+    """
+    gen = _rng(rng)
+    parts, joins, z_end, x0 = [], [0.0], 0.0, 0.0
+    for cls, length in sections:
+        r = iso8608_road(cls, length_m=float(length), spacing_m=spacing_m, waviness=waviness, rng=gen)
+        z = r.elevation_m - r.elevation_m[0] + z_end
+        x = r.distance_m - r.distance_m[0] + x0
+        if parts:  # drop the duplicate first point of each later section
+            x, z = x[1:], z[1:]
+        parts.append((x, z))
+        z_end, x0 = float(z[-1]), float(x[-1])
+        joins.append(x0)
+    x = np.concatenate([p[0] for p in parts])
+    z = np.concatenate([p[1] for p in parts])
+    return Road.from_profile(x, z), np.asarray(joins)

@@ -1,0 +1,16 @@
+# RoadAhead: one image for the API and the worker (the same `roadahead` CLI).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
+RUN apt-get update && apt-get install -y --no-install-recommends build-essential \
+    && rm -rf /var/lib/apt/lists/*
+WORKDIR /srv/roadahead
+COPY pyproject.toml README.md alembic.ini ./
+COPY estimator ./estimator
+COPY app ./app
+COPY migrations ./migrations
+RUN pip install . && useradd --system --uid 10001 roadahead
+USER roadahead
+EXPOSE 8000
+# serve applies pending migrations first; ROADAHEAD_* settings come from the environment.
+CMD ["roadahead", "serve", "--host", "0.0.0.0", "--port", "8000"]
