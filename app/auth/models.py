@@ -17,6 +17,6 @@ class Token(Base):
     token_hash: Mapped[str] = mapped_column(String(64), unique=True, index=True)
     role: Mapped[str] = mapped_column(String(16))  # vehicle | viewer
     label: Mapped[str] = mapped_column(String(200), default="")
-    vehicle_id: Mapped[str | None] = mapped_column(ForeignKey("vehicles.id", use_alter=True), nullable=True)
+    vehicle_id: Mapped[str | None] = mapped_column(ForeignKey("vehicles.id"), nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     revoked_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)

@@ -2,7 +2,7 @@
 
 Revision ID: 0001
 Revises: 
-Create Date: 2026-12-13 22:15:03.823167
+Create Date: 2026-12-13 22:23:12.025086
 
 """
 from typing import Sequence, Union
@@ -63,20 +63,6 @@ def upgrade() -> None:
         batch_op.create_index(batch_op.f('ix_segments_lat'), ['lat'], unique=False)
         batch_op.create_index(batch_op.f('ix_segments_lon'), ['lon'], unique=False)
         batch_op.create_index(batch_op.f('ix_segments_updated_at'), ['updated_at'], unique=False)
-
-    op.create_table('tokens',
-    sa.Column('id', sa.String(length=36), nullable=False),
-    sa.Column('token_hash', sa.String(length=64), nullable=False),
-    sa.Column('role', sa.String(length=16), nullable=False),
-    sa.Column('label', sa.String(length=200), nullable=False),
-    sa.Column('vehicle_id', sa.String(length=36), nullable=True),
-    sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
-    sa.Column('revoked_at', sa.DateTime(timezone=True), nullable=True),
-    sa.ForeignKeyConstraint(['vehicle_id'], ['vehicles.id'], name=op.f('fk_tokens_vehicle_id_vehicles'), use_alter=True),
-    sa.PrimaryKeyConstraint('id', name=op.f('pk_tokens'))
-    )
-    with op.batch_alter_table('tokens', schema=None) as batch_op:
-        batch_op.create_index(batch_op.f('ix_tokens_token_hash'), ['token_hash'], unique=True)
 
     op.create_table('trip_states',
     sa.Column('vehicle_id', sa.String(length=36), nullable=False),
@@ -161,6 +147,20 @@ def upgrade() -> None:
         batch_op.create_index('ix_batches_trip', ['vehicle_id', 'trip_id', 'seq'], unique=False)
         batch_op.create_index(batch_op.f('ix_batches_vehicle_id'), ['vehicle_id'], unique=False)
 
+    op.create_table('tokens',
+    sa.Column('id', sa.String(length=36), nullable=False),
+    sa.Column('token_hash', sa.String(length=64), nullable=False),
+    sa.Column('role', sa.String(length=16), nullable=False),
+    sa.Column('label', sa.String(length=200), nullable=False),
+    sa.Column('vehicle_id', sa.String(length=36), nullable=True),
+    sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
+    sa.Column('revoked_at', sa.DateTime(timezone=True), nullable=True),
+    sa.ForeignKeyConstraint(['vehicle_id'], ['vehicles.id'], name=op.f('fk_tokens_vehicle_id_vehicles')),
+    sa.PrimaryKeyConstraint('id', name=op.f('pk_tokens'))
+    )
+    with op.batch_alter_table('tokens', schema=None) as batch_op:
+        batch_op.create_index(batch_op.f('ix_tokens_token_hash'), ['token_hash'], unique=True)
+
     op.create_table('batch_segments',
     sa.Column('id', sa.Integer(), autoincrement=True, nullable=False),
     sa.Column('batch_id', sa.String(length=36), nullable=False),
@@ -186,6 +186,10 @@ def downgrade() -> None:
         batch_op.drop_index(batch_op.f('ix_batch_segments_batch_id'))
 
     op.drop_table('batch_segments')
+    with op.batch_alter_table('tokens', schema=None) as batch_op:
+        batch_op.drop_index(batch_op.f('ix_tokens_token_hash'))
+
+    op.drop_table('tokens')
     with op.batch_alter_table('batches', schema=None) as batch_op:
         batch_op.drop_index(batch_op.f('ix_batches_vehicle_id'))
         batch_op.drop_index('ix_batches_trip')
@@ -205,10 +209,6 @@ def downgrade() -> None:
     op.drop_table('segment_passes')
     op.drop_table('vehicle_models')
     op.drop_table('trip_states')
-    with op.batch_alter_table('tokens', schema=None) as batch_op:
-        batch_op.drop_index(batch_op.f('ix_tokens_token_hash'))
-
-    op.drop_table('tokens')
     with op.batch_alter_table('segments', schema=None) as batch_op:
         batch_op.drop_index(batch_op.f('ix_segments_updated_at'))
         batch_op.drop_index(batch_op.f('ix_segments_lon'))
