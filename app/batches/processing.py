@@ -24,13 +24,16 @@ from dataclasses import dataclass
 from datetime import timedelta, timezone
 
 import numpy as np
+import h3
 from sqlalchemy import or_, select, update
+from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, TripState
 from app.batches.service import load_body
 from app.batches.validation import validate_batch
 from app.db import Database, utcnow
+from app.segments.models import Segment
 from app.segments.service import pass_time, pool_windows
 from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
@@ -139,7 +142,12 @@ def _order_decision(s: Session, batch: Batch, settings: Settings) -> str:
     return "fresh"
 
 
+#: Attempts of the pooling transaction before the batch is failed (a concurrent writer, a deadlock).
+COMMIT_ATTEMPTS = 6
+
+
 def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continue_state: bool, t0: float) -> Outcome:
+    # 1. compute: read the batch and the trip's state, run the estimator (no write, no lock held)
     with db.session() as s:
         batch = s.get(Batch, batch_id)
         vehicle = s.get(Vehicle, batch.vehicle_id)
@@ -155,7 +163,7 @@ def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continu
                                         np.interp(t, parsed.gps_t_s, np.cos(rad)))) % 360.0
         states = {st.corner: st for st in s.scalars(select(TripState).where(
             TripState.vehicle_id == batch.vehicle_id, TripState.trip_id == batch.trip_id))}
-        primary = sorted(parsed.corners)[0]
+        info = (batch.vehicle_id, batch.trip_id, batch.seq, _aware(batch.start_time))
         results = {}
         for name, corner in parsed.corners.items():
             car = model.axle(AXLE_OF_CORNER[name])
@@ -171,24 +179,49 @@ def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continu
             windows = tp.feed(sprung_accel_mps2=corner.sprung_accel_mps2, deflection_m=corner.deflection_m,
                               speed_mps=speed, damper_current_a=corner.damper_current_a,
                               damper_force_n=corner.damper_force_n, lat=lat, lon=lon, heading_deg=heading)
-            results[name] = (tp, windows, t_before)
-        start = _aware(batch.start_time)
-        # one transaction: pooling, trip states, done -- only while the claim is ours
-        for name, (tp, windows, t_before) in results.items():
+            results[name] = (pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL), windows, t_before)
+    # 2. commit: pooling, trip states and done in one transaction, retried on a concurrent writer
+    for attempt in range(COMMIT_ATTEMPTS):
+        try:
+            outcome = _commit(db=db, settings=settings, batch_id=batch_id, token=token, info=info,
+                              results=results, continue_state=continue_state, t0=t0,
+                              samples=parsed.n_samples * len(parsed.corners))
+            return outcome
+        except (IntegrityError, OperationalError) as exc:
+            if attempt == COMMIT_ATTEMPTS - 1:
+                raise
+            log.info("batch %s: pooling retried after %s", batch_id, type(exc.orig).__name__)
+            time.sleep(0.05 * (attempt + 1))
+    raise RuntimeError("unreachable")
+
+
+def _commit(*, db: Database, settings: Settings, batch_id: str, token: str, info, results, continue_state: bool,
+            t0: float, samples: int) -> Outcome:
+    vehicle_id, trip_id, seq, start = info
+    with db.session() as s:
+        if not db.is_sqlite:  # lock the segments of the cells this batch touches, in one order
+            cells = sorted({h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution)
+                            for _b, ws, _t in results.values() for w in ws if w.lat is not None})
+            if cells:
+                s.execute(select(Segment.segment_id).where(Segment.cell.in_(cells))
+                          .order_by(Segment.segment_id).with_for_update())
+        states = {st.corner: st for st in s.scalars(select(TripState).where(
+            TripState.vehicle_id == vehicle_id, TripState.trip_id == trip_id).with_for_update())}
+        primary = sorted(results)[0]
+        for name, (state_blob, windows, t_before) in results.items():
             st = states.get(name)
             prev_seg = st.last_segment_id if (st is not None and continue_state) else None
             _visited, last = pool_windows(
-                session=s, batch_id=batch_id, vehicle_id=batch.vehicle_id, corner=name, windows=windows,
+                session=s, batch_id=batch_id, vehicle_id=vehicle_id, corner=name, windows=windows,
                 window_time=lambda w, tb=t_before: pass_time(start, w.center_time_s - tb),
                 tau_days=settings.recency_tau_days, h3_resolution=settings.h3_resolution,
                 count_passes=name == primary, previous_segment_id=prev_seg)
             if st is None:
-                st = TripState(vehicle_id=batch.vehicle_id, trip_id=batch.trip_id, corner=name, next_seq=0,
-                               version=0)
+                st = TripState(vehicle_id=vehicle_id, trip_id=trip_id, corner=name, next_seq=0, version=0)
                 s.add(st)
-            if batch.seq >= st.next_seq:  # a late chunk does not rewind the trip
-                st.state = pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL)
-                st.next_seq = batch.seq + 1
+            if seq >= (st.next_seq or 0):  # a late chunk does not rewind the trip
+                st.state = state_blob
+                st.next_seq = seq + 1
                 st.last_segment_id = last
             st.version = (st.version or 0) + 1
             st.updated_at = utcnow()
@@ -201,7 +234,6 @@ def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continu
             s.rollback()
             return Outcome("skipped", "the claim was taken over; nothing written")
         s.commit()
-        nxt = s.scalars(select(Batch.batch_id).where(Batch.vehicle_id == batch.vehicle_id,
-                                                     Batch.trip_id == batch.trip_id, Batch.seq == batch.seq + 1,
-                                                     Batch.status == "queued")).first()
-        return Outcome("done", next_batch_id=nxt, seconds=seconds, samples=parsed.n_samples * len(parsed.corners))
+        nxt = s.scalars(select(Batch.batch_id).where(Batch.vehicle_id == vehicle_id, Batch.trip_id == trip_id,
+                                                     Batch.seq == seq + 1, Batch.status == "queued")).first()
+        return Outcome("done", next_batch_id=nxt, seconds=seconds, samples=samples)
