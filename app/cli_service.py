@@ -72,7 +72,7 @@ def worker(concurrency: int = typer.Option(2, help="Worker processes."),
     from app.worker.celery_app import make_celery
 
     celery = make_celery(settings)
-    celery.worker_main(["worker", f"--loglevel={loglevel}", f"--concurrency={concurrency}", "-Q", "roadahead"])
+    celery.worker_main(["worker", f"--loglevel={loglevel}", f"--concurrency={concurrency}"])
 
 
 @db_app.command("upgrade")

@@ -42,7 +42,10 @@ References
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import os
+import pickle
+import select
+import signal
 import time
 from dataclasses import dataclass, field, asdict
 
@@ -256,40 +259,59 @@ def _with_known_input(k: control.StateSpace, car: QuarterCar, b0: float) -> cont
     return k * y_res + g_xu * sel_u
 
 
-def _hinfsyn_worker(conn, p, nmeas, ncon):  # pragma: no cover - runs in a child process
+def _hinfsyn_child(p, nmeas, ncon) -> tuple:
     try:
         k, _cl, gamma, rcond = control.hinfsyn(p, nmeas, ncon)
         # StateSpace objects do not pickle; send the matrices.
-        conn.send(("ok", (np.asarray(k.A), np.asarray(k.B), np.asarray(k.C), np.asarray(k.D),
-                          float(gamma), list(rcond))))
+        return ("ok", (np.asarray(k.A), np.asarray(k.B), np.asarray(k.C), np.asarray(k.D),
+                       float(gamma), list(rcond)))
     except Exception as exc:  # noqa: BLE001 - reported to the parent with its reason
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
-    finally:
-        conn.close()
+        return ("error", f"{type(exc).__name__}: {exc}")
 
 
 def _hinfsyn_bounded(p: control.StateSpace, nmeas: int, ncon: int, timeout_s: float):
     """``control.hinfsyn`` in a forked child, killed after ``timeout_s``.
 
     SB10AD is Fortran and cannot be interrupted from Python; a child process
-    can (method.md: on a discrete plant it hung for over a minute).
+    can (method.md: on a discrete plant it hung for over a minute). A plain
+    ``os.fork`` rather than ``multiprocessing``: the latter refuses to start
+    children from a daemonic process, which is what a Celery prefork worker
+    is (measured: every batch failed there).
     """
-    ctx = mp.get_context("fork")
-    parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_hinfsyn_worker, args=(child, p, nmeas, ncon), daemon=True)
-    proc.start()
-    child.close()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        try:
+            os.close(r)
+            data = pickle.dumps(_hinfsyn_child(p, nmeas, ncon))
+            view = memoryview(data)
+            while view:
+                view = view[os.write(w, view):]
+        finally:
+            os._exit(0)
+    os.close(w)
+    chunks, deadline = [], time.monotonic() + timeout_s
     try:
-        if not parent.poll(timeout_s):
-            raise SynthesisError(f"H-infinity synthesis did not finish within {timeout_s:g} s")
-        status, payload = parent.recv()
-    except EOFError:
-        raise SynthesisError("H-infinity synthesis process died without an answer") from None
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise SynthesisError(f"H-infinity synthesis did not finish within {timeout_s:g} s")
+            ready, _, _ = select.select([r], [], [], remaining)
+            if ready:
+                chunk = os.read(r, 1 << 16)
+                if not chunk:
+                    break
+                chunks.append(chunk)
     finally:
-        if proc.is_alive():
-            proc.kill()
-        proc.join(1.0)
-        parent.close()
+        os.close(r)
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        os.waitpid(pid, 0)
+    if not chunks:
+        raise SynthesisError("H-infinity synthesis process died without an answer")
+    status, payload = pickle.loads(b"".join(chunks))
     if status != "ok":
         raise SynthesisError(f"H-infinity synthesis failed: {payload}")
     return payload

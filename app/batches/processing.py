@@ -25,7 +25,7 @@ from datetime import timedelta, timezone
 
 import numpy as np
 import h3
-from sqlalchemy import or_, select, update
+from sqlalchemy import or_, select, text, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
@@ -33,7 +33,6 @@ from app.batches.models import Batch, TripState
 from app.batches.service import load_body
 from app.batches.validation import validate_batch
 from app.db import Database, utcnow
-from app.segments.models import Segment
 from app.segments.service import pass_time, pool_windows
 from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
@@ -135,8 +134,8 @@ def _order_decision(s: Session, batch: Batch, settings: Settings) -> str:
     waited = (utcnow() - _aware(batch.received_at)).total_seconds()
     prev = s.scalars(select(Batch).where(Batch.vehicle_id == batch.vehicle_id, Batch.trip_id == batch.trip_id,
                                          Batch.seq == batch.seq - 1)).first()
-    if prev is not None and prev.status in ("queued", "processing") and waited < settings.chunk_wait_s:
-        return "wait"
+    if prev is not None and prev.status in ("queued", "processing"):
+        return "wait"  # it has arrived and will be processed (a stuck one is swept): only a missing one times out
     if prev is None and waited < settings.chunk_wait_s:
         return "wait"
     return "fresh"
@@ -156,11 +155,6 @@ def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continu
         fs = parsed.sample_rate_hz
         t = np.arange(parsed.n_samples) / fs
         speed = np.interp(t, parsed.gps_t_s, parsed.gps_speed_mps)
-        lat = np.interp(t, parsed.gps_t_s, parsed.gps_lat)
-        lon = np.interp(t, parsed.gps_t_s, parsed.gps_lon)
-        rad = np.deg2rad(parsed.gps_heading_deg)
-        heading = np.rad2deg(np.arctan2(np.interp(t, parsed.gps_t_s, np.sin(rad)),
-                                        np.interp(t, parsed.gps_t_s, np.cos(rad)))) % 360.0
         states = {st.corner: st for st in s.scalars(select(TripState).where(
             TripState.vehicle_id == batch.vehicle_id, TripState.trip_id == batch.trip_id))}
         info = (batch.vehicle_id, batch.trip_id, batch.seq, _aware(batch.start_time))
@@ -176,9 +170,13 @@ def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continu
             if tp is None:
                 tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None)
             t_before = tp.samples / fs
+            # The GPS fixes themselves, on the trip's clock: a window centre is placed between fixes that may
+            # sit in different chunks (per-sample positions interpolated within one batch would hold the
+            # last fix over the chunk's tail and move windows near chunk ends by up to a fix interval).
             windows = tp.feed(sprung_accel_mps2=corner.sprung_accel_mps2, deflection_m=corner.deflection_m,
                               speed_mps=speed, damper_current_a=corner.damper_current_a,
-                              damper_force_n=corner.damper_force_n, lat=lat, lon=lon, heading_deg=heading)
+                              damper_force_n=corner.damper_force_n, lat=parsed.gps_lat, lon=parsed.gps_lon,
+                              heading_deg=parsed.gps_heading_deg, gps_time_s=t_before + parsed.gps_t_s)
             results[name] = (pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL), windows, t_before)
     # 2. commit: pooling, trip states and done in one transaction, retried on a concurrent writer
     for attempt in range(COMMIT_ATTEMPTS):
@@ -199,12 +197,18 @@ def _commit(*, db: Database, settings: Settings, batch_id: str, token: str, info
             t0: float, samples: int) -> Outcome:
     vehicle_id, trip_id, seq, start = info
     with db.session() as s:
-        if not db.is_sqlite:  # lock the segments of the cells this batch touches, in one order
+        if db.is_sqlite:
+            # Take the write lock before reading what is updated below: pysqlite begins a transaction only
+            # at the first write, so two workers would read the same segment sums and one update be lost.
+            s.connection().exec_driver_sql("BEGIN IMMEDIATE")
+        else:
+            # Pooling reads a segment, adds to it and writes it back, and may create one: two workers on
+            # one cell would lose an update, or split one direction into two segments. Lock every cell
+            # the batch touches (existing segments or not), in sorted order, until the commit.
             cells = sorted({h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution)
                             for _b, ws, _t in results.values() for w in ws if w.lat is not None})
-            if cells:
-                s.execute(select(Segment.segment_id).where(Segment.cell.in_(cells))
-                          .order_by(Segment.segment_id).with_for_update())
+            for cell in cells:
+                s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
         states = {st.corner: st for st in s.scalars(select(TripState).where(
             TripState.vehicle_id == vehicle_id, TripState.trip_id == trip_id).with_for_update())}
         primary = sorted(results)[0]

@@ -7,7 +7,12 @@ loses, the API's sweep re-dispatches from the database (``app.worker.dispatch``)
 
 A worker from the command line (the settings come from ``ROADAHEAD_*``)::
 
-    python -m celery -A app.worker.celery_app:celery worker -Q roadahead --concurrency=1 --loglevel=info
+    python -m celery -A app.worker.celery_app:celery worker --concurrency=1 --loglevel=info
+
+The default prefork pool works: the observer synthesis forks with ``os.fork``, which a
+daemonic pool child may do (``multiprocessing`` refuses). It consumes the queue
+``roadahead``, or ``ROADAHEAD_CELERY_QUEUE`` when set (deployments sharing one
+broker keep apart); pass ``-Q`` only to override.
 
 ``celery`` is built on first access (PEP 562 module ``__getattr__``), so
 importing this module without ``ROADAHEAD_BROKER_URL`` costs and breaks nothing.
@@ -15,6 +20,7 @@ importing this module without ``ROADAHEAD_BROKER_URL`` costs and breaks nothing.
 
 from __future__ import annotations
 
+import os
 import threading
 
 from celery import Celery
@@ -40,13 +46,18 @@ def _database(url: str):
         return db
 
 
+def queue_name(settings: Settings) -> str:
+    """The queue the API publishes to and a worker consumes by default (``ROADAHEAD_CELERY_QUEUE``)."""
+    return getattr(settings, "celery_queue", None) or os.environ.get("ROADAHEAD_CELERY_QUEUE") or QUEUE
+
+
 def make_celery(settings: Settings) -> Celery:
     if not settings.broker_url:
         raise RuntimeError("ROADAHEAD_BROKER_URL is not set: the Celery worker needs a broker "
                            "(redis://... or amqp://...)")
     app = Celery("roadahead", broker=settings.broker_url)
     app.conf.update(task_acks_late=True, task_reject_on_worker_lost=True, worker_prefetch_multiplier=1,
-                    task_default_queue=QUEUE, broker_connection_retry_on_startup=True,
+                    task_default_queue=queue_name(settings), broker_connection_retry_on_startup=True,
                     task_ignore_result=True)  # no result backend: the database is the source of truth
 
     @app.task(name=TASK, bind=True)

@@ -1,0 +1,519 @@
+"""The scaled path for real: PostgreSQL, Celery on Redis (and RabbitMQ), worker processes, one killed mid-batch.
+
+What runs: a fresh PostgreSQL database (``roadahead_test_<random>``, dropped at
+the end) migrated with ``app.migrate.upgrade``; the API as a uvicorn
+subprocess (``ROADAHEAD_BROKER_URL`` set: Celery dispatch and the sweep in
+the API process); two Celery worker subprocesses. A simulated fleet (2 cars,
+3 trips each, 90 s in 10 s chunks, all on one road) is uploaded over HTTP;
+one worker is SIGKILLed while it is inside a batch (its PostgreSQL session
+is seen computing, ``idle in transaction`` after reading the trip state).
+Then every batch must end ``done``, the orphaned one after
+``ROADAHEAD_STUCK_AFTER_S`` (the sweep re-dispatches it), each batch pooled
+once, and the segments equal to an embedded (SQLite, one thread) run of the
+same uploads: passes, vehicles and links equal, Gd(n0) within 1 %.
+
+Services: ``ROADAHEAD_TEST_POSTGRES_URL`` (default
+``postgresql+psycopg://postgres@127.0.0.1:5432/postgres``, the server on which
+the test database is made), ``ROADAHEAD_TEST_REDIS_URL`` (default
+``redis://127.0.0.1:6379/0``; an empty database number 1-15 is used),
+``ROADAHEAD_TEST_AMQP_URL`` (default ``amqp://guest:guest@127.0.0.1:5672//``).
+Unreachable: skipped, or failed with ``ROADAHEAD_REQUIRE_SERVICES=1``.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PG_URL = os.environ.get("ROADAHEAD_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+REDIS_URL = os.environ.get("ROADAHEAD_TEST_REDIS_URL", "redis://127.0.0.1:6379/0")
+AMQP_URL = os.environ.get("ROADAHEAD_TEST_AMQP_URL", "amqp://guest:guest@127.0.0.1:5672//")
+ADMIN = "scaled-test-admin-" + secrets.token_hex(12)
+STUCK_AFTER_S = 8.0
+SWEEP_INTERVAL_S = 1.0
+
+pytestmark = pytest.mark.timeout(280)
+
+
+def _unavailable(what: str, exc: BaseException) -> None:
+    msg = f"{what} unreachable: {type(exc).__name__}: {exc}"
+    if os.environ.get("ROADAHEAD_REQUIRE_SERVICES") == "1":
+        pytest.fail(msg)
+    pytest.skip(msg)
+
+
+# --------------------------------------------------------------------------- services
+
+
+def _libpq(url):
+    from sqlalchemy.engine import make_url
+
+    return make_url(url).set(drivername="postgresql").render_as_string(hide_password=False)
+
+
+@pytest.fixture
+def pg_url():
+    """A fresh, migrated PostgreSQL database; its SQLAlchemy URL. Dropped afterwards."""
+    import psycopg
+    from sqlalchemy.engine import make_url
+
+    from app import migrate
+
+    try:
+        admin = psycopg.connect(_libpq(PG_URL), autocommit=True, connect_timeout=3)
+    except Exception as exc:  # noqa: BLE001
+        _unavailable(f"PostgreSQL at {PG_URL}", exc)
+    name = f"roadahead_test_{secrets.token_hex(6)}"
+    try:
+        admin.execute(f'CREATE DATABASE "{name}"')
+        url = make_url(PG_URL).set(drivername="postgresql+psycopg", database=name).render_as_string(
+            hide_password=False)
+        migrate.upgrade(url)
+        yield url
+    finally:
+        try:
+            admin.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+        finally:
+            admin.close()
+
+
+@pytest.fixture
+def redis_url():
+    """An empty Redis database (1-15) of the test server; emptied again afterwards."""
+    import redis
+
+    base = REDIS_URL.rsplit("/", 1)[0] if REDIS_URL.count("/") > 2 else REDIS_URL.rstrip("/")
+    try:
+        redis.Redis.from_url(REDIS_URL, socket_timeout=2, socket_connect_timeout=2).ping()
+    except Exception as exc:  # noqa: BLE001
+        _unavailable(f"Redis at {REDIS_URL}", exc)
+    order = list(range(1, 16))
+    np.random.default_rng().shuffle(order)
+    for n in order:
+        client = redis.Redis.from_url(f"{base}/{n}")
+        if client.dbsize() == 0:
+            break
+    else:
+        pytest.fail(f"no empty Redis database 1-15 on {base}")
+    try:
+        yield f"{base}/{n}"
+    finally:
+        client.flushdb()
+        client.close()
+
+
+@pytest.fixture
+def amqp_url():
+    from kombu import Connection
+
+    try:
+        with Connection(AMQP_URL, connect_timeout=3) as conn:
+            conn.ensure_connection(max_retries=1, timeout=3)
+    except Exception as exc:  # noqa: BLE001
+        _unavailable(f"RabbitMQ at {AMQP_URL}", exc)
+    return AMQP_URL
+
+
+def _delete_amqp_queue(url: str, queue: str) -> None:
+    from kombu import Connection
+
+    try:
+        with Connection(url, connect_timeout=3) as conn:
+            conn.default_channel.queue_delete(queue)
+    except Exception:  # noqa: BLE001 - best effort cleanup
+        pass
+
+
+# --------------------------------------------------------------------------- processes
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _base_env(**roadahead) -> dict:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ROADAHEAD_")}
+    env.update({f"ROADAHEAD_{k.upper()}": str(v) for k, v in roadahead.items()})
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class Stack:
+    """Subprocesses in their own process groups; all of them go in ``close()``."""
+
+    def __init__(self, logdir: Path):
+        self.logdir = logdir
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, argv: list[str], env: dict) -> subprocess.Popen:
+        log = open(self.logdir / f"{name}.log", "wb")
+        p = subprocess.Popen(argv, cwd=str(ROOT), env=env, stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+        log.close()
+        self.procs[name] = p
+        return p
+
+    def log(self, name: str, tail: int = 4000) -> str:
+        try:
+            return (self.logdir / f"{name}.log").read_text(errors="replace")[-tail:]
+        except OSError:
+            return ""
+
+    def api(self, env: dict) -> str:
+        port = _free_port()
+        self.start("api", [sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory",
+                           "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"], env)
+        base = f"http://127.0.0.1:{port}"
+        self._wait(lambda: _ready(base), "api", 40.0)
+        return base
+
+    def worker(self, name: str, env: dict, queue: str) -> subprocess.Popen:
+        p = self.start(name, [sys.executable, "-m", "celery", "-A", "app.worker.celery_app:celery", "worker",
+                              "--loglevel=info", "--concurrency=1", "-Q", queue, "-n", f"{name}@%h",
+                              "--without-mingle", "--without-gossip", "--without-heartbeat"], env)
+        return p
+
+    def wait_worker_ready(self, name: str, timeout_s: float = 40.0) -> None:
+        self._wait(lambda: " ready." in self.log(name, 100000), name, timeout_s)
+
+    def _wait(self, cond, name: str, timeout_s: float) -> None:
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            if self.procs[name].poll() is not None:
+                pytest.fail(f"{name} exited with {self.procs[name].returncode}:\n{self.log(name)}")
+            if cond():
+                return
+            time.sleep(0.1)
+        pytest.fail(f"{name} not ready within {timeout_s:g} s:\n{self.log(name)}")
+
+    def kill(self, name: str) -> None:
+        p = self.procs[name]
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        p.wait(10)
+
+    def close(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        t_end = time.monotonic() + 15
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.1, t_end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        for p in self.procs.values():  # the process group too: no orphaned pool children
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            if p.poll() is None:
+                p.wait(10)
+
+
+def _ready(base: str) -> bool:
+    import httpx
+
+    try:
+        r = httpx.get(f"{base}/readyz", timeout=2.0)
+        return r.status_code == 200
+    except httpx.HTTPError:
+        return False
+
+
+@contextmanager
+def scaled_stack(tmp_path: Path):
+    stack = Stack(tmp_path)
+    try:
+        yield stack
+    finally:
+        stack.close()
+
+
+# --------------------------------------------------------------------------- data
+
+
+def _fleet(cars: int, trips: int, duration_s: float, seed: int = 7) -> dict[str, list[list[dict]]]:
+    """Per car, per trip, the batch bodies; every trip drives the same road (so segments are shared)."""
+    from estimator import simulate as sim
+    from estimator.vehicle import THESIS_QUARTER_CAR
+
+    rng = np.random.default_rng(seed)
+    road = sim.iso8608_road("C", length_m=20.0 * duration_s + 400.0, rng=rng)
+    fleet = {}
+    for c in range(cars):
+        fleet[f"car{c}"] = []
+        for t in range(trips):
+            d = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=500, rng=rng,
+                                   duration_s=duration_s, start_m=50.0 + 3.0 * c)
+            start = f"2026-12-13T{10 + t:02d}:{10 * c:02d}:00.000Z"
+            fleet[f"car{c}"].append(d.to_batches(10.0, f"scaled-{seed}-car{c}-trip{t}", start_time=start))
+    return fleet
+
+
+def _upload_order(fleet) -> list[tuple[str, dict]]:
+    """Interleaved like a live fleet: chunk k of every trip before chunk k + 1 of any."""
+    out = []
+    longest = max(len(trip) for trips in fleet.values() for trip in trips)
+    for k in range(longest):
+        for car, trips in fleet.items():
+            for trip in trips:
+                if k < len(trip):
+                    out.append((car, trip[k]))
+    return out
+
+
+def _model_body() -> dict:
+    from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
+
+    return VehicleModel("scaled-test", THESIS_QUARTER_CAR, THESIS_QUARTER_CAR).to_dict()
+
+
+def _register(client, cars) -> dict[str, dict]:
+    a = {"Authorization": f"Bearer {ADMIN}"}
+    r = client.post("/v1/vehicle-models", json=_model_body(), headers=a)
+    assert r.status_code == 201, r.text
+    mid = r.json()["id"]
+    out = {}
+    for car in cars:
+        r = client.post("/v1/vehicles", json={"vehicle_model_id": mid, "label": car}, headers=a)
+        assert r.status_code == 201, r.text
+        out[car] = {"Authorization": f"Bearer {r.json()['token']}"}
+    return out
+
+
+def _post(client, headers, body) -> None:
+    r = client.post("/v1/batches", content=gzip.compress(json.dumps(body).encode(), compresslevel=1),
+                    headers={**headers, "Content-Type": "application/json", "Content-Encoding": "gzip"})
+    assert r.status_code == 202, r.text
+
+
+def _wait_all_done(engine, n: int, timeout_s: float) -> float:
+    from sqlalchemy import text
+
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        with engine.connect() as conn:
+            counts = dict(conn.execute(text("SELECT status, count(*) FROM batches GROUP BY status")).all())
+        if counts.get("done", 0) + counts.get("failed", 0) >= n:
+            return time.monotonic()
+        time.sleep(0.1)
+    pytest.fail(f"not all {n} batches done within {timeout_s:g} s: {counts}")
+
+
+def _snapshot(engine) -> dict:
+    """What the segment store holds, keyed by H3 cell (segment ids depend on who came first)."""
+    from sqlalchemy import text
+
+    with engine.connect() as conn:
+        segs = conn.execute(text("SELECT segment_id, cell, passes, vehicles, gd_n0_m3, n_windows "
+                                 "FROM segments")).all()
+        bs_windows = conn.execute(text("SELECT count(*) FROM batch_segments")).scalar()
+        cell_of = {s.segment_id: s.cell for s in segs}
+        bseg = conn.execute(text("SELECT batch_id, segment_id, corner FROM batch_segments")).all()
+        spass = conn.execute(text("SELECT batch_id, segment_id, corner FROM segment_passes")).all()
+        links = conn.execute(text("SELECT from_segment_id, to_segment_id, count FROM segment_links")).all()
+        batches = conn.execute(text("SELECT batch_id, status, attempts, error FROM batches")).all()
+    per_cell = Counter(s.cell for s in segs)
+    # the store agrees with itself: pooled counters vs the rows written in the same transactions
+    # (a lost update between two workers pooling into one segment shows here)
+    assert sum(s.passes for s in segs) == len(spass), "segments.passes disagrees with segment_passes rows"
+    assert len(bseg) == bs_windows
+    return {
+        "segments_per_cell": per_cell,
+        "cells": {s.cell: {"passes": s.passes, "vehicles": s.vehicles, "gd": s.gd_n0_m3, "windows": s.n_windows}
+                  for s in segs},
+        "batch_segments": Counter((b.batch_id, cell_of[b.segment_id], b.corner) for b in bseg),
+        "segment_passes": Counter((p.batch_id, cell_of[p.segment_id], p.corner) for p in spass),
+        "links": Counter({(cell_of.get(lk.from_segment_id), cell_of.get(lk.to_segment_id)): lk.count
+                          for lk in links}),
+        "batches": {b.batch_id: b for b in batches},
+    }
+
+
+def _embedded_reference(tmp_path: Path, order, cars) -> dict:
+    """The same uploads through the embedded service (SQLite, one worker thread)."""
+    from fastapi.testclient import TestClient
+    from sqlalchemy import create_engine
+
+    from app import migrate
+    from app.main import create_app
+    from app.settings import Settings
+
+    url = f"sqlite:///{tmp_path / 'reference.db'}"
+    migrate.upgrade(url)
+    settings = Settings(database_url=url, broker_url=None, admin_token=ADMIN, worker_threads=1,
+                        sweep_interval_s=0.5, chunk_wait_s=600.0, stuck_after_s=300.0)
+    with TestClient(create_app(settings)) as c:
+        tokens = _register(c, cars)
+        for car, body in order:
+            _post(c, tokens[car], body)
+        engine = create_engine(url)
+        _wait_all_done(engine, len(order), 120.0)
+    snap = _snapshot(engine)
+    engine.dispose()
+    return snap
+
+
+# --------------------------------------------------------------------------- tests
+
+
+def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, pg_url, redis_url):
+    import httpx
+    import psycopg
+    from sqlalchemy import create_engine, text
+
+    fleet = _fleet(cars=2, trips=3, duration_s=90.0)
+    order = _upload_order(fleet)
+    n = len(order)
+    assert n >= 50
+    queue = f"roadahead-test-{secrets.token_hex(4)}"
+    dbname = pg_url.rsplit("/", 1)[1]
+    common = dict(database_url=pg_url, broker_url=redis_url, admin_token=ADMIN, celery_queue=queue,
+                  sweep_interval_s=SWEEP_INTERVAL_S, stuck_after_s=STUCK_AFTER_S)
+    engine = create_engine(pg_url)
+    kill: dict = {}
+    with scaled_stack(tmp_path) as stack:
+        # the workers' sessions are named, so the victim is seen inside a batch in pg_stat_activity
+        for w in ("victim", "survivor"):
+            stack.worker(w, _base_env(**{**common, "database_url": f"{pg_url}?application_name=rdh-{w}"}), queue)
+        base = stack.api(_base_env(**common))
+        for w in ("victim", "survivor"):
+            stack.wait_worker_ready(w)
+
+        def killer():
+            """SIGKILL the victim once it computes a batch (after a few are done); bounded."""
+            t_end = time.monotonic() + 90.0
+            with psycopg.connect(_libpq(pg_url), autocommit=True) as conn:
+                while time.monotonic() < t_end and "t" not in kill:
+                    done = conn.execute("SELECT count(*) FROM batches WHERE status = 'done'").fetchone()[0]
+                    busy = conn.execute(
+                        "SELECT count(*) FROM pg_stat_activity WHERE datname = %s AND application_name = %s "
+                        "AND state = 'idle in transaction' AND query ILIKE '%%FROM trip_states%%'",
+                        (dbname, "rdh-victim")).fetchone()[0]
+                    if done >= 4 and busy:
+                        processing = conn.execute(
+                            "SELECT batch_id FROM batches WHERE status = 'processing'").fetchall()
+                        stack.kill("victim")
+                        kill.update(t=time.monotonic(), done=done, processing={r[0] for r in processing})
+                        return
+                    time.sleep(0.003)
+
+        killer_thread = threading.Thread(target=killer, name="scaled-test-killer", daemon=True)
+        killer_thread.start()
+        t0 = time.monotonic()
+        with httpx.Client(base_url=base, timeout=30.0) as c:
+            tokens = _register(c, fleet)
+            for car, body in order:
+                _post(c, tokens[car], body)
+            t_uploaded = time.monotonic()
+            killer_thread.join(95.0)
+            assert "t" in kill, ("the victim worker was never caught inside a batch; "
+                                 f"victim log:\n{stack.log('victim')}")
+            # the victim's batch: still 'processing' (claimed before the kill) a moment later
+            time.sleep(1.5)
+            with engine.connect() as conn:
+                still = {r[0] for r in conn.execute(text("SELECT batch_id FROM batches "
+                                                         "WHERE status = 'processing'"))}
+            orphans = kill["processing"] & still
+            assert orphans, f"no batch left orphaned by the kill (processing at kill: {kill['processing']})"
+            t_all = _wait_all_done(engine, n, 120.0)
+            assert _ready(base), "readyz not ready at the end"
+            # the HTTP view agrees with the database
+            some_car, some = order[0]
+            r = c.get(f"/v1/batches/{some['batch_id']}", headers=tokens[some_car])
+            assert r.status_code == 200 and r.json()["status"] == "done" and r.json()["segments"], r.text
+            r = c.get("/v1/segments", params={"bbox": "-180,-90,180,90", "limit": 10000}, headers=tokens[some_car])
+            assert r.status_code == 200, r.text
+            n_features = len(r.json()["features"])
+        survivor_alive = stack.procs["survivor"].poll() is None
+    snap = _snapshot(engine)
+    engine.dispose()
+
+    failed = {b: (row.status, row.error) for b, row in snap["batches"].items() if row.status != "done"}
+    assert not failed, f"batches not done: {failed}"
+    assert survivor_alive
+    attempts = Counter(row.attempts for row in snap["batches"].values())
+    for b in orphans:
+        assert snap["batches"][b].attempts >= 2, "the orphaned batch was not claimed again"
+    # each batch pooled once: no (batch, segment, corner) twice
+    assert max(snap["batch_segments"].values()) == 1, "a batch contributed twice to one segment"
+    assert max(snap["segment_passes"].values()) == 1, "a batch's pass was counted twice"
+    assert max(snap["segments_per_cell"].values()) == 1, "one road, one direction: one segment per cell"
+
+    ref = _embedded_reference(tmp_path, order, list(fleet))
+    assert all(row.status == "done" for row in ref["batches"].values())
+    assert snap["batch_segments"] == ref["batch_segments"], "batch contributions differ from the embedded run"
+    assert snap["segment_passes"] == ref["segment_passes"], "passes differ from the embedded run"
+    assert snap["links"] == ref["links"], "successor links differ from the embedded run"
+    assert snap["cells"].keys() == ref["cells"].keys()
+    assert n_features == len(ref["cells"])
+    worst = 0.0
+    for cell, r_ in ref["cells"].items():
+        s_ = snap["cells"][cell]
+        assert (s_["passes"], s_["vehicles"], s_["windows"]) == (r_["passes"], r_["vehicles"], r_["windows"]), cell
+        if r_["gd"] is None:
+            assert s_["gd"] is None
+            continue
+        rel = abs(s_["gd"] - r_["gd"]) / r_["gd"]
+        worst = max(worst, rel)
+        assert rel <= 0.01, f"{cell}: Gd(n0) {s_['gd']:.4g} vs embedded {r_['gd']:.4g}"
+    sys.stderr.write(
+        f"\nscaled: {n} batches, {len(ref['cells'])} segments; upload {t_uploaded - t0:.1f} s; "
+        f"killed after {kill['done']} done, {kill['t'] - t0:.1f} s in; all done {t_all - kill['t']:.1f} s "
+        f"after the kill; orphans {sorted(orphans)}; attempts histogram {dict(sorted(attempts.items()))}; "
+        f"worst Gd(n0) difference {100 * worst:.3g} %\n")
+
+
+def test_rabbitmq_broker_one_worker(tmp_path, pg_url, amqp_url):
+    import httpx
+    from sqlalchemy import create_engine
+
+    fleet = _fleet(cars=1, trips=2, duration_s=30.0, seed=11)
+    order = _upload_order(fleet)
+    queue = f"roadahead-test-{secrets.token_hex(4)}"
+    common = dict(database_url=pg_url, broker_url=amqp_url, admin_token=ADMIN, celery_queue=queue,
+                  sweep_interval_s=SWEEP_INTERVAL_S, stuck_after_s=STUCK_AFTER_S)
+    engine = create_engine(pg_url)
+    try:
+        with scaled_stack(tmp_path) as stack:
+            stack.worker("worker", _base_env(**common), queue)
+            base = stack.api(_base_env(**common))
+            stack.wait_worker_ready("worker")
+            with httpx.Client(base_url=base, timeout=30.0) as c:
+                tokens = _register(c, fleet)
+                for car, body in order:
+                    _post(c, tokens[car], body)
+                _wait_all_done(engine, len(order), 60.0)
+                for car, body in order:
+                    r = c.get(f"/v1/batches/{body['batch_id']}", headers=tokens[car])
+                    assert r.status_code == 200 and r.json()["status"] == "done", r.text
+            assert "roadahead.process_batch" in stack.log("worker", 10**6)
+        snap = _snapshot(engine)
+    finally:
+        engine.dispose()
+        _delete_amqp_queue(amqp_url, queue)
+    assert len(snap["batches"]) == len(order)
+    assert snap["segment_passes"] and max(snap["segment_passes"].values()) == 1
