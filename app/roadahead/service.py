@@ -117,16 +117,18 @@ def road_ahead_route(*, session: Session, coordinates: list, speed_mps: float, h
             break
     cache: dict = {}
     runs: list[list] = []
-    for dist, lat, lon, hd in pts:
+    for i, (dist, lat, lon, hd) in enumerate(pts):
         seg = match_segment(session=session, lat=lat, lon=lon, heading_deg=hd, resolution=resolution, cache=cache)
         if seg is None:
             break  # an unknown stretch ends the list
+        # a sample stands for the path up to the next one (closer than ROUTE_STEP_M at a vertex of the route)
+        upto = pts[i + 1][0] if i + 1 < len(pts) else dist + ROUTE_STEP_M
         if runs and runs[-1][0].segment_id == seg.segment_id:
-            runs[-1][2] = dist + ROUTE_STEP_M
+            runs[-1][2] = upto
         else:
             if any(r[0].segment_id == seg.segment_id for r in runs):
                 continue
-            runs.append([seg, dist, dist + ROUTE_STEP_M])
+            runs.append([seg, dist, upto])
     out = []
     for seg, start, end in runs:
         out.append(_entry(seg, start, min(end, horizon_m, total), speed_mps))

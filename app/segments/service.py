@@ -61,7 +61,7 @@ def find_segment(*, session: Session, cell: str, heading_deg: float, cache: dict
     return None
 
 
-def _new_segment(*, session: Session, cell: str, heading_deg: float, cache: dict) -> Segment:
+def _new_segment(*, session: Session, cell: str, heading_deg: float, cache: dict, updated_at: datetime) -> Segment:
     sector = int(heading_deg % 360.0 // (360.0 / SECTORS))
     base = f"{cell}-{sector:02d}"
     seg_id, k = base, 1
@@ -73,7 +73,7 @@ def _new_segment(*, session: Session, cell: str, heading_deg: float, cache: dict
     seg = Segment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
                   lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
                   psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
-                  log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0)
+                  log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
     session.add(seg)
     session.flush()
     cache.setdefault(cell, []).append(seg)
@@ -129,9 +129,9 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: st
         if w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None:
             continue
         cell = h3.latlng_to_cell(w.lat, w.lon, h3_resolution)
+        t = window_time(w)  # a new segment's updated_at is its first pass's time, not the wall clock
         seg = find_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache) or \
-            _new_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache)
-        t = window_time(w)
+            _new_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache, updated_at=t)
         rw = recency_weight(t, tau_days)
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
         val = np.nan_to_num(np.asarray(w.pool_gd_m3, dtype=float))
@@ -178,6 +178,8 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: st
             if session.get(SegmentVehicle, (seg_id, vehicle_id)) is None:
                 session.add(SegmentVehicle(segment_id=seg_id, vehicle_id=vehicle_id))
                 seg.vehicles += 1
+        elif count_passes:  # the traversal began in the previous chunk: that pass grows, as if uncut
+            _extend_pass(session=session, seg=seg, vehicle_id=vehicle_id, corner=corner, ws=ws, step_m=step_m)
         refit(seg)
         session.add(BatchSegment(batch_id=batch_id, segment_id=seg_id, corner=corner,
                                  iso_class=iso8608.iso_class(gd) if gd else None, gd_n0_m3=gd))
@@ -193,6 +195,37 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: st
             else:
                 link.count += 1
     return visited, (visited[-1] if visited else previous_segment_id)
+
+
+def _extend_pass(*, session: Session, seg: Segment, vehicle_id: str, corner: str, ws: list[Window],
+                 step_m: float) -> None:
+    """Add a chunk's windows to the pass its trip's previous chunk began: length, Gd(n0), spread, history."""
+    prev = session.scalars(select(SegmentPass).where(
+        SegmentPass.segment_id == seg.segment_id, SegmentPass.vehicle_id == vehicle_id,
+        SegmentPass.corner == corner).order_by(SegmentPass.passed_at.desc(), SegmentPass.id.desc())).first()
+    if prev is None or not seg.passes:
+        return
+    n_old, n_new = prev.windows or 0, len(ws)
+    seg.length_m += n_new * step_m / 2.0 / seg.passes  # this pass covered n_new more windows
+    gds = [w.gd_n0_m3 for w in ws if w.gd_n0_m3]
+    if prev.gd_n0_m3 and gds:
+        old_log = math.log(prev.gd_n0_m3)
+        new_log = (n_old * old_log + sum(math.log(g) for g in gds)) / (n_old + len(gds))
+        seg.log_gd_sum += new_log - old_log
+        seg.log_gd_sq_sum += new_log ** 2 - old_log ** 2
+        prev.gd_n0_m3 = math.exp(new_log)
+        prev.iso_class = iso8608.iso_class(prev.gd_n0_m3)
+
+    def merged(old, values):
+        new = _mean(values)
+        if old is None or new is None:
+            return old if new is None else new
+        return (n_old * old + n_new * new) / (n_old + n_new)
+
+    prev.waviness = merged(prev.waviness, [w.waviness for w in ws])
+    prev.iri_m_per_km = merged(prev.iri_m_per_km, [w.iri_m_per_km for w in ws])
+    prev.speed_mps = merged(prev.speed_mps, [w.mean_speed_mps for w in ws])
+    prev.windows = n_old + n_new
 
 
 def _mean(xs):

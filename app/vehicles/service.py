@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import uuid
 
 from sqlalchemy.orm import Session
@@ -18,12 +19,21 @@ def register_model(*, session: Session, body: dict) -> VehicleModelRow:
     try:
         vm = VehicleModel.from_dict(body)
     except VehicleModelError as exc:
-        field = str(exc).split(":")[0] if ":" in str(exc) else "axles"
-        raise Problem(422, str(exc), errors=[{"path": f"$.{field}", "message": str(exc)}]) from None
+        raise Problem(422, str(exc), errors=[{"path": _error_path(str(exc)), "message": str(exc)}]) from None
     row = VehicleModelRow(id=str(uuid.uuid4()), name=vm.name, body=vm.to_dict())
     session.add(row)
     session.commit()
     return row
+
+
+def _error_path(message: str) -> str:
+    """``"axles.front: damper.force_n must ..."`` -> ``$.axles.front.damper.force_n`` (the bad field)."""
+    where, sep, rest = message.partition(": ")
+    if not sep or " " in where:
+        where, rest = "", message
+    field = re.match(r"([a-z_]+(?:\.[a-z_]+)*) (?:must|is) ", rest)
+    parts = [p for p in (where, field.group(1) if field else "") if p]
+    return "$." + ".".join(parts) if parts else "$"
 
 
 def model_out(row: VehicleModelRow) -> dict:
