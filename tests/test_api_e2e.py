@@ -287,9 +287,6 @@ def test_road_ahead_along_a_posted_route_gives_the_same_sequence(fleet):
     assert sum(s["offset_end_m"] - s["offset_start_m"] for s in extra) <= 0.2 * 1500
 
 
-@pytest.mark.xfail(strict=True, reason="segments are keyed by the H3 cell of a window's centre: GPS noise of a few "
-                                       "metres moves windows near a cell border into a side segment of the "
-                                       "neighbouring cell (contract: all passes over a stretch share one segment)")
 def test_all_passes_over_a_stretch_land_in_one_segment(fleet):
     middle = [ft["properties"] for ft in fleet.features if AWAY_M < centre_along_m(ft) < ROUTE_M - AWAY_M]
     side = [(round(centre_along_m(ft)), ft["properties"]["passes"]) for ft in fleet.features

@@ -204,9 +204,9 @@ def _commit(*, db: Database, settings: Settings, batch_id: str, token: str, info
         else:
             # Pooling reads a segment, adds to it and writes it back, and may create one: two workers on
             # one cell would lose an update, or split one direction into two segments. Lock every cell
-            # the batch touches (existing segments or not), in sorted order, until the commit.
-            cells = sorted({h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution)
-                            for _b, ws, _t in results.values() for w in ws if w.lat is not None})
+            # the batch touches and their neighbours (a window may join a neighbour's segment), in sorted order.
+            cells = sorted({c for _b, ws, _t in results.values() for w in ws if w.lat is not None
+                            for c in h3.grid_disk(h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution), 1)})
             for cell in cells:
                 s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
         states = {st.corner: st for st in s.scalars(select(TripState).where(

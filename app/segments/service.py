@@ -39,6 +39,11 @@ from estimator import iso8608
 from estimator.pipeline import POOL_GRID_EDGES, Window
 
 HEADING_MATCH_DEG = 60.0
+#: A window joins a segment whose axis it is within this distance of (GPS noise, lanes). [m]
+LATERAL_M = 15.0
+#: ... and within its half-length (at least MIN_HALF_LENGTH_M) plus this along it. [m]
+MIN_HALF_LENGTH_M = 50.0
+ALONG_SLACK_M = 15.0
 SECTORS = 16
 POOL_N = np.sqrt(POOL_GRID_EDGES[:-1] * POOL_GRID_EDGES[1:])  # geometric bin centres [cycles/m]
 _T0 = datetime(2026, 1, 1, tzinfo=timezone.utc)
@@ -50,15 +55,41 @@ def heading_diff_deg(a: float, b: float) -> float:
     return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
-def find_segment(*, session: Session, cell: str, heading_deg: float, cache: dict) -> Segment | None:
-    cands = cache.get(cell)
-    if cands is None:
-        cands = list(session.scalars(select(Segment).where(Segment.cell == cell)))
-        cache[cell] = cands
-    best = min(cands, key=lambda s: heading_diff_deg(s.heading_deg, heading_deg), default=None)
-    if best is not None and heading_diff_deg(best.heading_deg, heading_deg) <= HEADING_MATCH_DEG:
-        return best
-    return None
+def _local_offset_m(lat0: float, lon0: float, lat: float, lon: float, heading_deg: float) -> tuple[float, float]:
+    """(along, across) of a point from (lat0, lon0) in metres, along ``heading_deg`` (flat earth, < 1 km)."""
+    north = math.radians(lat - lat0) * EARTH_RADIUS_M
+    east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    rad = math.radians(heading_deg)
+    return east * math.sin(rad) + north * math.cos(rad), east * math.cos(rad) - north * math.sin(rad)
+
+
+def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading_deg: float,
+                 cache: dict) -> Segment | None:
+    """The existing segment a window at (lat, lon, heading) belongs to, or None.
+
+    Candidates: the same-direction segments (within ``HEADING_MATCH_DEG``) of
+    the window's cell and its neighbours whose stretch holds the point: at
+    most ``LATERAL_M`` across their axis and within their half-length (at
+    least ``MIN_HALF_LENGTH_M``) plus ``ALONG_SLACK_M`` along it. The one with
+    the most windows wins (then the nearest). So a window that GPS noise
+    moves a few metres over a cell border still joins the stretch's segment
+    instead of starting a side segment in the neighbouring cell.
+    """
+    best, best_key = None, None
+    for c in h3.grid_disk(cell, 1):
+        cands = cache.get(c)
+        if cands is None:
+            cands = cache[c] = list(session.scalars(select(Segment).where(Segment.cell == c)))
+        for seg in cands:
+            if heading_diff_deg(seg.heading_deg, heading_deg) > HEADING_MATCH_DEG:
+                continue
+            along, across = _local_offset_m(seg.lat, seg.lon, lat, lon, seg.heading_deg)
+            if abs(across) > LATERAL_M or abs(along) > max(seg.length_m / 2.0, MIN_HALF_LENGTH_M) + ALONG_SLACK_M:
+                continue
+            key = (seg.n_windows, -abs(along))
+            if best_key is None or key > best_key:
+                best, best_key = seg, key
+    return best
 
 
 def _new_segment(*, session: Session, cell: str, heading_deg: float, cache: dict, updated_at: datetime) -> Segment:
@@ -130,7 +161,8 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: st
             continue
         cell = h3.latlng_to_cell(w.lat, w.lon, h3_resolution)
         t = window_time(w)  # a new segment's updated_at is its first pass's time, not the wall clock
-        seg = find_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache) or \
+        seg = find_segment(session=session, cell=cell, lat=w.lat, lon=w.lon, heading_deg=w.heading_deg,
+                           cache=cache) or \
             _new_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache, updated_at=t)
         rw = recency_weight(t, tau_days)
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
