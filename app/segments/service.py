@@ -67,16 +67,17 @@ def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading
                  cache: dict) -> Segment | None:
     """The existing segment a window at (lat, lon, heading) belongs to, or None.
 
-    Candidates: the same-direction segments (within ``HEADING_MATCH_DEG``) of
-    the window's cell and its neighbours whose stretch holds the point: at
-    most ``LATERAL_M`` across their axis and within their half-length (at
-    least ``MIN_HALF_LENGTH_M``) plus ``ALONG_SLACK_M`` along it. The one with
-    the most windows wins (then the nearest). So a window that GPS noise
-    moves a few metres over a cell border still joins the stretch's segment
-    instead of starting a side segment in the neighbouring cell.
+    First the window's own cell: its same-direction segment (within
+    ``HEADING_MATCH_DEG``, and within ``LATERAL_M`` of its axis, so a parallel
+    road is another segment). If the cell has none, a neighbouring cell's
+    segment whose stretch holds the point (within ``LATERAL_M`` across and its
+    half-length, at least ``MIN_HALF_LENGTH_M``, plus ``ALONG_SLACK_M`` along
+    its axis; the one with most windows). So a window that GPS noise moves a
+    few metres into a cell the road only grazes joins the stretch's segment
+    instead of starting a side segment there, and a cell keeps one segment per
+    direction of one road.
     """
-    best, best_key = None, None
-    for c in h3.grid_disk(cell, 1):
+    def candidates(c):
         cands = cache.get(c)
         if cands is None:
             cands = cache[c] = list(session.scalars(select(Segment).where(Segment.cell == c)))
@@ -84,7 +85,18 @@ def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading
             if heading_diff_deg(seg.heading_deg, heading_deg) > HEADING_MATCH_DEG:
                 continue
             along, across = _local_offset_m(seg.lat, seg.lon, lat, lon, seg.heading_deg)
-            if abs(across) > LATERAL_M or abs(along) > max(seg.length_m / 2.0, MIN_HALF_LENGTH_M) + ALONG_SLACK_M:
+            if abs(across) <= LATERAL_M:
+                yield seg, along
+
+    own = min(candidates(cell), key=lambda sa: abs(sa[1]), default=None)
+    if own is not None:
+        return own[0]
+    best, best_key = None, None
+    for c in h3.grid_disk(cell, 1):
+        if c == cell:
+            continue
+        for seg, along in candidates(c):
+            if abs(along) > max(seg.length_m / 2.0, MIN_HALF_LENGTH_M) + ALONG_SLACK_M:
                 continue
             key = (seg.n_windows, -abs(along))
             if best_key is None or key > best_key:
