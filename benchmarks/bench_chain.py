@@ -86,6 +86,15 @@ def thread_info() -> str:
         or "threadpoolctl: no native thread pools loaded"
 
 
+def load_info() -> str:
+    """The 1/5/15-min load average against the CPUs: a busy machine slows every figure below."""
+    try:
+        la = os.getloadavg()
+    except OSError:
+        return "load average unknown"
+    return f"load average {la[0]:.2f} / {la[1]:.2f} / {la[2]:.2f} on {os.cpu_count()} CPUs"
+
+
 def msps(n: int, seconds: float) -> float:
     return n / seconds / 1e6 if seconds > 0 else float("inf")
 
@@ -167,6 +176,7 @@ def whole_chain(car, fs, chain, x, chunk, repeats):
     n = x["deflection_m"].size
     runs = []
     for _ in range(repeats):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         tp = TripProcessor(car, fs, chain=chain)
         t_init = time.perf_counter() - t0
@@ -174,7 +184,7 @@ def whole_chain(car, fs, chain, x, chunk, repeats):
             tp.feed(sprung_accel_mps2=x["sprung_accel_mps2"][sl], deflection_m=x["deflection_m"][sl],
                     speed_mps=x["speed_mps"][sl], damper_current_a=x["damper_current_a"][sl])
         res = tp.finish()
-        runs.append((time.perf_counter() - t0, t_init, dict(tp.seconds), res))
+        runs.append((time.perf_counter() - t0, t_init, dict(tp.seconds, cpu=time.process_time() - c0), res))
     best = min(runs, key=lambda r: r[0])
     return best, [r[0] for r in runs]
 
@@ -332,24 +342,21 @@ def synthesis(rates, repeats):
 
 _BUCKETS = [  # (label, file suffix, function name); cumulative times, nested entries overlap their parents
     ("filter: RoadChain.run", "chain.py", "run"),
+    ("  deflection velocity: RoadChain.deflection_velocity", "chain.py", "deflection_velocity"),
     ("  damper map: DamperMap.force_n", "vehicle.py", "force_n"),
-    ("  SOS: scipy.signal.sosfilt", "_signaltools.py", "sosfilt"),
-    ("spatial: SpatialResampler.feed", "spatial.py", "feed"),
+    ("  observer + rebuild: RoadChain.road", "chain.py", "road"),
+    ("spatial: pipeline._resample", "pipeline.py", "_resample"),
     ("spatial: TripProcessor._moving_average", "pipeline.py", "_moving_average"),
-    ("windows: TripProcessor._window (all)", "pipeline.py", "_window"),
-    ("  Welch: welch_displacement_psd", "spectrum.py", "welch_displacement_psd"),
-    ("    of it scipy.signal.welch", "_spectral_py.py", "welch"),
-    ("    of it welch_equivalent_dof", "spectrum.py", "welch_equivalent_dof"),
-    ("  noise table: TripProcessor._noise_table", "pipeline.py", "_noise_table"),
-    ("  correction: TripProcessor._corrected", "pipeline.py", "_corrected"),
-    ("    response power: _response_power (also in IRI)", "pipeline.py", "_response_power"),
-    ("    noise power: _noise_psd", "pipeline.py", "_noise_psd"),
-    ("    np.quantile (in the two above)", "_function_base_impl.py", "quantile"),
-    ("  pooling: spectrum.to_log_grid", "spectrum.py", "to_log_grid"),
-    ("  ISO fit: iso8608.fit_gd_n0", "iso8608.py", "fit_gd_n0"),
-    ("  ISO fit: iso8608.fit_free_waviness", "iso8608.py", "fit_free_waviness"),
-    ("  IRI: TripProcessor._window_iri", "pipeline.py", "_window_iri"),
-    ("    of it iri.iri_m_per_km", "iri.py", "iri_m_per_km"),
+    ("windows: TripProcessor._windows_batch (all)", "pipeline.py", "_windows_batch"),
+    ("  Welch: spectrum.welch_displacement_psd_batch", "spectrum.py", "welch_displacement_psd_batch"),
+    ("  speed quantiles: pipeline._row_quantiles", "pipeline.py", "_row_quantiles"),
+    ("  noise tables: TripProcessor._noise_tables", "pipeline.py", "_noise_tables"),
+    ("  gains: pipeline._interp_two (compiled)", "pipeline.py", "_interp_two"),
+    ("  correction: TripProcessor._corrected_batch", "pipeline.py", "_corrected_batch"),
+    ("  ISO fits: pipeline._whittle_fits (compiled)", "pipeline.py", "_whittle_fits"),
+    ("  pooling: spectrum.to_log_grid_batch", "spectrum.py", "to_log_grid_batch"),
+    ("  IRI: TripProcessor._iri_batch", "pipeline.py", "_iri_batch"),
+    ("    of it iri.iri_m_per_km_batch", "iri.py", "iri_m_per_km_batch"),
     ("drive result: TripProcessor.finish", "pipeline.py", "finish"),
 ]
 
@@ -392,7 +399,7 @@ def main(argv=None) -> int:
     p.add_argument("--sim-minutes", type=float, default=None,
                    help="simulate only this long and tile it to --hours (default: simulate it all)")
     p.add_argument("--baseline-seconds", type=float, default=60.0, help="dlsim slice [s] (default 60)")
-    p.add_argument("--repeats", type=int, default=3, help="repeats of each timing; the best is reported")
+    p.add_argument("--repeats", type=int, default=5, help="repeats of each timing; the best is reported (default 5)")
     p.add_argument("--synthesis-rates", default="200,500,1000", help="sample rates for the synthesis table [Hz]")
     p.add_argument("--synthesis-repeats", type=int, default=3, help="median over this many (default 3)")
     p.add_argument("--no-synthesis", action="store_true")
@@ -421,6 +428,7 @@ def main(argv=None) -> int:
     print(f"  software  Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
           f"control {control.__version__}, slycot {slycot.__version__}, numba {numba.__version__}")
     print(f"  threads   {thread_info()}")
+    print(f"  load      {load_info()}")
     out["meta"] = {"date": now.isoformat(timespec="seconds"), "cpu": cpu_model(), "nproc": aff,
                    "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
                    "control": control.__version__, "args": vars(args)}
@@ -471,17 +479,19 @@ def main(argv=None) -> int:
               ["stage", "time", "M samples/s", "x dlsim chain"])
     t.add("whole chain: TripProcessor.feed x {} + finish".format(len(range(0, n, chunk))), fmt_s(t_whole),
           f"{whole_rate / 1e6:.2f}", f"{whole_rate / dl_chain_rate:.1f}")
+    t.add("  same runs, process CPU time of the best (time.process_time)", fmt_s(secs["cpu"]),
+          f"{msps(n, secs['cpu']):.2f}", "")
     t.add("  of it: TripProcessor() with cached chain", fmt_s(t_init), "", "")
-    t.add("  of it: seconds['filter'] (RoadChain.run, damper slope)", fmt_s(secs["filter"]),
+    t.add("  of it: seconds['filter'] (RoadChain.run, damper-map slope)", fmt_s(secs["filter"]),
           f"{msps(n, secs['filter']):.2f}", "")
     t.add("  of it: seconds['spatial'] (resample, moving average)", fmt_s(secs["spatial"]),
           f"{msps(n, secs['spatial']):.2f}", "")
-    t.add(f"  of it: seconds['spectrum'] (windows + finish: {nw}, {secs['spectrum'] / max(nw, 1) * 1e3:.2f} ms each)",
+    t.add(f"  of it: seconds['spectrum'] (windows + finish: {nw}, {secs['spectrum'] / max(nw, 1) * 1e6:.0f} us each)",
           fmt_s(secs["spectrum"]), f"{msps(n, secs['spectrum']):.2f}", "")
     t.add("filter stage alone: RoadChain.run in chunks", fmt_s(t_filter), f"{filter_rate / 1e6:.2f}",
           f"{filter_rate / dl_chain_rate:.0f}")
     t.add("  deflection velocity (1 SOS)", fmt_s(tv), f"{msps(n, tv):.1f}", "")
-    t.add("  damper map (DamperMap.force_n)", fmt_s(tf), f"{msps(n, tf):.1f}", "")
+    t.add("  damper map (DamperMap.force_n, compiled)", fmt_s(tf), f"{msps(n, tf):.1f}", "")
     t.add(f"  observer + rebuild SOS: {n_sections(chain)}", fmt_s(tr),
           f"{msps(n, tr):.1f}", "")
     t.add("filter stage, one call on all samples", fmt_s(t_one), f"{msps(n, t_one):.2f}", "")
@@ -494,8 +504,8 @@ def main(argv=None) -> int:
     t.add(f"SOS RoadChain.run, same {n_base:,} samples", fmt_s(base["sos_run_s"]),
           f"{msps(n_base, base['sos_run_s']):.1f}", f"{n_base / base['sos_run_s'] / dl_chain_rate:.0f}")
     t.show()
-    print(f"  whole-chain runs: {', '.join(f'{s:.2f} s' for s in whole_times)}; "
-          f"filter-stage runs: {', '.join(f'{s:.3f} s' for s in filter_times)}")
+    print(f"  whole-chain runs: {', '.join(f'{s:.3f} s' for s in whole_times)}; "
+          f"filter-stage runs: {', '.join(f'{s:.3f} s' for s in filter_times)}; {load_info()}")
     print(f"  drive result: {nw} windows, drive class {fit.iso_class if fit else None}, Gd(n0) "
           f"{fit.gd_n0_m3 * 1e6 if fit else float('nan'):.0f}e-6 m^3, IRI "
           f"{res.iri_m_per_km if res.iri_m_per_km is not None else float('nan'):.2f} m/km")

@@ -56,11 +56,17 @@ import scipy.signal
 
 from .profile_io import ProfileError
 
+try:  # numba is a dependency (pyproject); without it the batch runs row by row
+    from numba import njit as _njit
+except ImportError:  # pragma: no cover - numba missing
+    _njit = None
+
 __all__ = [
     "ProfileError",
     "GoldenCar",
     "GOLDEN_CAR",
     "iri_m_per_km",
+    "iri_m_per_km_batch",
     "cumulative_iri_m_per_km",
     "iri_intervals_m_per_km",
     "golden_car_slope_gain",
@@ -291,6 +297,137 @@ def iri_m_per_km(elevation_m: Any, spacing_m: float, *, initial_slope_length_m: 
     """
     rs = _rectified_slope(elevation_m, spacing_m, initial_slope_length_m=initial_slope_length_m)
     return float(1000.0 * rs.mean())
+
+
+if _njit is not None:
+    @_njit(cache=True, nogil=True, error_model="numpy")
+    def _modal_rs(u, lam, g, w, state, rs):  # pragma: no cover - compiled
+        """``RS`` of each row: the modal recursions of ``_rectified_slope`` with lfilter's arithmetic.
+
+        ``scipy.signal.lfilter([g], [1, -lam], u, zi=[lam * s])`` on a real
+        ``u`` computes ``y = z + g u`` and then ``z = lam y`` (complex); this is
+        written out per component in the same order, and the output summed
+        over the modes in their order, ``(0 + 2 Re(w0 y0)) + 2 Re(w1 y1)``. The
+        recursion is latency-bound, so two rows and both modes of the Golden
+        Car run in one loop (four independent chains): 15 -> ~4 us a row.
+        """
+        nr, ns = u.shape
+        nm = lam.shape[0]
+        if nm != 2:
+            for r in range(nr):
+                for i in range(ns):
+                    rs[r, i] = 0.0
+                for j in range(nm):
+                    lr, li, gr, gi = lam[j].real, lam[j].imag, g[j].real, g[j].imag
+                    wr, wi = w[j].real, w[j].imag
+                    sr, si = state[r, j].real, state[r, j].imag
+                    zr, zi = lr * sr - li * si, lr * si + li * sr
+                    for i in range(ns):
+                        x = u[r, i]
+                        yr = zr + gr * x
+                        yi = zi + gi * x
+                        zr = lr * yr - li * yi
+                        zi = li * yr + lr * yi
+                        rs[r, i] += 2.0 * (wr * yr - wi * yi)
+                for i in range(ns):
+                    rs[r, i] = abs(rs[r, i])
+            return
+        ar, ai, br, bi = lam[0].real, lam[0].imag, lam[1].real, lam[1].imag
+        gar, gai, gbr, gbi = g[0].real, g[0].imag, g[1].real, g[1].imag
+        war, wai, wbr, wbi = w[0].real, w[0].imag, w[1].real, w[1].imag
+        for r0 in range(0, nr, 2):
+            r1 = min(r0 + 1, nr - 1)  # an odd last row runs twice (same result)
+            s0 = state[r0, 0]
+            s1 = state[r0, 1]
+            t0 = state[r1, 0]
+            t1 = state[r1, 1]
+            p_r, p_i = ar * s0.real - ai * s0.imag, ar * s0.imag + ai * s0.real  # row r0, mode 0
+            q_r, q_i = br * s1.real - bi * s1.imag, br * s1.imag + bi * s1.real  # row r0, mode 1
+            m_r, m_i = ar * t0.real - ai * t0.imag, ar * t0.imag + ai * t0.real  # row r1, mode 0
+            n_r, n_i = br * t1.real - bi * t1.imag, br * t1.imag + bi * t1.real  # row r1, mode 1
+            for i in range(ns):
+                x = u[r0, i]
+                yr = p_r + gar * x
+                yi = p_i + gai * x
+                p_r = ar * yr - ai * yi
+                p_i = ai * yr + ar * yi
+                out0 = 0.0 + 2.0 * (war * yr - wai * yi)
+                yr = q_r + gbr * x
+                yi = q_i + gbi * x
+                q_r = br * yr - bi * yi
+                q_i = bi * yr + br * yi
+                rs[r0, i] = abs(out0 + 2.0 * (wbr * yr - wbi * yi))
+                x = u[r1, i]
+                yr = m_r + gar * x
+                yi = m_i + gai * x
+                m_r = ar * yr - ai * yi
+                m_i = ai * yr + ar * yi
+                out1 = 0.0 + 2.0 * (war * yr - wai * yi)
+                yr = n_r + gbr * x
+                yi = n_i + gbi * x
+                n_r = br * yr - bi * yi
+                n_i = bi * yr + br * yi
+                rs[r1, i] = abs(out1 + 2.0 * (wbr * yr - wbi * yi))
+
+
+def iri_m_per_km_batch(elevations_m: Any, spacing_m: float, *,
+                       initial_slope_length_m: float | None = None) -> np.ndarray:
+    """:func:`iri_m_per_km` of several equal-length profiles (one per row) at once. [m/km]
+
+    The same steps and arithmetic as :func:`iri_m_per_km` (initial slope,
+    250 mm slope, the Golden Car's two modal recursions as ``lfilter`` runs
+    them), compiled over all rows: equal to it to rounding (measured: 4e-16
+    relative). Why: the pipeline takes the IRI of every 100 m window; one
+    ``iri_m_per_km`` call cost ~70 us, this ~6 us a row in batches of ~20.
+
+    Raises
+    ------
+    ProfileError
+        As :func:`iri_m_per_km`, for the rows' common length or any non-finite value.
+    """
+    dx = _as_spacing(spacing_m)
+    try:
+        y = np.asarray(elevations_m, dtype=float)
+    except (TypeError, ValueError):
+        raise ProfileError("elevations_m must be an array of numbers") from None
+    if y.ndim != 2:
+        raise ProfileError(f"elevations_m must be 2-D (one profile per row), shape {y.shape} was given")
+    if y.shape[0] == 0:
+        return np.empty(0)
+    if _njit is None:
+        return np.array([iri_m_per_km(row, dx, initial_slope_length_m=initial_slope_length_m) for row in y])
+    if not np.all(np.isfinite(y)):
+        bad = np.argwhere(~np.isfinite(y))[0]
+        raise ProfileError(f"elevation_m must be finite, elevations_m[{bad[0]}, {bad[1]}] = "
+                           f"{float(y[bad[0], bad[1]])!r}; fill or cut gaps before computing IRI")
+    l0 = GOLDEN_CAR.initial_slope_length_m if initial_slope_length_m is None else initial_slope_length_m
+    try:
+        l0 = float(l0)
+    except (TypeError, ValueError):
+        raise ProfileError(f"initial_slope_length_m must be a number, {l0!r} was given") from None
+    if not np.isfinite(l0) or l0 <= 0.0:
+        raise ProfileError(f"initial_slope_length_m must be positive and finite, {l0!r} was given")
+    k = max(1, int(np.floor(GOLDEN_CAR.base_length_m / dx + 0.5)))
+    q0 = _samples(l0, dx)
+    needed = max(int(np.ceil(q0)), k) + 1
+    if y.shape[1] < needed:
+        raise ProfileError(
+            f"elevation_m must hold at least {needed} points from start_index=0 "
+            f"(the {l0:g} m initial slope at spacing_m={dx:g}), {y.shape[1]} were given"
+        )
+    i0 = int(np.floor(q0))
+    frac = q0 - i0
+    y_l0 = y[:, i0] if frac == 0.0 else (1.0 - frac) * y[:, i0] + frac * y[:, i0 + 1]
+    slope0 = (y_l0 - y[:, 0]) / l0
+    z0 = np.zeros((y.shape[0], 4))
+    z0[:, 0] = slope0
+    z0[:, 2] = slope0
+    _, _, lam, g, w, t = _discrete_modes(dx / GOLDEN_CAR.speed_mps)
+    state = np.ascontiguousarray(z0 @ t.T)  # row i: t @ z0[i]
+    u = (y[:, k:] - y[:, :-k]) / (k * dx)  # slope of the 250 mm moving average (vectorised division)
+    rs = np.empty(u.shape)
+    _modal_rs(u, np.ascontiguousarray(lam), np.ascontiguousarray(g), np.ascontiguousarray(w), state, rs)
+    return 1000.0 * rs.mean(axis=1)
 
 
 def cumulative_iri_m_per_km(

@@ -23,6 +23,17 @@ Streaming: :class:`TripProcessor` keeps the filter states, the distance and
 the spatial tail between chunks; windows sit at fixed distances from the
 trip start, so the cut does not change them (tests pin within 1 %).
 
+Speed (``benchmarks/bench_chain.py``: 2 h at 1 kHz, 60 s chunks, one core):
+the whole chain went from 1.0 to ~12-14 M samples/s with the same numbers.
+The filter stage runs compiled sections (``estimator.chain``) and a compiled
+damper map (``DamperMap.force_n``), bit for bit as before; the resampling is
+one compiled pass (``_resample``), bit for bit; the windows a chunk completes
+are done together (``TripProcessor._windows_batch``, 2.2 ms -> ~0.1 ms a
+window), every field within 1e-10 relative of the one-window-at-a-time path
+(kept as ``TripProcessor._window``: the reference, and the path for
+configurations the batch does not cover). The kernels compile once into
+numba's on-disk cache; a new process loads them on its first chunk (~0.3 s).
+
 References
 ----------
 .. [1] Madhusudhana (``shared/seed``), sections 3.1-3.2.
@@ -36,6 +47,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from . import iri as iri_mod
 from . import iso8608, spectrum
@@ -197,6 +209,347 @@ def _circular_interp(t, tp, deg):
     return float(np.rad2deg(np.arctan2(s, c)) % 360.0)
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _resample_kernel(s0, fs, v, y, has_last, last_t, last_v, last_y, x0, k_first, spacing,
+                     min_speed):  # pragma: no cover - compiled
+    """``SpatialResampler.feed`` and ``np.interp(tg, t, v)`` in one pass, the same arithmetic.
+
+    The times are ``t_i = (s0 + i) / fs`` as the caller's numpy computes them.
+    Distance by the running sum of ``0.5 (v_i + v_{i+1}) (t_{i+1} - t_i)`` (as
+    ``cumsum``), the grid points' brackets by a forward walk (``searchsorted``
+    'left', clipped to [1, n - 1]), the linear weights and NaN for invalid
+    samples as ``feed`` does; the speed at the grid times as ``np.interp``
+    (its bracket, its formula, its end values).
+    Returns ``(k_last, z, tg, vg, distance)``; no grid point when ``k_last < k_first``.
+    """
+    m = v.shape[0]
+    t = np.empty(m)
+    for i in range(m):
+        t[i] = (s0 + i) / fs
+    off = 1 if has_last else 0
+    n = m + off
+    tt = np.empty(n)
+    vv = np.empty(n)
+    yy = np.empty(n)
+    if has_last:
+        tt[0], vv[0], yy[0] = last_t, last_v, last_y
+    for i in range(m):
+        tt[off + i] = t[i]
+        vi = v[i]
+        vv[off + i] = vi if (vi >= 0.0 or vi != vi) else 0.0  # np.maximum(v, 0): reversing travels no road
+        yy[off + i] = y[i]
+    x = np.empty(n)
+    x[0] = x0 + 0.0
+    c = 0.0
+    for i in range(n - 1):
+        d = 0.5 * (vv[i + 1] + vv[i]) * (tt[i + 1] - tt[i])
+        c = d if i == 0 else c + d
+        x[i + 1] = x0 + c
+    k_last = int(np.floor(x[n - 1] / spacing + 1e-9))
+    cnt = max(k_last - k_first + 1, 0)
+    z = np.empty(cnt)
+    tg = np.empty(cnt)
+    vg = np.empty(cnt)
+    j = 0
+    ti = 0
+    for q in range(cnt):
+        g = (k_first + q) * spacing
+        while j < n and x[j] < g:
+            j += 1
+        jj = min(max(j, 1), n - 1)
+        x_lo, x_hi = x[jj - 1], x[jj]
+        w = (g - x_lo) / (x_hi - x_lo) if x_hi > x_lo else 1.0
+        zq = yy[jj - 1] + w * (yy[jj] - yy[jj - 1])
+        tq = tt[jj - 1] + w * (tt[jj] - tt[jj - 1])
+        if not (vv[jj - 1] >= min_speed and vv[jj] >= min_speed):
+            zq = np.nan
+        z[q] = zq
+        tg[q] = tq
+        # np.interp(tq, t, v)
+        if tq != tq:
+            vg[q] = np.nan
+        elif tq < t[0]:
+            vg[q] = v[0]
+        elif tq >= t[m - 1]:
+            vg[q] = v[m - 1]
+        else:
+            while ti > 0 and t[ti] > tq:
+                ti -= 1
+            while t[ti + 1] <= tq:
+                ti += 1
+            if t[ti] == tq:
+                vg[q] = v[ti]
+            else:
+                vg[q] = (v[ti + 1] - v[ti]) / (t[ti + 1] - t[ti]) * (tq - t[ti]) + v[ti]
+    return k_last, z, tg, vg, x[n - 1]
+
+
+def _resample(res: SpatialResampler, s0: int, fs: float, v: np.ndarray, road: np.ndarray):
+    """``res.feed(t, v, road)`` with ``t = (s0 + arange(len(v))) / fs`` and the speed at the grid
+    times, compiled; returns ``(z, tg, vg)``.
+
+    Why: the numpy ``feed`` (three concatenations, ``cumsum``, ``searchsorted``)
+    and ``np.interp`` took 0.13 s of the 2 h benchmark (a fifth of the whole
+    chain once the rest was fast); this ~30 ms. Measured equal to ``feed``
+    and ``np.interp`` to the last bit (drives with stops and reversing, chunks
+    of 1 to 10^5 samples); the resampler's state is updated as ``feed`` does.
+    """
+    def numpy_feed():
+        t = (s0 + np.arange(v.size)) / fs
+        g, z, tg = res.feed(t, v, road)
+        return z, tg, (np.interp(tg, t, v) if g.size else np.empty(0))
+
+    if type(res) is not SpatialResampler or v.size == 0:
+        return numpy_feed()
+    has_last = res._last_t is not None
+    k_last, z, tg, vg, dist = _resample_kernel(
+        int(s0), float(fs), np.ascontiguousarray(v, dtype=float),
+        np.ascontiguousarray(road, dtype=float), has_last, float(res._last_t) if has_last else 0.0,
+        float(res._last_v), float(res._last_y), float(res.distance_m), int(res._next_index),
+        float(res.spacing_m), float(res.min_speed_mps))
+    if not np.isfinite(dist):  # non-finite speeds: let feed raise or cope as it does
+        return numpy_feed()
+    t_last = (s0 + np.arange(v.size - 1, v.size)) / fs  # t[-1], computed as numpy computes t
+    res._last_t, res._last_v, res._last_y = float(t_last[0]), float(np.maximum(v[-1], 0.0)), float(road[-1])
+    res.distance_m = float(dist)
+    if k_last >= res._next_index:
+        res._next_index = k_last + 1
+    return z, tg, vg
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _chord_removed(z, out):  # pragma: no cover - compiled
+    """``z - np.linspace(z[:, 0], z[:, -1], m, axis=1)`` with numpy's linspace arithmetic.
+
+    ``y_i = i * step + start`` with ``step = (stop - start) / (m - 1)`` (or,
+    when any row's step is 0, ``(i / (m - 1)) * delta + start`` for all rows,
+    as numpy does for denormals), the last point ``stop``. One pass instead of
+    numpy's five (4.6 -> 0.6 us a window).
+    """
+    nr, m = z.shape
+    div = m - 1
+    any_zero = False
+    for r in range(nr):
+        if (z[r, m - 1] - z[r, 0]) / div == 0.0:
+            any_zero = True
+    for r in range(nr):
+        start = z[r, 0]
+        delta = z[r, m - 1] - start
+        step = delta / div
+        for i in range(m - 1):
+            y = (i / div) * delta + start if any_zero else i * step + start
+            out[r, i] = z[r, i] - y
+        out[r, m - 1] = z[r, m - 1] - z[r, m - 1]
+
+
+#: Windows done together at most (a whole drive fed at once is cut into batches of this many):
+#: bounds the batch's work arrays to a few MB; ~20 windows complete per 60 s chunk at 20 m/s.
+_BATCH_WINDOWS = 64
+
+#: Speed quantiles at which a window's response and noise power are averaged.
+_SPEED_QUANTILES = np.linspace(0.03, 0.97, 16)
+
+
+def _row_quantiles(x: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``np.quantile(x, q, axis=1).T`` from one sort per row: numpy's 'linear' method, the same lerp.
+
+    (np.quantile partitions around 32 indices per call: 29 us per 2000-sample
+    window against 4 us for the sort.)
+    """
+    s = np.sort(x, axis=1)
+    m = x.shape[1]
+    virtual = (m - 1) * q
+    prev = np.floor(virtual).astype(np.intp)
+    nxt = prev + 1
+    top = virtual >= m - 1
+    prev[top] = m - 1
+    nxt[top] = m - 1
+    gamma = virtual - prev
+    a, b = s[:, prev], s[:, nxt]
+    diff = b - a
+    out = a + diff * gamma
+    out = np.where(gamma >= 0.5, b - diff * (1 - gamma), out)
+    nan_rows = np.isnan(s[:, -1])
+    if nan_rows.any():
+        out[nan_rows] = np.nan
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _interp_two(lf, xp, fp, sp, fps, sps, j_off, out, outs):  # pragma: no cover - compiled
+    """``np.interp(lf[w], xp, fp)`` into ``out`` and ``np.interp(lf[w], xp, fps[w])`` into ``outs``.
+
+    numpy's formula with its precomputed slopes ``sp[j] = (fp[j+1] - fp[j]) /
+    (xp[j+1] - xp[j])`` (``sps`` likewise per row): ``sp[j] * (x - xp[j]) +
+    fp[j]``, ``fp[j]`` on a grid point, the end values at and beyond the
+    ends. One bracket for both; along ``c`` the abscissae rise, so the
+    bracket walks on from the last one. ``fps``/``sps`` hold table columns
+    ``j_off..``: only those the batch's frequencies reach.
+    """
+    nx = xp.shape[0]
+    x0, xl = xp[0], xp[nx - 1]
+    inv = (nx - 1) / (xl - x0)
+    for w in range(lf.shape[0]):
+        for q in range(lf.shape[1]):
+            j = 0
+            for c in range(lf.shape[2]):
+                x = lf[w, q, c]
+                if x != x:
+                    out[w, q, c] = np.nan
+                    outs[w, q, c] = np.nan
+                elif x <= x0:
+                    out[w, q, c] = fp[0]
+                    outs[w, q, c] = fps[w, 0 - j_off]
+                elif x >= xl:
+                    out[w, q, c] = fp[nx - 1]
+                    outs[w, q, c] = fps[w, nx - 1 - j_off]
+                else:
+                    if c == 0 or xp[j] > x:
+                        j = min(max(int((x - x0) * inv), 0), nx - 2)
+                        while j > 0 and xp[j] > x:
+                            j -= 1
+                    while xp[j + 1] <= x:
+                        j += 1
+                    if xp[j] == x:
+                        out[w, q, c] = fp[j]
+                        outs[w, q, c] = fps[w, j - j_off]
+                    else:
+                        d = x - xp[j]
+                        out[w, q, c] = sp[j] * d + fp[j]
+                        outs[w, q, c] = sps[w, j - j_off] * d + fps[w, j - j_off]
+
+
+@njit(cache=True, nogil=True)
+def _slope_moments(ss, i0, i1, m1, m2):  # pragma: no cover - compiled
+    """``m1[i] = ss[i0:i1].mean()``, ``m2[i] = mean(ss[i0:i1]**2)`` where ``i1 > i0``: numpy's pairwise sums."""
+    sq = ss * ss
+    for i in range(i0.shape[0]):
+        n = i1[i] - i0[i]
+        if n > 0:
+            m1[i] = spectrum._pairwise_sum(ss, i0[i], n) / n
+            m2[i] = spectrum._pairwise_sum(sq, i0[i], n) / n
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _free_score(p, xc, w):  # pragma: no cover - compiled
+    """Score of iso8608.fit_free_waviness and its derivative in ``w``."""
+    se = 0.0
+    sx = 0.0
+    sxx = 0.0
+    for i in range(p.shape[0]):
+        e = p[i] * np.exp(w * xc[i])
+        se += e
+        sx += e * xc[i]
+        sxx += e * xc[i] * xc[i]
+    s = sx / se
+    return s, sxx / se - s * s
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _whittle_fits(n, gd, n0, w_lo, w_hi, w_fixed, out):  # pragma: no cover - compiled
+    """iso8608.fit_gd_n0 and fit_free_waviness (unit weights) on each row's finite bins.
+
+    ``out[r] = (bins, Gd(n0) at w_fixed, free w, free Gd(n0), status)``, status 0
+    when both fits exist, 1 when the free waviness has no root in
+    ``[w_lo, w_hi]`` (the per-window path's Iso8608Error: both are dropped).
+    The free ``w`` is the score's root by Newton steps kept inside the
+    bracket (bisection otherwise), to 1e-13; brentq stops at 1e-10.
+    """
+    m = gd.shape[1]
+    p = np.empty(m)
+    x = np.empty(m)
+    nr = np.empty(m)
+    for r in range(gd.shape[0]):
+        cnt = 0
+        for c in range(m):
+            if gd[r, c] == gd[r, c]:
+                p[cnt] = gd[r, c]
+                nr[cnt] = n[c] / n0
+                x[cnt] = np.log(nr[cnt])
+                cnt += 1
+        out[r, 0] = cnt
+        out[r, 1] = out[r, 2] = out[r, 3] = np.nan
+        out[r, 4] = 1.0
+        if cnt < 3:
+            continue
+        g0 = 0.0
+        xm = 0.0
+        for i in range(cnt):
+            g0 += p[i] * nr[i] ** w_fixed
+            xm += x[i]
+        xm /= cnt
+        xc = x[:cnt] - xm
+        pp = p[:cnt]
+        s_lo, _ = _free_score(pp, xc, w_lo)
+        s_hi, _ = _free_score(pp, xc, w_hi)
+        if not (s_lo < 0.0 < s_hi):
+            continue
+        a, b = w_lo, w_hi
+        w = min(max(2.0, a), b)
+        for _ in range(200):
+            s, ds = _free_score(pp, xc, w)
+            if s == 0.0:
+                break
+            if s < 0.0:
+                a = w
+            else:
+                b = w
+            wn = w - s / ds if ds > 0.0 else 0.5 * (a + b)
+            if not (a < wn < b):
+                wn = 0.5 * (a + b)
+            if abs(wn - w) <= 1e-13 or b - a <= 1e-13:
+                w = wn
+                break
+            w = wn
+        gf = 0.0
+        for i in range(cnt):
+            gf += p[i] * nr[i] ** w
+        out[r, 1] = g0 / cnt
+        out[r, 2] = w
+        out[r, 3] = gf / cnt
+        out[r, 4] = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class _WindowPlan:
+    """What the batched windows need, made once per TripProcessor (not pickled).
+
+    ``n`` is the union of the frequency grids used (the 50 m and 100 m Welch
+    grids and the IRI's rfft grid; with the defaults the 100 m one holds the
+    others), ``col_*`` map each grid into it.
+    """
+
+    n: np.ndarray
+    ma: np.ndarray
+    col_w: np.ndarray
+    col_h: np.ndarray
+    col_i: np.ndarray
+    n_i: np.ndarray
+    log_f: np.ndarray
+    log_h2: np.ndarray
+    dlog_f: np.ndarray
+    slope_h2: np.ndarray
+
+    @classmethod
+    def build(cls, tp: "TripProcessor") -> "_WindowPlan | None":
+        cfg = tp.config
+        try:
+            probe = np.zeros((1, tp._len_pts))
+            n_w = spectrum.welch_displacement_psd_batch(probe, cfg.spacing_m,
+                                                        segment_length_m=cfg.window_welch_segment_m).n_cycles_per_m
+            n_h = spectrum.welch_displacement_psd_batch(probe, cfg.spacing_m,
+                                                        segment_length_m=cfg.window_length_m).n_cycles_per_m
+        except spectrum.SpectrumError:
+            return None  # the per-window path raises the same error
+        n_i = np.fft.rfftfreq(tp._len_pts, cfg.spacing_m)
+        n = np.unique(np.concatenate((n_w, n_h, n_i)))
+        log_f, log_h2 = np.log(tp._f_tab), np.log(tp._h2_tab)
+        dlog_f = log_f[1:] - log_f[:-1]
+        return cls(n=n, ma=moving_average_gain(np.maximum(n, 1e-9), cfg.moving_average_taps, cfg.spacing_m),
+                   col_w=np.searchsorted(n, n_w), col_h=np.searchsorted(n, n_h), col_i=np.searchsorted(n, n_i),
+                   n_i=n_i, log_f=log_f, log_h2=log_h2, dlog_f=dlog_f, slope_h2=(log_h2[1:] - log_h2[:-1]) / dlog_f)
+
+
 class TripProcessor:
     """Process one corner of one trip, chunk by chunk.
 
@@ -253,6 +606,7 @@ class TripProcessor:
     def __getstate__(self) -> dict:
         """Picklable state for carrying a trip across processes: the chain is rebuilt (cached) on load."""
         state = self.__dict__.copy()
+        state.pop("_plan", None)  # derived (rebuilt on first use)
         chain = state.pop("chain")
         state["_chain_spec"] = (chain.design.kind, chain.design.weights)
         return state
@@ -276,24 +630,26 @@ class TripProcessor:
         if not (a.shape == d.shape == v.shape) or a.ndim != 1:
             raise ValueError(f"sprung_accel_mps2, deflection_m and speed_mps must be 1-D of one length, "
                              f"shapes {a.shape}, {d.shape}, {v.shape} were given")
-        t = (self.samples + np.arange(a.size)) / self.fs
         if lat is not None and lon is not None:
+            t = (self.samples + np.arange(a.size)) / self.fs
             self._add_gps(t if gps_time_s is None else np.asarray(gps_time_s, dtype=float), lat, lon, heading_deg)
         t0 = time.perf_counter()
         road, _vel, _force, self.state = self.chain.run(
             deflection_m=d, sprung_accel_mps2=a, damper_current_a=damper_current_a,
             damper_force_n=damper_force_n, state=self.state)
         if damper_force_n is None:
-            pick = np.nonzero((self.samples + np.arange(a.size)) % SLOPE_DECIMATION == 0)[0]
+            # every SLOPE_DECIMATION-th sample of the trip: a strided slice (was np.nonzero of a modulo);
+            # the lookups go through the compiled DamperMap.force_n (~10 ms per 2 h instead of ~0.15 s)
+            first = (-self.samples) % SLOPE_DECIMATION
+            pick = slice(first, None, SLOPE_DECIMATION)
             vel, cur = _vel[pick], np.asarray(damper_current_a, dtype=float)[pick]
             dmap = self.car.damper
             slope = (dmap.force_n(vel + SLOPE_STEP_MPS, cur) - dmap.force_n(vel - SLOPE_STEP_MPS, cur)) / (
                 2 * SLOPE_STEP_MPS)
-            self._slope_t.append(t[pick])
+            self._slope_t.append((self.samples + np.arange(first, a.size, SLOPE_DECIMATION)) / self.fs)  # their times
             self._slope_s.append(slope)
         t1 = time.perf_counter()
-        g, z, tg = self.resampler.feed(t, v, road)
-        vg = np.interp(tg, t, v) if g.size else np.empty(0)
+        z, tg, vg = _resample(self.resampler, self.samples, self.fs, v, road)
         z = self._moving_average(z)
         self._buf_z = np.concatenate((self._buf_z, z))
         self._buf_t = np.concatenate((self._buf_t, tg))
@@ -334,17 +690,28 @@ class TripProcessor:
     def _emit_windows(self) -> list[Window]:
         out = []
         buf_end = self._buf_start + self._buf_z.size
-        while self._next_window * self._step_pts + self._len_pts <= buf_end:
-            k = self._next_window
-            i0 = k * self._step_pts - self._buf_start
-            sl = slice(i0, i0 + self._len_pts)
+        ready = []
+        while (self._next_window + len(ready)) * self._step_pts + self._len_pts <= buf_end:
+            ready.append(self._next_window + len(ready))
+        if ready:
             t0 = time.perf_counter()
-            w = self._window(k, self._buf_z[sl], self._buf_t[sl], self._buf_v[sl])
+            plan = self._window_plan()
+            if plan is not None:
+                if len(self._slope_t) > 1:  # one array for all the batches below (the same samples)
+                    self._slope_t, self._slope_s = [np.concatenate(self._slope_t)], [np.concatenate(self._slope_s)]
+                ready_k = np.asarray(ready)
+                for i in range(0, ready_k.size, _BATCH_WINDOWS):  # bounded batches: bounded memory
+                    out.extend(self._windows_batch(plan, ready_k[i:i + _BATCH_WINDOWS]))
+            else:  # a configuration the batch does not cover: one window at a time (raises as before)
+                for k in ready:
+                    i0 = k * self._step_pts - self._buf_start
+                    sl = slice(i0, i0 + self._len_pts)
+                    w = self._window(k, self._buf_z[sl], self._buf_t[sl], self._buf_v[sl])
+                    if w is not None:
+                        out.append(w)
+            self.windows.extend(out)
+            self._next_window += len(ready)
             self.seconds["spectrum"] += time.perf_counter() - t0
-            if w is not None:
-                self.windows.append(w)
-                out.append(w)
-            self._next_window += 1
         if self._slope_t and self._buf_t.size:
             keep_from = self._buf_t[min(self._next_window * self._step_pts - self._buf_start,
                                         self._buf_t.size - 1)] - 1.0
@@ -358,6 +725,206 @@ class TripProcessor:
             self._buf_z, self._buf_t, self._buf_v = self._buf_z[drop:], self._buf_t[drop:], self._buf_v[drop:]
             self._buf_start += drop
         return out
+
+    # -- windows, batched ---------------------------------------------------
+    #
+    # Why: one window at a time cost ~2.2 ms (2 Welch calls, the response and
+    # noise power on every bin with the speed quantiles recomputed five
+    # times, the log-grid dof loop, the ISO fits by brentq, IRI set-up), 89 %
+    # of the whole chain. All windows a chunk completes (~20 at 60 s chunks)
+    # are now done together: the two Welch PSDs as one rfft over all segments
+    # (spectrum.welch_displacement_psd_batch), the quantiles from one sort,
+    # the response and noise power only on the bins between the batch's
+    # lowest and highest band edge (outside the band they are never used),
+    # both np.interp's with one bracket search (compiled), the fits compiled
+    # (the same Whittle estimates; the free waviness by safeguarded Newton
+    # instead of brentq, to 1e-13 instead of 1e-10), the pooling as a matrix
+    # product with the dof per bin count, and the IRI equalisation and
+    # Golden Car over all rows (iri.iri_m_per_km_batch). The arithmetic is
+    # the per-window path's (kept as ``_window``, used for configurations
+    # the batch does not cover): measured on simulated drives (200 Hz-1 kHz,
+    # 8-30 m/s, stops, GPS, measured force, chunks of 1237 samples to whole
+    # drives), every window's fields and the drive result within 1e-10
+    # relative of it (the free waviness 1e-11, the rest 1e-13 or better).
+    # Measured on the benchmark: 2.25 ms -> ~0.1 ms a window (Welch 16 us,
+    # IRI 20 us, response and noise power 25 us, quantiles 6 us, fits 5 us,
+    # corrections 5 us, pooling 4 us, the rest ~20 us).
+    def _window_plan(self) -> _WindowPlan | None:
+        plan = self.__dict__.get("_plan", False)
+        if plan is False:
+            plan = self._plan = _WindowPlan.build(self)
+        return plan
+
+    def _windows_batch(self, plan: _WindowPlan, ks: np.ndarray) -> list[Window]:
+        cfg = self.config
+        n_len = self._len_pts
+        rows = ks * self._step_pts - self._buf_start  # window k = buffer[rows[k] : rows[k] + n_len]
+        view = np.lib.stride_tricks.sliding_window_view
+        z = view(self._buf_z, n_len)[rows]
+        keep = np.isfinite(z).all(axis=1)  # a stop or a slow stretch: the window contributes nothing
+        if not keep.any():
+            return []
+        if not keep.all():
+            ks, rows, z = ks[keep], rows[keep], z[keep]
+        t, v = view(self._buf_t, n_len)[rows], view(self._buf_v, n_len)[rows]
+        nw = ks.size
+        dx = cfg.spacing_m
+        pw = spectrum.welch_displacement_psd_batch(z, dx, segment_length_m=cfg.window_welch_segment_m)
+        ph = spectrum.welch_displacement_psd_batch(z, dx, segment_length_m=cfg.window_length_m)
+        # band per window (seen_band_cycles_per_m, then the resolved lower limits)
+        v_min, v_max = v.min(axis=1), v.max(axis=1)
+        lo = np.maximum(cfg.band_hz[0] / v_min, 0.011)
+        hi = np.minimum(cfg.band_hz[1] / v_max, 2.83)
+        empty = ~(lo < hi)
+        lo[empty] = np.nan
+        hi[empty] = np.nan
+        lo_w = np.where(np.isfinite(lo), np.maximum(lo, pw.n_min_resolved_cycles_per_m), lo)
+        lo_h = np.where(np.isfinite(lo_w), np.maximum(lo_w, ph.n_min_resolved_cycles_per_m), lo_w)
+        # response and noise power on the union grid's columns [c0, c1)
+        gain = noise = None
+        c0 = c1 = 0
+        if np.isfinite(lo_w).any():
+            c0 = int(np.searchsorted(plan.n, np.nanmin(lo_w), side="left"))
+            c1 = int(np.searchsorted(plan.n, np.nanmax(hi), side="right"))
+        if c1 > c0:
+            qs = _row_quantiles(v, _SPEED_QUANTILES)
+            nn = plan.n[c0:c1]
+            lf = np.log(np.maximum(qs[:, :, None] * nn[None, None, :], 1e-9))
+            # the noise table only on the columns these frequencies reach (and one either side)
+            j0 = max(int(np.searchsorted(plan.log_f, np.nanmin(lf), side="right")) - 2, 0)
+            j1 = min(int(np.searchsorted(plan.log_f, np.nanmax(lf), side="left")) + 2, plan.log_f.size)
+            log_table = np.log(self._noise_tables(t.min(axis=1), t.max(axis=1), slice(j0, j1)))
+            slopes = (log_table[:, 1:] - log_table[:, :-1]) / plan.dlog_f[j0:j1 - 1]
+            h_log = np.empty(lf.shape)
+            g_log = np.empty(lf.shape)
+            _interp_two(lf, plan.log_f, plan.log_h2, plan.slope_h2, log_table, slopes, j0, h_log, g_log)
+            ma = plan.ma[c0:c1]
+            gain = np.exp(h_log).mean(axis=1) * ma
+            noise = (np.exp(g_log) * qs[:, :, None]).mean(axis=1) * ma
+        gd, ok = self._corrected_batch(pw, plan.col_w, lo_w, hi, gain, noise, c0, c1)
+        per, _ = self._corrected_batch(ph, plan.col_h, lo_h, hi, gain, noise, c0, c1)
+        n = pw.n_cycles_per_m
+        fits = np.empty((nw, 5))
+        _whittle_fits(n, gd, iso8608.N0_CYCLES_PER_M, 0.0, 6.0, iso8608.ISO8608_WAVINESS, fits)
+        count, status = fits[:, 0].astype(int), fits[:, 4]
+        fitted = (count >= 3) & (status == 0)
+        pool_gd, _, pool_dof = spectrum.to_log_grid_batch(
+            spectrum.SpatialPsd(n, gd, pw.n_segments, pw.dof, pw.spacing_m, pw.segment_length_m, pw.overlap,
+                                pw.n_min_resolved_cycles_per_m), ok, POOL_GRID_EDGES)
+        has_band = count >= 3  # n ascending: the band is the first and the last bin used
+        band_lo = np.where(has_band, n[np.argmax(ok, axis=1)], np.nan)
+        band_hi = np.where(has_band, n[n.size - 1 - np.argmax(ok[:, ::-1], axis=1)], np.nan)
+        iri = np.full(nw, np.nan)
+        fitted &= np.isfinite(fits[:, 1]) & (fits[:, 1] > 0) & np.isfinite(fits[:, 3]) & (fits[:, 3] > 0)
+        classes = iso8608.iso_class(fits[fitted, 1]) if fitted.any() else []
+        if fitted.any():
+            iri[fitted] = self._iri_batch(plan, z[fitted], band_lo[fitted], band_hi[fitted],
+                                          None if gain is None else gain[fitted], c0, c1)
+        # window centre: np.interp(len / 2, arange(len), t) on an integer grid
+        half = n_len / 2
+        j = int(np.floor(half))
+        center = t[:, j] if j == half or j + 1 >= n_len else (t[:, j + 1] - t[:, j]) / 1.0 * (half - j) + t[:, j]
+        mean_v = v.mean(axis=1).tolist()
+        out = []
+        nan_pool, zero_pool = np.full(POOL_GRID_EDGES.size - 1, np.nan), np.zeros(POOL_GRID_EDGES.size - 1)
+        fi = 0
+        gps = self._gps if self._gps.shape[1] else None
+        gps_heading = gps is not None and bool(np.all(np.isfinite(gps[3])))
+        k_list, center_list, lo_list, hi_list = ks.tolist(), center.tolist(), band_lo.tolist(), band_hi.tolist()
+        fit_list, iri_list, fitted_list, count_list = fits.tolist(), iri.tolist(), fitted.tolist(), count.tolist()
+        for i in range(nw):
+            k = k_list[i]
+            start_m = k * cfg.window_step_m
+            center_t = center_list[i]
+            lat = lon = hdg = None
+            if gps is not None:
+                tg, la, lo_, hd = gps
+                lat = float(np.interp(center_t, tg, la))
+                lon = float(np.interp(center_t, tg, lo_))
+                if gps_heading:
+                    hdg = _circular_interp(center_t, tg, hd)
+            if fitted_list[i]:
+                _, g0, wv, gf, _ = fit_list[i]
+                cls = str(classes[fi])
+                fi += 1
+                iri_i = iri_list[i] if np.isfinite(iri_list[i]) else None
+            else:
+                g0 = wv = gf = cls = iri_i = None
+            any_band = count_list[i] > 0
+            out.append(Window(
+                index=k, start_m=start_m, end_m=start_m + cfg.window_length_m, center_time_s=center_t,
+                lat=lat, lon=lon, heading_deg=hdg, mean_speed_mps=mean_v[i],
+                n_min_cycles_per_m=lo_list[i], n_max_cycles_per_m=hi_list[i],
+                gd_n0_m3=g0, waviness=wv, gd_n0_free_m3=gf, iso_class=cls, iri_m_per_km=iri_i,
+                # rows of this batch's arrays (each row is this window's alone), the grid a copy
+                psd_n_cycles_per_m=n.copy(), psd_gd_m3=gd[i],
+                pool_gd_m3=pool_gd[i] if any_band else nan_pool.copy(),
+                pool_dof=pool_dof[i] if any_band else zero_pool.copy(),
+                periodogram_gd_m3=per[i],
+            ))
+        return out
+
+    def _corrected_batch(self, psd, col, lo, hi, gain, noise, c0, c1):
+        """``_corrected`` for every row; ``col`` maps the PSD's bins to the union grid, gains known on [c0, c1)."""
+        cfg = self.config
+        out = np.full(psd.gd_m3.shape, np.nan)
+        ok = np.zeros(psd.gd_m3.shape, dtype=bool)
+        sel = np.flatnonzero((col >= c0) & (col < c1))
+        if gain is None or sel.size == 0:
+            return out, ok
+        n = psd.n_cycles_per_m[sel]
+        p = psd.gd_m3[:, sel]
+        g, nz = gain[:, col[sel] - c0], noise[:, col[sel] - c0]
+        okk = ((n >= lo[:, None]) & (n <= hi[:, None]) & (g >= cfg.min_response_power) & (p >= cfg.min_snr * nz))
+        out[:, sel] = np.where(okk, (p - nz) / np.where(g > 0, g, 1.0), np.nan)
+        ok[:, sel] = okk
+        return out, ok
+
+    def _iri_batch(self, plan, z, band_lo, band_hi, gain, c0, c1) -> np.ndarray:
+        """``_window_iri`` for every row (NaN where it would give None)."""
+        cfg = self.config
+        zz = np.empty(z.shape)
+        _chord_removed(z, zz)  # z - np.linspace(z[:, 0], z[:, -1], len, axis=1): rfft assumes a periodic signal
+        spec = np.fft.rfft(zz, axis=1)
+        sel = np.flatnonzero((plan.col_i >= c0) & (plan.col_i < c1))
+        if gain is not None and sel.size:
+            n = plan.n_i[sel]
+            g = np.sqrt(gain[:, plan.col_i[sel] - c0])
+            inside = (n >= band_lo[:, None]) & (n <= band_hi[:, None]) & (g ** 2 >= cfg.min_response_power)
+            s = spec[:, sel]
+            spec[:, sel] = np.where(inside, s / np.where(g > 0, g, 1.0), s)
+        eq = np.fft.irfft(spec, n=z.shape[1], axis=1)
+        try:
+            return iri_mod.iri_m_per_km_batch(eq, cfg.spacing_m)
+        except ValueError:  # as _window_iri: a row that cannot give an IRI gives None
+            out = np.full(eq.shape[0], np.nan)
+            for i, row in enumerate(eq):
+                try:
+                    out[i] = iri_mod.iri_m_per_km(row, cfg.spacing_m)
+                except ValueError:
+                    pass
+            return out
+
+    def _noise_tables(self, t_from: np.ndarray, t_to: np.ndarray, cols: slice = slice(None)) -> np.ndarray:
+        """``_noise_table`` for each window's time span on ``_f_tab[cols]``, shape ``(W, len)`` [m^2/Hz]."""
+        cfg = self.config
+        c = {k: v[cols] for k, v in self._noise_parts.items()}
+        nw = t_from.size
+        if self.force_measured:
+            m1 = m2 = np.zeros(nw)
+        else:
+            b0 = self.chain.design.b0_n_s_per_m
+            m1, m2 = np.full(nw, b0), np.full(nw, b0 * b0)
+            if self._slope_t:
+                ts, ss = ((self._slope_t[0], self._slope_s[0]) if len(self._slope_t) == 1
+                          else (np.concatenate(self._slope_t), np.concatenate(self._slope_s)))
+                i0 = np.searchsorted(ts, t_from, side="left")  # ts ascending: [t_from, t_to] is a run
+                i1 = np.searchsorted(ts, t_to, side="right")
+                _slope_moments(np.ascontiguousarray(ss, dtype=float), i0, i1, m1, m2)  # = sel.mean(), mean(sel**2)
+        sigma_f = cfg.sensor_noise_force_n if self.force_measured else 0.0
+        d_gain = c["a"] + c["b"] * m1[:, None] + c["c"] * m2[:, None]
+        return (d_gain * cfg.sensor_noise_deflection_m**2 + c["accel"] * cfg.sensor_noise_accel_mps2**2
+                + c["force"] * sigma_f**2) * 2.0 / self.fs + 1e-30
 
     def _response_power(self, n: np.ndarray, speeds: np.ndarray) -> np.ndarray:
         """Mean over the window's speeds of the chain's power gain at ``f = n v``, times the FIR's."""

@@ -39,11 +39,18 @@ References
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
+import scipy.fft
 from scipy import signal
+
+try:  # numba is a dependency (pyproject); the batch functions have numpy fallbacks
+    from numba import njit as _njit
+except ImportError:  # pragma: no cover - numba missing
+    _njit = None
 
 __all__ = [
     "SpectrumError",
@@ -52,9 +59,11 @@ __all__ = [
     "WELCH_WINDOW",
     "WELCH_OVERLAP",
     "welch_displacement_psd",
+    "welch_displacement_psd_batch",
     "welch_equivalent_dof",
     "log_grid_edges",
     "to_log_grid",
+    "to_log_grid_batch",
     "synthesize_profile",
 ]
 
@@ -337,6 +346,154 @@ def welch_displacement_psd(elevation_m: Any, spacing_m: float, *, segment_length
                       n_min_resolved_cycles_per_m=MIN_RESOLVED_BIN / seg_m)
 
 
+if _njit is not None:
+    @_njit(cache=True, nogil=True)
+    def _pairwise_sum(a, lo, n):  # pragma: no cover - compiled
+        """``np.sum(a[lo:lo + n])`` for a contiguous float64 ``a``: numpy's pairwise summation, bit for bit."""
+        if n < 8:
+            res = 0.0
+            for i in range(n):
+                res += a[lo + i]
+            return res
+        if n <= 128:
+            r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+            r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+            i = 8
+            while i < n - (n % 8):
+                r0 += a[lo + i]
+                r1 += a[lo + i + 1]
+                r2 += a[lo + i + 2]
+                r3 += a[lo + i + 3]
+                r4 += a[lo + i + 4]
+                r5 += a[lo + i + 5]
+                r6 += a[lo + i + 6]
+                r7 += a[lo + i + 7]
+                i += 8
+            res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+            while i < n:
+                res += a[lo + i]
+                i += 1
+            return res
+        n2 = n // 2
+        n2 -= n2 % 8
+        return _pairwise_sum(a, lo, n2) + _pairwise_sum(a, lo + n2, n - n2)
+
+    @_njit(cache=True, nogil=True)
+    def _slopes(z, dx, out):  # pragma: no cover - compiled
+        """``np.diff(z, axis=1, prepend=2 z[:, :1] - z[:, 1:2]) / dx``, the same operations."""
+        for r in range(z.shape[0]):
+            out[r, 0] = (z[r, 0] - (2.0 * z[r, 0] - z[r, 1])) / dx
+            for i in range(1, z.shape[1]):
+                out[r, i] = (z[r, i] - z[r, i - 1]) / dx
+
+    @_njit(cache=True, nogil=True)
+    def _detrended_segments(y, win, step, out):  # pragma: no cover - compiled
+        """``out[r, j] = (seg - seg.mean()) * win`` for segment ``j`` of row ``r`` (numpy's mean, bit for bit)."""
+        nps = win.shape[0]
+        for r in range(y.shape[0]):
+            row = y[r]
+            for j in range(out.shape[1]):
+                lo = j * step
+                mean = _pairwise_sum(row, lo, nps) / nps
+                for i in range(nps):
+                    out[r, j, i] = (row[lo + i] - mean) * win[i]
+
+    @_njit(cache=True, nogil=True)
+    def _segment_power(x, factor, out):  # pragma: no cover - compiled
+        """``out[r] = sum_j |x[r, j]|^2 * factor`` (the segments summed in order)."""
+        for r in range(x.shape[0]):
+            for f in range(x.shape[2]):
+                v = x[r, 0, f]
+                acc = v.real * v.real + v.imag * v.imag
+                for j in range(1, x.shape[1]):
+                    v = x[r, j, f]
+                    acc += v.real * v.real + v.imag * v.imag
+                out[r, f] = acc * factor[f]
+
+
+@functools.lru_cache(maxsize=32)
+def _welch_plan(n_samples: int, nperseg: int, noverlap: int, dx: float):
+    """What a prewhitened Welch estimate of ``n_samples`` needs, made once per length.
+
+    Returns ``(window, step, n_segments, n, factor, dof)``: ``factor`` folds the
+    density scale ``1 / (fs sum w^2)``, the one-sided doubling, the mean over
+    the segments and the first difference's ``1 / |H(n)|^2`` (0 at ``n = 0``).
+    """
+    win = signal.get_window(WELCH_WINDOW, nperseg)
+    step = nperseg - noverlap
+    k = (n_samples - noverlap) // step
+    n = np.fft.rfftfreq(nperseg, dx)
+    one = np.full(n.size, 2.0)
+    one[0] = 1.0
+    if nperseg % 2 == 0:
+        one[-1] = 1.0
+    h2 = np.ones(n.size)
+    h2[1:] = (2.0 * np.sin(np.pi * n[1:] * dx) / dx) ** 2
+    factor = one / (1.0 / dx * np.sum(win * win)) / h2 / k
+    factor[0] = 0.0
+    nu = welch_equivalent_dof(k, nperseg, noverlap)
+    dof = np.full(n.size, nu)
+    dof[0] = nu / 2.0
+    if nperseg % 2 == 0:
+        dof[-1] = nu / 2.0
+    for a in (win, n, factor, dof):
+        a.setflags(write=False)
+    return win, step, k, n, factor, dof
+
+
+def welch_displacement_psd_batch(elevations_m: Any, spacing_m: float, *, segment_length_m: float,
+                                 overlap: float = WELCH_OVERLAP) -> SpatialPsd:
+    """:func:`welch_displacement_psd` (prewhitened) of several equal-length profiles at once.
+
+    ``elevations_m`` has one profile per row, shape ``(W, N)``. The result is
+    one :class:`SpatialPsd` whose ``gd_m3`` has shape ``(W, len(n))``, row
+    ``i`` being ``welch_displacement_psd(elevations_m[i], ...)``'s ``gd_m3`` to
+    rounding (the same slope, segment means, Hamming window and density
+    scale; one ``scipy.fft.rfft`` over every segment of every row, and the
+    window, scale and degrees of freedom made once per length). Measured
+    difference: below 1e-13 relative.
+
+    Why: the pipeline estimates two PSDs of every 100 m window; one call per
+    window cost ~0.3 ms (``scipy.signal.welch`` set-up, the window and the dof
+    rebuilt each call), this 6-8 us per window in batches of ~20 (compiled
+    slope, detrend and power around one rfft; numpy without numba).
+    """
+    dx = _positive_float("spacing_m", spacing_m)
+    seg = _positive_float("segment_length_m", segment_length_m)
+    ov = float(overlap)
+    if not (0.0 <= ov < 1.0):
+        raise SpectrumError(f"overlap must be in [0, 1), {overlap!r} was given")
+    z = np.asarray(elevations_m, dtype=float)
+    if z.ndim != 2:
+        raise SpectrumError(f"elevations_m must be two-dimensional (one profile per row), shape {z.shape} was given")
+    if not np.all(np.isfinite(z)):
+        raise SpectrumError("elevations_m must be finite")
+    nperseg = int(round(seg / dx))
+    noverlap = min(int(round(ov * nperseg)), nperseg - 1)
+    if nperseg < 8 or z.shape[1] < max(nperseg, 2):
+        raise SpectrumError(f"segment_length_m={seg:g} needs 8 to {z.shape[1]} samples of spacing_m={dx:g}, "
+                            f"{nperseg} were asked")
+    win, step, k, n, factor, dof = _welch_plan(z.shape[1], nperseg, noverlap, dx)
+    if _njit is not None:  # the same operations, without the temporaries
+        y = np.empty(z.shape)
+        _slopes(np.ascontiguousarray(z), dx, y)
+        segs = np.empty((z.shape[0], k, nperseg))
+        _detrended_segments(y, win, step, segs)
+        x = scipy.fft.rfft(segs, axis=2)
+        p = np.empty((z.shape[0], n.size))
+        _segment_power(x, factor, p)
+    else:
+        y = np.diff(z, axis=1, prepend=2.0 * z[:, :1] - z[:, 1:2]) / dx
+        segs = np.lib.stride_tricks.sliding_window_view(y, nperseg, axis=1)[:, ::step][:, :k]
+        segs = segs - segs.mean(axis=2, keepdims=True)  # detrend="constant" on the slope
+        x = scipy.fft.rfft(segs * win, axis=2)
+        p = (x.real * x.real + x.imag * x.imag).sum(axis=1) * factor
+    seg_m = nperseg * dx
+    return SpatialPsd(n_cycles_per_m=n, gd_m3=p, n_segments=int(k), dof=dof, spacing_m=dx,
+                      segment_length_m=seg_m, overlap=noverlap / nperseg,
+                      n_min_resolved_cycles_per_m=MIN_RESOLVED_BIN / seg_m)
+
+
 def log_grid_edges(n_min_cycles_per_m: float, n_max_cycles_per_m: float,
                    bins_per_octave: int = 3) -> np.ndarray:
     """Log-spaced bin edges from ``n_min`` to at least ``n_max``. [cycles/m]
@@ -424,18 +581,98 @@ def to_log_grid(psd: SpatialPsd, edges_cycles_per_m: Any) -> LogGridPsd:
     rho = _neighbour_correlation(psd.window, psd.nperseg, max_lag=4)
     out_dof = np.zeros(m_bins)
     for j in np.flatnonzero(counts):
-        sel = inside & (idx == j)
-        nu = dof[sel]
-        m = nu.size
-        lag = np.abs(np.subtract.outer(np.arange(m), np.arange(m)))
-        r = np.where(lag < rho.size, rho[np.minimum(lag, rho.size - 1)], 0.0)
-        # var(mean) = (1/m^2) sum_jl sqrt(v_j v_l) rho_jl with v_j = 2 / nu_j (relative variance)
-        v = 2.0 / nu
-        var = np.sum(np.sqrt(np.outer(v, v)) * r) / m**2
-        out_dof[j] = 2.0 / var
+        out_dof[j] = _mean_dof(dof[inside & (idx == j)], rho)
     centres = np.sqrt(edges[:-1] * edges[1:])
     return LogGridPsd(edges_cycles_per_m=edges, n_cycles_per_m=centres, gd_m3=mean,
                       n_bins=counts.astype(int), dof=out_dof)
+
+
+def _mean_dof(nu: np.ndarray, rho: np.ndarray) -> float:
+    """Degrees of freedom of the mean of ``len(nu)`` neighbouring, correlated bins (see :func:`to_log_grid`)."""
+    m = nu.size
+    lag = np.abs(np.subtract.outer(np.arange(m), np.arange(m)))
+    r = np.where(lag < rho.size, rho[np.minimum(lag, rho.size - 1)], 0.0)
+    # var(mean) = (1/m^2) sum_jl sqrt(v_j v_l) rho_jl with v_j = 2 / nu_j (relative variance)
+    v = 2.0 / nu
+    var = np.sum(np.sqrt(np.outer(v, v)) * r) / m**2
+    return float(2.0 / var)
+
+
+@functools.lru_cache(maxsize=256)
+def _mean_dof_table(nu: float, m_max: int, window: str, nperseg: int) -> np.ndarray:
+    """``[0, _mean_dof(m bins of nu each) for m = 1..m_max]`` (memoised: the same numbers as ``to_log_grid``)."""
+    rho = _neighbour_correlation(window, nperseg, max_lag=4)
+    table = np.array([0.0] + [_mean_dof(np.full(m, nu), rho) for m in range(1, m_max + 1)])
+    table.setflags(write=False)
+    return table
+
+
+@functools.lru_cache(maxsize=16)
+def _grid_layout(n_bytes: bytes, dof_bytes: bytes, edges_bytes: bytes, window: str, nperseg: int):
+    """Which raw bins fall in which output bin, as a 0/1 matrix, and the dof of a mean per bin and count.
+
+    ``table[j, m]`` is the dof of a mean of ``m`` of bin ``j``'s raw bins when
+    they share one ``dof`` (NaN in a row whose raw bins do not: ``mixed``).
+    """
+    n, dof, edges = (np.frombuffer(b) for b in (n_bytes, dof_bytes, edges_bytes))
+    m_bins = edges.size - 1
+    idx = np.searchsorted(edges, n, side="right") - 1  # bin j holds edges[j] <= n < edges[j + 1]
+    cols = np.flatnonzero((idx >= 0) & (idx < m_bins))
+    member = np.zeros((cols.size, m_bins))
+    member[np.arange(cols.size), idx[cols]] = 1.0
+    bounds = np.searchsorted(idx[cols], np.arange(m_bins + 1))  # n ascending: each bin's columns are a run
+    width = int(np.max(np.diff(bounds), initial=0))
+    table = np.zeros((m_bins, width + 1))
+    mixed = []
+    for j in np.flatnonzero(np.diff(bounds)):
+        cj = cols[bounds[j]:bounds[j + 1]]
+        if np.all(dof[cj] == dof[cj[0]]):
+            table[j, :cj.size + 1] = _mean_dof_table(float(dof[cj[0]]), int(cj.size), window, nperseg)
+        else:
+            table[j] = np.nan
+            mixed.append((int(j), cj))
+    for a in (cols, member, table):
+        a.setflags(write=False)
+    return cols, member, table, tuple(mixed)
+
+
+def to_log_grid_batch(psd: SpatialPsd, use: Any, edges_cycles_per_m: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`to_log_grid` of several PSDs on one frequency grid, each restricted to its own bins.
+
+    ``psd.gd_m3`` has shape ``(W, F)`` (e.g. from :func:`welch_displacement_psd_batch`)
+    and ``use`` is a boolean ``(W, F)`` mask; row ``i`` gives what
+    ``to_log_grid`` gives for the PSD made of ``psd``'s bins where ``use[i]``
+    (frequencies, values and ``dof``). Returns ``(gd_m3, n_bins, dof)``, each
+    ``(W, M)``: the means (by a matrix product of the masked values with the
+    bins' 0/1 membership; the same sums to rounding, measured 2e-15), the
+    counts and the degrees of freedom. A bin whose raw bins share one ``dof``
+    (all but the ones holding ``n = 0`` or the Nyquist bin) has a dof that
+    depends only on the count: computed once per count by the same code
+    (equal to the last bit); other bins are done one by one.
+    """
+    edges = _finite_1d("edges_cycles_per_m", edges_cycles_per_m)
+    if edges.size < 2 or np.any(edges <= 0.0) or np.any(np.diff(edges) <= 0.0):
+        raise SpectrumError(f"edges_cycles_per_m must be at least 2 positive, strictly ascending "
+                            f"values, {edges.tolist()[:6]} was given")
+    n = np.ascontiguousarray(psd.n_cycles_per_m, dtype=float)
+    dof = np.ascontiguousarray(np.broadcast_to(psd.dof, n.shape), dtype=float)
+    gd = np.atleast_2d(np.asarray(psd.gd_m3, dtype=float))
+    use = np.broadcast_to(np.asarray(use, dtype=bool), gd.shape)
+    cols, member, table, mixed = _grid_layout(n.tobytes(), dof.tobytes(), edges.tobytes(), psd.window,
+                                              psd.nperseg)
+    m_bins = edges.size - 1
+    u = use[:, cols]
+    counts = (u.astype(float) @ member).astype(int)
+    sums = np.where(u, gd[:, cols], 0.0) @ member
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+    out_dof = table[np.arange(m_bins)[None, :], counts]
+    if mixed:
+        rho = _neighbour_correlation(psd.window, psd.nperseg, max_lag=4)
+        for j, cj in mixed:
+            for i in range(gd.shape[0]):
+                out_dof[i, j] = _mean_dof(dof[cj[use[i, cj]]], rho) if counts[i, j] else 0.0
+    return mean, counts, out_dof
 
 
 def synthesize_profile(gd_func: Callable[[np.ndarray], Any], length_m: float, spacing_m: float,

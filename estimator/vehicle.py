@@ -26,6 +26,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
+try:  # numba is a dependency (pyproject); the numpy path below stays as the reference and fallback
+    from numba import njit as _njit
+except ImportError:  # pragma: no cover - numba missing
+    _njit = None
+
 __all__ = [
     "VehicleModelError",
     "DamperMap",
@@ -129,7 +134,41 @@ class DamperMap:
         Rows are first interpolated along velocity with ``np.interp`` (which
         clamps at the ends), then blended linearly between the two bracketing
         currents (clamped likewise).
+
+        Speed: arrays go through a compiled loop (``_force_compiled``) doing the
+        numpy path's arithmetic operation for operation (equal to the last bit,
+        NaN and clamping included; ``tests/test_vehicle.py``); the numpy path
+        (``_force_n_numpy``) is the fallback and the reference. Measured on the
+        benchmark's drive (60 s chunks, 1 kHz): 30 M lookups/s -> about 200 M/s.
         """
+        if _COMPILED:
+            v = np.asarray(velocity_mps, dtype=float)
+            c = np.asarray(current_a, dtype=float)
+            if v.shape != c.shape:
+                v, c = np.broadcast_arrays(v, c)
+            out = np.empty(v.shape)
+            _force_compiled(np.ascontiguousarray(v).reshape(-1), np.ascontiguousarray(c).reshape(-1),
+                            *self._lookup_tables(), out.reshape(-1))
+            return out if out.ndim else out[()]
+        return self._force_n_numpy(velocity_mps, current_a)
+
+    def _lookup_tables(self) -> tuple:
+        """Arrays for the compiled lookup, made once per map: grids, table, numpy's row slopes, bracket seed."""
+        tabs = self.__dict__.get("_tables")
+        if tabs is None:
+            vg, f = self.velocity_mps, self.force_table_n
+            slopes = np.ascontiguousarray(np.diff(f, axis=1) / np.diff(vg)[None, :])  # as np.interp's
+            scale = (vg.size - 1) / (vg[-1] - vg[0])
+            # The seed int((v - vg[0]) * scale) is within one interval of the bracket when every grid
+            # point lies within a quarter interval of its uniform position; then two branch-free
+            # corrections find the bracket. Otherwise the loop searches (slower, same result).
+            uniform = bool(np.all(np.abs((vg - vg[0]) * scale - np.arange(vg.size)) < 0.25))
+            tabs = (vg, self.current_a, np.ascontiguousarray(f), slopes, float(scale), uniform)
+            object.__setattr__(self, "_tables", tabs)
+        return tabs
+
+    def _force_n_numpy(self, velocity_mps: Any, current_a: Any) -> np.ndarray:
+        """:meth:`force_n` in numpy (the reference the compiled loop reproduces). [N]"""
         v = np.asarray(velocity_mps, dtype=float)
         c = np.asarray(current_a, dtype=float)
         v, c = np.broadcast_arrays(v, c)
@@ -164,6 +203,58 @@ class DamperMap:
     def scaled(self, factor: float) -> "DamperMap":
         """The same map with every force multiplied by ``factor`` (for model-error studies)."""
         return DamperMap(self.velocity_mps, self.current_a, self.force_table_n * factor)
+
+
+if _njit is not None:
+    @_njit(cache=True, nogil=True, error_model="numpy")
+    def _force_compiled(v, c, vg, cg, table, slopes, scale, uniform, out):  # pragma: no cover - compiled
+        """``DamperMap._force_n_numpy`` per element, the same operations in the same order.
+
+        Current: clamped, ``k = searchsorted(grid, c, 'right') - 1`` clipped to
+        ``[0, I - 2]`` (counted branch-free), ``t = (c - grid[k]) / (grid[k+1] - grid[k])``.
+        Velocity: each row as ``np.interp`` does it, ``slope[j] * (v - vg[j]) + f[j]``
+        inside (``slope * 0 + f[j]`` is ``f[j]`` on a grid point), the end values
+        beyond the grid and at its last point; then ``lo + t * (hi - lo)``.
+        NaN in, NaN out. Branch-free on a uniform grid, so LLVM vectorises the loop.
+        """
+        ni = cg.shape[0]
+        nj = vg.shape[0]
+        v0 = vg[0]
+        v_end = vg[nj - 1]
+        for n in range(v.shape[0]):
+            x = v[n]
+            cn = c[n]
+            cc = min(max(cn, cg[0]), cg[ni - 1])
+            k = 0
+            for i in range(1, ni - 1):
+                k += cg[i] <= cc
+            t = (cc - cg[k]) / (cg[k + 1] - cg[k])
+            xx = min(max(x, v0), v_end)
+            if x != x:
+                xx = v0  # NaN: any in-range index; the result is NaN below
+            j = min(max(int((xx - v0) * scale), 0), nj - 2)
+            if uniform:
+                j -= vg[j] > xx
+                j += vg[j + 1] <= xx
+                j = min(max(j, 0), nj - 2)
+            else:
+                while j > 0 and vg[j] > xx:
+                    j -= 1
+                while j < nj - 2 and vg[j + 1] <= xx:
+                    j += 1
+            dv = xx - vg[j]
+            lo = slopes[k, j] * dv + table[k, j]
+            hi = slopes[k + 1, j] * dv + table[k + 1, j]
+            if xx >= v_end:
+                lo = table[k, nj - 1]
+                hi = table[k + 1, nj - 1]
+            f = lo + t * (hi - lo)
+            if (x != x) | (cn != cn):
+                f = np.nan
+            out[n] = f
+
+#: Use the compiled lookup (set False to run the numpy reference path).
+_COMPILED = _njit is not None
 
 
 @dataclass(frozen=True)
