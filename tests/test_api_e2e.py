@@ -178,7 +178,8 @@ def test_segment_classes_match_the_road_sections(fleet):
     judged = [(centre_along_m(ft), section_class(centre_along_m(ft)), ft["properties"]["iso_class"])
               for ft in fleet.features]
     judged = [(d, want, got) for d, want, got in judged if want is not None]
-    assert len(judged) >= 12, "too few segments away from the joins"
+    # 1800 m of road, ~100-130 m segments, 100 m kept clear of each join and end: about 8-12 remain
+    assert len(judged) >= 8, "too few segments away from the joins"
     right = sum(want == got for _d, want, got in judged)
     accuracy = right / len(judged)
     print(f"\nsegment class accuracy away from joins: {right}/{len(judged)} = {accuracy:.1%}")

@@ -1,0 +1,704 @@
+#!/usr/bin/env python
+"""Road ahead on 10,000 segments over HTTP: latency under an open-loop 200 requests/s, and throughput vs /healthz.
+
+Run from the repository root::
+
+    .venv/bin/python benchmarks/bench_road_ahead.py                  # ~1.5 min
+    .venv/bin/python benchmarks/bench_road_ahead.py --rate 200 --duration 20 --connections 16
+    .venv/bin/python benchmarks/bench_road_ahead.py --json /tmp/road_ahead.json
+
+What is measured, all on one server in one run:
+
+1. Data: ``--roads`` (100) parallel straight roads running east, 556 m apart
+   (farther than the matching radius and the H3 ring searched), each of
+   ``--segments-per-road`` (100) segments of about 100 m: 10,000 ``Segment``
+   rows inserted with SQLAlchemy into a freshly migrated SQLite database. Each
+   has an ISO 8608 class (B to E, changing every ~1 km), Gd(n0), waviness,
+   IRI, passes, vehicles, confidence, the band, and ``psd_w``/``psd_wsum`` on the
+   pool grid (``POOL_N``, 49 bins; zero outside the band the passes covered).
+   Successor links ``k -> k+1`` (counted as the passes), and every 10th segment
+   a weaker link to the neighbouring road (a junction the walk must not take).
+2. Server: ``uvicorn app.main:create_app --factory`` as one child process on a
+   free 127.0.0.1 port (uvloop and httptools when installed, access log off),
+   configured through ``ROADAHEAD_*`` variables, embedded worker; a viewer
+   token made in the database.
+3. Open loop: ``GET /v1/road-ahead`` at ``--rate`` (200/s) for ``--duration``
+   (20 s), random positions on the roads (3 m GPS noise, heading 90 +- 5 deg,
+   10-30 m/s, ``horizon_m=1000``, placed so that the full horizon is known:
+   about 11 segments per answer). The generator is a small asyncio HTTP/1.1
+   client in *another process*; requests are sent on schedule whatever the
+   answers do (a new keep-alive connection when none is free), and latency is
+   counted from the scheduled time (no coordinated omission). Its own lag
+   (sent - scheduled) is reported, to show it is not the bottleneck.
+4. Closed loop, maximum throughput: ``wrk`` (if installed; a Lua script adds
+   the bearer header and picks random road-ahead positions), else the same
+   asyncio client with ``--connections`` concurrent connections; first
+   ``/healthz``, then ``/v1/road-ahead``, ``--closed-seconds`` (8) each.
+5. In process: ``app.roadahead.service.road_ahead`` on the same database
+   (no HTTP), its time per call, and a cProfile split (matching, successor
+   queries, ``session.get``, the entries' ``ride_hint``, the rest).
+
+Targets (the issue): p99 <= 10 ms at 200 requests/s, and road-ahead throughput
+>= half of /healthz on the same server.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+             "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import asyncio  # noqa: E402
+import cProfile  # noqa: E402
+import datetime as _dt  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import platform  # noqa: E402
+import pstats  # noqa: E402
+import random  # noqa: E402
+import re  # noqa: E402
+import secrets  # noqa: E402
+import shutil  # noqa: E402
+import socket  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+TARGET_P99_MS = 10.0
+TARGET_RATIO = 0.5
+EARTH_RADIUS_M = 6371008.8
+LAT0, LON0 = 57.60, 11.90
+ROAD_SPACING_DEG = 0.005  # ~556 m between roads
+SEGMENT_M = 100.0
+HORIZON_M = 1000.0
+
+
+# ----------------------------------------------------------------------------- helpers
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def verdict(ok: bool) -> str:
+    return "MET" if ok else "NOT MET"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def pct(xs: list[float], q: float) -> float:
+    if not xs:
+        return float("nan")
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, max(0, int(math.ceil(q / 100.0 * len(xs))) - 1))]
+
+
+class Table:
+    def __init__(self, title: str, columns: list[str]):
+        self.title, self.columns, self.rows = title, columns, []
+
+    def add(self, *cells):
+        self.rows.append([str(c) for c in cells])
+
+    def show(self):
+        widths = [max(len(c), *(len(r[i]) for r in self.rows)) if self.rows else len(c)
+                  for i, c in enumerate(self.columns)]
+        print(f"\n{self.title}")
+        print("  " + "  ".join(c.ljust(w) for c, w in zip(self.columns, widths)))
+        print("  " + "  ".join("-" * w for w in widths))
+        for r in self.rows:
+            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+
+
+# ----------------------------------------------------------------------------- data
+def road_lat(r: int) -> float:
+    return LAT0 + r * ROAD_SPACING_DEG
+
+
+def lon_at(lat: float, x_m: float) -> float:
+    return LON0 + math.degrees(x_m / (EARTH_RADIUS_M * math.cos(math.radians(lat))))
+
+
+def build_segments(url: str, *, roads: int, per_road: int, seed: int, h3_resolution: int = 10) -> dict:
+    """Insert ``roads x per_road`` segments and their successor links; returns counts and timing."""
+    import h3
+    import numpy as np
+    from sqlalchemy import insert
+
+    from app.db import Database
+    from app.segments.models import Segment, SegmentLink
+    from app.segments.service import POOL_N
+    from estimator import iso8608
+
+    rng = np.random.default_rng(seed)
+    class_gd = {c: 16e-6 * 4 ** i for i, c in enumerate("ABCDEFGH")}  # ISO 8608 geometric class means [m^3]
+    iri_of = {"B": 1.5, "C": 3.0, "D": 6.0, "E": 12.0}
+    now = _dt.datetime.now(_dt.timezone.utc)
+    seg_rows, link_rows, ids = [], [], {}
+    used: set[str] = set()
+    t0 = time.perf_counter()
+    for r in range(roads):
+        lat_r = road_lat(r)
+        cls = None
+        for k in range(per_road):
+            if k % 10 == 0:
+                cls = rng.choice(list("BCDE"))
+            x = (k + 0.5) * SEGMENT_M
+            lat = lat_r + rng.normal(0, 1.0) / 111_000.0
+            lon = lon_at(lat_r, x)
+            cell = h3.latlng_to_cell(lat, lon, h3_resolution)
+            heading = float(90.0 + rng.normal(0, 2.0))
+            base = f"{cell}-{int(heading // 22.5):02d}"
+            sid, n = base, 1
+            while sid in used:
+                n += 1
+                sid = f"{base}-{n}"
+            used.add(sid)
+            ids[(r, k)] = sid
+            passes = int(rng.integers(3, 40))
+            gd0 = float(class_gd[cls] * rng.lognormal(0.0, 0.3))
+            wav = float(rng.normal(2.0, 0.15))
+            lo, hi = float(rng.uniform(0.03, 0.06)), float(rng.uniform(1.5, 2.8))
+            inband = (POOL_N >= lo) & (POOL_N <= hi)
+            w = np.where(inband, passes * rng.uniform(4.0, 12.0, POOL_N.size), 0.0)
+            g = gd0 * (POOL_N / 0.1) ** (-wav) * rng.lognormal(0.0, 0.25, POOL_N.size)
+            iri = float(iri_of[cls] * rng.lognormal(0.0, 0.2))
+            rad = math.radians(heading)
+            seg_rows.append(dict(
+                segment_id=sid, cell=cell, heading_deg=heading % 360.0, heading_x=math.sin(rad) * passes * 2,
+                heading_y=math.cos(rad) * passes * 2, lat=lat, lon=lon, lat_sum=lat * passes * 2,
+                lon_sum=lon * passes * 2, n_windows=passes * 2, length_m=float(SEGMENT_M + rng.normal(0, 3.0)),
+                psd_wsum=(w * g).tolist(), psd_w=w.tolist(), iri_wsum=iri * passes, iri_w=float(passes),
+                log_gd_sum=math.log(gd0) * passes, log_gd_sq_sum=(math.log(gd0) ** 2 + 0.04) * passes,
+                passes=passes, vehicles=int(rng.integers(1, min(passes, 12) + 1)),
+                iso_class=iso8608.iso_class(gd0),
+                gd_n0_m3=gd0, waviness=wav, iri_m_per_km=iri, n_min_cycles_per_m=float(POOL_N[inband].min()),
+                n_max_cycles_per_m=float(POOL_N[inband].max()),
+                confidence=float(min(1.0, (1 - math.exp(-passes / 3)) * 0.8)),
+                updated_at=now - _dt.timedelta(hours=float(rng.uniform(1, 24 * 90)))))
+    for r in range(roads):
+        for k in range(per_road - 1):
+            link_rows.append(dict(from_segment_id=ids[(r, k)], to_segment_id=ids[(r, k + 1)],
+                                  count=seg_rows[r * per_road + k]["passes"]))
+            if k % 10 == 5 and r + 1 < roads:  # a junction: a few cars turned onto the next road
+                link_rows.append(dict(from_segment_id=ids[(r, k)], to_segment_id=ids[(r + 1, k + 1)], count=1))
+    db = Database(url)
+    with db.session() as s:
+        s.execute(insert(Segment), seg_rows)
+        s.execute(insert(SegmentLink), link_rows)
+        s.commit()
+    db.dispose()
+    return {"segments": len(seg_rows), "links": len(link_rows), "seconds": time.perf_counter() - t0,
+            "bins": int(POOL_N.size)}
+
+
+def make_viewer_token(url: str) -> str:
+    from app.db import Database
+    from app.vehicles.service import create_viewer_token
+
+    db = Database(url)
+    with db.session() as s:
+        _row, raw = create_viewer_token(session=s, label="bench")
+    db.dispose()
+    return raw
+
+
+def random_queries(n: int, *, roads: int, per_road: int, seed: int) -> list[dict]:
+    rng = random.Random(seed)
+    x_max = per_road * SEGMENT_M - HORIZON_M - 2 * SEGMENT_M  # the whole horizon is known road
+    out = []
+    for _ in range(n):
+        r = rng.randrange(roads)
+        x = rng.uniform(0.0, max(0.0, x_max))
+        lat = road_lat(r) + rng.gauss(0, 3.0) / 111_000.0
+        out.append({"lat": round(lat, 7), "lon": round(lon_at(road_lat(r), x), 7),
+                    "heading_deg": round((90.0 + rng.gauss(0, 5.0)) % 360.0, 2),
+                    "speed_mps": round(rng.uniform(10.0, 30.0), 2), "horizon_m": HORIZON_M})
+    return out
+
+
+def query_path(q: dict) -> str:
+    return ("/v1/road-ahead?" + "&".join(f"{k}={v}" for k, v in q.items()))
+
+
+# ----------------------------------------------------------------------------- the load generator (child)
+class _Conn:
+    def __init__(self, reader, writer):
+        self.reader, self.writer = reader, writer
+        self.last_used = time.perf_counter()
+
+
+#: uvicorn closes a keep-alive connection idle for 5 s: the generator drops its own idle ones sooner
+IDLE_MAX_S = 3.0
+
+
+async def _open(host: str, port: int) -> _Conn:
+    r, w = await asyncio.open_connection(host, port)
+    sock = w.get_extra_info("socket")
+    if sock is not None:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return _Conn(r, w)
+
+
+async def _roundtrip(conn: _Conn, request: bytes) -> tuple[int, int]:
+    conn.writer.write(request)
+    head = await conn.reader.readuntil(b"\r\n\r\n")
+    status = int(head[9:12])
+    m = re.search(rb"(?i)\r\ncontent-length:\s*(\d+)", head)
+    if m:
+        body = await conn.reader.readexactly(int(m.group(1)))
+        return status, len(body)
+    if re.search(rb"(?i)\r\ntransfer-encoding:\s*chunked", head):
+        size = 0
+        while True:
+            line = await conn.reader.readuntil(b"\r\n")
+            n = int(line.strip().split(b";")[0], 16)
+            await conn.reader.readexactly(n + 2)
+            size += n
+            if n == 0:
+                return status, size
+    raise RuntimeError("a response without a length")
+
+
+def _requests(cfg: dict) -> list[bytes]:
+    hdr = f"Host: {cfg['host']}:{cfg['port']}\r\nAuthorization: Bearer {cfg['token']}\r\n\r\n"
+    return [f"GET {p} HTTP/1.1\r\n{hdr}".encode() for p in cfg["paths"]]
+
+
+async def _open_loop(cfg: dict) -> dict:
+    reqs = _requests(cfg)
+    rate, duration = cfg["rate"], cfg["duration"]
+    n = int(rate * duration)
+    idle: list[_Conn] = [await _open(cfg["host"], cfg["port"]) for _ in range(cfg.get("prewarm_connections", 4))]
+    lat, svc, lag, statuses, sizes = [], [], [], {}, []
+    opened = [len(idle)]
+    clock = time.perf_counter  # uvloop's loop.time() has a 1 ms resolution
+
+    inflight = [0]
+
+    async def one(i: int, t_sched: float):
+        if inflight[0] >= cfg.get("max_inflight", 1000):  # keep the generator's sockets bounded
+            statuses["dropped"] = statuses.get("dropped", 0) + 1
+            lat.append(float("inf"))
+            return
+        inflight[0] += 1
+        try:
+            await _one(i, t_sched)
+        finally:
+            inflight[0] -= 1
+
+    async def _one(i: int, t_sched: float):
+        conn = None
+        while idle:
+            conn = idle.pop()
+            if clock() - conn.last_used < IDLE_MAX_S:
+                break
+            conn.writer.close()
+            conn = None
+        if conn is None:
+            conn = await _open(cfg["host"], cfg["port"])
+            opened[0] += 1
+        t_sent = clock()
+        try:
+            status, size = await asyncio.wait_for(_roundtrip(conn, reqs[i % len(reqs)]), cfg["timeout_s"])
+        except (OSError, asyncio.IncompleteReadError, asyncio.TimeoutError, RuntimeError, ValueError) as exc:
+            kind = "timeout" if isinstance(exc, asyncio.TimeoutError) else "error"
+            statuses[kind] = statuses.get(kind, 0) + 1
+            lat.append(float("inf"))  # a failure counts as slower than anything in the percentiles
+            conn.writer.close()
+            return
+        t_done = clock()
+        conn.last_used = t_done
+        idle.append(conn)
+        lat.append(t_done - t_sched)
+        svc.append(t_done - t_sent)
+        lag.append(t_sent - t_sched)
+        statuses[str(status)] = statuses.get(str(status), 0) + 1
+        sizes.append(size)
+
+    tasks = []
+    t0 = clock() + 0.05
+    for i in range(n):
+        t_sched = t0 + i / rate
+        delay = t_sched - clock()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        tasks.append(asyncio.ensure_future(one(i, t_sched)))
+    t_last_sched = clock()
+    await asyncio.gather(*tasks)
+    t_end = clock()
+    for c in idle:
+        c.writer.close()
+    ok = statuses.get("200", 0)
+    return {"sent": n, "completed": ok, "statuses": statuses, "wall_s": t_end - t0,
+            "schedule_s": t_last_sched - t0, "achieved_rps": ok / (t_end - t0),
+            "lat_ms": [x * 1e3 for x in lat], "svc_ms": [x * 1e3 for x in svc], "lag_ms": [x * 1e3 for x in lag],
+            "connections_opened": opened[0], "mean_body_bytes": sum(sizes) / len(sizes) if sizes else 0}
+
+
+async def _closed_loop(cfg: dict) -> dict:
+    reqs = _requests(cfg)
+    conns = [await _open(cfg["host"], cfg["port"]) for _ in range(cfg["connections"])]
+    clock = time.perf_counter  # uvloop's loop.time() has a 1 ms resolution
+    t_end = clock() + cfg["duration"]
+    lat, statuses = [], {}
+    rng = random.Random(1)
+
+    async def worker(conn):
+        while clock() < t_end:
+            t0 = clock()
+            status, _ = await _roundtrip(conn, reqs[rng.randrange(len(reqs))])
+            lat.append(clock() - t0)
+            statuses[str(status)] = statuses.get(str(status), 0) + 1
+
+    t0 = clock()
+    await asyncio.gather(*(worker(c) for c in conns))
+    wall = clock() - t0
+    for c in conns:
+        c.writer.close()
+    return {"requests": len(lat), "rps": len(lat) / wall, "statuses": statuses,
+            "p50_ms": pct(lat, 50) * 1e3, "p99_ms": pct(lat, 99) * 1e3}
+
+
+def loadgen_main(cfg_path: str) -> None:
+    cfg = json.loads(Path(cfg_path).read_text())
+    try:
+        import uvloop
+
+        uvloop.install()
+    except ImportError:
+        pass
+    res = asyncio.run(_open_loop(cfg) if cfg["mode"] == "open" else _closed_loop(cfg))
+    res["generator_cpu_s"] = time.process_time()  # the whole generator process
+    Path(cfg["out"]).write_text(json.dumps(res))
+
+
+def run_loadgen(cfg: dict, tmp: Path, timeout: float) -> dict:
+    cfg_path, out = tmp / f"lg-{cfg['mode']}-{time.monotonic_ns()}.json", tmp / f"lg-out-{time.monotonic_ns()}.json"
+    cfg["out"] = str(out)
+    cfg_path.write_text(json.dumps(cfg))
+    subprocess.run([sys.executable, str(Path(__file__).resolve()), "--loadgen", str(cfg_path)], check=True,
+                   timeout=timeout, cwd=str(ROOT))
+    return json.loads(out.read_text())
+
+
+# ----------------------------------------------------------------------------- wrk
+WRK_LUA = """
+wrk.headers["Authorization"] = "Bearer %(token)s"
+local paths = {%(paths)s}
+local n = #paths
+math.randomseed(%(seed)d)
+request = function()
+  return wrk.format("GET", paths[math.random(n)])
+end
+done = function(summary, latency, requests)
+  local e = summary.errors
+  io.write(string.format(
+    'WRKJSON {"requests": %%d, "duration_us": %%d, "status_errors": %%d, "connect": %%d, "read": %%d, ' ..
+    '"write": %%d, "timeout": %%d, "p50_us": %%d, "p99_us": %%d, "mean_us": %%f}\\n',
+    summary.requests, summary.duration, e.status, e.connect, e.read, e.write, e.timeout,
+    latency:percentile(50), latency:percentile(99), latency.mean))
+end
+"""
+
+
+def run_wrk(base: str, paths: list[str], token: str, *, connections: int, seconds: float, tmp: Path) -> dict:
+    lua = tmp / f"wrk-{time.monotonic_ns()}.lua"
+    lua.write_text(WRK_LUA % {"token": token, "paths": ", ".join(json.dumps(p) for p in paths), "seed": 7})
+    cmd = ["wrk", "-t1", f"-c{connections}", f"-d{max(1, int(round(seconds)))}s", "--timeout", "10s",
+           "-s", str(lua), base + paths[0]]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 30)
+    m = re.search(r"WRKJSON (\{.*\})", p.stdout)
+    if not m:
+        raise RuntimeError(f"wrk gave no summary: {p.stdout[-500:]} {p.stderr[-500:]}")
+    d = json.loads(m.group(1))
+    d["rps"] = d["requests"] / (d["duration_us"] / 1e6)
+    d["p50_ms"], d["p99_ms"] = d["p50_us"] / 1e3, d["p99_us"] / 1e3
+    return d
+
+
+def start_server(env: dict, tmp: Path, log_name: str = "server.log"):
+    """``uvicorn app.main:create_app --factory`` on a free loopback port; (process, base URL, port)."""
+    import httpx
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory", "--host",
+                             "127.0.0.1", "--port", str(port), "--log-level", "warning", "--no-access-log"],
+                            env=env, cwd=str(ROOT), stdout=subprocess.DEVNULL, stderr=open(tmp / log_name, "w"))
+    base = f"http://127.0.0.1:{port}"
+    t_end = time.time() + 30
+    while True:
+        try:
+            if httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200:
+                return proc, base, port
+        except httpx.HTTPError:
+            pass
+        if time.time() > t_end or proc.poll() is not None:
+            stop_server(proc)
+            raise SystemExit("the server did not start")
+        time.sleep(0.1)
+
+
+def stop_server(proc) -> None:
+    proc.terminate()
+    try:
+        proc.wait(15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
+
+
+def wait_recovered(base: str, path: str, token: str, *, timeout_s: float) -> bool:
+    """After an overload: wait until the server answers both endpoints quickly again."""
+    import httpx
+
+    t_end = time.time() + timeout_s
+    while time.time() < t_end:
+        try:
+            t0 = time.perf_counter()
+            ok = httpx.get(base + "/healthz", timeout=2).status_code == 200 and httpx.get(
+                base + path, headers={"Authorization": f"Bearer {token}"}, timeout=2).status_code == 200
+            if ok and time.perf_counter() - t0 < 0.5:
+                return True
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.5)
+    return False
+
+
+# ----------------------------------------------------------------------------- in process
+def in_process(url: str, queries: list[dict], resolution: int) -> dict:
+    from app.db import Database
+    from app.roadahead import service
+
+    db = Database(url)
+    lens, times = [], []
+    with db.session() as s:
+        for q in queries[:50]:  # warm the connection and caches
+            service.road_ahead(session=s, lat=q["lat"], lon=q["lon"], heading_deg=q["heading_deg"],
+                               speed_mps=q["speed_mps"], horizon_m=q["horizon_m"], resolution=resolution)
+    for q in queries:
+        with db.session() as s:  # a session per request, as the endpoint has
+            t0 = time.perf_counter()
+            out = service.road_ahead(session=s, lat=q["lat"], lon=q["lon"], heading_deg=q["heading_deg"],
+                                     speed_mps=q["speed_mps"], horizon_m=q["horizon_m"], resolution=resolution)
+            times.append(time.perf_counter() - t0)
+        lens.append(len(out["segments"]))
+    prof = cProfile.Profile()
+    for q in queries:
+        with db.session() as s:
+            prof.enable()
+            service.road_ahead(session=s, lat=q["lat"], lon=q["lon"], heading_deg=q["heading_deg"],
+                               speed_mps=q["speed_mps"], horizon_m=q["horizon_m"], resolution=resolution)
+            prof.disable()
+    db.dispose()
+    st = pstats.Stats(prof).stats
+
+    def is_(k, suffix, name):
+        return k[0].replace("\\", "/").endswith(suffix) and k[2] == name
+
+    def edge(callee, caller) -> float:
+        return sum(e[3] for k, v in st.items() if callee(k) for ck, e in v[4].items() if caller(ck))
+
+    from_ra = lambda k: is_(k, "app/roadahead/service.py", "road_ahead")  # noqa: E731
+    total = sum(v[3] for k, v in st.items() if from_ra(k))
+    match = edge(lambda k: is_(k, "app/roadahead/service.py", "match_segment"), from_ra)
+    scalars = edge(lambda k: "/sqlalchemy/" in k[0] and k[2] in ("scalars", "execute", "scalar"), from_ra)
+    get = edge(lambda k: "/sqlalchemy/" in k[0] and k[2] == "get", from_ra)
+    entry = edge(lambda k: is_(k, "app/roadahead/service.py", "_entry"), from_ra)
+    ride = sum(v[3] for k, v in st.items() if is_(k, "estimator/ride.py", "ride_hint"))
+    select_build = edge(lambda k: "/sqlalchemy/" in k[0] and k[2] in ("select", "where", "order_by", "desc"),
+                        from_ra)
+    parts = [("match_segment (h3 ring, candidates query, nearest)", match),
+             ("successor queries (session.scalars(...).first())", scalars),
+             ("building the select statements", select_build),
+             ("session.get(Segment) per step", get),
+             ("_entry: of it ride_hint", ride), ("_entry: the rest (numpy, iso_utc, dict)", entry - ride)]
+    parts.append(("other", total - sum(v for _, v in parts)))
+    return {"calls": len(queries), "mean_ms": 1e3 * sum(times) / len(times), "p50_ms": 1e3 * pct(times, 50),
+            "p99_ms": 1e3 * pct(times, 99), "mean_segments": sum(lens) / len(lens),
+            "empty": sum(1 for n in lens if n == 0), "profile_total_s": total, "profile": parts, "prof": prof}
+
+
+# ----------------------------------------------------------------------------- main
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--roads", type=int, default=100)
+    ap.add_argument("--segments-per-road", type=int, default=100)
+    ap.add_argument("--rate", type=float, default=200.0, help="open-loop requests/s (200)")
+    ap.add_argument("--duration", type=float, default=20.0, help="open-loop seconds (20)")
+    ap.add_argument("--connections", type=int, default=16, help="closed-loop concurrent connections (16)")
+    ap.add_argument("--closed-seconds", type=float, default=8.0, help="closed-loop seconds per endpoint (8)")
+    ap.add_argument("--request-timeout", type=float, default=5.0,
+                    help="open loop: a request unanswered after this many seconds is a failure (5)")
+    ap.add_argument("--no-wrk", action="store_true", help="use the asyncio client for the closed loop too")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", type=Path, help="write the figures here")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary database")
+    ap.add_argument("--loadgen", help=argparse.SUPPRESS)  # internal: run the load generator from this config
+    args = ap.parse_args()
+    if args.loadgen:
+        loadgen_main(args.loadgen)
+        return 0
+
+    t_start = time.time()
+    import httpx
+
+    from app import migrate
+
+    load0 = os.getloadavg()
+    print(f"bench_road_ahead: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
+          f"nproc {os.cpu_count()}, Python {platform.python_version()}, load average {load0[0]:.2f}")
+    tmp = Path(tempfile.mkdtemp(prefix="bench-road-ahead-"))
+    db_path = tmp / "segments.db"
+    url = f"sqlite:///{db_path}"
+    migrate.upgrade(url)
+    built = build_segments(url, roads=args.roads, per_road=args.segments_per_road, seed=args.seed)
+    token = make_viewer_token(url)
+    print(f"data: {built['segments']} segments ({args.roads} roads x {args.segments_per_road}), {built['links']} "
+          f"links, psd lists of {built['bins']} bins, built in {built['seconds']:.1f} s; "
+          f"database {db_path.stat().st_size / 1e6:.1f} MB")
+    queries = random_queries(2000, roads=args.roads, per_road=args.segments_per_road, seed=args.seed + 1)
+    paths = [query_path(q) for q in queries]
+
+    env = dict(os.environ, ROADAHEAD_DATABASE_URL=url, ROADAHEAD_ADMIN_TOKEN=secrets.token_hex(16))
+    env.pop("ROADAHEAD_BROKER_URL", None)
+    res: dict = {"date_utc": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
+                 "nproc": os.cpu_count(), "python": platform.python_version(), "load_average_start": load0,
+                 "data": built}
+    have_wrk = shutil.which("wrk") is not None and not args.no_wrk
+    server = None
+    try:
+        server, base, port = start_server(env, tmp)
+        # check the answers and warm the server up
+        seg_counts = []
+        with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=10) as c:
+            for p in paths[:200]:
+                r = c.get(p)
+                r.raise_for_status()
+                seg_counts.append(len(r.json()["segments"]))
+            sample = c.get(paths[0]).json()
+        res["answer"] = {"mean_segments": sum(seg_counts) / len(seg_counts),
+                         "empty": sum(1 for n in seg_counts if n == 0),
+                         "last_offset_end_m": sample["segments"][-1]["offset_end_m"] if sample["segments"] else None}
+        print(f"answers: {res['answer']['mean_segments']:.1f} segments on average over 200 warm-up requests, "
+              f"{res['answer']['empty']} empty; e.g. the last ends at {res['answer']['last_offset_end_m']} m")
+
+        cfg = {"host": "127.0.0.1", "port": port, "token": token, "paths": paths}
+        op = run_loadgen(dict(cfg, mode="open", rate=args.rate, duration=args.duration,
+                              timeout_s=args.request_timeout), tmp, timeout=args.duration + args.request_timeout + 60)
+        res["open_loop"] = {k: v for k, v in op.items() if not k.endswith("_ms")}
+        for key in ("lat_ms", "svc_ms", "lag_ms"):
+            res["open_loop"][key] = {f"p{q}": pct(op[key], q) for q in (50, 90, 95, 99, 99.9)}
+            res["open_loop"][key]["max"] = max(op[key]) if op[key] else float("nan")
+        print(f"open loop: {op['completed']}/{op['sent']} answered 200 at {op['achieved_rps']:.1f} req/s, "
+              f"statuses {op['statuses']}, {op['connections_opened']} connections")
+        res["restarted_after_open_loop"] = False
+        if not wait_recovered(base, paths[0], token, timeout_s=15):
+            print("  the server did not recover within 15 s: restarting it for the closed-loop part")
+            stop_server(server)
+            server, base, port = start_server(env, tmp, log_name="server-2.log")
+            res["restarted_after_open_loop"] = True
+            with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=10) as c:
+                for p in paths[:200]:
+                    c.get(p).raise_for_status()
+        closed = {}
+        for name, plist in (("healthz", ["/healthz"]), ("road-ahead", paths)):
+            if have_wrk:
+                closed[name] = run_wrk(base, plist, token, connections=args.connections, seconds=args.closed_seconds,
+                                       tmp=tmp)
+                closed[name]["tool"] = "wrk -t1"
+            else:
+                closed[name] = run_loadgen(dict(cfg, port=port, paths=plist, mode="closed",
+                                                connections=args.connections, duration=args.closed_seconds), tmp,
+                                           timeout=args.closed_seconds + 60)
+                closed[name]["tool"] = "asyncio client"
+            print(f"closed loop {name}: {closed[name]['rps']:.0f} req/s ({closed[name]['tool']}, "
+                  f"{args.connections} connections)")
+        res["closed_loop"] = closed
+    finally:
+        if server is not None:
+            stop_server(server)
+
+    log_text = "".join(f.read_text(errors="replace") for f in sorted(tmp.glob("server*.log")))
+    errors = re.findall(r"^(\w+(?:\.\w+)*(?:Error|Exception)\b.*)$", log_text, flags=re.M)
+    res["server_errors"] = {"asgi_exceptions": log_text.count("Exception in ASGI application"),
+                            "kinds": sorted({e.split(":")[0] for e in errors}),
+                            "last": errors[-1][:200] if errors else None}
+    if res["server_errors"]["asgi_exceptions"]:
+        print(f"server: {res['server_errors']['asgi_exceptions']} requests failed with an exception, e.g. "
+              f"{res['server_errors']['last']}")
+    ip = in_process(url, queries[:1000], resolution=10)
+    prof = ip.pop("prof")
+    res["in_process"] = ip
+    res["load_average_end"] = os.getloadavg()
+
+    # ---- report
+    o = res["open_loop"]
+    t = Table(f"Open loop: GET /v1/road-ahead at {args.rate:g} req/s for {args.duration:g} s, horizon 1000 m, "
+              f"{built['segments']} segments (ms)", ["", "p50", "p90", "p95", "p99", "p99.9", "max"])
+    for key, label in (("lat_ms", "latency from the scheduled time"), ("svc_ms", "latency from the send"),
+                       ("lag_ms", "generator lag (sent - scheduled)")):
+        d = o[key]
+        t.add(label, *(f"{d[f'p{q}']:.2f}" for q in (50, 90, 95, 99, 99.9)), f"{d['max']:.2f}")
+    t.show()
+    print(f"  achieved {o['achieved_rps']:.1f} req/s ({o['completed']} of {o['sent']} answered, statuses "
+          f"{o['statuses']}), generator CPU {o['generator_cpu_s']:.2f} s for {o['wall_s']:.1f} s, "
+          f"mean answer {o['mean_body_bytes'] / 1e3:.1f} kB")
+    c = res["closed_loop"]
+    t = Table(f"Closed loop, {args.connections} connections, {args.closed_seconds:g} s each, same server",
+              ["endpoint", "tool", "req/s", "p50 ms", "p99 ms", "errors"])
+    for name in ("healthz", "road-ahead"):
+        d = c[name]
+        errs = d.get("status_errors", 0) + d.get("connect", 0) + d.get("read", 0) + d.get("timeout", 0) \
+            if "status_errors" in d else sum(v for k, v in d["statuses"].items() if k != "200")
+        t.add(name, d["tool"], f"{d['rps']:.0f}", f"{d['p50_ms']:.2f}", f"{d['p99_ms']:.2f}", errs)
+    t.show()
+    ratio = c["road-ahead"]["rps"] / c["healthz"]["rps"] if c["healthz"]["rps"] > 0 else float("nan")
+    print(f"  road-ahead / healthz = {ratio:.2f}")
+    t = Table(f"In process: service.road_ahead, {ip['calls']} calls, a session each (no HTTP): mean "
+              f"{ip['mean_ms']:.2f} ms, p50 {ip['p50_ms']:.2f}, p99 {ip['p99_ms']:.2f}; "
+              f"{ip['mean_segments']:.1f} segments per answer", ["part (cProfile)", "seconds", "share"])
+    for name, v in ip["profile"]:
+        t.add(name, f"{v:.3f}", f"{100 * v / ip['profile_total_s']:5.1f} %")
+    t.show()
+    print("\n  top 12 by own time:")
+    pstats.Stats(prof).sort_stats("tottime").print_stats(12)
+    p99 = o["lat_ms"]["p99"]
+    met_rate = o["achieved_rps"] >= 0.97 * args.rate
+    print("Targets:")
+    print(f"  p99 at {args.rate:g} req/s: {p99:.2f} ms (<= {TARGET_P99_MS:g} ms, rate achieved "
+          f"{o['achieved_rps']:.1f}): {verdict(p99 <= TARGET_P99_MS and met_rate)}")
+    print(f"  road-ahead throughput {c['road-ahead']['rps']:.0f} req/s vs /healthz {c['healthz']['rps']:.0f} "
+          f"req/s = {ratio:.2f} (>= {TARGET_RATIO}): {verdict(ratio >= TARGET_RATIO)}")
+    la = res["load_average_end"]
+    print(f"  load average at the end {la[0]:.2f} (nproc {os.cpu_count()}); total time {time.time() - t_start:.0f} s")
+    res["targets"] = {"p99_ms": p99, "p99_met": p99 <= TARGET_P99_MS and met_rate, "ratio": ratio,
+                      "ratio_met": ratio >= TARGET_RATIO}
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=2, default=str))
+    if not args.keep:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
