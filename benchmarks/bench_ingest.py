@@ -344,7 +344,11 @@ def baseline_decode(trips: list[Trip], *, gz: bool, repeats: int = 3) -> dict:
 
 
 def baseline_store_encode(trips: list[Trip]) -> dict:
-    from app.batches.service import canonical_json
+    try:
+        from app.batches.service import canonical_json
+    except ImportError:  # the service stores the received bytes: no re-encoding (canonical_s is then ~0)
+        canonical_json = lambda doc: json.dumps(doc).encode()  # noqa: E731  (stand-in for the plain body)
+        canonical_json.is_stand_in = True
 
     samples = sum(n for tr in trips for n in tr.samples)
     t_dump = t_sha = t_gz = 0.0
@@ -526,15 +530,15 @@ def _accept_one(session, vehicle_id, body, gz, att: Attribution | None = None):
 
     w = (lambda c, f: att.wrap(c, f)) if att else (lambda c, f: f)
     raw = w("gunzip", gzip.decompress)(body) if gz else body
-    loads = getattr(svc, "loads", json.loads)  # the router's decoder, if the service has its own
+    loads = getattr(svc, "decode_json", None) or getattr(svc, "loads", json.loads)  # the router's decoder
     loads = getattr(loads, "__wrapped__", loads)
     doc = w("json_loads", loads)(raw)
     parsed = w("validation", validate_batch)(doc)
-    extra = {}
     params = inspect.signature(svc.store_batch).parameters
     if "raw" in params:  # a store_batch that keeps the received bytes
-        extra = {"raw": raw, "gz": body if gz else None}
-    return svc.store_batch(session=session, vehicle_id=vehicle_id, doc=doc, parsed=parsed, **extra)
+        return svc.store_batch(session=session, vehicle_id=vehicle_id, raw=raw, packed=body if gz else None,
+                               parsed=parsed)
+    return svc.store_batch(session=session, vehicle_id=vehicle_id, doc=doc, parsed=parsed)
 
 
 PROCESSING_PARTS = [("gunzip", "JSON decode: gunzip of the stored body"), ("json_loads", "JSON decode: json.loads"),

@@ -59,7 +59,9 @@ def test_reprocess_runs_failed_batches_to_done(env):
     ids = []
     with db.session() as s:
         for b in drive.to_batches(10, "trip-r"):
-            row, created = store_batch(session=s, vehicle_id=vehicle["id"], doc=b, parsed=validate_batch(b))
+            raw = json.dumps(b).encode()
+            row, created = store_batch(session=s, vehicle_id=vehicle["id"], raw=raw, packed=None,
+                                       parsed=validate_batch(b))
             assert created
             row.status, row.error = "failed", "simulated earlier failure"
             s.commit()

@@ -177,6 +177,7 @@ def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continu
                               speed_mps=speed, damper_current_a=corner.damper_current_a,
                               damper_force_n=corner.damper_force_n, lat=parsed.gps_lat, lon=parsed.gps_lon,
                               heading_deg=parsed.gps_heading_deg, gps_time_s=t_before + parsed.gps_t_s)
+            tp.windows = []  # the trip state carries filters and tails, not the windows already pooled
             results[name] = (pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL), windows, t_before)
     # 2. commit: pooling, trip states and done in one transaction, retried on a concurrent writer
     for attempt in range(COMMIT_ATTEMPTS):

@@ -6,6 +6,8 @@ import gzip
 import hashlib
 import json
 
+import orjson
+
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -16,19 +18,32 @@ from app.db import iso_utc
 from app.problems import Problem
 
 
-def canonical_json(doc) -> bytes:
-    return json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+def decode_json(raw: bytes):
+    """Decode a JSON body: orjson (several times faster on number arrays), else the standard library.
+
+    orjson refuses the non-standard ``NaN``/``Infinity`` tokens; the standard decoder accepts them, so
+    such a body still gets its 422 naming the non-finite field (``validation.py``).
+    """
+    try:
+        return orjson.loads(raw)
+    except orjson.JSONDecodeError:
+        return json.loads(raw)
 
 
-def store_batch(*, session: Session, vehicle_id: str, doc: dict, parsed: ParsedBatch) -> tuple[Batch, bool]:
-    """Store a validated batch; ``(batch, created)``. Same id and body: the stored one; other body: 409."""
-    body = canonical_json(doc)
-    digest = hashlib.sha256(body).hexdigest()
+def store_batch(*, session: Session, vehicle_id: str, raw: bytes, packed: bytes | None,
+                parsed: ParsedBatch) -> tuple[Batch, bool]:
+    """Store a validated batch; ``(batch, created)``. Same id and body: the stored one; other body: 409.
+
+    The body is stored as received (the client's gzip as is, a plain body gzipped at level 1) and
+    hashed as received; a repeat whose bytes differ (other whitespace, other gzip) is compared
+    decoded before it is called a conflict.
+    """
+    digest = hashlib.sha256(raw).hexdigest()
     existing = session.get(Batch, parsed.batch_id)
     if existing is not None:
-        return _same_or_conflict(existing, vehicle_id, digest), False
+        return _same_or_conflict(existing, vehicle_id, digest, raw), False
     row = Batch(batch_id=parsed.batch_id, vehicle_id=vehicle_id, trip_id=parsed.trip_id, seq=parsed.seq,
-                body_sha256=digest, body_gz=gzip.compress(body, compresslevel=1),
+                body_sha256=digest, body_gz=packed if packed is not None else gzip.compress(raw, compresslevel=1),
                 sample_rate_hz=parsed.sample_rate_hz, n_samples=parsed.n_samples, start_time=parsed.start_time,
                 status="queued")
     session.add(row)
@@ -39,18 +54,19 @@ def store_batch(*, session: Session, vehicle_id: str, doc: dict, parsed: ParsedB
         existing = session.get(Batch, parsed.batch_id)
         if existing is None:
             raise
-        return _same_or_conflict(existing, vehicle_id, digest), False
+        return _same_or_conflict(existing, vehicle_id, digest, raw), False
     return row, True
 
 
-def _same_or_conflict(existing: Batch, vehicle_id: str, digest: str) -> Batch:
-    if existing.vehicle_id != vehicle_id or existing.body_sha256 != digest:
+def _same_or_conflict(existing: Batch, vehicle_id: str, digest: str, raw: bytes) -> Batch:
+    same = existing.body_sha256 == digest or load_body(existing) == decode_json(raw)
+    if existing.vehicle_id != vehicle_id or not same:
         raise Problem(409, f"batch {existing.batch_id} was already stored with a different body")
     return existing
 
 
 def load_body(batch: Batch) -> dict:
-    return json.loads(gzip.decompress(batch.body_gz))
+    return decode_json(gzip.decompress(batch.body_gz))
 
 
 def batch_out(*, session: Session, batch: Batch) -> dict:
@@ -62,3 +78,7 @@ def batch_out(*, session: Session, batch: Batch) -> dict:
         "segments": [{"segment_id": s.segment_id, "corner": s.corner, "iso_class": s.iso_class,
                       "gd_n0_m3": s.gd_n0_m3} for s in segs],
     }
+
+
+#: The decoder by its conventional name (benchmarks/bench_ingest.py times it under this name).
+loads = decode_json
