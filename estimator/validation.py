@@ -111,7 +111,9 @@ def accuracy_cases(*, classes="ABCDEF", speeds=(8.0, 15.0, 25.0, 35.0), rates=(2
     gens = ["iso8608", "shaped"]
     cases = []
     for i, (c, v, fs) in enumerate(itertools.product(classes, speeds, rates)):
-        cases.append(Case(car=cars[i % len(cars)], iso_class=c, speed_mps=v, sample_rate_hz=fs,
+        # the car shifts by one every len(rates) cases, so that every car meets every rate
+        car = cars[(i + i // len(rates)) % len(cars)]
+        cases.append(Case(car=car, iso_class=c, speed_mps=v, sample_rate_hz=fs,
                           seed=seed0 + i, generator=gens[(i // len(cars)) % 2], **kw))
     return cases
 

@@ -72,3 +72,9 @@ def test_robust_to_model_error_and_better_than_kalman(perturbed, exact):
     # and no worse than the Kalman baseline on the exact model
     assert summarize(exact["hinf"])["median_abs_gd_error"] <= summarize(exact["kalman"])["median_abs_gd_error"]
     assert np.isfinite(hinf["median_abs_iri_error"])
+
+
+def test_every_car_meets_every_rate_and_generator(grid):
+    pairs = {(c.car, c.sample_rate_hz) for c in grid}
+    assert len(pairs) == 9
+    assert len({(c.car, c.generator) for c in grid}) == 6
