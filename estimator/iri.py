@@ -199,6 +199,26 @@ def _samples(length_m: float, dx: float) -> float:
     return float(r) if abs(q - r) <= _GRID_RTOL * max(1.0, q) else q
 
 
+def _startup(dx: float, initial_slope_length_m) -> tuple[float, int, float, int]:
+    """The start-up of ASTM E1926: ``(l0, k, q0, needed)``.
+
+    ``l0`` the initial-slope length [m], ``k`` the moving-average length in
+    samples (section 8: ``max(1, nint(0.25 / dx))``; floor(+0.5) is Fortran's
+    NINT for positive values, Python's round() would take 2.5 to 2), ``q0``
+    the initial-slope length in samples and ``needed`` the fewest points.
+    """
+    l0 = GOLDEN_CAR.initial_slope_length_m if initial_slope_length_m is None else initial_slope_length_m
+    try:
+        l0 = float(l0)
+    except (TypeError, ValueError):
+        raise ProfileError(f"initial_slope_length_m must be a number, {l0!r} was given") from None
+    if not np.isfinite(l0) or l0 <= 0.0:
+        raise ProfileError(f"initial_slope_length_m must be positive and finite, {l0!r} was given")
+    k = max(1, int(np.floor(GOLDEN_CAR.base_length_m / dx + 0.5)))
+    q0 = _samples(l0, dx)
+    return l0, k, q0, max(int(np.ceil(q0)), k) + 1
+
+
 def _rectified_slope(
     elevation_m: Any, spacing_m: Any, *, start_index: int = 0, initial_slope_length_m: float | None = None
 ) -> np.ndarray:
@@ -211,19 +231,7 @@ def _rectified_slope(
         raise ProfileError(f"start_index must be in [0, {y_all.size}), {start_index!r} was given")
     y = y_all[start_index:]
 
-    l0 = GOLDEN_CAR.initial_slope_length_m if initial_slope_length_m is None else initial_slope_length_m
-    try:
-        l0 = float(l0)
-    except (TypeError, ValueError):
-        raise ProfileError(f"initial_slope_length_m must be a number, {l0!r} was given") from None
-    if not np.isfinite(l0) or l0 <= 0.0:
-        raise ProfileError(f"initial_slope_length_m must be positive and finite, {l0!r} was given")
-
-    # ASTM E1926 section 8: k = max(1, nint(0.25 / dx)); floor(+0.5) is Fortran's
-    # NINT for positive values (Python's round() would take 2.5 to 2).
-    k = max(1, int(np.floor(GOLDEN_CAR.base_length_m / dx + 0.5)))
-    q0 = _samples(l0, dx)
-    needed = max(int(np.ceil(q0)), k) + 1
+    l0, k, q0, needed = _startup(dx, initial_slope_length_m)
     if y.size < needed:
         raise ProfileError(
             f"elevation_m must hold at least {needed} points from start_index={start_index} "
@@ -400,16 +408,7 @@ def iri_m_per_km_batch(elevations_m: Any, spacing_m: float, *,
         bad = np.argwhere(~np.isfinite(y))[0]
         raise ProfileError(f"elevation_m must be finite, elevations_m[{bad[0]}, {bad[1]}] = "
                            f"{float(y[bad[0], bad[1]])!r}; fill or cut gaps before computing IRI")
-    l0 = GOLDEN_CAR.initial_slope_length_m if initial_slope_length_m is None else initial_slope_length_m
-    try:
-        l0 = float(l0)
-    except (TypeError, ValueError):
-        raise ProfileError(f"initial_slope_length_m must be a number, {l0!r} was given") from None
-    if not np.isfinite(l0) or l0 <= 0.0:
-        raise ProfileError(f"initial_slope_length_m must be positive and finite, {l0!r} was given")
-    k = max(1, int(np.floor(GOLDEN_CAR.base_length_m / dx + 0.5)))
-    q0 = _samples(l0, dx)
-    needed = max(int(np.ceil(q0)), k) + 1
+    l0, k, q0, needed = _startup(dx, initial_slope_length_m)
     if y.shape[1] < needed:
         raise ProfileError(
             f"elevation_m must hold at least {needed} points from start_index=0 "
