@@ -12,6 +12,7 @@ from app.batches.router import router as batches_router
 from app.db import Database
 from app.ops.metrics import Metrics
 from app.ops.router import router as ops_router
+from app.roadahead.graph import RoadModel
 from app.roadahead.router import router as roadahead_router
 from app.segments.router import router as segments_router
 from app.settings import Settings, get_settings
@@ -30,10 +31,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         sweeper = Sweeper(db=db, settings=settings, dispatcher=dispatcher)
         app.state.db, app.state.settings, app.state.metrics = db, settings, metrics
         app.state.dispatcher = dispatcher
+        road_model = app.state.road_model = RoadModel(db)  # road-ahead's read model, kept fresh by a thread
+        road_model.start()
         sweeper.start()
         try:
             yield
         finally:
+            road_model.stop()
             sweeper.stop()
             dispatcher.close()
             db.dispose()

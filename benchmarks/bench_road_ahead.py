@@ -36,7 +36,9 @@ What is measured, all on one server in one run:
    ``/healthz``, then ``/v1/road-ahead``, ``--closed-seconds`` (8) each.
 5. In process: ``app.roadahead.service.road_ahead`` on the same database
    (no HTTP), its time per call, and a cProfile split (matching, successor
-   queries, ``session.get``, the entries' ``ride_hint``, the rest).
+   queries, ``session.get``, the entries' ``ride_hint``, the rest). Then the read model the endpoint
+   answers from (``app.roadahead.graph``): its load time, time per call, an idle change check, and how
+   many of 500 answers differ from the database walk.
 
 Targets (the issue): p99 <= 10 ms at 200 requests/s, and road-ahead throughput
 >= half of /healthz on the same server.
@@ -509,6 +511,24 @@ def in_process(url: str, queries: list[dict], resolution: int) -> dict:
             service.road_ahead(session=s, lat=q["lat"], lon=q["lon"], heading_deg=q["heading_deg"],
                                speed_mps=q["speed_mps"], horizon_m=q["horizon_m"], resolution=resolution)
             prof.disable()
+    # the read model the endpoint answers from (app.roadahead.graph): load, time per call, same answers
+    from app.roadahead.graph import RoadModel
+
+    model = RoadModel(db, refresh_s=3600)
+    t0 = time.perf_counter()
+    model.refresh()
+    load_s = time.perf_counter() - t0
+    mtimes, mismatches = [], 0
+    for i, q in enumerate(queries):
+        t0 = time.perf_counter()
+        got = model.road_ahead(resolution=resolution, **q)
+        mtimes.append(time.perf_counter() - t0)
+        if i < 500:
+            with db.session() as s:
+                mismatches += got != service.road_ahead_db(session=s, resolution=resolution, **q)
+    t0 = time.perf_counter()
+    model.refresh()  # a change check that finds nothing (what the 1 s timer costs when idle)
+    check_s = time.perf_counter() - t0
     db.dispose()
     st = pstats.Stats(prof).stats
 
@@ -535,7 +555,9 @@ def in_process(url: str, queries: list[dict], resolution: int) -> dict:
     parts.append(("other", total - sum(v for _, v in parts)))
     return {"calls": len(queries), "mean_ms": 1e3 * sum(times) / len(times), "p50_ms": 1e3 * pct(times, 50),
             "p99_ms": 1e3 * pct(times, 99), "mean_segments": sum(lens) / len(lens),
-            "empty": sum(1 for n in lens if n == 0), "profile_total_s": total, "profile": parts, "prof": prof}
+            "empty": sum(1 for n in lens if n == 0), "profile_total_s": total, "profile": parts, "prof": prof,
+            "model": {"load_s": load_s, "idle_check_ms": 1e3 * check_s, "mean_ms": 1e3 * sum(mtimes) / len(mtimes),
+                      "p99_ms": 1e3 * pct(mtimes, 99), "mismatches_of_500": mismatches}}
 
 
 # ----------------------------------------------------------------------------- main
@@ -680,6 +702,10 @@ def main() -> int:
     for name, v in ip["profile"]:
         t.add(name, f"{v:.3f}", f"{100 * v / ip['profile_total_s']:5.1f} %")
     t.show()
+    m = ip["model"]
+    print(f"\n  read model (app.roadahead.graph, what the endpoint answers from): loaded in {m['load_s']:.2f} s, "
+          f"{m['mean_ms']:.3f} ms per call (p99 {m['p99_ms']:.3f}), idle change check {m['idle_check_ms']:.2f} ms; "
+          f"answers differing from the database walk: {m['mismatches_of_500']} of 500")
     print("\n  top 12 by own time:")
     pstats.Stats(prof).sort_stats("tottime").print_stats(12)
     p99 = o["lat_ms"]["p99"]

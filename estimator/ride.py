@@ -65,8 +65,22 @@ class RideHint:
     secondary_velocity_power_m2_per_s2: float
 
 
+_GRIDS: dict = {}
+
+
+def _grid(f_lo, f_hi, points):
+    """The band's frequency grid, made once (read-only): ``np.geomspace`` was most of a call's time."""
+    key = (f_lo, f_hi, points)
+    f = _GRIDS.get(key)
+    if f is None:
+        f = np.geomspace(f_lo, f_hi, points)
+        f.setflags(write=False)
+        _GRIDS[key] = f
+    return f
+
+
 def _band_power(f_lo, f_hi, speed_mps, n, gd, gd_n0_m3, waviness, points=64):
-    f = np.geomspace(f_lo, f_hi, points)
+    f = _grid(f_lo, f_hi, points)
     n_f = f / speed_mps
     model = gd_n0_m3 * (n_f / N0_CYCLES_PER_M) ** (-waviness)
     if n is not None and n.size >= 2:

@@ -48,6 +48,44 @@ def authenticate(*, session: Session, raw: str, admin_token: str | None) -> Prin
     return Principal(row.role, row.id, row.vehicle_id)
 
 
+def authenticate_conn(conn, *, raw: str, admin_token: str | None) -> Principal | None:
+    """``authenticate`` with one indexed lookup on a Core connection (no ORM session; the same answers)."""
+    digest = hash_token(raw)
+    if admin_token is not None and hmac.compare_digest(digest, hash_token(admin_token)):
+        return Principal("admin")
+    t = Token.__table__
+    row = conn.execute(select(t.c.id, t.c.role, t.c.vehicle_id, t.c.revoked_at, t.c.token_hash)
+                       .where(t.c.token_hash == digest)).first()
+    if row is None or row[3] is not None or not hmac.compare_digest(row[4], digest):
+        return None
+    return Principal(row[1], row[0], row[2])
+
+
+_TOKEN_SQL = "SELECT id, role, vehicle_id, revoked_at, token_hash FROM tokens WHERE token_hash = ?"
+
+
+def authenticate_dbapi(dbapi_conn, *, raw: str, admin_token: str | None) -> Principal | None:
+    """``authenticate`` on a SQLite DB-API connection: one prepared indexed lookup (a few microseconds)."""
+    digest = hash_token(raw)
+    if admin_token is not None and hmac.compare_digest(digest, hash_token(admin_token)):
+        return Principal("admin")
+    cur = dbapi_conn.cursor()
+    try:
+        cur.execute(_TOKEN_SQL, (digest,))
+        rows = cur.fetchall()  # to the end: the statement is reset, no read stays open
+    finally:
+        cur.close()
+    row = rows[0] if rows else None
+    if row is None or row[3] is not None or not hmac.compare_digest(row[4], digest):
+        return None
+    return Principal(row[1], row[0], row[2])
+
+
+def authenticate_db(db, *, raw: str, admin_token: str | None) -> Principal | None:
+    with db.engine.connect() as conn:
+        return authenticate_conn(conn, raw=raw, admin_token=admin_token)
+
+
 def revoke(*, session: Session, token_id: str) -> bool:
     row = session.get(Token, token_id)
     if row is None or row.revoked_at is not None:

@@ -5,7 +5,9 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request
+from fastapi.responses import Response
 from pydantic import BaseModel, Field, field_validator
+from starlette.concurrency import run_in_threadpool
 
 from app.deps import ReaderDep, SessionDep
 from app.roadahead import service
@@ -52,15 +54,36 @@ class RouteIn(BaseModel):
     horizon_m: float = Field(1000.0, gt=0, le=MAX_HORIZON_M, allow_inf_nan=False)
 
 
+def _road_ahead_db(db, **kw) -> dict:
+    with db.session() as session:
+        return service.road_ahead_db(session=session, **kw)
+
+
 @router.get("/road-ahead", response_model=RoadAheadOut)
-def get_road_ahead(request: Request, session: SessionDep, _p: ReaderDep,
-                   lat: Annotated[float, Query(ge=-90, le=90, allow_inf_nan=False)],
-                   lon: Annotated[float, Query(ge=-180, le=180, allow_inf_nan=False)],
-                   heading_deg: Annotated[float, Query(ge=0, lt=360, allow_inf_nan=False)],
-                   speed_mps: Annotated[float, Query(gt=0, le=100, allow_inf_nan=False)],
-                   horizon_m: Annotated[float, Query(gt=0, le=MAX_HORIZON_M, allow_inf_nan=False)] = 1000.0):
-    return service.road_ahead(session=session, lat=lat, lon=lon, heading_deg=heading_deg, speed_mps=speed_mps,
-                              horizon_m=horizon_m, resolution=request.app.state.settings.h3_resolution)
+async def get_road_ahead(request: Request, _p: ReaderDep,
+                         lat: Annotated[float, Query(ge=-90, le=90, allow_inf_nan=False)],
+                         lon: Annotated[float, Query(ge=-180, le=180, allow_inf_nan=False)],
+                         heading_deg: Annotated[float, Query(ge=0, lt=360, allow_inf_nan=False)],
+                         speed_mps: Annotated[float, Query(gt=0, le=100, allow_inf_nan=False)],
+                         horizon_m: Annotated[float, Query(gt=0, le=MAX_HORIZON_M, allow_inf_nan=False)] = 1000.0):
+    """From the in-memory read model (``app.roadahead.graph``): no query, no thread hop, when it is current.
+
+    The model refreshes first when this process committed segment changes it has not seen (read-your-writes);
+    until its first load succeeds, the database walk answers.
+    """
+    kw = dict(lat=lat, lon=lon, heading_deg=heading_deg, speed_mps=speed_mps, horizon_m=horizon_m,
+              resolution=request.app.state.settings.h3_resolution)
+    model = getattr(request.app.state, "road_model", None)
+    if model is not None:
+        if model.stale():
+            try:
+                await run_in_threadpool(model.refresh)
+            except Exception:  # noqa: BLE001 - the database walk answers instead
+                model = None
+        if model is not None and model.ready:
+            # the model encodes exactly RoadAheadOut's JSON (tests/test_road_ahead_model.py): not validated again
+            return Response(model.road_ahead_json(**kw), media_type="application/json")
+    return await run_in_threadpool(_road_ahead_db, request.app.state.db, **kw)
 
 
 @router.post("/road-ahead", response_model=RoadAheadOut)

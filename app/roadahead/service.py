@@ -97,6 +97,10 @@ def road_ahead(*, session: Session, lat: float, lon: float, heading_deg: float, 
     return {"matched_segment_id": out[0]["segment_id"], "segments": out}
 
 
+#: the database walk: the reference implementation the read model (``app.roadahead.graph``) is tested against
+road_ahead_db = road_ahead
+
+
 def road_ahead_route(*, session: Session, coordinates: list, speed_mps: float, horizon_m: float,
                      resolution: int) -> dict:
     """Along a planned route (GeoJSON LineString coordinates, lon-lat), sampled every ``ROUTE_STEP_M``."""
