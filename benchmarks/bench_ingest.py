@@ -396,15 +396,20 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
     st = pstats.Stats(prof).stats
     total = _cum(st, lambda k: _is(k, "app/batches/processing.py", "process_batch"))
     from_load = lambda k: _is(k, "app/batches/service.py", "load_body")  # noqa: E731
-    gunzip = _edge_ct(st, lambda k: _is(k, "gzip.py", "decompress"), from_load)
-    loads = _edge_ct(st, lambda k: _is(k, "json/__init__.py", "loads") or _is(k, "app/batches/service.py", "loads"),
-                     from_load)
+    gunzip = _edge_ct(st, lambda k: _is(k, "gzip.py", "decompress") or _is(k, "app/batches/service.py", "gunzip"),
+                      from_load)
+    loads = _edge_ct(st, lambda k: (_is(k, "json/__init__.py", "loads") or _is(k, "app/batches/service.py", "loads")
+                                    or _is(k, "app/batches/service.py", "decode_json")), from_load)
     from_run = lambda k: k[0].replace("\\", "/").endswith("app/batches/processing.py")  # noqa: E731
     validation = _edge_ct(st, lambda k: _is(k, "app/batches/validation.py", "validate_batch"), from_run)
     feed = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "feed"), from_run)
     build = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "__init__"), from_run)
     pickling = _edge_ct(st, lambda k: k[0] == "~" and ("pickle.loads" in k[2] or "pickle.dumps" in k[2]), from_run)
     pool_total = _cum(st, lambda k: _is(k, "app/segments/service.py", "pool_windows"))
+    # a PoolContext shared by the corners: its prefetch and finish run from _commit, outside pool_windows
+    from_commit = lambda k: _is(k, "app/batches/processing.py", "_commit")  # noqa: E731
+    pool_total += _edge_ct(st, lambda k: _is(k, "app/segments/service.py", "prefetch")
+                           or _is(k, "app/segments/service.py", "finish"), from_commit)
     pool_db = _edge_ct(st, _in_sqlalchemy, lambda k: "/app/segments/" in k[0].replace("\\", "/"))
     db_all = _edge_ct(st, _in_sqlalchemy, _in_app)
     parts = [("JSON decode: gunzip (gzip.decompress)", gunzip), ("JSON decode: json.loads", loads),
@@ -509,12 +514,20 @@ def _instrument(att: Attribution):
     att.replace(svc, "json", _Shim(json, loads=att.wrap("json_loads", json.loads),
                                    dumps=att.wrap("canonical", json.dumps)))
     att.replace(svc, "hashlib", _Shim(hashlib, sha256=att.wrap("sha256", hashlib.sha256)))
-    if callable(getattr(svc, "loads", None)):  # a decoder of the service's own (e.g. orjson), used by load_body
+    if callable(getattr(svc, "decode_json", None)):  # the service's decoder (orjson), used by load_body
+        att.patch(svc, "decode_json", "json_loads")
+    elif callable(getattr(svc, "loads", None)):  # a decoder of the service's own, used by load_body
         att.patch(svc, "loads", "json_loads")
+    if callable(getattr(svc, "gunzip", None)):  # load_body's own gunzip (one zlib call)
+        att.patch(svc, "gunzip", "gunzip")
     att.replace(proc, "pickle", _Shim(pickle, loads=att.wrap("pickle", pickle.loads),
                                       dumps=att.wrap("pickle", pickle.dumps)))
     att.patch(proc, "validate_batch", "validation")
     att.patch(proc, "pool_windows", "pooling")
+    import app.segments.service as seg_svc
+    if hasattr(seg_svc, "PoolContext"):  # the batch-level pooling context: its prefetch and finish are pooling
+        att.patch(seg_svc.PoolContext, "prefetch", "pooling")
+        att.patch(seg_svc.PoolContext, "finish", "pooling")
     att.patch(TripProcessor, "feed", "estimator")
     att.patch(TripProcessor, "__init__", "estimator_build")
     for name in ("execute", "scalars", "scalar", "get", "flush", "commit", "rollback", "close"):
@@ -546,8 +559,8 @@ PROCESSING_PARTS = [("gunzip", "JSON decode: gunzip of the stored body"), ("json
                     ("estimator", "estimator: TripProcessor.feed"),
                     ("estimator_build", "estimator: TripProcessor() for a new trip"),
                     ("pickle", "trip state: pickle loads + dumps"),
-                    ("pooling", "pooling: pool_windows without its DB calls"),
-                    ("db_pool", "DB: Session calls inside pool_windows"),
+                    ("pooling", "pooling: pool_windows + PoolContext, no DB"),
+                    ("db_pool", "DB: Session calls inside pooling"),
                     ("db", "DB: the other Session calls (claim, order, commit)"),
                     ("other", "other (model load, GPS interpolation, ORM attributes)")]
 ACCEPT_PARTS = [("gunzip", "gunzip (gzip bodies)"), ("json_loads", "JSON decode: json.loads"),

@@ -596,9 +596,16 @@ class TripProcessor:
         self._step_pts = int(round(cfg.window_step_m / cfg.spacing_m))
         self._len_pts = int(round(cfg.window_length_m / cfg.spacing_m))
         # |H(f)|^2 on a log grid, interpolated per window
-        self._f_tab = np.geomspace(0.01, 0.5 * self.fs, 1200)
-        self._h2_tab = np.abs(self.chain.road_gain(self._f_tab, force_measured=force_measured)) ** 2 + 1e-30
-        self._noise_parts = self.chain.noise_components(self._f_tab)
+        # (the tables depend only on the chain, the rate and force_measured: computed once per chain and kept
+        # on it, keyed by those; they are only read, never written in place)
+        tables = self.chain.__dict__.setdefault("_trip_tables", {})
+        key = (self.fs, bool(force_measured))
+        hit = tables.get(key)
+        if hit is None:
+            f_tab = np.geomspace(0.01, 0.5 * self.fs, 1200)
+            h2_tab = np.abs(self.chain.road_gain(f_tab, force_measured=force_measured)) ** 2 + 1e-30
+            hit = tables[key] = (f_tab, h2_tab, self.chain.noise_components(f_tab))
+        self._f_tab, self._h2_tab, self._noise_parts = hit
         self._slope_t: list[np.ndarray] = []  # damper-map slope dF/dv, every SLOPE_DECIMATION-th sample
         self._slope_s: list[np.ndarray] = []
 

@@ -25,7 +25,7 @@ from datetime import timedelta, timezone
 
 import numpy as np
 import h3
-from sqlalchemy import or_, select, text, update
+from sqlalchemy import bindparam, insert, or_, select, text, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
@@ -33,7 +33,7 @@ from app.batches.models import Batch, TripState
 from app.batches.service import load_body
 from app.batches.validation import validate_batch
 from app.db import Database, utcnow
-from app.segments.service import pass_time, pool_windows
+from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
 from estimator.pipeline import TripProcessor
@@ -53,15 +53,59 @@ class Outcome:
     samples: int = 0
 
 
+# The statements run for every batch, built once (Core, on the tables: no ORM statement to build per call).
+_B, _TS = Batch.__table__, TripState.__table__
+_CLAIM = (update(_B).where(_B.c.batch_id == bindparam("b_id"),
+                           or_(_B.c.status == "queued",
+                               (_B.c.status == "processing") & (_B.c.claimed_at < bindparam("b_stuck_before"))))
+          .values(status="processing", claimed_at=bindparam("b_now"), claim_token=bindparam("b_token"),
+                  attempts=_B.c.attempts + 1))
+_LOAD = select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _B.c.body_gz, _B.c.start_time,
+               _B.c.received_at).where(_B.c.batch_id == bindparam("b_id"))
+_STATES = select(_TS.c.corner, _TS.c.next_seq, _TS.c.state).where(_TS.c.vehicle_id == bindparam("b_vid"),
+                                                                  _TS.c.trip_id == bindparam("b_tid"))
+_PREV_STATUS = select(_B.c.status).where(_B.c.vehicle_id == bindparam("b_vid"), _B.c.trip_id == bindparam("b_tid"),
+                                         _B.c.seq == bindparam("b_seq")).limit(1)
+_DONE = (update(_B).where(_B.c.batch_id == bindparam("b_id"), _B.c.claim_token == bindparam("b_token"),
+                          _B.c.status == "processing")
+         .values(status="done", error=None, processed_at=bindparam("b_now"), claim_token=None,
+                 processing_seconds=bindparam("b_seconds")))
+_STATES_FOR_UPDATE = select(_TS.c.corner, _TS.c.next_seq, _TS.c.last_segment_id, _TS.c.version).where(
+    _TS.c.vehicle_id == bindparam("b_vid"), _TS.c.trip_id == bindparam("b_tid")).with_for_update()
+_TS_KEY = (_TS.c.vehicle_id == bindparam("k_vid"), _TS.c.trip_id == bindparam("k_tid"),
+           _TS.c.corner == bindparam("k_corner"))
+_TS_INSERT = insert(_TS).values(vehicle_id=bindparam("k_vid"), trip_id=bindparam("k_tid"), corner=bindparam("k_corner"),
+                                state=bindparam("k_state"), next_seq=bindparam("k_next"),
+                                last_segment_id=bindparam("k_last"), version=bindparam("k_version"),
+                                updated_at=bindparam("k_at"))
+_TS_UPDATE = update(_TS).where(*_TS_KEY).values(state=bindparam("k_state"), next_seq=bindparam("k_next"),
+                                                last_segment_id=bindparam("k_last"), version=bindparam("k_version"),
+                                                updated_at=bindparam("k_at"))
+_TS_TOUCH = update(_TS).where(*_TS_KEY).values(version=bindparam("k_version"), updated_at=bindparam("k_at"))
+_NEXT = select(_B.c.batch_id).where(_B.c.vehicle_id == bindparam("b_vid"), _B.c.trip_id == bindparam("b_tid"),
+                                    _B.c.seq == bindparam("b_seq"), _B.c.status == "queued").limit(1)
+
+
+def _others_stmt(sqlite: bool):
+    # SQLite: through the status index (few rows are processing), not the trip's (``|| ''`` keeps SQLite off
+    # it): that one reads every chunk of the trip, and status and claimed_at sit behind the stored body in the
+    # row, in its overflow pages.
+    vid, tid = _B.c.vehicle_id, _B.c.trip_id
+    if sqlite:
+        vid, tid = vid.concat(""), tid.concat("")
+    return select(_B.c.seq, _B.c.batch_id).where(
+        vid == bindparam("b_vid"), tid == bindparam("b_tid"), _B.c.status == "processing",
+        _B.c.batch_id != bindparam("b_id"), _B.c.claimed_at >= bindparam("b_fresh"))
+
+
+_OTHERS = {True: _others_stmt(True), False: _others_stmt(False)}
+
+
 def _claim(session: Session, batch_id: str, stuck_after_s: float) -> str | None:
     token = str(uuid.uuid4())
     now = utcnow()
-    res = session.execute(
-        update(Batch)
-        .where(Batch.batch_id == batch_id,
-               or_(Batch.status == "queued",
-                   (Batch.status == "processing") & (Batch.claimed_at < now - timedelta(seconds=stuck_after_s))))
-        .values(status="processing", claimed_at=now, claim_token=token, attempts=Batch.attempts + 1))
+    res = session.execute(_CLAIM, {"b_id": batch_id, "b_stuck_before": now - timedelta(seconds=stuck_after_s),
+                                   "b_now": now, "b_token": token})
     session.commit()
     return token if res.rowcount == 1 else None
 
@@ -89,96 +133,118 @@ def process_batch(*, db: Database, settings: Settings, batch_id: str) -> Outcome
         token = _claim(s, batch_id, settings.stuck_after_s)
         if token is None:
             return Outcome("skipped", "not queued (done, failed, or being processed)")
-        batch = s.get(Batch, batch_id)
+        batch = s.execute(_LOAD, {"b_id": batch_id}).one()
         try:
-            decision = _order_decision(s, batch, settings)
+            decision, states = _order_decision(s, batch, settings)
         except Exception as exc:  # noqa: BLE001 - any failure is recorded on the batch
             _fail(db, batch_id, token, f"{type(exc).__name__}: {exc}")
             return Outcome("failed", str(exc))
         if decision == "wait":
             _release(s, batch_id, token)
             return Outcome("deferred", "waiting for the previous chunk")
-    try:
-        return _run(db=db, settings=settings, batch_id=batch_id, token=token, continue_state=decision == "continue",
-                    t0=t0)
-    except Exception as exc:  # noqa: BLE001 - one bad batch never stops the others
-        log.exception("batch %s failed", batch_id)
-        _fail(db, batch_id, token, f"{type(exc).__name__}: {exc}")
-        return Outcome("failed", str(exc))
+        try:
+            # the compute reads the batch and the trip states the order decision just read (same session)
+            return _run(db=db, settings=settings, batch_id=batch_id, token=token,
+                        continue_state=decision == "continue", t0=t0, session=s, batch=batch, states=states)
+        except Exception as exc:  # noqa: BLE001 - one bad batch never stops the others
+            log.exception("batch %s failed", batch_id)
+            s.rollback()
+            _fail(db, batch_id, token, f"{type(exc).__name__}: {exc}")
+            return Outcome("failed", str(exc))
 
 
-def _trip_next_seq(s: Session, batch: Batch) -> int:
-    states = s.scalars(select(TripState).where(TripState.vehicle_id == batch.vehicle_id,
-                                               TripState.trip_id == batch.trip_id)).all()
-    return max((st.next_seq for st in states), default=0)
+def _trip_states(s: Session, batch) -> dict:
+    """The trip's states by corner: rows of (corner, next_seq, state)."""
+    return {st.corner: st for st in s.execute(_STATES, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id})}
 
 
-def _order_decision(s: Session, batch: Batch, settings: Settings) -> str:
+def _trip_next_seq(states: dict) -> int:
+    return max((st.next_seq for st in states.values()), default=0)
+
+
+def _order_decision(s: Session, batch, settings: Settings) -> tuple[str, dict]:
     """``continue`` (seq is next), ``fresh`` (a gap waited out, or a late chunk) or ``wait``.
 
     One chunk of a trip at a time: among the trip's batches being processed,
     only the one with the smallest ``(seq, batch_id)`` goes on; the others
     wait (every claimant computes the same order, so exactly one proceeds).
+    Also returns the trip's states, read after that check (the compute continues from them).
     """
     fresh_claim = utcnow() - timedelta(seconds=settings.stuck_after_s)
-    others = s.execute(select(Batch.seq, Batch.batch_id).where(
-        Batch.vehicle_id == batch.vehicle_id, Batch.trip_id == batch.trip_id, Batch.status == "processing",
-        Batch.batch_id != batch.batch_id, Batch.claimed_at >= fresh_claim)).all()
+    others = s.execute(_OTHERS[s.get_bind().dialect.name == "sqlite"],
+                       {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id, "b_id": batch.batch_id,
+                        "b_fresh": fresh_claim}).all()
     if any((o.seq, o.batch_id) < (batch.seq, batch.batch_id) for o in others):
-        return "wait"
-    nxt = _trip_next_seq(s, batch)
+        return "wait", {}
+    states = _trip_states(s, batch)
+    nxt = _trip_next_seq(states)
     if batch.seq == nxt:
-        return "continue"
+        return "continue", states
     if batch.seq < nxt:
-        return "fresh"  # late: its successors were processed without it
+        return "fresh", states  # late: its successors were processed without it
     waited = (utcnow() - _aware(batch.received_at)).total_seconds()
-    prev = s.scalars(select(Batch).where(Batch.vehicle_id == batch.vehicle_id, Batch.trip_id == batch.trip_id,
-                                         Batch.seq == batch.seq - 1)).first()
+    prev = s.execute(_PREV_STATUS, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id,
+                                    "b_seq": batch.seq - 1}).first()
     if prev is not None and prev.status in ("queued", "processing"):
-        return "wait"  # it has arrived and will be processed (a stuck one is swept): only a missing one times out
+        # it has arrived and will be processed (a stuck one is swept): only a missing one times out
+        return "wait", states
     if prev is None and waited < settings.chunk_wait_s:
-        return "wait"
-    return "fresh"
+        return "wait", states
+    return "fresh", states
 
 
 #: Attempts of the pooling transaction before the batch is failed (a concurrent writer, a deadlock).
 COMMIT_ATTEMPTS = 6
 
 
-def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continue_state: bool, t0: float) -> Outcome:
-    # 1. compute: read the batch and the trip's state, run the estimator (no write, no lock held)
-    with db.session() as s:
-        batch = s.get(Batch, batch_id)
-        vehicle = s.get(Vehicle, batch.vehicle_id)
-        model = VehicleModel.from_dict(s.get(VehicleModelRow, vehicle.vehicle_model_id).body)
-        parsed = validate_batch(load_body(batch))
-        fs = parsed.sample_rate_hz
-        t = np.arange(parsed.n_samples) / fs
-        speed = np.interp(t, parsed.gps_t_s, parsed.gps_speed_mps)
-        states = {st.corner: st for st in s.scalars(select(TripState).where(
-            TripState.vehicle_id == batch.vehicle_id, TripState.trip_id == batch.trip_id))}
-        info = (batch.vehicle_id, batch.trip_id, batch.seq, _aware(batch.start_time))
-        results = {}
-        for name, corner in parsed.corners.items():
-            car = model.axle(AXLE_OF_CORNER[name])
-            st = states.get(name)
-            tp = None
-            if continue_state and st is not None and st.state is not None:
-                tp = pickle.loads(st.state)
-                if tp.fs != fs or tp.car.key() != car.key():
-                    tp = None
-            if tp is None:
-                tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None)
-            t_before = tp.samples / fs
-            # The GPS fixes themselves, on the trip's clock: a window centre is placed between fixes that may
-            # sit in different chunks (per-sample positions interpolated within one batch would hold the
-            # last fix over the chunk's tail and move windows near chunk ends by up to a fix interval).
-            windows = tp.feed(sprung_accel_mps2=corner.sprung_accel_mps2, deflection_m=corner.deflection_m,
-                              speed_mps=speed, damper_current_a=corner.damper_current_a,
-                              damper_force_n=corner.damper_force_n, lat=parsed.gps_lat, lon=parsed.gps_lon,
-                              heading_deg=parsed.gps_heading_deg, gps_time_s=t_before + parsed.gps_t_s)
-            tp.windows = []  # the trip state carries filters and tails, not the windows already pooled
-            results[name] = (pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL), windows, t_before)
+#: Decoded vehicle models by vehicle id (a vehicle keeps its model; a model row is never changed).
+_MODELS: dict[str, VehicleModel] = {}
+_MODEL_OF = select(VehicleModelRow.__table__.c.body).select_from(
+    Vehicle.__table__.join(VehicleModelRow.__table__)).where(Vehicle.__table__.c.id == bindparam("b_vid"))
+
+
+def _vehicle_model(s: Session, vehicle_id: str) -> VehicleModel:
+    model = _MODELS.get(vehicle_id)
+    if model is None:
+        model = VehicleModel.from_dict(s.execute(_MODEL_OF, {"b_vid": vehicle_id}).scalar_one())
+        if len(_MODELS) > 10000:
+            _MODELS.clear()
+        _MODELS[vehicle_id] = model
+    return model
+
+
+def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continue_state: bool, t0: float,
+         session: Session, batch, states: dict) -> Outcome:
+    # 1. compute: the batch and the trip's state (read by the caller), run the estimator (no write, no lock held)
+    s = session
+    model = _vehicle_model(s, batch.vehicle_id)
+    parsed = validate_batch(load_body(batch))
+    fs = parsed.sample_rate_hz
+    t = np.arange(parsed.n_samples) / fs
+    speed = np.interp(t, parsed.gps_t_s, parsed.gps_speed_mps)
+    info = (batch.vehicle_id, batch.trip_id, batch.seq, _aware(batch.start_time))
+    results = {}
+    for name, corner in parsed.corners.items():
+        car = model.axle(AXLE_OF_CORNER[name])
+        st = states.get(name)
+        tp = None
+        if continue_state and st is not None and st.state is not None:
+            tp = pickle.loads(st.state)
+            if tp.fs != fs or tp.car.key() != car.key():
+                tp = None
+        if tp is None:
+            tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None)
+        t_before = tp.samples / fs
+        # The GPS fixes themselves, on the trip's clock: a window centre is placed between fixes that may
+        # sit in different chunks (per-sample positions interpolated within one batch would hold the
+        # last fix over the chunk's tail and move windows near chunk ends by up to a fix interval).
+        windows = tp.feed(sprung_accel_mps2=corner.sprung_accel_mps2, deflection_m=corner.deflection_m,
+                          speed_mps=speed, damper_current_a=corner.damper_current_a,
+                          damper_force_n=corner.damper_force_n, lat=parsed.gps_lat, lon=parsed.gps_lon,
+                          heading_deg=parsed.gps_heading_deg, gps_time_s=t_before + parsed.gps_t_s)
+        tp.windows = []  # the trip state carries filters and tails, not the windows already pooled
+        results[name] = (pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL), windows, t_before)
+    s.rollback()  # end the read transaction before the write one (another connection) begins
     # 2. commit: pooling, trip states and done in one transaction, retried on a concurrent writer
     for attempt in range(COMMIT_ATTEMPTS):
         try:
@@ -210,9 +276,15 @@ def _commit(*, db: Database, settings: Settings, batch_id: str, token: str, info
                             for c in h3.grid_disk(h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution), 1)})
             for cell in cells:
                 s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
-        states = {st.corner: st for st in s.scalars(select(TripState).where(
-            TripState.vehicle_id == vehicle_id, TripState.trip_id == trip_id).with_for_update())}
+        # every corner's candidate segments (the batch's cells and their neighbours) in one query, under the lock
+        ctx = PoolContext(s)
+        ctx.prefetch({h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution)
+                      for _b, ws, _t in results.values() for w in ws
+                      if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)})
+        # (the carried state itself is not read: it is only replaced)
+        states = {st.corner: st for st in s.execute(_STATES_FOR_UPDATE, {"b_vid": vehicle_id, "b_tid": trip_id})}
         primary = sorted(results)[0]
+        full, late, new = [], [], []
         for name, (state_blob, windows, t_before) in results.items():
             st = states.get(name)
             prev_seg = st.last_segment_id if (st is not None and continue_state) else None
@@ -220,25 +292,24 @@ def _commit(*, db: Database, settings: Settings, batch_id: str, token: str, info
                 session=s, batch_id=batch_id, vehicle_id=vehicle_id, corner=name, windows=windows,
                 window_time=lambda w, tb=t_before: pass_time(start, w.center_time_s - tb),
                 tau_days=settings.recency_tau_days, h3_resolution=settings.h3_resolution,
-                count_passes=name == primary, previous_segment_id=prev_seg)
+                count_passes=name == primary, previous_segment_id=prev_seg, ctx=ctx)
+            row = {"k_vid": vehicle_id, "k_tid": trip_id, "k_corner": name, "k_at": utcnow(),
+                   "k_version": ((st.version or 0) if st is not None else 0) + 1}
             if st is None:
-                st = TripState(vehicle_id=vehicle_id, trip_id=trip_id, corner=name, next_seq=0, version=0)
-                s.add(st)
-            if seq >= (st.next_seq or 0):  # a late chunk does not rewind the trip
-                st.state = state_blob
-                st.next_seq = seq + 1
-                st.last_segment_id = last
-            st.version = (st.version or 0) + 1
-            st.updated_at = utcnow()
+                new.append(dict(row, k_state=state_blob, k_next=seq + 1, k_last=last))
+            elif seq >= (st.next_seq or 0):  # a late chunk does not rewind the trip
+                full.append(dict(row, k_state=state_blob, k_next=seq + 1, k_last=last))
+            else:
+                late.append(row)
+        ctx.finish()  # the pooled spectra written back, each touched segment refitted once
+        for stmt, rows in ((_TS_INSERT, new), (_TS_UPDATE, full), (_TS_TOUCH, late)):
+            if rows:
+                s.execute(stmt, rows)
         seconds = time.perf_counter() - t0
-        res = s.execute(update(Batch).where(Batch.batch_id == batch_id, Batch.claim_token == token,
-                                            Batch.status == "processing")
-                        .values(status="done", error=None, processed_at=utcnow(), claim_token=None,
-                                processing_seconds=seconds))
+        res = s.execute(_DONE, {"b_id": batch_id, "b_token": token, "b_now": utcnow(), "b_seconds": seconds})
         if res.rowcount != 1:
             s.rollback()
             return Outcome("skipped", "the claim was taken over; nothing written")
         s.commit()
-        nxt = s.scalars(select(Batch.batch_id).where(Batch.vehicle_id == vehicle_id, Batch.trip_id == trip_id,
-                                                     Batch.seq == seq + 1, Batch.status == "queued")).first()
+        nxt = s.execute(_NEXT, {"b_vid": vehicle_id, "b_tid": trip_id, "b_seq": seq + 1}).scalar()
         return Outcome("done", next_batch_id=nxt, seconds=seconds, samples=samples)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import json
+import zlib
 
 import orjson
 
@@ -65,8 +66,20 @@ def _same_or_conflict(existing: Batch, vehicle_id: str, digest: str, raw: bytes)
     return existing
 
 
+def gunzip(data: bytes) -> bytes:
+    """``gzip.decompress``, in one zlib call for the usual one-member body (zlib checks the CRC and length)."""
+    d = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)
+    try:
+        out = d.decompress(data)
+    except zlib.error:
+        return gzip.decompress(data)  # its own error for a corrupt body
+    if not d.eof or d.unused_data:
+        return gzip.decompress(data)  # truncated, or several members
+    return out
+
+
 def load_body(batch: Batch) -> dict:
-    return decode_json(gzip.decompress(batch.body_gz))
+    return decode_json(gunzip(batch.body_gz))
 
 
 def batch_out(*, session: Session, batch: Batch) -> dict:

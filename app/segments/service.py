@@ -29,7 +29,7 @@ from datetime import datetime, timedelta, timezone
 
 import h3
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.batches.models import BatchSegment
@@ -81,6 +81,8 @@ def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading
         cands = cache.get(c)
         if cands is None:
             cands = cache[c] = list(session.scalars(select(Segment).where(Segment.cell == c)))
+        if not cands:
+            return
         for seg in cands:
             if heading_diff_deg(seg.heading_deg, heading_deg) > HEADING_MATCH_DEG:
                 continue
@@ -104,13 +106,23 @@ def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading
     return best
 
 
-def _new_segment(*, session: Session, cell: str, heading_deg: float, cache: dict, updated_at: datetime) -> Segment:
+def _new_segment(*, session: Session, cell: str, heading_deg: float, cache: dict, updated_at: datetime,
+                 ctx: "PoolContext | None" = None) -> Segment:
     sector = int(heading_deg % 360.0 // (360.0 / SECTORS))
     base = f"{cell}-{sector:02d}"
     seg_id, k = base, 1
-    while session.get(Segment, seg_id) is not None:
-        k += 1
-        seg_id = f"{base}-{k}"
+    if ctx is None:
+        while session.get(Segment, seg_id) is not None:
+            k += 1
+            seg_id = f"{base}-{k}"
+    else:
+        # the ids taken: the cell's segments (loaded), the ones made in this transaction (not flushed yet),
+        # else the database (an id made elsewhere)
+        taken = {sg.segment_id for sg in cache.get(cell, ())}
+        with session.no_autoflush:
+            while seg_id in taken or seg_id in ctx.created or session.get(Segment, seg_id) is not None:
+                k += 1
+                seg_id = f"{base}-{k}"
     lat, lon = h3.cell_to_latlng(cell)
     nbins = POOL_N.size
     seg = Segment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
@@ -118,17 +130,187 @@ def _new_segment(*, session: Session, cell: str, heading_deg: float, cache: dict
                   psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
                   log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
     session.add(seg)
-    session.flush()
+    if ctx is None:
+        session.flush()
+    else:
+        ctx.created.add(seg_id)
     cache.setdefault(cell, []).append(seg)
     return seg
+
+
+class PoolContext:
+    """What the pooling of one batch (all its corners, one transaction holding the locks) keeps between calls.
+
+    The candidate segments of every cell the batch touches and their neighbours, read in one query
+    (:meth:`prefetch`); the pooled spectra as numpy arrays, written back to the JSON lists once
+    (:meth:`finish`, which then refits each touched segment once); the (segment, vehicle) pairs and links
+    known to exist. No query runs between windows, so nothing is flushed until the commit.
+    """
+
+    def __init__(self, session: Session):
+        self.session = session
+        self.cache: dict[str, list[Segment]] = {}
+        self.created: set[str] = set()
+        # segment_id -> [segment, psd_wsum, psd_w, snapshots, heading_x, heading_y, lat_sum, lon_sum, iri_wsum,
+        # iri_w]: the sums pooling adds to, kept here and written back by finish()
+        self.arrays: dict[str, list] = {}
+        self.seg_vehicles: set[tuple[str, str]] = set()
+        self.links: dict[tuple[str, str], list] = {}  # (from, to) -> [count, in the database, changed]
+        self._links_missing: set[tuple[str, str]] = set()
+        # rows written by finish(), in this order (ids in the order pooled)
+        self.batch_segments: list[dict] = []
+        self.passes: list[dict] = []
+        self.pass_updates: list[dict] = []
+        self.vehicle_rows: list[dict] = []
+
+    def prefetch(self, cells) -> None:
+        """Load the segments of ``cells`` and their neighbours (the ones not loaded yet), in one query."""
+        want = sorted({c for cell in cells for c in h3.grid_disk(cell, 1)} - self.cache.keys())
+        if not want:
+            return
+        for c in want:
+            self.cache[c] = []
+        for i in range(0, len(want), 500):
+            with self.session.no_autoflush:
+                for seg in self.session.scalars(select(Segment).where(Segment.cell.in_(want[i:i + 500]))):
+                    self.cache[seg.cell].append(seg)
+
+    def acc(self, seg: Segment) -> list:
+        a = self.arrays.get(seg.segment_id)
+        if a is None:
+            a = self.arrays[seg.segment_id] = [seg, np.asarray(seg.psd_wsum), np.asarray(seg.psd_w), [],
+                                               seg.heading_x, seg.heading_y, seg.lat_sum, seg.lon_sum,
+                                               seg.iri_wsum, seg.iri_w]
+        return a
+
+    def vehicles_known(self, seg_ids, vehicle_id: str) -> None:
+        ask = [i for i in seg_ids if (i, vehicle_id) not in self.seg_vehicles and i not in self.created]
+        if ask:
+            with self.session.no_autoflush:
+                for i in range(0, len(ask), 500):
+                    self.seg_vehicles.update((r, vehicle_id) for r in self.session.scalars(
+                        select(SegmentVehicle.segment_id).where(SegmentVehicle.vehicle_id == vehicle_id,
+                                                                SegmentVehicle.segment_id.in_(ask[i:i + 500]))))
+
+    def links_known(self, pairs) -> None:
+        ask = [p for p in set(pairs) if p not in self.links and p not in self._links_missing]
+        if not ask:
+            return
+        froms = sorted({a for a, _ in ask})
+        tos = sorted({b for _, b in ask})
+        lk = _LINK_TABLE.c
+        with self.session.no_autoflush:
+            for a, b, count in self.session.execute(select(lk.from_segment_id, lk.to_segment_id, lk.count).where(
+                    lk.from_segment_id.in_(froms), lk.to_segment_id.in_(tos))):
+                self.links[(a, b)] = [count, True, False]
+        self._links_missing.update(p for p in ask if p not in self.links)
+
+    def snapshot(self, seg_ids) -> None:
+        """After one corner: the sums its refit would have seen (replayed only if the last fit fails)."""
+        for sid in seg_ids:
+            a = self.arrays[sid]
+            a[3].append((a[1], a[2]))
+
+    def finish(self) -> None:
+        """Write the pooled spectra back and refit each touched segment once (as after its last corner).
+
+        Also inserts the batch's ``batch_segments`` rows, in one statement (ids in the order pooled).
+        """
+        for _sid, (seg, ws, w, snaps, hx, hy, lat_sum, lon_sum, iri_wsum, iri_w) in self.arrays.items():
+            seg.psd_wsum = ws.tolist()
+            seg.psd_w = w.tolist()
+            seg.heading_x, seg.heading_y, seg.lat_sum, seg.lon_sum = hx, hy, lat_sum, lon_sum
+            seg.iri_wsum, seg.iri_w = iri_wsum, iri_w
+            if not _refit_fit_failed(seg):
+                continue
+            # the last corner's fit failed: the class stays as the latest earlier corner's refit left it
+            for ws_k, w_k in reversed(snaps[:-1]):
+                fit = _fit_pooled(w_k, ws_k)
+                if fit is not None:
+                    seg.gd_n0_m3, seg.iso_class, seg.waviness = fit
+                    break
+        # The touched segments written in one statement each way (all columns; not through the unit of work,
+        # so they leave the session), before the rows that refer to them are flushed.
+        old, new = [], []
+        for seg, *_rest in self.arrays.values():
+            row = {"k_" + c: getattr(seg, c) for c in _SEG_COLUMNS}
+            (new if seg.segment_id in self.created else old).append(row)
+        with self.session.no_autoflush:
+            if new:
+                self.session.execute(_SEG_INSERT, new)
+            if old:
+                self.session.execute(_SEG_UPDATE, old)
+        for seg, *_rest in self.arrays.values():
+            self.session.expunge(seg)
+        self.arrays = {}
+        links_new = [{"k_from": a, "k_to": b, "k_count": c} for (a, b), (c, in_db, _ch) in self.links.items()
+                     if not in_db]
+        links_changed = [{"k_from": a, "k_to": b, "k_count": c} for (a, b), (c, in_db, ch) in self.links.items()
+                         if in_db and ch]
+        for stmt, rows in ((_PASS_INSERT, self.passes), (_VEHICLE_INSERT, self.vehicle_rows),
+                           (_LINK_INSERT, links_new), (_LINK_UPDATE, links_changed),
+                           (_PASS_UPDATE, self.pass_updates), (_BATCH_SEGMENT_INSERT, self.batch_segments)):
+            if rows:
+                self.session.execute(stmt, rows)
+        self.passes, self.vehicle_rows, self.pass_updates, self.batch_segments = [], [], [], []
+        self.links = {k: [c, True, False] for k, (c, _db, _ch) in self.links.items()}
+
+
+_SEG_TABLE = Segment.__table__
+_SEG_COLUMNS = [c.key for c in _SEG_TABLE.columns]
+_SEG_INSERT = insert(_SEG_TABLE).values({c: bindparam("k_" + c) for c in _SEG_COLUMNS})
+_SEG_UPDATE = update(_SEG_TABLE).where(_SEG_TABLE.c.segment_id == bindparam("k_segment_id")).values(
+    {c: bindparam("k_" + c) for c in _SEG_COLUMNS if c != "segment_id"})
+_PASS_TABLE, _LINK_TABLE = SegmentPass.__table__, SegmentLink.__table__
+_PASS_INSERT = insert(_PASS_TABLE)
+_PASS_FIELDS = ["windows", "iso_class", "gd_n0_m3", "waviness", "iri_m_per_km", "speed_mps"]
+_PASS_UPDATE = update(_PASS_TABLE).where(_PASS_TABLE.c.id == bindparam("k_id")).values(
+    {c: bindparam("k_" + c) for c in _PASS_FIELDS})
+_PASS_LAST = select(_PASS_TABLE.c.id, *[_PASS_TABLE.c[c] for c in _PASS_FIELDS]).where(
+    _PASS_TABLE.c.segment_id == bindparam("k_seg"), _PASS_TABLE.c.vehicle_id == bindparam("k_vid"),
+    _PASS_TABLE.c.corner == bindparam("k_corner")).order_by(_PASS_TABLE.c.passed_at.desc(),
+                                                             _PASS_TABLE.c.id.desc()).limit(1)
+_VEHICLE_INSERT = insert(SegmentVehicle.__table__)
+_LINK_INSERT = insert(_LINK_TABLE).values(from_segment_id=bindparam("k_from"), to_segment_id=bindparam("k_to"),
+                                          count=bindparam("k_count"))
+_LINK_UPDATE = update(_LINK_TABLE).where(_LINK_TABLE.c.from_segment_id == bindparam("k_from"),
+                                         _LINK_TABLE.c.to_segment_id == bindparam("k_to")).values(
+    count=bindparam("k_count"))
+_BATCH_SEGMENT_INSERT = insert(BatchSegment.__table__)
 
 
 def recency_weight(t: datetime, tau_days: float) -> float:
     return math.exp((t - _T0).total_seconds() / (tau_days * 86400.0))
 
 
+def _fit_pooled(w, ws):
+    """(gd_n0_m3, iso_class, waviness) fitted from pooled sums, None if the fit fails or has < 3 bins."""
+    w = np.asarray(w, dtype=float)
+    ws = np.asarray(ws, dtype=float)
+    ok = w > 0
+    if np.count_nonzero(ok) < 3:
+        return None
+    n, g = POOL_N[ok], ws[ok] / w[ok]
+    band = (float(n.min()), float(n.max()))
+    try:
+        fit = iso8608.fit_gd_n0(n, g, dof=w[ok] / w[ok].max(), band=band)
+    except iso8608.Iso8608Error:
+        return None
+    try:
+        wav = iso8608.fit_free_waviness(n, g, dof=w[ok] / w[ok].max(), band=band).waviness
+    except iso8608.Iso8608Error:
+        wav = None
+    return fit.gd_n0_m3, fit.iso_class, wav
+
+
 def refit(seg: Segment) -> None:
     """Class, Gd(n0), waviness, band and confidence from the pooled sums."""
+    _refit_fit_failed(seg)
+
+
+def _refit_fit_failed(seg: Segment) -> bool:
+    """:func:`refit`; True when there were >= 3 bins but the Gd(n0) fit failed (the class was kept)."""
+    failed = False
     w = np.asarray(seg.psd_w, dtype=float)
     ws = np.asarray(seg.psd_wsum, dtype=float)
     ok = w > 0
@@ -143,7 +325,7 @@ def refit(seg: Segment) -> None:
             except iso8608.Iso8608Error:
                 seg.waviness = None
         except iso8608.Iso8608Error:
-            pass
+            failed = True
         seg.n_min_cycles_per_m, seg.n_max_cycles_per_m = band
         coverage = min(1.0, math.log2(band[1] / band[0]) / _ISO_OCTAVES) if band[1] > band[0] else 0.0
     else:
@@ -154,53 +336,69 @@ def refit(seg: Segment) -> None:
         mean = seg.log_gd_sum / seg.passes
         spread = math.sqrt(max(0.0, seg.log_gd_sq_sum / seg.passes - mean * mean))
     seg.confidence = float((1.0 - math.exp(-seg.passes / 3.0)) * math.exp(-spread) * coverage)
+    return failed
 
 
 def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: str, windows: list[Window],
                  window_time, tau_days: float, h3_resolution: int, count_passes: bool,
-                 previous_segment_id: str | None, speed_by_window=None) -> tuple[list[str], str | None]:
+                 previous_segment_id: str | None, speed_by_window=None,
+                 ctx: PoolContext | None = None) -> tuple[list[str], str | None]:
     """Pool one corner's windows of one batch; returns the segment sequence visited and the last segment.
 
     ``window_time(w)`` gives a window's absolute time. ``count_passes``: this
     corner counts traversals (one corner per car does). A traversal that
     continues the previous chunk's last segment is not counted again.
+
+    ``ctx``: a :class:`PoolContext` shared by the calls of one batch (its corners, in order); the caller
+    calls ``ctx.finish()`` after the last, before the commit. Without one, a call is complete by itself.
     """
-    cache: dict = {}
+    own_ctx = ctx is None
+    if own_ctx:
+        ctx = PoolContext(session)
+    cache = ctx.cache
     visited: list[str] = []
     per_segment: dict[str, list[Window]] = defaultdict(list)
-    for w in windows:
-        if w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None:
-            continue
-        cell = h3.latlng_to_cell(w.lat, w.lon, h3_resolution)
+    segs: dict[str, Segment] = {}
+    usable = [w for w in windows
+              if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)]
+    cells = [h3.latlng_to_cell(w.lat, w.lon, h3_resolution) for w in usable]
+    ctx.prefetch(set(cells))
+    for w, cell in zip(usable, cells):
         t = window_time(w)  # a new segment's updated_at is its first pass's time, not the wall clock
         seg = find_segment(session=session, cell=cell, lat=w.lat, lon=w.lon, heading_deg=w.heading_deg,
                            cache=cache) or \
-            _new_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache, updated_at=t)
+            _new_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache, updated_at=t, ctx=ctx)
+        acc = ctx.acc(seg)
         rw = recency_weight(t, tau_days)
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
         val = np.nan_to_num(np.asarray(w.pool_gd_m3, dtype=float))
         wt = dof * rw
-        seg.psd_wsum = (np.asarray(seg.psd_wsum) + wt * val).tolist()
-        seg.psd_w = (np.asarray(seg.psd_w) + wt).tolist()
+        acc[1] = acc[1] + wt * val
+        acc[2] = acc[2] + wt
         if w.iri_m_per_km is not None and math.isfinite(w.iri_m_per_km):
-            seg.iri_wsum += rw * w.iri_m_per_km
-            seg.iri_w += rw
+            acc[8] += rw * w.iri_m_per_km
+            acc[9] += rw
         rad = math.radians(w.heading_deg)
-        seg.heading_x += math.sin(rad)
-        seg.heading_y += math.cos(rad)
-        seg.heading_deg = math.degrees(math.atan2(seg.heading_x, seg.heading_y)) % 360.0
-        seg.lat_sum += w.lat
-        seg.lon_sum += w.lon
-        seg.n_windows += 1
-        seg.lat, seg.lon = seg.lat_sum / seg.n_windows, seg.lon_sum / seg.n_windows
+        acc[4] += math.sin(rad)
+        acc[5] += math.cos(rad)
+        # what finding the next window's segment reads: on the segment at once
+        seg.heading_deg = math.degrees(math.atan2(acc[4], acc[5])) % 360.0
+        acc[6] += w.lat
+        acc[7] += w.lon
+        n = seg.n_windows = seg.n_windows + 1
+        seg.lat, seg.lon = acc[6] / n, acc[7] / n
         if seg.updated_at is None or t > _aware(seg.updated_at):
             seg.updated_at = t
         if not visited or visited[-1] != seg.segment_id:
             visited.append(seg.segment_id)
         per_segment[seg.segment_id].append(w)
+        segs[seg.segment_id] = seg
     # traversals, history, vehicles, batch contributions
+    if count_passes:
+        ctx.vehicles_known([sid for sid in per_segment
+                            if not (sid == previous_segment_id and visited and visited[0] == sid)], vehicle_id)
     for seg_id, ws in per_segment.items():
-        seg = session.get(Segment, seg_id)
+        seg = segs[seg_id]
         gds = [w.gd_n0_m3 for w in ws if w.gd_n0_m3]
         gd = float(np.exp(np.mean(np.log(gds)))) if gds else None
         step_m = ws[0].end_m - ws[0].start_m if ws else 100.0
@@ -213,42 +411,56 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: st
             # a segment's length: the mean length of road its passes covered (windows are 50 m apart)
             covered = max(step_m / 2.0, len(ws) * step_m / 2.0)
             seg.length_m = seg.length_m + (covered - seg.length_m) / seg.passes
-            session.add(SegmentPass(segment_id=seg_id, batch_id=batch_id, vehicle_id=vehicle_id, corner=corner,
-                                    passed_at=window_time(ws[0]), windows=len(ws),
-                                    iso_class=iso8608.iso_class(gd) if gd else None, gd_n0_m3=gd,
-                                    waviness=_mean([w.waviness for w in ws]),
-                                    iri_m_per_km=_mean([w.iri_m_per_km for w in ws]),
-                                    speed_mps=_mean([w.mean_speed_mps for w in ws])))
-            if session.get(SegmentVehicle, (seg_id, vehicle_id)) is None:
-                session.add(SegmentVehicle(segment_id=seg_id, vehicle_id=vehicle_id))
+            ctx.passes.append(dict(segment_id=seg_id, batch_id=batch_id, vehicle_id=vehicle_id, corner=corner,
+                                   passed_at=window_time(ws[0]), windows=len(ws),
+                                   iso_class=iso8608.iso_class(gd) if gd else None, gd_n0_m3=gd,
+                                   waviness=_mean([w.waviness for w in ws]),
+                                   iri_m_per_km=_mean([w.iri_m_per_km for w in ws]),
+                                   speed_mps=_mean([w.mean_speed_mps for w in ws])))
+            if (seg_id, vehicle_id) not in ctx.seg_vehicles:
+                ctx.seg_vehicles.add((seg_id, vehicle_id))
+                ctx.vehicle_rows.append({"segment_id": seg_id, "vehicle_id": vehicle_id})
                 seg.vehicles += 1
         elif count_passes:  # the traversal began in the previous chunk: that pass grows, as if uncut
-            _extend_pass(session=session, seg=seg, vehicle_id=vehicle_id, corner=corner, ws=ws, step_m=step_m)
-        refit(seg)
-        session.add(BatchSegment(batch_id=batch_id, segment_id=seg_id, corner=corner,
-                                 iso_class=iso8608.iso_class(gd) if gd else None, gd_n0_m3=gd))
+            _extend_pass(session=session, seg=seg, vehicle_id=vehicle_id, corner=corner, ws=ws, step_m=step_m,
+                         ctx=ctx)
+        ctx.batch_segments.append({"batch_id": batch_id, "segment_id": seg_id, "corner": corner,
+                                   "iso_class": iso8608.iso_class(gd) if gd else None, "gd_n0_m3": gd})
+    ctx.snapshot(per_segment)
     # successor links along the traversal, including across the chunk boundary
     if count_passes:
         chain = ([previous_segment_id] if previous_segment_id else []) + visited
-        for a, b in zip(chain, chain[1:]):
-            if a == b:
-                continue
-            link = session.get(SegmentLink, (a, b))
+        pairs = [(a, b) for a, b in zip(chain, chain[1:]) if a != b]
+        ctx.links_known(pairs)
+        for pair in pairs:
+            link = ctx.links.get(pair)
             if link is None:
-                session.add(SegmentLink(from_segment_id=a, to_segment_id=b, count=1))
+                ctx.links[pair] = [1, False, True]
             else:
-                link.count += 1
+                link[0] += 1
+                link[2] = True
+    if own_ctx:
+        ctx.finish()
     return visited, (visited[-1] if visited else previous_segment_id)
 
 
+class _PassRow:
+    """The fields of a ``segment_passes`` row that :func:`_extend_pass` reads and changes."""
+
+    def __init__(self, row):
+        self.id = row.id
+        for c in _PASS_FIELDS:
+            setattr(self, c, getattr(row, c))
+
+
 def _extend_pass(*, session: Session, seg: Segment, vehicle_id: str, corner: str, ws: list[Window],
-                 step_m: float) -> None:
+                 step_m: float, ctx: PoolContext) -> None:
     """Add a chunk's windows to the pass its trip's previous chunk began: length, Gd(n0), spread, history."""
-    prev = session.scalars(select(SegmentPass).where(
-        SegmentPass.segment_id == seg.segment_id, SegmentPass.vehicle_id == vehicle_id,
-        SegmentPass.corner == corner).order_by(SegmentPass.passed_at.desc(), SegmentPass.id.desc())).first()
-    if prev is None or not seg.passes:
+    with session.no_autoflush:
+        row = session.execute(_PASS_LAST, {"k_seg": seg.segment_id, "k_vid": vehicle_id, "k_corner": corner}).first()
+    if row is None or not seg.passes:
         return
+    prev = _PassRow(row)
     n_old, n_new = prev.windows or 0, len(ws)
     seg.length_m += n_new * step_m / 2.0 / seg.passes  # this pass covered n_new more windows
     gds = [w.gd_n0_m3 for w in ws if w.gd_n0_m3]
@@ -270,6 +482,7 @@ def _extend_pass(*, session: Session, seg: Segment, vehicle_id: str, corner: str
     prev.iri_m_per_km = merged(prev.iri_m_per_km, [w.iri_m_per_km for w in ws])
     prev.speed_mps = merged(prev.speed_mps, [w.mean_speed_mps for w in ws])
     prev.windows = n_old + n_new
+    ctx.pass_updates.append({"k_id": prev.id, **{"k_" + c: getattr(prev, c) for c in _PASS_FIELDS}})
 
 
 def _mean(xs):
