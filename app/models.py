@@ -1,7 +1,7 @@
 """Every table, imported in one place for Alembic and the tests."""
 
 from app.auth.models import Token  # noqa: F401
-from app.batches.models import Batch, BatchSegment, TripState  # noqa: F401
+from app.batches.models import Batch, BatchBody, BatchSegment, TripState  # noqa: F401
 from app.db import Base  # noqa: F401
 from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle  # noqa: F401
 from app.vehicles.models import Vehicle, VehicleModelRow  # noqa: F401

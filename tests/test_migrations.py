@@ -61,3 +61,35 @@ def pg_database():
 
 def test_postgresql_up_and_down(pg_database):
     _check_roundtrip(pg_database)
+
+
+def test_0002_moves_stored_bodies_and_back(tmp_path):
+    """Batches stored before 0002 keep their bodies through the upgrade and the downgrade.
+
+    (With SQLite's foreign keys on during the table rebuild, the downgrade's drop of ``batches``
+    would cascade; ``migrations/env.py`` turns them off for migrations.)
+    """
+    url = f"sqlite:///{tmp_path / 'data.db'}"
+    migrate.upgrade(url, "0001")
+    engine = make_engine(url)
+    row = {"batch_id": "b1", "vehicle_id": "v1", "trip_id": "t", "seq": 0, "body_sha256": "0" * 64,
+           "body_gz": b"\x1f\x8bbody", "sample_rate_hz": 500.0, "n_samples": 5000,
+           "start_time": "2026-12-13 10:00:00", "status": "queued", "received_at": "2026-12-13 10:00:00",
+           "attempts": 0}
+    with engine.begin() as conn:
+        conn.execute(sa.text("INSERT INTO vehicle_models (id, name, body, created_at) "
+                             "VALUES ('m1', 'm', '{}', '2026-12-13 10:00:00')"))
+        conn.execute(sa.text("INSERT INTO vehicles (id, vehicle_model_id, label, created_at) "
+                             "VALUES ('v1', 'm1', '', '2026-12-13 10:00:00')"))
+        conn.execute(sa.text(f"INSERT INTO batches ({', '.join(row)}) VALUES ({', '.join(':' + k for k in row)})"), row)
+    engine.dispose()
+    migrate.upgrade(url)
+    engine = make_engine(url)
+    with engine.connect() as conn:
+        assert conn.execute(sa.text("SELECT body_gz FROM batch_bodies WHERE batch_id='b1'")).scalar() == b"\x1f\x8bbody"
+    engine.dispose()
+    migrate.downgrade(url, "0001")
+    engine = make_engine(url)
+    with engine.connect() as conn:
+        assert conn.execute(sa.text("SELECT body_gz FROM batches WHERE batch_id='b1'")).scalar() == b"\x1f\x8bbody"
+    engine.dispose()

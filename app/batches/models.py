@@ -18,7 +18,6 @@ class Batch(Base):
     trip_id: Mapped[str] = mapped_column(String(200))
     seq: Mapped[int] = mapped_column(Integer)
     body_sha256: Mapped[str] = mapped_column(String(64))
-    body_gz: Mapped[bytes] = mapped_column(LargeBinary)  # canonical JSON, gzip-compressed
     sample_rate_hz: Mapped[float] = mapped_column(Float)
     n_samples: Mapped[int] = mapped_column(Integer)
     start_time: Mapped[datetime] = mapped_column(DateTime(timezone=True))
@@ -32,6 +31,20 @@ class Batch(Base):
     processing_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
 
     __table_args__ = (Index("ix_batches_trip", "vehicle_id", "trip_id", "seq"),)
+
+
+class BatchBody(Base):
+    """A batch's body as received (gzip), apart from its status row.
+
+    Apart, because the status row is updated several times per batch and SQLite rewrites a whole
+    record on update: with the body inside it, each status change rewrote the body too (measured:
+    the claim and the two commits were 26 % of processing a batch).
+    """
+
+    __tablename__ = "batch_bodies"
+
+    batch_id: Mapped[str] = mapped_column(ForeignKey("batches.batch_id", ondelete="CASCADE"), primary_key=True)
+    body_gz: Mapped[bytes] = mapped_column(LargeBinary)
 
 
 class BatchSegment(Base):

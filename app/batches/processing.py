@@ -29,7 +29,7 @@ from sqlalchemy import bindparam, insert, or_, select, text, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
-from app.batches.models import Batch, TripState
+from app.batches.models import Batch, BatchBody, TripState
 from app.batches.service import load_body
 from app.batches.validation import validate_batch
 from app.db import Database, utcnow
@@ -60,8 +60,9 @@ _CLAIM = (update(_B).where(_B.c.batch_id == bindparam("b_id"),
                                (_B.c.status == "processing") & (_B.c.claimed_at < bindparam("b_stuck_before"))))
           .values(status="processing", claimed_at=bindparam("b_now"), claim_token=bindparam("b_token"),
                   attempts=_B.c.attempts + 1))
-_LOAD = select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _B.c.body_gz, _B.c.start_time,
-               _B.c.received_at).where(_B.c.batch_id == bindparam("b_id"))
+_BB = BatchBody.__table__
+_LOAD = (select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _BB.c.body_gz, _B.c.start_time,
+                _B.c.received_at).join(_BB, _BB.c.batch_id == _B.c.batch_id).where(_B.c.batch_id == bindparam("b_id")))
 _STATES = select(_TS.c.corner, _TS.c.next_seq, _TS.c.state).where(_TS.c.vehicle_id == bindparam("b_vid"),
                                                                   _TS.c.trip_id == bindparam("b_tid"))
 _PREV_STATUS = select(_B.c.status).where(_B.c.vehicle_id == bindparam("b_vid"), _B.c.trip_id == bindparam("b_tid"),

@@ -13,7 +13,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.batches.models import Batch, BatchSegment
+from app.batches.models import Batch, BatchBody, BatchSegment
 from app.batches.validation import ParsedBatch
 from app.db import iso_utc
 from app.problems import Problem
@@ -42,12 +42,14 @@ def store_batch(*, session: Session, vehicle_id: str, raw: bytes, packed: bytes 
     digest = hashlib.sha256(raw).hexdigest()
     existing = session.get(Batch, parsed.batch_id)
     if existing is not None:
-        return _same_or_conflict(existing, vehicle_id, digest, raw), False
+        return _same_or_conflict(session, existing, vehicle_id, digest, raw), False
     row = Batch(batch_id=parsed.batch_id, vehicle_id=vehicle_id, trip_id=parsed.trip_id, seq=parsed.seq,
-                body_sha256=digest, body_gz=packed if packed is not None else gzip.compress(raw, compresslevel=1),
+                body_sha256=digest,
                 sample_rate_hz=parsed.sample_rate_hz, n_samples=parsed.n_samples, start_time=parsed.start_time,
                 status="queued")
     session.add(row)
+    session.add(BatchBody(batch_id=parsed.batch_id,
+                          body_gz=packed if packed is not None else gzip.compress(raw, compresslevel=1)))
     try:
         session.commit()
     except IntegrityError:  # a concurrent post of the same batch_id won the race
@@ -55,12 +57,12 @@ def store_batch(*, session: Session, vehicle_id: str, raw: bytes, packed: bytes 
         existing = session.get(Batch, parsed.batch_id)
         if existing is None:
             raise
-        return _same_or_conflict(existing, vehicle_id, digest, raw), False
+        return _same_or_conflict(session, existing, vehicle_id, digest, raw), False
     return row, True
 
 
-def _same_or_conflict(existing: Batch, vehicle_id: str, digest: str, raw: bytes) -> Batch:
-    same = existing.body_sha256 == digest or load_body(existing) == decode_json(raw)
+def _same_or_conflict(session: Session, existing: Batch, vehicle_id: str, digest: str, raw: bytes) -> Batch:
+    same = existing.body_sha256 == digest or load_body(session.get(BatchBody, existing.batch_id)) == decode_json(raw)
     if existing.vehicle_id != vehicle_id or not same:
         raise Problem(409, f"batch {existing.batch_id} was already stored with a different body")
     return existing
@@ -78,7 +80,8 @@ def gunzip(data: bytes) -> bytes:
     return out
 
 
-def load_body(batch: Batch) -> dict:
+def load_body(batch) -> dict:
+    """The decoded body of a batch: anything with the stored ``body_gz`` (a BatchBody, a joined row)."""
     return decode_json(gunzip(batch.body_gz))
 
 
