@@ -55,6 +55,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _report import Table, verdict  # noqa: E402  (benchmarks/_report.py)
 
 TARGET_SAMPLES_PER_S = 10e6
 TARGET_RATIO = 30.0
@@ -109,27 +110,6 @@ def fmt_s(seconds: float) -> str:
     if seconds < 1.0:
         return f"{seconds * 1e3:8.1f} ms"
     return f"{seconds:8.2f} s "
-
-
-def verdict(ok: bool) -> str:
-    return "MET" if ok else "NOT MET"
-
-
-class Table:
-    def __init__(self, title: str, columns: list[str]):
-        self.title, self.columns, self.rows = title, columns, []
-
-    def add(self, *cells):
-        self.rows.append([str(c) for c in cells])
-
-    def show(self):
-        widths = [max(len(c), *(len(r[i]) for r in self.rows)) if self.rows else len(c)
-                  for i, c in enumerate(self.columns)]
-        print(f"\n{self.title}")
-        print("  " + "  ".join(c.ljust(w) for c, w in zip(self.columns, widths)))
-        print("  " + "  ".join("-" * w for w in widths))
-        for r in self.rows:
-            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
 
 
 # ----------------------------------------------------------------------------- input

@@ -77,6 +77,7 @@ from dataclasses import dataclass, field  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+from _report import Table, verdict  # noqa: E402  (benchmarks/_report.py)
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
@@ -159,27 +160,6 @@ def cpu_model() -> str:
 
 def msps(n: float, seconds: float) -> float:
     return n / seconds / 1e6 if seconds > 0 else float("nan")
-
-
-def verdict(ok: bool) -> str:
-    return "MET" if ok else "NOT MET"
-
-
-class Table:
-    def __init__(self, title: str, columns: list[str]):
-        self.title, self.columns, self.rows = title, columns, []
-
-    def add(self, *cells):
-        self.rows.append([str(c) for c in cells])
-
-    def show(self):
-        widths = [max(len(c), *(len(r[i]) for r in self.rows)) if self.rows else len(c)
-                  for i, c in enumerate(self.columns)]
-        print(f"\n{self.title}")
-        print("  " + "  ".join(c.ljust(w) for c, w in zip(self.columns, widths)))
-        print("  " + "  ".join("-" * w for w in widths))
-        for r in self.rows:
-            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
 
 
 # ----------------------------------------------------------------------------- input

@@ -72,6 +72,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+from _report import Table, verdict  # noqa: E402  (benchmarks/_report.py)
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
@@ -96,10 +97,6 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def verdict(ok: bool) -> str:
-    return "MET" if ok else "NOT MET"
-
-
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -111,23 +108,6 @@ def pct(xs: list[float], q: float) -> float:
         return float("nan")
     xs = sorted(xs)
     return xs[min(len(xs) - 1, max(0, int(math.ceil(q / 100.0 * len(xs))) - 1))]
-
-
-class Table:
-    def __init__(self, title: str, columns: list[str]):
-        self.title, self.columns, self.rows = title, columns, []
-
-    def add(self, *cells):
-        self.rows.append([str(c) for c in cells])
-
-    def show(self):
-        widths = [max(len(c), *(len(r[i]) for r in self.rows)) if self.rows else len(c)
-                  for i, c in enumerate(self.columns)]
-        print(f"\n{self.title}")
-        print("  " + "  ".join(c.ljust(w) for c, w in zip(self.columns, widths)))
-        print("  " + "  ".join("-" * w for w in widths))
-        for r in self.rows:
-            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
 
 
 # ----------------------------------------------------------------------------- data

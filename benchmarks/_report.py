@@ -1,0 +1,24 @@
+"""Printing helpers shared by the benchmarks: a plain-text table and the target verdict."""
+
+from __future__ import annotations
+
+
+def verdict(ok: bool) -> str:
+    return "MET" if ok else "NOT MET"
+
+
+class Table:
+    def __init__(self, title: str, columns: list[str]):
+        self.title, self.columns, self.rows = title, columns, []
+
+    def add(self, *cells):
+        self.rows.append([str(c) for c in cells])
+
+    def show(self):
+        widths = [max(len(c), *(len(r[i]) for r in self.rows)) if self.rows else len(c)
+                  for i, c in enumerate(self.columns)]
+        print(f"\n{self.title}")
+        print("  " + "  ".join(c.ljust(w) for c, w in zip(self.columns, widths)))
+        print("  " + "  ".join("-" * w for w in widths))
+        for r in self.rows:
+            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
