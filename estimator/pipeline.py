@@ -568,7 +568,19 @@ class TripProcessor:
 
     Examples
     --------
-    >>> # tp = TripProcessor(car, 500.0); windows = tp.feed(...); result = tp.finish()
+    >>> import numpy as np
+    >>> from estimator import simulate
+    >>> from estimator.vehicle import THESIS_QUARTER_CAR as car
+    >>> rng = np.random.default_rng(0)
+    >>> road = simulate.iso8608_road("C", length_m=700.0, rng=rng)
+    >>> d = simulate.simulate_drive(car, road, speed_mps=20.0, sample_rate_hz=500.0, rng=rng, duration_s=30.0)
+    >>> tp = TripProcessor(car, 500.0)
+    >>> for i in range(0, d.n_samples, 5000):  # 10 s chunks, as a car would send them
+    ...     _ = tp.feed(sprung_accel_mps2=d.sprung_accel_mps2[i:i + 5000], deflection_m=d.deflection_m[i:i + 5000],
+    ...                 speed_mps=d.measured_speed_mps[i:i + 5000], damper_current_a=d.damper_current_a[i:i + 5000])
+    >>> result = tp.finish()
+    >>> result.fit.iso_class, len(result.windows)
+    ('C', 11)
     """
 
     def __init__(self, car: QuarterCar, sample_rate_hz: float, config: ProcessingConfig | None = None,
