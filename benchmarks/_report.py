@@ -1,6 +1,19 @@
-"""Printing helpers shared by the benchmarks: a plain-text table and the target verdict."""
+"""Helpers shared by the benchmarks: the CPU model, a plain-text table and the target verdict."""
 
 from __future__ import annotations
+
+import platform
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
 
 
 def verdict(ok: bool) -> str:

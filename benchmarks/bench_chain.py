@@ -55,7 +55,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
-from _report import Table, verdict  # noqa: E402  (benchmarks/_report.py)
+from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
 
 TARGET_SAMPLES_PER_S = 10e6
 TARGET_RATIO = 30.0
@@ -63,17 +63,6 @@ EQUALITY_TOL = 1e-6
 
 
 # ----------------------------------------------------------------------------- helpers
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def thread_info() -> str:
     try:
         import threadpoolctl

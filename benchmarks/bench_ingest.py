@@ -77,7 +77,7 @@ from dataclasses import dataclass, field  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-from _report import Table, verdict  # noqa: E402  (benchmarks/_report.py)
+from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
@@ -147,17 +147,6 @@ def process_cpu(pid: int) -> float:
 
 
 # ----------------------------------------------------------------------------- helpers
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def msps(n: float, seconds: float) -> float:
     return n / seconds / 1e6 if seconds > 0 else float("nan")
 
