@@ -52,9 +52,11 @@ import platform  # noqa: E402
 import pstats  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
 from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
 
 TARGET_SAMPLES_PER_S = 10e6

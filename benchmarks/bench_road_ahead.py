@@ -72,6 +72,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
 from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))

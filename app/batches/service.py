@@ -94,7 +94,3 @@ def batch_out(*, session: Session, batch: Batch) -> dict:
         "segments": [{"segment_id": s.segment_id, "corner": s.corner, "iso_class": s.iso_class,
                       "gd_n0_m3": s.gd_n0_m3} for s in segs],
     }
-
-
-#: The decoder by its conventional name (benchmarks/bench_ingest.py times it under this name).
-loads = decode_json
