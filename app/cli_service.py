@@ -202,10 +202,11 @@ def reprocess(status: str = typer.Option("failed", help="Which stored batches: f
 
     Batches already ``done`` are never re-run: they are pooled, and pooling twice would count them twice.
     """
-    from sqlalchemy import select, update
+    from sqlalchemy import select
 
     from app.batches.models import Batch
     from app.batches.processing import process_batch
+    from app.batches.service import requeue
 
     if status not in ("failed", "queued", "stuck"):
         raise CliError("--status must be failed, queued or stuck")
@@ -216,10 +217,8 @@ def reprocess(status: str = typer.Option("failed", help="Which stored batches: f
         if batch_id:
             q = q.where(Batch.batch_id.in_(batch_id))
         ids = list(s.scalars(q.order_by(Batch.vehicle_id, Batch.trip_id, Batch.seq)))
-        if ids:
-            s.execute(update(Batch).where(Batch.batch_id.in_(ids))
-                      .values(status="queued", claim_token=None, claimed_at=None, error=None))
-            s.commit()
+        requeue(s, ids)
+        s.commit()
     counts: dict[str, int] = {}
     with typer.progressbar(ids, label=f"reprocessing {len(ids)} batch(es)", file=sys.stderr) as bar:
         for bid in bar:

@@ -466,7 +466,7 @@ def test_a_rejected_batch_leaves_nothing_and_stops_nothing(client, world, reject
 SENTINEL_DEFLECTION_M = 0.0123456789
 
 
-def test_a_batch_failing_in_processing_ends_failed_readably_and_others_go_on(client, world, monkeypatch):
+def test_a_batch_failing_in_processing_ends_failed_readably_others_go_on_and_a_rerun_after_the_fix_is_done(client, world, monkeypatch):
     from estimator.pipeline import TripProcessor
 
     real_feed = TripProcessor.feed
@@ -480,6 +480,7 @@ def test_a_batch_failing_in_processing_ends_failed_readably_and_others_go_on(cli
     doomed = copy.deepcopy(world.c1[1])
     doomed["batch_id"], doomed["trip_id"], doomed["seq"] = new_id(), "doomed", 0
     doomed["corners"]["FL"]["deflection_m"][0] = SENTINEL_DEFLECTION_M
+    doomed["gps"]["lat"] = [x + 0.05 for x in doomed["gps"]["lat"]]  # 5.6 km north: its re-run pools elsewhere
     others = drive_batches(iso_class="C", seed=5, start=(57.74, 12.07), heading=270.0, trip_id="beside-doomed",
                            start_time="2026-12-13T14:00:00.000Z", duration_s=10.0)
     assert post_batch(client, world.a.token, doomed).status_code == 202
@@ -498,6 +499,47 @@ def test_a_batch_failing_in_processing_ends_failed_readably_and_others_go_on(cli
     assert again.status_code == 200 and again.json()["status"] == "failed"
     # re-posting it answers with the stored (failed) batch, not a new one
     assert post_batch(client, world.a.token, doomed).json()["status"] == "failed"
+
+    # the operators' listing: the admin sees it among the failed with its error, counts by status
+    listed = client.get("/v1/batches", params={"status": "failed"}, headers=bearer(world.admin))
+    assert listed.status_code == 200, listed.text
+    body = listed.json()
+    row = next(b for b in body["batches"] if b["batch_id"] == doomed["batch_id"])
+    assert "simulated estimator failure" in row["error"] and row["vehicle_id"] == world.a.id
+    assert all(b["status"] == "failed" for b in body["batches"]) and body["counts"]["failed"] >= 1
+    assert set(body["counts"]) == {"queued", "processing", "done", "failed"}
+    # a vehicle lists only its own; a viewer may not list; only the admin may re-run
+    mine_b = client.get("/v1/batches", params={"status": "failed"}, headers=world.b.headers).json()
+    assert doomed["batch_id"] not in {b["batch_id"] for b in mine_b["batches"]}
+    assert_problem(client.get("/v1/batches", headers=bearer(world.viewer)), 403)
+    assert_problem(client.post(f"/v1/batches/{doomed['batch_id']}/reprocess", headers=world.a.headers), 403)
+    assert_problem(client.post(f"/v1/batches/{new_id()}/reprocess", headers=bearer(world.admin)), 404)
+    # after the fix, a re-run makes it done; a done batch is not re-run (it is pooled already)
+    monkeypatch.undo()
+    r = client.post(f"/v1/batches/{doomed['batch_id']}/reprocess", headers=bearer(world.admin))
+    assert r.status_code == 202 and r.json()["status"] == "queued", r.text
+    redone = wait_done(client, world.a.token, [doomed["batch_id"]], timeout=60)[doomed["batch_id"]]
+    assert redone["status"] == "done" and redone["error"] is None and redone["segments"]
+    assert_problem(client.post(f"/v1/batches/{doomed['batch_id']}/reprocess", headers=bearer(world.admin)), 409)
+
+
+def test_batch_listing_pages_newest_first_without_repeats(client, world):
+    seen, cursor, received = [], None, []
+    while True:
+        params = {"limit": 7} | ({"cursor": cursor} if cursor else {})
+        r = client.get("/v1/batches", params=params, headers=bearer(world.admin))
+        assert r.status_code == 200, r.text
+        page = r.json()
+        seen += [b["batch_id"] for b in page["batches"]]
+        received += [b["received_at"] for b in page["batches"]]
+        cursor = page["next_cursor"]
+        if cursor is None:
+            break
+    assert len(seen) == len(set(seen)) == sum(page["counts"].values())
+    assert received == sorted(received, reverse=True)
+    assert_problem(client.get("/v1/batches", params={"cursor": "nonsense"}, headers=bearer(world.admin)), 422,
+                   "$.query.cursor")
+    assert_problem(client.get("/v1/batches", params={"status": "lost"}, headers=bearer(world.admin)), 422)
 
 
 # --------------------------------------------------------------------------- segments

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import zlib
 
-from fastapi import APIRouter, Request
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
 
 from app.batches import service
 from app.batches.service import decode_json
 from app.batches.models import Batch
-from app.batches.schemas import BatchAccepted, BatchOut
+from app.batches.schemas import BatchAccepted, BatchList, BatchOut
 from app.batches.validation import BatchInvalid, validate_batch
-from app.deps import PrincipalDep, SessionDep, VehicleDep
+from app.deps import AdminDep, PrincipalDep, SessionDep, VehicleDep
 from app.problems import Problem
 
 router = APIRouter(prefix="/v1", tags=["batches"])
@@ -78,6 +80,35 @@ async def post_batch(request: Request, session: SessionDep, vehicle: VehicleDep)
     request.app.state.dispatcher.dispatch(batch.batch_id)  # only after the commit
     request.app.state.metrics.batches_received.inc()
     return BatchAccepted(batch_id=batch.batch_id, status=batch.status, status_url=f"/v1/batches/{batch.batch_id}")
+
+
+@router.get("/batches", response_model=BatchList, responses={403: {}, 422: {}})
+def list_batches(session: SessionDep, principal: PrincipalDep,
+                 status: Literal["queued", "processing", "done", "failed"] | None = None,
+                 limit: Annotated[int, Query(ge=1, le=1000)] = 100, cursor: str | None = None):
+    """Batches newest first with counts by status (the operators' view): the admin sees all, a vehicle its own."""
+    if principal.role not in ("admin", "vehicle"):
+        raise Problem(403, "batches are listed for their vehicle or the admin")
+    try:
+        return service.list_batches(session=session, limit=limit, status=status, cursor=cursor,
+                                    vehicle_id=principal.vehicle_id if principal.role == "vehicle" else None)
+    except ValueError as exc:
+        raise Problem(422, str(exc), errors=[{"path": "$.query.cursor", "message": str(exc)}]) from None
+
+
+@router.post("/batches/{batch_id}/reprocess", status_code=202, response_model=BatchAccepted,
+             responses={403: {}, 404: {}, 409: {"description": "the batch is done or being processed"}})
+def reprocess_batch(batch_id: str, request: Request, session: SessionDep, _admin: AdminDep):
+    """Queue a failed (or still queued) batch again (admin). A done batch is pooled already: 409."""
+    batch = session.get(Batch, batch_id)
+    if batch is None:
+        raise Problem(404, f"batch {batch_id} not found")
+    if batch.status not in ("failed", "queued"):
+        raise Problem(409, f"batch {batch_id} is {batch.status}; only failed or queued batches are re-run")
+    service.requeue(session, [batch_id])
+    session.commit()
+    request.app.state.dispatcher.dispatch(batch_id)  # only after the commit
+    return BatchAccepted(batch_id=batch_id, status="queued", status_url=f"/v1/batches/{batch_id}")
 
 
 @router.get("/batches/{batch_id}", response_model=BatchOut)

@@ -54,3 +54,28 @@ class BatchOut(BaseModel):
     received_at: str
     processed_at: str | None
     segments: list[BatchSegmentOut]
+
+
+class BatchListItem(BaseModel):
+    batch_id: str
+    trip_id: str
+    seq: int
+    vehicle_id: str
+    status: Literal["queued", "processing", "done", "failed"]
+    error: str | None
+    received_at: str
+    processed_at: str | None
+    attempts: int
+
+
+class BatchCounts(BaseModel):
+    queued: int
+    processing: int
+    done: int
+    failed: int
+
+
+class BatchList(BaseModel):
+    batches: list[BatchListItem]
+    next_cursor: str | None
+    counts: BatchCounts

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import gzip
 import hashlib
 import json
@@ -9,12 +10,12 @@ import zlib
 
 import orjson
 
-from sqlalchemy import select
+from sqlalchemy import and_, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchBody, BatchSegment
-from app.batches.validation import ParsedBatch
+from app.batches.validation import ParsedBatch, parse_rfc3339
 from app.db import iso_utc
 from app.problems import Problem
 
@@ -93,4 +94,55 @@ def batch_out(*, session: Session, batch: Batch) -> dict:
         "error": batch.error, "received_at": iso_utc(batch.received_at), "processed_at": iso_utc(batch.processed_at),
         "segments": [{"segment_id": s.segment_id, "corner": s.corner, "iso_class": s.iso_class,
                       "gd_n0_m3": s.gd_n0_m3} for s in segs],
+    }
+
+
+#: The batch states, in the order an operator reads them.
+STATUSES = ("queued", "processing", "done", "failed")
+
+
+def requeue(session: Session, batch_ids: list[str]) -> None:
+    """Put stored batches back in the queue: claim, error and claim time cleared (the caller commits)."""
+    if batch_ids:
+        session.execute(update(Batch).where(Batch.batch_id.in_(batch_ids))
+                        .values(status="queued", claim_token=None, claimed_at=None, error=None))
+
+
+def _cursor_encode(received_at, batch_id: str) -> str:
+    raw = f"{iso_utc(received_at)}|{batch_id}".encode()
+    return base64.urlsafe_b64encode(raw).decode().rstrip("=")
+
+
+def _cursor_decode(cursor: str):
+    try:
+        text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
+        when, batch_id = text.split("|", 1)
+        return parse_rfc3339(when), batch_id
+    except (ValueError, UnicodeDecodeError):
+        raise ValueError("not a cursor of this listing") from None
+
+
+def list_batches(*, session: Session, vehicle_id: str | None, status: str | None, limit: int,
+                 cursor: str | None) -> dict:
+    """Batches newest first (an operator's view), with counts by status; ``vehicle_id`` limits to one car's."""
+    q = select(Batch)
+    counts_q = select(Batch.status, func.count()).group_by(Batch.status)
+    if vehicle_id is not None:
+        q = q.where(Batch.vehicle_id == vehicle_id)
+        counts_q = counts_q.where(Batch.vehicle_id == vehicle_id)
+    if status is not None:
+        q = q.where(Batch.status == status)
+    if cursor:
+        when, after_id = _cursor_decode(cursor)
+        q = q.where(or_(Batch.received_at < when, and_(Batch.received_at == when, Batch.batch_id > after_id)))
+    rows = session.scalars(q.order_by(Batch.received_at.desc(), Batch.batch_id).limit(limit + 1)).all()
+    more = len(rows) > limit
+    rows = rows[:limit]
+    counts = dict.fromkeys(STATUSES, 0) | {k: int(n) for k, n in session.execute(counts_q)}
+    return {
+        "batches": [{"batch_id": b.batch_id, "trip_id": b.trip_id, "seq": b.seq, "vehicle_id": b.vehicle_id,
+                     "status": b.status, "error": b.error, "received_at": iso_utc(b.received_at),
+                     "processed_at": iso_utc(b.processed_at), "attempts": b.attempts} for b in rows],
+        "next_cursor": _cursor_encode(rows[-1].received_at, rows[-1].batch_id) if more else None,
+        "counts": counts,
     }
