@@ -34,10 +34,11 @@ What is measured, all in one run:
    interpolation of ``app.batches.processing._run`` done beforehand, not
    timed); (b) ``json.loads`` + ``validate_batch`` alone on the same bodies
    (and with gunzip for the gzip bodies); (c) the rest of the accept path
-   without the database (``canonical_json`` + sha256 + ``gzip.compress``).
+   without the database (sha256 + packing the arrays, ``app.batches.arrays``)
+   next to ``gzip.compress(level 1)`` of the plain body, the store form before.
 5. cProfile of the server-side processing path in process: the batches stored
    with ``store_batch`` in a fresh database, then ``process_batch`` on each,
-   split into JSON decode (gunzip, ``json.loads``), validation, estimator
+   split into unpacking the stored arrays, estimator
    (``TripProcessor`` construction and ``feed``), trip state (pickle),
    pooling (``pool_windows`` without its database calls), database and ORM
    (every call from app/ code into SQLAlchemy), other. The accept path
@@ -314,25 +315,25 @@ def baseline_decode(trips: list[Trip], *, gz: bool, repeats: int = 3) -> dict:
 
 
 def baseline_store_encode(trips: list[Trip]) -> dict:
-    try:
-        from app.batches.service import canonical_json
-    except ImportError:  # the service stores the received bytes: no re-encoding (canonical_s is then ~0)
-        canonical_json = lambda doc: json.dumps(doc).encode()  # noqa: E731  (stand-in for the plain body)
-        canonical_json.is_stand_in = True
+    """What storing costs besides the database: sha256 of the body and packing the arrays; and, for
+    comparison, gzip.compress(level 1) of the plain body (the store form before packed arrays)."""
+    from app.batches.arrays import pack
+    from app.batches.validation import validate_batch
 
     samples = sum(n for tr in trips for n in tr.samples)
-    t_dump = t_sha = t_gz = 0.0
+    t_pack = t_sha = t_gz = 0.0
     for tr in trips:
-        for doc in tr.docs:
+        for doc, body in zip(tr.docs, tr.plain):
+            parsed = validate_batch(doc)
             t0 = time.perf_counter()
-            body = canonical_json(doc)
+            pack(parsed)
             t1 = time.perf_counter()
             hashlib.sha256(body).hexdigest()
             t2 = time.perf_counter()
             gzip.compress(body, compresslevel=1)
             t3 = time.perf_counter()
-            t_dump, t_sha, t_gz = t_dump + t1 - t0, t_sha + t2 - t1, t_gz + t3 - t2
-    return {"samples": samples, "canonical_s": t_dump, "sha_s": t_sha, "gzip_s": t_gz}
+            t_pack, t_sha, t_gz = t_pack + t1 - t0, t_sha + t2 - t1, t_gz + t3 - t2
+    return {"samples": samples, "pack_s": t_pack, "sha_s": t_sha, "gzip_s": t_gz}
 
 
 # ----------------------------------------------------------------------------- profiles
@@ -365,13 +366,8 @@ def _cum(stats, pred) -> float:
 def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, float]]]:
     st = pstats.Stats(prof).stats
     total = _cum(st, lambda k: _is(k, "app/batches/processing.py", "process_batch"))
-    from_load = lambda k: _is(k, "app/batches/service.py", "load_body")  # noqa: E731
-    gunzip = _edge_ct(st, lambda k: _is(k, "gzip.py", "decompress") or _is(k, "app/batches/service.py", "gunzip"),
-                      from_load)
-    loads = _edge_ct(st, lambda k: (_is(k, "json/__init__.py", "loads") or _is(k, "app/batches/service.py", "loads")
-                                    or _is(k, "app/batches/service.py", "decode_json")), from_load)
     from_run = lambda k: k[0].replace("\\", "/").endswith("app/batches/processing.py")  # noqa: E731
-    validation = _edge_ct(st, lambda k: _is(k, "app/batches/validation.py", "validate_batch"), from_run)
+    unpack = _edge_ct(st, lambda k: _is(k, "app/batches/service.py", "load_parsed"), from_run)
     feed = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "feed"), from_run)
     build = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "__init__"), from_run)
     pickling = _edge_ct(st, lambda k: k[0] == "~" and ("pickle.loads" in k[2] or "pickle.dumps" in k[2]), from_run)
@@ -382,8 +378,7 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
                            or _is(k, "app/segments/service.py", "finish"), from_commit)
     pool_db = _edge_ct(st, _in_sqlalchemy, lambda k: "/app/segments/" in k[0].replace("\\", "/"))
     db_all = _edge_ct(st, _in_sqlalchemy, _in_app)
-    parts = [("JSON decode: gunzip (gzip.decompress)", gunzip), ("JSON decode: json.loads", loads),
-             ("validation (validate_batch)", validation), ("estimator: TripProcessor.feed", feed),
+    parts = [("stored body: unpack the packed arrays", unpack), ("estimator: TripProcessor.feed", feed),
              ("estimator: TripProcessor() construction", build), ("trip state: pickle loads + dumps", pickling),
              ("pooling (pool_windows without its DB calls)", pool_total - pool_db),
              ("DB + ORM: of it inside pool_windows", pool_db), ("DB + ORM: the rest (claim, order, commit, ...)",
@@ -398,16 +393,15 @@ def accept_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, float]
     from_acc = lambda k: k[2] == "_accept_one"  # noqa: E731
     from_store = lambda k: _is(k, "app/batches/service.py", "store_batch")  # noqa: E731
     gunzip = _edge_ct(st, lambda k: _is(k, "gzip.py", "decompress"), from_acc)
-    loads = _edge_ct(st, lambda k: _is(k, "json/__init__.py", "loads") or _is(k, "app/batches/service.py", "loads"),
-                     from_acc)
+    loads = _edge_ct(st, lambda k: _is(k, "app/batches/service.py", "decode_json")
+                     or (k[0] == "~" and "orjson.loads" in k[2]), from_acc)
     validation = _edge_ct(st, lambda k: _is(k, "app/batches/validation.py", "validate_batch"), from_acc)
-    canon = _edge_ct(st, lambda k: _is(k, "app/batches/service.py", "canonical_json"), from_store)
     sha = _edge_ct(st, lambda k: k[0] == "~" and "sha256" in k[2], from_store)
-    gz = _edge_ct(st, lambda k: _is(k, "gzip.py", "compress"), from_store)
+    packing = _edge_ct(st, lambda k: _is(k, "app/batches/arrays.py", "pack"), from_store)
     db = _edge_ct(st, _in_sqlalchemy, _in_app)
     parts = [("gunzip (gzip bodies)", gunzip), ("JSON decode: json.loads", loads), ("validation (validate_batch)",
                                                                                     validation),
-             ("canonical_json (json.dumps sort_keys)", canon), ("sha256", sha), ("gzip.compress level 1", gz),
+             ("sha256", sha), ("pack arrays (the store form)", packing),
              ("DB + ORM (insert, commit)", db)]
     parts.append(("other", total - sum(v for _, v in parts)))
     return total, parts
@@ -479,20 +473,13 @@ def _instrument(att: Attribution):
 
     import pickle
 
-    att.replace(svc, "gzip", _Shim(gzip, decompress=att.wrap("gunzip", gzip.decompress),
-                                   compress=att.wrap("gzip_compress", gzip.compress)))
-    att.replace(svc, "json", _Shim(json, loads=att.wrap("json_loads", json.loads),
-                                   dumps=att.wrap("canonical", json.dumps)))
+    import app.batches.arrays as arrays
+
     att.replace(svc, "hashlib", _Shim(hashlib, sha256=att.wrap("sha256", hashlib.sha256)))
-    if callable(getattr(svc, "decode_json", None)):  # the service's decoder (orjson), used by load_body
-        att.patch(svc, "decode_json", "json_loads")
-    elif callable(getattr(svc, "loads", None)):  # a decoder of the service's own, used by load_body
-        att.patch(svc, "loads", "json_loads")
-    if callable(getattr(svc, "gunzip", None)):  # load_body's own gunzip (one zlib call)
-        att.patch(svc, "gunzip", "gunzip")
+    att.patch(arrays, "pack", "pack")
+    att.patch(proc, "load_parsed", "unpack")
     att.replace(proc, "pickle", _Shim(pickle, loads=att.wrap("pickle", pickle.loads),
                                       dumps=att.wrap("pickle", pickle.dumps)))
-    att.patch(proc, "validate_batch", "validation")
     att.patch(proc, "pool_windows", "pooling")
     import app.segments.service as seg_svc
     if hasattr(seg_svc, "PoolContext"):  # the batch-level pooling context: its prefetch and finish are pooling
@@ -506,26 +493,17 @@ def _instrument(att: Attribution):
 
 def _accept_one(session, vehicle_id, body, gz, att: Attribution | None = None):
     """What ``POST /v1/batches`` does after reading the body (mirrors app.batches.router.post_batch)."""
-    import inspect
-
     import app.batches.service as svc
     from app.batches.validation import validate_batch
 
     w = (lambda c, f: att.wrap(c, f)) if att else (lambda c, f: f)
     raw = w("gunzip", gzip.decompress)(body) if gz else body
-    loads = getattr(svc, "decode_json", None) or getattr(svc, "loads", json.loads)  # the router's decoder
-    loads = getattr(loads, "__wrapped__", loads)
-    doc = w("json_loads", loads)(raw)
+    doc = w("json_loads", getattr(svc.decode_json, "__wrapped__", svc.decode_json))(raw)  # the router's decoder
     parsed = w("validation", validate_batch)(doc)
-    params = inspect.signature(svc.store_batch).parameters
-    if "raw" in params:  # a store_batch that keeps the received bytes
-        return svc.store_batch(session=session, vehicle_id=vehicle_id, raw=raw, packed=body if gz else None,
-                               parsed=parsed)
-    return svc.store_batch(session=session, vehicle_id=vehicle_id, doc=doc, parsed=parsed)
+    return svc.store_batch(session=session, vehicle_id=vehicle_id, raw=raw, parsed=parsed)
 
 
-PROCESSING_PARTS = [("gunzip", "JSON decode: gunzip of the stored body"), ("json_loads", "JSON decode: json.loads"),
-                    ("validation", "validation (validate_batch, again)"),
+PROCESSING_PARTS = [("unpack", "stored body: unpack the packed arrays"),
                     ("estimator", "estimator: TripProcessor.feed"),
                     ("estimator_build", "estimator: TripProcessor() for a new trip"),
                     ("pickle", "trip state: pickle loads + dumps"),
@@ -535,8 +513,8 @@ PROCESSING_PARTS = [("gunzip", "JSON decode: gunzip of the stored body"), ("json
                     ("other", "other (model load, GPS interpolation, ORM attributes)")]
 ACCEPT_PARTS = [("gunzip", "gunzip (gzip bodies)"), ("json_loads", "JSON decode: json.loads"),
                 ("validation", "validation (validate_batch)"),
-                ("canonical", "canonical_json (json.dumps, sort_keys)"), ("sha256", "sha256"),
-                ("gzip_compress", "gzip.compress level 1"), ("db", "DB (insert, commit)"), ("other", "other")]
+                ("sha256", "sha256"), ("pack", "pack arrays (the store form)"), ("db", "DB (insert, commit)"),
+                ("other", "other")]
 
 
 def _fresh_db(tmp: Path, name: str):
@@ -793,14 +771,14 @@ def main() -> int:
     t.show()
     t = Table("Baselines, same run, this process, one thread (M samples/s)",
               ["corners", "(a) TripProcessor.feed", "(b) json.loads", "(b) validate_batch",
-               "(b) loads + validate", "(b) gunzip + loads + validate", "(c) canonical_json",
-               "(c) sha256", "(c) gzip.compress(1)", "windows"])
+               "(b) loads + validate", "(b) gunzip + loads + validate", "(c) pack arrays",
+               "(c) sha256", "(c) gzip.compress(1), the old store form", "windows"])
     for b in b_rows:
         e, p, g, s = b["estimator"], b["decode_plain"], b["decode_gzip"], b["store_encode"]
         t.add(b["corners"], f"{msps(e['samples'], e['feed_s']):.2f}", f"{msps(p['samples'], p['loads_s']):.2f}",
               f"{msps(p['samples'], p['validate_s']):.1f}", f"{msps(p['samples'], p['loads_s'] + p['validate_s']):.2f}",
               f"{msps(g['samples'], g['gunzip_s'] + g['loads_s'] + g['validate_s']):.2f}",
-              f"{msps(s['samples'], s['canonical_s']):.2f}", f"{msps(s['samples'], s['sha_s']):.1f}",
+              f"{msps(s['samples'], s['pack_s']):.1f}", f"{msps(s['samples'], s['sha_s']):.1f}",
               f"{msps(s['samples'], s['gzip_s']):.2f}", e["windows"])
     t.show()
     for pr in prof_res:

@@ -60,7 +60,7 @@ def test_reprocess_runs_failed_batches_to_done(env):
     with db.session() as s:
         for b in drive.to_batches(10, "trip-r"):
             raw = json.dumps(b).encode()
-            row, created = store_batch(session=s, vehicle_id=vehicle["id"], raw=raw, packed=None,
+            row, created = store_batch(session=s, vehicle_id=vehicle["id"], raw=raw,
                                        parsed=validate_batch(b))
             assert created
             row.status, row.error = "failed", "simulated earlier failure"

@@ -34,7 +34,10 @@ class Batch(Base):
 
 
 class BatchBody(Base):
-    """A batch's body as received (gzip), apart from its status row.
+    """A batch's body, apart from its status row: its validated arrays packed (``app.batches.arrays``).
+
+    Rows stored before migration 0003 hold the body as received, gzipped (first bytes ``\\x1f\\x8b``);
+    ``app.batches.service.load_parsed`` reads both.
 
     Apart, because the status row is updated several times per batch and SQLite rewrites a whole
     record on update: with the body inside it, each status change rewrote the body too (measured:
@@ -44,7 +47,7 @@ class BatchBody(Base):
     __tablename__ = "batch_bodies"
 
     batch_id: Mapped[str] = mapped_column(ForeignKey("batches.batch_id", ondelete="CASCADE"), primary_key=True)
-    body_gz: Mapped[bytes] = mapped_column(LargeBinary)
+    body: Mapped[bytes] = mapped_column(LargeBinary)
 
 
 class BatchSegment(Base):

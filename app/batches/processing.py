@@ -30,8 +30,7 @@ from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchBody, TripState
-from app.batches.service import load_body
-from app.batches.validation import validate_batch
+from app.batches.service import load_parsed
 from app.db import Database, utcnow
 from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
@@ -61,7 +60,7 @@ _CLAIM = (update(_B).where(_B.c.batch_id == bindparam("b_id"),
           .values(status="processing", claimed_at=bindparam("b_now"), claim_token=bindparam("b_token"),
                   attempts=_B.c.attempts + 1))
 _BB = BatchBody.__table__
-_LOAD = (select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _BB.c.body_gz, _B.c.start_time,
+_LOAD = (select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _BB.c.body, _B.c.start_time,
                 _B.c.received_at).join(_BB, _BB.c.batch_id == _B.c.batch_id).where(_B.c.batch_id == bindparam("b_id")))
 _STATES = select(_TS.c.corner, _TS.c.next_seq, _TS.c.state).where(_TS.c.vehicle_id == bindparam("b_vid"),
                                                                   _TS.c.trip_id == bindparam("b_tid"))
@@ -219,7 +218,7 @@ def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continu
     # 1. compute: the batch and the trip's state (read by the caller), run the estimator (no write, no lock held)
     s = session
     model = _vehicle_model(s, batch.vehicle_id)
-    parsed = validate_batch(load_body(batch))
+    parsed = load_parsed(batch.body)
     fs = parsed.sample_rate_hz
     t = np.arange(parsed.n_samples) / fs
     speed = np.interp(t, parsed.gps_t_s, parsed.gps_speed_mps)

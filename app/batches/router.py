@@ -22,12 +22,8 @@ router = APIRouter(prefix="/v1", tags=["batches"])
 _BODY_SCHEMA = {"$ref": "#/components/schemas/BatchIn"}  # filled in by app.main's OpenAPI hook
 
 
-async def read_body_limited(request: Request, limit: int) -> tuple[bytes, bytes | None]:
-    """The request body, inflated if gzip, refused with 413 as soon as it passes ``limit`` bytes.
-
-    Returns ``(body, gzip_bytes)``: the client's gzip stream is kept as received (stored as is,
-    no recompression), ``None`` for a plain body.
-    """
+async def read_body_limited(request: Request, limit: int) -> bytes:
+    """The request body, inflated if gzip, refused with 413 as soon as it passes ``limit`` bytes."""
     declared = request.headers.get("content-length")
     encoding = request.headers.get("content-encoding", "identity").lower().strip()
     if encoding not in ("identity", "gzip", ""):
@@ -36,12 +32,10 @@ async def read_body_limited(request: Request, limit: int) -> tuple[bytes, bytes 
         raise Problem(413, f"the body is larger than {limit} bytes")
     inflater = zlib.decompressobj(16 + zlib.MAX_WBITS) if encoding == "gzip" else None
     out = bytearray()
-    packed = bytearray() if inflater is not None else None
     async for chunk in request.stream():
         if inflater is None:
             out += chunk
         else:
-            packed += chunk
             try:
                 out += inflater.decompress(chunk, limit + 1 - len(out))
                 while inflater.unconsumed_tail and len(out) <= limit:
@@ -52,7 +46,7 @@ async def read_body_limited(request: Request, limit: int) -> tuple[bytes, bytes 
             raise Problem(413, f"the body is larger than {limit} bytes" + (" once inflated" if inflater else ""))
     if inflater is not None and not inflater.eof:
         raise Problem(400, "the gzip body is truncated")
-    return bytes(out), (bytes(packed) if packed is not None else None)
+    return bytes(out)
 
 
 @router.post("/batches", status_code=202, response_model=BatchAccepted,
@@ -64,7 +58,7 @@ async def post_batch(request: Request, session: SessionDep, vehicle: VehicleDep)
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype != "application/json":
         raise Problem(415, f"Content-Type must be application/json, {ctype or 'none'} was given")
-    raw, packed = await read_body_limited(request, request.app.state.settings.max_body_bytes)
+    raw = await read_body_limited(request, request.app.state.settings.max_body_bytes)
     try:
         doc = decode_json(raw)
     except (ValueError, UnicodeDecodeError) as exc:
@@ -73,8 +67,7 @@ async def post_batch(request: Request, session: SessionDep, vehicle: VehicleDep)
         parsed = validate_batch(doc)
     except BatchInvalid as exc:
         raise Problem(422, f"{len(exc.errors)} invalid field(s)", errors=exc.errors) from None
-    batch, created = service.store_batch(session=session, vehicle_id=vehicle.vehicle_id, raw=raw, packed=packed,
-                                         parsed=parsed)
+    batch, created = service.store_batch(session=session, vehicle_id=vehicle.vehicle_id, raw=raw, parsed=parsed)
     if not created:
         return JSONResponse(service.batch_out(session=session, batch=batch), status_code=200)
     request.app.state.dispatcher.dispatch(batch.batch_id)  # only after the commit

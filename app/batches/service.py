@@ -15,7 +15,8 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchBody, BatchSegment
-from app.batches.validation import ParsedBatch, parse_rfc3339
+from app.batches import arrays
+from app.batches.validation import ParsedBatch, parse_rfc3339, validate_batch
 from app.db import iso_utc
 from app.problems import Problem
 
@@ -32,25 +33,24 @@ def decode_json(raw: bytes):
         return json.loads(raw)
 
 
-def store_batch(*, session: Session, vehicle_id: str, raw: bytes, packed: bytes | None,
-                parsed: ParsedBatch) -> tuple[Batch, bool]:
+def store_batch(*, session: Session, vehicle_id: str, raw: bytes, parsed: ParsedBatch) -> tuple[Batch, bool]:
     """Store a validated batch; ``(batch, created)``. Same id and body: the stored one; other body: 409.
 
-    The body is stored as received (the client's gzip as is, a plain body gzipped at level 1) and
-    hashed as received; a repeat whose bytes differ (other whitespace, other gzip) is compared
-    decoded before it is called a conflict.
+    Stored: the validated arrays, packed (``app.batches.arrays``: no recompression, no decoding
+    again in the worker), and the SHA-256 of the body as received (``raw``, inflated). A repeat
+    whose bytes differ (other whitespace, other number spelling) is compared by its packed arrays
+    before it is called a conflict.
     """
     digest = hashlib.sha256(raw).hexdigest()
     existing = session.get(Batch, parsed.batch_id)
     if existing is not None:
-        return _same_or_conflict(session, existing, vehicle_id, digest, raw), False
+        return _same_or_conflict(session, existing, vehicle_id, digest, parsed), False
     row = Batch(batch_id=parsed.batch_id, vehicle_id=vehicle_id, trip_id=parsed.trip_id, seq=parsed.seq,
                 body_sha256=digest,
                 sample_rate_hz=parsed.sample_rate_hz, n_samples=parsed.n_samples, start_time=parsed.start_time,
                 status="queued")
     session.add(row)
-    session.add(BatchBody(batch_id=parsed.batch_id,
-                          body_gz=packed if packed is not None else gzip.compress(raw, compresslevel=1)))
+    session.add(BatchBody(batch_id=parsed.batch_id, body=arrays.pack(parsed)))
     try:
         session.commit()
     except IntegrityError:  # a concurrent post of the same batch_id won the race
@@ -58,15 +58,30 @@ def store_batch(*, session: Session, vehicle_id: str, raw: bytes, packed: bytes 
         existing = session.get(Batch, parsed.batch_id)
         if existing is None:
             raise
-        return _same_or_conflict(session, existing, vehicle_id, digest, raw), False
+        return _same_or_conflict(session, existing, vehicle_id, digest, parsed), False
     return row, True
 
 
-def _same_or_conflict(session: Session, existing: Batch, vehicle_id: str, digest: str, raw: bytes) -> Batch:
-    same = existing.body_sha256 == digest or load_body(session.get(BatchBody, existing.batch_id)) == decode_json(raw)
+def _same_or_conflict(session: Session, existing: Batch, vehicle_id: str, digest: str,
+                      parsed: ParsedBatch) -> Batch:
+    same = existing.body_sha256 == digest
+    if not same:
+        stored = session.get(BatchBody, existing.batch_id).body
+        same = stored == arrays.pack(parsed) if arrays.is_packed(stored) else \
+            decode_json(gunzip(stored)) == decode_json(arrays_to_json(parsed))
     if existing.vehicle_id != vehicle_id or not same:
         raise Problem(409, f"batch {existing.batch_id} was already stored with a different body")
     return existing
+
+
+def arrays_to_json(parsed: ParsedBatch) -> bytes:
+    """The v1 JSON of a parsed batch (for comparing with a body stored before packing)."""
+    doc = {"batch_id": parsed.batch_id, "trip_id": parsed.trip_id, "seq": parsed.seq,
+           "start_time": iso_utc(parsed.start_time), "sample_rate_hz": parsed.sample_rate_hz,
+           "corners": {n: {k: getattr(c, k).tolist() for k in arrays.CORNER_KEYS if getattr(c, k) is not None}
+                       for n, c in parsed.corners.items()},
+           "gps": {k: getattr(parsed, f"gps_{k}").tolist() for k in arrays.GPS_KEYS}}
+    return orjson.dumps(doc)
 
 
 def gunzip(data: bytes) -> bytes:
@@ -81,9 +96,11 @@ def gunzip(data: bytes) -> bytes:
     return out
 
 
-def load_body(batch) -> dict:
-    """The decoded body of a batch: anything with the stored ``body_gz`` (a BatchBody, a joined row)."""
-    return decode_json(gunzip(batch.body_gz))
+def load_parsed(body: bytes) -> ParsedBatch:
+    """A stored body as a :class:`ParsedBatch`: packed arrays as they are, an older gzip JSON body validated again."""
+    if arrays.is_packed(body):
+        return arrays.unpack(body)
+    return validate_batch(decode_json(gunzip(body)))
 
 
 def batch_out(*, session: Session, batch: Batch) -> dict:
