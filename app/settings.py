@@ -27,6 +27,8 @@ class Settings(BaseSettings):
     stuck_after_s: float = Field(300.0, gt=0)  # a batch 'processing' this long is taken as orphaned
     recency_tau_days: float = Field(180.0, gt=0)  # pooling weight e-folding time
     h3_resolution: int = Field(10, ge=7, le=12)
+    worker_name: str | None = Field(None, max_length=100)  # written on the batches a worker claims; default host:pid
+    tile_url: str | None = None  # the map's tile layer, e.g. http://127.0.0.1:8080/{z}/{x}/{y}.png; unset: no tiles
 
     @field_validator("admin_token")
     @classmethod

@@ -398,26 +398,23 @@ def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, 
     with scaled_stack(tmp_path) as stack:
         # the workers' sessions are named, so the victim is seen inside a batch in pg_stat_activity
         for w in ("victim", "survivor"):
-            stack.worker(w, _base_env(**{**common, "database_url": f"{pg_url}?application_name=rdh-{w}"}), queue)
+            stack.worker(w, _base_env(**{**common, "database_url": f"{pg_url}?application_name=rdh-{w}",
+                                         "worker_name": w}), queue)
         base = stack.api(_base_env(**common))
         for w in ("victim", "survivor"):
             stack.wait_worker_ready(w)
 
         def killer():
-            """SIGKILL the victim once it computes a batch (after a few are done); bounded."""
+            """SIGKILL the victim as soon as it holds a claim (after a few batches are done); bounded."""
             t_end = time.monotonic() + 90.0
             with psycopg.connect(_libpq(pg_url), autocommit=True) as conn:
                 while time.monotonic() < t_end and "t" not in kill:
                     done = conn.execute("SELECT count(*) FROM batches WHERE status = 'done'").fetchone()[0]
-                    busy = conn.execute(
-                        "SELECT count(*) FROM pg_stat_activity WHERE datname = %s AND application_name = %s "
-                        "AND state = 'idle in transaction' AND query ILIKE '%%FROM trip_states%%'",
-                        (dbname, "rdh-victim")).fetchone()[0]
-                    if done >= 4 and busy:
-                        processing = conn.execute(
-                            "SELECT batch_id FROM batches WHERE status = 'processing'").fetchall()
-                        if not processing:  # it finished in between: wait for the next one
-                            continue
+                    # the victim's claims (a batch, or a trip's run of chunks), seen as soon as it commits them
+                    processing = conn.execute(
+                        "SELECT batch_id FROM batches WHERE status = 'processing' AND claimed_by = 'victim'"
+                    ).fetchall() if done >= 4 else []
+                    if processing:
                         stack.kill("victim")
                         kill.update(t=time.monotonic(), done=done, processing={r[0] for r in processing})
                         return
@@ -434,11 +431,11 @@ def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, 
             killer_thread.join(95.0)
             assert "t" in kill, ("the victim worker was never caught inside a batch; "
                                  f"victim log:\n{stack.log('victim')}")
-            # the victim's batch: still 'processing' (claimed before the kill) a moment later
-            time.sleep(1.5)
+            # the victim's batches: still 'processing' by the victim (claimed before the kill) a moment later
+            time.sleep(1.0)
             with engine.connect() as conn:
-                still = {r[0] for r in conn.execute(text("SELECT batch_id FROM batches "
-                                                         "WHERE status = 'processing'"))}
+                still = {r[0] for r in conn.execute(text("SELECT batch_id FROM batches WHERE status = "
+                                                         "'processing' AND claimed_by = 'victim'"))}
             orphans = kill["processing"] & still
             assert orphans, f"no batch left orphaned by the kill (processing at kill: {kill['processing']})"
             t_all = _wait_all_done(engine, n, 120.0)

@@ -12,12 +12,24 @@ Order within a trip: chunk ``seq`` continues the estimator state left by
 queued; the sweep retries it) up to ``chunk_wait_s`` after it was received,
 then is processed on a fresh state; a chunk that arrives after its
 successors were processed (late) is processed on a fresh state too.
+
+Runs: when a chunk goes on and its successors are already queued (a car
+uploading a backlog, a burst after a tunnel), up to ``RUN_MAX_CHUNKS``
+consecutive chunks of the trip are claimed together and processed as one
+run: the estimator state stays in memory between them (no pickling), the
+candidate segments are read once, and the pooling, the trip state and every
+chunk's ``done`` are one transaction. The rows written are those of the
+chunks processed one by one (``tests/test_processing_runs.py`` compares
+them); a chunk whose compute fails ends the run there: the ones before it
+are committed, it is failed, the ones after it are queued again.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import pickle
+import socket
 import time
 import uuid
 from dataclasses import dataclass
@@ -50,6 +62,11 @@ class Outcome:
     next_batch_id: str | None = None
     seconds: float = 0.0
     samples: int = 0
+    batches: int = 1  # chunks this outcome covers (a run: more than one)
+
+
+#: The most consecutive queued chunks of one trip processed as one run (one claim, one transaction).
+RUN_MAX_CHUNKS = 16
 
 
 # The statements run for every batch, built once (Core, on the tables: no ORM statement to build per call).
@@ -58,7 +75,7 @@ _CLAIM = (update(_B).where(_B.c.batch_id == bindparam("b_id"),
                            or_(_B.c.status == "queued",
                                (_B.c.status == "processing") & (_B.c.claimed_at < bindparam("b_stuck_before"))))
           .values(status="processing", claimed_at=bindparam("b_now"), claim_token=bindparam("b_token"),
-                  attempts=_B.c.attempts + 1))
+                  claimed_by=bindparam("b_by"), attempts=_B.c.attempts + 1))
 _BB = BatchBody.__table__
 _LOAD = (select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _BB.c.body, _B.c.start_time,
                 _B.c.received_at).join(_BB, _BB.c.batch_id == _B.c.batch_id).where(_B.c.batch_id == bindparam("b_id")))
@@ -66,8 +83,8 @@ _STATES = select(_TS.c.corner, _TS.c.next_seq, _TS.c.state).where(_TS.c.vehicle_
                                                                   _TS.c.trip_id == bindparam("b_tid"))
 _PREV_STATUS = select(_B.c.status).where(_B.c.vehicle_id == bindparam("b_vid"), _B.c.trip_id == bindparam("b_tid"),
                                          _B.c.seq == bindparam("b_seq")).limit(1)
-_DONE = (update(_B).where(_B.c.batch_id == bindparam("b_id"), _B.c.claim_token == bindparam("b_token"),
-                          _B.c.status == "processing")
+_DONE = (update(_B).where(_B.c.batch_id.in_(bindparam("b_ids", expanding=True)),
+                          _B.c.claim_token == bindparam("b_token"), _B.c.status == "processing")
          .values(status="done", error=None, processed_at=bindparam("b_now"), claim_token=None,
                  processing_seconds=bindparam("b_seconds")))
 _STATES_FOR_UPDATE = select(_TS.c.corner, _TS.c.next_seq, _TS.c.last_segment_id, _TS.c.version).where(
@@ -84,6 +101,17 @@ _TS_UPDATE = update(_TS).where(*_TS_KEY).values(state=bindparam("k_state"), next
 _TS_TOUCH = update(_TS).where(*_TS_KEY).values(version=bindparam("k_version"), updated_at=bindparam("k_at"))
 _NEXT = select(_B.c.batch_id).where(_B.c.vehicle_id == bindparam("b_vid"), _B.c.trip_id == bindparam("b_tid"),
                                     _B.c.seq == bindparam("b_seq"), _B.c.status == "queued").limit(1)
+_SUCCESSORS = select(_B.c.seq, _B.c.batch_id).where(
+    _B.c.vehicle_id == bindparam("b_vid"), _B.c.trip_id == bindparam("b_tid"), _B.c.status == "queued",
+    _B.c.seq > bindparam("b_lo"), _B.c.seq <= bindparam("b_hi")).order_by(_B.c.seq, _B.c.batch_id)
+_CLAIM_MANY = (update(_B).where(_B.c.batch_id.in_(bindparam("b_ids", expanding=True)), _B.c.status == "queued")
+               .values(status="processing", claimed_at=bindparam("b_now"), claim_token=bindparam("b_token"),
+                       claimed_by=bindparam("b_by"), attempts=_B.c.attempts + 1))
+_LOAD_MANY = (select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _BB.c.body, _B.c.start_time,
+                     _B.c.received_at).join(_BB, _BB.c.batch_id == _B.c.batch_id)
+              .where(_B.c.batch_id.in_(bindparam("b_ids", expanding=True)), _B.c.claim_token == bindparam("b_token")))
+_RELEASE = (update(_B).where(_B.c.batch_id == bindparam("b_id"), _B.c.claim_token == bindparam("b_token"))
+            .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None))
 
 
 def _others_stmt(sqlite: bool):
@@ -101,18 +129,23 @@ def _others_stmt(sqlite: bool):
 _OTHERS = {True: _others_stmt(True), False: _others_stmt(False)}
 
 
-def _claim(session: Session, batch_id: str, stuck_after_s: float) -> str | None:
+def worker_name(settings: Settings) -> str:
+    """Who claims: ``ROADAHEAD_WORKER_NAME``, else this host and process (a Celery prefork child's own pid)."""
+    return settings.worker_name or f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _claim(session: Session, batch_id: str, stuck_after_s: float, by: str) -> str | None:
     token = str(uuid.uuid4())
     now = utcnow()
     res = session.execute(_CLAIM, {"b_id": batch_id, "b_stuck_before": now - timedelta(seconds=stuck_after_s),
-                                   "b_now": now, "b_token": token})
+                                   "b_now": now, "b_token": token, "b_by": by})
     session.commit()
     return token if res.rowcount == 1 else None
 
 
 def _release(session: Session, batch_id: str, token: str) -> None:
     session.execute(update(Batch).where(Batch.batch_id == batch_id, Batch.claim_token == token)
-                    .values(status="queued", claim_token=None, claimed_at=None))
+                    .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None))
     session.commit()
 
 
@@ -127,10 +160,11 @@ def _aware(t):
     return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
 
 
-def process_batch(*, db: Database, settings: Settings, batch_id: str) -> Outcome:
+def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_chunks: int = RUN_MAX_CHUNKS) -> Outcome:
+    """Process a batch, and its queued successors with it as one run (see the module's docstring)."""
     t0 = time.perf_counter()
     with db.session() as s:
-        token = _claim(s, batch_id, settings.stuck_after_s)
+        token = _claim(s, batch_id, settings.stuck_after_s, worker_name(settings))
         if token is None:
             return Outcome("skipped", "not queued (done, failed, or being processed)")
         batch = s.execute(_LOAD, {"b_id": batch_id}).one()
@@ -142,15 +176,56 @@ def process_batch(*, db: Database, settings: Settings, batch_id: str) -> Outcome
         if decision == "wait":
             _release(s, batch_id, token)
             return Outcome("deferred", "waiting for the previous chunk")
+        late = decision == "fresh" and batch.seq < _trip_next_seq(states)
+        run = [batch] + ([] if late else _claim_successors(s, batch, token, run_max_chunks, worker_name(settings)))
         try:
-            # the compute reads the batch and the trip states the order decision just read (same session)
-            return _run(db=db, settings=settings, batch_id=batch_id, token=token,
-                        continue_state=decision == "continue", t0=t0, session=s, batch=batch, states=states)
+            # the compute reads the batches and the trip states the order decision just read (same session)
+            return _run(db=db, settings=settings, run=run, token=token, continue_state=decision == "continue",
+                        t0=t0, session=s, states=states)
         except Exception as exc:  # noqa: BLE001 - one bad batch never stops the others
             log.exception("batch %s failed", batch_id)
             s.rollback()
             _fail(db, batch_id, token, f"{type(exc).__name__}: {exc}")
-            return Outcome("failed", str(exc))
+            _release_all(db, [b.batch_id for b in run[1:]], token)
+            return Outcome("failed", str(exc), next_batch_id=run[1].batch_id if len(run) > 1 else None)
+
+
+def _claim_successors(s: Session, batch, token: str, run_max_chunks: int, by: str) -> list:
+    """Claim the queued chunks ``seq + 1, seq + 2, ...`` that follow ``batch`` without a gap (at most
+    ``run_max_chunks - 1``), under ``batch``'s claim token; returns them loaded, in order."""
+    if run_max_chunks <= 1:
+        return []
+    queued = s.execute(_SUCCESSORS, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id, "b_lo": batch.seq,
+                                     "b_hi": batch.seq + run_max_chunks - 1}).all()
+    ids, expected = [], batch.seq + 1
+    for row in queued:
+        if row.seq != expected:  # a gap, or two chunks with one seq: the run ends before it
+            break
+        ids.append(row.batch_id)
+        expected += 1
+    if not ids:
+        return []
+    s.execute(_CLAIM_MANY, {"b_ids": ids, "b_now": utcnow(), "b_token": token, "b_by": by})
+    s.commit()
+    got = {r.batch_id: r for r in s.execute(_LOAD_MANY, {"b_ids": ids, "b_token": token})}
+    run = []
+    for bid in ids:  # another worker may have taken one meanwhile: the run stops before it
+        if bid not in got:
+            break
+        run.append(got[bid])
+    for bid in ids[len(run):]:
+        if bid in got:
+            s.execute(_RELEASE, {"b_id": bid, "b_token": token})
+    if len(run) < len(got):
+        s.commit()
+    return run
+
+
+def _release_all(db: Database, batch_ids: list[str], token: str) -> None:
+    if batch_ids:
+        with db.session() as s:
+            s.execute(_RELEASE, [{"b_id": b, "b_token": token} for b in batch_ids])
+            s.commit()
 
 
 def _trip_states(s: Session, batch) -> dict:
@@ -213,11 +288,13 @@ def _vehicle_model(s: Session, vehicle_id: str) -> VehicleModel:
     return model
 
 
-def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continue_state: bool, t0: float,
-         session: Session, batch, states: dict) -> Outcome:
-    # 1. compute: the batch and the trip's state (read by the caller), run the estimator (no write, no lock held)
-    s = session
-    model = _vehicle_model(s, batch.vehicle_id)
+def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_state: bool, states: dict):
+    """Run the estimator on one chunk, continuing the processors in ``tps`` (by corner; updated in place).
+
+    ``tps`` holds the run's processors; a corner not in it continues from its stored state (``states``)
+    when ``continue_state``. Returns ``(info, results, samples)``: results by corner are
+    ``(windows, seconds of the trip before this chunk)``.
+    """
     parsed = load_parsed(batch.body)
     fs = parsed.sample_rate_hz
     t = np.arange(parsed.n_samples) / fs
@@ -226,12 +303,13 @@ def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continu
     results = {}
     for name, corner in parsed.corners.items():
         car = model.axle(AXLE_OF_CORNER[name])
-        st = states.get(name)
-        tp = None
-        if continue_state and st is not None and st.state is not None:
-            tp = pickle.loads(st.state)
-            if tp.fs != fs or tp.car.key() != car.key():
-                tp = None
+        tp = tps.get(name)
+        if tp is None and continue_state:
+            st = states.get(name)
+            if st is not None and st.state is not None:
+                tp = pickle.loads(st.state)
+        if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
+            tp = None
         if tp is None:
             tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None)
         t_before = tp.samples / fs
@@ -243,26 +321,55 @@ def _run(*, db: Database, settings: Settings, batch_id: str, token: str, continu
                           damper_force_n=corner.damper_force_n, lat=parsed.gps_lat, lon=parsed.gps_lon,
                           heading_deg=parsed.gps_heading_deg, gps_time_s=t_before + parsed.gps_t_s)
         tp.windows = []  # the trip state carries filters and tails, not the windows already pooled
-        results[name] = (pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL), windows, t_before)
+        tps[name] = tp
+        results[name] = (windows, t_before)
+    return info, results, parsed.n_samples * len(parsed.corners)
+
+
+def _run(*, db: Database, settings: Settings, run: list, token: str, continue_state: bool, t0: float,
+         session: Session, states: dict) -> Outcome:
+    # 1. compute: the run's chunks in order, the estimator state carried in memory (no write, no lock held)
+    s = session
+    model = _vehicle_model(s, run[0].vehicle_id)
+    tps: dict[str, TripProcessor] = {}
+    chunks, failure = [], None
+    for i, batch in enumerate(run):
+        try:
+            chunks.append(_compute(s=s, model=model, batch=batch, tps=tps, continue_state=continue_state,
+                                   states=states))
+        except Exception as exc:  # noqa: BLE001 - the first chunk's failure is the caller's; a later one ends the run
+            if i == 0:
+                raise
+            log.exception("batch %s failed", batch.batch_id)
+            failure = (batch.batch_id, f"{type(exc).__name__}: {exc}")
+            break
+    blobs = {name: pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL) for name, tp in tps.items()}
     s.rollback()  # end the read transaction before the write one (another connection) begins
+    done_ids = [b.batch_id for b in run[:len(chunks)]]
+    rest = [b.batch_id for b in run[len(chunks) + (failure is not None):]]
     # 2. commit: pooling, trip states and done in one transaction, retried on a concurrent writer
     for attempt in range(COMMIT_ATTEMPTS):
         try:
-            outcome = _commit(db=db, settings=settings, batch_id=batch_id, token=token, info=info,
-                              results=results, continue_state=continue_state, t0=t0,
-                              samples=parsed.n_samples * len(parsed.corners))
-            return outcome
+            outcome = _commit(db=db, settings=settings, batch_ids=done_ids, token=token, chunks=chunks,
+                              blobs=blobs, continue_state=continue_state, t0=t0)
+            break
         except (IntegrityError, OperationalError) as exc:
             if attempt == COMMIT_ATTEMPTS - 1:
                 raise
-            log.info("batch %s: pooling retried after %s", batch_id, type(exc.orig).__name__)
+            log.info("batch %s: pooling retried after %s", done_ids[0], type(exc.orig).__name__)
             time.sleep(0.05 * (attempt + 1))
-    raise RuntimeError("unreachable")
+    if failure is not None:
+        _fail(db, failure[0], token, failure[1])
+    _release_all(db, rest, token)
+    if outcome.status == "done" and (failure is not None or rest):
+        outcome.next_batch_id = rest[0] if rest else outcome.next_batch_id
+    return outcome
 
 
-def _commit(*, db: Database, settings: Settings, batch_id: str, token: str, info, results, continue_state: bool,
-            t0: float, samples: int) -> Outcome:
-    vehicle_id, trip_id, seq, start = info
+def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: str, chunks: list, blobs: dict,
+            continue_state: bool, t0: float) -> Outcome:
+    vehicle_id, trip_id, _seq, _start = chunks[0][0]
+    every_window = [w for _info, results, _n in chunks for ws, _t in results.values() for w in ws]
     with db.session() as s:
         if db.is_sqlite:
             # Take the write lock before reading what is updated below: pysqlite begins a transaction only
@@ -271,45 +378,53 @@ def _commit(*, db: Database, settings: Settings, batch_id: str, token: str, info
         else:
             # Pooling reads a segment, adds to it and writes it back, and may create one: two workers on
             # one cell would lose an update, or split one direction into two segments. Lock every cell
-            # the batch touches and their neighbours (a window may join a neighbour's segment), in sorted order.
-            cells = sorted({c for _b, ws, _t in results.values() for w in ws if w.lat is not None
+            # the run touches and their neighbours (a window may join a neighbour's segment), in sorted order.
+            cells = sorted({c for w in every_window if w.lat is not None
                             for c in h3.grid_disk(h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution), 1)})
             for cell in cells:
                 s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
-        # every corner's candidate segments (the batch's cells and their neighbours) in one query, under the lock
+        # every chunk's and corner's candidate segments (the cells and their neighbours) in one query, under the lock
         ctx = PoolContext(s)
-        ctx.prefetch({h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution)
-                      for _b, ws, _t in results.values() for w in ws
+        ctx.prefetch({h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution) for w in every_window
                       if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)})
         # (the carried state itself is not read: it is only replaced)
         states = {st.corner: st for st in s.execute(_STATES_FOR_UPDATE, {"b_vid": vehicle_id, "b_tid": trip_id})}
-        primary = sorted(results)[0]
+        last_segment = {name: st.last_segment_id for name, st in states.items()} if continue_state else {}
+        last_seq: dict[str, int] = {}
+        samples = 0
+        for (info, results, n), batch_id in zip(chunks, batch_ids):
+            _vid, _tid, seq, start = info
+            primary = sorted(results)[0]
+            for name, (windows, t_before) in results.items():
+                _visited, last_segment[name] = pool_windows(
+                    session=s, batch_id=batch_id, vehicle_id=vehicle_id, trip_id=trip_id, corner=name, windows=windows,
+                    window_time=lambda w, tb=t_before, t0_=start: pass_time(t0_, w.center_time_s - tb),
+                    tau_days=settings.recency_tau_days, h3_resolution=settings.h3_resolution,
+                    count_passes=name == primary, previous_segment_id=last_segment.get(name), ctx=ctx)
+                last_seq[name] = seq
+            samples += n
+        ctx.finish()  # the pooled spectra written back, each touched segment refitted once
         full, late, new = [], [], []
-        for name, (state_blob, windows, t_before) in results.items():
+        for name, seq in last_seq.items():
             st = states.get(name)
-            prev_seg = st.last_segment_id if (st is not None and continue_state) else None
-            _visited, last = pool_windows(
-                session=s, batch_id=batch_id, vehicle_id=vehicle_id, corner=name, windows=windows,
-                window_time=lambda w, tb=t_before: pass_time(start, w.center_time_s - tb),
-                tau_days=settings.recency_tau_days, h3_resolution=settings.h3_resolution,
-                count_passes=name == primary, previous_segment_id=prev_seg, ctx=ctx)
             row = {"k_vid": vehicle_id, "k_tid": trip_id, "k_corner": name, "k_at": utcnow(),
                    "k_version": ((st.version or 0) if st is not None else 0) + 1}
             if st is None:
-                new.append(dict(row, k_state=state_blob, k_next=seq + 1, k_last=last))
+                new.append(dict(row, k_state=blobs[name], k_next=seq + 1, k_last=last_segment[name]))
             elif seq >= (st.next_seq or 0):  # a late chunk does not rewind the trip
-                full.append(dict(row, k_state=state_blob, k_next=seq + 1, k_last=last))
+                full.append(dict(row, k_state=blobs[name], k_next=seq + 1, k_last=last_segment[name]))
             else:
                 late.append(row)
-        ctx.finish()  # the pooled spectra written back, each touched segment refitted once
         for stmt, rows in ((_TS_INSERT, new), (_TS_UPDATE, full), (_TS_TOUCH, late)):
             if rows:
                 s.execute(stmt, rows)
         seconds = time.perf_counter() - t0
-        res = s.execute(_DONE, {"b_id": batch_id, "b_token": token, "b_now": utcnow(), "b_seconds": seconds})
-        if res.rowcount != 1:
+        now = utcnow()
+        res = s.execute(_DONE, {"b_ids": batch_ids, "b_token": token, "b_now": now,
+                                "b_seconds": seconds / len(batch_ids)})
+        if res.rowcount != len(batch_ids):
             s.rollback()
             return Outcome("skipped", "the claim was taken over; nothing written")
         s.commit()
-        nxt = s.execute(_NEXT, {"b_vid": vehicle_id, "b_tid": trip_id, "b_seq": seq + 1}).scalar()
-        return Outcome("done", next_batch_id=nxt, seconds=seconds, samples=samples)
+        nxt = s.execute(_NEXT, {"b_vid": vehicle_id, "b_tid": trip_id, "b_seq": chunks[-1][0][2] + 1}).scalar()
+        return Outcome("done", next_batch_id=nxt, seconds=seconds, samples=samples, batches=len(batch_ids))

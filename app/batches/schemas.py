@@ -66,6 +66,7 @@ class BatchListItem(BaseModel):
     received_at: str
     processed_at: str | None
     attempts: int
+    claimed_by: str | None = Field(description="the worker holding it (processing) or that processed it last")
 
 
 class BatchCounts(BaseModel):

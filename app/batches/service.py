@@ -122,7 +122,7 @@ def requeue(session: Session, batch_ids: list[str]) -> None:
     """Put stored batches back in the queue: claim, error and claim time cleared (the caller commits)."""
     if batch_ids:
         session.execute(update(Batch).where(Batch.batch_id.in_(batch_ids))
-                        .values(status="queued", claim_token=None, claimed_at=None, error=None))
+                        .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None, error=None))
 
 
 def _cursor_encode(received_at, batch_id: str) -> str:
@@ -159,7 +159,8 @@ def list_batches(*, session: Session, vehicle_id: str | None, status: str | None
     return {
         "batches": [{"batch_id": b.batch_id, "trip_id": b.trip_id, "seq": b.seq, "vehicle_id": b.vehicle_id,
                      "status": b.status, "error": b.error, "received_at": iso_utc(b.received_at),
-                     "processed_at": iso_utc(b.processed_at), "attempts": b.attempts} for b in rows],
+                     "processed_at": iso_utc(b.processed_at), "attempts": b.attempts,
+                     "claimed_by": b.claimed_by} for b in rows],
         "next_cursor": _cursor_encode(rows[-1].received_at, rows[-1].batch_id) if more else None,
         "counts": counts,
     }

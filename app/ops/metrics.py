@@ -27,9 +27,11 @@ class Metrics:
                                 registry=self.registry)
 
     def observe_outcome(self, out) -> None:
-        self.outcomes.labels(out.status).inc()
+        n = max(1, getattr(out, "batches", 1))
+        self.outcomes.labels(out.status).inc(n)
         if out.status == "done":
-            self.processing.observe(out.seconds)
+            for _ in range(n):  # a run of n chunks: n batches of its mean time each
+                self.processing.observe(out.seconds / n)
 
     def render(self, db) -> bytes:
         with db.session() as s:

@@ -32,7 +32,7 @@ import numpy as np
 from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session
 
-from app.batches.models import BatchSegment
+from app.batches.models import Batch, BatchSegment
 from app.db import iso_utc
 from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle
 from estimator import iso8608
@@ -160,7 +160,10 @@ class PoolContext:
         # rows written by finish(), in this order (ids in the order pooled)
         self.batch_segments: list[dict] = []
         self.passes: list[dict] = []
-        self.pass_updates: list[dict] = []
+        # the newest pass of each (segment, vehicle, corner) this context wrote or extended: a pending row
+        # (a dict of self.passes) or one read from the database (a _PassRow, written back by finish()); a
+        # later chunk of the same trip pooled in this context extends it there, not the stale stored row
+        self.last_pass: dict[tuple[str, str, str], "dict | _PassRow"] = {}
         self.vehicle_rows: list[dict] = []
 
     def prefetch(self, cells) -> None:
@@ -247,12 +250,15 @@ class PoolContext:
                      if not in_db]
         links_changed = [{"k_from": a, "k_to": b, "k_count": c} for (a, b), (c, in_db, ch) in self.links.items()
                          if in_db and ch]
+        pass_updates = [{"k_id": r.id, **{"k_" + c: getattr(r, c) for c in _PASS_FIELDS}}
+                        for r in self.last_pass.values() if isinstance(r, _PassRow)]
         for stmt, rows in ((_PASS_INSERT, self.passes), (_VEHICLE_INSERT, self.vehicle_rows),
                            (_LINK_INSERT, links_new), (_LINK_UPDATE, links_changed),
-                           (_PASS_UPDATE, self.pass_updates), (_BATCH_SEGMENT_INSERT, self.batch_segments)):
+                           (_PASS_UPDATE, pass_updates), (_BATCH_SEGMENT_INSERT, self.batch_segments)):
             if rows:
                 self.session.execute(stmt, rows)
-        self.passes, self.vehicle_rows, self.pass_updates, self.batch_segments = [], [], [], []
+        self.passes, self.vehicle_rows, self.batch_segments = [], [], []
+        self.last_pass = {}
         self.links = {k: [c, True, False] for k, (c, _db, _ch) in self.links.items()}
 
 
@@ -266,10 +272,14 @@ _PASS_INSERT = insert(_PASS_TABLE)
 _PASS_FIELDS = ["windows", "iso_class", "gd_n0_m3", "waviness", "iri_m_per_km", "speed_mps"]
 _PASS_UPDATE = update(_PASS_TABLE).where(_PASS_TABLE.c.id == bindparam("k_id")).values(
     {c: bindparam("k_" + c) for c in _PASS_FIELDS})
-_PASS_LAST = select(_PASS_TABLE.c.id, *[_PASS_TABLE.c[c] for c in _PASS_FIELDS]).where(
+# the newest pass of one trip over a segment (its batches name the trip: a car's other trips, uploaded later
+# or earlier, may hold newer passes of the same segment)
+_BATCH_TABLE = Batch.__table__
+_PASS_LAST = select(_PASS_TABLE.c.id, *[_PASS_TABLE.c[c] for c in _PASS_FIELDS]).join(
+    _BATCH_TABLE, _BATCH_TABLE.c.batch_id == _PASS_TABLE.c.batch_id).where(
     _PASS_TABLE.c.segment_id == bindparam("k_seg"), _PASS_TABLE.c.vehicle_id == bindparam("k_vid"),
-    _PASS_TABLE.c.corner == bindparam("k_corner")).order_by(_PASS_TABLE.c.passed_at.desc(),
-                                                             _PASS_TABLE.c.id.desc()).limit(1)
+    _PASS_TABLE.c.corner == bindparam("k_corner"), _BATCH_TABLE.c.trip_id == bindparam("k_tid")).order_by(
+    _PASS_TABLE.c.passed_at.desc(), _PASS_TABLE.c.id.desc()).limit(1)
 _VEHICLE_INSERT = insert(SegmentVehicle.__table__)
 _LINK_INSERT = insert(_LINK_TABLE).values(from_segment_id=bindparam("k_from"), to_segment_id=bindparam("k_to"),
                                           count=bindparam("k_count"))
@@ -339,7 +349,7 @@ def _refit_fit_failed(seg: Segment) -> bool:
     return failed
 
 
-def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: str, windows: list[Window],
+def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str, windows: list[Window],
                  window_time, tau_days: float, h3_resolution: int, count_passes: bool,
                  previous_segment_id: str | None, speed_by_window=None,
                  ctx: PoolContext | None = None) -> tuple[list[str], str | None]:
@@ -411,19 +421,20 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: st
             # a segment's length: the mean length of road its passes covered (windows are 50 m apart)
             covered = max(step_m / 2.0, len(ws) * step_m / 2.0)
             seg.length_m = seg.length_m + (covered - seg.length_m) / seg.passes
-            ctx.passes.append(dict(segment_id=seg_id, batch_id=batch_id, vehicle_id=vehicle_id, corner=corner,
-                                   passed_at=window_time(ws[0]), windows=len(ws),
-                                   iso_class=iso8608.iso_class(gd) if gd else None, gd_n0_m3=gd,
-                                   waviness=_mean([w.waviness for w in ws]),
-                                   iri_m_per_km=_mean([w.iri_m_per_km for w in ws]),
-                                   speed_mps=_mean([w.mean_speed_mps for w in ws])))
+            row = dict(segment_id=seg_id, batch_id=batch_id, vehicle_id=vehicle_id, corner=corner,
+                       passed_at=window_time(ws[0]), windows=len(ws), iso_class=iso8608.iso_class(gd) if gd else None,
+                       gd_n0_m3=gd, waviness=_mean([w.waviness for w in ws]),
+                       iri_m_per_km=_mean([w.iri_m_per_km for w in ws]),
+                       speed_mps=_mean([w.mean_speed_mps for w in ws]))
+            ctx.passes.append(row)
+            ctx.last_pass[(seg_id, vehicle_id, corner)] = row
             if (seg_id, vehicle_id) not in ctx.seg_vehicles:
                 ctx.seg_vehicles.add((seg_id, vehicle_id))
                 ctx.vehicle_rows.append({"segment_id": seg_id, "vehicle_id": vehicle_id})
                 seg.vehicles += 1
         elif count_passes:  # the traversal began in the previous chunk: that pass grows, as if uncut
-            _extend_pass(session=session, seg=seg, vehicle_id=vehicle_id, corner=corner, ws=ws, step_m=step_m,
-                         ctx=ctx)
+            _extend_pass(session=session, seg=seg, vehicle_id=vehicle_id, trip_id=trip_id, corner=corner, ws=ws,
+                         step_m=step_m, ctx=ctx)
         ctx.batch_segments.append({"batch_id": batch_id, "segment_id": seg_id, "corner": corner,
                                    "iso_class": iso8608.iso_class(gd) if gd else None, "gd_n0_m3": gd})
     ctx.snapshot(per_segment)
@@ -445,7 +456,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, corner: st
 
 
 class _PassRow:
-    """The fields of a ``segment_passes`` row that :func:`_extend_pass` reads and changes."""
+    """The fields of a stored ``segment_passes`` row that :func:`_extend_pass` reads and changes."""
 
     def __init__(self, row):
         self.id = row.id
@@ -453,14 +464,39 @@ class _PassRow:
             setattr(self, c, getattr(row, c))
 
 
-def _extend_pass(*, session: Session, seg: Segment, vehicle_id: str, corner: str, ws: list[Window],
-                 step_m: float, ctx: PoolContext) -> None:
-    """Add a chunk's windows to the pass its trip's previous chunk began: length, Gd(n0), spread, history."""
-    with session.no_autoflush:
-        row = session.execute(_PASS_LAST, {"k_seg": seg.segment_id, "k_vid": vehicle_id, "k_corner": corner}).first()
-    if row is None or not seg.passes:
+class _PendingPass:
+    """A pass row not inserted yet (a dict of ``PoolContext.passes``), with the attribute access of _PassRow."""
+
+    def __init__(self, row: dict):
+        self.__dict__["row"] = row
+
+    def __getattr__(self, name):
+        return self.__dict__["row"][name]
+
+    def __setattr__(self, name, value):
+        self.__dict__["row"][name] = value
+
+
+def _extend_pass(*, session: Session, seg: Segment, vehicle_id: str, trip_id: str, corner: str,
+                 ws: list[Window], step_m: float, ctx: PoolContext) -> None:
+    """Add a chunk's windows to the pass its trip's previous chunk began: length, Gd(n0), spread, history.
+
+    The pass is the newest of (segment, vehicle, corner): the one this context holds if it wrote or
+    extended it (an earlier chunk of the same trip pooled in the same transaction), else the trip's newest
+    stored one over this segment.
+    """
+    key = (seg.segment_id, vehicle_id, corner)
+    held = ctx.last_pass.get(key)
+    if held is None:
+        with session.no_autoflush:
+            row = session.execute(_PASS_LAST, {"k_seg": seg.segment_id, "k_vid": vehicle_id, "k_corner": corner,
+                                               "k_tid": trip_id}).first()
+        if row is None:
+            return
+        held = ctx.last_pass[key] = _PassRow(row)
+    if not seg.passes:
         return
-    prev = _PassRow(row)
+    prev = _PendingPass(held) if isinstance(held, dict) else held
     n_old, n_new = prev.windows or 0, len(ws)
     seg.length_m += n_new * step_m / 2.0 / seg.passes  # this pass covered n_new more windows
     gds = [w.gd_n0_m3 for w in ws if w.gd_n0_m3]
@@ -482,7 +518,6 @@ def _extend_pass(*, session: Session, seg: Segment, vehicle_id: str, corner: str
     prev.iri_m_per_km = merged(prev.iri_m_per_km, [w.iri_m_per_km for w in ws])
     prev.speed_mps = merged(prev.speed_mps, [w.mean_speed_mps for w in ws])
     prev.windows = n_old + n_new
-    ctx.pass_updates.append({"k_id": prev.id, **{"k_" + c: getattr(prev, c) for c in _PASS_FIELDS}})
 
 
 def _mean(xs):

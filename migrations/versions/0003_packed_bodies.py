@@ -1,4 +1,4 @@
-"""batch bodies as packed float64 columns: batch_bodies.body_gz becomes body
+"""batch bodies as packed float64 columns (batch_bodies.body_gz becomes body); batches.claimed_by
 
 Revision ID: 0003
 Revises: 0002
@@ -9,6 +9,9 @@ From this revision a batch is stored as its validated arrays (``app.batches.arra
 their gzip JSON in the same column, told apart by their first bytes (``\\x1f\\x8b``). The
 downgrade turns packed bodies back into gzip JSON of the v1 contract, so the older code can
 read every row (a self-contained decoder: migrations do not import the application).
+
+``batches.claimed_by``: the worker (host:pid, or ``ROADAHEAD_WORKER_NAME``) holding a batch, or that
+processed it last.
 """
 import gzip
 import json
@@ -26,6 +29,8 @@ depends_on: Union[str, Sequence[str], None] = None
 
 
 def upgrade() -> None:
+    with op.batch_alter_table("batches", schema=None) as batch_op:
+        batch_op.add_column(sa.Column("claimed_by", sa.String(length=100), nullable=True))
     with op.batch_alter_table("batch_bodies", schema=None) as batch_op:
         batch_op.alter_column("body_gz", new_column_name="body", existing_type=sa.LargeBinary(),
                               existing_nullable=False)
@@ -56,3 +61,5 @@ def downgrade() -> None:
     with op.batch_alter_table("batch_bodies", schema=None) as batch_op:
         batch_op.alter_column("body", new_column_name="body_gz", existing_type=sa.LargeBinary(),
                               existing_nullable=False)
+    with op.batch_alter_table("batches", schema=None) as batch_op:
+        batch_op.drop_column("claimed_by")

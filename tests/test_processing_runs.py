@@ -1,0 +1,126 @@
+"""A trip's queued chunks processed as one run write exactly what processing them one by one writes.
+
+Two fresh SQLite databases get the same uploads: a simulated fleet (three cars, two passes each over a
+route of three sections, so later passes continue and extend earlier segments), one trip with two
+corners, and one trip with a chunk held back (the run must stop at the gap, and the late chunk be
+handled as late). One database is processed chunk by chunk (``run_max_chunks=1``), the other in runs;
+every row of the pooling tables is then compared.
+
+(This comparison found a bug of the one-by-one path: a traversal continued from the previous chunk
+extended the car's newest pass over the segment, which is another trip's when a car's trips are
+processed out of time order; the pass is now looked up within the trip.)
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import uuid
+
+import numpy as np
+import pytest
+from sqlalchemy import select, text
+
+from app import migrate
+from app.batches.models import Batch
+from app.batches.processing import process_batch
+from app.batches.service import store_batch
+from app.batches.validation import validate_batch
+from app.db import Database
+from app.fleet import car_models, simulate_fleet
+from app.settings import Settings
+from app.vehicles.models import Vehicle
+from app.vehicles.service import register_model
+
+SECTIONS = (("B", 300.0), ("D", 300.0), ("C", 300.0))
+
+
+def _uploads() -> list[tuple[str, dict]]:
+    passes, _joins = simulate_fleet(sections=SECTIONS, passes_per_car=2, seed=11)
+    out = [(p.car_name, b) for p in passes for b in p.batches]
+    rng = np.random.default_rng(5)
+    two = copy.deepcopy(passes[0].batches)  # the first car's first pass again, with a second corner
+    trip = f"two-corners-{uuid.uuid4().hex[:6]}"
+    for b in two:
+        b["batch_id"], b["trip_id"] = str(uuid.uuid4()), trip
+        fl = b["corners"]["FL"]
+        b["corners"]["RR"] = dict(fl, sprung_accel_mps2=(np.asarray(fl["sprung_accel_mps2"])
+                                                         + rng.normal(0, 0.02, len(fl["deflection_m"]))).tolist())
+    out += [(passes[0].car_name, b) for b in two]
+    return out
+
+
+def _database(tmp_path, name: str, uploads) -> tuple[Database, Settings, list[str]]:
+    url = f"sqlite:///{tmp_path / (name + '.db')}"
+    migrate.upgrade(url)
+    db = Database(url)
+    settings = Settings(database_url=url, admin_token=None, broker_url=None, chunk_wait_s=0.0)
+    with db.session() as s:
+        vehicles = {}
+        for i, (car, body) in enumerate(sorted(car_models().items())):
+            row = register_model(session=s, body=body)
+            # fixed vehicle ids (no tokens: nothing here authenticates), so the rows compare across the databases
+            s.add(Vehicle(id=f"vehicle-{i}", vehicle_model_id=row.id, label=car))
+            vehicles[car] = f"vehicle-{i}"
+        s.commit()
+        for car, doc in uploads:
+            store_batch(session=s, vehicle_id=vehicles[car], raw=json.dumps(doc).encode(), parsed=validate_batch(doc))
+        ids = list(s.scalars(select(Batch.batch_id).order_by(Batch.vehicle_id, Batch.trip_id, Batch.seq)))
+    return db, settings, ids
+
+
+def _rows(db: Database, table: str, drop: tuple[str, ...] = ()) -> list[dict]:
+    with db.engine.connect() as conn:
+        rows = [dict(r._mapping) for r in conn.execute(text(f"SELECT * FROM {table}"))]
+    for r in rows:
+        for k in ("id",) + drop:
+            r.pop(k, None)
+    return sorted(rows, key=lambda r: json.dumps(r, sort_keys=True, default=str))
+
+
+TABLES = {"segments": (), "segment_passes": (), "segment_vehicles": (), "segment_links": (),
+          "batch_segments": (),
+          "trip_states": ("state", "updated_at", "version"),
+          "batches": ("claimed_at", "processed_at", "processing_seconds", "received_at")}
+
+
+@pytest.fixture(scope="module")
+def processed(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("runs")
+    uploads = _uploads()
+    held = next(i for i, (_c, b) in enumerate(uploads) if b["seq"] == 3)  # one chunk of the first trip held back
+    first, late = uploads[:held] + uploads[held + 1:], [uploads[held]]
+    out = {}
+    for name, run_max in (("one_by_one", 1), ("runs", 16)):
+        db, settings, ids = _database(tmp, name, first)
+        outcomes = [process_batch(db=db, settings=settings, batch_id=b, run_max_chunks=run_max) for b in ids]
+        with db.session() as s:  # the held-back chunk arrives late
+            for car, doc in late:
+                vid = s.scalar(select(Batch.vehicle_id).where(Batch.trip_id == doc["trip_id"]).limit(1))
+                store_batch(session=s, vehicle_id=vid, raw=json.dumps(doc).encode(), parsed=validate_batch(doc))
+        outcomes.append(process_batch(db=db, settings=settings, batch_id=late[0][1]["batch_id"],
+                                      run_max_chunks=run_max))
+        out[name] = (db, outcomes, len(ids) + 1)
+    yield out
+    for db, _o, _n in out.values():
+        db.dispose()
+
+
+def test_runs_happen_and_every_batch_is_done_once(processed):
+    for name, (db, outcomes, n) in processed.items():
+        done = sum(o.batches for o in outcomes if o.status == "done")
+        assert done == n, (name, [(o.status, o.batches) for o in outcomes])
+        with db.engine.connect() as conn:
+            assert conn.execute(text("SELECT count(*) FROM batches WHERE status = 'done'")).scalar() == n
+    runs = [o.batches for o in processed["runs"][1] if o.status == "done"]
+    assert max(runs) > 1 and all(o.batches == 1 for o in processed["one_by_one"][1] if o.status == "done")
+    assert sum(o.status == "skipped" for o in processed["runs"][1]) == sum(r - 1 for r in runs)
+
+
+@pytest.mark.parametrize("table", list(TABLES))
+def test_runs_write_the_rows_of_one_by_one(processed, table):
+    a = _rows(processed["one_by_one"][0], table, TABLES[table])
+    b = _rows(processed["runs"][0], table, TABLES[table])
+    assert len(a) == len(b) and a, (table, len(a), len(b))
+    for ra, rb in zip(a, b):
+        assert ra == rb, (table, {k: (ra[k], rb.get(k)) for k in ra if ra[k] != rb.get(k)})
