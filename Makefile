@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test demo bench accuracy clean
+.PHONY: venv node browser test demo bench accuracy clean
 
 venv: $(STAMP)
 
@@ -15,12 +15,28 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	@touch $(STAMP)
 
-test: venv
+# The map page's browser libraries (Leaflet), from the npm registry as package-lock.json pins them;
+# served from node_modules by the app (app/map/router.py), never committed.
+NODE_STAMP := node_modules/.installed
+
+node: $(NODE_STAMP)
+
+$(NODE_STAMP): package.json package-lock.json
+	@command -v npm >/dev/null 2>&1 || { echo "make: npm not found (Node.js is needed to install the map's Leaflet)"; exit 1; }
+	npm ci --ignore-scripts --no-audit --no-fund
+	@touch $(NODE_STAMP)
+
+# A real headless Chromium for the map's browser tests (Debian's package; Playwright drives it).
+browser:
+	@test -x /usr/bin/chromium || { SUDO=$$(test "$$(id -u)" = 0 || echo sudo); \
+	  $$SUDO apt-get update && $$SUDO apt-get install -y chromium; }
+
+test: venv node browser
 	$(BIN)/python -m pytest -q
 
 # The embedded service on 127.0.0.1:8000 with a simulated fleet driven through it over HTTP;
 # prints the map URL and a viewer token, and keeps serving until Ctrl-C.
-demo: venv
+demo: venv node
 	$(BIN)/roadahead demo --host 127.0.0.1 --port 8000
 
 bench: venv
@@ -30,4 +46,4 @@ accuracy: venv
 	$(BIN)/python benchmarks/accuracy_table.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache node_modules

@@ -317,8 +317,11 @@ def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
     if made_admin:
         typer.echo(f"admin token (made for this demo): {admin}")
     typer.echo(f"viewer token: {viewer['token']}")
-    has_map = any(getattr(r, "path", "") == "/map" for r in api.routes)
-    typer.echo(f"map:  {base}/map#token={viewer['token']}" + ("" if has_map else "  (the map page is not built yet)"))
+    import httpx
+
+    map_ok = httpx.get(f"{base}/map", timeout=10.0).status_code == 200
+    typer.echo(f"map:  {base}/map#token={viewer['token']}"
+               + ("" if map_ok else "  (not installed: run `make`, which runs npm ci for its Leaflet)"))
     typer.echo(f"API:  {base}/docs   segments: {base}/v1/segments?bbox=-180,-90,180,90")
     if keep_running:
         typer.echo("the server keeps running; Ctrl-C stops it", err=True)

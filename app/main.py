@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-import time
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI
 
 from app import problems
 from app.batches.router import router as batches_router
 from app.db import Database
-from app.ops.metrics import Metrics
+from app.map.router import mount_static as mount_map_static
+from app.map.router import router as map_router
+from app.ops.metrics import Metrics, MetricsMiddleware
 from app.ops.router import router as ops_router
 from app.roadahead.graph import RoadModel
 from app.roadahead.router import router as roadahead_router
@@ -46,19 +47,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Road roughness (ISO 8608, IRI) from cars' suspension sensors: the v1 contract.")
     problems.install(app)
 
-    @app.middleware("http")
-    async def _measure(request: Request, call_next):
-        t0 = time.perf_counter()
-        response = await call_next(request)
-        route = request.scope.get("route")
-        path = getattr(route, "path", "unmatched")
-        m = request.app.state.metrics
-        m.requests.labels(request.method, path, str(response.status_code)).inc()
-        m.latency.labels(request.method, path).observe(time.perf_counter() - t0)
-        return response
+    app.add_middleware(MetricsMiddleware)
 
-    for r in (ops_router, vehicles_router, batches_router, segments_router, roadahead_router):
+    for r in (ops_router, vehicles_router, batches_router, segments_router, roadahead_router, map_router):
         app.include_router(r)
+    mount_map_static(app, settings.node_modules_dir)  # /map/static (ours) and /map/vendor/leaflet (node_modules)
 
     def openapi():
         if app.openapi_schema is None:

@@ -28,6 +28,7 @@ class Settings(BaseSettings):
     recency_tau_days: float = Field(180.0, gt=0)  # pooling weight e-folding time
     h3_resolution: int = Field(10, ge=7, le=12)
     worker_name: str | None = Field(None, max_length=100)  # written on the batches a worker claims; default host:pid
+    node_modules_dir: str | None = None  # where `npm ci` put the map's Leaflet; unset: node_modules beside app/
     tile_url: str | None = None  # the map's tile layer, e.g. http://127.0.0.1:8080/{z}/{x}/{y}.png; unset: no tiles
 
     @field_validator("admin_token")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
 from sqlalchemy import func, select
 
@@ -40,3 +42,37 @@ class Metrics:
             self.batches.labels(status).set(counts.get(status, 0))
         self.queue_depth.set(counts.get("queued", 0) + counts.get("processing", 0))
         return generate_latest(self.registry)
+
+
+class MetricsMiddleware:
+    """Request counts and latencies by route template, as plain ASGI.
+
+    Not ``@app.middleware("http")`` (Starlette's BaseHTTPMiddleware): that one runs the app in a task
+    of its own behind memory streams for the request and the response, a cost on every request (a
+    large batch body passes through it chunk by chunk).
+    """
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        t0 = time.perf_counter()
+        status = 500
+
+        async def send_status(message):
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_status)
+        finally:
+            route = scope.get("route")  # set by the router on this same scope
+            path = getattr(route, "path", "unmatched")
+            m = scope["app"].state.metrics
+            m.requests.labels(scope["method"], path, str(status)).inc()
+            m.latency.labels(scope["method"], path).observe(time.perf_counter() - t0)

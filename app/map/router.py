@@ -1,0 +1,124 @@
+"""HTTP edge of the map page: ``/map``, its open config, the caller's session, and the static files.
+
+The page is plain ES modules (``app/map/static``), no build step. Leaflet comes
+from the npm registry at set-up (``make`` runs ``npm ci`` from the committed
+``package-lock.json`` into ``node_modules/``) and is served from there at
+``/map/vendor/leaflet/``; nothing is fetched from a CDN. Without
+``node_modules`` the page answers 503 with a problem document saying to run
+``make``, and the rest of the service is unaffected.
+
+Open without a token (the v1 contract): ``/map``, ``/map/config.json`` and the
+static files. The page's data calls (``/v1/...``, ``/map/session``) carry the
+bearer token, which the page takes from the URL fragment or a form and keeps in
+``sessionStorage`` (``docs/map.md``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from urllib.parse import urlsplit
+
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.responses import HTMLResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
+from app.deps import ReaderDep, SessionDep
+from app.map.service import segment_extent
+from app.problems import problem_response
+
+ROOT = Path(__file__).resolve().parents[2]
+STATIC_DIR = Path(__file__).resolve().parent / "static"
+#: Where ``npm ci`` puts node_modules in a checkout (``ROADAHEAD_NODE_MODULES_DIR`` overrides it: an image).
+DEFAULT_NODE_MODULES = ROOT / "node_modules"
+#: The page pages through ``GET /v1/segments`` with the contract's largest page.
+SEGMENTS_PAGE_LIMIT = 10000
+#: Beyond this many segments in view the page stops loading and asks to zoom in (a browser's SVG limit).
+MAX_SEGMENTS_DRAWN = 50000
+
+router = APIRouter(tags=["map"])
+
+
+def leaflet_dist(node_modules_dir: str | Path | None = None) -> Path:
+    """Leaflet's distribution files as ``npm ci`` installs them (package-lock.json pins the version)."""
+    return Path(node_modules_dir or DEFAULT_NODE_MODULES) / "leaflet" / "dist"
+
+
+def leaflet_installed(node_modules_dir: str | Path | None = None) -> bool:
+    dist = leaflet_dist(node_modules_dir)
+    return (dist / "leaflet-src.esm.js").is_file() and (dist / "leaflet.css").is_file()
+
+
+def _tile_source(tile_url: str | None) -> str:
+    """The CSP source of the tile template's origin (``{s}`` subdomains as ``*``); '' without tiles."""
+    if not tile_url:
+        return ""
+    parts = urlsplit(tile_url)
+    if parts.scheme not in ("http", "https") or not parts.netloc:
+        return ""
+    host = parts.netloc.replace("{s}", "*")
+    return f"{parts.scheme}://{host}"
+
+
+def content_security_policy(tile_url: str | None) -> str:
+    """Everything from this origin only (plus the tile server's images when one is configured)."""
+    tiles = _tile_source(tile_url)
+    img = "'self' data: blob:" + (f" {tiles}" if tiles else "")
+    return ("default-src 'self'; script-src 'self'; style-src 'self'; "
+            f"img-src {img}; connect-src 'self'; font-src 'self'; object-src 'none'; base-uri 'none'; "
+            "frame-ancestors 'none'; form-action 'none'")
+
+
+@router.get("/map", response_class=HTMLResponse, include_in_schema=True,
+            responses={503: {"description": "the browser libraries are not installed (run make)"}})
+def map_page(request: Request):
+    """The fleet engineers' map (HTML). Open; its data calls carry a bearer token."""
+    if not leaflet_installed(request.app.state.settings.node_modules_dir):
+        return problem_response(
+            503, "the map's browser libraries are not installed: node_modules/leaflet is missing. "
+                 "Run `make` in the repository (it runs `npm ci` from package-lock.json), then reload.",
+            title="Map not installed")
+    html = (STATIC_DIR / "index.html").read_text(encoding="utf-8")
+    tile_url = request.app.state.settings.tile_url
+    return HTMLResponse(html, headers={"Content-Security-Policy": content_security_policy(tile_url),
+                                       "Cache-Control": "no-cache", "Referrer-Policy": "no-referrer",
+                                       "X-Content-Type-Options": "nosniff"})
+
+
+@router.get("/map/", include_in_schema=False)
+def map_page_slash():
+    return RedirectResponse("/map", status_code=307)
+
+
+@router.get("/map/config.json")
+def map_config(request: Request) -> dict:
+    """What the page needs before it has a token: the tile layer (null: none) and the paging it uses."""
+    return {"tile_url": request.app.state.settings.tile_url, "tile_max_zoom": 19,
+            "segments_page_limit": SEGMENTS_PAGE_LIMIT, "max_segments_drawn": MAX_SEGMENTS_DRAWN,
+            "api": "/v1"}
+
+
+@router.get("/map/session")
+def map_session(session: SessionDep, principal: ReaderDep) -> dict:
+    """The caller's role and the bbox of all segment centres (``null`` with none): where the page opens.
+
+    Any token; the page calls it first, so a bad token is asked for again before anything else.
+    """
+    return {"role": principal.role, **segment_extent(session=session)}
+
+
+class _VendorFiles(StaticFiles):
+    """Static files from node_modules: a 503 problem (run ``make``), not a 500, while it is not installed."""
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] == "http" and not Path(self.directory).is_dir():
+            response = problem_response(503, "the map's browser libraries (node_modules/leaflet) are not installed: "
+                                             "run `make` (npm ci from package-lock.json)", title="Map not installed")
+            await response(scope, receive, send)
+            return
+        await super().__call__(scope, receive, send)
+
+
+def mount_static(app: FastAPI, node_modules_dir: str | Path | None = None) -> None:
+    """``/map/static`` (our files) and ``/map/vendor/leaflet`` (Leaflet's ``dist/`` from node_modules)."""
+    app.mount("/map/static", StaticFiles(directory=STATIC_DIR), name="map-static")
+    app.mount("/map/vendor/leaflet", _VendorFiles(directory=leaflet_dist(node_modules_dir), check_dir=False),
+              name="map-leaflet")
