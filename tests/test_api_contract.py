@@ -668,6 +668,21 @@ def test_one_segment_has_psd_octave_bands_and_history(client, world):
     assert page == hist[1:2]
 
 
+@pytest.mark.parametrize("change, paths", [
+    ({"lat": None}, ["$.query.lat"]),
+    ({"lon": "east"}, ["$.query.lon"]),
+    ({"heading_deg": 360}, ["$.query.heading_deg"]),
+    ({"speed_mps": 0}, ["$.query.speed_mps"]),
+    ({"speed_mps": "nan", "lat": 91}, ["$.query.speed_mps", "$.query.lat"]),
+    ({"horizon_m": "inf"}, ["$.query.horizon_m"]),
+])
+def test_road_ahead_query_gets_422_naming_each_bad_parameter(client, world, change, paths):
+    params = dict(lat=C_START[0], lon=C_START[1], heading_deg=C_HEADING, speed_mps=20) | change
+    params = {k: v for k, v in params.items() if v is not None}
+    body = assert_problem(client.get("/v1/road-ahead", params=params, headers=bearer(world.viewer)), 422, *paths)
+    assert len(body["errors"]) == len(paths)
+
+
 def test_road_ahead_rejects_a_horizon_over_5000_m(client, world):
     r = client.get("/v1/road-ahead", params=dict(lat=C_START[0], lon=C_START[1], heading_deg=C_HEADING, speed_mps=20,
                                                  horizon_m=6000), headers=bearer(world.viewer))

@@ -67,7 +67,7 @@ class SegView:
     """One segment as road-ahead needs it (immutable once in a snapshot)."""
 
     __slots__ = ("segment_id", "cell", "lat", "lon", "heading_deg", "length_m", "iso_class", "gd_n0_m3",
-                 "waviness", "n", "logn", "logg", "static", "fp", "head", "tail")
+                 "waviness", "n", "logn", "logg", "static", "fp", "head", "tail", "ride")
 
 
 def _js(x) -> str:
@@ -89,6 +89,7 @@ def _view(r) -> SegView:
     v.n = n[keep][order]
     g = g[keep][order]
     v.logn, v.logg = np.log(v.n), np.log(g)
+    v.ride = _ride_inputs(v)
     # the answer's fields that do not depend on the query, in the response model's order
     v.static = (r[0], r[6], r[7], r[9], round(r[10], 3), r[11], iso_utc(r[12]))
     v.fp = (r[15], r[11], r[12])
@@ -193,33 +194,56 @@ def refresh_snapshot(db, snap: Snapshot) -> Snapshot:
     return Snapshot(by_cell, by_id, nxt, links, check)
 
 
+#: Offset of log n between the segments' curves laid end to end for one ``np.interp`` (log n spans < 20). [-]
+_CURVE_SHIFT = 64.0
+
+
+def _ride_inputs(s) -> tuple:
+    """What :func:`ride_bands` reads of a segment: (Gd(n0), waviness, n_lo, n_hi) as floats, None if unusable."""
+    g0 = s.gd_n0_m3
+    if g0 is None or not (math.isfinite(g0) and g0 > 0):
+        return None
+    ww = s.waviness or 2.0
+    has_curve = np.asarray(s.n).size >= 2
+    return (float(g0), float(ww) if math.isfinite(ww) else 2.0,
+            float(s.n[0]) if has_curve else math.inf, float(s.n[-1]) if has_curve else -math.inf)
+
+
 def ride_bands(speed_mps: float, segs) -> list[tuple[str, str]]:
-    """``estimator.ride.ride_hint`` (band, hint) for many segments at one speed: the same arithmetic, one pass."""
+    """``estimator.ride.ride_hint`` (band, hint) for many segments at one speed: the same arithmetic, one pass.
+
+    The segments' measured log-PSD curves are laid end to end along log n (``_CURVE_SHIFT`` apart), so one
+    ``np.interp`` evaluates all of them; the model and the masks are one numpy expression for all segments.
+    """
     v = float(speed_mps)
     n_f = _F / v
     log_nf = np.log(n_f)
     x = n_f / N0_CYCLES_PER_M
-    G = np.empty((len(segs), _F.size))
+    inputs = []
+    xs, ys = [], []
     for i, s in enumerate(segs):
-        gd0 = s.gd_n0_m3
-        if gd0 is None or not (math.isfinite(gd0) and gd0 > 0):  # the reference raises: so do we
-            ride_hint(speed_mps=v, gd_n0_m3=gd0, waviness=s.waviness or 2.0)
-        w = s.waviness or 2.0
-        w = float(w) if math.isfinite(w) else 2.0
-        model = gd0 * x ** (-w)
-        if s.n.size >= 2:
-            inside = (n_f >= s.n[0]) & (n_f <= s.n[-1])
-            G[i] = np.where(inside, np.exp(np.interp(log_nf, s.logn, s.logg)), model)
-        else:
-            G[i] = model
+        r = getattr(s, "ride", None) or _ride_inputs(s)
+        if r is None:  # the reference raises: so do we
+            ride_hint(speed_mps=v, gd_n0_m3=s.gd_n0_m3, waviness=s.waviness or 2.0)
+        inputs.append(r)
+        if r[2] <= r[3]:
+            xs.append(np.asarray(s.logn, dtype=float) + _CURVE_SHIFT * i)
+            ys.append(s.logg)
+    gd0, w, lo, hi = (np.array(c) for c in zip(*inputs))
+    G = gd0[:, None] * x[None, :] ** (-w[:, None])
+    if xs:
+        shifted = log_nf[None, :] + _CURVE_SHIFT * np.arange(len(segs))[:, None]
+        measured = np.exp(np.interp(shifted, np.concatenate(xs), np.concatenate(ys)))
+        inside = (n_f[None, :] >= lo[:, None]) & (n_f[None, :] <= hi[:, None])
+        G = np.where(inside, measured, G)
     y = _W2 * (G / v)
     e_p = np.trapezoid(y[:, :_POINTS], _FP, axis=1)
     e_s = np.trapezoid(y[:, _POINTS:], _FS, axis=1)
     out = []
-    for s, ep, es in zip(segs, e_p.tolist(), e_s.tolist()):
+    for g0, ep, es in zip(gd0.tolist(), e_p.tolist(), e_s.tolist()):
         r = (es / ep) / _ISO_RATIO if ep > 0 else float("inf")
         band = "secondary" if r > SECONDARY_RATIO else "primary" if r < PRIMARY_RATIO else "broadband"
-        out.append((band, "normal" if s.gd_n0_m3 < SMOOTH_GD_N0_M3 else _HINT[band]))
+        out.append((band, "normal" if g0 < SMOOTH_GD_N0_M3 else _HINT[band]))
     return out
 
 

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+import math
+from typing import Literal
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, Field, field_validator
 from starlette.concurrency import run_in_threadpool
 
-from app.deps import ReaderDep, SessionDep
+from app.deps import ReaderDep, SessionDep, current_principal
+from app.problems import Problem
 from app.roadahead import service
 
 router = APIRouter(prefix="/v1", tags=["road-ahead"])
@@ -59,20 +61,69 @@ def _road_ahead_db(db, **kw) -> dict:
         return service.road_ahead_db(session=session, **kw)
 
 
-@router.get("/road-ahead", response_model=RoadAheadOut)
-async def get_road_ahead(request: Request, _p: ReaderDep,
-                         lat: Annotated[float, Query(ge=-90, le=90, allow_inf_nan=False)],
-                         lon: Annotated[float, Query(ge=-180, le=180, allow_inf_nan=False)],
-                         heading_deg: Annotated[float, Query(ge=0, lt=360, allow_inf_nan=False)],
-                         speed_mps: Annotated[float, Query(gt=0, le=100, allow_inf_nan=False)],
-                         horizon_m: Annotated[float, Query(gt=0, le=MAX_HORIZON_M, allow_inf_nan=False)] = 1000.0):
-    """From the in-memory read model (``app.roadahead.graph``): no query, no thread hop, when it is current.
+#: GET /v1/road-ahead's query: (name, lower bound, lower inclusive, upper bound, upper inclusive, default).
+ROAD_AHEAD_QUERY = (("lat", -90.0, True, 90.0, True, None), ("lon", -180.0, True, 180.0, True, None),
+                    ("heading_deg", 0.0, True, 360.0, False, None), ("speed_mps", 0.0, False, 100.0, True, None),
+                    ("horizon_m", 0.0, False, MAX_HORIZON_M, True, 1000.0))
 
-    The model refreshes first when this process committed segment changes it has not seen (read-your-writes);
-    until its first load succeeds, the database walk answers.
+
+def _query_parameters_openapi() -> list[dict]:
+    out = []
+    for name, lo, lo_in, hi, hi_in, default in ROAD_AHEAD_QUERY:
+        schema = {"type": "number", "title": name, ("minimum" if lo_in else "exclusiveMinimum"): lo,
+                  ("maximum" if hi_in else "exclusiveMaximum"): hi}
+        if default is not None:
+            schema["default"] = default
+        out.append({"name": name, "in": "query", "required": default is None, "schema": schema})
+    return out
+
+
+def parse_road_ahead_query(params) -> dict:
+    """The five numbers of the query, checked as the OpenAPI document states; 422 naming each bad one.
+
+    By hand rather than as FastAPI parameters: their per-parameter validation and the dependency
+    resolution were a third of this endpoint's time in the server, the hottest path of the service
+    (``benchmarks/bench_road_ahead.py``).
     """
-    kw = dict(lat=lat, lon=lon, heading_deg=heading_deg, speed_mps=speed_mps, horizon_m=horizon_m,
-              resolution=request.app.state.settings.h3_resolution)
+    values, errors = {}, []
+    for name, lo, lo_in, hi, hi_in, default in ROAD_AHEAD_QUERY:
+        raw = params.get(name)
+        path = f"$.query.{name}"
+        if raw is None:
+            if default is None:
+                errors.append({"path": path, "message": "Field required"})
+            else:
+                values[name] = default
+            continue
+        try:
+            x = float(raw)
+        except ValueError:
+            errors.append({"path": path, "message": "Input should be a valid number"})
+            continue
+        if not math.isfinite(x):
+            errors.append({"path": path, "message": "Input should be a finite number"})
+        elif (x < lo if lo_in else x <= lo) or (x > hi if hi_in else x >= hi):
+            errors.append({"path": path, "message": f"Input should be {'>=' if lo_in else '>'} {lo:g} and "
+                                                    f"{'<=' if hi_in else '<'} {hi:g}"})
+        else:
+            values[name] = x
+    if errors:
+        raise Problem(422, f"{len(errors)} invalid field(s)", errors=errors)
+    return values
+
+
+@router.get("/road-ahead", response_model=RoadAheadOut, openapi_extra={"parameters": _query_parameters_openapi()},
+            responses={401: {}, 422: {}})
+async def get_road_ahead(request: Request):
+    """The road ahead of a car at (``lat``, ``lon``) heading ``heading_deg`` at ``speed_mps``, to ``horizon_m``.
+
+    From the in-memory read model (``app.roadahead.graph``): no query, no thread hop, when it is current.
+    The model refreshes first when this process committed segment changes it has not seen (read-your-writes);
+    until its first load succeeds, the database walk answers. Any token.
+    """
+    await current_principal(request)  # any role may ask (the contract); 401 without a known token
+    kw = parse_road_ahead_query(request.query_params)
+    kw["resolution"] = request.app.state.settings.h3_resolution
     model = getattr(request.app.state, "road_model", None)
     if model is not None:
         if model.stale():

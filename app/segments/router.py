@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import gzip
 from datetime import datetime
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+import orjson
+from fastapi import APIRouter, Query, Request, Response
 from sqlalchemy import select
+from sqlalchemy.orm import defer
 
 from app.batches.validation import parse_rfc3339
 from app.deps import ReaderDep, SessionDep
@@ -15,6 +18,19 @@ from app.segments.models import Segment
 from app.segments.service import feature
 
 router = APIRouter(prefix="/v1", tags=["segments"])
+
+#: A listing from this size on goes gzipped to a client that accepts it (a map view of 10,000 segments is
+#: 5.4 MB of JSON, 1.1 MB gzipped at level 5). Here, not as a middleware: every other answer is small, and
+#: a middleware costs every request. [bytes]
+GZIP_MIN_BYTES = 16 * 1024
+
+
+def _json_maybe_gzip(request: Request, body: bytes) -> Response:
+    headers = {"Vary": "Accept-Encoding"}
+    if len(body) >= GZIP_MIN_BYTES and "gzip" in request.headers.get("accept-encoding", "").lower():
+        body = gzip.compress(body, compresslevel=5)
+        headers["Content-Encoding"] = "gzip"
+    return Response(body, media_type="application/json", headers=headers)
 
 
 def _bbox(text: str) -> tuple[float, float, float, float]:
@@ -29,7 +45,7 @@ def _bbox(text: str) -> tuple[float, float, float, float]:
 
 
 @router.get("/segments")
-def list_segments(session: SessionDep, _p: ReaderDep, bbox: str,
+def list_segments(request: Request, session: SessionDep, _p: ReaderDep, bbox: str,
                   min_passes: Annotated[int, Query(ge=0)] = 0,
                   iso_class: Annotated[str | None, Query(pattern="^[A-H](,[A-H])*$")] = None,
                   updated_since: str | None = None,
@@ -37,7 +53,8 @@ def list_segments(session: SessionDep, _p: ReaderDep, bbox: str,
                   cursor: str | None = None):
     """Segments whose centre lies in ``bbox``, as a GeoJSON FeatureCollection with ``next_cursor``."""
     lo_lon, lo_lat, hi_lon, hi_lat = _bbox(bbox)
-    q = select(Segment).where(Segment.lon >= lo_lon, Segment.lon <= hi_lon, Segment.lat >= lo_lat,
+    # the pooled spectra (two JSON lists a row) are not part of a listing: not read, not decoded
+    q = select(Segment).options(defer(Segment.psd_wsum), defer(Segment.psd_w)).where(Segment.lon >= lo_lon, Segment.lon <= hi_lon, Segment.lat >= lo_lat,
                               Segment.lat <= hi_lat, Segment.passes >= min_passes)
     if iso_class:
         q = q.where(Segment.iso_class.in_(iso_class.split(",")))
@@ -53,8 +70,10 @@ def list_segments(session: SessionDep, _p: ReaderDep, bbox: str,
     rows = session.scalars(q.order_by(Segment.segment_id).limit(limit + 1)).all()
     more = len(rows) > limit
     rows = rows[:limit]
-    return {"type": "FeatureCollection", "features": [feature(r) for r in rows],
-            "next_cursor": rows[-1].segment_id if more else None}
+    # orjson straight to bytes: FastAPI's jsonable_encoder and json.dumps took most of a 10,000-feature page
+    body = orjson.dumps({"type": "FeatureCollection", "features": [feature(r) for r in rows],
+                         "next_cursor": rows[-1].segment_id if more else None})
+    return _json_maybe_gzip(request, body)
 
 
 @router.get("/segments/{segment_id}")
