@@ -219,11 +219,14 @@ def reprocess(status: str = typer.Option("failed", help="Which stored batches: f
         ids = list(s.scalars(q.order_by(Batch.vehicle_id, Batch.trip_id, Batch.seq)))
         requeue(s, ids)
         s.commit()
-    counts: dict[str, int] = {}
     with typer.progressbar(ids, label=f"reprocessing {len(ids)} batch(es)", file=sys.stderr) as bar:
-        for bid in bar:
-            out = process_batch(db=db, settings=settings.model_copy(update={"chunk_wait_s": 0.0}), batch_id=bid)
-            counts[out.status] = counts.get(out.status, 0) + 1
+        for bid in bar:  # a trip's chunks queued in a row go as one run: the later ids are then skipped here
+            process_batch(db=db, settings=settings.model_copy(update={"chunk_wait_s": 0.0}), batch_id=bid)
+    counts: dict[str, int] = {}
+    with db.session() as s:
+        for i in range(0, len(ids), 500):
+            for st in s.scalars(select(Batch.status).where(Batch.batch_id.in_(ids[i:i + 500]))):
+                counts[st] = counts.get(st, 0) + 1
     typer.echo(json.dumps({"batches": len(ids), **counts}))
 
 

@@ -472,8 +472,10 @@ def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, 
     common = [c for c in ref["cells"] if c in snap["cells"]
               and (snap["cells"][c]["windows"], snap["cells"][c]["passes"]) ==
               (ref["cells"][c]["windows"], ref["cells"][c]["passes"])]
-    # the order decides which cells a grazed stretch's windows join (measured: 0-7 of 17 cells differ)
-    assert len(common) >= 0.4 * len(ref["cells"]), (len(common), len(ref["cells"]))
+    # the order decides which cells a grazed stretch's windows join (measured: 0-7 of 17 cells differ chunk by
+    # chunk; with trips' queued chunks processed as runs, whole trips go first: 2-5 of 17 in three runs here,
+    # 11 once on a loaded machine)
+    assert len(common) >= 0.25 * len(ref["cells"]), (len(common), len(ref["cells"]))
     passes = lambda cells: sum(c["passes"] for c in cells.values())  # noqa: E731
     assert abs(passes(snap["cells"]) - passes(ref["cells"])) <= 0.1 * passes(ref["cells"])
     assert n_features == len(snap["cells"])
@@ -492,7 +494,8 @@ def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, 
         f"\nscaled: {n} batches, {len(ref['cells'])} segments; upload {t_uploaded - t0:.1f} s; "
         f"killed after {kill['done']} done, {kill['t'] - t0:.1f} s in; all done {t_all - kill['t']:.1f} s "
         f"after the kill; orphans {sorted(orphans)}; attempts histogram {dict(sorted(attempts.items()))}; "
-        f"worst Gd(n0) difference {100 * worst:.3g} %\n")
+        f"worst Gd(n0) difference {100 * worst:.3g} %; cells equal to the embedded run {len(common)} of "
+        f"{len(ref['cells'])}\n")
 
 
 def test_rabbitmq_broker_one_worker(tmp_path, pg_url, amqp_url):
