@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import importlib.util
 import json
 import os
 import platform
@@ -61,15 +60,6 @@ VIEWPORT = {"width": 1400, "height": 900}
 PER_ROAD = 100
 #: Each move of the refresh table is timed this many times (median), with the lines' halo filter on and off.
 REFRESH_REPEATS = 3
-
-
-def _road_bench():
-    """benchmarks/bench_road_ahead.py as a module (its build_segments, make_viewer_token, start_server)."""
-    spec = importlib.util.spec_from_file_location("bench_road_ahead", ROOT / "benchmarks" / "bench_road_ahead.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("bench_road_ahead", mod)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def seed(tmp: Path, name: str, roads: int, seed_: int, rb) -> dict:
@@ -192,7 +182,7 @@ def main() -> int:
     load0 = os.getloadavg()
     print(f"bench_map: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {cpu_model()}, nproc {os.cpu_count()}, "
           f"Python {platform.python_version()}, load average {load0[0]:.2f}")
-    rb = _road_bench()
+    import bench_road_ahead as rb  # its build_segments, make_viewer_token, start_server (this folder is on sys.path)
     tmp = Path(tempfile.mkdtemp(prefix="bench-map-"))
     sizes = {"big": seed(tmp, "big", args.roads, args.seed, rb),
              "base": seed(tmp, "base", args.baseline_roads, args.seed + 1, rb)}
