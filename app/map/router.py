@@ -47,15 +47,33 @@ def leaflet_installed(node_modules_dir: str | Path | None = None) -> bool:
     return (dist / "leaflet-src.esm.js").is_file() and (dist / "leaflet.css").is_file()
 
 
+#: Leaflet's default ``subdomains`` (what ``{s}`` in a tile URL stands for).
+TILE_SUBDOMAINS = ("a", "b", "c")
+
+
 def _tile_source(tile_url: str | None) -> str:
-    """The CSP source of the tile template's origin (``{s}`` subdomains as ``*``); '' without tiles."""
+    """The CSP source(s) of the tile template's origin; '' without tiles.
+
+    ``{s}`` as the leftmost label of the host (``https://{s}.tile.example.org/...``) becomes the
+    wildcard ``*.tile.example.org``, the only place CSP allows one. ``{s}`` anywhere else in the host
+    (``tile-{s}.example.org``) cannot be a wildcard: the three hosts of Leaflet's default subdomains
+    a, b, c are listed instead. A host with any other template is not allowed at all ('').
+    """
     if not tile_url:
         return ""
     parts = urlsplit(tile_url)
     if parts.scheme not in ("http", "https") or not parts.netloc:
         return ""
-    host = parts.netloc.replace("{s}", "*")
-    return f"{parts.scheme}://{host}"
+    host = parts.netloc.rsplit("@", 1)[-1]  # never a user:password into the header
+    if host.startswith("{s}.") and "{" not in host[4:]:
+        hosts = ["*" + host[3:]]
+    elif "{s}" in host:
+        hosts = [host.replace("{s}", sub) for sub in TILE_SUBDOMAINS]
+    else:
+        hosts = [host]
+    if any("{" in h or "}" in h or "*" in h[1:] or " " in h or ";" in h for h in hosts):
+        return ""
+    return " ".join(f"{parts.scheme}://{h}" for h in hosts)
 
 
 def content_security_policy(tile_url: str | None) -> str:

@@ -3,22 +3,29 @@
 // The token comes from the URL fragment (#token=..., removed from the address bar at once with
 // history.replaceState, so it is neither bookmarked nor sent as a Referer) or from a small form; it is
 // kept in this tab's sessionStorage and sent only as an `Authorization: Bearer` header, never in a URL.
-// A 401 clears it and asks again; the call is then retried with the new token.
+// A 401 clears it and asks again; the call is then retried with the new token. A token in a fragment
+// opened later in the same tab (hashchange) is adopted the same way (map.js).
 
 const KEY = 'roadahead.token';
+/** The token form was closed without a token: do not open it again by itself (see ask()). */
+let declined = false;
 
-/** Take `token=` out of the fragment (keeping anything else there) into sessionStorage. */
+/**
+ * Take `token=` out of the fragment into sessionStorage, keeping anything else there as it was written
+ * (e.g. `view=15/57.7/11.9`); true when a token was adopted.
+ */
 export function adoptFragmentToken() {
   const hash = window.location.hash.replace(/^#/, '');
   if (!hash) return false;
-  const params = new URLSearchParams(hash);
-  const token = params.get('token');
-  if (token === null) return false;
-  params.delete('token');
-  const rest = params.toString();
+  const parts = hash.split('&');
+  const isToken = (part) => new URLSearchParams(part).has('token');
+  const found = parts.find(isToken);
+  if (found === undefined) return false;
+  const token = new URLSearchParams(found).get('token') || '';
+  const rest = parts.filter((part) => part && !isToken(part)).join('&');
   history.replaceState(history.state, '', window.location.pathname + window.location.search + (rest ? '#' + rest : ''));
   if (token.trim()) {
-    sessionStorage.setItem(KEY, token.trim());
+    setToken(token.trim());
     return true;
   }
   return false;
@@ -29,6 +36,7 @@ export function getToken() {
 }
 
 export function setToken(token) {
+  declined = false;
   sessionStorage.setItem(KEY, token);
   onTokenChange();
 }
@@ -56,15 +64,27 @@ export class ApiError extends Error {
   }
 }
 
-// Asking for a token: the page supplies the function that opens its form (resolves with the token).
-let askForToken = async () => { throw new ApiError(401, 'no token'); };
+// Asking for a token: the page supplies the function that opens its form (resolves with the token, or
+// rejects when the form is closed without one). One form at a time: every call waiting for a token
+// shares it. Once the form was closed without a token, calls needing one fail at once
+// (ApiError 401 'no token given') instead of opening it again, until a token is set or
+// allowTokenPrompt() is called (the "Token…" button).
+let askForToken = async () => { throw new ApiError(401, 'no token given'); };
 let pendingAsk = null;
 export function setTokenPrompt(fn) {
   askForToken = fn;
 }
+export function allowTokenPrompt() {
+  declined = false;
+}
 function ask(reason) {
+  if (declined) return Promise.reject(new ApiError(401, 'no token given'));
   if (!pendingAsk) {
-    pendingAsk = askForToken(reason).then((t) => { setToken(t); return t; }).finally(() => { pendingAsk = null; });
+    pendingAsk = Promise.resolve()
+      .then(() => askForToken(reason))
+      .then((t) => { setToken(t); return t; },
+        (e) => { declined = true; throw e instanceof ApiError ? e : new ApiError(401, 'no token given'); })
+      .finally(() => { pendingAsk = null; });
   }
   return pendingAsk;
 }

@@ -11,7 +11,8 @@
 // even steps over [0, 0.85] of the map and reversed: A (smooth) light yellow-green, H (very rough) dark
 // purple, so that on a light map the roughest roads are the most salient. The light end (0.85 to 1,
 // the pale yellow) is left out because it does not read on a light background; the lines also get a
-// thin dark halo (map.css). See docs/map.md.
+// thin dark halo (map.css), and F-H a second cue (classLine). Unclassified segments (iso_class null) are
+// grey. See docs/map.md.
 
 export const N0_CYCLES_PER_M = 0.1;
 export const WAVINESS = 2;
@@ -34,6 +35,21 @@ export const BY_LETTER = Object.fromEntries(CLASSES.map((c) => [c.letter, c]));
 /** The colour of a class letter; grey for an unknown or missing class. */
 export function classColour(letter) {
   return (BY_LETTER[letter] || { colour: '#888888' }).colour;
+}
+
+/**
+ * How a segment of a class is drawn: its colour, and for the three darkest classes (whose purples are
+ * the hardest to tell apart) a second cue: F-H 1.5 px wider, G dashed long, H dashed short. The legend
+ * draws the same. `dash` is an SVG stroke-dasharray (null: solid).
+ */
+export function classLine(letter) {
+  const c = BY_LETTER[letter];
+  const k = c ? c.index : -1;
+  return {
+    colour: classColour(letter),
+    weight: k >= 5 ? 6.5 : 5,
+    dash: letter === 'G' ? '9 3' : letter === 'H' ? '4 2.5' : null,
+  };
 }
 
 /** A class's Gd at n (the band edges as Gd(n) = Gd(n0) (n/n0)^-2). [m^3] */

@@ -8,8 +8,10 @@
 // (segments drawn) and data-generation (completed refreshes).
 
 import * as L from '../vendor/leaflet/leaflet-src.esm.js';
-import { adoptFragmentToken, api, ApiError, clearToken, config, getToken, onToken, setTokenPrompt, stats } from './api.js';
-import { CLASSES, BY_LETTER, classColour, classRange } from './iso8608.js';
+import {
+  adoptFragmentToken, allowTokenPrompt, api, ApiError, clearToken, config, getToken, onToken, setTokenPrompt, stats,
+} from './api.js';
+import { CLASSES, BY_LETTER, classColour, classLine, classRange } from './iso8608.js';
 import { psdChart, historyChart } from './charts.js';
 import { Graticule } from './graticule.js';
 import { download, toCsv, toGeoJson } from './export.js';
@@ -67,24 +69,48 @@ function chip(letter) {
 }
 
 // ----------------------------------------------------------------------------- the token form
+/**
+ * Open the token form; resolves with the token typed in, rejects (ApiError 401 'no token given') when the
+ * form is closed without one. Escape is refused while a token is needed, but the browser closes a modal
+ * dialog anyway on a second Escape without a user gesture in between: the promise settles on 'close', so
+ * nothing waits for a token forever.
+ */
 function tokenPrompt(reason) {
-  return new Promise((resolve) => {
+  return new Promise((resolve, reject) => {
     const dlg = $('token-dialog'), form = $('token-form'), input = $('token-input');
     $('token-reason').textContent = reason;
     input.value = '';
-    const done = (e) => {
+    let given = null;
+    const onSubmit = (e) => {
       e.preventDefault();
       const t = input.value.trim();
       if (!t) return;
-      form.removeEventListener('submit', done);
+      given = t;
       dlg.close();
-      resolve(t);
     };
-    form.addEventListener('submit', done);
-    dlg.addEventListener('cancel', (e) => e.preventDefault(), { once: true }); // a token is needed
+    const onCancel = (e) => e.preventDefault(); // a token is needed (every Escape, not only the first)
+    const onClose = () => {
+      form.removeEventListener('submit', onSubmit);
+      dlg.removeEventListener('cancel', onCancel);
+      dlg.removeEventListener('close', onClose);
+      if (given) resolve(given);
+      else reject(new ApiError(401, 'no token given'));
+    };
+    form.addEventListener('submit', onSubmit);
+    dlg.addEventListener('cancel', onCancel);
+    dlg.addEventListener('close', onClose);
     if (!dlg.open) dlg.showModal();
     input.focus();
   });
+}
+
+/** A token from a fragment opened while the form is open is used as if typed in. */
+function submitTokenForm(token) {
+  const dlg = $('token-dialog');
+  if (!dlg.open) return false;
+  $('token-input').value = token;
+  $('token-form').requestSubmit();
+  return true;
 }
 
 function showTokenState(token, role) {
@@ -96,13 +122,17 @@ let map, segmentRenderer, segmentGroup, hoverTip, cfg;
 const layers = new Map(); // segment_id -> layer (layer.feature: the GeoJSON feature)
 let selectedId = null;
 let refreshTimer = null, controller = null, refreshSeq = 0, generation = 0;
-let detailController = null;
+let detailController = null, detailSeq = 0;
 let role = null;
+/** What the drawn layers are the answer to: the bbox and filters of the last completed refresh (export). */
+let drawnMeta = null;
 
 function setMapState(state, extra = {}) {
   const el = $('map');
   el.dataset.state = state;
   for (const [k, v] of Object.entries(extra)) el.dataset[k] = String(v);
+  // export only what a completed refresh drew (not a half-loaded or failed one)
+  for (const id of ['export-geojson', 'export-csv']) $(id).disabled = state !== 'ready';
 }
 
 function status(text) {
@@ -150,6 +180,22 @@ function buildFilters() {
 }
 
 // ----------------------------------------------------------------------------- the legend
+/** A short line as the map draws a segment of `letter` (colour, width, dash), for the legend. */
+function swatch(letter) {
+  const NS = 'http://www.w3.org/2000/svg';
+  const st = classLine(letter);
+  const svg = document.createElementNS(NS, 'svg');
+  for (const [k, v] of Object.entries({ class: `swatch-line cls-${letter || 'none'}`, width: 26, height: 9,
+    viewBox: '0 0 26 9', 'aria-hidden': 'true' })) svg.setAttribute(k, v);
+  const line = document.createElementNS(NS, 'line');
+  for (const [k, v] of Object.entries({ x1: 0, y1: 4.5, x2: 26, y2: 4.5, stroke: st.colour, 'stroke-width': st.weight })) {
+    line.setAttribute(k, v);
+  }
+  if (st.dash) line.setAttribute('stroke-dasharray', st.dash);
+  svg.appendChild(line);
+  return svg;
+}
+
 function legendControl() {
   const ctl = L.control({ position: 'bottomright' });
   ctl.onAdd = () => {
@@ -158,19 +204,18 @@ function legendControl() {
     h.className = 'legend-title';
     h.textContent = 'ISO 8608 class, Gd(n0) ×10⁻⁶ m³';
     div.appendChild(h);
-    for (const c of CLASSES) {
+    for (const c of [...CLASSES, null]) {
       const row = document.createElement('div');
       row.className = 'legend-row';
-      const sw = document.createElement('span');
-      sw.className = `swatch cls-${c.letter}`;
+      row.dataset.class = c ? c.letter : 'none';
       const t = document.createElement('span');
-      t.textContent = `${c.letter}  ${classRange(c)}`;
-      row.append(sw, t);
+      t.textContent = c ? `${c.letter}  ${classRange(c)}` : 'no class (not yet fitted)';
+      row.append(swatch(c ? c.letter : null), t);
       div.appendChild(row);
     }
     const note = document.createElement('div');
     note.className = 'legend-note';
-    note.textContent = 'drawn right of the direction of travel; arrows from zoom 15';
+    note.textContent = 'drawn right of the direction of travel; arrows from zoom 15; F–H wider, G and H dashed';
     div.appendChild(note);
     L.DomEvent.disableClickPropagation(div);
     return div;
@@ -201,7 +246,13 @@ function arrowDefs() {
 }
 
 function styleFor(props) {
-  return { color: classColour(props.iso_class), weight: 5, opacity: 0.95, lineCap: 'butt' };
+  const st = classLine(props.iso_class);
+  return { color: st.colour, weight: st.weight, dashArray: st.dash, opacity: 0.95, lineCap: 'butt' };
+}
+
+/** What a screen reader says for a segment (the path is a button: Enter or Space opens the detail). */
+function segmentLabel(p) {
+  return `segment, class ${BY_LETTER[p.iso_class] ? p.iso_class : 'none'}, Gd(n0) ${fmtGd(p.gd_n0_m3)}`;
 }
 
 function setClasses(layer, props) {
@@ -227,6 +278,9 @@ function addFeature(f) {
       old.setStyle(styleFor(f.properties));
       setClasses(old, f.properties);
     }
+    if (was.properties.iso_class !== f.properties.iso_class || was.properties.gd_n0_m3 !== f.properties.gd_n0_m3) {
+      old.getElement()?.setAttribute('aria-label', segmentLabel(f.properties));
+    }
     if (!sameLine(was.geometry.coordinates, f.geometry.coordinates)) {
       old.setLatLngs(f.geometry.coordinates.map(([lon, lat]) => [lat, lon]));
     }
@@ -241,6 +295,9 @@ function addFeature(f) {
   segmentGroup.addLayer(layer);
   const el = layer.getElement();
   el.setAttribute('data-segment-id', id);
+  el.setAttribute('tabindex', '0');
+  el.setAttribute('role', 'button');
+  el.setAttribute('aria-label', segmentLabel(f.properties));
   setClasses(layer, f.properties);
   layers.set(id, layer);
 }
@@ -273,11 +330,14 @@ function removeStale(seen) {
   }
 }
 
+/** The view as the API's bbox, each edge clamped to [-180, 180] / [-90, 90] (a view past the antimeridian
+ * or a pole would otherwise get a 422). */
 function viewBbox() {
   const b = map.getBounds();
   const r = (v) => Math.round(v * 1e6) / 1e6;
-  const w = Math.max(-180, r(b.getWest())), e = Math.min(180, r(b.getEast()));
-  const s = Math.max(-90, r(b.getSouth())), n = Math.min(90, r(b.getNorth()));
+  const clamp = (v, lim) => Math.min(lim, Math.max(-lim, r(v)));
+  const w = clamp(b.getWest(), 180), e = clamp(b.getEast(), 180);
+  const s = clamp(b.getSouth(), 90), n = clamp(b.getNorth(), 90);
   return [w, s, e, n].join(',');
 }
 
@@ -328,15 +388,17 @@ async function refresh() {
       entry.painted_ms = perf.paintedAt - perf.refreshStart;
     }));
     generation += 1;
+    drawnMeta = { bbox, filters: params };
     setMapState('ready', { bbox, count: layers.size, generation });
     status(none ? 'no class selected: nothing drawn'
       : `${layers.size} segment${layers.size === 1 ? '' : 's'} in view` + (capped ? ' (the first ' +
         `${layers.size}: zoom in for the rest)` : ''));
   } catch (e) {
-    if (e.name === 'AbortError' || signal.aborted) return;
+    if (e.name === 'AbortError' || signal.aborted || mine !== refreshSeq) return;
     generation += 1;
     setMapState('error', { bbox, generation });
-    status(`could not load the segments: ${e.message}`);
+    status(e instanceof ApiError && e.status === 401 && !getToken()
+      ? 'no token: "Token…" at the top sets one' : `could not load the segments: ${e.message}`);
   }
 }
 
@@ -371,6 +433,32 @@ function bindHover() {
   segmentGroup.on('click', (e) => openDetail(e.layer.feature.properties.segment_id));
 }
 
+/** The keyboard: each segment is a focusable button (Tab), Enter or Space opens its detail. */
+function bindKeyboard() {
+  const pane = map.getPane('segments');
+  const layerOf = (el) => el && el.dataset && el.dataset.segmentId && layers.get(el.dataset.segmentId);
+  pane.addEventListener('keydown', (e) => {
+    const layer = layerOf(e.target);
+    if (!layer || (e.key !== 'Enter' && e.key !== ' ')) return;
+    e.preventDefault(); // Space would scroll
+    e.stopPropagation(); // not Leaflet's keyboard panning/zooming
+    openDetail(layer.feature.properties.segment_id);
+  });
+  pane.addEventListener('focusin', (e) => {
+    const layer = layerOf(e.target);
+    if (!layer) return;
+    e.target.classList.add('hover');
+    if (!e.target.matches(':focus-visible')) return; // a click focuses it too: no panning then
+    const centre = layer.getCenter();
+    if (!map.getBounds().contains(centre)) map.panTo(centre, { animate: false }); // Tab onto a line out of view
+  });
+  pane.addEventListener('focusout', (e) => e.target.classList?.remove('hover'));
+  // focus on an element inside the map would scroll its overflow:hidden container: Leaflet positions by
+  // transforms and must not be scrolled
+  const box = map.getContainer();
+  box.addEventListener('scroll', () => { box.scrollTop = 0; box.scrollLeft = 0; });
+}
+
 // ----------------------------------------------------------------------------- the detail panel
 function prop(dl, name, value) {
   const dt = document.createElement('dt');
@@ -392,23 +480,39 @@ function select(id) {
   }
 }
 
-async function openDetail(id) {
+/** Empty the panel of the previous segment (class chip, properties, charts, tables). */
+function clearDetail() {
+  const c = $('detail-class');
+  c.className = 'class-chip cls-none';
+  c.textContent = '?';
+  c.dataset.isoClass = '';
+  for (const id of ['detail-props', 'detail-psd', 'detail-octaves', 'detail-history-chart', 'detail-history']) {
+    $(id).replaceChildren();
+  }
+}
+
+async function openDetail(id, { focus = true } = {}) {
   if (detailController) detailController.abort();
   detailController = new AbortController();
+  const { signal } = detailController;
+  const mine = ++detailSeq; // only the latest click is shown, whatever order the answers come in
   const panel = $('segment-detail');
   select(id);
+  clearDetail();
   panel.hidden = false;
   panel.dataset.state = 'loading';
   panel.dataset.segmentId = id;
   $('detail-id').textContent = id;
+  if (focus) panel.focus();
   try {
-    const f = await api(`/v1/segments/${encodeURIComponent(id)}`, { signal: detailController.signal });
+    const f = await api(`/v1/segments/${encodeURIComponent(id)}`, { signal });
+    if (mine !== detailSeq || signal.aborted) return;
     renderDetail(f);
     panel.dataset.state = 'ready';
   } catch (e) {
-    if (e.name === 'AbortError') return;
+    if (e.name === 'AbortError' || mine !== detailSeq) return;
+    clearDetail();
     panel.dataset.state = 'error';
-    $('detail-props').replaceChildren();
     prop($('detail-props'), 'error', e instanceof ApiError && e.status === 404 ? 'segment not found' : e.message);
   }
 }
@@ -481,8 +585,13 @@ function renderHistory(history, passes) {
 
 function closeDetail() {
   if (detailController) detailController.abort();
-  $('segment-detail').hidden = true;
+  detailSeq += 1;
+  const panel = $('segment-detail');
+  const hadFocus = panel.contains(document.activeElement);
+  const back = selectedId && layers.get(selectedId);
+  panel.hidden = true;
   select(null);
+  if (hadFocus && back && back.getElement()) back.getElement().focus({ preventScroll: true }); // back to the line
 }
 
 // ----------------------------------------------------------------------------- export
@@ -492,8 +601,9 @@ function drawnFeatures() {
 }
 
 function exportAs(kind) {
+  if ($('map').dataset.state !== 'ready' || !drawnMeta) return; // the buttons are disabled then too
   const feats = drawnFeatures();
-  const meta = { bbox: $('map').dataset.bbox, filters: filterParams().params, exported_at: new Date().toISOString() };
+  const meta = { ...drawnMeta, exported_at: new Date().toISOString() };
   const name = kind === 'csv' ? download(toCsv(feats), 'csv', 'text/csv')
     : download(toGeoJson(feats, meta), 'geojson', 'application/geo+json');
   status(`exported ${feats.length} segments to ${name}`);
@@ -533,12 +643,15 @@ async function main() {
   ops.init();
   cfg = await config();
 
-  map = L.map('map', { zoomControl: true, preferCanvas: false, minZoom: 2, worldCopyJump: false });
+  // one world: no zooming out past it, no panning off it (the API's bbox is WGS84 without wrapping)
+  map = L.map('map', { zoomControl: true, preferCanvas: false, minZoom: 2, maxZoom: cfg.tile_max_zoom || 19,
+    maxBounds: [[-90, -180], [90, 180]], maxBoundsViscosity: 1, worldCopyJump: false });
   map.createPane('graticule').style.zIndex = 350;
   map.createPane('segments').style.zIndex = 450;
   segmentRenderer = L.svg({ pane: 'segments', padding: 0.5 });
   if (cfg.tile_url) {
-    L.tileLayer(cfg.tile_url, { maxZoom: cfg.tile_max_zoom, crossOrigin: true }).addTo(map);
+    // no crossOrigin: a plain tile server sends no CORS header, and the page never reads the pixels
+    L.tileLayer(cfg.tile_url, { maxZoom: cfg.tile_max_zoom, noWrap: true }).addTo(map);
     $('map').classList.add('with-tiles');
   }
   new Graticule().addTo(map);
@@ -547,16 +660,31 @@ async function main() {
   segmentGroup = L.featureGroup().addTo(map);
   window.roadaheadMap.map = map;
   bindHover();
+  bindKeyboard();
   const zoomClass = () => $('map').classList.toggle('arrows', map.getZoom() >= ARROW_MIN_ZOOM);
   map.on('zoomend', zoomClass);
 
   $('tab-map').addEventListener('click', () => showTab('map'));
   $('tab-ops').addEventListener('click', () => showTab('ops'));
   $('token-change').addEventListener('click', async () => {
+    allowTokenPrompt(); // even after the form was closed without a token
     clearToken();
     await start();
   });
   $('detail-close').addEventListener('click', closeDetail);
+  $('segment-detail').addEventListener('keydown', (e) => {
+    if (e.key === 'Escape') { e.preventDefault(); closeDetail(); }
+  });
+  // a link with #token=... (or #view=...) opened later in this tab: adopt the token, go to the view
+  window.addEventListener('hashchange', () => {
+    const token = getToken();
+    const adopted = adoptFragmentToken(); // removes it from the address bar at once
+    const v = readView();
+    if (v) map.setView([v.lat, v.lon], v.zoom);
+    if (adopted && getToken() !== token) {
+      if (!submitTokenForm(getToken())) start();
+    }
+  });
   $('export-geojson').addEventListener('click', () => exportAs('geojson'));
   $('export-csv').addEventListener('click', () => exportAs('csv'));
 
@@ -570,6 +698,8 @@ async function main() {
 
 /** Check the token (/map/session: role and data extent), open where the data is, and load. */
 async function start(fit = false) {
+  role = null;
+  ops.setRole(null); // until the session says otherwise: no admin actions
   try {
     const s = await api('/map/session');
     role = s.role;
@@ -580,6 +710,12 @@ async function start(fit = false) {
       map.fitBounds([[so, w], [n, e]], { padding: [24, 24], maxZoom: 16, animate: false });
     }
   } catch (e) {
+    if (e instanceof ApiError && e.status === 401 && !getToken()) { // the form was closed without a token
+      generation += 1;
+      setMapState('error', { generation });
+      status('no token: "Token…" at the top sets one');
+      return;
+    }
     status(`could not start: ${e.message}`);
   }
   await refresh();

@@ -1,5 +1,7 @@
 // The operators' view: batches by status (GET /v1/batches), the failed ones with their error, and
 // reprocessing (POST /v1/batches/{id}/reprocess, admin). A viewer token gets 403: "needs an admin token".
+// The Reprocess button shows only for an admin token (the role /map/session reported); a 409 (the batch
+// is done or being processed by now) is shown and the list reloaded.
 
 import { api, ApiError } from './api.js';
 
@@ -11,7 +13,9 @@ let seq = 0;
 let role = null;
 
 export function setRole(r) {
+  const changed = r !== role;
   role = r;
+  if (changed && !$('ops-view').hidden) load(); // the buttons follow the role
 }
 
 function cell(tr, text, cls) {
@@ -66,7 +70,7 @@ function row(b) {
   cell(tr, time(b.processed_at));
   cell(tr, b.error, 'error');
   const act = cell(tr, '');
-  if (b.status === 'failed' && role !== 'viewer') {
+  if (b.status === 'failed' && role === 'admin') {
     const btn = document.createElement('button');
     btn.type = 'button';
     btn.className = 'reprocess';
@@ -80,29 +84,37 @@ function row(b) {
 async function reprocess(batchId, tr, btn) {
   btn.disabled = true;
   try {
-  const out = await api(`/v1/batches/${encodeURIComponent(batchId)}/reprocess`, { method: 'POST' });
-  tr.dataset.status = out.status;
-  tr.querySelector('.status').textContent = out.status;
-  tr.querySelector('.status').className = `status status-${out.status}`;
-  btn.remove();
-  message(`batch ${batchId} queued for processing again`, 'ok');
+    const out = await api(`/v1/batches/${encodeURIComponent(batchId)}/reprocess`, { method: 'POST' });
+    tr.dataset.status = out.status;
+    tr.querySelector('.status').textContent = out.status;
+    tr.querySelector('.status').className = `status status-${out.status}`;
+    btn.remove();
+    message(`batch ${batchId} queued for processing again`, 'ok');
   } catch (e) {
-  btn.disabled = false;
-  if (e instanceof ApiError && e.status === 403) message('Reprocessing needs an admin token.', 'error');
-  else message(`reprocess failed: ${e.message}`, 'error');
+    btn.disabled = false;
+    if (e instanceof ApiError && e.status === 403) message('Reprocessing needs an admin token.', 'error');
+    else if (e instanceof ApiError && e.status === 409) { // done or being processed by now: show where it is
+      await load();
+      message(`not reprocessed: ${e.detail}`, 'error');
+    } else message(`reprocess failed: ${e.message}`, 'error');
   }
 }
 
 /** Load the first page (or, with `more`, the next one) for the chosen status. */
 export async function load({ more = false } = {}) {
-  const mine = ++seq; // a newer load (another status chosen) wins over this one
+  if (more && !cursor) return; // nothing more (or a new list is loading: its cursor is not known yet)
+  const mine = ++seq; // a newer load (another status chosen, or More again) wins: its page is never appended
   const tbody = $('ops-table').querySelector('tbody');
   const status = $('ops-status').value;
   const params = new URLSearchParams({ limit: '100' });
   if (status) params.set('status', status);
-  if (more && cursor) params.set('cursor', cursor);
+  if (more) params.set('cursor', cursor);
+  // until this page is in: no cursor, no More (a click would page the old list)
+  cursor = null;
+  $('ops-more').hidden = true;
   const view = $('ops-view');
   view.dataset.state = 'loading';
+  delete view.dataset.denied;
   try {
     const doc = await api(`/v1/batches?${params}`);
     if (mine !== seq) return;
