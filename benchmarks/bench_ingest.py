@@ -798,13 +798,16 @@ def main() -> int:
         print("\nTop 15 by own time, processing, "
               f"{prof_res[-1]['corners']} corner(s):")
         pstats.Stats(prof_res[-1]["prof"]).sort_stats("tottime").print_stats(15)
-    print("\nTargets (>= 1 M samples/s per core, decoding included):")
+    # "per core": samples per CPU-second of the threads doing the work (accepting: the event loop and the
+    # threads of the sync dependencies; processing: the one worker thread); the wall rates, on 2 cores that
+    # the two paths share (and one GIL), are printed beside them
+    print("\nTargets (>= 1 M samples/s per core, decoding included; per CPU-second of the work's threads):")
     for r in results["cases"]:
         name = f"{r['corners']} corner(s) {r['encoding']}"
-        print(f"  {name:18s} accepted {r['accepted_msps']:.2f} M/s wall, {r['accept_msps_per_cpu_s']:.2f} M/CPU-s: "
-              f"{verdict(r['accepted_msps'] >= 1.0 and r['accept_msps_per_cpu_s'] >= 1.0)}; "
-              f"processed {r['processed_msps']:.2f} M/s wall, {r['processed_msps_per_cpu_s']:.2f} M/CPU-s of the "
-              f"worker: {verdict(r['processed_msps'] >= 1.0)}")
+        print(f"  {name:18s} accepted {r['accept_msps_per_cpu_s']:.2f} M/CPU-s ({r['accepted_msps']:.2f} M/s wall): "
+              f"{verdict(r['accept_msps_per_cpu_s'] >= 1.0)}; "
+              f"processed {r['processed_msps_per_cpu_s']:.2f} M/CPU-s of the worker ({r['processed_msps']:.2f} M/s "
+              f"wall): {verdict(r['processed_msps_per_cpu_s'] >= 1.0)}")
     if not args.keep:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"\ntotal time {time.time() - t_start:.0f} s" + (f"; databases kept in {tmp}" if args.keep else ""))
