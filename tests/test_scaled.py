@@ -390,16 +390,14 @@ def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, 
     n = len(order)
     assert n >= 50
     queue = f"roadahead-test-{secrets.token_hex(4)}"
-    dbname = pg_url.rsplit("/", 1)[1]
     common = dict(database_url=pg_url, broker_url=redis_url, admin_token=ADMIN, celery_queue=queue,
                   sweep_interval_s=SWEEP_INTERVAL_S, stuck_after_s=STUCK_AFTER_S)
     engine = create_engine(pg_url)
     kill: dict = {}
     with scaled_stack(tmp_path) as stack:
-        # the workers' sessions are named, so the victim is seen inside a batch in pg_stat_activity
+        # the workers are named (ROADAHEAD_WORKER_NAME), so the victim's claims are seen in batches.claimed_by
         for w in ("victim", "survivor"):
-            stack.worker(w, _base_env(**{**common, "database_url": f"{pg_url}?application_name=rdh-{w}",
-                                         "worker_name": w}), queue)
+            stack.worker(w, _base_env(**{**common, "worker_name": w}), queue)
         base = stack.api(_base_env(**common))
         for w in ("victim", "survivor"):
             stack.wait_worker_ready(w)
