@@ -63,7 +63,8 @@ def test_reprocess_runs_failed_batches_to_done(env):
             row, created = store_batch(session=s, vehicle_id=vehicle["id"], raw=raw,
                                        parsed=validate_batch(b))
             assert created
-            row.status, row.error = "failed", "simulated earlier failure"
+            stored = s.get(Batch, row.batch_id)
+            stored.status, stored.error = "failed", "simulated earlier failure"
             s.commit()
             ids.append(row.batch_id)
     r = runner.invoke(app, ["reprocess", "--status", "failed"])
