@@ -144,8 +144,7 @@ def _claim(session: Session, batch_id: str, stuck_after_s: float, by: str) -> st
 
 
 def _release(session: Session, batch_id: str, token: str) -> None:
-    session.execute(update(Batch).where(Batch.batch_id == batch_id, Batch.claim_token == token)
-                    .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None))
+    session.execute(_RELEASE, {"b_id": batch_id, "b_token": token})
     session.commit()
 
 
