@@ -316,6 +316,10 @@ def test_repeating_a_batch_answers_200_with_the_stored_batch_and_processes_nothi
     assert r.json() == stored
     r = post_batch(client, world.a.token, b, gzip_body=True)  # same body, other encoding
     assert r.status_code == 200 and r.json() == stored
+    # the same values in other bytes (whitespace, number spelling): compared by value, not a conflict
+    respelled = json.dumps(b, indent=1).replace('"seq": ' + str(b["seq"]), '"seq": ' + str(b["seq"]) + ' ').encode()
+    r = client.post("/v1/batches", content=respelled, headers={**world.a.headers, "Content-Type": "application/json"})
+    assert r.status_code == 200 and r.json() == stored, r.text
     time.sleep(4 * 0.5)  # four sweep intervals: a re-dispatch would have been processed by now
     assert snapshot(client, world.viewer) == before
     assert metric(client, "roadahead_batches_received_total") == received

@@ -66,24 +66,13 @@ def store_batch(*, session: Session, vehicle_id: str, raw: bytes, parsed: Parsed
 
 def _same_or_conflict(session: Session, existing: Batch, vehicle_id: str, digest: str,
                       parsed: ParsedBatch) -> Batch:
+    """The stored batch if ``parsed`` is the same batch (same bytes, or the same values); else 409."""
     same = existing.body_sha256 == digest
-    if not same:
-        stored = session.get(BatchBody, existing.batch_id).body
-        same = stored == arrays.pack(parsed) if arrays.is_packed(stored) else \
-            decode_json(gunzip(stored)) == decode_json(arrays_to_json(parsed))
+    if not same:  # other bytes: the same values? (a stored body of either form, read back and packed)
+        same = arrays.pack(load_parsed(session.get(BatchBody, existing.batch_id).body)) == arrays.pack(parsed)
     if existing.vehicle_id != vehicle_id or not same:
         raise Problem(409, f"batch {existing.batch_id} was already stored with a different body")
     return existing
-
-
-def arrays_to_json(parsed: ParsedBatch) -> bytes:
-    """The v1 JSON of a parsed batch (for comparing with a body stored before packing)."""
-    doc = {"batch_id": parsed.batch_id, "trip_id": parsed.trip_id, "seq": parsed.seq,
-           "start_time": iso_utc(parsed.start_time), "sample_rate_hz": parsed.sample_rate_hz,
-           "corners": {n: {k: getattr(c, k).tolist() for k in arrays.CORNER_KEYS if getattr(c, k) is not None}
-                       for n, c in parsed.corners.items()},
-           "gps": {k: getattr(parsed, f"gps_{k}").tolist() for k in arrays.GPS_KEYS}}
-    return orjson.dumps(doc)
 
 
 def gunzip(data: bytes) -> bytes:
