@@ -163,32 +163,32 @@ def admin_add_viewer(label: str = typer.Option("")) -> None:
         typer.echo(json.dumps({"id": row.id, "token": raw}))
 
 
-@admin_app.command("revoke-token")
-@_guard
-def admin_revoke_token(token_id: str) -> None:
+def _revoke(revoke, **ids: str) -> None:
+    """Run a revoking service call (revoke_token, revoke_vehicle) on ``ids``; a 404 becomes a CLI error."""
     from app.problems import Problem
-    from app.vehicles.service import revoke_token
 
     with _db().session() as s:
         try:
-            revoke_token(session=s, token_id=token_id)
+            revoke(session=s, **ids)
         except Problem as exc:
             raise _problem_to_cli(exc) from None
     typer.echo("revoked")
+
+
+@admin_app.command("revoke-token")
+@_guard
+def admin_revoke_token(token_id: str) -> None:
+    from app.vehicles.service import revoke_token
+
+    _revoke(revoke_token, token_id=token_id)
 
 
 @admin_app.command("revoke-vehicle")
 @_guard
 def admin_revoke_vehicle(vehicle_id: str) -> None:
-    from app.problems import Problem
     from app.vehicles.service import revoke_vehicle
 
-    with _db().session() as s:
-        try:
-            revoke_vehicle(session=s, vehicle_id=vehicle_id)
-        except Problem as exc:
-            raise _problem_to_cli(exc) from None
-    typer.echo("revoked")
+    _revoke(revoke_vehicle, vehicle_id=vehicle_id)
 
 
 # --------------------------------------------------------------------------- reprocess

@@ -42,6 +42,10 @@ def test_admin_commands_register_and_revoke(env):
     assert runner.invoke(app, ["admin", "revoke-token", viewer["id"]]).exit_code == 0
     again = runner.invoke(app, ["admin", "revoke-token", viewer["id"]])
     assert again.exit_code == 2 and "not found" in again.output
+    r = runner.invoke(app, ["admin", "revoke-vehicle", vehicle["id"]])
+    assert r.exit_code == 0 and r.output.strip() == "revoked", r.output
+    gone = runner.invoke(app, ["admin", "revoke-vehicle", "no-such-vehicle"])
+    assert gone.exit_code == 2 and "not found" in gone.output, gone.output
     bad = runner.invoke(app, ["admin", "add-vehicle", "--model-id", "nope"])
     assert bad.exit_code == 2 and "does not exist" in bad.output
 
