@@ -607,33 +607,49 @@ class TripProcessor:
         self.samples = 0
         self._step_pts = int(round(cfg.window_step_m / cfg.spacing_m))
         self._len_pts = int(round(cfg.window_length_m / cfg.spacing_m))
-        # |H(f)|^2 on a log grid, interpolated per window
-        # (the tables depend only on the chain, the rate and force_measured: computed once per chain and kept
-        # on it, keyed by those; they are only read, never written in place)
-        tables = self.chain.__dict__.setdefault("_trip_tables", {})
-        key = (self.fs, bool(force_measured))
-        hit = tables.get(key)
-        if hit is None:
-            f_tab = np.geomspace(0.01, 0.5 * self.fs, 1200)
-            h2_tab = np.abs(self.chain.road_gain(f_tab, force_measured=force_measured)) ** 2 + 1e-30
-            hit = tables[key] = (f_tab, h2_tab, self.chain.noise_components(f_tab))
-        self._f_tab, self._h2_tab, self._noise_parts = hit
+        self._attach_tables()
         self._slope_t: list[np.ndarray] = []  # damper-map slope dF/dv, every SLOPE_DECIMATION-th sample
         self._slope_s: list[np.ndarray] = []
 
     # -- persistence ---------------------------------------------------------
+    def _attach_tables(self) -> None:
+        """|H(f)|^2 and the noise components on a log grid (interpolated per window), from the chain.
+
+        They depend only on the chain, the rate and ``force_measured``: computed once per chain and kept on
+        it, keyed by those, shared by every processor of that chain (only read, never written in place).
+        """
+        tables = self.chain.__dict__.setdefault("_trip_tables", {})
+        key = (self.fs, bool(self.force_measured))
+        hit = tables.get(key)
+        if hit is None:
+            f_tab = np.geomspace(0.01, 0.5 * self.fs, 1200)
+            h2_tab = np.abs(self.chain.road_gain(f_tab, force_measured=self.force_measured)) ** 2 + 1e-30
+            hit = tables.setdefault(key, (f_tab, h2_tab, self.chain.noise_components(f_tab)))
+        self._f_tab, self._h2_tab, self._noise_parts = hit
+
+    #: Attributes derived from the chain (rebuilt on load, not pickled): the tables and the window plan.
+    _DERIVED = ("_plan", "_f_tab", "_h2_tab", "_noise_parts")
+
     def __getstate__(self) -> dict:
-        """Picklable state for carrying a trip across processes: the chain is rebuilt (cached) on load."""
+        """Picklable state for carrying a trip across processes: the chain is rebuilt (cached) on load.
+
+        The chain's tables and the window plan are left out (a tenth of the pickle's bytes before;
+        ``_attach_tables`` and ``_window_plan`` give the same arrays again from the cached chain).
+        """
         state = self.__dict__.copy()
-        state.pop("_plan", None)  # derived (rebuilt on first use)
+        for name in self._DERIVED:
+            state.pop(name, None)
         chain = state.pop("chain")
         state["_chain_spec"] = (chain.design.kind, chain.design.weights)
         return state
 
     def __setstate__(self, state: dict) -> None:
         kind, weights = state.pop("_chain_spec")
+        for name in self._DERIVED:  # a state pickled before they were left out
+            state.pop(name, None)
         self.__dict__.update(state)
         self.chain = chain_for(self.car, self.fs, kind=kind, weights=weights)
+        self._attach_tables()
 
     # -- input ---------------------------------------------------------------
     def feed(self, *, sprung_accel_mps2, deflection_m, speed_mps, damper_current_a=None,
@@ -769,9 +785,22 @@ class TripProcessor:
     # IRI 20 us, response and noise power 25 us, quantiles 6 us, fits 5 us,
     # corrections 5 us, pooling 4 us, the rest ~20 us).
     def _window_plan(self) -> _WindowPlan | None:
+        """The plan, shared by the chain's processors of one rate, input kind and configuration.
+
+        (It derives only from those: a processor loaded from a trip state takes it from the chain instead
+        of building it again, which cost ~0.4 ms a chunk.)
+        """
         plan = self.__dict__.get("_plan", False)
         if plan is False:
-            plan = self._plan = _WindowPlan.build(self)
+            plans = self.chain.__dict__.setdefault("_window_plans", {})
+            key = (self.fs, bool(self.force_measured), self.config)
+            try:
+                plan = plans[key]
+            except KeyError:
+                plan = plans.setdefault(key, _WindowPlan.build(self))
+            except TypeError:  # a configuration that does not hash: this processor's own plan
+                plan = _WindowPlan.build(self)
+            self._plan = plan
         return plan
 
     def _windows_batch(self, plan: _WindowPlan, ks: np.ndarray) -> list[Window]:

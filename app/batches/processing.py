@@ -30,8 +30,10 @@ import logging
 import os
 import pickle
 import socket
+import threading
 import time
 import uuid
+from collections import OrderedDict
 from dataclasses import dataclass
 from datetime import timedelta, timezone
 
@@ -79,8 +81,10 @@ _CLAIM = (update(_B).where(_B.c.batch_id == bindparam("b_id"),
 _BB = BatchBody.__table__
 _LOAD = (select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _BB.c.body, _B.c.start_time,
                 _B.c.received_at).join(_BB, _BB.c.batch_id == _B.c.batch_id).where(_B.c.batch_id == bindparam("b_id")))
-_STATES = select(_TS.c.corner, _TS.c.next_seq, _TS.c.state).where(_TS.c.vehicle_id == bindparam("b_vid"),
-                                                                  _TS.c.trip_id == bindparam("b_tid"))
+_STATES = select(_TS.c.corner, _TS.c.next_seq, _TS.c.version).where(_TS.c.vehicle_id == bindparam("b_vid"),
+                                                                    _TS.c.trip_id == bindparam("b_tid"))
+_STATE_BLOB = select(_TS.c.state).where(_TS.c.vehicle_id == bindparam("b_vid"), _TS.c.trip_id == bindparam("b_tid"),
+                                        _TS.c.corner == bindparam("b_corner"))
 _PREV_STATUS = select(_B.c.status).where(_B.c.vehicle_id == bindparam("b_vid"), _B.c.trip_id == bindparam("b_tid"),
                                          _B.c.seq == bindparam("b_seq")).limit(1)
 _DONE = (update(_B).where(_B.c.batch_id.in_(bindparam("b_ids", expanding=True)),
@@ -227,8 +231,43 @@ def _release_all(db: Database, batch_ids: list[str], token: str) -> None:
             s.commit()
 
 
+class _ProcessorMemo:
+    """The trip processors this process left after its last commits, by (database, vehicle, trip, corner).
+
+    Each is kept with the version of the trip state its commit wrote. The next chunk of the trip takes it
+    when the stored state still has that version (no other worker went on with the trip since), instead
+    of reading and unpickling the stored state (~0.5 ms a chunk). Taking removes it: a run that fails
+    or loses its claim leaves nothing behind that the database does not hold. Bounded (least recently
+    left first out); shared by the worker threads.
+    """
+
+    def __init__(self, size: int = 512):
+        self.size = size
+        self._items: OrderedDict[tuple[str, str, str, str], tuple[int, TripProcessor]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def take(self, key: tuple[str, str, str, str], version: int | None) -> TripProcessor | None:
+        with self._lock:
+            hit = self._items.pop(key, None)
+        return hit[1] if hit is not None and hit[0] == version else None
+
+    def put(self, key: tuple[str, str, str, str], version: int, tp: TripProcessor) -> None:
+        with self._lock:
+            self._items[key] = (version, tp)
+            self._items.move_to_end(key)
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+
+
+PROCESSORS = _ProcessorMemo()
+
+
 def _trip_states(s: Session, batch) -> dict:
-    """The trip's states by corner: rows of (corner, next_seq, state)."""
+    """The trip's states by corner: rows of (corner, next_seq, version) (the state itself is read when needed)."""
     return {st.corner: st for st in s.execute(_STATES, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id})}
 
 
@@ -287,7 +326,8 @@ def _vehicle_model(s: Session, vehicle_id: str) -> VehicleModel:
     return model
 
 
-def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_state: bool, states: dict):
+def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_state: bool, states: dict,
+             db_url: str = ""):
     """Run the estimator on one chunk, continuing the processors in ``tps`` (by corner; updated in place).
 
     ``tps`` holds the run's processors; a corner not in it continues from its stored state (``states``)
@@ -305,8 +345,12 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
         tp = tps.get(name)
         if tp is None and continue_state:
             st = states.get(name)
-            if st is not None and st.state is not None:
-                tp = pickle.loads(st.state)
+            if st is not None:
+                tp = PROCESSORS.take((db_url, batch.vehicle_id, batch.trip_id, name), st.version)
+                if tp is None:
+                    blob = s.execute(_STATE_BLOB, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id,
+                                                   "b_corner": name}).scalar()
+                    tp = pickle.loads(blob) if blob is not None else None
         if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
             tp = None
         if tp is None:
@@ -335,7 +379,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     for i, batch in enumerate(run):
         try:
             chunks.append(_compute(s=s, model=model, batch=batch, tps=tps, continue_state=continue_state,
-                                   states=states))
+                                   states=states, db_url=str(db.url)))
         except Exception as exc:  # noqa: BLE001 - the first chunk's failure is the caller's; a later one ends the run
             if i == 0:
                 raise
@@ -347,16 +391,21 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     done_ids = [b.batch_id for b in run[:len(chunks)]]
     rest = [b.batch_id for b in run[len(chunks) + (failure is not None):]]
     # 2. commit: pooling, trip states and done in one transaction, retried on a concurrent writer
+    written: dict[str, int] = {}
     for attempt in range(COMMIT_ATTEMPTS):
         try:
+            written.clear()
             outcome = _commit(db=db, settings=settings, batch_ids=done_ids, token=token, chunks=chunks,
-                              blobs=blobs, continue_state=continue_state, t0=t0)
+                              blobs=blobs, continue_state=continue_state, t0=t0, written=written)
             break
         except (IntegrityError, OperationalError) as exc:
             if attempt == COMMIT_ATTEMPTS - 1:
                 raise
             log.info("batch %s: pooling retried after %s", done_ids[0], type(exc.orig).__name__)
             time.sleep(0.05 * (attempt + 1))
+    if outcome.status == "done":  # the processors whose state was stored, for the trip's next chunk
+        for name, version in written.items():
+            PROCESSORS.put((str(db.url), run[0].vehicle_id, run[0].trip_id, name), version, tps[name])
     if failure is not None:
         _fail(db, failure[0], token, failure[1])
     _release_all(db, rest, token)
@@ -366,7 +415,11 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
 
 
 def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: str, chunks: list, blobs: dict,
-            continue_state: bool, t0: float) -> Outcome:
+            continue_state: bool, t0: float, written: dict) -> Outcome:
+    """Pool, store the trip states and mark the chunks done, in one transaction.
+
+    ``written`` is filled with the state version stored for each corner whose state this replaced.
+    """
     vehicle_id, trip_id, _seq, _start = chunks[0][0]
     every_window = [w for _info, results, _n in chunks for ws, _t in results.values() for w in ws]
     with db.session() as s:
@@ -410,8 +463,10 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
                    "k_version": ((st.version or 0) if st is not None else 0) + 1}
             if st is None:
                 new.append(dict(row, k_state=blobs[name], k_next=seq + 1, k_last=last_segment[name]))
+                written[name] = row["k_version"]
             elif seq >= (st.next_seq or 0):  # a late chunk does not rewind the trip
                 full.append(dict(row, k_state=blobs[name], k_next=seq + 1, k_last=last_segment[name]))
+                written[name] = row["k_version"]
             else:
                 late.append(row)
         for stmt, rows in ((_TS_INSERT, new), (_TS_UPDATE, full), (_TS_TOUCH, late)):

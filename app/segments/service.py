@@ -30,12 +30,13 @@ from datetime import datetime, timedelta, timezone
 import h3
 import numpy as np
 from sqlalchemy import bindparam, insert, select, update
+from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchSegment
 from app.db import iso_utc
 from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle
-from estimator import iso8608
+from estimator import iso8608, pooled_fit
 from estimator.pipeline import POOL_GRID_EDGES, Window
 
 HEADING_MATCH_DEG = 60.0
@@ -63,8 +64,39 @@ def _local_offset_m(lat0: float, lon0: float, lat: float, lon: float, heading_de
     return east * math.sin(rad) + north * math.cos(rad), east * math.cos(rad) - north * math.sin(rad)
 
 
+class PooledSegment:
+    """A ``segments`` row as pooling reads and changes it: plain attributes named as the columns, no ORM.
+
+    (Pooling touches tens of segments a chunk; ORM instances cost their identity map, attribute
+    instrumentation and flush bookkeeping on every read and change, a third of pooling.)
+    """
+
+    __slots__ = ("segment_id", "cell", "heading_deg", "heading_x", "heading_y", "lat", "lon", "lat_sum", "lon_sum",
+                 "n_windows", "length_m", "psd_wsum", "psd_w", "iri_wsum", "iri_w", "log_gd_sum", "log_gd_sq_sum",
+                 "passes", "vehicles", "iso_class", "gd_n0_m3", "waviness", "iri_m_per_km", "n_min_cycles_per_m",
+                 "n_max_cycles_per_m", "confidence", "updated_at")
+
+    def __init__(self, **columns):
+        for name in self.__slots__:
+            setattr(self, name, columns.get(name))
+
+    @classmethod
+    def from_row(cls, row) -> "PooledSegment":
+        return cls(**row._mapping)
+
+
+def load_cells(session: Session, cells) -> dict[str, list[PooledSegment]]:
+    """The segments of ``cells``, by cell (every cell given is a key), read with Core in one query per 500."""
+    out: dict[str, list[PooledSegment]] = {c: [] for c in cells}
+    want = sorted(out)
+    for i in range(0, len(want), 500):
+        for row in session.execute(_SEGS_OF_CELLS, {"k_cells": want[i:i + 500]}):
+            out[row.cell].append(PooledSegment.from_row(row))
+    return out
+
+
 def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading_deg: float,
-                 cache: dict) -> Segment | None:
+                 cache: dict) -> PooledSegment | None:
     """The existing segment a window at (lat, lon, heading) belongs to, or None.
 
     First the window's own cell: its same-direction segment (within
@@ -80,7 +112,7 @@ def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading
     def candidates(c):
         cands = cache.get(c)
         if cands is None:
-            cands = cache[c] = list(session.scalars(select(Segment).where(Segment.cell == c)))
+            cands = cache[c] = load_cells(session, [c])[c]
         if not cands:
             return
         for seg in cands:
@@ -106,35 +138,25 @@ def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading
     return best
 
 
-def _new_segment(*, session: Session, cell: str, heading_deg: float, cache: dict, updated_at: datetime,
-                 ctx: "PoolContext | None" = None) -> Segment:
+def _new_segment(*, cell: str, heading_deg: float, cache: dict, updated_at: datetime,
+                 ctx: "PoolContext") -> PooledSegment:
+    """A new segment in ``cell`` (``cache[cell]`` is loaded: it holds every segment of the cell, and ids
+    carry their cell, so an id not among them or among those made in this transaction is free)."""
     sector = int(heading_deg % 360.0 // (360.0 / SECTORS))
     base = f"{cell}-{sector:02d}"
     seg_id, k = base, 1
-    if ctx is None:
-        while session.get(Segment, seg_id) is not None:
-            k += 1
-            seg_id = f"{base}-{k}"
-    else:
-        # the ids taken: the cell's segments (loaded), the ones made in this transaction (not flushed yet),
-        # else the database (an id made elsewhere)
-        taken = {sg.segment_id for sg in cache.get(cell, ())}
-        with session.no_autoflush:
-            while seg_id in taken or seg_id in ctx.created or session.get(Segment, seg_id) is not None:
-                k += 1
-                seg_id = f"{base}-{k}"
+    taken = {sg.segment_id for sg in cache[cell]}
+    while seg_id in taken or seg_id in ctx.created:
+        k += 1
+        seg_id = f"{base}-{k}"
     lat, lon = h3.cell_to_latlng(cell)
     nbins = POOL_N.size
-    seg = Segment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
-                  lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
-                  psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
-                  log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
-    session.add(seg)
-    if ctx is None:
-        session.flush()
-    else:
-        ctx.created.add(seg_id)
-    cache.setdefault(cell, []).append(seg)
+    seg = PooledSegment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
+                        lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
+                        psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
+                        log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
+    ctx.created.add(seg_id)
+    cache[cell].append(seg)
     return seg
 
 
@@ -149,14 +171,13 @@ class PoolContext:
 
     def __init__(self, session: Session):
         self.session = session
-        self.cache: dict[str, list[Segment]] = {}
+        self.cache: dict[str, list[PooledSegment]] = {}
         self.created: set[str] = set()
         # segment_id -> [segment, psd_wsum, psd_w, snapshots, heading_x, heading_y, lat_sum, lon_sum, iri_wsum,
         # iri_w]: the sums pooling adds to, kept here and written back by finish()
         self.arrays: dict[str, list] = {}
         self.seg_vehicles: set[tuple[str, str]] = set()
-        self.links: dict[tuple[str, str], list] = {}  # (from, to) -> [count, in the database, changed]
-        self._links_missing: set[tuple[str, str]] = set()
+        self.links: dict[tuple[str, str], int] = {}  # (from, to) -> traversals to add (an upsert in finish)
         # rows written by finish(), in this order (ids in the order pooled)
         self.batch_segments: list[dict] = []
         self.passes: list[dict] = []
@@ -169,16 +190,10 @@ class PoolContext:
     def prefetch(self, cells) -> None:
         """Load the segments of ``cells`` and their neighbours (the ones not loaded yet), in one query."""
         want = sorted({c for cell in cells for c in h3.grid_disk(cell, 1)} - self.cache.keys())
-        if not want:
-            return
-        for c in want:
-            self.cache[c] = []
-        for i in range(0, len(want), 500):
-            with self.session.no_autoflush:
-                for seg in self.session.scalars(select(Segment).where(Segment.cell.in_(want[i:i + 500]))):
-                    self.cache[seg.cell].append(seg)
+        if want:
+            self.cache.update(load_cells(self.session, want))
 
-    def acc(self, seg: Segment) -> list:
+    def acc(self, seg: PooledSegment) -> list:
         a = self.arrays.get(seg.segment_id)
         if a is None:
             a = self.arrays[seg.segment_id] = [seg, np.asarray(seg.psd_wsum), np.asarray(seg.psd_w), [],
@@ -194,19 +209,6 @@ class PoolContext:
                     self.seg_vehicles.update((r, vehicle_id) for r in self.session.scalars(
                         select(SegmentVehicle.segment_id).where(SegmentVehicle.vehicle_id == vehicle_id,
                                                                 SegmentVehicle.segment_id.in_(ask[i:i + 500]))))
-
-    def links_known(self, pairs) -> None:
-        ask = [p for p in set(pairs) if p not in self.links and p not in self._links_missing]
-        if not ask:
-            return
-        froms = sorted({a for a, _ in ask})
-        tos = sorted({b for _, b in ask})
-        lk = _LINK_TABLE.c
-        with self.session.no_autoflush:
-            for a, b, count in self.session.execute(select(lk.from_segment_id, lk.to_segment_id, lk.count).where(
-                    lk.from_segment_id.in_(froms), lk.to_segment_id.in_(tos))):
-                self.links[(a, b)] = [count, True, False]
-        self._links_missing.update(p for p in ask if p not in self.links)
 
     def snapshot(self, seg_ids) -> None:
         """After one corner: the sums its refit would have seen (replayed only if the last fit fails)."""
@@ -238,28 +240,23 @@ class PoolContext:
         for seg, *_rest in self.arrays.values():
             row = {"k_" + c: getattr(seg, c) for c in _SEG_COLUMNS}
             (new if seg.segment_id in self.created else old).append(row)
-        with self.session.no_autoflush:
-            if new:
-                self.session.execute(_SEG_INSERT, new)
-            if old:
-                self.session.execute(_SEG_UPDATE, old)
-        for seg, *_rest in self.arrays.values():
-            self.session.expunge(seg)
+        if new:
+            self.session.execute(_SEG_INSERT, new)
+        if old:
+            self.session.execute(_SEG_UPDATE, old)
         self.arrays = {}
-        links_new = [{"k_from": a, "k_to": b, "k_count": c} for (a, b), (c, in_db, _ch) in self.links.items()
-                     if not in_db]
-        links_changed = [{"k_from": a, "k_to": b, "k_count": c} for (a, b), (c, in_db, ch) in self.links.items()
-                         if in_db and ch]
+        # the links as one upsert, in key order (two writers on one link row lock it in the same order)
+        links = [{"k_from": a, "k_to": b, "k_count": c} for (a, b), c in sorted(self.links.items())]
         pass_updates = [{"k_id": r.id, **{"k_" + c: getattr(r, c) for c in _PASS_FIELDS}}
                         for r in self.last_pass.values() if isinstance(r, _PassRow)]
         for stmt, rows in ((_PASS_INSERT, self.passes), (_VEHICLE_INSERT, self.vehicle_rows),
-                           (_LINK_INSERT, links_new), (_LINK_UPDATE, links_changed),
+                           (_LINK_UPSERT[self.session.get_bind().dialect.name], links),
                            (_PASS_UPDATE, pass_updates), (_BATCH_SEGMENT_INSERT, self.batch_segments)):
             if rows:
                 self.session.execute(stmt, rows)
         self.passes, self.vehicle_rows, self.batch_segments = [], [], []
         self.last_pass = {}
-        self.links = {k: [c, True, False] for k, (c, _db, _ch) in self.links.items()}
+        self.links = {}
 
 
 _SEG_TABLE = Segment.__table__
@@ -281,11 +278,18 @@ _PASS_LAST = select(_PASS_TABLE.c.id, *[_PASS_TABLE.c[c] for c in _PASS_FIELDS])
     _PASS_TABLE.c.corner == bindparam("k_corner"), _BATCH_TABLE.c.trip_id == bindparam("k_tid")).order_by(
     _PASS_TABLE.c.passed_at.desc(), _PASS_TABLE.c.id.desc()).limit(1)
 _VEHICLE_INSERT = insert(SegmentVehicle.__table__)
-_LINK_INSERT = insert(_LINK_TABLE).values(from_segment_id=bindparam("k_from"), to_segment_id=bindparam("k_to"),
-                                          count=bindparam("k_count"))
-_LINK_UPDATE = update(_LINK_TABLE).where(_LINK_TABLE.c.from_segment_id == bindparam("k_from"),
-                                         _LINK_TABLE.c.to_segment_id == bindparam("k_to")).values(
-    count=bindparam("k_count"))
+
+
+def _link_upsert(dialect):
+    """Add ``k_count`` traversals to the link ``(k_from, k_to)``, made if missing (no read first)."""
+    ins = dialect.insert(_LINK_TABLE).values(from_segment_id=bindparam("k_from"), to_segment_id=bindparam("k_to"),
+                                             count=bindparam("k_count"))
+    return ins.on_conflict_do_update(index_elements=[_LINK_TABLE.c.from_segment_id, _LINK_TABLE.c.to_segment_id],
+                                     set_={"count": _LINK_TABLE.c.count + ins.excluded.count})
+
+
+_LINK_UPSERT = {"sqlite": _link_upsert(sqlite), "postgresql": _link_upsert(postgresql)}
+_SEGS_OF_CELLS = select(_SEG_TABLE).where(_SEG_TABLE.c.cell.in_(bindparam("k_cells", expanding=True)))
 _BATCH_SEGMENT_INSERT = insert(BatchSegment.__table__)
 
 
@@ -295,49 +299,31 @@ def recency_weight(t: datetime, tau_days: float) -> float:
 
 def _fit_pooled(w, ws):
     """(gd_n0_m3, iso_class, waviness) fitted from pooled sums, None if the fit fails or has < 3 bins."""
-    w = np.asarray(w, dtype=float)
-    ws = np.asarray(ws, dtype=float)
-    ok = w > 0
-    if np.count_nonzero(ok) < 3:
+    status, g0, wav, _lo, _hi = pooled_fit.fit_pooled(POOL_N, w, ws)
+    if status != pooled_fit.FIT_OK:
         return None
-    n, g = POOL_N[ok], ws[ok] / w[ok]
-    band = (float(n.min()), float(n.max()))
-    try:
-        fit = iso8608.fit_gd_n0(n, g, dof=w[ok] / w[ok].max(), band=band)
-    except iso8608.Iso8608Error:
-        return None
-    try:
-        wav = iso8608.fit_free_waviness(n, g, dof=w[ok] / w[ok].max(), band=band).waviness
-    except iso8608.Iso8608Error:
-        wav = None
-    return fit.gd_n0_m3, fit.iso_class, wav
+    return g0, iso8608.iso_class(g0), (wav if math.isfinite(wav) else None)
 
 
-def refit(seg: Segment) -> None:
+def refit(seg: "Segment | PooledSegment") -> None:
     """Class, Gd(n0), waviness, band and confidence from the pooled sums."""
     _refit_fit_failed(seg)
 
 
-def _refit_fit_failed(seg: Segment) -> bool:
-    """:func:`refit`; True when there were >= 3 bins but the Gd(n0) fit failed (the class was kept)."""
-    failed = False
-    w = np.asarray(seg.psd_w, dtype=float)
-    ws = np.asarray(seg.psd_wsum, dtype=float)
-    ok = w > 0
-    if np.count_nonzero(ok) >= 3:
-        n, g = POOL_N[ok], ws[ok] / w[ok]
-        band = (float(n.min()), float(n.max()))
-        try:
-            fit = iso8608.fit_gd_n0(n, g, dof=w[ok] / w[ok].max(), band=band)
-            seg.gd_n0_m3, seg.iso_class = fit.gd_n0_m3, fit.iso_class
-            try:
-                seg.waviness = iso8608.fit_free_waviness(n, g, dof=w[ok] / w[ok].max(), band=band).waviness
-            except iso8608.Iso8608Error:
-                seg.waviness = None
-        except iso8608.Iso8608Error:
-            failed = True
-        seg.n_min_cycles_per_m, seg.n_max_cycles_per_m = band
-        coverage = min(1.0, math.log2(band[1] / band[0]) / _ISO_OCTAVES) if band[1] > band[0] else 0.0
+def _refit_fit_failed(seg: "Segment | PooledSegment") -> bool:
+    """:func:`refit`; True when there were >= 3 bins but the Gd(n0) fit failed (the class was kept).
+
+    The fits are those of ``estimator.iso8608`` (``fit_gd_n0``, ``fit_free_waviness``, each bin weighted
+    by its share of the largest weight, over the band of the bins with weight), compiled
+    (``estimator.pooled_fit``).
+    """
+    status, g0, wav, lo, hi = pooled_fit.fit_pooled(POOL_N, seg.psd_w, seg.psd_wsum)
+    if status == pooled_fit.FIT_OK:
+        seg.gd_n0_m3, seg.iso_class = g0, iso8608.iso_class(g0)
+        seg.waviness = wav if math.isfinite(wav) else None
+    if status != pooled_fit.FIT_TOO_FEW_BINS:
+        seg.n_min_cycles_per_m, seg.n_max_cycles_per_m = lo, hi
+        coverage = min(1.0, math.log2(hi / lo) / _ISO_OCTAVES) if hi > lo else 0.0
     else:
         coverage = 0.0
     seg.iri_m_per_km = seg.iri_wsum / seg.iri_w if seg.iri_w > 0 else None
@@ -346,7 +332,7 @@ def _refit_fit_failed(seg: Segment) -> bool:
         mean = seg.log_gd_sum / seg.passes
         spread = math.sqrt(max(0.0, seg.log_gd_sq_sum / seg.passes - mean * mean))
     seg.confidence = float((1.0 - math.exp(-seg.passes / 3.0)) * math.exp(-spread) * coverage)
-    return failed
+    return status == pooled_fit.FIT_FAILED
 
 
 def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str, windows: list[Window],
@@ -368,7 +354,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     cache = ctx.cache
     visited: list[str] = []
     per_segment: dict[str, list[Window]] = defaultdict(list)
-    segs: dict[str, Segment] = {}
+    segs: dict[str, PooledSegment] = {}
     usable = [w for w in windows
               if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)]
     cells = [h3.latlng_to_cell(w.lat, w.lon, h3_resolution) for w in usable]
@@ -377,7 +363,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
         t = window_time(w)  # a new segment's updated_at is its first pass's time, not the wall clock
         seg = find_segment(session=session, cell=cell, lat=w.lat, lon=w.lon, heading_deg=w.heading_deg,
                            cache=cache) or \
-            _new_segment(session=session, cell=cell, heading_deg=w.heading_deg, cache=cache, updated_at=t, ctx=ctx)
+            _new_segment(cell=cell, heading_deg=w.heading_deg, cache=cache, updated_at=t, ctx=ctx)
         acc = ctx.acc(seg)
         rw = recency_weight(t, tau_days)
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
@@ -441,15 +427,9 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     # successor links along the traversal, including across the chunk boundary
     if count_passes:
         chain = ([previous_segment_id] if previous_segment_id else []) + visited
-        pairs = [(a, b) for a, b in zip(chain, chain[1:]) if a != b]
-        ctx.links_known(pairs)
-        for pair in pairs:
-            link = ctx.links.get(pair)
-            if link is None:
-                ctx.links[pair] = [1, False, True]
-            else:
-                link[0] += 1
-                link[2] = True
+        for pair in zip(chain, chain[1:]):
+            if pair[0] != pair[1]:
+                ctx.links[pair] = ctx.links.get(pair, 0) + 1
     if own_ctx:
         ctx.finish()
     return visited, (visited[-1] if visited else previous_segment_id)
@@ -477,7 +457,7 @@ class _PendingPass:
         self.__dict__["row"][name] = value
 
 
-def _extend_pass(*, session: Session, seg: Segment, vehicle_id: str, trip_id: str, corner: str,
+def _extend_pass(*, session: Session, seg: PooledSegment, vehicle_id: str, trip_id: str, corner: str,
                  ws: list[Window], step_m: float, ctx: PoolContext) -> None:
     """Add a chunk's windows to the pass its trip's previous chunk began: length, Gd(n0), spread, history.
 

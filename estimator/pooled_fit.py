@@ -1,0 +1,147 @@
+"""The ISO 8608 fits of a pooled spectrum, compiled: what a segment's refit runs after every chunk.
+
+A segment pools its passes as two sums on the fixed grid
+``estimator.pipeline.POOL_GRID_EDGES`` (``sum weight * Gd`` and
+``sum weight``, the weights being degrees of freedom times recency). Its
+class, ``Gd(n0)`` and waviness are refitted from them each time a chunk
+adds to them: the Whittle fits of :mod:`estimator.iso8608`
+(:func:`~estimator.iso8608.fit_gd_n0` with ``w = 2`` and
+:func:`~estimator.iso8608.fit_free_waviness`) on the bins with weight, each
+bin weighted by its share of the largest weight. Through numpy and
+``scipy.optimize.brentq`` the two fits took ~0.6 ms a segment, most of it
+call overhead on ~40 bins; compiled they take a few microseconds.
+
+Same estimates as those functions: ``Gd(n0) = sum nu P (n/n0)^w / sum nu``;
+the free ``w`` the root of the profile-likelihood score in ``[0, 6]``, by
+Newton steps kept inside the bracket (bisection otherwise) to 1e-13 where
+brentq stops at 1e-10 (``tests/test_pooled_fit.py`` compares them on random
+pooled spectra, failures included).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from estimator.iso8608 import ISO8608_WAVINESS, N0_CYCLES_PER_M
+
+#: ``fit_pooled``'s status: both fits made (the waviness may still be NaN: no root in its bounds) ...
+FIT_OK = 0
+#: ... at least 3 bins, but iso8608.fit_gd_n0 would raise (a negative or non-finite value, or all zero) ...
+FIT_FAILED = 1
+#: ... fewer than 3 bins with weight: no fit, no band.
+FIT_TOO_FEW_BINS = 2
+
+#: Search interval of the free waviness (``fit_free_waviness``'s default). [-]
+WAVINESS_BOUNDS = (0.0, 6.0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _score(nu_p, xc, w):  # pragma: no cover - compiled
+    """fit_free_waviness's score at ``w`` and its derivative."""
+    se = 0.0
+    sx = 0.0
+    sxx = 0.0
+    for i in range(nu_p.shape[0]):
+        e = nu_p[i] * np.exp(w * xc[i])
+        se += e
+        sx += e * xc[i]
+        sxx += e * xc[i] * xc[i]
+    s = sx / se
+    return s, sxx / se - s * s
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _fit_pooled(n, w, ws, n0, w_fixed, w_lo, w_hi, out):  # pragma: no cover - compiled
+    m = n.shape[0]
+    nn = np.empty(m)
+    g = np.empty(m)
+    nu = np.empty(m)
+    cnt = 0
+    w_max = 0.0
+    for i in range(m):
+        if w[i] > 0.0:
+            nn[cnt] = n[i]
+            g[cnt] = ws[i] / w[i]
+            nu[cnt] = w[i]
+            if w[i] > w_max:
+                w_max = w[i]
+            cnt += 1
+    out[0] = FIT_TOO_FEW_BINS
+    out[1] = out[2] = out[3] = out[4] = np.nan
+    if cnt < 3:
+        return
+    lo = nn[0]
+    hi = nn[0]
+    for i in range(cnt):
+        lo = min(lo, nn[i])
+        hi = max(hi, nn[i])
+    out[3] = lo
+    out[4] = hi
+    out[0] = FIT_FAILED
+    any_positive = False
+    for i in range(cnt):
+        if not (np.isfinite(g[i]) and g[i] >= 0.0):
+            return
+        if g[i] > 0.0:
+            any_positive = True
+    if not any_positive:
+        return
+    s_nu = 0.0
+    s_g0 = 0.0
+    s_x = 0.0
+    x = np.empty(cnt)
+    for i in range(cnt):
+        nu[i] = nu[i] / w_max
+        r = nn[i] / n0
+        x[i] = np.log(r)
+        s_nu += nu[i]
+        s_g0 += nu[i] * g[i] * r ** w_fixed
+        s_x += nu[i] * x[i]
+    out[0] = FIT_OK
+    out[1] = s_g0 / s_nu
+    xm = s_x / s_nu
+    nu_p = np.empty(cnt)
+    xc = np.empty(cnt)
+    for i in range(cnt):
+        nu_p[i] = nu[i] * g[i]
+        xc[i] = x[i] - xm
+    s_lo, _ = _score(nu_p, xc, w_lo)
+    s_hi, _ = _score(nu_p, xc, w_hi)
+    if not (s_lo < 0.0 < s_hi):
+        return  # no root inside the bounds: fit_free_waviness raises, the waviness is None
+    a, b = w_lo, w_hi
+    wv = min(max(w_fixed, a), b)
+    for _ in range(200):
+        s, ds = _score(nu_p, xc, wv)
+        if s == 0.0:
+            break
+        if s < 0.0:
+            a = wv
+        else:
+            b = wv
+        wn = wv - s / ds if ds > 0.0 else 0.5 * (a + b)
+        if not (a < wn < b):
+            wn = 0.5 * (a + b)
+        if abs(wn - wv) <= 1e-13 or b - a <= 1e-13:
+            wv = wn
+            break
+        wv = wn
+    out[2] = wv
+
+
+def fit_pooled(n_cycles_per_m: np.ndarray, weight: np.ndarray, weighted_sum_m3: np.ndarray
+               ) -> tuple[int, float, float, float, float]:
+    """``(status, Gd(n0) at w = 2 [m^3], free waviness [-], n_min, n_max [cycles/m])`` of pooled sums.
+
+    ``weight`` and ``weighted_sum_m3`` are a segment's ``psd_w`` and
+    ``psd_wsum`` on the bins ``n_cycles_per_m``. The band is that of the
+    bins with weight (NaN with ``FIT_TOO_FEW_BINS``); ``Gd(n0)`` is NaN unless
+    ``FIT_OK``; the waviness is NaN when its score has no root in
+    ``WAVINESS_BOUNDS``.
+    """
+    out = np.empty(5)
+    _fit_pooled(np.ascontiguousarray(n_cycles_per_m, dtype=float), np.ascontiguousarray(weight, dtype=float),
+                np.ascontiguousarray(weighted_sum_m3, dtype=float), N0_CYCLES_PER_M, float(ISO8608_WAVINESS),
+                WAVINESS_BOUNDS[0], WAVINESS_BOUNDS[1], out)
+    return int(out[0]), float(out[1]), float(out[2]), float(out[3]), float(out[4])
