@@ -6,10 +6,12 @@ Alembic owns the schema (``migrations/``); nothing here creates tables.
 from __future__ import annotations
 
 import itertools
+import json
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import datetime, timezone
 
+import orjson
 from sqlalchemy import MetaData, create_engine, event
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
@@ -46,13 +48,32 @@ def normalize_url(url: str) -> str:
     return url
 
 
+def json_dumps(value) -> str:
+    """JSON columns written with orjson (~10x the standard encoder on the pooled spectra's number lists).
+
+    orjson writes NaN and infinities as ``null``; a value whose output holds a ``null`` is written by
+    the standard library instead, so a stored value reads back as it was given.
+    """
+    out = orjson.dumps(value)
+    return json.dumps(value) if b"null" in out else out.decode()
+
+
+def json_loads(text):
+    """JSON columns read with orjson; the standard library for the ``NaN`` tokens it refuses."""
+    try:
+        return orjson.loads(text)
+    except orjson.JSONDecodeError:
+        return json.loads(text)
+
+
 def make_engine(url: str) -> Engine:
     url = normalize_url(url)
+    json_codec = {"json_serializer": json_dumps, "json_deserializer": json_loads}
     if url.startswith("sqlite"):
         # as many pooled connections as the request threadpool has threads (40): fewer made requests wait for a
         # connection held by a request waiting for its thread, and lock the server up beyond ~15 in flight
         engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, pool_size=40,
-                               max_overflow=20)
+                               max_overflow=20, **json_codec)
 
         @event.listens_for(engine, "connect")
         def _sqlite_pragmas(dbapi_conn, _record):  # WAL: readers never block the writer
@@ -63,7 +84,7 @@ def make_engine(url: str) -> Engine:
             cur.close()
 
         return engine
-    return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+    return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20, **json_codec)
 
 
 #: tables whose committed changes the road-ahead read model must see (``Database.write_seq``)

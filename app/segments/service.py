@@ -203,12 +203,9 @@ class PoolContext:
 
     def vehicles_known(self, seg_ids, vehicle_id: str) -> None:
         ask = [i for i in seg_ids if (i, vehicle_id) not in self.seg_vehicles and i not in self.created]
-        if ask:
-            with self.session.no_autoflush:
-                for i in range(0, len(ask), 500):
-                    self.seg_vehicles.update((r, vehicle_id) for r in self.session.scalars(
-                        select(SegmentVehicle.segment_id).where(SegmentVehicle.vehicle_id == vehicle_id,
-                                                                SegmentVehicle.segment_id.in_(ask[i:i + 500]))))
+        for i in range(0, len(ask), 500):
+            self.seg_vehicles.update((r, vehicle_id) for r in self.session.scalars(
+                _VEHICLES_OF, {"k_vid": vehicle_id, "k_segs": ask[i:i + 500]}))
 
     def snapshot(self, seg_ids) -> None:
         """After one corner: the sums its refit would have seen (replayed only if the last fit fails)."""
@@ -289,6 +286,9 @@ def _link_upsert(dialect):
 
 
 _LINK_UPSERT = {"sqlite": _link_upsert(sqlite), "postgresql": _link_upsert(postgresql)}
+_VEHICLES_OF = select(SegmentVehicle.__table__.c.segment_id).where(
+    SegmentVehicle.__table__.c.vehicle_id == bindparam("k_vid"),
+    SegmentVehicle.__table__.c.segment_id.in_(bindparam("k_segs", expanding=True)))
 _SEGS_OF_CELLS = select(_SEG_TABLE).where(_SEG_TABLE.c.cell.in_(bindparam("k_cells", expanding=True)))
 _BATCH_SEGMENT_INSERT = insert(BatchSegment.__table__)
 
