@@ -24,6 +24,8 @@ class Settings(BaseSettings):
     worker_threads: int = Field(2, ge=1, le=64)
     chunk_wait_s: float = Field(600.0, ge=0)  # how long a chunk waits for its missing predecessor
     sweep_interval_s: float = Field(5.0, gt=0)
+    # a received batch is worked on this long after it arrives, so a backlog's chunks come as one run
+    dispatch_delay_s: float = Field(0.25, ge=0, le=60)
     stuck_after_s: float = Field(300.0, gt=0)  # a batch 'processing' this long is taken as orphaned
     recency_tau_days: float = Field(180.0, gt=0)  # pooling weight e-folding time
     h3_resolution: int = Field(10, ge=7, le=12)

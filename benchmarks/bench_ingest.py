@@ -15,7 +15,12 @@ What is measured, all in one run:
    and "per core" means something). The child adds one route of its own,
    ``/_bench/threads`` (thread names and native ids), so the CPU time of the
    worker thread can be told apart from the event loop's (read from
-   ``/proc/<pid>/task/<tid>/stat``).
+   ``/proc/<pid>/task/<tid>/stat``). Twice: with the default
+   ``ROADAHEAD_DISPATCH_DELAY_S`` (a batch is worked on that long after it
+   arrives, so chunks that come meanwhile are claimed with it as one run),
+   and, for ``--baseline-cases``, with 0 (every chunk processed as it
+   arrives, the baseline: a backlog then mostly goes one chunk at a time,
+   as a car uploading while it drives always does).
 2. Input: ``app.fleet.simulate_fleet`` (three cars over the demo route,
    500 Hz, cut into 10 s batches). For the 4-corner cases FR, RL and RR are
    FL's channels with independent accelerometer noise added (the cost does
@@ -32,7 +37,8 @@ What is measured, all in one run:
 4. Baselines, same run, in this process, one thread: (a) the estimator alone,
    ``TripProcessor.feed`` on the same batches (the per-sample GPS
    interpolation of ``app.batches.processing._run`` done beforehand, not
-   timed); (b) ``json.loads`` + ``validate_batch`` alone on the same bodies
+   timed); (b) ``decode_json`` (orjson, the service's decoder) + ``validate_batch`` alone on the same
+   bodies, the standard library's ``json.loads`` beside it
    (and with gunzip for the gzip bodies); (c) the rest of the accept path
    without the database (sha256 + packing the arrays, ``app.batches.arrays``)
    next to ``gzip.compress(level 1)`` of the plain body, the store form before.
@@ -42,7 +48,7 @@ What is measured, all in one run:
    (``TripProcessor`` construction and ``feed``), trip state (pickle),
    pooling (``pool_windows`` without its database calls), database and ORM
    (every call from app/ code into SQLAlchemy), other. The accept path
-   (``json.loads``, ``validate_batch``, ``store_batch``) is profiled the same way.
+   (``decode_json``, ``validate_batch``, ``store_batch``) is profiled the same way.
 
 Target (the issue): ingest, accepted and processed, >= 1 M samples/s per core,
 decoding included.
@@ -240,14 +246,16 @@ def wait_done(db_path: Path, trip_ids: list[str], n_batches: int, deadline: floa
             if finished >= n_batches or time.time() > deadline:
                 break
             time.sleep(0.1)
-        last, busy = con.execute(f"SELECT max(processed_at), sum(processing_seconds) FROM batches "
-                                 f"WHERE trip_id IN ({marks}) AND status = 'done'", trip_ids).fetchone()
+        # a run's chunks are marked done in one statement: one processed_at (and claim) per run
+        last, busy, commits = con.execute(
+            f"SELECT max(processed_at), sum(processing_seconds), count(DISTINCT processed_at) FROM batches "
+            f"WHERE trip_id IN ({marks}) AND status = 'done'", trip_ids).fetchone()
     finally:
         con.close()
     t_last = None
     if last:
         t_last = _dt.datetime.fromisoformat(str(last)).replace(tzinfo=_dt.timezone.utc).timestamp()
-    return {"status": rows, "t_last_done": t_last, "busy_s": busy or 0.0}
+    return {"status": rows, "t_last_done": t_last, "busy_s": busy or 0.0, "runs": commits or 0}
 
 
 # ----------------------------------------------------------------------------- baselines
@@ -295,19 +303,23 @@ def baseline_decode(trips: list[Trip], *, gz: bool, repeats: int = 3) -> dict:
 
     bodies = [gzip.compress(b, compresslevel=6) if gz else b for tr in trips for b in tr.plain]
     samples = sum(n for tr in trips for n in tr.samples)
-    best = {"gunzip_s": float("inf"), "loads_s": float("inf"), "validate_s": float("inf")}
+    from app.batches.service import decode_json
+
+    best = {"gunzip_s": float("inf"), "loads_s": float("inf"), "decode_s": float("inf"), "validate_s": float("inf")}
     for _ in range(repeats):
-        t_gz = t_loads = t_val = 0.0
+        t_gz = t_loads = t_dec = t_val = 0.0
         for b in bodies:
             t0 = time.perf_counter()
             raw = gzip.decompress(b) if gz else b
             t1 = time.perf_counter()
-            doc = json.loads(raw)
+            json.loads(raw)  # the standard library, for comparison
             t2 = time.perf_counter()
-            validate_batch(doc)
+            doc = decode_json(raw)  # the service's decoder (orjson)
             t3 = time.perf_counter()
-            t_gz, t_loads, t_val = t_gz + t1 - t0, t_loads + t2 - t1, t_val + t3 - t2
-        for k, v in (("gunzip_s", t_gz), ("loads_s", t_loads), ("validate_s", t_val)):
+            validate_batch(doc)
+            t4 = time.perf_counter()
+            t_gz, t_loads, t_dec, t_val = t_gz + t1 - t0, t_loads + t2 - t1, t_dec + t3 - t2, t_val + t4 - t3
+        for k, v in (("gunzip_s", t_gz), ("loads_s", t_loads), ("decode_s", t_dec), ("validate_s", t_val)):
             best[k] = min(best[k], v)
     best["samples"] = samples
     best["bytes"] = sum(len(b) for b in bodies)
@@ -399,7 +411,7 @@ def accept_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, float]
     sha = _edge_ct(st, lambda k: k[0] == "~" and "sha256" in k[2], from_store)
     packing = _edge_ct(st, lambda k: _is(k, "app/batches/arrays.py", "pack"), from_store)
     db = _edge_ct(st, _in_sqlalchemy, _in_app)
-    parts = [("gunzip (gzip bodies)", gunzip), ("JSON decode: json.loads", loads), ("validation (validate_batch)",
+    parts = [("gunzip (gzip bodies)", gunzip), ("JSON decode: decode_json (orjson)", loads), ("validation (validate_batch)",
                                                                                     validation),
              ("sha256", sha), ("pack arrays (the store form)", packing),
              ("DB + ORM (insert, commit)", db)]
@@ -511,7 +523,7 @@ PROCESSING_PARTS = [("unpack", "stored body: unpack the packed arrays"),
                     ("db_pool", "DB: Session calls inside pooling"),
                     ("db", "DB: the other Session calls (claim, order, commit)"),
                     ("other", "other (model load, GPS interpolation, ORM attributes)")]
-ACCEPT_PARTS = [("gunzip", "gunzip (gzip bodies)"), ("json_loads", "JSON decode: json.loads"),
+ACCEPT_PARTS = [("gunzip", "gunzip (gzip bodies)"), ("json_loads", "JSON decode: decode_json (orjson)"),
                 ("validation", "validation (validate_batch)"),
                 ("sha256", "sha256"), ("pack", "pack arrays (the store form)"), ("db", "DB (insert, commit)"),
                 ("other", "other")]
@@ -600,6 +612,107 @@ def profile_in_process(trips: list[Trip], tmp: Path, name: str, *, gz: bool) -> 
     return out
 
 
+def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_delay_s: float | None,
+                     default_delay_s: float, deadline: float) -> list[dict]:
+    """A server (child process, fresh SQLite) with ``ROADAHEAD_DISPATCH_DELAY_S`` (None: its default), warmed up,
+    then each case uploaded and waited for; one row of figures per case."""
+    import httpx
+
+    from app import migrate
+    from app.fleet import car_models
+
+    tag = "default" if dispatch_delay_s is None else f"delay{dispatch_delay_s:g}"
+    db_path = tmp / f"server-{tag}.db"
+    url = f"sqlite:///{db_path}"
+    migrate.upgrade(url)
+    admin = secrets.token_hex(16)
+    port = free_port()
+    env = dict(os.environ, ROADAHEAD_DATABASE_URL=url, ROADAHEAD_ADMIN_TOKEN=admin, ROADAHEAD_WORKER_THREADS="1",
+               ROADAHEAD_CHUNK_WAIT_S="60", ROADAHEAD_SWEEP_INTERVAL_S="1")
+    env.pop("ROADAHEAD_BROKER_URL", None)
+    env.pop("ROADAHEAD_DISPATCH_DELAY_S", None)
+    if dispatch_delay_s is not None:
+        env["ROADAHEAD_DISPATCH_DELAY_S"] = str(dispatch_delay_s)
+    delay = default_delay_s if dispatch_delay_s is None else dispatch_delay_s
+    rows = []
+    server = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--serve", str(port)], env=env,
+                              cwd=str(ROOT))
+    base = f"http://127.0.0.1:{port}"
+    try:
+        t_end = time.time() + 30
+        while True:
+            try:
+                if httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.time() > t_end or server.poll() is not None:
+                raise SystemExit("the server did not start")
+            time.sleep(0.1)
+        a = {"Authorization": f"Bearer {admin}"}
+        tokens = {}
+        with httpx.Client(base_url=base, timeout=30.0) as c:
+            for name, body in car_models().items():
+                mid = c.post("/v1/vehicle-models", json=body, headers=a).raise_for_status().json()["id"]
+                tokens[name] = c.post("/v1/vehicles", json={"vehicle_model_id": mid, "label": name},
+                                      headers=a).raise_for_status().json()["token"]
+        # warm-up: design every car's observer in the server (chain_for cache), not timed
+        t0 = time.time()
+        asyncio.run(upload(base, warm_trips, tokens, encoding="plain", clients=clients, deadline=deadline))
+        w = wait_done(db_path, [t.trip_id for t in warm_trips], sum(len(t.bodies) for t in warm_trips), deadline)
+        print(f"server with dispatch delay {delay:g} s; warm-up (observer design for 3 cars in the server): "
+              f"{time.time() - t0:.1f} s, {w['status']}")
+        threads = httpx.get(f"{base}/_bench/threads", timeout=5).json()
+        worker_tids = {t["native_id"] for t in threads["threads"] if t["name"].startswith("roadahead-worker")}
+        sweep_tids = {t["native_id"] for t in threads["threads"] if t["name"].startswith("roadahead-sweep")}
+
+        for corners, enc, trips in cases:
+            if time.time() > deadline - 20:
+                print(f"skipping {corners} corner(s) {enc}: time limit")
+                continue
+            n_batches = sum(len(t.bodies) for t in trips)
+            samples = sum(sum(t.samples) for t in trips)
+            nbytes = sum(len(b) for t in trips for b in t.bodies)
+            cpu0, proc0, kids0 = thread_cpu(server.pid), process_cpu(server.pid), child_cpu(server.pid)
+            log = asyncio.run(upload(base, trips, tokens, encoding=enc, clients=clients, deadline=deadline))
+            cpu_acc_end = thread_cpu(server.pid)
+            proc_acc_end = process_cpu(server.pid)
+            done = wait_done(db_path, [t.trip_id for t in trips], n_batches, deadline)
+            cpu1, proc1, kids1 = thread_cpu(server.pid), process_cpu(server.pid), child_cpu(server.pid)
+            t_first = min(x[0] for x in log)
+            ok = [x for x in log if x[2] == 202]
+            t_acc = max(x[1] for x in ok) - t_first if ok else float("nan")
+            acc_samples = sum(x[3] for x in ok)
+            t_proc = (done["t_last_done"] - t_first) if done["t_last_done"] else float("nan")
+            worker_cpu = sum(cpu1.get(t, 0) - cpu0.get(t, 0) for t in worker_tids)
+            worker_cpu += sum(v - kids0.get(k, 0.0) for k, v in kids1.items())  # worker processes, if any
+            sweep_cpu = sum(cpu1.get(t, 0) - cpu0.get(t, 0) for t in sweep_tids)
+            worker_cpu_acc = sum(cpu_acc_end.get(t, 0) - cpu0.get(t, 0) for t in worker_tids | sweep_tids)
+            accept_cpu = (proc_acc_end - proc0) - worker_cpu_acc  # event loop + sync-dependency threads
+            lat = sorted(x[1] - x[0] for x in ok)
+            row = {"corners": corners, "encoding": enc, "dispatch_delay_s": delay, "batches": n_batches, "samples": samples,
+                   "body_mb": nbytes / 1e6, "status_codes": sorted({x[2] for x in log}),
+                   "batch_status": done["status"], "accept_wall_s": t_acc, "processed_wall_s": t_proc,
+                   "accepted_msps": msps(acc_samples, t_acc), "processed_msps": msps(samples, t_proc),
+                   "post_p50_ms": 1e3 * lat[len(lat) // 2] if lat else None,
+                   "post_p99_ms": 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None,
+                   "server_cpu_s": proc1 - proc0, "accept_cpu_s": accept_cpu, "worker_cpu_s": worker_cpu,
+                   "sweep_cpu_s": sweep_cpu, "worker_busy_s": done["busy_s"], "runs": done["runs"],
+                   "accept_msps_per_cpu_s": msps(acc_samples, accept_cpu),
+                   "processed_msps_per_cpu_s": msps(samples, worker_cpu)}
+            rows.append(row)
+            print(f"  {corners} corner(s) {enc:5s}, dispatch delay {delay:g} s: {n_batches} batches, {samples / 1e6:.2f} M samples, "
+                  f"{nbytes / 1e6:.1f} MB sent; accepted in {t_acc:.2f} s, all processed in {t_proc:.2f} s "
+                  f"{done['status']}")
+    finally:
+        server.terminate()
+        try:
+            server.wait(15)
+        except subprocess.TimeoutExpired:
+            server.kill()
+    return rows
+
+
 # ----------------------------------------------------------------------------- main
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -610,6 +723,9 @@ def main() -> int:
     ap.add_argument("--time-limit", type=float, default=170.0, help="overall bound in seconds (170)")
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--keep", action="store_true", help="keep the temporary databases")
+    ap.add_argument("--baseline-cases", default="1:plain,4:plain",
+                    help="cases run again on a server with ROADAHEAD_DISPATCH_DELAY_S=0 (each chunk processed as it "
+                         "arrives), the baseline of the dispatch delay; empty: none")
     ap.add_argument("--serve", type=int, help=argparse.SUPPRESS)  # internal: the child server on this port
     args = ap.parse_args()
     if args.serve:
@@ -618,11 +734,9 @@ def main() -> int:
 
     t_start = time.time()
     deadline = t_start + args.time_limit
-    import httpx
     import numpy as np
 
-    from app import migrate
-    from app.fleet import car_models, simulate_fleet
+    from app.fleet import simulate_fleet
 
     print(f"bench_ingest: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
           f"nproc {os.cpu_count()}, Python {platform.python_version()}, numpy {np.__version__}")
@@ -645,90 +759,20 @@ def main() -> int:
         tr.docs, tr.bodies, tr.plain, tr.samples = tr.docs[:2], tr.bodies[:2], tr.plain[:2], tr.samples[:2]
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-ingest-"))
-    db_path = tmp / "server.db"
-    url = f"sqlite:///{db_path}"
-    migrate.upgrade(url)
-    admin = secrets.token_hex(16)
-    port = free_port()
-    env = dict(os.environ, ROADAHEAD_DATABASE_URL=url, ROADAHEAD_ADMIN_TOKEN=admin, ROADAHEAD_WORKER_THREADS="1",
-               ROADAHEAD_CHUNK_WAIT_S="60", ROADAHEAD_SWEEP_INTERVAL_S="1")
-    env.pop("ROADAHEAD_BROKER_URL", None)
-    server = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--serve", str(port)], env=env,
-                              cwd=str(ROOT))
-    base = f"http://127.0.0.1:{port}"
     results: dict = {"date_utc": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
                      "nproc": os.cpu_count(), "python": platform.python_version(), "cases": []}
-    try:
-        t_end = time.time() + 30
-        while True:
-            try:
-                if httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.time() > t_end or server.poll() is not None:
-                raise SystemExit("the server did not start")
-            time.sleep(0.1)
-        a = {"Authorization": f"Bearer {admin}"}
-        tokens = {}
-        with httpx.Client(base_url=base, timeout=30.0) as c:
-            for name, body in car_models().items():
-                mid = c.post("/v1/vehicle-models", json=body, headers=a).raise_for_status().json()["id"]
-                tokens[name] = c.post("/v1/vehicles", json={"vehicle_model_id": mid, "label": name},
-                                      headers=a).raise_for_status().json()["token"]
-        # warm-up: design every car's observer in the server (chain_for cache), not timed
-        t0 = time.time()
-        asyncio.run(upload(base, warm_trips, tokens, encoding="plain", clients=args.clients, deadline=deadline))
-        w = wait_done(db_path, [t.trip_id for t in warm_trips], sum(len(t.bodies) for t in warm_trips), deadline)
-        print(f"warm-up (observer design for 3 cars in the server): {time.time() - t0:.1f} s, {w['status']}")
-        threads = httpx.get(f"{base}/_bench/threads", timeout=5).json()
-        worker_tids = {t["native_id"] for t in threads["threads"] if t["name"].startswith("roadahead-worker")}
-        sweep_tids = {t["native_id"] for t in threads["threads"] if t["name"].startswith("roadahead-sweep")}
+    from app.settings import Settings
 
-        for corners, enc, trips in cases:
-            if time.time() > deadline - 20:
-                print(f"skipping {corners} corner(s) {enc}: time limit")
-                continue
-            n_batches = sum(len(t.bodies) for t in trips)
-            samples = sum(sum(t.samples) for t in trips)
-            nbytes = sum(len(b) for t in trips for b in t.bodies)
-            cpu0, proc0, kids0 = thread_cpu(server.pid), process_cpu(server.pid), child_cpu(server.pid)
-            log = asyncio.run(upload(base, trips, tokens, encoding=enc, clients=args.clients, deadline=deadline))
-            cpu_acc_end = thread_cpu(server.pid)
-            proc_acc_end = process_cpu(server.pid)
-            done = wait_done(db_path, [t.trip_id for t in trips], n_batches, deadline)
-            cpu1, proc1, kids1 = thread_cpu(server.pid), process_cpu(server.pid), child_cpu(server.pid)
-            t_first = min(x[0] for x in log)
-            ok = [x for x in log if x[2] == 202]
-            t_acc = max(x[1] for x in ok) - t_first if ok else float("nan")
-            acc_samples = sum(x[3] for x in ok)
-            t_proc = (done["t_last_done"] - t_first) if done["t_last_done"] else float("nan")
-            worker_cpu = sum(cpu1.get(t, 0) - cpu0.get(t, 0) for t in worker_tids)
-            worker_cpu += sum(v - kids0.get(k, 0.0) for k, v in kids1.items())  # worker processes, if any
-            sweep_cpu = sum(cpu1.get(t, 0) - cpu0.get(t, 0) for t in sweep_tids)
-            worker_cpu_acc = sum(cpu_acc_end.get(t, 0) - cpu0.get(t, 0) for t in worker_tids | sweep_tids)
-            accept_cpu = (proc_acc_end - proc0) - worker_cpu_acc  # event loop + sync-dependency threads
-            lat = sorted(x[1] - x[0] for x in ok)
-            row = {"corners": corners, "encoding": enc, "batches": n_batches, "samples": samples,
-                   "body_mb": nbytes / 1e6, "status_codes": sorted({x[2] for x in log}),
-                   "batch_status": done["status"], "accept_wall_s": t_acc, "processed_wall_s": t_proc,
-                   "accepted_msps": msps(acc_samples, t_acc), "processed_msps": msps(samples, t_proc),
-                   "post_p50_ms": 1e3 * lat[len(lat) // 2] if lat else None,
-                   "post_p99_ms": 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None,
-                   "server_cpu_s": proc1 - proc0, "accept_cpu_s": accept_cpu, "worker_cpu_s": worker_cpu,
-                   "sweep_cpu_s": sweep_cpu, "worker_busy_s": done["busy_s"],
-                   "accept_msps_per_cpu_s": msps(acc_samples, accept_cpu),
-                   "processed_msps_per_cpu_s": msps(samples, worker_cpu)}
-            results["cases"].append(row)
-            print(f"  {corners} corner(s) {enc:5s}: {n_batches} batches, {samples / 1e6:.2f} M samples, "
-                  f"{nbytes / 1e6:.1f} MB sent; accepted in {t_acc:.2f} s, all processed in {t_proc:.2f} s "
-                  f"{done['status']}")
-    finally:
-        server.terminate()
-        try:
-            server.wait(15)
-        except subprocess.TimeoutExpired:
-            server.kill()
+    default_delay = Settings.model_fields["dispatch_delay_s"].default
+    runs = [(None, cases)]  # the server as configured by default
+    if args.baseline_cases and default_delay > 0:  # baseline: every chunk dispatched as it arrives
+        wanted = {tuple(x.split(":")) for x in args.baseline_cases.split(",")}
+        runs.append((0.0, [c for c in cases if (str(c[0]), c[1]) in wanted]))
+    for delay, run_cases in runs:
+        if run_cases:
+            results["cases"] += serve_and_upload(run_cases, warm_trips, tmp=tmp, clients=args.clients,
+                                                 dispatch_delay_s=delay, default_delay_s=default_delay,
+                                                 deadline=deadline)
 
     # ---- baselines, same run, in this process
     base_trips = {(c, e): trips for c, e, trips in cases}
@@ -760,30 +804,34 @@ def main() -> int:
 
     # ---- report
     t = Table("Over HTTP (uvicorn child process, SQLite, worker_threads=1); M samples/s, samples = n x corners",
-              ["case", "batches", "M samples", "MB sent", "accepted M/s", "processed M/s",
-               "accept M/CPU-s", "process M/CPU-s", "POST p50/p99 ms", "server CPU s (loop+deps / worker)"])
+              ["case", "dispatch delay s", "batches", "M samples", "MB sent", "accepted M/s", "processed M/s",
+               "accept M/CPU-s", "process M/CPU-s", "chunks a run", "POST p50/p99 ms",
+               "server CPU s (loop+deps / worker)"])
     for r in results["cases"]:
-        t.add(f"{r['corners']} corner{'s' if r['corners'] > 1 else ''}, {r['encoding']}", r["batches"],
+        t.add(f"{r['corners']} corner{'s' if r['corners'] > 1 else ''}, {r['encoding']}",
+              f"{r['dispatch_delay_s']:g}" + (" (baseline)" if r["dispatch_delay_s"] == 0 else ""), r["batches"],
               f"{r['samples'] / 1e6:.2f}", f"{r['body_mb']:.1f}", f"{r['accepted_msps']:.2f}",
               f"{r['processed_msps']:.2f}", f"{r['accept_msps_per_cpu_s']:.2f}",
-              f"{r['processed_msps_per_cpu_s']:.2f}", f"{r['post_p50_ms']:.0f} / {r['post_p99_ms']:.0f}",
+              f"{r['processed_msps_per_cpu_s']:.2f}", f"{r['batches'] / max(r['runs'], 1):.1f}",
+              f"{r['post_p50_ms']:.0f} / {r['post_p99_ms']:.0f}",
               f"{r['accept_cpu_s']:.2f} / {r['worker_cpu_s']:.2f}")
     t.show()
     t = Table("Baselines, same run, this process, one thread (M samples/s)",
-              ["corners", "(a) TripProcessor.feed", "(b) json.loads", "(b) validate_batch",
-               "(b) loads + validate", "(b) gunzip + loads + validate", "(c) pack arrays",
+              ["corners", "(a) TripProcessor.feed", "(b) json.loads (stdlib)", "(b) decode_json (orjson)",
+               "(b) validate_batch", "(b) decode + validate", "(b) gunzip + decode + validate", "(c) pack arrays",
                "(c) sha256", "(c) gzip.compress(1), the old store form", "windows"])
     for b in b_rows:
         e, p, g, s = b["estimator"], b["decode_plain"], b["decode_gzip"], b["store_encode"]
         t.add(b["corners"], f"{msps(e['samples'], e['feed_s']):.2f}", f"{msps(p['samples'], p['loads_s']):.2f}",
-              f"{msps(p['samples'], p['validate_s']):.1f}", f"{msps(p['samples'], p['loads_s'] + p['validate_s']):.2f}",
-              f"{msps(g['samples'], g['gunzip_s'] + g['loads_s'] + g['validate_s']):.2f}",
+              f"{msps(p['samples'], p['decode_s']):.2f}",
+              f"{msps(p['samples'], p['validate_s']):.1f}", f"{msps(p['samples'], p['decode_s'] + p['validate_s']):.2f}",
+              f"{msps(g['samples'], g['gunzip_s'] + g['decode_s'] + g['validate_s']):.2f}",
               f"{msps(s['samples'], s['pack_s']):.1f}", f"{msps(s['samples'], s['sha_s']):.1f}",
               f"{msps(s['samples'], s['gzip_s']):.2f}", e["windows"])
     t.show()
     for pr in prof_res:
         for label, key in (("processing: process_batch", "processing"),
-                           ("accepting: json.loads + validate_batch + store_batch", "accept")):
+                           ("accepting: decode_json + validate_batch + store_batch", "accept")):
             tt, tc = pr["timed"][f"{key}_total_s"], pr["cprofile"][f"{key}_total_s"]
             t = Table(f"{label}, in process, {pr['corners']} corner(s), {pr['batches']} batches, "
                       f"{pr['samples'] / 1e6:.2f} M samples: {tt:.2f} s timed = {msps(pr['samples'], tt):.2f} "
@@ -803,8 +851,8 @@ def main() -> int:
     # the two paths share (and one GIL), are printed beside them
     print("\nTargets (>= 1 M samples/s per core, decoding included; per CPU-second of the work's threads):")
     for r in results["cases"]:
-        name = f"{r['corners']} corner(s) {r['encoding']}"
-        print(f"  {name:18s} accepted {r['accept_msps_per_cpu_s']:.2f} M/CPU-s ({r['accepted_msps']:.2f} M/s wall): "
+        name = f"{r['corners']} corner(s) {r['encoding']}, delay {r['dispatch_delay_s']:g} s"
+        print(f"  {name:30s} accepted {r['accept_msps_per_cpu_s']:.2f} M/CPU-s ({r['accepted_msps']:.2f} M/s wall): "
               f"{verdict(r['accept_msps_per_cpu_s'] >= 1.0)}; "
               f"processed {r['processed_msps_per_cpu_s']:.2f} M/CPU-s of the worker ({r['processed_msps']:.2f} M/s "
               f"wall): {verdict(r['processed_msps_per_cpu_s'] >= 1.0)}")

@@ -65,6 +65,7 @@ class Outcome:
     seconds: float = 0.0
     samples: int = 0
     batches: int = 1  # chunks this outcome covers (a run: more than one)
+    covered: tuple[str, ...] = ()  # the batch ids this run marked done (the first one's included)
 
 
 #: The most consecutive queued chunks of one trip processed as one run (one claim, one transaction).
@@ -481,4 +482,5 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
             return Outcome("skipped", "the claim was taken over; nothing written")
         s.commit()
         nxt = s.execute(_NEXT, {"b_vid": vehicle_id, "b_tid": trip_id, "b_seq": chunks[-1][0][2] + 1}).scalar()
-        return Outcome("done", next_batch_id=nxt, seconds=seconds, samples=samples, batches=len(batch_ids))
+        return Outcome("done", next_batch_id=nxt, seconds=seconds, samples=samples, batches=len(batch_ids),
+                       covered=tuple(batch_ids))

@@ -54,7 +54,9 @@ async def read_body_limited(request: Request, limit: int) -> bytes:
                         409: {"description": "same batch_id, different body"}, 413: {}, 415: {}, 422: {}},
              openapi_extra={"requestBody": {"required": True,
                                             "content": {"application/json": {"schema": _BODY_SCHEMA}}}})
-async def post_batch(request: Request, session: SessionDep, vehicle: VehicleDep):
+async def post_batch(request: Request, vehicle: VehicleDep):
+    # The session is opened here, not by the SessionDep dependency: FastAPI enters and leaves a sync
+    # generator dependency on the threadpool, two thread hops a request (a tenth of accepting a 10 s batch).
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype != "application/json":
         raise Problem(415, f"Content-Type must be application/json, {ctype or 'none'} was given")
@@ -67,9 +69,10 @@ async def post_batch(request: Request, session: SessionDep, vehicle: VehicleDep)
         parsed = validate_batch(doc)
     except BatchInvalid as exc:
         raise Problem(422, f"{len(exc.errors)} invalid field(s)", errors=exc.errors) from None
-    batch, created = service.store_batch(session=session, vehicle_id=vehicle.vehicle_id, raw=raw, parsed=parsed)
-    if not created:
-        return JSONResponse(service.batch_out(session=session, batch=batch), status_code=200)
+    with request.app.state.db.session() as session:
+        batch, created = service.store_batch(session=session, vehicle_id=vehicle.vehicle_id, raw=raw, parsed=parsed)
+        if not created:
+            return JSONResponse(service.batch_out(session=session, batch=batch), status_code=200)
     request.app.state.dispatcher.dispatch(batch.batch_id)  # only after the commit
     request.app.state.metrics.batches_received.inc()
     return BatchAccepted(batch_id=batch.batch_id, status=batch.status, status_url=f"/v1/batches/{batch.batch_id}")

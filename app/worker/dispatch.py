@@ -4,12 +4,24 @@ The database is the source of truth; a dispatcher only carries "work on
 batch X". The sweep re-dispatches batches left ``queued`` (a lost message,
 a deferred chunk) or stuck ``processing`` (a worker died) every
 ``sweep_interval_s``.
+
+Dispatch delay. A received batch (and the next chunk a run leaves queued) is
+worked on ``dispatch_delay_s`` after it is dispatched, not at once: a car
+uploading a backlog (after a tunnel, or on the depot's Wi-Fi) sends its chunks
+back to back, and the ones that arrive meanwhile are claimed with it and
+processed as one run (``app.batches.processing``), at about half the cost a
+chunk of processing them one by one (``benchmarks/bench_ingest.py``). A car
+uploading as it drives (one chunk every 10 s) only sees its chunk pooled that
+much later. The sweep dispatches at once.
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import logging
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from datetime import timedelta
 
@@ -23,6 +35,41 @@ from app.settings import Settings
 log = logging.getLogger("roadahead.worker")
 
 
+class _Later(threading.Thread):
+    """Calls ``submit(item)`` for each item at its due time: one thread and a heap (not a timer a batch)."""
+
+    def __init__(self, submit):
+        super().__init__(name="roadahead-dispatch-delay", daemon=True)
+        self.submit = submit
+        self._heap: list[tuple[float, int, str]] = []
+        self._order = itertools.count()
+        self._cond = threading.Condition()
+        self._stopped = False
+
+    def add(self, due: float, item: str) -> None:
+        with self._cond:
+            heapq.heappush(self._heap, (due, next(self._order), item))
+            self._cond.notify()
+
+    def run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._stopped and (not self._heap or self._heap[0][0] > time.monotonic()):
+                    self._cond.wait(None if not self._heap else self._heap[0][0] - time.monotonic())
+                if self._stopped:
+                    return
+                _due, _n, item = heapq.heappop(self._heap)
+            try:
+                self.submit(item)
+            except RuntimeError:  # the pool was shut down: the sweep of the next start finds the batch queued
+                return
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stopped = True
+            self._cond.notify()
+
+
 class EmbeddedDispatcher:
     """Threads inside the API process (the embedded default)."""
 
@@ -32,13 +79,32 @@ class EmbeddedDispatcher:
         self.db, self.settings, self.metrics = db, settings, metrics
         self.pool = ThreadPoolExecutor(max_workers=settings.worker_threads, thread_name_prefix="roadahead-worker")
         self._inflight: set[str] = set()
+        self._delayed: set[str] = set()  # dispatched with a delay, not submitted yet
         self._lock = threading.Lock()
+        self._later: _Later | None = None
 
-    def dispatch(self, batch_id: str) -> None:
+    def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None:
+        """Work on ``batch_id`` after ``delay_s`` (default ``dispatch_delay_s``; see the module's docstring)."""
+        delay = self.settings.dispatch_delay_s if delay_s is None else delay_s
         with self._lock:
             if batch_id in self._inflight:
                 return
             self._inflight.add(batch_id)
+            if delay > 0:
+                self._delayed.add(batch_id)
+                if self._later is None:
+                    self._later = _Later(self._due)
+                    self._later.start()
+        if delay > 0:
+            self._later.add(time.monotonic() + delay, batch_id)
+        else:
+            self.pool.submit(self._work, batch_id)
+
+    def _due(self, batch_id: str) -> None:
+        with self._lock:
+            if batch_id not in self._delayed:  # a run took it meanwhile (see _work): nothing to claim
+                return
+            self._delayed.discard(batch_id)
         self.pool.submit(self._work, batch_id)
 
     def _work(self, batch_id: str) -> None:
@@ -52,6 +118,11 @@ class EmbeddedDispatcher:
         finally:
             with self._lock:
                 self._inflight.discard(batch_id)
+                # the run's other chunks, still waiting out their own delay: done, so not claimed again
+                for bid in (out.covered if out is not None else ()):
+                    if bid in self._delayed:
+                        self._delayed.discard(bid)
+                        self._inflight.discard(bid)
         if out is not None and out.next_batch_id:
             self.dispatch(out.next_batch_id)
 
@@ -62,6 +133,8 @@ class EmbeddedDispatcher:
         return len(self._inflight)
 
     def close(self) -> None:
+        if self._later is not None:
+            self._later.stop()
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -73,10 +146,13 @@ class CeleryDispatcher:
     def __init__(self, settings: Settings):
         from app.worker.celery_app import make_celery
 
+        self.settings = settings
         self.celery = make_celery(settings)
 
-    def dispatch(self, batch_id: str) -> None:
-        self.celery.send_task("roadahead.process_batch", args=[batch_id])
+    def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None:
+        """Publish the task, due ``delay_s`` from now (default ``dispatch_delay_s``: Celery's countdown)."""
+        delay = self.settings.dispatch_delay_s if delay_s is None else delay_s
+        self.celery.send_task("roadahead.process_batch", args=[batch_id], countdown=delay if delay > 0 else None)
 
     def alive(self) -> bool:
         try:
@@ -102,7 +178,7 @@ def sweep_once(*, db: Database, settings: Settings, dispatcher) -> int:
             (Batch.status == "processing") & (Batch.claimed_at < now - timedelta(seconds=settings.stuck_after_s)),
         )).order_by(Batch.vehicle_id, Batch.trip_id, Batch.seq).limit(10000)).all()
     for bid in ids:
-        dispatcher.dispatch(bid)
+        dispatcher.dispatch(bid, delay_s=0.0)
     return len(ids)
 
 
