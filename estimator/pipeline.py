@@ -601,7 +601,8 @@ class TripProcessor:
         self._buf_v = np.empty(0)
         self._buf_start = 0  # grid index of _buf_z[0]
         self._ma_tail = np.empty(0)  # last taps-1 raw grid values (for the causal moving average)
-        self._next_window = 0
+        self._next_window = 0  # windows completed so far (computed, or pending in _pending_k)
+        self._pending_k: list[int] = []  # completed, not computed yet (feed(..., defer_windows=True))
         self._gps = np.empty((4, 0))  # rows t_s, lat, lon, heading_deg (NaN if unknown), pruned as windows pass
         self.windows: list[Window] = []
         self.samples = 0
@@ -653,11 +654,19 @@ class TripProcessor:
 
     # -- input ---------------------------------------------------------------
     def feed(self, *, sprung_accel_mps2, deflection_m, speed_mps, damper_current_a=None,
-             damper_force_n=None, lat=None, lon=None, heading_deg=None, gps_time_s=None) -> list[Window]:
+             damper_force_n=None, lat=None, lon=None, heading_deg=None, gps_time_s=None,
+             defer_windows: bool = False) -> list[Window]:
         """Feed the next contiguous chunk (per-sample arrays). Returns windows completed by it.
 
         GPS: either per-sample ``lat``, ``lon``, ``heading_deg`` or fixes at
         ``gps_time_s`` (seconds from the trip start).
+
+        ``defer_windows``: the windows the chunk completes are not computed yet (nothing is returned);
+        the next feed without it, or :meth:`flush_windows`, computes them with its own, in one batch.
+        A window is the same either way (its index ``k`` tells which chunk completed it: the chunk
+        after which ``_next_window`` first exceeded ``k``). Why: the batched window stage costs ~1 ms a
+        call whatever the number of windows; a worker processing a run of chunks (a backlog) pays it
+        once for the run instead of once a chunk.
         """
         a = np.asarray(sprung_accel_mps2, dtype=float)
         d = np.asarray(deflection_m, dtype=float)
@@ -693,7 +702,7 @@ class TripProcessor:
         t2 = time.perf_counter()
         self.seconds["filter"] += t1 - t0
         self.seconds["spatial"] += t2 - t1
-        return self._emit_windows()
+        return self._emit_windows(defer=defer_windows)
 
     def _add_gps(self, t_s, lat, lon, heading_deg) -> None:
         """Keep GPS fixes at most ``GPS_KEEP_HZ`` (per-sample positions are thinned) for the window centres."""
@@ -722,12 +731,29 @@ class TripProcessor:
         return out[-z.size:]
 
     # -- windows -------------------------------------------------------------
-    def _emit_windows(self) -> list[Window]:
+    @property
+    def windows_completed(self) -> int:
+        """How many windows the samples fed so far complete (window ``k`` is complete when ``k`` is below)."""
+        return self._next_window
+
+    def flush_windows(self) -> list[Window]:
+        """The windows that ``feed(..., defer_windows=True)`` completed but left undone, computed now."""
+        return self._emit_windows()
+
+    def _emit_windows(self, defer: bool = False) -> list[Window]:
         out = []
         buf_end = self._buf_start + self._buf_z.size
-        ready = []
-        while (self._next_window + len(ready)) * self._step_pts + self._len_pts <= buf_end:
-            ready.append(self._next_window + len(ready))
+        pending = self.__dict__.setdefault("_pending_k", [])
+        new = []
+        while (self._next_window + len(new)) * self._step_pts + self._len_pts <= buf_end:
+            new.append(self._next_window + len(new))
+        if defer:  # left for flush_windows (or the next feed): the buffers stay as they are
+            pending.extend(new)
+            self._next_window += len(new)
+            return out
+        ready = pending + new
+        self._pending_k = []
+        self._next_window += len(new)
         if ready:
             t0 = time.perf_counter()
             plan = self._window_plan()
@@ -745,7 +771,6 @@ class TripProcessor:
                     if w is not None:
                         out.append(w)
             self.windows.extend(out)
-            self._next_window += len(ready)
             self.seconds["spectrum"] += time.perf_counter() - t0
         if self._slope_t and self._buf_t.size:
             keep_from = self._buf_t[min(self._next_window * self._step_pts - self._buf_start,

@@ -411,6 +411,17 @@ if _njit is not None:
                 out[r, f] = acc * factor[f]
 
 
+    @_njit(cache=True, nogil=True)
+    def _binned_sums(use, gd, cols, bin_of, sums, counts):  # pragma: no cover - compiled
+        """Per row, the used values of ``gd[:, cols]`` summed into their bins, in column order."""
+        for r in range(gd.shape[0]):
+            for c in range(cols.shape[0]):
+                j = cols[c]
+                if use[r, j]:
+                    sums[r, bin_of[c]] += gd[r, j]
+                    counts[r, bin_of[c]] += 1
+
+
 @functools.lru_cache(maxsize=32)
 def _welch_plan(n_samples: int, nperseg: int, noverlap: int, dx: float):
     """What a prewhitened Welch estimate of ``n_samples`` needs, made once per length.
@@ -609,7 +620,8 @@ def _mean_dof_table(nu: float, m_max: int, window: str, nperseg: int) -> np.ndar
 
 @functools.lru_cache(maxsize=16)
 def _grid_layout(n_bytes: bytes, dof_bytes: bytes, edges_bytes: bytes, window: str, nperseg: int):
-    """Which raw bins fall in which output bin, as a 0/1 matrix, and the dof of a mean per bin and count.
+    """Which raw bins fall in which output bin (a 0/1 matrix, and each column's bin), and the dof of a mean
+    per bin and count.
 
     ``table[j, m]`` is the dof of a mean of ``m`` of bin ``j``'s raw bins when
     they share one ``dof`` (NaN in a row whose raw bins do not: ``mixed``).
@@ -631,9 +643,10 @@ def _grid_layout(n_bytes: bytes, dof_bytes: bytes, edges_bytes: bytes, window: s
         else:
             table[j] = np.nan
             mixed.append((int(j), cj))
-    for a in (cols, member, table):
+    bin_of = np.ascontiguousarray(idx[cols])  # the output bin of each column
+    for a in (cols, member, table, bin_of):
         a.setflags(write=False)
-    return cols, member, table, tuple(mixed)
+    return cols, member, table, tuple(mixed), bin_of
 
 
 def to_log_grid_batch(psd: SpatialPsd, use: Any, edges_cycles_per_m: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -643,9 +656,9 @@ def to_log_grid_batch(psd: SpatialPsd, use: Any, edges_cycles_per_m: Any) -> tup
     and ``use`` is a boolean ``(W, F)`` mask; row ``i`` gives what
     ``to_log_grid`` gives for the PSD made of ``psd``'s bins where ``use[i]``
     (frequencies, values and ``dof``). Returns ``(gd_m3, n_bins, dof)``, each
-    ``(W, M)``: the means (by a matrix product of the masked values with the
-    bins' 0/1 membership; the same sums to rounding, measured 2e-15), the
-    counts and the degrees of freedom. A bin whose raw bins share one ``dof``
+    ``(W, M)``: the means (each row's used values summed into their bins in
+    column order, compiled: ``to_log_grid``'s sums, and a row's numbers do not
+    depend on the other rows), the counts and the degrees of freedom. A bin whose raw bins share one ``dof``
     (all but the ones holding ``n = 0`` or the Nyquist bin) has a dof that
     depends only on the count: computed once per count by the same code
     (equal to the last bit); other bins are done one by one.
@@ -658,12 +671,20 @@ def to_log_grid_batch(psd: SpatialPsd, use: Any, edges_cycles_per_m: Any) -> tup
     dof = np.ascontiguousarray(np.broadcast_to(psd.dof, n.shape), dtype=float)
     gd = np.atleast_2d(np.asarray(psd.gd_m3, dtype=float))
     use = np.broadcast_to(np.asarray(use, dtype=bool), gd.shape)
-    cols, member, table, mixed = _grid_layout(n.tobytes(), dof.tobytes(), edges.tobytes(), psd.window,
-                                              psd.nperseg)
+    cols, member, table, mixed, bin_of = _grid_layout(n.tobytes(), dof.tobytes(), edges.tobytes(), psd.window,
+                                                      psd.nperseg)
     m_bins = edges.size - 1
-    u = use[:, cols]
-    counts = (u.astype(float) @ member).astype(int)
-    sums = np.where(u, gd[:, cols], 0.0) @ member
+    if _njit is not None:
+        # each row's sums in column order, as to_log_grid's bincount adds them: a row's result does not
+        # depend on the other rows (a matrix product's blocking does, by an ulp: a run of chunks batched
+        # together would not give the numbers of the chunks one by one)
+        sums = np.zeros((gd.shape[0], m_bins))
+        counts = np.zeros((gd.shape[0], m_bins), dtype=np.int64)
+        _binned_sums(np.ascontiguousarray(use), np.ascontiguousarray(gd), cols, bin_of, sums, counts)
+    else:
+        u = use[:, cols]
+        counts = (u.astype(float) @ member).astype(int)
+        sums = np.where(u, gd[:, cols], 0.0) @ member
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
     out_dof = table[np.arange(m_bins)[None, :], counts]

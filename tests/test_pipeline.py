@@ -119,3 +119,30 @@ def test_the_trip_state_leaves_out_what_the_chain_gives(drive):
     assert b._plan is a._plan is c._plan  # one plan per chain, rate, input kind and configuration
     assert [w.gd_n0_m3 for w in wa] == [w.gd_n0_m3 for w in wb] == [w.gd_n0_m3 for w in wc]
     assert [w.iri_m_per_km for w in wa] == [w.iri_m_per_km for w in wc]
+
+
+def test_deferred_windows_are_the_windows_of_chunk_by_chunk(drive):
+    """feed(defer_windows=True) over several chunks, then flush_windows(): the same windows, bit for bit."""
+    step = 2500  # 5 s chunks at 500 Hz: windows complete in some chunks and not in others
+    kw = lambda i: dict(sprung_accel_mps2=drive.sprung_accel_mps2[i:i + step], deflection_m=drive.deflection_m[i:i + step],
+                        speed_mps=drive.measured_speed_mps[i:i + step], damper_current_a=drive.damper_current_a[i:i + step])
+    a, b = TripProcessor(CAR, drive.sample_rate_hz), TripProcessor(CAR, drive.sample_rate_hz)
+    wa, wb, owner = [], [], {}
+    starts = list(range(0, drive.n_samples, step))
+    for j, i in enumerate(starts):
+        got = a.feed(**kw(i))
+        wa += [(j, w) for w in got]
+        before = b.windows_completed
+        assert b.feed(**kw(i), defer_windows=j < len(starts) - 3) == [] or j >= len(starts) - 3
+        owner.update({k: j for k in range(before, b.windows_completed)})
+        if j == len(starts) - 4:
+            wb += b.flush_windows()
+    wb += [w for w in b.windows if w not in wb]
+    assert len(wa) == len(wb) > 5
+    for (j, x), y in zip(wa, sorted(wb, key=lambda w: w.index)):
+        assert owner[y.index] == j  # windows_completed tells which chunk completed a window
+        for f in ("index", "center_time_s", "gd_n0_m3", "waviness", "iri_m_per_km", "iso_class", "mean_speed_mps"):
+            assert getattr(x, f) == getattr(y, f), f
+        assert np.array_equal(x.pool_gd_m3, y.pool_gd_m3, equal_nan=True)
+        assert np.array_equal(x.pool_dof, y.pool_dof)
+    assert a._buf_z.size == b._buf_z.size and a._buf_start == b._buf_start  # trimmed alike once flushed

@@ -124,3 +124,32 @@ def test_runs_write_the_rows_of_one_by_one(processed, table):
     assert len(a) == len(b) and a, (table, len(a), len(b))
     for ra, rb in zip(a, b):
         assert ra == rb, (table, {k: (ra[k], rb.get(k)) for k in ra if ra[k] != rb.get(k)})
+
+
+def test_a_run_whose_windows_fail_processes_its_first_chunk_alone(tmp_path, monkeypatch):
+    """The run's windows are computed together at its end; if that fails, the first chunk is processed
+    alone from the stored state and the rest go back to the queue (then processed as usual)."""
+    from estimator.pipeline import TripProcessor
+
+    passes, _joins = simulate_fleet(sections=SECTIONS, passes_per_car=1, seed=3)
+    uploads = [(passes[0].car_name, b) for b in passes[0].batches]
+    db, settings, ids = _database(tmp_path, "flush", uploads)
+    real, calls = TripProcessor.flush_windows, []
+
+    def failing_once(self):
+        calls.append(1)
+        if len(calls) == 1:
+            raise RuntimeError("windows failed")
+        return real(self)
+
+    monkeypatch.setattr(TripProcessor, "flush_windows", failing_once)
+    try:
+        first = process_batch(db=db, settings=settings, batch_id=ids[0])
+        assert first.status == "done" and first.batches == 1 and calls == [1]
+        with db.engine.connect() as conn:
+            status = dict(conn.execute(text("SELECT status, count(*) FROM batches GROUP BY status")).all())
+        assert status == {"done": 1, "queued": len(ids) - 1}
+        rest = process_batch(db=db, settings=settings, batch_id=ids[1])
+        assert rest.status == "done" and rest.batches == len(ids) - 1
+    finally:
+        db.dispose()

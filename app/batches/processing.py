@@ -328,12 +328,13 @@ def _vehicle_model(s: Session, vehicle_id: str) -> VehicleModel:
 
 
 def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_state: bool, states: dict,
-             db_url: str = ""):
+             db_url: str = "", defer_windows: bool = False):
     """Run the estimator on one chunk, continuing the processors in ``tps`` (by corner; updated in place).
 
     ``tps`` holds the run's processors; a corner not in it continues from its stored state (``states``)
     when ``continue_state``. Returns ``(info, results, samples)``: results by corner are
-    ``(windows, seconds of the trip before this chunk)``.
+    ``[windows, seconds of the trip before this chunk, (first, end) window indices it completed]``;
+    with ``defer_windows`` the windows are left to :func:`_flush_windows` (an empty list until then).
     """
     parsed = load_parsed(batch.body)
     fs = parsed.sample_rate_hz
@@ -357,17 +358,32 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
         if tp is None:
             tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None)
         t_before = tp.samples / fs
+        k_first = tp.windows_completed
         # The GPS fixes themselves, on the trip's clock: a window centre is placed between fixes that may
         # sit in different chunks (per-sample positions interpolated within one batch would hold the
         # last fix over the chunk's tail and move windows near chunk ends by up to a fix interval).
         windows = tp.feed(sprung_accel_mps2=corner.sprung_accel_mps2, deflection_m=corner.deflection_m,
                           speed_mps=speed, damper_current_a=corner.damper_current_a,
                           damper_force_n=corner.damper_force_n, lat=parsed.gps_lat, lon=parsed.gps_lon,
-                          heading_deg=parsed.gps_heading_deg, gps_time_s=t_before + parsed.gps_t_s)
+                          heading_deg=parsed.gps_heading_deg, gps_time_s=t_before + parsed.gps_t_s,
+                          defer_windows=defer_windows)
         tp.windows = []  # the trip state carries filters and tails, not the windows already pooled
         tps[name] = tp
-        results[name] = (windows, t_before)
+        results[name] = [windows, t_before, (k_first, tp.windows_completed)]
     return info, results, parsed.n_samples * len(parsed.corners)
+
+
+def _flush_windows(tps: dict, chunks: list) -> None:
+    """Compute the windows a run's chunks left undone (one batch per corner) and give each to its chunk."""
+    for name, tp in tps.items():
+        windows = tp.flush_windows()
+        tp.windows = []
+        owners = [(res[name][2], res[name][0]) for _info, res, _n in chunks if name in res]
+        for w in windows:
+            for (k0, k1), into in owners:
+                if k0 <= w.index < k1:
+                    into.append(w)
+                    break
 
 
 def _run(*, db: Database, settings: Settings, run: list, token: str, continue_state: bool, t0: float,
@@ -377,16 +393,25 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     model = _vehicle_model(s, run[0].vehicle_id)
     tps: dict[str, TripProcessor] = {}
     chunks, failure = [], None
+    defer = len(run) > 1  # a run's windows computed together at its end (estimator.pipeline: feed, defer_windows)
     for i, batch in enumerate(run):
         try:
             chunks.append(_compute(s=s, model=model, batch=batch, tps=tps, continue_state=continue_state,
-                                   states=states, db_url=str(db.url)))
+                                   states=states, db_url=str(db.url), defer_windows=defer))
         except Exception as exc:  # noqa: BLE001 - the first chunk's failure is the caller's; a later one ends the run
             if i == 0:
                 raise
             log.exception("batch %s failed", batch.batch_id)
             failure = (batch.batch_id, f"{type(exc).__name__}: {exc}")
             break
+    if defer:
+        try:
+            _flush_windows(tps, chunks)
+        except Exception:  # noqa: BLE001 - the run's windows failed together: the first chunk alone, as if no run
+            log.exception("batch %s: the run's windows failed; its first chunk is processed alone", run[0].batch_id)
+            tps.clear()
+            chunks, failure = [_compute(s=s, model=model, batch=run[0], tps=tps, continue_state=continue_state,
+                                        states=states, db_url=str(db.url))], None
     blobs = {name: pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL) for name, tp in tps.items()}
     s.rollback()  # end the read transaction before the write one (another connection) begins
     done_ids = [b.batch_id for b in run[:len(chunks)]]
@@ -422,7 +447,7 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
     ``written`` is filled with the state version stored for each corner whose state this replaced.
     """
     vehicle_id, trip_id, _seq, _start = chunks[0][0]
-    every_window = [w for _info, results, _n in chunks for ws, _t in results.values() for w in ws]
+    every_window = [w for _info, results, _n in chunks for ws, _t, _k in results.values() for w in ws]
     with db.session() as s:
         if db.is_sqlite:
             # Take the write lock before reading what is updated below: pysqlite begins a transaction only
@@ -448,7 +473,7 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
         for (info, results, n), batch_id in zip(chunks, batch_ids):
             _vid, _tid, seq, start = info
             primary = sorted(results)[0]
-            for name, (windows, t_before) in results.items():
+            for name, (windows, t_before, _k) in results.items():
                 _visited, last_segment[name] = pool_windows(
                     session=s, batch_id=batch_id, vehicle_id=vehicle_id, trip_id=trip_id, corner=name, windows=windows,
                     window_time=lambda w, tb=t_before, t0_=start: pass_time(t0_, w.center_time_s - tb),
