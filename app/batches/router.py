@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
-import zlib
-
 from typing import Annotated, Literal
+
+# Inflating gzip bodies: ISA-L's igzip through python-isal (zlib's API), 2.8x zlib's inflate on a 10 s batch
+# (0.29 ms against 0.80, benchmarks/README.md); zlib where its wheel is missing.
+try:
+    from isal import isal_zlib as zlib
+except ImportError:  # pragma: no cover - a platform without the wheel
+    import zlib
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
