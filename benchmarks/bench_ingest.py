@@ -380,7 +380,8 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
     total = _cum(st, lambda k: _is(k, "app/batches/processing.py", "process_batch"))
     from_run = lambda k: k[0].replace("\\", "/").endswith("app/batches/processing.py")  # noqa: E731
     unpack = _edge_ct(st, lambda k: _is(k, "app/batches/service.py", "load_parsed"), from_run)
-    feed = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "feed"), from_run)
+    feed = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "feed")
+                    or _is(k, "estimator/pipeline.py", "flush_windows"), from_run)
     build = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "__init__"), from_run)
     pickling = _edge_ct(st, lambda k: k[0] == "~" and ("pickle.loads" in k[2] or "pickle.dumps" in k[2]), from_run)
     pool_total = _cum(st, lambda k: _is(k, "app/segments/service.py", "pool_windows"))
@@ -390,7 +391,8 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
                            or _is(k, "app/segments/service.py", "finish"), from_commit)
     pool_db = _edge_ct(st, _in_sqlalchemy, lambda k: "/app/segments/" in k[0].replace("\\", "/"))
     db_all = _edge_ct(st, _in_sqlalchemy, _in_app)
-    parts = [("stored body: unpack the packed arrays", unpack), ("estimator: TripProcessor.feed", feed),
+    parts = [("stored body: unpack the packed arrays", unpack),
+             ("estimator: TripProcessor.feed + flush_windows", feed),
              ("estimator: TripProcessor() construction", build), ("trip state: pickle loads + dumps", pickling),
              ("pooling (pool_windows without its DB calls)", pool_total - pool_db),
              ("DB + ORM: of it inside pool_windows", pool_db), ("DB + ORM: the rest (claim, order, commit, ...)",
@@ -498,6 +500,8 @@ def _instrument(att: Attribution):
         att.patch(seg_svc.PoolContext, "prefetch", "pooling")
         att.patch(seg_svc.PoolContext, "finish", "pooling")
     att.patch(TripProcessor, "feed", "estimator")
+    if hasattr(TripProcessor, "flush_windows"):  # a run's windows, computed at its end
+        att.patch(TripProcessor, "flush_windows", "estimator")
     att.patch(TripProcessor, "__init__", "estimator_build")
     for name in ("execute", "scalars", "scalar", "get", "flush", "commit", "rollback", "close"):
         att.patch(Session, name, "db")
@@ -516,7 +520,7 @@ def _accept_one(session, vehicle_id, body, gz, att: Attribution | None = None):
 
 
 PROCESSING_PARTS = [("unpack", "stored body: unpack the packed arrays"),
-                    ("estimator", "estimator: TripProcessor.feed"),
+                    ("estimator", "estimator: TripProcessor.feed + flush_windows"),
                     ("estimator_build", "estimator: TripProcessor() for a new trip"),
                     ("pickle", "trip state: pickle loads + dumps"),
                     ("pooling", "pooling: pool_windows + PoolContext, no DB"),
@@ -546,6 +550,42 @@ def _fresh_db(tmp: Path, name: str):
             vehicles[car] = v.id
         s.commit()
     return url, db, vehicles
+
+
+def runs_in_process(trips: list[Trip], tmp: Path, name: str, repeats: int = 3) -> dict:
+    """Processing in this process, one thread, no server: each chunk alone (``run_max_chunks=1``: a car
+    uploading as it drives) against runs of up to ``RUN_MAX_CHUNKS`` (a backlog); the best of ``repeats``
+    fresh databases each, in thread CPU seconds (the worker thread's own, as over HTTP)."""
+    from sqlalchemy import select
+
+    from app.batches.models import Batch
+    from app.batches.processing import RUN_MAX_CHUNKS, PROCESSORS, process_batch
+    from app.settings import Settings
+
+    samples = sum(n for tr in trips for n in tr.samples)
+    out = {"samples": samples}
+    for label, run_max in (("one_by_one", 1), ("runs", RUN_MAX_CHUNKS)):
+        best = float("inf")
+        for rep in range(repeats):
+            url, db, vehicles = _fresh_db(tmp, f"{name}-{label}-{rep}")
+            settings = Settings(database_url=url, admin_token=None, broker_url=None, worker_threads=1,
+                                chunk_wait_s=0.0)
+            try:
+                with db.session() as s:
+                    for tr in trips:
+                        for raw in tr.plain:
+                            _accept_one(s, vehicles[tr.car], raw, False)
+                    ids = list(s.scalars(select(Batch.batch_id).order_by(Batch.vehicle_id, Batch.trip_id, Batch.seq)))
+                PROCESSORS.clear()
+                t0 = time.thread_time()
+                for bid in ids:
+                    process_batch(db=db, settings=settings, batch_id=bid, run_max_chunks=run_max)
+                best = min(best, time.thread_time() - t0)
+            finally:
+                db.dispose()
+        out[label] = best
+    out["batches"] = len(ids)
+    return out
 
 
 def profile_in_process(trips: list[Trip], tmp: Path, name: str, *, gz: bool) -> dict:
@@ -790,6 +830,17 @@ def main() -> int:
                        "store_encode": enc_})
     results["baselines"] = b_rows
 
+    # ---- chunks one by one against runs, in process
+    run_res = []
+    for corners in sorted({c for c, _e, _t in cases}):
+        if time.time() > deadline - 15:
+            break
+        trips = next(t for (c, _e), t in base_trips.items() if c == corners)
+        r = runs_in_process(trips, tmp, f"runs{corners}")
+        r["corners"] = corners
+        run_res.append(r)
+    results["runs_in_process"] = run_res
+
     # ---- cProfile of the server-side paths, in process
     prof_res = []
     for corners in sorted({c for c, _e, _t in cases}):
@@ -828,6 +879,13 @@ def main() -> int:
               f"{msps(g['samples'], g['gunzip_s'] + g['decode_s'] + g['validate_s']):.2f}",
               f"{msps(s['samples'], s['pack_s']):.1f}", f"{msps(s['samples'], s['sha_s']):.1f}",
               f"{msps(s['samples'], s['gzip_s']):.2f}", e["windows"])
+    t.show()
+    t = Table("Processing in process, one thread, no server (M samples per CPU-second of the thread; best of 3)",
+              ["corners", "batches", "each chunk alone (a car uploading as it drives)",
+               "runs of up to 16 (a backlog)", "runs / alone"])
+    for r in run_res:
+        t.add(r["corners"], r["batches"], f"{msps(r['samples'], r['one_by_one']):.2f}",
+              f"{msps(r['samples'], r['runs']):.2f}", f"{r['one_by_one'] / r['runs']:.2f}x")
     t.show()
     for pr in prof_res:
         for label, key in (("processing: process_batch", "processing"),

@@ -259,8 +259,9 @@ class PoolContext:
 _SEG_TABLE = Segment.__table__
 _SEG_COLUMNS = [c.key for c in _SEG_TABLE.columns]
 _SEG_INSERT = insert(_SEG_TABLE).values({c: bindparam("k_" + c) for c in _SEG_COLUMNS})
+# (a segment's id and cell never change: not set, so SQLite leaves the cell index alone)
 _SEG_UPDATE = update(_SEG_TABLE).where(_SEG_TABLE.c.segment_id == bindparam("k_segment_id")).values(
-    {c: bindparam("k_" + c) for c in _SEG_COLUMNS if c != "segment_id"})
+    {c: bindparam("k_" + c) for c in _SEG_COLUMNS if c not in ("segment_id", "cell")})
 _PASS_TABLE, _LINK_TABLE = SegmentPass.__table__, SegmentLink.__table__
 _PASS_INSERT = insert(_PASS_TABLE)
 _PASS_FIELDS = ["windows", "iso_class", "gd_n0_m3", "waviness", "iri_m_per_km", "speed_mps"]
