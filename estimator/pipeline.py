@@ -634,8 +634,9 @@ class TripProcessor:
     def __getstate__(self) -> dict:
         """Picklable state for carrying a trip across processes: the chain is rebuilt (cached) on load.
 
-        The chain's tables and the window plan are left out (a tenth of the pickle's bytes before;
-        ``_attach_tables`` and ``_window_plan`` give the same arrays again from the cached chain).
+        The chain's tables and the window plan are left out (more than half of the bytes before: a mid-trip
+        state went from 118 kB to 50 kB; ``_attach_tables`` and ``_window_plan`` give the same arrays again
+        from the cached chain).
         """
         state = self.__dict__.copy()
         for name in self._DERIVED:
@@ -664,7 +665,7 @@ class TripProcessor:
         ``defer_windows``: the windows the chunk completes are not computed yet (nothing is returned);
         the next feed without it, or :meth:`flush_windows`, computes them with its own, in one batch.
         A window is the same either way (its index ``k`` tells which chunk completed it: the chunk
-        after which ``_next_window`` first exceeded ``k``). Why: the batched window stage costs ~1 ms a
+        after which :attr:`windows_completed` first exceeded ``k``). Why: the batched window stage costs ~1 ms a
         call whatever the number of windows; a worker processing a run of chunks (a backlog) pays it
         once for the run instead of once a chunk.
         """

@@ -16,12 +16,20 @@ successors were processed (late) is processed on a fresh state too.
 Runs: when a chunk goes on and its successors are already queued (a car
 uploading a backlog, a burst after a tunnel), up to ``RUN_MAX_CHUNKS``
 consecutive chunks of the trip are claimed together and processed as one
-run: the estimator state stays in memory between them (no pickling), the
-candidate segments are read once, and the pooling, the trip state and every
-chunk's ``done`` are one transaction. The rows written are those of the
-chunks processed one by one (``tests/test_processing_runs.py`` compares
-them); a chunk whose compute fails ends the run there: the ones before it
-are committed, it is failed, the ones after it are queued again.
+run: the estimator state stays in memory between them (no pickling), their
+windows are computed together at the end (``TripProcessor.feed`` with
+``defer_windows``), the candidate segments are read once, and the pooling,
+the trip state and every chunk's ``done`` are one transaction. The rows
+written are those of the chunks processed one by one
+(``tests/test_processing_runs.py`` compares them); a chunk whose compute
+fails ends the run there: the ones before it are committed, it is failed,
+the ones after it are queued again. The dispatcher waits
+``dispatch_delay_s`` before it works on a received batch, so that runs form
+(``app.worker.dispatch``).
+
+Between chunks a worker keeps the trip's processors in memory
+(:class:`_ProcessorMemo`, checked against the stored state's version), so a
+trip it goes on with is not read back and unpickled.
 """
 
 from __future__ import annotations

@@ -164,9 +164,9 @@ class PoolContext:
     """What the pooling of one batch (all its corners, one transaction holding the locks) keeps between calls.
 
     The candidate segments of every cell the batch touches and their neighbours, read in one query
-    (:meth:`prefetch`); the pooled spectra as numpy arrays, written back to the JSON lists once
-    (:meth:`finish`, which then refits each touched segment once); the (segment, vehicle) pairs and links
-    known to exist. No query runs between windows, so nothing is flushed until the commit.
+    (:meth:`prefetch`, as :class:`PooledSegment` rows); the pooled spectra as numpy arrays, written back
+    once (:meth:`finish`, which then refits each touched segment once and writes every row with Core);
+    the (segment, vehicle) pairs known to exist and the link traversals to add.
     """
 
     def __init__(self, session: Session):
@@ -231,8 +231,7 @@ class PoolContext:
                 if fit is not None:
                     seg.gd_n0_m3, seg.iso_class, seg.waviness = fit
                     break
-        # The touched segments written in one statement each way (all columns; not through the unit of work,
-        # so they leave the session), before the rows that refer to them are flushed.
+        # The touched segments written in one statement each way, before the rows that refer to them.
         old, new = [], []
         for seg, *_rest in self.arrays.values():
             row = {"k_" + c: getattr(seg, c) for c in _SEG_COLUMNS}
@@ -469,9 +468,8 @@ def _extend_pass(*, session: Session, seg: PooledSegment, vehicle_id: str, trip_
     key = (seg.segment_id, vehicle_id, corner)
     held = ctx.last_pass.get(key)
     if held is None:
-        with session.no_autoflush:
-            row = session.execute(_PASS_LAST, {"k_seg": seg.segment_id, "k_vid": vehicle_id, "k_corner": corner,
-                                               "k_tid": trip_id}).first()
+        row = session.execute(_PASS_LAST, {"k_seg": seg.segment_id, "k_vid": vehicle_id, "k_corner": corner,
+                                           "k_tid": trip_id}).first()
         if row is None:
             return
         held = ctx.last_pass[key] = _PassRow(row)
