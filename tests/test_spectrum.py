@@ -212,3 +212,27 @@ def test_grid_and_synthesis_reject_bad_arguments():
         synthesize_profile(lambda n: n, 100.0, 0.0)
     with pytest.raises(SpectrumError, match="gd_func"):
         synthesize_profile(lambda n: -n, 100.0, DX_M)
+
+
+def test_to_log_grid_batch_is_to_log_grid_row_by_row_bit_for_bit():
+    """Each row of the batch equals to_log_grid of that row's used bins, and does not depend on its batch."""
+    from estimator import spectrum
+    from estimator.pipeline import POOL_GRID_EDGES
+
+    rng = np.random.default_rng(0)
+    z = rng.normal(0, 0.01, (6, 2000))
+    psd = spectrum.welch_displacement_psd_batch(z, 0.05, segment_length_m=50.0)
+    use = rng.uniform(size=psd.gd_m3.shape) < 0.8
+    mean, counts, dof = spectrum.to_log_grid_batch(psd, use, POOL_GRID_EDGES)
+    nu = np.broadcast_to(psd.dof, psd.n_cycles_per_m.shape)
+    for i in range(z.shape[0]):
+        sel = use[i]
+        one = spectrum.SpatialPsd(psd.n_cycles_per_m[sel], psd.gd_m3[i][sel], psd.n_segments, nu[sel], psd.spacing_m,
+                                  psd.segment_length_m, psd.overlap, psd.n_min_resolved_cycles_per_m)
+        ref = spectrum.to_log_grid(one, POOL_GRID_EDGES)
+        assert np.array_equal(ref.gd_m3, mean[i], equal_nan=True)
+        assert np.array_equal(ref.n_bins, counts[i]) and np.array_equal(ref.dof, dof[i])
+        alone = spectrum.SpatialPsd(psd.n_cycles_per_m, psd.gd_m3[i:i + 1], psd.n_segments, psd.dof, psd.spacing_m,
+                                    psd.segment_length_m, psd.overlap, psd.n_min_resolved_cycles_per_m)
+        assert np.array_equal(spectrum.to_log_grid_batch(alone, use[i:i + 1], POOL_GRID_EDGES)[0][0], mean[i],
+                              equal_nan=True)
