@@ -67,8 +67,8 @@ def _local_offset_m(lat0: float, lon0: float, lat: float, lon: float, heading_de
 class PooledSegment:
     """A ``segments`` row as pooling reads and changes it: plain attributes named as the columns, no ORM.
 
-    (Pooling touches tens of segments a chunk; ORM instances cost their identity map, attribute
-    instrumentation and flush bookkeeping on every read and change, a third of pooling.)
+    (Pooling touches tens of segments a chunk; ORM instances add their identity map, attribute
+    instrumentation and flush bookkeeping to every read and change of them.)
     """
 
     __slots__ = ("segment_id", "cell", "heading_deg", "heading_x", "heading_y", "lat", "lon", "lat_sum", "lon_sum",
