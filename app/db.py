@@ -54,7 +54,10 @@ def json_dumps(value) -> str:
     orjson writes NaN and infinities as ``null``; a value whose output holds a ``null`` is written by
     the standard library instead, so a stored value reads back as it was given.
     """
-    out = orjson.dumps(value)
+    try:
+        out = orjson.dumps(value)
+    except TypeError:  # what orjson refuses (ints past 64 bits, non-str keys): the standard library's rules
+        return json.dumps(value)
     return json.dumps(value) if b"null" in out else out.decode()
 
 

@@ -1114,6 +1114,8 @@ class TripProcessor:
     # -- end -----------------------------------------------------------------
     def finish(self) -> DriveResult:
         """Drive-level result from every window so far (no partial window is made)."""
+        if self.__dict__.get("_pending_k"):  # windows a deferred feed left undone
+            self.flush_windows()
         t0 = time.perf_counter()
         n = None
         if self.windows:

@@ -82,24 +82,31 @@ def _fit_pooled(n, w, ws, n0, w_fixed, w_lo, w_hi, out):  # pragma: no cover - c
     any_positive = False
     for i in range(cnt):
         if not (np.isfinite(g[i]) and g[i] >= 0.0):
-            return
+            return  # fit_gd_n0: gd_m3 must be finite and non-negative
         if g[i] > 0.0:
             any_positive = True
     if not any_positive:
-        return
+        return  # fit_gd_n0: zero over the whole band
+    if not np.isfinite(w_max):
+        return  # fit_gd_n0: the dof (weight / largest weight) must be positive and finite
     s_nu = 0.0
     s_g0 = 0.0
     s_x = 0.0
     x = np.empty(cnt)
     for i in range(cnt):
         nu[i] = nu[i] / w_max
+        if not nu[i] > 0.0:
+            return  # a weight that underflows against the largest: the same refusal
         r = nn[i] / n0
         x[i] = np.log(r)
         s_nu += nu[i]
         s_g0 += nu[i] * g[i] * r ** w_fixed
         s_x += nu[i] * x[i]
+    g0 = s_g0 / s_nu
+    if not (np.isfinite(g0) and g0 > 0.0):
+        return  # iso_class of the fit refuses it (an underflow or overflow): fit_gd_n0 raises
     out[0] = FIT_OK
-    out[1] = s_g0 / s_nu
+    out[1] = g0
     xm = s_x / s_nu
     nu_p = np.empty(cnt)
     xc = np.empty(cnt)
@@ -127,7 +134,12 @@ def _fit_pooled(n, w, ws, n0, w_fixed, w_lo, w_hi, out):  # pragma: no cover - c
             wv = wn
             break
         wv = wn
-    out[2] = wv
+    s_gf = 0.0
+    for i in range(cnt):
+        s_gf += nu[i] * g[i] * (nn[i] / n0) ** wv
+    gf = s_gf / s_nu
+    if np.isfinite(gf) and gf > 0.0:  # else fit_free_waviness's result (its class) raises: no waviness
+        out[2] = wv
 
 
 def fit_pooled(n_cycles_per_m: np.ndarray, weight: np.ndarray, weighted_sum_m3: np.ndarray

@@ -146,3 +146,13 @@ def test_deferred_windows_are_the_windows_of_chunk_by_chunk(drive):
         assert np.array_equal(x.pool_gd_m3, y.pool_gd_m3, equal_nan=True)
         assert np.array_equal(x.pool_dof, y.pool_dof)
     assert a._buf_z.size == b._buf_z.size and a._buf_start == b._buf_start  # trimmed alike once flushed
+
+
+def test_finish_computes_the_windows_a_deferred_feed_left(drive):
+    a, b = TripProcessor(CAR, drive.sample_rate_hz), TripProcessor(CAR, drive.sample_rate_hz)
+    kw = dict(sprung_accel_mps2=drive.sprung_accel_mps2, deflection_m=drive.deflection_m,
+              speed_mps=drive.measured_speed_mps, damper_current_a=drive.damper_current_a)
+    a.feed(**kw)
+    assert b.feed(**kw, defer_windows=True) == []
+    ra, rb = a.finish(), b.finish()
+    assert len(rb.windows) == len(ra.windows) > 0 and rb.fit.gd_n0_m3 == ra.fit.gd_n0_m3

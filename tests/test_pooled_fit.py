@@ -35,7 +35,7 @@ def cases(rng, count):
         gd0 = 10 ** rng.uniform(-7, -3)
         wav = rng.uniform(1.0, 3.5)
         g = iso8608.displacement_psd_m3(POOL_N, gd0, wav) * rng.gamma(4.0, 0.25, k)
-        kind = i % 8
+        kind = i % 10
         if kind == 1:
             g[rng.integers(k)] = -1e-9  # a negative bin with weight: fit_gd_n0 refuses
         elif kind == 2:
@@ -47,6 +47,11 @@ def cases(rng, count):
             w[rng.choice(k, size=2, replace=False)] = 1.0  # two bins only
         elif kind == 5:
             g[rng.integers(k)] = np.inf
+        elif kind == 6:
+            w[rng.integers(k)] = np.inf  # an infinite weight: the dof are no longer all positive and finite
+        elif kind == 7:
+            g = np.where(POOL_N < 0.05, 5e-324, 0.0)  # positive, but Gd(n0) underflows to 0: iso_class refuses it
+            w[POOL_N < 0.05] = rng.uniform(1.0, 2.0)
         with np.errstate(invalid="ignore"):  # inf * 0 where that bin has no weight
             yield w, w * g
 

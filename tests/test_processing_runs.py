@@ -47,6 +47,15 @@ def _uploads() -> list[tuple[str, dict]]:
         b["corners"]["RR"] = dict(fl, sprung_accel_mps2=(np.asarray(fl["sprung_accel_mps2"])
                                                          + rng.normal(0, 0.02, len(fl["deflection_m"]))).tolist())
     out += [(passes[0].car_name, b) for b in two]
+    # a trip whose logger drops to 250 Hz from its third chunk on: a new processor for the corner mid-run
+    slow = copy.deepcopy(passes[1].batches)
+    trip = f"rate-change-{uuid.uuid4().hex[:6]}"
+    for b in slow:
+        b["batch_id"], b["trip_id"] = str(uuid.uuid4()), trip
+        if b["seq"] >= 2:
+            b["sample_rate_hz"] = b["sample_rate_hz"] / 2
+            b["corners"]["FL"] = {k: v[::2] for k, v in b["corners"]["FL"].items()}
+    out += [(passes[1].car_name, b) for b in slow]
     return out
 
 

@@ -341,7 +341,7 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
 
     ``tps`` holds the run's processors; a corner not in it continues from its stored state (``states``)
     when ``continue_state``. Returns ``(info, results, samples)``: results by corner are
-    ``[windows, seconds of the trip before this chunk, (first, end) window indices it completed]``;
+    ``[windows, seconds of the trip before this chunk, (first, end) window indices it completed, processor]``;
     with ``defer_windows`` the windows are left to :func:`_flush_windows` (an empty list until then).
     """
     parsed = load_parsed(batch.body)
@@ -377,18 +377,26 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
                           defer_windows=defer_windows)
         tp.windows = []  # the trip state carries filters and tails, not the windows already pooled
         tps[name] = tp
-        results[name] = [windows, t_before, (k_first, tp.windows_completed)]
+        results[name] = [windows, t_before, (k_first, tp.windows_completed), tp]
     return info, results, parsed.n_samples * len(parsed.corners)
 
 
-def _flush_windows(tps: dict, chunks: list) -> None:
-    """Compute the windows a run's chunks left undone (one batch per corner) and give each to its chunk."""
-    for name, tp in tps.items():
-        windows = tp.flush_windows()
+def _flush_windows(chunks: list) -> None:
+    """Compute the windows a run's chunks left undone (one batch per processor) and give each to its chunk.
+
+    Every processor the chunks used is flushed, also one a chunk replaced (a corner whose sample rate or
+    model changed within the run starts a new processor, counting its windows from 0 again): a window
+    goes to the chunk that completed it on the same processor.
+    """
+    owners: dict[int, tuple[TripProcessor, list]] = {}
+    for _info, results, _n in chunks:
+        for windows, _t, k_range, tp in results.values():
+            owners.setdefault(id(tp), (tp, []))[1].append((k_range, windows))
+    for tp, ranges in owners.values():
+        done = tp.flush_windows()
         tp.windows = []
-        owners = [(res[name][2], res[name][0]) for _info, res, _n in chunks if name in res]
-        for w in windows:
-            for (k0, k1), into in owners:
+        for w in done:
+            for (k0, k1), into in ranges:
                 if k0 <= w.index < k1:
                     into.append(w)
                     break
@@ -414,7 +422,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
             break
     if defer:
         try:
-            _flush_windows(tps, chunks)
+            _flush_windows(chunks)
         except Exception:  # noqa: BLE001 - the run's windows failed together: the first chunk alone, as if no run
             log.exception("batch %s: the run's windows failed; its first chunk is processed alone", run[0].batch_id)
             tps.clear()
@@ -455,7 +463,7 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
     ``written`` is filled with the state version stored for each corner whose state this replaced.
     """
     vehicle_id, trip_id, _seq, _start = chunks[0][0]
-    every_window = [w for _info, results, _n in chunks for ws, _t, _k in results.values() for w in ws]
+    every_window = [w for _info, results, _n in chunks for ws, *_rest in results.values() for w in ws]
     with db.session() as s:
         if db.is_sqlite:
             # Take the write lock before reading what is updated below: pysqlite begins a transaction only
@@ -481,7 +489,7 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
         for (info, results, n), batch_id in zip(chunks, batch_ids):
             _vid, _tid, seq, start = info
             primary = sorted(results)[0]
-            for name, (windows, t_before, _k) in results.items():
+            for name, (windows, t_before, *_rest) in results.items():
                 _visited, last_segment[name] = pool_windows(
                     session=s, batch_id=batch_id, vehicle_id=vehicle_id, trip_id=trip_id, corner=name, windows=windows,
                     window_time=lambda w, tb=t_before, t0_=start: pass_time(t0_, w.center_time_s - tb),
