@@ -83,3 +83,16 @@ def test_the_same_batch_dispatched_twice_while_waiting_is_worked_on_once(calls):
         assert [b for b, _t in calls] == ["a"]
     finally:
         d.close()
+
+
+def test_a_shorter_delay_dispatched_later_is_not_held_behind_a_longer_one(calls):
+    d = make(0.5)
+    try:
+        t0 = time.monotonic()
+        d.dispatch("slow")
+        d.dispatch("quick", delay_s=0.1)  # due before the head of the queue: the waiting thread must wake
+        wait_for(lambda: len(calls) == 2)
+        when = dict(calls)
+        assert 0.1 <= when["quick"] - t0 < 0.4 and when["slow"] - t0 >= 0.5
+    finally:
+        d.close()

@@ -48,8 +48,10 @@ class _Later(threading.Thread):
 
     def add(self, due: float, item: str) -> None:
         with self._cond:
-            heapq.heappush(self._heap, (due, next(self._order), item))
-            self._cond.notify()
+            entry = (due, next(self._order), item)
+            heapq.heappush(self._heap, entry)
+            if self._heap[0] is entry:  # due before everything waiting: wake the thread to wait less
+                self._cond.notify()  # (with one delay for all, only when the heap was empty: no wake a batch)
 
     def run(self) -> None:
         while True:
