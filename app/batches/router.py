@@ -80,7 +80,10 @@ async def post_batch(request: Request, vehicle: VehicleDep):
             return JSONResponse(service.batch_out(session=session, batch=batch), status_code=200)
     request.app.state.dispatcher.dispatch(batch.batch_id)  # only after the commit
     request.app.state.metrics.batches_received.inc()
-    return BatchAccepted(batch_id=batch.batch_id, status=batch.status, status_url=f"/v1/batches/{batch.batch_id}")
+    # the BatchAccepted body as it is (response_model documents it; returning the response skips FastAPI's
+    # validation and encoding of the model, a fixed cost every post)
+    return JSONResponse({"batch_id": batch.batch_id, "status": batch.status,
+                         "status_url": f"/v1/batches/{batch.batch_id}"}, status_code=202)
 
 
 @router.get("/batches", response_model=BatchList, responses={403: {}, 422: {}})
