@@ -52,6 +52,7 @@ from numba import njit
 from . import iri as iri_mod
 from . import iso8608, spectrum
 from .chain import RoadChain, chain_for
+from .pooled_fit import waviness_root
 from .spatial import TEMPORAL_BAND_HZ, SpatialResampler, moving_average_gain, seen_band_cycles_per_m
 from .vehicle import QuarterCar
 
@@ -431,29 +432,13 @@ def _slope_moments(ss, i0, i1, m1, m2):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _free_score(p, xc, w):  # pragma: no cover - compiled
-    """Score of iso8608.fit_free_waviness and its derivative in ``w``."""
-    se = 0.0
-    sx = 0.0
-    sxx = 0.0
-    for i in range(p.shape[0]):
-        e = p[i] * np.exp(w * xc[i])
-        se += e
-        sx += e * xc[i]
-        sxx += e * xc[i] * xc[i]
-    s = sx / se
-    return s, sxx / se - s * s
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
 def _whittle_fits(n, gd, n0, w_lo, w_hi, w_fixed, out):  # pragma: no cover - compiled
     """iso8608.fit_gd_n0 and fit_free_waviness (unit weights) on each row's finite bins.
 
     ``out[r] = (bins, Gd(n0) at w_fixed, free w, free Gd(n0), status)``, status 0
     when both fits exist, 1 when the free waviness has no root in
     ``[w_lo, w_hi]`` (the per-window path's Iso8608Error: both are dropped).
-    The free ``w`` is the score's root by Newton steps kept inside the
-    bracket (bisection otherwise), to 1e-13; brentq stops at 1e-10.
+    The free ``w``: ``estimator.pooled_fit.waviness_root`` (unit weights).
     """
     m = gd.shape[1]
     p = np.empty(m)
@@ -479,28 +464,9 @@ def _whittle_fits(n, gd, n0, w_lo, w_hi, w_fixed, out):  # pragma: no cover - co
             xm += x[i]
         xm /= cnt
         xc = x[:cnt] - xm
-        pp = p[:cnt]
-        s_lo, _ = _free_score(pp, xc, w_lo)
-        s_hi, _ = _free_score(pp, xc, w_hi)
-        if not (s_lo < 0.0 < s_hi):
+        w = waviness_root(p[:cnt], xc, w_lo, w_hi, 2.0)
+        if not np.isfinite(w):
             continue
-        a, b = w_lo, w_hi
-        w = min(max(2.0, a), b)
-        for _ in range(200):
-            s, ds = _free_score(pp, xc, w)
-            if s == 0.0:
-                break
-            if s < 0.0:
-                a = w
-            else:
-                b = w
-            wn = w - s / ds if ds > 0.0 else 0.5 * (a + b)
-            if not (a < wn < b):
-                wn = 0.5 * (a + b)
-            if abs(wn - w) <= 1e-13 or b - a <= 1e-13:
-                w = wn
-                break
-            w = wn
         gf = 0.0
         for i in range(cnt):
             gf += p[i] * nr[i] ** w

@@ -38,7 +38,7 @@ WAVINESS_BOUNDS = (0.0, 6.0)
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _score(nu_p, xc, w):  # pragma: no cover - compiled
-    """fit_free_waviness's score at ``w`` and its derivative."""
+    """fit_free_waviness's score at ``w`` and its derivative (``nu_p``: weight x PSD, ``xc``: centred log n)."""
     se = 0.0
     sx = 0.0
     sxx = 0.0
@@ -49,6 +49,36 @@ def _score(nu_p, xc, w):  # pragma: no cover - compiled
         sxx += e * xc[i] * xc[i]
     s = sx / se
     return s, sxx / se - s * s
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def waviness_root(nu_p, xc, w_lo, w_hi, w_start):  # pragma: no cover - compiled
+    """fit_free_waviness's ``w``: the score's root in ``[w_lo, w_hi]``, NaN when the score does not change
+    sign there (fit_free_waviness raises). Newton steps from ``w_start`` kept inside the bracket (bisection
+    otherwise), to 1e-13; brentq stops at 1e-10. Shared by this module and ``estimator.pipeline``'s
+    per-window fits."""
+    s_lo, _ = _score(nu_p, xc, w_lo)
+    s_hi, _ = _score(nu_p, xc, w_hi)
+    if not (s_lo < 0.0 < s_hi):
+        return np.nan
+    a, b = w_lo, w_hi
+    w = min(max(w_start, a), b)
+    for _ in range(200):
+        s, ds = _score(nu_p, xc, w)
+        if s == 0.0:
+            break
+        if s < 0.0:
+            a = w
+        else:
+            b = w
+        wn = w - s / ds if ds > 0.0 else 0.5 * (a + b)
+        if not (a < wn < b):
+            wn = 0.5 * (a + b)
+        if abs(wn - w) <= 1e-13 or b - a <= 1e-13:
+            w = wn
+            break
+        w = wn
+    return w
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -113,27 +143,9 @@ def _fit_pooled(n, w, ws, n0, w_fixed, w_lo, w_hi, out):  # pragma: no cover - c
     for i in range(cnt):
         nu_p[i] = nu[i] * g[i]
         xc[i] = x[i] - xm
-    s_lo, _ = _score(nu_p, xc, w_lo)
-    s_hi, _ = _score(nu_p, xc, w_hi)
-    if not (s_lo < 0.0 < s_hi):
+    wv = waviness_root(nu_p, xc, w_lo, w_hi, w_fixed)
+    if not np.isfinite(wv):
         return  # no root inside the bounds: fit_free_waviness raises, the waviness is None
-    a, b = w_lo, w_hi
-    wv = min(max(w_fixed, a), b)
-    for _ in range(200):
-        s, ds = _score(nu_p, xc, wv)
-        if s == 0.0:
-            break
-        if s < 0.0:
-            a = wv
-        else:
-            b = wv
-        wn = wv - s / ds if ds > 0.0 else 0.5 * (a + b)
-        if not (a < wn < b):
-            wn = 0.5 * (a + b)
-        if abs(wn - wv) <= 1e-13 or b - a <= 1e-13:
-            wv = wn
-            break
-        wv = wn
     s_gf = 0.0
     for i in range(cnt):
         s_gf += nu[i] * g[i] * (nn[i] / n0) ** wv
