@@ -82,12 +82,17 @@ def test_force_input_gives_the_same_class(drive):
     assert b.fit.gd_n0_m3 == pytest.approx(a.fit.gd_n0_m3, rel=0.25)
 
 
+def _inputs(drive, sl=slice(None)) -> dict:
+    """``TripProcessor.feed``'s measured inputs: the samples ``sl`` of a simulated drive."""
+    return dict(sprung_accel_mps2=drive.sprung_accel_mps2[sl], deflection_m=drive.deflection_m[sl],
+                speed_mps=drive.measured_speed_mps[sl], damper_current_a=drive.damper_current_a[sl])
+
+
 def test_processor_pickles_mid_trip_and_continues_identically(drive):
     import pickle
 
     half = drive.n_samples // 2
-    kw = lambda sl: dict(sprung_accel_mps2=drive.sprung_accel_mps2[sl], deflection_m=drive.deflection_m[sl],
-                         speed_mps=drive.measured_speed_mps[sl], damper_current_a=drive.damper_current_a[sl])
+    kw = lambda sl: _inputs(drive, sl)
     a = TripProcessor(CAR, drive.sample_rate_hz)
     a.feed(**kw(slice(0, half)))
     b = pickle.loads(pickle.dumps(a))
@@ -102,8 +107,7 @@ def test_the_trip_state_leaves_out_what_the_chain_gives(drive):
     import pickle
 
     half = drive.n_samples // 2
-    kw = lambda sl: dict(sprung_accel_mps2=drive.sprung_accel_mps2[sl], deflection_m=drive.deflection_m[sl],
-                         speed_mps=drive.measured_speed_mps[sl], damper_current_a=drive.damper_current_a[sl])
+    kw = lambda sl: _inputs(drive, sl)
     a = TripProcessor(CAR, drive.sample_rate_hz)
     a.feed(**kw(slice(0, half)))
     state = a.__getstate__()
@@ -124,8 +128,7 @@ def test_the_trip_state_leaves_out_what_the_chain_gives(drive):
 def test_deferred_windows_are_the_windows_of_chunk_by_chunk(drive):
     """feed(defer_windows=True) over several chunks, then flush_windows(): the same windows, bit for bit."""
     step = 2500  # 5 s chunks at 500 Hz: windows complete in some chunks and not in others
-    kw = lambda i: dict(sprung_accel_mps2=drive.sprung_accel_mps2[i:i + step], deflection_m=drive.deflection_m[i:i + step],
-                        speed_mps=drive.measured_speed_mps[i:i + step], damper_current_a=drive.damper_current_a[i:i + step])
+    kw = lambda i: _inputs(drive, slice(i, i + step))
     a, b = TripProcessor(CAR, drive.sample_rate_hz), TripProcessor(CAR, drive.sample_rate_hz)
     wa, wb, owner = [], [], {}
     starts = list(range(0, drive.n_samples, step))
@@ -150,8 +153,7 @@ def test_deferred_windows_are_the_windows_of_chunk_by_chunk(drive):
 
 def test_finish_computes_the_windows_a_deferred_feed_left(drive):
     a, b = TripProcessor(CAR, drive.sample_rate_hz), TripProcessor(CAR, drive.sample_rate_hz)
-    kw = dict(sprung_accel_mps2=drive.sprung_accel_mps2, deflection_m=drive.deflection_m,
-              speed_mps=drive.measured_speed_mps, damper_current_a=drive.damper_current_a)
+    kw = _inputs(drive)
     a.feed(**kw)
     assert b.feed(**kw, defer_windows=True) == []
     ra, rb = a.finish(), b.finish()
