@@ -52,7 +52,7 @@ profile_app = typer.Typer(help="Measured longitudinal road profiles.", no_args_i
                           pretty_exceptions_enable=False)
 app.add_typer(profile_app, name="profile")
 
-#: The v1 contract's limits (shared/docs/api-v1.md, "Uploading measurement batches").
+#: The v1 contract's limits (docs/api.md, "Uploading measurement batches").
 SAMPLE_RATE_RANGE_HZ = (50.0, 5000.0)
 CORNERS = ("FL", "FR", "RL", "RR")
 OBSERVERS = ("hinf", "kalman")

@@ -1,8 +1,8 @@
 """RoadAhead's numeric core: from suspension signals to ISO 8608 classes and IRI.
 
 Usable on its own (in a car, a notebook or the CLI); it imports nothing from
-``app``. The chain follows the thesis in ``shared/seed`` with the corrections
-of ``shared/docs/method.md``:
+``app``. The chain follows the thesis of Madhusudhana (Chalmers) with the corrections
+of ``docs/method.md``:
 
 ``vehicle`` (quarter car, damper map) -> ``observer`` (H-infinity synthesis,
 Kalman baseline) -> ``chain`` (the linear filter from sensors to the rebuilt

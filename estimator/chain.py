@@ -29,7 +29,7 @@ true road to the estimate; ``estimator.pipeline`` divides the spectrum by it
 References
 ----------
 .. [1] Madhusudhana, "Road profile estimation and classification", Chalmers
-   (``shared/seed``), eq. 2.8.
+   (MSc thesis, Chalmers University of Technology), eq. 2.8.
 .. [2] scipy.signal.zpk2sos, sosfilt.
 """
 

@@ -41,7 +41,7 @@ References
    Roughness Index of Roads from Longitudinal Profile Measurements".
 .. [3] Sroubek, F., Sorel, M., Zak, J., "Precise International Roughness
    Index calculation", Int. J. Pavement Res. Technol., 2021
-   (``shared/data/michalsorel-iri``).
+   (``tests/data/michalsorel-iri``).
 """
 
 from __future__ import annotations
@@ -490,7 +490,7 @@ def iri_intervals_m_per_km(
     ``[x_s + j L, x_s + (j + 1) L]`` with ``x_s = start_index * spacing_m``;
     only whole intervals are returned.
 
-    Reproducing ``shared/data/michalsorel-iri`` (the Sayers method of [3]_):
+    Reproducing ``tests/data/michalsorel-iri`` (the Sayers method of [3]_):
     ``start_index=2`` (478.5 m) and ``initial_slope_length_m=80 / 3.6 * 0.5``
     (their initial slope over 0.5 s at 80 km/h, 11.11 m, by linear
     interpolation) reproduce the 27 values to their 4 printed decimals;

@@ -7,7 +7,7 @@ ISO 8608 [1] describes a road by its one-sided displacement PSD ``Gd(n)``
 
 with waviness ``w = 2`` for the classification: a road's class A-H is the
 band of :data:`ISO8608_CLASSES` its ``Gd(n0)`` falls in (thesis Table 3.1,
-``shared/docs/method.md`` section 4). At a speed ``v`` [m/s] the road
+``docs/method.md`` section 4). At a speed ``v`` [m/s] the road
 excites the car at ``f = n v`` [Hz] with ``G(f) = Gd(n) / v`` [m^2/Hz]
 (thesis eq. 3.7).
 
@@ -44,7 +44,7 @@ References
 .. [1] ISO 8608:2016, "Mechanical vibration -- Road surface profiles --
    Reporting of measured data".
 .. [2] Madhusudhana, "Road profile estimation and classification", Chalmers
-   (``shared/seed/000_59a7d32ab518969b.txt``), section 3.2 (eq. 3.6, 3.7,
+   (MSc thesis, Chalmers University of Technology), section 3.2 (eq. 3.6, 3.7,
    Table 3.1, figure 3.10).
 .. [3] P. D. Welch, "The use of fast Fourier transform for the estimation of
    power spectra: a method based on time averaging over short, modified

@@ -34,7 +34,7 @@ what they are: see :class:`ObserverWeights` and ``docs/observer.md``.
 References
 ----------
 .. [1] Madhusudhana, "Road profile estimation and classification", Chalmers
-   (``shared/seed``), eq. 2.9-2.17, 3.2-3.5, figures 3.3-3.7.
+   (MSc thesis, Chalmers University of Technology), eq. 2.9-2.17, 3.2-3.5, figures 3.3-3.7.
 .. [2] Skogestad & Postlethwaite, "Multivariable Feedback Control", 2nd ed.,
    Wiley 2005, section 9.3 (H-infinity loop shaping and weights).
 .. [3] python-control ``hinfsyn``; SLICOT SB10AD.

@@ -36,7 +36,7 @@ numba's on-disk cache; a new process loads them on its first chunk (~0.3 s).
 
 References
 ----------
-.. [1] Madhusudhana (``shared/seed``), sections 3.1-3.2.
+.. [1] Madhusudhana (MSc thesis, Chalmers University of Technology), sections 3.1-3.2.
 .. [2] ISO 8608:2016. [3] ASTM E1926-08, Sayers et al. (1986).
 """
 

@@ -3,7 +3,7 @@
 A profile is a pair of arrays, ``distance_m`` (strictly increasing) and
 ``elevation_m``, both in metres. Files hold two columns, distance and
 elevation, separated by commas and/or whitespace, as written by profilers
-and by the authors of the data sets in ``shared/data`` (``michalsorel-iri``:
+and by the authors of the data sets in ``tests/data`` (``michalsorel-iri``:
 space separated, metres; ``sayers-wtp46-reference``: CSV with a header,
 elevation in millimetres).
 
@@ -110,7 +110,7 @@ def load_profile(
 
     Examples
     --------
-    >>> x, y = load_profile("shared/data/sayers-wtp46-reference/"
+    >>> x, y = load_profile("tests/data/sayers-wtp46-reference/"
     ...                     "wtp46_test_profile_0.25m.csv", elevation_unit="mm")  # doctest: +SKIP
     >>> float(y.max())  # doctest: +SKIP
     0.02

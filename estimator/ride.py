@@ -29,7 +29,7 @@ extended with its fitted ``Gd(n0) (n / n0)^-w`` line.
 
 References
 ----------
-.. [1] Madhusudhana (``shared/seed``), section 4.3.3 and eq. 3.7.
+.. [1] Madhusudhana (MSc thesis, Chalmers University of Technology), section 4.3.3 and eq. 3.7.
 .. [2] ISO 8608:2016.
 """
 

@@ -25,7 +25,7 @@ test that passes here says something about the real thing:
 - **GPS** at ``gps_rate_hz`` with time-correlated position error, speed and
   heading noise (heading noise grows as the car slows).
 
-Sign convention (``shared/docs/method.md`` section 1, as in
+Sign convention (``docs/method.md`` section 1, as in
 :mod:`estimator.vehicle`): states are deviations from static equilibrium
 (gravity removed), ``d = z_s - z_us``, ``v = zd_s - zd_us``, ``F`` the
 damper's resisting force with the sign of ``v``::
@@ -62,7 +62,7 @@ name                                    value                       source
 References
 ----------
 .. [1] Madhusudhana, "Road profile estimation and classification", Chalmers
-   (``shared/seed``), eq. 2.1-2.2 and Table 2.1.
+   (MSc thesis, Chalmers University of Technology), eq. 2.1-2.2 and Table 2.1.
 .. [2] ISO 8608:2016, "Mechanical vibration - Road surface profiles -
    Reporting of measured data".
 .. [3] Dodds, C. J. and Robson, J. D., "The description of road surface

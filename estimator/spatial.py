@@ -16,7 +16,7 @@ References
 ----------
 .. [1] ISO 8608:2016, Mechanical vibration - Road surface profiles -
    Reporting of measured data, section 5.
-.. [2] Madhusudhana (``shared/seed``), eq. 3.7: ``f = n v``.
+.. [2] Madhusudhana (MSc thesis, Chalmers University of Technology), eq. 3.7: ``f = n v``.
 """
 
 from __future__ import annotations

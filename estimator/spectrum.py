@@ -27,7 +27,7 @@ References
 .. [1] ISO 8608:2016, "Mechanical vibration -- Road surface profiles --
    Reporting of measured data".
 .. [2] Madhusudhana, "Road profile estimation and classification", Chalmers
-   (``shared/seed/000_59a7d32ab518969b.txt``), section 3.2.
+   (MSc thesis, Chalmers University of Technology), section 3.2.
 .. [3] P. D. Welch, "The use of fast Fourier transform for the estimation of
    power spectra: a method based on time averaging over short, modified
    periodograms", IEEE Trans. Audio Electroacoust. AU-15(2), 70-73, 1967.

@@ -1,6 +1,6 @@
 """Quarter-car parameters and the controllable (CCD) damper map.
 
-One sign convention throughout (``shared/docs/method.md`` section 1): states
+One sign convention throughout (``docs/method.md`` section 1): states
 ``x = [z_s, zdot_s, z_us, zdot_us]`` [m, m/s, m, m/s], deflection
 ``d = z_s - z_us`` (extension positive), deflection velocity
 ``v = zdot_s - zdot_us`` and ``F`` the damper's *resisting* force, which has
@@ -9,14 +9,14 @@ the sign of ``v``::
     m_s  zddot_s  = -k_s d - F
     m_us zddot_us =  k_s d + F - k_t (z_us - z_r)
 
-The damper map is the table of the v1 contract (``shared/docs/api-v1.md``,
+The damper map is the table of the v1 contract (``docs/api.md``,
 "Vehicle models"): ``force_n[i][j]`` at ``current_a[i]`` and
 ``velocity_mps[j]``, bilinear between grid points, clamped outside it.
 
 References
 ----------
 .. [1] Madhusudhana, "Road profile estimation and classification", Chalmers
-   (``shared/seed``), eq. 2.1-2.2 and Table 2.1.
+   (MSc thesis, Chalmers University of Technology), eq. 2.1-2.2 and Table 2.1.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Every guarantee of the v1 wire contract (shared/docs/api-v1.md), tried against the app in process.
+"""Every guarantee of the v1 wire contract (docs/api.md, kept in step with the v1 contract), tried against the app in process.
 
 The app runs whole (Alembic-migrated SQLite, embedded worker threads, the
 sweep) behind starlette's TestClient. The data are simulated drives

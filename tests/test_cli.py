@@ -2,8 +2,7 @@
 
 A short simulated drive (630 m of class C road at 20 m/s, 500 Hz) is made
 once with ``roadahead simulate`` and processed as ``.npz`` and as batch JSON
-files; the real profiles come from ``shared/data`` (see its PROVENANCE.md;
-``ROADAHEAD_SHARED_DATA`` overrides the location).
+files; the real profiles come from ``tests/data`` (see its PROVENANCE.md).
 
 Why 630 m and not 600 m: windows are 100 m every 50 m, and a 600 m drive
 ends within centimetres of the last window's end, so whether that window
@@ -16,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +24,7 @@ from typer.testing import CliRunner
 from app.cli import app
 from estimator.vehicle import VehicleModel
 
-DATA = Path(os.environ.get("ROADAHEAD_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+DATA = Path(__file__).resolve().parent / "data"
 PROFILE_1 = DATA / "michalsorel-iri" / "profile_1.txt"
 WTP46 = DATA / "sayers-wtp46-reference" / "wtp46_test_profile_0.25m.csv"
 
@@ -41,12 +39,6 @@ def ok_json(*args: str) -> dict:
     r = run(*args, "--json")
     assert r.exit_code == 0, (r.exit_code, r.stderr, r.exception)
     return json.loads(r.stdout)  # the whole of stdout is one JSON document
-
-
-def need(path: Path) -> Path:
-    if not path.exists():
-        pytest.skip(f"shared data file {path} is absent (set ROADAHEAD_SHARED_DATA to its folder)")
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -129,7 +121,7 @@ def test_profile_1_both_fits():
     The default segment (min(273 m, half the profile) = 272 m) reaches 0.011 cycles/m; the
     figures pinned are the ones measured (tolerances: a few per cent, the fit is deterministic).
     """
-    out = ok_json("profile", "analyze", need(PROFILE_1))
+    out = ok_json("profile", "analyze", PROFILE_1)
     assert out["length_m"] == pytest.approx(544.0)
     assert out["iri_m_per_km"] == pytest.approx(3.335, abs=0.005)
     iso = out["iso8608"]
@@ -142,7 +134,7 @@ def test_profile_1_both_fits():
 
 def test_profile_1_short_segments_change_the_free_class():
     # With 50 m segments the band starts at 0.06 cycles/m and the free fit lands in C (w ~ 3.06).
-    iso = ok_json("profile", "analyze", need(PROFILE_1), "--segment-m", "50")["iso8608"]
+    iso = ok_json("profile", "analyze", PROFILE_1, "--segment-m", "50")["iso8608"]
     assert iso["iso_class"] == "A"
     assert iso["gd_n0_m3"] == pytest.approx(25.1e-6, rel=0.02)
     assert iso["iso_class_free"] == "C"
@@ -150,7 +142,7 @@ def test_profile_1_short_segments_change_the_free_class():
 
 
 def test_wtp46_iri_and_segment_errors():
-    r = run("profile", "analyze", need(WTP46), "--elevation-unit", "mm", "--json")
+    r = run("profile", "analyze", WTP46, "--elevation-unit", "mm", "--json")
     assert r.exit_code == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["iri_m_per_km"] == pytest.approx(1.5557, abs=1e-3)

@@ -1,13 +1,12 @@
 """IRI (ASTM E1926) against WTP-46, the michalsorel/iri output, a per-step
 reference loop and the Golden Car's frequency response.
 
-Data: ``shared/data`` (see its PROVENANCE.md); ``ROADAHEAD_SHARED_DATA``
-overrides the location.
+Data: ``tests/data`` (its PROVENANCE.md gives each file's source, licence
+and what it reproduces).
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ from estimator.iri import (
 )
 from estimator.profile_io import load_profile, resample_uniform
 
-DATA = Path(os.environ.get("ROADAHEAD_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+DATA = Path(__file__).resolve().parent / "data"
 WTP46 = DATA / "sayers-wtp46-reference"
 SOREL = DATA / "michalsorel-iri"
 
@@ -81,7 +80,7 @@ def random_phase_road(rng, n_points, spacing_m, gd_n0_m3, waviness=2.0, n0_cycle
 def test_wtp46_cumulative_iri_all_120_values():
     """WTP-46 pp. 41-42 (Sayers, Gillespie & Paterson 1986): 120 cumulative IRI
     values of the 20 mm triangular bump, from 0.25 m to 30 m, as transcribed in
-    gislas3/quartercar (``shared/data/sayers-wtp46-reference``).
+    gislas3/quartercar (``tests/data/sayers-wtp46-reference``).
 
     Tolerance 1e-4 m/km: the acceptance bound of method.md section 5 and
     PROVENANCE.md; the values are printed to 5 decimals, and the achieved

@@ -1,7 +1,7 @@
 // ISO 8608 road classes A-H and the map's colour for each.
 //
 // Class limits, Gd(n0) at n0 = 0.1 cycles/m with waviness 2 [m^3]: ISO 8608 as tabulated in
-// shared/docs/method.md section 4, the same table as estimator/iso8608.py (ISO8608_CLASSES).
+// docs/method.md section 4, the same table as estimator/iso8608.py (ISO8608_CLASSES).
 // Class k (A = 0 ... H = 7) has the geometric mean 16e-6 * 4^k and the limits
 // 2^(2k+3)e-6 .. 2^(2k+5)e-6; A has no lower and H no upper limit (the nominal ones are kept here
 // for drawing the bands).
