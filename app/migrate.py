@@ -1,7 +1,16 @@
-"""Applying and inspecting the Alembic migrations from code (``roadahead db upgrade``, ``serve``)."""
+"""Applying and inspecting the Alembic migrations from code (``roadahead db upgrade``, ``serve``).
+
+Alembic is configured here, not by ``alembic.ini``: the scripts are the ``migrations`` package,
+found with :mod:`importlib.resources`, so an installed wheel (``pip install .``, the image) migrates
+from any working directory as a checkout does. ``alembic.ini`` stays for developers' ``alembic``
+command only. The layout follows full-stack-fastapi-template (migrations inside the installed code,
+Alembic configured from code); Alembic's ``Config`` API:
+https://alembic.sqlalchemy.org/en/latest/api/config.html
+"""
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 
 from alembic import command
@@ -9,12 +18,23 @@ from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 
-ROOT = Path(__file__).resolve().parents[1]
+#: The package that holds ``env.py``, ``script.py.mako`` and ``versions/``.
+MIGRATIONS_PACKAGE = "migrations"
+
+
+def script_location() -> Path:
+    """The directory of the ``migrations`` package, as installed (site-packages) or in a checkout."""
+    location = resources.files(MIGRATIONS_PACKAGE)
+    # Alembic reads env.py and versions/ by path, so a zipped install (no real directory) cannot work.
+    if not isinstance(location, Path) or not (location / "env.py").is_file():
+        raise RuntimeError(f"the {MIGRATIONS_PACKAGE} package is not a directory with env.py: {location}")
+    return location
 
 
 def alembic_config(database_url: str | None = None) -> Config:
-    cfg = Config(str(ROOT / "alembic.ini"))
-    cfg.set_main_option("script_location", str(ROOT / "migrations"))
+    """Alembic's configuration, built in code; ``database_url`` goes to ``migrations/env.py``."""
+    cfg = Config()  # no ini file: nothing at run time depends on the working directory
+    cfg.set_main_option("script_location", str(script_location()))
     cfg.attributes["configure_logging"] = False
     if database_url:
         cfg.attributes["database_url"] = database_url
