@@ -1,4 +1,6 @@
 # RoadAhead: one image for the API and the worker (the same `roadahead` CLI).
+# The image holds the installed wheel only (the migrations ship inside it, app/migrate.py), no source tree.
+ARG PYTHON_VERSION=3.11
 
 # The map page's Leaflet, from the npm registry as package-lock.json pins it (never a CDN at run time).
 FROM node:20-slim AS map-libraries
@@ -6,19 +8,28 @@ WORKDIR /build
 COPY package.json package-lock.json ./
 RUN npm ci --ignore-scripts --no-audit --no-fund
 
-FROM python:3.11-slim
+# The wheel, built from the package's sources (pyproject.toml says what goes in).
+FROM python:${PYTHON_VERSION}-slim AS wheel
+ENV PIP_NO_CACHE_DIR=1
+WORKDIR /build
+COPY pyproject.toml README.md ./
+COPY estimator ./estimator
+COPY app ./app
+COPY migrations ./migrations
+RUN pip wheel --no-deps --wheel-dir /wheels .
+
+FROM python:${PYTHON_VERSION}-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
 RUN apt-get update && apt-get install -y --no-install-recommends build-essential \
     && rm -rf /var/lib/apt/lists/*
-WORKDIR /srv/roadahead
-COPY pyproject.toml README.md alembic.ini ./
-COPY estimator ./estimator
-COPY app ./app
-COPY migrations ./migrations
-COPY --from=map-libraries /build/node_modules ./node_modules
-ENV ROADAHEAD_NODE_MODULES_DIR=/srv/roadahead/node_modules
-RUN pip install . && useradd --system --uid 10001 roadahead
+COPY --from=wheel /wheels /tmp/wheels
+RUN pip install /tmp/wheels/roadahead-*.whl && rm -rf /tmp/wheels && useradd --system --uid 10001 roadahead
+COPY --from=map-libraries /build/node_modules /opt/roadahead/node_modules
+ENV ROADAHEAD_NODE_MODULES_DIR=/opt/roadahead/node_modules
+# The working directory holds only data: the default SQLite file (./roadahead.db) when no PostgreSQL is set.
+WORKDIR /var/lib/roadahead
+RUN chown roadahead /var/lib/roadahead
 USER roadahead
 EXPOSE 8000
 # serve applies pending migrations first; ROADAHEAD_* settings come from the environment.
