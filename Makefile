@@ -1,15 +1,16 @@
 # RoadAhead: set-up, tests and the demo. `make test` and `make demo` work on a fresh clone.
 PYTHON ?= python3.11
-VENV   := .venv
+VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv node browser test demo bench accuracy clean
+.PHONY: venv node browser test test-fast demo bench accuracy clean
 
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml
-	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found (Python 3.11 is required)"; exit 1; }
+	@$(PYTHON) -c "import sys; sys.exit(sys.version_info < (3, 11))" >/dev/null 2>&1 || \
+	  { echo "make: $(PYTHON) not found or older than 3.11 (Python 3.11 or newer is required)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test]"
@@ -33,6 +34,11 @@ browser:
 
 test: venv node browser
 	$(BIN)/python -m pytest -q
+
+# Provisional (issue 9): the suite without the long accuracy runs, e.g. on another Python:
+# make test-fast PYTHON=python3.13 VENV=.venv-py3.13
+test-fast: venv node
+	$(BIN)/python -m pytest -q -m "not slow"
 
 # The embedded service on 127.0.0.1:8000 with a simulated fleet driven through it over HTTP;
 # prints the map URL and a viewer token, and keeps serving until Ctrl-C.

@@ -98,6 +98,7 @@ def test_the_wheel_ships_the_migrations_and_the_map_files_and_no_ini(installed):
     (metadata,) = [n for n in names if n.endswith(".dist-info/METADATA")]
     headers = HeaderParser().parsestr(zipfile.ZipFile(installed.wheel).read(metadata).decode())
     assert headers["License-Expression"] == "Apache-2.0"  # an SPDX expression, not the deprecated table
+    assert headers["Requires-Python"] == ">=3.11"  # no upper bound: 3.12 and 3.13 install too
 
 
 def test_app_estimator_and_migrations_import_from_the_fresh_venv(installed, tmp_path):
