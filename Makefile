@@ -35,10 +35,10 @@ browser:
 test: venv node browser
 	$(BIN)/python -m pytest -q
 
-# Provisional (issue 9): the suite without the long accuracy runs, e.g. on another Python:
-# make test-fast PYTHON=python3.13 VENV=.venv-py3.13
+# Unit and contract tests only (no live servers, brokers, browser or long accuracy runs), e.g. on
+# another Python: make test-fast PYTHON=python3.13 VENV=.venv-py3.13
 test-fast: venv node
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow and not integration"
 
 # The embedded service on 127.0.0.1:8000 with a simulated fleet driven through it over HTTP;
 # prints the map URL and a viewer token, and keeps serving until Ctrl-C.

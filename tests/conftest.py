@@ -312,3 +312,19 @@ def live_server_factory(tmp_path_factory):
 def live_server(live_server_factory) -> LiveServer:
     """One real server for the module; ``.url`` is its base URL, ``.admin_token`` its admin token."""
     return live_server_factory()
+
+
+# --------------------------------------------------------------------------- fast and whole runs
+
+#: Modules that run the service as a whole (live servers, real brokers, a browser, a built wheel, long
+#: simulated fleets): ``make test`` runs them, ``make test-fast`` (unit and contract tests) leaves them out.
+INTEGRATION_MODULES = frozenset({
+    "test_api_e2e.py", "test_scaled.py", "test_map_browser.py", "test_packaging.py", "test_cli.py",
+    "test_cli_service.py", "test_processing_runs.py",
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in INTEGRATION_MODULES:
+            item.add_marker(pytest.mark.integration)
