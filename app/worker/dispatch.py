@@ -38,9 +38,9 @@ log = logging.getLogger("roadahead.worker")
 class _Later(threading.Thread):
     """Calls ``submit(item)`` for each item at its due time: one thread and a heap (not a timer a batch)."""
 
-    def __init__(self, submit):
+    def __init__(self, submit, clock=time.monotonic):
         super().__init__(name="roadahead-dispatch-delay", daemon=True)
-        self.submit = submit
+        self.submit, self.clock = submit, clock
         self._heap: list[tuple[float, int, str]] = []
         self._order = itertools.count()
         self._cond = threading.Condition()
@@ -56,8 +56,8 @@ class _Later(threading.Thread):
     def run(self) -> None:
         while True:
             with self._cond:
-                while not self._stopped and (not self._heap or self._heap[0][0] > time.monotonic()):
-                    self._cond.wait(None if not self._heap else self._heap[0][0] - time.monotonic())
+                while not self._stopped and (not self._heap or self._heap[0][0] > self.clock()):
+                    self._cond.wait(None if not self._heap else self._heap[0][0] - self.clock())
                 if self._stopped:
                     return
                 _due, _n, item = heapq.heappop(self._heap)
@@ -65,6 +65,11 @@ class _Later(threading.Thread):
                 self.submit(item)
             except RuntimeError:  # the pool was shut down: the sweep of the next start finds the batch queued
                 return
+
+    def poke(self) -> None:
+        """Look at the clock again now (a test's clock that was moved on)."""
+        with self._cond:
+            self._cond.notify()
 
     def stop(self) -> None:
         with self._cond:
@@ -77,8 +82,9 @@ class EmbeddedDispatcher:
 
     kind = "embedded"
 
-    def __init__(self, db: Database, settings: Settings, metrics=None):
+    def __init__(self, db: Database, settings: Settings, metrics=None, *, clock=time.monotonic):
         self.db, self.settings, self.metrics = db, settings, metrics
+        self.clock = clock  # seconds, monotonic; the dispatch delay is measured on it
         self.pool = ThreadPoolExecutor(max_workers=settings.worker_threads, thread_name_prefix="roadahead-worker")
         self._inflight: set[str] = set()
         self._delayed: set[str] = set()  # dispatched with a delay, not submitted yet
@@ -95,10 +101,10 @@ class EmbeddedDispatcher:
             if delay > 0:
                 self._delayed.add(batch_id)
                 if self._later is None:
-                    self._later = _Later(self._due)
+                    self._later = _Later(self._due, self.clock)
                     self._later.start()
         if delay > 0:
-            self._later.add(time.monotonic() + delay, batch_id)
+            self._later.add(self.clock() + delay, batch_id)
         else:
             self.pool.submit(self._work, batch_id)
 
