@@ -26,11 +26,22 @@ Because the chain is known exactly, so is its frequency response from the
 true road to the estimate; ``estimator.pipeline`` divides the spectrum by it
 (method.md section 3).
 
+Building a chain from a design (:func:`chain_from_design`) needs no
+python-control (which imports matplotlib): the interconnection as block
+matrices, Tustin by ``scipy.signal.cont2discrete``, the minimal realisation
+and zeros of each path by the SLICOT routines python-control called for them
+(TB01PD, AB08ND, through slycot). python-control is imported only when a
+design has to be synthesised (:func:`chain_for` on a cache miss,
+:func:`build_chain`).
+
 References
 ----------
 .. [1] Madhusudhana, "Road profile estimation and classification", Chalmers
    (``shared/seed``), eq. 2.8.
 .. [2] scipy.signal.zpk2sos, sosfilt.
+.. [3] Varga, "Minimal realization procedures based on balancing and related
+   techniques", 1991 (the orthogonal staircase of SLICOT TB01PD, which
+   ``control.minreal`` calls).
 """
 
 from __future__ import annotations
@@ -39,19 +50,23 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
-from scipy import signal
+from scipy import linalg, signal
 
 try:  # numba is a dependency (pyproject); scipy's sosfilt below stays as the reference and fallback
     from numba import njit as _njit
 except ImportError:  # pragma: no cover - numba missing
     _njit = None
 
-from .observer import ObserverDesign, ObserverWeights, design_observer, quarter_car_plant
+from .observer import (
+    ObserverDesign,
+    ObserverWeights,
+    design_observer,
+    quarter_car_matrices,
+)
 from .vehicle import QuarterCar
 
-__all__ = ["ChainState", "RoadChain", "build_chain", "chain_for", "clear_chain_cache"]
+__all__ = ["ChainState", "RoadChain", "build_chain", "chain_for", "chain_from_design", "clear_chain_cache"]
 
 TWO_PI = 2.0 * np.pi
 #: Cut-off of the low-pass on the unsprung acceleration and of the deflection
@@ -72,40 +87,86 @@ def _derivative_cutoff_hz(fs: float) -> float:
     return min(_DERIVATIVE_CUTOFF_HZ, _DERIVATIVE_CUTOFF_MAX_FRACTION_OF_FS * fs)
 
 
-def _filtered_derivative(cutoff_hz: float) -> control.StateSpace:
+#: A state-space system as plain matrices ``(A, B, C, D)``.
+Abcd = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+#: Rank tolerance of the minimal realisation (SLICOT TB01PD, as ``control.minreal(tol=1e-9)`` ran it).
+_MINREAL_TOL = 1e-9
+
+
+def _filtered_derivative(cutoff_hz: float) -> Abcd:
     """``s wc^2 / (s^2 + sqrt(2) wc s + wc^2)``: a derivative with a 2nd-order Butterworth roll-off."""
     wc = TWO_PI * cutoff_hz
-    return control.ss(control.tf([wc**2, 0.0], [1.0, np.sqrt(2.0) * wc, wc**2]))
+    a, b, c, d = signal.tf2ss([wc**2, 0.0], [1.0, np.sqrt(2.0) * wc, wc**2])
+    return a, b, c, d
 
 
-def _continuous_chain(car: QuarterCar, design: ObserverDesign, cutoff_hz: float) -> control.StateSpace:
-    """Inputs ``[d, a_s, v, F]`` -> ``z_r_hat``, continuous time."""
+def _continuous_chain(car: QuarterCar, design: ObserverDesign, cutoff_hz: float) -> Abcd:
+    """Inputs ``[d, a_s, v, F]`` -> ``z_r_hat``, continuous time (states: observer, then differentiator)."""
     b0 = design.b0_n_s_per_m
     ks, kt, mus = car.spring_stiffness_n_per_m, car.tire_stiffness_n_per_m, car.unsprung_mass_kg
     # observer inputs [d, a_s, v, u_F] with u_F = F - b0 v
-    m = np.eye(4)
-    m[3, 2] = -b0
-    to_obs = control.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((4, 0)), m)
-    x_hat = design.system * to_obs  # 4 outputs: z_s, zdot_s, z_us, zdot_us
-    rebuild_static = control.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((1, 0)),
-                                np.array([[-ks / kt, 0.0, 1.0 + ks / kt, 0.0]]))
-    pick_zdot_us = control.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((1, 0)),
-                              np.array([[0.0, 0.0, 0.0, 1.0]]))
-    accel_us = (mus / kt) * _filtered_derivative(cutoff_hz) * pick_zdot_us
-    force_term = control.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((1, 0)),
-                            np.array([[0.0, 0.0, 0.0, -1.0 / kt]]))
-    return (rebuild_static + accel_us) * x_hat + force_term
+    to_obs = np.eye(4)
+    to_obs[3, 2] = -b0
+    ao, bo, co, do = design.a, design.b @ to_obs, design.c, design.d @ to_obs  # x_hat = [z_s, zdot_s, z_us, zdot_us]
+    rebuild = np.array([[-ks / kt, 0.0, 1.0 + ks / kt, 0.0]])
+    af, bf, cf, df = _filtered_derivative(cutoff_hz)  # zddot_us from zdot_us (row 3 of x_hat)
+    gain = mus / kt
+    n, nf = ao.shape[0], af.shape[0]
+    a = np.block([[ao, np.zeros((n, nf))], [bf @ co[3:4], af]])
+    b = np.vstack([bo, bf @ do[3:4]])
+    c = np.hstack([rebuild @ co + gain * (df @ co[3:4]), gain * cf])
+    d = rebuild @ do + gain * (df @ do[3:4]) + np.array([[0.0, 0.0, 0.0, -1.0 / kt]])
+    return a, b, c, d
 
 
-def _siso_to_sos(sys_d: control.StateSpace, fs: float) -> np.ndarray:
+def _tustin(sys_c: Abcd, fs: float) -> Abcd:
+    """Bilinear (Tustin) discretisation at ``fs`` [Hz] (what ``control.c2d(..., 'tustin')`` runs)."""
+    a, b, c, d, _dt = signal.cont2discrete(sys_c, 1.0 / fs, method="bilinear")
+    return a, b, c, d
+
+
+def _minimal_siso(sys_d: Abcd, tol: float = _MINREAL_TOL) -> Abcd:
+    """Minimal realisation of a SISO system: SLICOT TB01PD (orthogonal staircase, [3]) through slycot.
+
+    What ``control.minreal`` calls, without importing python-control. Why not numpy alone: the chain's
+    paths have near-cancellations (the known-input superposition cancels to about 1e-7, a weak accelerometer
+    direction sits at 1e-10 to 1e-7 of its neighbours); a Krylov staircase written here kept 5 states more
+    than TB01PD, or 4 fewer, on 11 of 30 car/observer/rate cases (measured), so the sections changed.
+    """
+    from slycot import tb01pd
+
+    a, b, c, d = sys_d
+    n = a.shape[0]
+    bb = np.zeros((n, 1))
+    bb[:, :1] = b
+    cc = np.zeros((1, n))
+    cc[:1, :] = c
+    ar, br, cr, nr = tb01pd(n, 1, 1, a, bb, cc, tol=tol)
+    return ar[:nr, :nr], br[:nr, :1], cr[:1, :nr], d
+
+
+def _siso_zeros(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Finite transmission zeros: SLICOT AB08ND's reduced pencil, then its generalised eigenvalues
+    (what ``control.zeros`` runs)."""
+    from slycot import ab08nd
+
+    out = ab08nd(a.shape[0], b.shape[1], c.shape[0], a, b, c, d)
+    nu = out[0]
+    if nu == 0:
+        return np.array([], dtype=complex)
+    z = linalg.eigvals(out[8][0:nu, 0:nu], out[9][0:nu, 0:nu]).astype(complex)
+    return z[np.isfinite(z)]
+
+
+def _siso_to_sos(sys_d: Abcd, fs: float) -> np.ndarray:
     """Second-order sections of a discrete SISO state-space system, via its poles and zeros."""
-    sys_d = control.minreal(sys_d, tol=1e-9, verbose=False) if sys_d.nstates else sys_d
-    a, b, c, d = (np.asarray(x, dtype=float) for x in (sys_d.A, sys_d.B, sys_d.C, sys_d.D))
+    if sys_d[0].size:
+        sys_d = _minimal_siso(sys_d)
+    a, b, c, d = (np.asarray(x, dtype=float) for x in sys_d)
     if a.size == 0:
         return np.array([[float(d[0, 0]), 0.0, 0.0, 1.0, 0.0, 0.0]])
     poles = np.linalg.eigvals(a)
-    zeros = np.asarray(control.zeros(sys_d), dtype=complex)
-    zeros = zeros[np.isfinite(zeros)]
+    zeros = _siso_zeros(a, b, c, d)
     # gain: match the state-space response at a reference frequency (10 Hz, or fs/10)
     f_ref = min(10.0, fs / 10.0)
     zref = np.exp(1j * TWO_PI * f_ref / fs)
@@ -115,6 +176,13 @@ def _siso_to_sos(sys_d: control.StateSpace, fs: float) -> np.ndarray:
     if abs(k.imag) > 1e-6 * abs(k):
         raise ArithmeticError("pole-zero gain is not real; the realisation is ill-conditioned")
     return signal.zpk2sos(zeros, poles, k.real)
+
+
+def _frequency_response(sys_c: Abcd, omega_rad_s: np.ndarray) -> np.ndarray:
+    """``C (j w I - A)^-1 B + D`` of a continuous system, shape (outputs, inputs, len(w))."""
+    a, b, c, d = sys_c
+    eye = np.eye(a.shape[0])
+    return np.stack([c @ np.linalg.solve(1j * w * eye - a, b) + d for w in omega_rad_s], axis=-1)
 
 
 # --------------------------------------------------------------------------- compiled sections
@@ -377,12 +445,26 @@ class RoadChain:
     car: QuarterCar
     sample_rate_hz: float
     design: ObserverDesign
-    continuous: control.StateSpace = field(repr=False)
+    continuous_abcd: Abcd = field(repr=False)
     input_sos: tuple[np.ndarray, ...] = field(repr=False)
     velocity_sos: np.ndarray = field(repr=False)
-    velocity_continuous: control.StateSpace = field(repr=False)
+    velocity_continuous_abcd: Abcd = field(repr=False)
     output_sos: np.ndarray = field(repr=False, default=None)
     build_seconds: float = 0.0
+
+    @property
+    def continuous(self):
+        """The continuous chain (inputs ``[d, a_s, v, F]``) as a ``control.StateSpace`` (imports python-control)."""
+        import control
+
+        return control.ss(*self.continuous_abcd)
+
+    @property
+    def velocity_continuous(self):
+        """The band-limited differentiator as a ``control.StateSpace`` (imports python-control)."""
+        import control
+
+        return control.ss(*self.velocity_continuous_abcd)
 
     # -- running -----------------------------------------------------------
     def initial_state(self, deflection_m: float = 0.0) -> ChainState:
@@ -472,10 +554,9 @@ class RoadChain:
         f = np.atleast_1d(np.asarray(f_hz, dtype=float))
         true_car = car or self.car
         b0 = self.design.b0_n_s_per_m
-        plant = quarter_car_plant(true_car, b0)
+        a, b, c, d = quarter_car_matrices(true_car, b0)
         # plant outputs [d, a_s, v, ...] for road input (index 1), continuous time
-        g = control.frequency_response(plant[0:3, 1], TWO_PI * np.maximum(f, 1e-6))
-        g = np.asarray(g.complex).reshape(3, -1)
+        g = _frequency_response((a, b[:, 1:2], c[0:3], d[0:3, 1:2]), TWO_PI * np.maximum(f, 1e-6))[:, 0, :]
         g_d, g_a, g_v = g
         dv = self.velocity_response(f)
         v_meas = dv * g_d
@@ -520,44 +601,100 @@ class RoadChain:
                 + c["force"] * noise_force_n**2) * 2.0 / self.sample_rate_hz
 
 
-def build_chain(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
-                weights: ObserverWeights | None = None, timeout_s: float = 30.0) -> RoadChain:
-    """Design the observer and discretise the whole chain at ``sample_rate_hz``."""
+def _check_rate(sample_rate_hz) -> float:
     fs = float(sample_rate_hz)
     if not np.isfinite(fs) or not 50.0 <= fs <= 5000.0:
         raise ValueError(f"sample_rate_hz must be 50-5000, {sample_rate_hz!r} was given")
+    return fs
+
+
+def chain_from_design(car: QuarterCar, sample_rate_hz: float, design: ObserverDesign) -> RoadChain:
+    """Discretise the chain of a given (stored) observer design at ``sample_rate_hz``; numpy and scipy only.
+
+    Parameters
+    ----------
+    car : QuarterCar
+        The car the design was made for (its masses and stiffnesses enter the rebuild, eq. 2.8 of [1]).
+    sample_rate_hz : float
+        50-5000 Hz.
+    design : ObserverDesign
+        E.g. ``ObserverDesign.from_dict(stored)``; a design is continuous-time, one serves every rate.
+
+    Examples
+    --------
+    >>> from estimator.observer import ObserverDesign, design_observer
+    >>> from estimator.vehicle import THESIS_QUARTER_CAR as car
+    >>> stored = design_observer(car).to_dict()  # once, e.g. when the model is registered
+    >>> chain = chain_from_design(car, 500.0, ObserverDesign.from_dict(stored))
+    >>> [s.shape[0] for s in chain.input_sos]
+    [7, 7, 7, 7]
+    """
+    fs = _check_rate(sample_rate_hz)
     t0 = time.perf_counter()
-    design = design_observer(car, kind, weights, timeout_s=timeout_s)
     cutoff = _derivative_cutoff_hz(fs)
     cont = _continuous_chain(car, design, cutoff)
-    disc = control.c2d(cont, 1.0 / fs, method="tustin")
-    sos = tuple(_siso_to_sos(disc[0, j], fs) for j in range(4))
+    a, b, c, d = _tustin(cont, fs)
+    sos = tuple(_siso_to_sos((a, b[:, j:j + 1], c, d[:, j:j + 1]), fs) for j in range(4))
     vel_c = _filtered_derivative(cutoff)
-    vel_d = control.c2d(vel_c, 1.0 / fs, method="tustin")
-    vel_sos = _siso_to_sos(vel_d, fs)
+    vel_sos = _siso_to_sos(_tustin(vel_c, fs), fs)
     out_sos = signal.butter(OUTPUT_LOWPASS_ORDER, min(OUTPUT_LOWPASS_HZ, 0.4 * fs), fs=fs, output="sos")
     return RoadChain(car, fs, design, cont, sos, vel_sos, vel_c, out_sos, time.perf_counter() - t0)
 
 
+def build_chain(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
+                weights: ObserverWeights | None = None, timeout_s: float = 30.0) -> RoadChain:
+    """Design the observer (a synthesis, every call) and discretise the whole chain at ``sample_rate_hz``."""
+    fs = _check_rate(sample_rate_hz)
+    t0 = time.perf_counter()
+    design = design_observer(car, kind, weights, timeout_s=timeout_s)
+    chain = chain_from_design(car, fs, design)
+    object.__setattr__(chain, "build_seconds", time.perf_counter() - t0)
+    return chain
+
+
+def _design_key(car: QuarterCar, kind: str, weights: ObserverWeights) -> tuple:
+    return (car.key(), kind, weights.key())
+
+
 _CACHE: dict[tuple, RoadChain] = {}
+_DESIGNS: dict[tuple, ObserverDesign] = {}
 _CACHE_LOCK = threading.Lock()
 
 
 def chain_for(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
-              weights: ObserverWeights | None = None, timeout_s: float = 30.0) -> RoadChain:
-    """:func:`build_chain`, cached per car parameters, sample rate, observer kind and weights."""
-    wt = weights or ObserverWeights()
-    key = (car.key(), float(sample_rate_hz), kind, wt.key())
+              weights: ObserverWeights | None = None, timeout_s: float = 30.0,
+              design: ObserverDesign | None = None) -> RoadChain:
+    """The chain for a car at a rate, cached per car parameters, sample rate, observer kind and weights.
+
+    The designs are cached too (continuous time, one per car, kind and weights): a second rate is a
+    discretisation, not a synthesis. ``design``: a stored design to use (it is remembered for the car,
+    so later calls, a trip state unpickled among them, find it); without one, a design cached here, else
+    a synthesis. ``design.kind`` and ``design.weights`` win over ``kind`` and ``weights``.
+    """
+    if design is not None:
+        kind, wt = design.kind, design.weights
+    else:
+        wt = weights or ObserverWeights()
+    dkey = _design_key(car, kind, wt)
+    key = (dkey, _check_rate(sample_rate_hz))
     with _CACHE_LOCK:
         hit = _CACHE.get(key)
+        if design is not None:
+            _DESIGNS.setdefault(dkey, design)
+        known = _DESIGNS.get(dkey)
     if hit is not None:
         return hit
-    chain = build_chain(car, sample_rate_hz, kind=kind, weights=wt, timeout_s=timeout_s)
+    if known is None:
+        known = design_observer(car, kind, wt, timeout_s=timeout_s)
+        with _CACHE_LOCK:
+            known = _DESIGNS.setdefault(dkey, known)
+    chain = chain_from_design(car, sample_rate_hz, known)
     with _CACHE_LOCK:
-        _CACHE.setdefault(key, chain)
-    return chain
+        return _CACHE.setdefault(key, chain)
 
 
 def clear_chain_cache() -> None:
+    """Forget every cached chain and design (the next :func:`chain_for` synthesises again)."""
     with _CACHE_LOCK:
         _CACHE.clear()
+        _DESIGNS.clear()

@@ -31,6 +31,12 @@ so ``B2 = 0`` and ``D12 = -W_e``. ``control.hinfsyn`` (SLICOT SB10AD through
 slycot) returns the central observer and gamma. The weights and why they are
 what they are: see :class:`ObserverWeights` and ``docs/observer.md``.
 
+A design is plain matrices (:class:`ObserverDesign`, :meth:`ObserverDesign.to_dict`
+and :meth:`ObserverDesign.from_dict`), so it can be stored once and turned
+into a chain at any sample rate without synthesising again
+(``estimator.chain.chain_from_design``). ``control`` (and through it
+matplotlib, seconds to import) is imported only where a synthesis runs.
+
 References
 ----------
 .. [1] Madhusudhana, "Road profile estimation and classification", Chalmers
@@ -42,26 +48,30 @@ References
 
 from __future__ import annotations
 
+import ctypes
 import os
 import pickle
 import select
 import signal
 import time
-from dataclasses import dataclass, field, asdict
+from dataclasses import asdict, dataclass, field, fields
 
-import control
 import numpy as np
 
 from .vehicle import QuarterCar
 
 __all__ = [
-    "SynthesisError",
-    "ObserverWeights",
+    "DESIGN_FORMAT_VERSION",
     "ObserverDesign",
-    "quarter_car_plant",
+    "ObserverWeights",
+    "SynthesisError",
+    "SynthesisTimeout",
+    "design_observer",
     "hinf_observer",
     "kalman_observer",
-    "design_observer",
+    "quarter_car_matrices",
+    "quarter_car_plant",
+    "synthesis_count",
 ]
 
 TWO_PI = 2.0 * np.pi
@@ -69,8 +79,41 @@ TWO_PI = 2.0 * np.pi
 _N0_CYCLES_PER_M = 0.1
 
 
+#: Version of :meth:`ObserverDesign.to_dict`'s layout; a stored design of another version is synthesised again.
+DESIGN_FORMAT_VERSION = 1
+
+#: Linux ``prctl`` option: signal sent to this process when its parent thread dies (``<sys/prctl.h>``).
+_PR_SET_PDEATHSIG = 1
+
+
+def _control():
+    """python-control, imported when a synthesis runs (it imports matplotlib.pyplot: seconds on a cold start)."""
+    import control
+
+    return control
+
+
 class SynthesisError(RuntimeError):
-    """The observer could not be synthesised (no solution, ill-conditioned, or too slow)."""
+    """The observer could not be synthesised (no solution, ill-conditioned, or too slow).
+
+    ``gamma`` is the achieved H-infinity norm when the synthesis got that far, else None.
+    """
+
+    def __init__(self, message: str, *, gamma: float | None = None):
+        super().__init__(message)
+        self.gamma = gamma
+
+
+class SynthesisTimeout(SynthesisError):
+    """The synthesis did not finish within its wall-clock bound: transient (load), not the model's fault."""
+
+
+_SYNTHESES = [0]
+
+
+def synthesis_count() -> int:
+    """How many H-infinity syntheses this process has started (tests count them; no timing needed)."""
+    return _SYNTHESES[0]
 
 
 @dataclass(frozen=True)
@@ -143,31 +186,76 @@ class ObserverWeights:
     def key(self) -> tuple:
         return tuple(sorted(asdict(self).items()))
 
+    def to_dict(self) -> dict:
+        """JSON-ready fields (tuples as lists)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
-@dataclass(frozen=True)
+    @classmethod
+    def from_dict(cls, data: dict) -> ObserverWeights:
+        """Inverse of :meth:`to_dict`; a field missing from ``data`` keeps its default."""
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in known})
+
+
+@dataclass(frozen=True, eq=False)
 class ObserverDesign:
-    """A designed continuous-time observer with known-input handling.
+    """A designed continuous-time observer with known-input handling, as plain matrices.
 
-    ``system`` has inputs ``[d, zddot_s, v, u_F]`` and outputs
-    ``[z_s, zdot_s, z_us, zdot_us]`` estimates; ``b0`` is the nominal damping
-    [N s/m] that turns the measured force into ``u_F = F - b0 v``.
+    The system ``(a, b, c, d)`` has inputs ``[d, zddot_s, v, u_F]`` and
+    outputs ``[z_s, zdot_s, z_us, zdot_us]`` estimates; ``b0`` is the nominal
+    damping [N s/m] that turns the measured force into ``u_F = F - b0 v``.
+    Continuous time: one design serves every sample rate.
     """
 
     kind: str
-    system: control.StateSpace
+    a: np.ndarray = field(repr=False)
+    b: np.ndarray = field(repr=False)
+    c: np.ndarray = field(repr=False)
+    d: np.ndarray = field(repr=False)
     b0_n_s_per_m: float
     gamma: float | None
     synthesis_seconds: float
-    weights: ObserverWeights = field(compare=False)
+    weights: ObserverWeights
+
+    @property
+    def system(self):
+        """The design as a ``control.StateSpace`` (imports python-control)."""
+        return _control().ss(self.a, self.b, self.c, self.d)
+
+    def to_dict(self) -> dict:
+        """Everything needed to rebuild the chain exactly, JSON-ready.
+
+        Floats survive JSON exactly (Python writes the shortest repr that reads back to the same double),
+        so a chain built from a stored design equals the one built from the design in memory, bit for bit.
+        """
+        return {"format_version": DESIGN_FORMAT_VERSION, "kind": self.kind,
+                "a": self.a.tolist(), "b": self.b.tolist(), "c": self.c.tolist(), "d": self.d.tolist(),
+                "b0_n_s_per_m": self.b0_n_s_per_m, "gamma": self.gamma,
+                "synthesis_seconds": self.synthesis_seconds, "weights": self.weights.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ObserverDesign:
+        """Inverse of :meth:`to_dict`; ``ValueError`` for another format version."""
+        version = data.get("format_version")
+        if version != DESIGN_FORMAT_VERSION:
+            raise ValueError(f"design format_version must be {DESIGN_FORMAT_VERSION}, {version!r} was given")
+        n = len(data["a"])
+        mats = [np.array(data[k], dtype=float).reshape(shape) for k, shape in
+                (("a", (n, n)), ("b", (n, -1)), ("c", (-1, n)))]
+        d = np.array(data["d"], dtype=float).reshape(mats[2].shape[0], mats[1].shape[1])
+        return cls(data["kind"], *mats, d, float(data["b0_n_s_per_m"]),
+                   None if data["gamma"] is None else float(data["gamma"]), float(data["synthesis_seconds"]),
+                   ObserverWeights.from_dict(data["weights"]))
 
 
-def quarter_car_plant(car: QuarterCar, b0_n_s_per_m: float) -> control.StateSpace:
-    """Linear quarter car with nominal damping ``b0`` (eq. 2.2-2.6 of [1], method.md sign convention).
+def _design_from_system(kind: str, system, b0: float, gamma: float | None, seconds: float,
+                        weights: ObserverWeights) -> ObserverDesign:
+    a, b, c, d = (np.array(m, dtype=float) for m in (system.A, system.B, system.C, system.D))
+    return ObserverDesign(kind, a, b, c, d, b0, gamma, seconds, weights)
 
-    Inputs ``[u_F, z_r]``: force remainder [N] (resisting, acting ``-`` on the
-    sprung and ``+`` on the unsprung mass) and road [m]. Outputs
-    ``[d, zddot_s, v, z_s, zdot_s, z_us, zdot_us]``.
-    """
+
+def quarter_car_matrices(car: QuarterCar, b0_n_s_per_m: float) -> tuple[np.ndarray, ...]:
+    """``(A, B, C, D)`` of :func:`quarter_car_plant` as numpy arrays (no python-control)."""
     ms, mus = car.sprung_mass_kg, car.unsprung_mass_kg
     ks, kt, b0 = car.spring_stiffness_n_per_m, car.tire_stiffness_n_per_m, b0_n_s_per_m
     a = np.array([
@@ -180,13 +268,23 @@ def quarter_car_plant(car: QuarterCar, b0_n_s_per_m: float) -> control.StateSpac
     c = np.vstack([[1.0, 0.0, -1.0, 0.0], a[1], [0.0, 1.0, 0.0, -1.0], np.eye(4)])
     d = np.zeros((7, 2))
     d[1, 0] = -1.0 / ms
-    return control.ss(a, b, c, d)
+    return a, b, c, d
 
 
-def _generalized_plant(car: QuarterCar, b0: float, wt: ObserverWeights) -> control.StateSpace:
+def quarter_car_plant(car: QuarterCar, b0_n_s_per_m: float):
+    """Linear quarter car with nominal damping ``b0`` (eq. 2.2-2.6 of [1], method.md sign convention).
+
+    Inputs ``[u_F, z_r]``: force remainder [N] (resisting, acting ``-`` on the
+    sprung and ``+`` on the unsprung mass) and road [m]. Outputs
+    ``[d, zddot_s, v, z_s, zdot_s, z_us, zdot_us]``. A ``control.StateSpace``.
+    """
+    return _control().ss(*quarter_car_matrices(car, b0_n_s_per_m))
+
+
+def _generalized_plant(car: QuarterCar, b0: float, wt: ObserverWeights):
     """The interconnection ``P`` of thesis eq. 3.5 as one state-space system."""
-    g = quarter_car_plant(car, b0)
-    ag, bg, cg, dg = (np.asarray(m) for m in (g.A, g.B, g.C, g.D))
+    control = _control()
+    ag, bg, cg, dg = quarter_car_matrices(car, b0)
     w_lo, w_hi = (TWO_PI * f for f in wt.road_band_hz)
     k_r = wt.road_velocity_level()
     # W_zr: x_r1' = -w_lo x_r1 + k_r w_r ; x_r2' = -w_hi x_r2 + w_hi x_r1 ; z_r = x_r2
@@ -246,8 +344,9 @@ def _generalized_plant(car: QuarterCar, b0: float, wt: ObserverWeights) -> contr
                       np.block([[d11, d12], [d21, d22]]))
 
 
-def _with_known_input(k: control.StateSpace, car: QuarterCar, b0: float) -> control.StateSpace:
+def _with_known_input(k, car: QuarterCar, b0: float):
     """``x_hat = K (y - G_yu u_F) + G_xu u_F`` with inputs ``[d, a_s, v, u_F]``."""
+    control = _control()
     g = quarter_car_plant(car, b0)
     g_u = g[:, 0]  # response to u_F: outputs [d, a_s, v, x(4)]
     g_yu, g_xu = g_u[0:3, 0], g_u[3:7, 0]
@@ -261,7 +360,7 @@ def _with_known_input(k: control.StateSpace, car: QuarterCar, b0: float) -> cont
 
 def _hinfsyn_child(p, nmeas, ncon) -> tuple:
     try:
-        k, _cl, gamma, rcond = control.hinfsyn(p, nmeas, ncon)
+        k, _cl, gamma, rcond = _control().hinfsyn(p, nmeas, ncon)
         # StateSpace objects do not pickle; send the matrices.
         return ("ok", (np.asarray(k.A), np.asarray(k.B), np.asarray(k.C), np.asarray(k.D),
                        float(gamma), list(rcond)))
@@ -269,20 +368,67 @@ def _hinfsyn_child(p, nmeas, ncon) -> tuple:
         return ("error", f"{type(exc).__name__}: {exc}")
 
 
-def _hinfsyn_bounded(p: control.StateSpace, nmeas: int, ncon: int, timeout_s: float):
+def _libc_prctl():
+    """``prctl(2)`` of the C library, or None off Linux."""
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return None
+
+
+def _child_setup(parent_pid: int, keep_fd: int) -> None:  # pragma: no cover - runs in the forked child
+    """Make the synthesis child harmless: bound to its parent, holding no inherited descriptor, one BLAS thread.
+
+    * ``PR_SET_PDEATHSIG`` SIGKILL: the kernel kills the child when the thread that forked it dies (a server
+      killed with -9 leaves no orphan synthesising on). Checked against ``getppid`` afterwards: a parent
+      that died between ``fork`` and ``prctl`` is not signalled, the child sees itself re-parented and exits.
+    * Every descriptor but the result pipe closed, stdio onto /dev/null: a forked child otherwise holds the
+      parent's listening socket (a restarted server cannot bind its port) and its database connections.
+    * One BLAS thread per OpenBLAS library loaded (numpy's, scipy's and slycot's each bring one):
+      ``OPENBLAS_NUM_THREADS`` is read when a library loads, so after fork it changes nothing (measured:
+      the child still ran a second BLAS thread); threadpoolctl calls each library's
+      ``openblas_set_num_threads``, which does. Under a loaded machine two threads on two shared cores
+      spin in ``exec_blas`` against each other.
+    """
+    prctl = _libc_prctl()
+    if prctl is not None:
+        prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    null = os.open(os.devnull, os.O_RDWR)
+    for fd in (0, 1, 2):
+        if fd != keep_fd:
+            os.dup2(null, fd)
+    low = 3
+    for fd in sorted((keep_fd, null)):
+        if fd >= low:
+            os.closerange(low, fd)
+            low = fd + 1
+    os.closerange(low, max(os.sysconf("SC_OPEN_MAX"), low + 1))
+    if null != keep_fd and null > 2:
+        os.close(null)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
+def _hinfsyn_bounded(p, nmeas: int, ncon: int, timeout_s: float):
     """``control.hinfsyn`` in a forked child, killed after ``timeout_s``.
 
     SB10AD is Fortran and cannot be interrupted from Python; a child process
     can (method.md: on a discrete plant it hung for over a minute). A plain
     ``os.fork`` rather than ``multiprocessing``: the latter refuses to start
     children from a daemonic process, which is what a Celery prefork worker
-    is (measured: every batch failed there).
+    is (measured: every batch failed there). The child is set up by
+    :func:`_child_setup` (dies with its parent, no inherited sockets, one BLAS thread).
     """
+    _SYNTHESES[0] += 1
+    parent_pid = os.getpid()
     r, w = os.pipe()
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child
         try:
-            os.close(r)
+            _child_setup(parent_pid, w)
             data = pickle.dumps(_hinfsyn_child(p, nmeas, ncon))
             view = memoryview(data)
             while view:
@@ -295,7 +441,7 @@ def _hinfsyn_bounded(p: control.StateSpace, nmeas: int, ncon: int, timeout_s: fl
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                raise SynthesisError(f"H-infinity synthesis did not finish within {timeout_s:g} s")
+                raise SynthesisTimeout(f"H-infinity synthesis did not finish within {timeout_s:g} s")
             ready, _, _ = select.select([r], [], [], remaining)
             if ready:
                 chunk = os.read(r, 1 << 16)
@@ -326,7 +472,8 @@ def hinf_observer(car: QuarterCar, weights: ObserverWeights | None = None, *,
     car : QuarterCar
     weights : ObserverWeights, optional
     timeout_s : float
-        Wall-clock bound on the synthesis [s]; beyond it :class:`SynthesisError`.
+        Wall-clock bound on the synthesis [s]; beyond it :class:`SynthesisTimeout`
+        (a :class:`SynthesisError`).
 
     Returns
     -------
@@ -346,10 +493,10 @@ def hinf_observer(car: QuarterCar, weights: ObserverWeights | None = None, *,
     t0 = time.perf_counter()
     ka, kb, kc, kd, gamma, _rcond = _hinfsyn_bounded(p, 3, 4, timeout_s)
     seconds = time.perf_counter() - t0
-    k = control.ss(ka, kb, kc, kd)
+    k = _control().ss(ka, kb, kc, kd)
     if not np.all(np.real(np.linalg.eigvals(np.asarray(k.A))) < 0):
-        raise SynthesisError("H-infinity observer is not stable")
-    return ObserverDesign("hinf", _with_known_input(k, car, b0), b0, float(gamma), seconds, wt)
+        raise SynthesisError(f"H-infinity observer is not stable (gamma {float(gamma):.4g})", gamma=float(gamma))
+    return _design_from_system("hinf", _with_known_input(k, car, b0), b0, float(gamma), seconds, wt)
 
 
 def kalman_observer(car: QuarterCar, weights: ObserverWeights | None = None) -> ObserverDesign:
@@ -362,9 +509,9 @@ def kalman_observer(car: QuarterCar, weights: ObserverWeights | None = None) -> 
     uncertainty weights.
     """
     wt = weights or ObserverWeights()
+    control = _control()
     b0 = car.damper.nominal_damping_n_s_per_m()
-    g = quarter_car_plant(car, b0)
-    ag, bg, cg, dg = (np.asarray(m) for m in (g.A, g.B, g.C, g.D))
+    ag, bg, cg, dg = quarter_car_matrices(car, b0)
     w_lo = TWO_PI * wt.road_band_hz[0]
     a = np.zeros((5, 5))
     a[:4, :4] = ag
@@ -391,8 +538,7 @@ def kalman_observer(car: QuarterCar, weights: ObserverWeights | None = None) -> 
     a_obs = a - l_gain @ c
     b_obs = np.hstack([l_gain, b_u - l_gain @ d_u])
     c_obs = np.hstack([np.eye(4), np.zeros((4, 1))])
-    sys = control.ss(a_obs, b_obs, c_obs, np.zeros((4, 4)))
-    return ObserverDesign("kalman", sys, b0, None, seconds, wt)
+    return ObserverDesign("kalman", a_obs, b_obs, c_obs, np.zeros((4, 4)), b0, None, seconds, wt)
 
 
 def design_observer(car: QuarterCar, kind: str = "hinf", weights: ObserverWeights | None = None,

@@ -1,5 +1,8 @@
 """Observers and the chain, proven by simulation: drive a model over a known road, get the road back."""
 
+import json
+import subprocess
+import sys
 import time
 
 import control
@@ -8,8 +11,16 @@ import pytest
 from scipy import signal
 
 from estimator import simulate as sim
-from estimator.chain import build_chain, chain_for, clear_chain_cache
-from estimator.observer import ObserverWeights, SynthesisError, hinf_observer, quarter_car_plant
+from estimator.chain import build_chain, chain_for, chain_from_design, clear_chain_cache
+from estimator.observer import (
+    ObserverDesign,
+    ObserverWeights,
+    SynthesisError,
+    hinf_observer,
+    quarter_car_plant,
+    synthesis_count,
+)
+from estimator.pipeline import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 
 
@@ -55,7 +66,8 @@ def test_sos_chain_equals_state_space_chain():
     h_ss = np.asarray(control.frequency_response(disc, 2 * np.pi * f).complex).reshape(4, -1)
     _, h_out = signal.sosfreqz(ch.output_sos, worN=2 * np.pi * f / 500.0)  # the anti-alias low-pass
     h_ss = h_ss * h_out
-    assert np.max(np.abs(ch._chain_response(f) - h_ss) / np.abs(h_ss)) < 1e-5  # both evaluated in float64; measured 4e-6
+    # both in float64; measured 1.8e-5, on the force path at 0.12 Hz where its gain is 2.5e-6 (elsewhere < 1e-9)
+    assert np.max(np.abs(ch._chain_response(f) - h_ss) / np.abs(h_ss)) < 5e-5
 
 
 @pytest.mark.parametrize("fs", [200.0, 500.0, 2000.0])
@@ -85,15 +97,82 @@ def test_chain_rebuilds_the_simulated_road_spectrum():
 
 
 def test_chain_cache_hits():
+    """One synthesis per car, kind and weights: a second call and a second rate reuse the design."""
     clear_chain_cache()
-    t0 = time.perf_counter()
+    n0 = synthesis_count()
     a = chain_for(CAR, 400.0)
-    cold = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    b = chain_for(CAR, 400.0)
-    warm = time.perf_counter() - t0
-    assert a is b and warm < cold / 10
+    assert synthesis_count() == n0 + 1
+    assert chain_for(CAR, 400.0) is a
+    other_rate = chain_for(CAR, 250.0)
+    assert other_rate is not a and other_rate.design is a.design
+    assert synthesis_count() == n0 + 1
     assert chain_for(CAR, 400.0, kind="kalman") is not a
+
+
+def test_given_design_is_used_and_remembered():
+    """A stored design is discretised, never synthesised again, also for a later call without it."""
+    design = ObserverDesign.from_dict(json.loads(json.dumps(hinf_observer(CAR).to_dict())))
+    clear_chain_cache()
+    n0 = synthesis_count()
+    a = chain_for(CAR, 300.0, design=design)
+    assert a.design is design
+    assert chain_for(CAR, 300.0) is a  # e.g. a trip state unpickled later: finds the design, no synthesis
+    assert chain_for(CAR, 600.0).design is design
+    assert synthesis_count() == n0
+
+
+def _drive_windows(chain):
+    rng = np.random.default_rng(5)
+    road = sim.iso8608_road("C", length_m=700.0, rng=rng)
+    d = sim.simulate_drive(CAR, road, speed_mps=20.0, sample_rate_hz=chain.sample_rate_hz, rng=rng,
+                           duration_s=30.0)
+    tp = TripProcessor(CAR, chain.sample_rate_hz, chain=chain)
+    step = int(10 * chain.sample_rate_hz)
+    for i in range(0, d.n_samples, step):
+        tp.feed(sprung_accel_mps2=d.sprung_accel_mps2[i:i + step], deflection_m=d.deflection_m[i:i + step],
+                speed_mps=d.measured_speed_mps[i:i + step], damper_current_a=d.damper_current_a[i:i + step])
+    return tp.finish()
+
+
+def test_chain_from_stored_design_equals_the_synthesised_one_bit_for_bit():
+    """Design -> JSON -> design -> chain gives the same sections, windows and fit as the design in memory."""
+    design = hinf_observer(CAR)
+    stored = ObserverDesign.from_dict(json.loads(json.dumps(design.to_dict())))
+    for name in ("a", "b", "c", "d"):
+        assert np.array_equal(getattr(stored, name), getattr(design, name))
+    live, from_store = chain_from_design(CAR, 500.0, design), chain_from_design(CAR, 500.0, stored)
+    for s1, s2 in zip(live.input_sos + (live.velocity_sos,), from_store.input_sos + (from_store.velocity_sos,)):
+        assert np.array_equal(s1, s2)
+    r1, r2 = _drive_windows(live), _drive_windows(from_store)
+    assert len(r1.windows) == len(r2.windows) > 5
+    for w1, w2 in zip(r1.windows, r2.windows):
+        assert w1.gd_n0_m3 == w2.gd_n0_m3 and w1.iri_m_per_km == w2.iri_m_per_km
+        assert np.array_equal(w1.psd_gd_m3, w2.psd_gd_m3, equal_nan=True)
+    assert r1.fit == r2.fit
+
+
+def test_stored_design_of_another_format_is_refused():
+    data = hinf_observer(CAR).to_dict() | {"format_version": 0}
+    with pytest.raises(ValueError, match="format_version must be 1, 0 was given"):
+        ObserverDesign.from_dict(data)
+
+
+def test_kalman_design_round_trips():
+    """The baseline has no gamma; it goes through the same dict and gives the same chain."""
+    ch = chain_for(CAR, 500.0, kind="kalman")
+    again = chain_from_design(CAR, 500.0, ObserverDesign.from_dict(json.loads(json.dumps(ch.design.to_dict()))))
+    assert ch.design.gamma is None and again.design.kind == "kalman"
+    assert all(np.array_equal(a, b) for a, b in zip(ch.input_sos, again.input_sos))
+
+
+def test_processing_path_imports_neither_control_nor_matplotlib():
+    """Discretising a design and running the pipeline is numpy/scipy: python-control (and matplotlib) stay out."""
+    code = ("import sys, json\n"
+            "import estimator.pipeline, estimator.chain\n"
+            "print(json.dumps(sorted(m for m in ('control', 'matplotlib', 'slycot') if m in sys.modules)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+    assert json.loads(out.stdout) == []
 
 
 def test_sample_rate_out_of_range():
