@@ -4,4 +4,4 @@ from app.auth.models import Token  # noqa: F401
 from app.batches.models import Batch, BatchBody, BatchSegment, TripState  # noqa: F401
 from app.db import Base  # noqa: F401
 from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle  # noqa: F401
-from app.vehicles.models import Vehicle, VehicleModelRow  # noqa: F401
+from app.vehicles.models import ObserverDesignRow, Vehicle, VehicleModelRow  # noqa: F401

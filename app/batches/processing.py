@@ -56,6 +56,7 @@ from app.batches.service import load_parsed
 from app.db import Database, utcnow
 from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
+from app.vehicles.designs import axle_chain
 from app.vehicles.models import Vehicle, VehicleModelRow
 from estimator.pipeline import TripProcessor
 from estimator.vehicle import VehicleModel
@@ -352,6 +353,9 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
     results = {}
     for name, corner in parsed.corners.items():
         car = model.axle(AXLE_OF_CORNER[name])
+        # the axle's stored design, discretised at this rate (first, so an unpickled state finds it cached)
+        chain = axle_chain(session=s, vehicle_id=batch.vehicle_id, axle=AXLE_OF_CORNER[name], car=car,
+                           sample_rate_hz=fs)
         tp = tps.get(name)
         if tp is None and continue_state:
             st = states.get(name)
@@ -364,7 +368,7 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
         if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
             tp = None
         if tp is None:
-            tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None)
+            tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None, chain=chain)
         t_before = tp.samples / fs
         k_first = tp.windows_completed
         # The GPS fixes themselves, on the trip's clock: a window centre is placed between fixes that may

@@ -11,17 +11,35 @@ from app.auth.service import create_token, revoke
 from app.auth.models import Token
 from app.db import iso_utc, utcnow
 from app.problems import Problem
+from app.vehicles import designs
 from app.vehicles.models import Vehicle, VehicleModelRow
+from estimator.observer import SynthesisError, SynthesisTimeout
 from estimator.vehicle import VehicleModel, VehicleModelError
+
+#: Retry-After of a registration whose synthesis ran out of time [s] (about one synthesis bound).
+SYNTHESIS_RETRY_AFTER_S = 30
 
 
 def register_model(*, session: Session, body: dict) -> VehicleModelRow:
+    """Validate the model, synthesise each axle's observer and store both (problems: 422, or 503 on a timeout)."""
     try:
         vm = VehicleModel.from_dict(body)
     except VehicleModelError as exc:
         raise Problem(422, str(exc), errors=[{"path": _error_path(str(exc)), "message": str(exc)}]) from None
+    try:
+        axle_designs = designs.synthesise_axles(vm, timeout_s=designs.SYNTHESIS_TIMEOUT_S)
+    except SynthesisTimeout as exc:  # the machine's load, not the model: try again later
+        raise Problem(503, f"axles.{exc.axle}: {exc}; try again later",
+                      headers={"Retry-After": str(SYNTHESIS_RETRY_AFTER_S)}) from None
+    except SynthesisError as exc:
+        detail = f"axles.{exc.axle}: the observer cannot be synthesised for this axle: {exc}"
+        raise Problem(422, detail, errors=[{"path": f"$.axles.{exc.axle}", "message": str(exc),
+                                            "gamma": exc.gamma}]) from None
     row = VehicleModelRow(id=str(uuid.uuid4()), name=vm.name, body=vm.to_dict())
     session.add(row)
+    session.flush()
+    for axle, design in axle_designs.items():
+        session.add(designs.design_row(vehicle_model_id=row.id, axle=axle, car=vm.axle(axle), design=design))
     session.commit()
     return row
 

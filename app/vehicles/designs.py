@@ -1,0 +1,145 @@
+"""Observer designs of vehicle models: synthesised once, stored, discretised per sample rate by workers.
+
+A design is continuous-time (``estimator.observer``), so one per axle serves every sample rate: it is
+synthesised when a model is registered (:func:`synthesise_axles`, ``POST /v1/vehicle-models``) and kept
+in ``observer_designs``. A worker reads it (:func:`axle_chain`), keeps it in memory and lets
+``estimator.chain.chain_for`` discretise and cache it per rate. A model registered before designs were
+stored has none: the first worker that needs it synthesises it and stores it, so a fleet synthesises
+each model once, not once per process and per rate.
+
+A synthesis that runs out of time raises ``SynthesisTimeout``: transient (a loaded machine), not the
+model's fault; the caller may retry (registration answers 503 with Retry-After).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import threading
+
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from app.vehicles.models import ObserverDesignRow, Vehicle
+from estimator.chain import RoadChain, chain_for
+from estimator.observer import (
+    DESIGN_FORMAT_VERSION,
+    ObserverDesign,
+    ObserverWeights,
+    design_observer,
+)
+from estimator.vehicle import QuarterCar, VehicleModel
+
+log = logging.getLogger("roadahead.designs")
+
+#: The observer the service runs (the thesis' H-infinity design).
+KIND = "hinf"
+#: Wall-clock bound on one synthesis [s] (``estimator.observer.hinf_observer``'s ``timeout_s``).
+SYNTHESIS_TIMEOUT_S = 30.0
+AXLES = ("front", "rear")
+
+
+def car_key(car: QuarterCar) -> str:
+    """Digest of the quarter car's parameters: a stored design is only used for the car it was made for."""
+    h = hashlib.sha256()
+    for part in car.key():
+        h.update(part if isinstance(part, bytes) else repr(float(part)).encode())
+    return h.hexdigest()
+
+
+def weights_key(weights: ObserverWeights) -> str:
+    """Digest of the design weights (defaults change: a design made with other weights is made again)."""
+    return hashlib.sha256(json.dumps(weights.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+def synthesise_axles(model: VehicleModel, *, timeout_s: float = SYNTHESIS_TIMEOUT_S) -> dict[str, ObserverDesign]:
+    """One design per axle; an axle equal to one already designed (``rear`` omitted) shares its design.
+
+    Raises ``SynthesisError`` (``SynthesisTimeout`` past ``timeout_s``) with the axle in ``exc.axle``.
+    """
+    designs: dict[str, ObserverDesign] = {}
+    for axle in AXLES:
+        car = model.axle(axle)
+        same = next((designs[a] for a in designs if model.axle(a).key() == car.key()), None)
+        if same is None:
+            try:
+                same = design_observer(car, KIND, timeout_s=timeout_s)
+            except Exception as exc:
+                exc.axle = axle
+                raise
+        designs[axle] = same
+    return designs
+
+
+def design_row(*, vehicle_model_id: str, axle: str, car: QuarterCar, design: ObserverDesign) -> ObserverDesignRow:
+    return ObserverDesignRow(vehicle_model_id=vehicle_model_id, axle=axle, kind=design.kind,
+                             format_version=DESIGN_FORMAT_VERSION, car_key=car_key(car),
+                             weights_key=weights_key(design.weights), gamma=design.gamma, design=design.to_dict())
+
+
+
+def stored_design(*, session: Session, vehicle_model_id: str, axle: str, car: QuarterCar) -> ObserverDesign | None:
+    """The stored design of an axle, or None (none stored, or one of another format, car or weights)."""
+    row = session.get(ObserverDesignRow, (vehicle_model_id, axle, KIND))
+    if row is None or row.format_version != DESIGN_FORMAT_VERSION or row.car_key != car_key(car):
+        return None
+    design = ObserverDesign.from_dict(row.design)
+    return design if weights_key(design.weights) == weights_key(ObserverWeights()) else None
+
+
+def _store(*, session: Session, vehicle_model_id: str, axle: str, car: QuarterCar, design: ObserverDesign) -> None:
+    """Write a design a worker synthesised, in its own transaction (the caller's holds the batch's work)."""
+    with Session(bind=session.get_bind()) as own:
+        own.merge(design_row(vehicle_model_id=vehicle_model_id, axle=axle, car=car, design=design))
+        try:
+            own.commit()
+        except IntegrityError:  # another worker stored it first: theirs is as good
+            own.rollback()
+
+
+class _DesignMemo:
+    """Designs and model ids this process has read or made, by (database, model id, axle) and vehicle id."""
+
+    def __init__(self):
+        self._designs: dict[tuple[str, str, str], ObserverDesign] = {}
+        self._model_of: dict[tuple[str, str], str] = {}
+        self._lock = threading.Lock()
+
+    def clear(self) -> None:
+        with self._lock:
+            self._designs.clear()
+            self._model_of.clear()
+
+
+MEMO = _DesignMemo()
+
+
+def axle_design(*, session: Session, vehicle_id: str, axle: str, car: QuarterCar) -> ObserverDesign:
+    """The design of a vehicle's axle: in memory, else stored, else synthesised once and stored."""
+    db = str(session.get_bind().url)
+    with MEMO._lock:
+        model_id = MEMO._model_of.get((db, vehicle_id))
+    if model_id is None:
+        model_id = session.execute(select(Vehicle.vehicle_model_id).where(Vehicle.id == vehicle_id)).scalar_one()
+        with MEMO._lock:
+            MEMO._model_of[(db, vehicle_id)] = model_id
+    key = (db, model_id, axle)
+    with MEMO._lock:
+        design = MEMO._designs.get(key)
+    if design is None:
+        design = stored_design(session=session, vehicle_model_id=model_id, axle=axle, car=car)
+        if design is None:
+            log.info("vehicle model %s %s axle: no stored design, synthesising it", model_id, axle)
+            design = design_observer(car, KIND, timeout_s=SYNTHESIS_TIMEOUT_S)  # SynthesisTimeout: transient
+            _store(session=session, vehicle_model_id=model_id, axle=axle, car=car, design=design)
+        with MEMO._lock:
+            design = MEMO._designs.setdefault(key, design)
+    return design
+
+
+def axle_chain(*, session: Session, vehicle_id: str, axle: str, car: QuarterCar, sample_rate_hz: float) -> RoadChain:
+    """The chain of a vehicle's axle at a rate: its stored design discretised (cached per rate in memory)."""
+    design = axle_design(session=session, vehicle_id=vehicle_id, axle=axle, car=car)
+    return chain_for(car, sample_rate_hz, design=design)
