@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import uuid
+from datetime import UTC, datetime
 
 import numpy as np
 import pytest
@@ -19,7 +21,7 @@ from app.batches.models import Batch
 from app.batches.processing import PROCESSORS, process_batch
 from app.batches.service import store_batch
 from app.batches.validation import validate_batch
-from app.db import Database
+from app.db import Database, make_engine
 from app.fleet import simulate_fleet
 from app.settings import Settings
 from app.vehicles import designs
@@ -162,15 +164,43 @@ def test_worker_synthesis_timeout_is_a_synthesis_timeout(fresh, monkeypatch):
     assert _rows(db, model_id) == {}
 
 
-def test_upgrade_to_0004_keeps_models_and_adds_no_design(tmp_path):
+PG_URL = os.environ.get("ROADAHEAD_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def empty_database(request, tmp_path):
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'u.db'}"
+        return
+    try:
+        admin = sa.create_engine(PG_URL, isolation_level="AUTOCOMMIT")
+        with admin.connect() as c:
+            c.execute(sa.text("SELECT 1"))
+    except Exception as exc:  # noqa: BLE001
+        if os.environ.get("ROADAHEAD_REQUIRE_SERVICES") == "1":
+            pytest.fail(f"PostgreSQL unreachable at {PG_URL}: {exc}")
+        pytest.skip(f"PostgreSQL unreachable at {PG_URL}")
+    name = f"roadahead_designs_{uuid.uuid4().hex[:8]}"
+    with admin.connect() as c:
+        c.execute(sa.text(f'CREATE DATABASE "{name}"'))
+    try:
+        yield PG_URL.rsplit("/", 1)[0] + "/" + name
+    finally:
+        with admin.connect() as c:
+            c.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
+def test_upgrade_to_0004_keeps_models_and_adds_no_design(empty_database):
     """The migration runs no synthesis: a model stored before it has no design after it; down and up again."""
-    url = f"sqlite:///{tmp_path / 'u.db'}"
+    url = empty_database
     migrate.upgrade(url, "0003")
-    engine = sa.create_engine(url)
-    body = VehicleModel("old", CAR, CAR).to_dict()
+    engine = make_engine(url)
+    models = sa.table("vehicle_models", sa.column("id"), sa.column("name"), sa.column("body", sa.JSON),
+                      sa.column("created_at", sa.DateTime(timezone=True)))
     with engine.begin() as c:
-        c.execute(sa.text("INSERT INTO vehicle_models (id, name, body, created_at) VALUES "
-                          "('m-old', 'old', :b, '2026-12-01 00:00:00')"), {"b": json.dumps(body)})
+        c.execute(sa.insert(models).values(id="m-old", name="old", body=VehicleModel("old", CAR, CAR).to_dict(),
+                                           created_at=datetime(2026, 12, 1, tzinfo=UTC)))
     migrate.upgrade(url)
     with engine.connect() as c:
         assert c.execute(sa.text("SELECT count(*) FROM observer_designs")).scalar() == 0
