@@ -8,6 +8,7 @@ from __future__ import annotations
 import copy
 import json
 import os
+import threading
 import uuid
 from datetime import UTC, datetime
 
@@ -148,6 +149,30 @@ def test_a_model_without_a_stored_design_is_synthesised_once_and_stored(fresh):
     _forget_designs()  # another worker process
     _process(db, settings, vid, _trip(500.0, seed=5))
     assert synthesis_count() == n0 + 2
+
+
+def test_threads_needing_one_missing_design_share_one_synthesis(fresh):
+    db, _ = fresh
+    _model_id, vid = _register(db)
+    with db.session() as s:
+        s.execute(delete(ObserverDesignRow))
+        s.commit()
+    _forget_designs()
+    n0 = synthesis_count()
+    start, got = threading.Barrier(2), []
+
+    def need():
+        with db.session() as s:
+            start.wait()
+            got.append(designs.axle_design(session=s, vehicle_id=vid, axle="front", car=CAR))
+
+    threads = [threading.Thread(target=need) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(got) == 2 and got[0] is got[1]
+    assert synthesis_count() == n0 + 1
 
 
 def test_worker_synthesis_timeout_is_a_synthesis_timeout(fresh, monkeypatch):

@@ -106,11 +106,18 @@ class _DesignMemo:
         self._designs: dict[tuple[str, str, str], ObserverDesign] = {}
         self._model_of: dict[tuple[str, str], str] = {}
         self._lock = threading.Lock()
+        self._making: dict[tuple[str, str, str], threading.Lock] = {}
+
+    def making(self, key: tuple[str, str, str]) -> threading.Lock:
+        """One lock per design: worker threads needing the same missing design wait for one synthesis."""
+        with self._lock:
+            return self._making.setdefault(key, threading.Lock())
 
     def clear(self) -> None:
         with self._lock:
             self._designs.clear()
             self._model_of.clear()
+            self._making.clear()
 
 
 MEMO = _DesignMemo()
@@ -128,15 +135,19 @@ def axle_design(*, session: Session, vehicle_id: str, axle: str, car: QuarterCar
     key = (db, model_id, axle)
     with MEMO._lock:
         design = MEMO._designs.get(key)
-    if design is None:
-        design = stored_design(session=session, vehicle_model_id=model_id, axle=axle, car=car)
+    if design is not None:
+        return design
+    with MEMO.making(key):
+        with MEMO._lock:
+            design = MEMO._designs.get(key)  # another thread made it while this one waited
+        if design is None:
+            design = stored_design(session=session, vehicle_model_id=model_id, axle=axle, car=car)
         if design is None:
             log.info("vehicle model %s %s axle: no stored design, synthesising it", model_id, axle)
             design = design_observer(car, KIND, timeout_s=SYNTHESIS_TIMEOUT_S)  # SynthesisTimeout: transient
             _store(session=session, vehicle_model_id=model_id, axle=axle, car=car, design=design)
         with MEMO._lock:
-            design = MEMO._designs.setdefault(key, design)
-    return design
+            return MEMO._designs.setdefault(key, design)
 
 
 def axle_chain(*, session: Session, vehicle_id: str, axle: str, car: QuarterCar, sample_rate_hz: float) -> RoadChain:
