@@ -149,6 +149,65 @@ def test_chain_from_stored_design_equals_the_synthesised_one_bit_for_bit():
     assert r1.fit == r2.fit
 
 
+def _old_path_sections(car, fs, design):
+    """The sections as 996f69f built them, with python-control: its interconnection, c2d, minreal, zeros."""
+    from estimator.chain import _derivative_cutoff_hz
+
+    def deriv(cutoff_hz):
+        wc = 2 * np.pi * cutoff_hz
+        return control.ss(control.tf([wc**2, 0.0], [1.0, np.sqrt(2.0) * wc, wc**2]))
+
+    def static(m):
+        m = np.atleast_2d(m)
+        return control.ss(np.zeros((0, 0)), np.zeros((0, m.shape[1])), np.zeros((m.shape[0], 0)), m)
+
+    def sos_of(sys_d):
+        sys_d = control.minreal(sys_d, tol=1e-9, verbose=False) if sys_d.nstates else sys_d
+        a, b, c, d = (np.asarray(x, dtype=float) for x in (sys_d.A, sys_d.B, sys_d.C, sys_d.D))
+        zeros = np.asarray(control.zeros(sys_d), dtype=complex)
+        zeros, poles = zeros[np.isfinite(zeros)], np.linalg.eigvals(a)
+        zref = np.exp(1j * 2 * np.pi * min(10.0, fs / 10.0) / fs)
+        k = (c @ np.linalg.solve(zref * np.eye(a.shape[0]) - a, b) + d)[0, 0] / (
+            np.prod(zref - zeros) / np.prod(zref - poles))
+        return signal.zpk2sos(zeros, poles, k.real)
+
+    b0, cutoff = design.b0_n_s_per_m, _derivative_cutoff_hz(fs)
+    ks, kt, mus = car.spring_stiffness_n_per_m, car.tire_stiffness_n_per_m, car.unsprung_mass_kg
+    m = np.eye(4)
+    m[3, 2] = -b0
+    x_hat = design.system * static(m)
+    pick = static([[0.0, 0.0, 0.0, 1.0]])
+    cont = ((static([[-ks / kt, 0.0, 1.0 + ks / kt, 0.0]]) + (mus / kt) * deriv(cutoff) * pick) * x_hat
+            + static([[0.0, 0.0, 0.0, -1.0 / kt]]))
+    disc = control.c2d(cont, 1.0 / fs, method="tustin")
+    return (tuple(sos_of(disc[0, j]) for j in range(4)),
+            sos_of(control.c2d(deriv(cutoff), 1.0 / fs, method="tustin")))
+
+
+def test_chain_without_control_matches_the_old_control_path():
+    """Windows and fit of a short drive: the numpy/slycot discretisation against 996f69f's python-control one.
+
+    Tolerance 1e-8 relative: the two interconnections round differently (state order, realisation of the
+    differentiator), measured 1.5e-11 on the windows' Gd, 3.5e-10 on their PSD, 4.4e-12 on the drive's fit.
+    """
+    import dataclasses
+
+    new = chain_for(CAR, 500.0)
+    sos, vel = _old_path_sections(CAR, 500.0, new.design)
+    assert [s.shape for s in sos] == [s.shape for s in new.input_sos] and vel.shape == new.velocity_sos.shape
+    old = dataclasses.replace(new, input_sos=sos, velocity_sos=vel)
+    r_new, r_old = _drive_windows(new), _drive_windows(old)
+    assert len(r_new.windows) == len(r_old.windows) > 5
+    for w_new, w_old in zip(r_new.windows, r_old.windows):
+        assert w_new.gd_n0_m3 == pytest.approx(w_old.gd_n0_m3, rel=1e-8)
+        assert w_new.iri_m_per_km == pytest.approx(w_old.iri_m_per_km, rel=1e-8)
+        ok = np.isfinite(w_old.psd_gd_m3)
+        assert np.array_equal(ok, np.isfinite(w_new.psd_gd_m3))
+        assert np.allclose(w_new.psd_gd_m3[ok], w_old.psd_gd_m3[ok], rtol=1e-8, atol=0)
+    assert r_new.fit.gd_n0_m3 == pytest.approx(r_old.fit.gd_n0_m3, rel=1e-8)
+    assert r_new.fit.iso_class == r_old.fit.iso_class
+
+
 def test_stored_design_of_another_format_is_refused():
     data = hinf_observer(CAR).to_dict() | {"format_version": 0}
     with pytest.raises(ValueError, match="format_version must be 1, 0 was given"):
