@@ -64,7 +64,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import optimize, special
+
+# scipy.optimize and scipy.special are imported where used (brentq, digamma): the service imports this
+# module on its start path for the constants and iso_class, which need numpy only.
 
 __all__ = [
     "Iso8608Error",
@@ -405,6 +407,8 @@ def fit_free_waviness(n_cycles_per_m: Any, gd_m3: Any, *, dof: Any = None,
         raise Iso8608Error(f"the fitted waviness lies outside waviness_bounds={tuple(waviness_bounds)} "
                            f"(score {s_lo:.3g} at {w_lo:g}, {s_hi:.3g} at {w_hi:g}); the PSD in band "
                            f"{tuple(band)} is not a road-like power law")
+    from scipy import optimize
+
     w = optimize.brentq(score, w_lo, w_hi, xtol=1e-10)
     g0 = np.sum(nu * p * (n / N0_CYCLES_PER_M) ** w) / np.sum(nu)
     return _result(g0, w, n, "whittle")
@@ -448,6 +452,8 @@ def fit_log_least_squares(n_cycles_per_m: Any, gd_m3: Any, *, dof: Any = None,
     n, p, nu = _band_bins(n_cycles_per_m, gd_m3, dof, band, allow_zero=False)
     y = np.log(p)
     if dof is not None:
+        from scipy import special
+
         y = y + np.log(nu / 2.0) - special.digamma(nu / 2.0)
     x = np.log(n / N0_CYCLES_PER_M)
     if waviness is not None:

@@ -52,15 +52,13 @@ from numba import njit
 from . import iri as iri_mod
 from . import iso8608, spectrum
 from .chain import RoadChain, chain_for
+from .pool_grid import POOL_GRID_EDGES
 from .pooled_fit import waviness_root
 from .spatial import TEMPORAL_BAND_HZ, SpatialResampler, moving_average_gain, seen_band_cycles_per_m
 from .vehicle import QuarterCar
 
 __all__ = ["ProcessingConfig", "Window", "DriveResult", "TripProcessor", "process_drive", "POOL_GRID_EDGES"]
 
-#: Fixed log-spaced spatial-frequency grid on which windows report their PSD for
-#: pooling across passes: 6 bins per octave over ISO 8608's band. [cycles/m]
-POOL_GRID_EDGES = np.geomspace(0.011, 2.83, int(round(6 * np.log2(2.83 / 0.011))) + 1)
 #: The damper map's local slope (for the noise model) is sampled on every 8th sample of the trip.
 SLOPE_DECIMATION = 8
 #: Half-step of the central difference giving the map's slope. [m/s]

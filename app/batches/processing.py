@@ -44,6 +44,7 @@ import uuid
 from collections import OrderedDict
 from dataclasses import dataclass
 from datetime import timedelta, timezone
+from typing import TYPE_CHECKING
 
 import numpy as np
 import h3
@@ -57,8 +58,10 @@ from app.db import Database, utcnow
 from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
-from estimator.pipeline import TripProcessor
-from estimator.vehicle import VehicleModel
+
+if TYPE_CHECKING:  # the estimator (numba, scipy) is imported by the first batch, not at the server's start
+    from estimator.pipeline import TripProcessor
+    from estimator.vehicle import VehicleModel
 
 log = logging.getLogger("roadahead.worker")
 
@@ -328,6 +331,8 @@ _MODEL_OF = select(VehicleModelRow.__table__.c.body).select_from(
 def _vehicle_model(s: Session, vehicle_id: str) -> VehicleModel:
     model = _MODELS.get(vehicle_id)
     if model is None:
+        from estimator.vehicle import VehicleModel
+
         model = VehicleModel.from_dict(s.execute(_MODEL_OF, {"b_vid": vehicle_id}).scalar_one())
         if len(_MODELS) > 10000:
             _MODELS.clear()
@@ -364,6 +369,8 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
         if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
             tp = None
         if tp is None:
+            from estimator.pipeline import TripProcessor
+
             tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None)
         t_before = tp.samples / fs
         k_first = tp.windows_completed

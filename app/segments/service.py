@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from datetime import datetime, timedelta, timezone
+from typing import TYPE_CHECKING
 
 import h3
 import numpy as np
@@ -36,8 +37,11 @@ from sqlalchemy.orm import Session
 from app.batches.models import Batch, BatchSegment
 from app.db import iso_utc
 from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle
-from estimator import iso8608, pooled_fit
-from estimator.pipeline import POOL_GRID_EDGES, Window
+from estimator import iso8608
+from estimator.pool_grid import POOL_GRID_EDGES
+
+if TYPE_CHECKING:  # the processing chain (numba, scipy) stays off the service's start path
+    from estimator.pipeline import Window
 
 HEADING_MATCH_DEG = 60.0
 #: A window joins a segment whose axis it is within this distance of (GPS noise, lanes). [m]
@@ -299,6 +303,9 @@ def recency_weight(t: datetime, tau_days: float) -> float:
 
 def _fit_pooled(w, ws):
     """(gd_n0_m3, iso_class, waviness) fitted from pooled sums, None if the fit fails or has < 3 bins."""
+    # compiled (numba): imported on first use, not at the server's start
+    from estimator import pooled_fit
+
     status, g0, wav, _lo, _hi = pooled_fit.fit_pooled(POOL_N, w, ws)
     if status != pooled_fit.FIT_OK:
         return None
@@ -317,6 +324,9 @@ def _refit_fit_failed(seg: "Segment | PooledSegment") -> bool:
     by its share of the largest weight, over the band of the bins with weight), compiled
     (``estimator.pooled_fit``).
     """
+    # compiled (numba): imported on first use, not at the server's start
+    from estimator import pooled_fit
+
     status, g0, wav, lo, hi = pooled_fit.fit_pooled(POOL_N, seg.psd_w, seg.psd_wsum)
     if status == pooled_fit.FIT_OK:
         seg.gd_n0_m3, seg.iso_class = g0, iso8608.iso_class(g0)

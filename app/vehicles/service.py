@@ -12,10 +12,12 @@ from app.auth.models import Token
 from app.db import iso_utc, utcnow
 from app.problems import Problem
 from app.vehicles.models import Vehicle, VehicleModelRow
-from estimator.vehicle import VehicleModel, VehicleModelError
 
 
 def register_model(*, session: Session, body: dict) -> VehicleModelRow:
+    # imports numba: on first use, off the server's start path
+    from estimator.vehicle import VehicleModel, VehicleModelError
+
     try:
         vm = VehicleModel.from_dict(body)
     except VehicleModelError as exc:
