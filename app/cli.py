@@ -232,30 +232,49 @@ def _check_gps_ranges(lat, lon, where: str) -> None:
         raise CliError(f"{where}: lon must be -180 to 180 degrees")
 
 
+#: The .npz keys ``process`` reads (others, e.g. the ``true_*`` arrays of ``simulate --truth``, are not touched).
+NPZ_KEYS = ("sample_rate_hz", "sprung_accel_mps2", "deflection_m", "speed_mps", "damper_current_a",
+            "damper_force_n", "lat", "lon", "heading_deg")
+
+
+def _as_1d_samples(name: str, value: np.ndarray, where: str) -> np.ndarray:
+    """:func:`_as_1d` for a (memory-mapped) .npz member: checked where it lies, not copied to float.
+
+    Real numbers stay in their dtype (``TripProcessor.feed`` converts each chunk); other dtypes go
+    through :func:`_as_1d`.
+    """
+    if value.dtype.kind not in "fiu":
+        return _as_1d(name, value, where)
+    if value.ndim != 1:
+        raise CliError(f"{where}: {name} must be one value per sample (1-D), shape {value.shape} was given")
+    if value.dtype.kind == "f":
+        finite = np.isfinite(value)
+        if not finite.all():
+            bad = np.flatnonzero(~finite)
+            raise CliError(f"{where}: {name} must be finite, {name}[{bad[0]}] = {float(value[bad[0]])!r} "
+                           f"({bad.size} non-finite values)")
+    return value
+
+
 def _load_npz(path: Path) -> DriveInput:
+    """One drive from an ``.npz``: its stored arrays memory-mapped (estimator.npz_io), not read whole."""
+    from estimator.npz_io import NpzError, npz_keys, read_npz_arrays
+
     _existing_file(path, "input")
     where = str(path)
     try:
-        npz = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
+        raw = read_npz_arrays(path, keys=NPZ_KEYS)
+    except (NpzError, OSError, EOFError) as exc:
         raise CliError(f"{where} is not a readable .npz file ({_one_line(str(exc))[:80]})") from None
-    if not hasattr(npz, "files"):
-        raise CliError(f"{where} holds a single array, an .npz archive of named arrays was expected")
-    with npz:
-        keys = set(npz.files)
-        for key in ("sample_rate_hz", "sprung_accel_mps2", "deflection_m", "speed_mps"):
-            if key not in keys:
-                raise CliError(f"{where}: the key {key!r} is missing (has: {', '.join(sorted(keys)) or 'none'})")
-        if "damper_current_a" not in keys and "damper_force_n" not in keys:
-            raise CliError(f"{where}: neither damper_current_a nor damper_force_n is present; one is needed")
-        try:
-            raw = {k: npz[k] for k in keys if k in (
-                "sample_rate_hz", "sprung_accel_mps2", "deflection_m", "speed_mps", "damper_current_a",
-                "damper_force_n", "lat", "lon", "heading_deg")}
-        except (ValueError, OSError) as exc:
-            raise CliError(f"{where}: cannot read its arrays ({_one_line(str(exc))[:80]})") from None
+    keys = set(raw)
+    for key in ("sample_rate_hz", "sprung_accel_mps2", "deflection_m", "speed_mps"):
+        if key not in keys:
+            present = ", ".join(sorted(npz_keys(path))) or "none"
+            raise CliError(f"{where}: the key {key!r} is missing (has: {present})")
+    if "damper_current_a" not in keys and "damper_force_n" not in keys:
+        raise CliError(f"{where}: neither damper_current_a nor damper_force_n is present; one is needed")
     fs = _check_rate(raw["sample_rate_hz"], where)
-    arrays = {k: _as_1d(k, v, where) for k, v in raw.items() if k != "sample_rate_hz"}
+    arrays = {k: _as_1d_samples(k, v, where) for k, v in raw.items() if k != "sample_rate_hz"}
     if "damper_current_a" in arrays and "damper_force_n" in arrays:
         arrays.pop("damper_current_a")
         warnings = ["both damper_current_a and damper_force_n are present; using the measured damper_force_n"]
@@ -462,12 +481,12 @@ def _run_processor(drive: DriveInput, car, *, observer: str, chunk_s: float, pro
     n = drive.n_samples
     step = max(1, int(round(chunk_s * drive.sample_rate_hz)))
 
-    def pick(x, sl):
-        return None if x is None else x[sl]
+    def pick(x, sl):  # a plain view of the chunk (the input may be a memmap): no copy
+        return None if x is None else np.asarray(x[sl])
 
     def feed(sl):
-        tp.feed(sprung_accel_mps2=drive.sprung_accel_mps2[sl], deflection_m=drive.deflection_m[sl],
-                speed_mps=drive.speed_mps[sl], damper_current_a=pick(drive.damper_current_a, sl),
+        tp.feed(sprung_accel_mps2=pick(drive.sprung_accel_mps2, sl), deflection_m=pick(drive.deflection_m, sl),
+                speed_mps=pick(drive.speed_mps, sl), damper_current_a=pick(drive.damper_current_a, sl),
                 damper_force_n=pick(drive.damper_force_n, sl), lat=pick(drive.lat, sl),
                 lon=pick(drive.lon, sl), heading_deg=pick(drive.heading_deg, sl))
 
@@ -542,7 +561,8 @@ def process(
                                                    "front for .npz)."),
     corner: Optional[str] = typer.Option(None, help="Batch input: FL, FR, RL or RR (default: the first present)."),
     observer: str = typer.Option("hinf", help="hinf or kalman."),
-    chunk_s: float = typer.Option(10.0, "--chunk-s", help="Feed the processor in chunks of this many seconds."),
+    chunk_s: float = typer.Option(60.0, "--chunk-s", help="Feed the processor in chunks of this many seconds "
+                                                         "(results do not depend on it)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
                                             help="Progress bar on stderr (default: when stderr is a terminal "
