@@ -115,7 +115,15 @@ def _clean(obj: Any) -> Any:
 
 
 def _dump_json(obj: Any) -> None:
-    typer.echo(json.dumps(_clean(obj), indent=2, allow_nan=False))
+    """``obj`` as indented JSON on stdout: numpy values as numbers, non-finite floats as null (as :func:`_clean`).
+
+    orjson: it encodes numpy arrays and scalars itself, so the result of a long drive is not walked
+    twice in Python (once by ``_clean``, once by ``json``).
+    """
+    import orjson
+
+    text = orjson.dumps(obj, option=orjson.OPT_INDENT_2 | orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS)
+    typer.echo(text.decode())
 
 
 def _choice(name: str, value: str, choices: tuple[str, ...], *, upper: bool = False) -> str:
