@@ -44,6 +44,7 @@ import uuid
 from collections import OrderedDict
 from dataclasses import dataclass
 from datetime import timedelta, timezone
+from typing import TYPE_CHECKING
 
 import numpy as np
 import h3
@@ -56,10 +57,11 @@ from app.batches.service import load_parsed
 from app.db import Database, utcnow
 from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
-from app.vehicles.designs import axle_chain
 from app.vehicles.models import Vehicle, VehicleModelRow
-from estimator.pipeline import TripProcessor
-from estimator.vehicle import VehicleModel
+
+if TYPE_CHECKING:  # the estimator (numba, scipy) is imported by the first batch, not at the server's start
+    from estimator.pipeline import TripProcessor
+    from estimator.vehicle import VehicleModel
 
 log = logging.getLogger("roadahead.worker")
 
@@ -329,6 +331,8 @@ _MODEL_OF = select(VehicleModelRow.__table__.c.body).select_from(
 def _vehicle_model(s: Session, vehicle_id: str) -> VehicleModel:
     model = _MODELS.get(vehicle_id)
     if model is None:
+        from estimator.vehicle import VehicleModel
+
         model = VehicleModel.from_dict(s.execute(_MODEL_OF, {"b_vid": vehicle_id}).scalar_one())
         if len(_MODELS) > 10000:
             _MODELS.clear()
@@ -350,6 +354,8 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
     t = np.arange(parsed.n_samples) / fs
     speed = np.interp(t, parsed.gps_t_s, parsed.gps_speed_mps)
     info = (batch.vehicle_id, batch.trip_id, batch.seq, _aware(batch.start_time))
+    from app.vehicles.designs import axle_chain  # the estimator, on the first batch (not at start)
+
     results = {}
     for name, corner in parsed.corners.items():
         car = model.axle(AXLE_OF_CORNER[name])
@@ -368,6 +374,8 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
         if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
             tp = None
         if tp is None:
+            from estimator.pipeline import TripProcessor
+
             tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None, chain=chain)
         t_before = tp.samples / fs
         k_first = tp.windows_completed

@@ -11,10 +11,7 @@ from app.auth.service import create_token, revoke
 from app.auth.models import Token
 from app.db import iso_utc, utcnow
 from app.problems import Problem
-from app.vehicles import designs
 from app.vehicles.models import Vehicle, VehicleModelRow
-from estimator.observer import SynthesisError, SynthesisTimeout
-from estimator.vehicle import VehicleModel, VehicleModelError
 
 #: Retry-After of a registration whose synthesis ran out of time [s] (about one synthesis bound).
 SYNTHESIS_RETRY_AFTER_S = 30
@@ -22,6 +19,11 @@ SYNTHESIS_RETRY_AFTER_S = 30
 
 def register_model(*, session: Session, body: dict) -> VehicleModelRow:
     """Validate the model, synthesise each axle's observer and store both (problems: 422, or 503 on a timeout)."""
+    # the estimator (numba, scipy) on first use, off the server's start path
+    from app.vehicles import designs
+    from estimator.observer import SynthesisError, SynthesisTimeout
+    from estimator.vehicle import VehicleModel, VehicleModelError
+
     try:
         vm = VehicleModel.from_dict(body)
     except VehicleModelError as exc:
