@@ -383,7 +383,9 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
     feed = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "feed")
                     or _is(k, "estimator/pipeline.py", "flush_windows"), from_run)
     build = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "__init__"), from_run)
-    pickling = _edge_ct(st, lambda k: k[0] == "~" and ("pickle.loads" in k[2] or "pickle.dumps" in k[2]), from_run)
+    pickling = _edge_ct(st, lambda k: (k[0] == "~" and ("pickle.loads" in k[2] or "pickle.dumps" in k[2]))
+                        or _is(k, "app/batches/trip_state.py", "dump_processor")
+                        or _is(k, "app/batches/trip_state.py", "load_processor"), from_run)
     pool_total = _cum(st, lambda k: _is(k, "app/segments/service.py", "pool_windows"))
     # a PoolContext shared by the corners: its prefetch and finish run from _commit, outside pool_windows
     from_commit = lambda k: _is(k, "app/batches/processing.py", "_commit")  # noqa: E731
@@ -393,7 +395,7 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
     db_all = _edge_ct(st, _in_sqlalchemy, _in_app)
     parts = [("stored body: unpack the packed arrays", unpack),
              ("estimator: TripProcessor.feed + flush_windows", feed),
-             ("estimator: TripProcessor() construction", build), ("trip state: pickle loads + dumps", pickling),
+             ("estimator: TripProcessor() construction", build), ("trip state: pickle or record, load + dump", pickling),
              ("pooling (pool_windows without its DB calls)", pool_total - pool_db),
              ("DB + ORM: of it inside pool_windows", pool_db), ("DB + ORM: the rest (claim, order, commit, ...)",
                                                                db_all - pool_db)]
@@ -492,8 +494,12 @@ def _instrument(att: Attribution):
     att.replace(svc, "hashlib", _Shim(hashlib, sha256=att.wrap("sha256", hashlib.sha256)))
     att.patch(arrays, "pack", "pack")
     att.patch(proc, "load_parsed", "unpack")
-    att.replace(proc, "pickle", _Shim(pickle, loads=att.wrap("pickle", pickle.loads),
-                                      dumps=att.wrap("pickle", pickle.dumps)))
+    if hasattr(proc, "pickle"):  # the code before issue 9 pickled the trip state
+        att.replace(proc, "pickle", _Shim(pickle, loads=att.wrap("pickle", pickle.loads),
+                                          dumps=att.wrap("pickle", pickle.dumps)))
+    else:  # a versioned record (app.batches.trip_state)
+        att.patch(proc, "dump_processor", "pickle")
+        att.patch(proc, "load_processor", "pickle")
     att.patch(proc, "pool_windows", "pooling")
     import app.segments.service as seg_svc
     if hasattr(seg_svc, "PoolContext"):  # the batch-level pooling context: its prefetch and finish are pooling
@@ -522,7 +528,7 @@ def _accept_one(session, vehicle_id, body, gz, att: Attribution | None = None):
 PROCESSING_PARTS = [("unpack", "stored body: unpack the packed arrays"),
                     ("estimator", "estimator: TripProcessor.feed + flush_windows"),
                     ("estimator_build", "estimator: TripProcessor() for a new trip"),
-                    ("pickle", "trip state: pickle loads + dumps"),
+                    ("pickle", "trip state: pickle or record, load + dump"),
                     ("pooling", "pooling: pool_windows + PoolContext, no DB"),
                     ("db_pool", "DB: Session calls inside pooling"),
                     ("db", "DB: the other Session calls (claim, order, commit)"),

@@ -21,7 +21,9 @@ same correction applied as an amplitude equaliser inside the band.
 
 Streaming: :class:`TripProcessor` keeps the filter states, the distance and
 the spatial tail between chunks; windows sit at fixed distances from the
-trip start, so the cut does not change them (tests pin within 1 %).
+trip start, so the cut does not change them (tests pin within 1 %). Between
+processes the state travels as a versioned record of plain arrays
+(:meth:`TripProcessor.to_state`, :mod:`estimator.trip_state`), never pickled.
 
 Speed (``benchmarks/bench_chain.py``: 2 h at 1 kHz, 60 s chunks, one core):
 the whole chain went from 1.0 to ~12-14 M samples/s with the same numbers.
@@ -478,7 +480,7 @@ def _whittle_fits(n, gd, n0, w_lo, w_hi, w_fixed, out):  # pragma: no cover - co
 
 @dataclass(frozen=True, eq=False)
 class _WindowPlan:
-    """What the batched windows need, made once per TripProcessor (not pickled).
+    """What the batched windows need, made once per chain, rate, input kind and configuration (not stored).
 
     ``n`` is the union of the frequency grids used (the 50 m and 100 m Welch
     grids and the IRI's rfft grid; with the defaults the 100 m one holds the
@@ -578,7 +580,7 @@ class TripProcessor:
         self._slope_t: list[np.ndarray] = []  # damper-map slope dF/dv, every SLOPE_DECIMATION-th sample
         self._slope_s: list[np.ndarray] = []
 
-    # -- persistence ---------------------------------------------------------
+    # -- state ---------------------------------------------------------------
     def _attach_tables(self) -> None:
         """|H(f)|^2 and the noise components on a log grid (interpolated per window), from the chain.
 
@@ -594,30 +596,34 @@ class TripProcessor:
             hit = tables.setdefault(key, (f_tab, h2_tab, self.chain.noise_components(f_tab)))
         self._f_tab, self._h2_tab, self._noise_parts = hit
 
-    #: Attributes derived from the chain (rebuilt on load, not pickled): the tables and the window plan.
-    _DERIVED = ("_plan", "_f_tab", "_h2_tab", "_noise_parts")
+    def to_state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The trip's state as a versioned record: ``(header, arrays)``, a JSON-able dict and numeric arrays.
 
-    def __getstate__(self) -> dict:
-        """Picklable state for carrying a trip across processes: the chain is rebuilt (cached) on load.
-
-        The chain's tables and the window plan are left out (more than half of the bytes before: a mid-trip
-        state went from 118 kB to 50 kB; ``_attach_tables`` and ``_window_plan`` give the same arrays again
-        from the cached chain).
+        Everything the next chunk continues from (filter states, tails, distances, counters, and the car,
+        rate, observer and configuration that decide how it goes on); the chain and its tables are rebuilt
+        from those by :meth:`from_state`. The windows already returned are not state (not carried).
+        Format and fields: :mod:`estimator.trip_state`.
         """
-        state = self.__dict__.copy()
-        for name in self._DERIVED:
-            state.pop(name, None)
-        chain = state.pop("chain")
-        state["_chain_spec"] = (chain.design.kind, chain.design.weights)
-        return state
+        from .trip_state import processor_state  # it imports this module
 
-    def __setstate__(self, state: dict) -> None:
-        kind, weights = state.pop("_chain_spec")
-        for name in self._DERIVED:  # a state pickled before they were left out
-            state.pop(name, None)
-        self.__dict__.update(state)
-        self.chain = chain_for(self.car, self.fs, kind=kind, weights=weights)
-        self._attach_tables()
+        return processor_state(self)
+
+    @classmethod
+    def from_state(cls, header: dict, arrays: dict, *, chain: RoadChain | None = None) -> TripProcessor:
+        """The processor :meth:`to_state` described, continuing exactly where it was.
+
+        ``chain``: the chain to run on (else ``chain_for`` the record's car, rate and observer; cached).
+        Raises :class:`estimator.trip_state.TripStateError` (a ``ValueError``, the reason as its message)
+        for a record of an unknown or newer version, or one that does not fit the chain.
+        """
+        from .trip_state import processor_from_state
+
+        return processor_from_state(cls, header, arrays, chain=chain)
+
+    def __reduce_ex__(self, protocol):
+        # Why: a pickled processor is code to whoever can write the store, and breaks on any change of
+        # the classes (issue 9). Carry a trip with to_state / from_state.
+        raise TypeError("a TripProcessor is not pickled; carry it with to_state() and TripProcessor.from_state()")
 
     # -- input ---------------------------------------------------------------
     def feed(self, *, sprung_accel_mps2, deflection_m, speed_mps, damper_current_a=None,
@@ -710,7 +716,7 @@ class TripProcessor:
     def _emit_windows(self, defer: bool = False) -> list[Window]:
         out = []
         buf_end = self._buf_start + self._buf_z.size
-        pending = self.__dict__.setdefault("_pending_k", [])
+        pending = self._pending_k
         new = []
         while (self._next_window + len(new)) * self._step_pts + self._len_pts <= buf_end:
             new.append(self._next_window + len(new))
@@ -779,7 +785,7 @@ class TripProcessor:
     def _window_plan(self) -> _WindowPlan | None:
         """The plan, shared by the chain's processors of one rate, input kind and configuration.
 
-        (It derives only from those: a processor loaded from a trip state takes it from the chain instead
+        (It derives only from those: a processor rebuilt from a trip state takes it from the chain instead
         of building it again, which cost ~0.4 ms a chunk.)
         """
         plan = self.__dict__.get("_plan", False)
@@ -1080,7 +1086,7 @@ class TripProcessor:
     # -- end -----------------------------------------------------------------
     def finish(self) -> DriveResult:
         """Drive-level result from every window so far (no partial window is made)."""
-        if self.__dict__.get("_pending_k"):  # windows a deferred feed left undone
+        if self._pending_k:  # windows a deferred feed left undone
             self.flush_windows()
         t0 = time.perf_counter()
         n = None

@@ -88,43 +88,6 @@ def _inputs(drive, sl=slice(None)) -> dict:
                 speed_mps=drive.measured_speed_mps[sl], damper_current_a=drive.damper_current_a[sl])
 
 
-def test_processor_pickles_mid_trip_and_continues_identically(drive):
-    import pickle
-
-    half = drive.n_samples // 2
-    kw = lambda sl: _inputs(drive, sl)
-    a = TripProcessor(CAR, drive.sample_rate_hz)
-    a.feed(**kw(slice(0, half)))
-    b = pickle.loads(pickle.dumps(a))
-    wa = a.feed(**kw(slice(half, None)))
-    wb = b.feed(**kw(slice(half, None)))
-    assert [w.gd_n0_m3 for w in wa] == [w.gd_n0_m3 for w in wb]
-    assert [w.iri_m_per_km for w in wa] == [w.iri_m_per_km for w in wb]
-
-
-def test_the_trip_state_leaves_out_what_the_chain_gives(drive):
-    """The pickle holds no tables or plan; a state pickled with them (before) loads and continues the same."""
-    import pickle
-
-    half = drive.n_samples // 2
-    kw = lambda sl: _inputs(drive, sl)
-    a = TripProcessor(CAR, drive.sample_rate_hz)
-    a.feed(**kw(slice(0, half)))
-    state = a.__getstate__()
-    assert not set(TripProcessor._DERIVED) & state.keys()
-    old_style = dict(state, _f_tab=a._f_tab.copy(), _h2_tab=a._h2_tab.copy(),
-                     _noise_parts={k: v.copy() for k, v in a._noise_parts.items()})
-    b = pickle.loads(pickle.dumps(a))
-    c = TripProcessor.__new__(TripProcessor)
-    c.__setstate__(pickle.loads(pickle.dumps(old_style)))
-    assert b._f_tab is a._f_tab and c._noise_parts is a._noise_parts  # the chain's own tables, shared
-    assert len(pickle.dumps(a)) < len(pickle.dumps(old_style)) - 50_000
-    wa, wb, wc = (p.feed(**kw(slice(half, None))) for p in (a, b, c))
-    assert b._plan is a._plan is c._plan  # one plan per chain, rate, input kind and configuration
-    assert [w.gd_n0_m3 for w in wa] == [w.gd_n0_m3 for w in wb] == [w.gd_n0_m3 for w in wc]
-    assert [w.iri_m_per_km for w in wa] == [w.iri_m_per_km for w in wc]
-
-
 def test_deferred_windows_are_the_windows_of_chunk_by_chunk(drive):
     """feed(defer_windows=True) over several chunks, then flush_windows(): the same windows, bit for bit."""
     step = 2500  # 5 s chunks at 500 Hz: windows complete in some chunks and not in others

@@ -16,7 +16,7 @@ successors were processed (late) is processed on a fresh state too.
 Runs: when a chunk goes on and its successors are already queued (a car
 uploading a backlog, a burst after a tunnel), up to ``RUN_MAX_CHUNKS``
 consecutive chunks of the trip are claimed together and processed as one
-run: the estimator state stays in memory between them (no pickling), their
+run: the estimator state stays in memory between them (not stored), their
 windows are computed together at the end (``TripProcessor.feed`` with
 ``defer_windows``), the candidate segments are read once, and the pooling,
 the trip state and every chunk's ``done`` are one transaction. The rows
@@ -29,14 +29,13 @@ the ones after it are queued again. The dispatcher waits
 
 Between chunks a worker keeps the trip's processors in memory
 (:class:`_ProcessorMemo`, checked against the stored state's version), so a
-trip it goes on with is not read back and unpickled.
+trip it goes on with is not read back from its stored record (``app.batches.trip_state``).
 """
 
 from __future__ import annotations
 
 import logging
 import os
-import pickle
 import socket
 import threading
 import time
@@ -53,6 +52,7 @@ from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchBody, TripState
 from app.batches.service import load_parsed
+from app.batches.trip_state import TripStateError, dump_processor, load_processor
 from app.db import Database, utcnow
 from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
@@ -245,7 +245,7 @@ class _ProcessorMemo:
 
     Each is kept with the version of the trip state its commit wrote. The next chunk of the trip takes it
     when the stored state still has that version (no other worker went on with the trip since), instead
-    of reading and unpickling the stored state (~0.5 ms a chunk). Taking removes it: a run that fails
+    of reading and rebuilding the stored state. Taking removes it: a run that fails
     or loses its claim leaves nothing behind that the database does not hold. Bounded (least recently
     left first out); shared by the worker threads.
     """
@@ -360,7 +360,7 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
                 if tp is None:
                     blob = s.execute(_STATE_BLOB, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id,
                                                    "b_corner": name}).scalar()
-                    tp = pickle.loads(blob) if blob is not None else None
+                    tp = _stored_processor(blob, batch, name) if blob is not None else None
         if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
             tp = None
         if tp is None:
@@ -379,6 +379,21 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
         tps[name] = tp
         results[name] = [windows, t_before, (k_first, tp.windows_completed), tp]
     return info, results, parsed.n_samples * len(parsed.corners)
+
+
+def _stored_processor(blob: bytes, batch, corner: str) -> TripProcessor | None:
+    """The processor a stored trip state describes, or None (logged, why) when this code cannot read it.
+
+    A state of an unknown or newer version, a damaged one, or a pickle an older version left (the
+    migration 0006 converts those): the chunk then goes on a fresh processor (a fresh state is
+    re-derived from the samples), instead of failing every time it is tried.
+    """
+    try:
+        return load_processor(blob)
+    except TripStateError as exc:
+        log.warning("batch %s: trip %s corner %s: stored state refused (%s); processed on a fresh state",
+                    batch.batch_id, batch.trip_id, corner, exc)
+        return None
 
 
 def _flush_windows(chunks: list) -> None:
@@ -428,7 +443,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
             tps.clear()
             chunks, failure = [_compute(s=s, model=model, batch=run[0], tps=tps, continue_state=continue_state,
                                         states=states, db_url=str(db.url))], None
-    blobs = {name: pickle.dumps(tp, protocol=pickle.HIGHEST_PROTOCOL) for name, tp in tps.items()}
+    blobs = {name: dump_processor(tp) for name, tp in tps.items()}
     s.rollback()  # end the read transaction before the write one (another connection) begins
     done_ids = [b.batch_id for b in run[:len(chunks)]]
     rest = [b.batch_id for b in run[len(chunks) + (failure is not None):]]

@@ -1,0 +1,230 @@
+"""A trip's state between chunks as an explicit, versioned record: a small header and plain arrays.
+
+:meth:`TripProcessor.to_state <estimator.pipeline.TripProcessor.to_state>` gives ``(header, arrays)``:
+``header`` a JSON-able dict (numbers, strings, booleans, lists), ``arrays`` numeric numpy arrays
+(float64, or int64 for indices). :meth:`TripProcessor.from_state` rebuilds the processor from them;
+the chain (observer, filters) and its cached tables are rebuilt from the car, the rate, the observer
+kind and weights (``estimator.chain.chain_for``), not stored. No Python object is ever serialised,
+so reading a state runs no code, and a change of the classes does not break the states stored.
+
+Version 1 (``STATE_VERSION``), what it carries and why:
+
+header
+    ``format`` (``"roadahead.trip_state"``), ``version``; what decides how the trip continues:
+    ``sample_rate_hz``, ``force_measured``, ``observer`` (``kind`` and its ``weights``), ``car`` (the
+    quarter car's masses and stiffnesses; its damper map in the arrays), ``config`` (the
+    :class:`~estimator.pipeline.ProcessingConfig` fields); the counters: ``samples`` (fed so far),
+    ``chain_samples_seen``, ``buf_start`` (grid index of the buffer's first point), ``next_window``
+    (windows completed), ``resampler_next_index``, ``resampler_has_last``; ``seconds`` (time spent
+    per stage, carried for the trip's totals).
+arrays
+    ``chain.velocity_zi``, ``chain.input_zi.0`` .. ``chain.input_zi.{n-1}`` (``header["input_paths"]``),
+    ``chain.output_zi``: the filters' second-order-section states; ``resampler.scalars``:
+    ``[distance_m, last_t_s, last_speed_mps, last_value_m]``; ``buf.z_m``, ``buf.t_s``, ``buf.v_mps``:
+    the spatial tail not yet consumed by a window; ``ma_tail_m``: the moving average's history;
+    ``gps``: rows ``t_s, lat, lon, heading_deg``; ``slope.t_s``, ``slope.n_s_per_m``: the damper map's
+    slope samples still needed by the noise model; ``pending_k``: windows completed but not computed
+    (``feed(..., defer_windows=True)``); ``car.damper.velocity_mps``, ``car.damper.current_a``,
+    ``car.damper.force_n``.
+
+Not carried: the windows already returned (results, not state: a processor from a state starts with
+none, so its ``finish()`` covers the windows after the load) and the per-processor caches.
+
+A record of another version is refused (:class:`TripStateError`, with the reason); the caller then
+starts the trip afresh. Tests: ``tests/test_trip_state.py`` (every window after the load equal to
+an uninterrupted run's, bit for bit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, fields
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .chain import ChainState, RoadChain, chain_for
+from .observer import ObserverWeights
+from .spatial import SpatialResampler
+from .vehicle import DamperMap, QuarterCar, VehicleModelError
+
+if TYPE_CHECKING:  # pipeline imports this module lazily
+    from .pipeline import TripProcessor
+
+__all__ = ["STATE_FORMAT", "STATE_VERSION", "TripStateError", "processor_from_state", "processor_state"]
+
+STATE_FORMAT = "roadahead.trip_state"
+#: The record version this code writes and reads.
+STATE_VERSION = 1
+
+_CAR_SCALARS = ("sprung_mass_kg", "unsprung_mass_kg", "spring_stiffness_n_per_m", "tire_stiffness_n_per_m")
+_F8, _I8 = np.dtype("float64"), np.dtype("int64")
+
+
+class TripStateError(ValueError):
+    """A trip state record that this code cannot continue from (the reason is the message)."""
+
+
+def _floats(a) -> np.ndarray:
+    return np.array(a, dtype=_F8)  # a copy: the record never shares the processor's buffers
+
+
+def processor_state(tp: TripProcessor) -> tuple[dict, dict[str, np.ndarray]]:
+    """``(header, arrays)`` of a processor (see the module's docstring for the fields)."""
+    chain, st, res, car = tp.chain, tp.state, tp.resampler, tp.car
+    has_last = res._last_t is not None
+    header = {
+        "format": STATE_FORMAT, "version": STATE_VERSION,
+        "sample_rate_hz": float(tp.fs), "force_measured": bool(tp.force_measured),
+        "observer": {"kind": chain.design.kind, "weights": _jsonable(asdict(chain.design.weights))},
+        "car": {k: float(getattr(car, k)) for k in _CAR_SCALARS},
+        "config": _jsonable(asdict(tp.config)),
+        "samples": int(tp.samples), "chain_samples_seen": int(st.samples_seen),
+        "buf_start": int(tp._buf_start), "next_window": int(tp._next_window),
+        "resampler_next_index": int(res._next_index), "resampler_has_last": has_last,
+        "input_paths": len(st.input_zi),
+        "seconds": {k: float(v) for k, v in tp.seconds.items()},
+    }
+    slope_t = np.concatenate(tp._slope_t) if tp._slope_t else np.empty(0)  # one run: the code concatenates too
+    slope_s = np.concatenate(tp._slope_s) if tp._slope_s else np.empty(0)
+    arrays = {
+        "chain.velocity_zi": _floats(st.velocity_zi), "chain.output_zi": _floats(st.output_zi),
+        **{f"chain.input_zi.{j}": _floats(z) for j, z in enumerate(st.input_zi)},
+        "resampler.scalars": _floats([res.distance_m, res._last_t if has_last else 0.0, res._last_v, res._last_y]),
+        "buf.z_m": _floats(tp._buf_z), "buf.t_s": _floats(tp._buf_t), "buf.v_mps": _floats(tp._buf_v),
+        "ma_tail_m": _floats(tp._ma_tail), "gps": _floats(tp._gps),
+        "slope.t_s": _floats(slope_t), "slope.n_s_per_m": _floats(slope_s),
+        "pending_k": np.array(tp._pending_k, dtype=_I8),
+        "car.damper.velocity_mps": _floats(car.damper.velocity_mps),
+        "car.damper.current_a": _floats(car.damper.current_a),
+        "car.damper.force_n": _floats(car.damper.force_table_n),
+    }
+    return header, arrays
+
+
+def _jsonable(d: dict) -> dict:
+    """Tuples as lists (JSON has no tuple); :func:`_config_of` turns them back."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def _dataclass_of(cls, data, what: str):
+    """``cls(**data)`` with list fields as tuples; unknown or missing fields are a :class:`TripStateError`."""
+    if not isinstance(data, dict):
+        raise TripStateError(f"{what} must be an object, {type(data).__name__} was given")
+    names = {f.name for f in fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise TripStateError(f"{what}: unknown field(s) {sorted(unknown)}")
+    try:
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+    except (TypeError, ValueError) as exc:
+        raise TripStateError(f"{what}: {exc}") from None
+
+
+def _array(arrays: dict, name: str, ndim: int, dtype=_F8) -> np.ndarray:
+    a = arrays.get(name)
+    if a is None:
+        raise TripStateError(f"array {name} is missing")
+    a = np.asarray(a)
+    if a.dtype != dtype or a.ndim != ndim:
+        raise TripStateError(f"array {name} must be {ndim}-D {dtype}, {a.ndim}-D {a.dtype} was given")
+    return np.array(a)  # a writable copy: the processor appends to and slices its buffers
+
+
+def _int(header: dict, name: str) -> int:
+    v = header.get(name)
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise TripStateError(f"{name} must be a non-negative integer, {v!r} was given")
+    return v
+
+
+def processor_from_state(cls, header: dict, arrays: dict, *, chain: RoadChain | None = None) -> TripProcessor:
+    """The processor a record describes (``cls``: :class:`~estimator.pipeline.TripProcessor`).
+
+    ``chain``: the chain to continue on (else ``chain_for`` the record's car, rate, kind and
+    weights); it must be that one. Raises :class:`TripStateError` (why) for a record of another
+    format or version, or one that does not fit the chain.
+    """
+    if not isinstance(header, dict) or header.get("format") != STATE_FORMAT:
+        raise TripStateError("not a trip state record (no roadahead.trip_state header)")
+    version = header.get("version")
+    if version != STATE_VERSION:
+        raise TripStateError(f"trip state version {version!r}; this code reads version {STATE_VERSION}")
+    try:
+        car_data = dict(header["car"])
+        car = QuarterCar(*(car_data[k] for k in _CAR_SCALARS), DamperMap(
+            _array(arrays, "car.damper.velocity_mps", 1), _array(arrays, "car.damper.current_a", 1),
+            _array(arrays, "car.damper.force_n", 2)))
+        fs = float(header["sample_rate_hz"])
+        observer = header["observer"]
+        kind = str(observer["kind"])
+        force_measured = header["force_measured"]
+    except (KeyError, TypeError, VehicleModelError) as exc:
+        raise TripStateError(f"header: {type(exc).__name__}: {exc}") from None
+    if not isinstance(force_measured, bool):
+        raise TripStateError(f"force_measured must be true or false, {force_measured!r} was given")
+    from .pipeline import (
+        ProcessingConfig,  # pipeline imports this module: here, not at the top
+    )
+
+    weights = _dataclass_of(ObserverWeights, observer.get("weights"), "observer.weights")
+    config = _dataclass_of(ProcessingConfig, header.get("config"), "config")
+    if chain is None:
+        try:
+            chain = chain_for(car, fs, kind=kind, weights=weights)
+        except ValueError as exc:  # a rate or kind this code does not build (raised before any synthesis)
+            raise TripStateError(f"no chain for this state: {exc}") from None
+    elif (chain.car.key() != car.key() or chain.sample_rate_hz != fs or chain.design.kind != kind
+          or chain.design.weights.key() != weights.key()):
+        raise TripStateError("the chain given is not the one this state ran on (car, rate, observer)")
+    tp = cls(car, fs, config, observer=kind, chain=chain, force_measured=force_measured)
+    tp.state = _chain_state(chain, header, arrays)
+    tp.resampler = _resampler(config, header, arrays)
+    tp._buf_z, tp._buf_t, tp._buf_v = (_array(arrays, f"buf.{k}", 1) for k in ("z_m", "t_s", "v_mps"))
+    if not tp._buf_z.size == tp._buf_t.size == tp._buf_v.size:
+        raise TripStateError("buf.z_m, buf.t_s and buf.v_mps must be of one length")
+    tp._ma_tail = _array(arrays, "ma_tail_m", 1)
+    tp._gps = _array(arrays, "gps", 2)
+    if tp._gps.shape[0] != 4:
+        raise TripStateError(f"gps must have 4 rows (t_s, lat, lon, heading_deg), {tp._gps.shape[0]} were given")
+    slope_t, slope_s = _array(arrays, "slope.t_s", 1), _array(arrays, "slope.n_s_per_m", 1)
+    if slope_t.size != slope_s.size:
+        raise TripStateError("slope.t_s and slope.n_s_per_m must be of one length")
+    tp._slope_t, tp._slope_s = ([slope_t], [slope_s]) if slope_t.size else ([], [])
+    tp._pending_k = [int(k) for k in _array(arrays, "pending_k", 1, _I8)]
+    tp.samples, tp._buf_start, tp._next_window = (_int(header, k) for k in ("samples", "buf_start", "next_window"))
+    seconds = header.get("seconds", {})
+    if isinstance(seconds, dict):
+        tp.seconds.update({k: float(v) for k, v in seconds.items() if isinstance(v, (int, float))})
+    return tp
+
+
+def _chain_state(chain: RoadChain, header: dict, arrays: dict) -> ChainState:
+    """The filters' states, each of the shape the chain's sections need (a redesigned chain is refused)."""
+    fresh = chain.initial_state()
+    n_in = _int(header, "input_paths")
+    if n_in != len(fresh.input_zi):
+        raise TripStateError(f"{n_in} input paths stored, the chain has {len(fresh.input_zi)}")
+    st = ChainState(velocity_zi=_array(arrays, "chain.velocity_zi", 2),
+                    input_zi=[_array(arrays, f"chain.input_zi.{j}", 2) for j in range(n_in)],
+                    output_zi=_array(arrays, "chain.output_zi", 2),
+                    samples_seen=_int(header, "chain_samples_seen"))
+    for name, got, want in [("chain.velocity_zi", st.velocity_zi, fresh.velocity_zi),
+                            ("chain.output_zi", st.output_zi, fresh.output_zi),
+                            *((f"chain.input_zi.{j}", g, w) for j, (g, w) in enumerate(zip(st.input_zi,
+                                                                                         fresh.input_zi)))]:
+        if got.shape != want.shape:
+            raise TripStateError(f"{name} has shape {got.shape}, the chain's sections need {want.shape}")
+    return st
+
+
+def _resampler(config, header: dict, arrays: dict) -> SpatialResampler:
+    scalars = _array(arrays, "resampler.scalars", 1)
+    if scalars.size != 4:
+        raise TripStateError(f"resampler.scalars must hold 4 numbers, {scalars.size} were given")
+    has_last = header.get("resampler_has_last")
+    if not isinstance(has_last, bool):
+        raise TripStateError(f"resampler_has_last must be true or false, {has_last!r} was given")
+    distance, last_t, last_v, last_y = (float(x) for x in scalars)
+    return SpatialResampler(config.spacing_m, config.min_speed_mps, distance_m=distance,
+                            _last_t=last_t if has_last else None, _last_v=last_v, _last_y=last_y,
+                            _next_index=_int(header, "resampler_next_index"))
