@@ -609,16 +609,18 @@ class TripProcessor:
         return processor_state(self)
 
     @classmethod
-    def from_state(cls, header: dict, arrays: dict, *, chain: RoadChain | None = None) -> TripProcessor:
+    def from_state(cls, header: dict, arrays: dict, *, car: QuarterCar | None = None,
+                   chain: RoadChain | None = None) -> TripProcessor:
         """The processor :meth:`to_state` described, continuing exactly where it was.
 
-        ``chain``: the chain to run on (else ``chain_for`` the record's car, rate and observer; cached).
-        Raises :class:`estimator.trip_state.TripStateError` (a ``ValueError``, the reason as its message)
-        for a record of an unknown or newer version, or one that does not fit the chain.
+        ``car``: the car expected (the record's must be it); ``chain``: the chain to run on (else
+        ``chain_for`` the record's car, rate and observer; cached). Raises
+        :class:`estimator.trip_state.TripStateError` (a ``ValueError``, the reason as its message) for a
+        record of an unknown or newer version, of another car, or one that does not fit the chain.
         """
         from .trip_state import processor_from_state
 
-        return processor_from_state(cls, header, arrays, chain=chain)
+        return processor_from_state(cls, header, arrays, car=car, chain=chain)
 
     def __reduce_ex__(self, protocol):
         # Why: a pickled processor is code to whoever can write the store, and breaks on any change of

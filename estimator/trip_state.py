@@ -37,7 +37,7 @@ an uninterrupted run's, bit for bit).
 
 from __future__ import annotations
 
-from dataclasses import asdict, fields
+from dataclasses import fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -75,9 +75,9 @@ def processor_state(tp: TripProcessor) -> tuple[dict, dict[str, np.ndarray]]:
     header = {
         "format": STATE_FORMAT, "version": STATE_VERSION,
         "sample_rate_hz": float(tp.fs), "force_measured": bool(tp.force_measured),
-        "observer": {"kind": chain.design.kind, "weights": _jsonable(asdict(chain.design.weights))},
+        "observer": {"kind": chain.design.kind, "weights": _jsonable(chain.design.weights)},
         "car": {k: float(getattr(car, k)) for k in _CAR_SCALARS},
-        "config": _jsonable(asdict(tp.config)),
+        "config": _jsonable(tp.config),
         "samples": int(tp.samples), "chain_samples_seen": int(st.samples_seen),
         "buf_start": int(tp._buf_start), "next_window": int(tp._next_window),
         "resampler_next_index": int(res._next_index), "resampler_has_last": has_last,
@@ -101,9 +101,16 @@ def processor_state(tp: TripProcessor) -> tuple[dict, dict[str, np.ndarray]]:
     return header, arrays
 
 
-def _jsonable(d: dict) -> dict:
-    """Tuples as lists (JSON has no tuple); :func:`_config_of` turns them back."""
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+def _jsonable(obj) -> dict:
+    """A flat dataclass's fields, tuples as lists (JSON has no tuple; :func:`_dataclass_of` turns them back).
+
+    (Not ``dataclasses.asdict``: its deep copy was a third of writing a record.)
+    """
+    out = {}
+    for k in obj.__dataclass_fields__:
+        v = getattr(obj, k)
+        out[k] = list(v) if isinstance(v, tuple) else v
+    return out
 
 
 def _dataclass_of(cls, data, what: str):
@@ -137,12 +144,14 @@ def _int(header: dict, name: str) -> int:
     return v
 
 
-def processor_from_state(cls, header: dict, arrays: dict, *, chain: RoadChain | None = None) -> TripProcessor:
+def processor_from_state(cls, header: dict, arrays: dict, *, car: QuarterCar | None = None,
+                         chain: RoadChain | None = None) -> TripProcessor:
     """The processor a record describes (``cls``: :class:`~estimator.pipeline.TripProcessor`).
 
-    ``chain``: the chain to continue on (else ``chain_for`` the record's car, rate, kind and
-    weights); it must be that one. Raises :class:`TripStateError` (why) for a record of another
-    format or version, or one that does not fit the chain.
+    ``car``: the car the caller expects the trip to continue on; the record's must be that one
+    (then it is used, not rebuilt). ``chain``: the chain to continue on (else ``chain_for`` the
+    record's car, rate, kind and weights); it must be that one. Raises :class:`TripStateError` (why)
+    for a record of another format or version, another car, or one that does not fit the chain.
     """
     if not isinstance(header, dict) or header.get("format") != STATE_FORMAT:
         raise TripStateError("not a trip state record (no roadahead.trip_state header)")
@@ -150,10 +159,7 @@ def processor_from_state(cls, header: dict, arrays: dict, *, chain: RoadChain | 
     if version != STATE_VERSION:
         raise TripStateError(f"trip state version {version!r}; this code reads version {STATE_VERSION}")
     try:
-        car_data = dict(header["car"])
-        car = QuarterCar(*(car_data[k] for k in _CAR_SCALARS), DamperMap(
-            _array(arrays, "car.damper.velocity_mps", 1), _array(arrays, "car.damper.current_a", 1),
-            _array(arrays, "car.damper.force_n", 2)))
+        car = _car(header["car"], arrays, car)
         fs = float(header["sample_rate_hz"])
         observer = header["observer"]
         kind = str(observer["kind"])
@@ -196,6 +202,18 @@ def processor_from_state(cls, header: dict, arrays: dict, *, chain: RoadChain | 
     if isinstance(seconds, dict):
         tp.seconds.update({k: float(v) for k, v in seconds.items() if isinstance(v, (int, float))})
     return tp
+
+
+def _car(scalars: dict, arrays: dict, expected: QuarterCar | None) -> QuarterCar:
+    """The record's quarter car: ``expected`` when it is that car, else built (and validated) from the record."""
+    table = [_array(arrays, f"car.damper.{k}", n) for k, n in (("velocity_mps", 1), ("current_a", 1), ("force_n", 2))]
+    if expected is None:
+        return QuarterCar(*(scalars[k] for k in _CAR_SCALARS), DamperMap(*table))
+    d = expected.damper
+    if any(float(scalars[k]) != getattr(expected, k) for k in _CAR_SCALARS) or not all(
+            np.array_equal(a, b) for a, b in zip(table, (d.velocity_mps, d.current_a, d.force_table_n))):
+        raise TripStateError("the state is of another car (the vehicle's model is not the one it ran on)")
+    return expected
 
 
 def _chain_state(chain: RoadChain, header: dict, arrays: dict) -> ChainState:

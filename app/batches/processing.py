@@ -360,7 +360,7 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
                 if tp is None:
                     blob = s.execute(_STATE_BLOB, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id,
                                                    "b_corner": name}).scalar()
-                    tp = _stored_processor(blob, batch, name) if blob is not None else None
+                    tp = _stored_processor(blob, batch, name, car) if blob is not None else None
         if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
             tp = None
         if tp is None:
@@ -381,15 +381,15 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
     return info, results, parsed.n_samples * len(parsed.corners)
 
 
-def _stored_processor(blob: bytes, batch, corner: str) -> TripProcessor | None:
+def _stored_processor(blob: bytes, batch, corner: str, car) -> TripProcessor | None:
     """The processor a stored trip state describes, or None (logged, why) when this code cannot read it.
 
-    A state of an unknown or newer version, a damaged one, or a pickle an older version left (the
-    migration 0006 converts those): the chunk then goes on a fresh processor (a fresh state is
-    re-derived from the samples), instead of failing every time it is tried.
+    A state of an unknown or newer version, a damaged one, one of another car (the model changed), or
+    a pickle an older version left (the migration 0006 converts those): the chunk then goes on a fresh
+    processor (a fresh state is re-derived from the samples), instead of failing every time it is tried.
     """
     try:
-        return load_processor(blob)
+        return load_processor(blob, car=car)
     except TripStateError as exc:
         log.warning("batch %s: trip %s corner %s: stored state refused (%s); processed on a fresh state",
                     batch.batch_id, batch.trip_id, corner, exc)

@@ -2,8 +2,8 @@
 
 The record (header and plain arrays) is the estimator's (:mod:`estimator.trip_state`); this module
 only lays it out as bytes and reads it back. Reading parses JSON and copies numbers: no code runs,
-whatever the bytes (a pickle's would). Why not ``np.savez``: a zip archive costs ~10x the time of
-this layout to write and read for the same arrays (``benchmarks/bench_trip_state.py``).
+whatever the bytes (a pickle's would). Why not ``np.savez``: the zip archive took 8-20x the time of
+this layout to write and read the same mid-trip state, and 12 % more bytes (``benchmarks/bench_trip_state.py``).
 
 Layout (packing version 1)::
 
@@ -16,6 +16,7 @@ of a newer one) is refused by :func:`load_processor` with the reason: the caller
 
 from __future__ import annotations
 
+import math
 import struct
 
 import numpy as np
@@ -24,6 +25,7 @@ import orjson
 from estimator.chain import RoadChain
 from estimator.pipeline import TripProcessor
 from estimator.trip_state import TripStateError
+from estimator.vehicle import QuarterCar
 
 __all__ = ["MAGIC", "TripStateError", "dump_processor", "load_processor"]
 
@@ -57,7 +59,7 @@ def unpack(blob: bytes) -> tuple[dict, dict[str, np.ndarray]]:
         arrays, offset = {}, 8 + n_head
         for name, dtype, shape in layout:
             dt = _DTYPES[dtype]
-            count = int(np.prod(shape, dtype=np.int64))
+            count = math.prod(shape)
             arrays[name] = np.frombuffer(blob, dtype=dt, count=count, offset=offset).reshape(shape)
             offset += count * dt.itemsize
     except (struct.error, orjson.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError) as exc:
@@ -67,10 +69,10 @@ def unpack(blob: bytes) -> tuple[dict, dict[str, np.ndarray]]:
     return header, arrays
 
 
-def load_processor(blob: bytes, *, chain: RoadChain | None = None) -> TripProcessor:
-    """The processor a stored state describes (``chain``: see :meth:`TripProcessor.from_state`).
+def load_processor(blob: bytes, *, car: QuarterCar | None = None, chain: RoadChain | None = None) -> TripProcessor:
+    """The processor a stored state describes (``car``, ``chain``: see :meth:`TripProcessor.from_state`).
 
     Raises :class:`TripStateError` (why) for bytes that are not a record this code reads.
     """
     header, arrays = unpack(blob)
-    return TripProcessor.from_state(header, arrays, chain=chain)
+    return TripProcessor.from_state(header, arrays, car=car, chain=chain)
