@@ -108,6 +108,9 @@ def test_a_record_of_another_version_or_shape_is_refused_with_its_reason(drive):
         TripProcessor.from_state(header, dict(arrays, **{"buf.z_m": arrays["buf.z_m"].astype(object)}))
     with pytest.raises(TripStateError, match="config: unknown field"):
         TripProcessor.from_state(dict(header, config=dict(header["config"], shiny=1)), arrays)
+    with pytest.raises(TripStateError, match="of another car"):
+        TripProcessor.from_state(header, arrays, car=CAR.perturbed(mass_factor=1.1))
+    assert TripProcessor.from_state(header, arrays, car=CAR).car is CAR  # the expected car, not a rebuilt one
     with pytest.raises(TripStateError, match="not the one this state ran on"):
         TripProcessor.from_state(header, arrays, chain=chain_for(CAR, FS_HZ, kind="kalman"))
 
