@@ -53,7 +53,6 @@ from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchBody, TripState
 from app.batches.service import load_parsed
-from app.batches.trip_state import TripStateError, dump_processor, load_processor
 from app.db import Database, utcnow
 from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
@@ -370,7 +369,7 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
                 if tp is None:
                     blob = s.execute(_STATE_BLOB, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id,
                                                    "b_corner": name}).scalar()
-                    tp = _stored_processor(blob, batch, name, car) if blob is not None else None
+                    tp = _stored_processor(blob, batch, name, car, chain) if blob is not None else None
         if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
             tp = None
         if tp is None:
@@ -393,15 +392,17 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
     return info, results, parsed.n_samples * len(parsed.corners)
 
 
-def _stored_processor(blob: bytes, batch, corner: str, car) -> TripProcessor | None:
+def _stored_processor(blob: bytes, batch, corner: str, car, chain=None) -> TripProcessor | None:
     """The processor a stored trip state describes, or None (logged, why) when this code cannot read it.
 
     A state of an unknown or newer version, a damaged one, one of another car (the model changed), or
     a pickle an older version left (the migration 0006 converts those): the chunk then goes on a fresh
     processor (a fresh state is re-derived from the samples), instead of failing every time it is tried.
     """
+    from app.batches.trip_state import TripStateError, load_processor  # the estimator: not at start
+
     try:
-        return load_processor(blob, car=car)
+        return load_processor(blob, car=car, chain=chain)
     except TripStateError as exc:
         log.warning("batch %s: trip %s corner %s: stored state refused (%s); processed on a fresh state",
                     batch.batch_id, batch.trip_id, corner, exc)
@@ -455,6 +456,8 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
             tps.clear()
             chunks, failure = [_compute(s=s, model=model, batch=run[0], tps=tps, continue_state=continue_state,
                                         states=states, db_url=str(db.url))], None
+    from app.batches.trip_state import dump_processor
+
     blobs = {name: dump_processor(tp) for name, tp in tps.items()}
     s.rollback()  # end the read transaction before the write one (another connection) begins
     done_ids = [b.batch_id for b in run[:len(chunks)]]

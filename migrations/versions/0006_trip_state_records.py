@@ -34,7 +34,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0006_trip_state_records"
-down_revision: str | None = "0003"  # for testing on this branch; the integrator: "0005_batch_attempts"
+down_revision: str | None = "0004_observer_designs"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
