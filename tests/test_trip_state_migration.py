@@ -132,10 +132,17 @@ def test_old_pickled_states_become_records_that_continue_as_the_old_code_did(url
     assert tp.samples == int(FIXTURE["cut_sample"]) and tp.fs == float(FIXTURE["sample_rate_hz"])
     windows = _continue(tp)
     assert len(windows) == FIXTURE["cont_w_index"].size == 5
-    for f in FIELDS + ARRAYS:  # bit for bit: the old code's continuation, and the uninterrupted run
+    # The old code's continuation, and its uninterrupted run. Not bit for bit: the observer design is now
+    # stored and discretised without python-control (0004), and that chain differs from the one the old
+    # code ran by up to ~1e-8 relative (the BLAS thread count alone moves it by 9e-9); 1e-6 holds that
+    # with margin.
+    for f in FIELDS + ARRAYS:
         got = _table(windows, f)
-        assert np.array_equal(got, FIXTURE[f"cont_w_{f}"], equal_nan=True), f
-        assert np.array_equal(got, FIXTURE[f"whole_w_{f}"], equal_nan=True), f
+        for ref in (FIXTURE[f"cont_w_{f}"], FIXTURE[f"whole_w_{f}"]):
+            if np.issubdtype(np.asarray(ref).dtype, np.floating):
+                np.testing.assert_allclose(got, ref, rtol=1e-6, atol=0, equal_nan=True, err_msg=f)
+            else:
+                assert np.array_equal(got, ref), f
     migrate.downgrade(url, "0003")  # the converted states are dropped: the old code starts afresh
     assert all(st.state is None for st in _states(url).values())
 
