@@ -21,19 +21,23 @@ def get_session(request: Request) -> Iterator[Session]:
 SessionDep = Annotated[Session, Depends(get_session)]
 
 
-async def current_principal(request: Request) -> Principal:
-    """The caller, from one indexed token lookup on its own pooled connection (not the request's session).
+#: Where ``app.guard.RequestGuard`` leaves the caller it authenticated before the body (one lookup a request).
+PRINCIPAL_SCOPE_KEY = "roadahead.principal"
 
+
+async def principal_from_header(state, authorization: str) -> Principal:
+    """The caller of an ``Authorization`` header, from one indexed token lookup on its own pooled connection.
+
+    ``state`` is the app's state (settings, db). 401 without a bearer token or with an unknown one.
     SQLite: on the event loop (an indexed read in WAL mode, tens of microseconds: cheaper than a thread hop);
     otherwise in the threadpool.
     """
-    header = request.headers.get("authorization", "")
-    scheme, _, raw = header.partition(" ")
+    scheme, _, raw = authorization.partition(" ")
     if scheme.lower() != "bearer" or not raw.strip():
         raise Problem(401, "a bearer token is required", headers={"WWW-Authenticate": "Bearer"})
-    admin = request.app.state.settings.admin_token
+    admin = state.settings.admin_token
     admin_raw = admin.get_secret_value() if admin else None
-    db = request.app.state.db
+    db = state.db
     if db.is_sqlite:
         try:
             p = authenticate_dbapi(db.loop_connection(), raw=raw.strip(), admin_token=admin_raw)
@@ -47,19 +51,33 @@ async def current_principal(request: Request) -> Principal:
     return p
 
 
+async def current_principal(request: Request) -> Principal:
+    """The caller: the one the guard authenticated before the body, else from the header now."""
+    p = request.scope.get(PRINCIPAL_SCOPE_KEY)
+    if p is not None:
+        return p
+    return await principal_from_header(request.app.state, request.headers.get("authorization", ""))
+
+
 PrincipalDep = Annotated[Principal, Depends(current_principal)]
 
 
-async def require_admin(p: PrincipalDep) -> Principal:
-    if p.role != "admin":
-        raise Problem(403, "this call needs the admin token")
+#: The role each role dependency admits, and what a 403 says otherwise (``app.guard`` checks it before the body).
+ROLE_RULES = {"admin": "this call needs the admin token", "vehicle": "this call needs a vehicle token"}
+
+
+def require_role(p: Principal, role: str) -> Principal:
+    if p.role != role:
+        raise Problem(403, ROLE_RULES[role])
     return p
+
+
+async def require_admin(p: PrincipalDep) -> Principal:
+    return require_role(p, "admin")
 
 
 async def require_vehicle(p: PrincipalDep) -> Principal:
-    if p.role != "vehicle":
-        raise Problem(403, "this call needs a vehicle token")
-    return p
+    return require_role(p, "vehicle")
 
 
 async def require_reader(p: PrincipalDep) -> Principal:

@@ -9,6 +9,7 @@ from fastapi import FastAPI
 from app import problems
 from app.batches.router import router as batches_router
 from app.db import Database
+from app.guard import RequestGuard
 from app.map.router import mount_static as mount_map_static
 from app.map.router import router as map_router
 from app.ops.metrics import Metrics, MetricsMiddleware
@@ -47,6 +48,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Road roughness (ISO 8608, IRI) from cars' suspension sensors: the v1 contract.")
     problems.install(app)
 
+    app.add_middleware(RequestGuard)  # inside the metrics: its refusals are counted
     app.add_middleware(MetricsMiddleware)
 
     for r in (ops_router, vehicles_router, batches_router, segments_router, roadahead_router, map_router):

@@ -21,6 +21,7 @@ class Settings(BaseSettings):
     broker_url: str | None = None  # unset: the in-process worker; set: Celery on this broker
     admin_token: SecretStr | None = None
     max_body_bytes: int = Field(32 * 1024 * 1024, gt=0)  # also the cap on an inflated gzip body
+    max_small_body_bytes: int = Field(1024 * 1024, gt=0)  # every body but a batch's (app/guard.py)
     worker_threads: int = Field(2, ge=1, le=64)
     chunk_wait_s: float = Field(600.0, ge=0)  # how long a chunk waits for its missing predecessor
     sweep_interval_s: float = Field(5.0, gt=0)

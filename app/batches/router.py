@@ -11,15 +11,17 @@ try:
 except ImportError:  # pragma: no cover - a platform without the wheel
     import zlib
 
+import orjson
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
 
 from app.batches import service
-from app.batches.service import decode_json
 from app.batches.models import Batch
 from app.batches.schemas import BatchAccepted, BatchList, BatchOut
+from app.batches.service import decode_json
 from app.batches.validation import BatchInvalid, validate_batch
 from app.deps import AdminDep, PrincipalDep, SessionDep, VehicleDep
+from app.json_body import require_shallow, require_utf8
 from app.problems import Problem
 
 router = APIRouter(prefix="/v1", tags=["batches"])
@@ -27,8 +29,15 @@ router = APIRouter(prefix="/v1", tags=["batches"])
 _BODY_SCHEMA = {"$ref": "#/components/schemas/BatchIn"}  # filled in by app.main's OpenAPI hook
 
 
+_GZIP_MAGIC = b"\x1f\x8b"  # RFC 1952 section 2.3.1: ID1 ID2 open every member
+
+
 async def read_body_limited(request: Request, limit: int) -> bytes:
-    """The request body, inflated if gzip, refused with 413 as soon as it passes ``limit`` bytes."""
+    """The request body, inflated if gzip, refused with 413 as soon as it passes ``limit`` bytes.
+
+    A gzip body is one or more whole members (RFC 1952 section 2.2); anything else after a member
+    (trailing garbage) is refused with 400, as a truncated or corrupt one is.
+    """
     declared = request.headers.get("content-length")
     encoding = request.headers.get("content-encoding", "identity").lower().strip()
     if encoding not in ("identity", "gzip", ""):
@@ -41,17 +50,46 @@ async def read_body_limited(request: Request, limit: int) -> bytes:
         if inflater is None:
             out += chunk
         else:
-            try:
-                out += inflater.decompress(chunk, limit + 1 - len(out))
-                while inflater.unconsumed_tail and len(out) <= limit:
-                    out += inflater.decompress(inflater.unconsumed_tail, limit + 1 - len(out))
-            except zlib.error:
-                raise Problem(400, "the gzip body is corrupt") from None
+            inflater = _inflate_into(out, inflater, chunk, limit)
         if len(out) > limit:
             raise Problem(413, f"the body is larger than {limit} bytes" + (" once inflated" if inflater else ""))
     if inflater is not None and not inflater.eof:
         raise Problem(400, "the gzip body is truncated")
     return bytes(out)
+
+
+def _inflate_into(out: bytearray, inflater, chunk: bytes, limit: int):
+    """Inflate ``chunk`` onto ``out`` (at most ``limit`` + 1 bytes); the inflater for the next chunk.
+
+    A member's end with bytes after it starts the next member if they open one, else 400.
+    """
+    while True:
+        try:
+            out += inflater.decompress(chunk, limit + 1 - len(out))
+            while inflater.unconsumed_tail and len(out) <= limit:
+                out += inflater.decompress(inflater.unconsumed_tail, limit + 1 - len(out))
+        except zlib.error:
+            raise Problem(400, "the gzip body is corrupt") from None
+        if not inflater.eof or not inflater.unused_data or len(out) > limit:
+            return inflater
+        chunk = inflater.unused_data
+        if not _GZIP_MAGIC.startswith(chunk[:2]):
+            raise Problem(400, f"the gzip body has {len(chunk)} byte(s) of trailing garbage after its end")
+        inflater = zlib.decompressobj(16 + zlib.MAX_WBITS)
+
+
+def decode_batch_json(raw: bytes):
+    """The batch document: 415 unless UTF-8, 422 if not JSON or nested too deep (``app.json_body``)."""
+    try:
+        return orjson.loads(raw)  # the fast path: C, strict UTF-8, its own nesting bound (1024)
+    except orjson.JSONDecodeError:
+        pass
+    require_utf8(raw)  # json.loads(bytes) would take UTF-16 and UTF-32 too
+    require_shallow(raw)  # the standard decoder (NaN, Infinity: decode_json) recurses: bounded first
+    try:
+        return decode_json(raw)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise Problem(422, "the body is not valid JSON", errors=[{"path": "$", "message": str(exc)[:200]}]) from None
 
 
 @router.post("/batches", status_code=202, response_model=BatchAccepted,
@@ -66,10 +104,7 @@ async def post_batch(request: Request, vehicle: VehicleDep):
     if ctype != "application/json":
         raise Problem(415, f"Content-Type must be application/json, {ctype or 'none'} was given")
     raw = await read_body_limited(request, request.app.state.settings.max_body_bytes)
-    try:
-        doc = decode_json(raw)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise Problem(422, "the body is not valid JSON", errors=[{"path": "$", "message": str(exc)[:200]}]) from None
+    doc = decode_batch_json(raw)
     try:
         parsed = validate_batch(doc)
     except BatchInvalid as exc:
