@@ -84,6 +84,15 @@ def api_routes(routes):
             yield from api_routes(r.original_router.routes)
 
 
+def allowed_methods(app, path: str) -> list[str]:
+    """Every method the app's routes answer at ``path`` (Starlette's 405 names only the first route's)."""
+    methods: set[str] = set()
+    for route in api_routes(app.router.routes):
+        if route.path_regex.match(path):
+            methods |= set(route.methods or ())
+    return sorted(methods)
+
+
 def route_rules(routes) -> list[tuple[APIRoute, RouteRule]]:
     return [(r, route_rule(r)) for r in api_routes(routes)]
 

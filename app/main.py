@@ -12,6 +12,7 @@ from app.db import Database
 from app.guard import RequestGuard
 from app.map.router import mount_static as mount_map_static
 from app.map.router import router as map_router
+from app.openapi import build_openapi
 from app.ops.metrics import Metrics, MetricsMiddleware
 from app.ops.router import router as ops_router
 from app.roadahead.graph import RoadModel
@@ -57,21 +58,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     def openapi():
         if app.openapi_schema is None:
-            from fastapi.openapi.utils import get_openapi
-
-            from app.batches.schemas import BatchIn
-
-            schema = get_openapi(title=app.title, version=app.version, description=app.description,
-                                 routes=app.routes)
-            comps = schema.setdefault("components", {}).setdefault("schemas", {})
-            full = BatchIn.model_json_schema(ref_template="#/components/schemas/{model}")
-            comps.update(full.pop("$defs", {}))
-            comps["BatchIn"] = full
-            body = schema["paths"]["/v1/batches"]["post"]["requestBody"]["content"]["application/json"]
-            body["schema"] = {"$ref": "#/components/schemas/BatchIn"}
-            schema["components"]["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer"}}
-            schema["security"] = [{"bearer": []}]
-            app.openapi_schema = schema
+            app.openapi_schema = build_openapi(app)  # true to what is sent: app/openapi.py
         return app.openapi_schema
 
     app.openapi = openapi

@@ -61,8 +61,15 @@ def install(app: FastAPI) -> None:
         return problem_response(422, f"{len(errors)} invalid field(s)", errors=errors)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(_req: Request, exc: StarletteHTTPException):
-        return problem_response(exc.status_code, str(exc.detail), headers=getattr(exc, "headers", None))
+    async def _http(req: Request, exc: StarletteHTTPException):
+        headers = getattr(exc, "headers", None)
+        if exc.status_code == 405:  # RFC 9110 section 15.5.6: Allow lists every method of the resource
+            from app.guard import allowed_methods  # here: app.guard imports this module
+
+            methods = allowed_methods(req.app, req.url.path)
+            if methods:
+                headers = {**(headers or {}), "Allow": ", ".join(methods)}
+        return problem_response(exc.status_code, str(exc.detail), headers=headers)
 
     @app.exception_handler(Exception)
     async def _unexpected(_req: Request, exc: Exception):  # never leak a traceback

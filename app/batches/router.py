@@ -150,7 +150,7 @@ def reprocess_batch(batch_id: str, request: Request, session: SessionDep, _admin
     return BatchAccepted(batch_id=batch_id, status="queued", status_url=f"/v1/batches/{batch_id}")
 
 
-@router.get("/batches/{batch_id}", response_model=BatchOut)
+@router.get("/batches/{batch_id}", response_model=BatchOut, responses={403: {}})
 def get_batch(batch_id: str, session: SessionDep, principal: PrincipalDep):
     if principal.role not in ("admin", "vehicle"):
         raise Problem(403, "batches are read by their vehicle or the admin")

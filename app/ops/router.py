@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST
+from pydantic import BaseModel, Field
 from sqlalchemy import text
 
 from app.migrate import current_revision, head_revision
@@ -17,7 +20,13 @@ def healthz():
     return {"status": "ok"}
 
 
-@router.get("/readyz")
+class Readiness(BaseModel):
+    status: Literal["ready", "not ready"]
+    checks: dict[str, str] = Field(description="database, migrations, worker: 'ok' or what is wrong")
+
+
+@router.get("/readyz", response_model=Readiness,
+            responses={503: {"model": Readiness, "description": "a check failed: its entry says which"}})
 def readyz(request: Request):
     state = request.app.state
     checks = {}
@@ -34,6 +43,12 @@ def readyz(request: Request):
     return JSONResponse({"status": "ready" if ok else "not ready", "checks": checks}, status_code=200 if ok else 503)
 
 
-@router.get("/metrics")
+class PrometheusText(Response):
+    """The Prometheus text exposition format (its media type documents ``/metrics`` in the OpenAPI)."""
+
+    media_type = CONTENT_TYPE_LATEST
+
+
+@router.get("/metrics", response_class=PrometheusText)
 def metrics(request: Request):
-    return Response(request.app.state.metrics.render(request.app.state.db), media_type=CONTENT_TYPE_LATEST)
+    return PrometheusText(request.app.state.metrics.render(request.app.state.db))

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
 from app.deps import ReaderDep, SessionDep, current_principal
@@ -37,23 +37,21 @@ class RoadAheadOut(BaseModel):
     segments: list[RoadAheadSegment]
 
 
+#: A position of a GeoJSON LineString (RFC 7946 section 3.1.1): [lon, lat] in WGS84 degrees.
+#: Strict: a JSON boolean is not a number (pydantic's lax mode would take false as 0.0).
+Position = tuple[Annotated[float, Field(ge=-180, le=180, strict=True)],
+                 Annotated[float, Field(ge=-90, le=90, strict=True)]]
+
+
 class LineString(BaseModel):
     type: Literal["LineString"]
-    coordinates: list[tuple[float, float]] = Field(min_length=2)
-
-    @field_validator("coordinates")
-    @classmethod
-    def _in_range(cls, v):
-        for lon, lat in v:
-            if not (-180 <= lon <= 180 and -90 <= lat <= 90):
-                raise ValueError("coordinates must be [lon, lat] in WGS84 degrees")
-        return v
+    coordinates: list[Position] = Field(min_length=2)  # the ranges in the type: the OpenAPI document states them
 
 
 class RouteIn(BaseModel):
     route: LineString
-    speed_mps: float = Field(gt=0, le=100, allow_inf_nan=False)
-    horizon_m: float = Field(1000.0, gt=0, le=MAX_HORIZON_M, allow_inf_nan=False)
+    speed_mps: float = Field(gt=0, le=100, allow_inf_nan=False, strict=True)
+    horizon_m: float = Field(1000.0, gt=0, le=MAX_HORIZON_M, allow_inf_nan=False, strict=True)
 
 
 def _road_ahead_db(db, **kw) -> dict:
