@@ -53,18 +53,19 @@ def schemathesis_command() -> list[str]:
     return [str(exe)] if exe.exists() else [shutil.which("schemathesis") or "schemathesis"]
 
 
-def run_schemathesis(url: str, token: str) -> tuple[int, str]:
+def run_schemathesis(url: str, token: str, workdir: Path) -> tuple[int, str]:
     cmd = [*schemathesis_command(), "--config-file", str(CONFIG), "run", f"{url}/openapi.json", "--checks", "all",
            "-H", f"Authorization: Bearer {token}", "--max-examples", str(MAX_EXAMPLES), "--seed", str(SEED),
            "--workers", "1", "--no-color", "--request-timeout", "60"]
-    proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    # in workdir: schemathesis keeps a cache folder (.schemathesis/) where it runs
+    proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=workdir)
     return proc.returncode, proc.stdout + proc.stderr
 
 
 # vehicle and viewer first: the admin's stateful phase may revoke what it finds (DELETE /v1/vehicles/{id})
 @pytest.mark.parametrize("role", ["vehicle", "viewer", "admin"])
-def test_schemathesis_finds_no_failure(live_server, role_tokens, role):
-    code, out = run_schemathesis(live_server.url, role_tokens[role])
+def test_schemathesis_finds_no_failure(live_server, role_tokens, role, tmp_path):
+    code, out = run_schemathesis(live_server.url, role_tokens[role], tmp_path)
     assert code == 0, f"schemathesis as {role} (exit {code}):\n{out[-20000:]}"
     tested = re.search(r"Tested: (\d+)", out)
     cases = re.search(r"(\d+) generated, (\d+) passed", out)  # the line has no "found ... failure" on success
