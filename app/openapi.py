@@ -15,14 +15,20 @@ itself. Every error of this API is an RFC 9457 problem document
   bearer scheme on the others.
 
 The success media types come from each route's ``response_class`` (``/metrics``:
-Prometheus text, ``/map``: HTML); the batch body from ``BatchIn`` (its router
+Prometheus text, ``/map``: HTML) and, for the static files of the map (mounts,
+which FastAPI leaves out), from the files themselves; the batch body from ``BatchIn`` (its router
 reads the body itself, so FastAPI does not see it).
 """
 
 from __future__ import annotations
 
+from mimetypes import guess_type
+from pathlib import Path
+
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+from starlette.routing import Mount
+from starlette.staticfiles import StaticFiles
 
 from app.guard import api_routes, route_rule
 from app.problems import PROBLEM_JSON
@@ -124,8 +130,37 @@ def make_true(schema: dict, app: FastAPI) -> dict:
     return schema
 
 
+def static_operations(app: FastAPI) -> dict:
+    """A ``GET`` path item per static mount (the map's HTML, JS, CSS, images): FastAPI leaves mounts out.
+
+    ``file_path`` is one of the files there (an enum, so that a client and schemathesis know them); the
+    200 lists their media types as Starlette's ``FileResponse`` sends them (``mimetypes``, else application/octet-stream).
+    """
+    items = {}
+    for route in app.routes:
+        files_app = getattr(route, "app", None)
+        if not isinstance(route, Mount) or not isinstance(files_app, StaticFiles) or not files_app.directory:
+            continue
+        root = Path(files_app.directory)
+        files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()) if root.is_dir() else []
+        # Starlette's FileResponse: mimetypes' guess, else application/octet-stream (text/plain before 0.4x)
+        media = sorted({guess_type(f)[0] or "application/octet-stream" for f in files}) or ["application/octet-stream"]
+        parameter_schema = {"type": "string", **({"enum": files} if files else {})}
+        responses = {"200": {"description": "The file",
+                             "content": {m: {"schema": {"type": "string", "format": "binary"}} for m in media}},
+                     "404": {}}
+        if type(files_app) is not StaticFiles:  # the vendor files' own class: 503 while node_modules is missing
+            responses["503"] = {"description": "The map's browser libraries are not installed (run make)"}
+        items[f"{route.path}/{{file_path}}"] = {"get": {
+            "summary": f"A file of {route.path}", "operationId": f"static_{route.name.replace('-', '_')}",
+            "tags": ["map"], "security": [],
+            "parameters": [{"name": "file_path", "in": "path", "required": True, "schema": parameter_schema}],
+            "responses": responses}}
+    return items
+
+
 def build_openapi(app: FastAPI) -> dict:
-    """The whole document: FastAPI's, the batch body (``BatchIn``), then :func:`make_true`."""
+    """The whole document: FastAPI's, the batch body (``BatchIn``), the static files, then :func:`make_true`."""
     from app.batches.schemas import BatchIn
 
     schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
@@ -135,4 +170,5 @@ def build_openapi(app: FastAPI) -> dict:
     comps["BatchIn"] = full
     body = schema["paths"]["/v1/batches"]["post"]["requestBody"]["content"]["application/json"]
     body["schema"] = {"$ref": "#/components/schemas/BatchIn"}
+    schema["paths"].update(static_operations(app))
     return make_true(schema, app)

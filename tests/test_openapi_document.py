@@ -40,7 +40,7 @@ def test_every_error_response_is_a_problem_document(doc):
 
 def test_every_operation_that_needs_a_token_documents_401_and_the_open_ones_need_none(doc):
     for method, path, op in operations(doc):
-        if (method, path) in OPEN_OPERATIONS:
+        if (method, path) in OPEN_OPERATIONS or path.startswith(("/map/static/", "/map/vendor/")):
             assert op["security"] == [], (method, path)
             assert "401" not in op["responses"], (method, path)
         else:
@@ -75,3 +75,16 @@ def test_a_405_allows_every_method_of_the_path(client, admin_token):
     assert r.status_code == 405
     assert r.headers["content-type"].startswith("application/problem+json")
     assert {m.strip() for m in r.headers["allow"].split(",")} == {"GET", "POST"}
+
+
+def test_the_map_static_files_are_documented_with_the_media_types_sent(client, doc):
+    for mount in ("/map/static", "/map/vendor/leaflet"):
+        op = doc["paths"][f"{mount}/{{file_path}}"]["get"]
+        assert op["security"] == []
+        documented = set(op["responses"]["200"]["content"])
+        for name in op["parameters"][0]["schema"]["enum"]:
+            r = client.get(f"{mount}/{name}")
+            assert r.status_code == 200, (mount, name)
+            assert r.headers["content-type"].split(";")[0] in documented, (mount, name, r.headers["content-type"])
+        r = client.get(f"{mount}/no-such-file.js")
+        assert r.status_code == 404 and r.headers["content-type"].startswith("application/problem+json")
