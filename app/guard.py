@@ -21,10 +21,10 @@ References: RFC 9110 sections 15.5.14 (413) and 15.5.16 (415); RFC 9457 (the pro
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from fastapi.routing import APIRoute
-from starlette.routing import Match
 
 from app.deps import (
     PRINCIPAL_SCOPE_KEY,
@@ -183,14 +183,30 @@ class RequestGuard:
 
     def __init__(self, app):
         self.app = app
-        self._rules: list[tuple[APIRoute, RouteRule]] | None = None  # from the app's routes, on first use
+        # from the app's routes, on first use: (method, path) of routes without parameters, and the others
+        self._exact: dict[tuple[str, str], RouteRule] | None = None
+        self._patterned: list[tuple[str, re.Pattern, RouteRule]] = []
+
+    def _index(self, routes) -> None:
+        exact = {}
+        for route, rule in route_rules(routes):
+            for method in route.methods or ():
+                if route.param_convertors:
+                    self._patterned.append((method, route.path_regex, rule))
+                else:
+                    exact[(method, route.path)] = rule
+        self._exact = exact
 
     def _match(self, scope) -> RouteRule | None:
-        if self._rules is None:
-            self._rules = route_rules(scope["app"].router.routes)
-        for route, rule in self._rules:
-            match, _child = route.matches(scope)
-            if match is Match.FULL:
+        """The rule of the route that will answer (a dict lookup for a fixed path, e.g. POST /v1/batches)."""
+        if self._exact is None:
+            self._index(scope["app"].router.routes)
+        method, path = scope["method"], scope["path"]
+        rule = self._exact.get((method, path))
+        if rule is not None:
+            return rule
+        for route_method, regex, rule in self._patterned:
+            if route_method == method and regex.match(path):
                 return rule
         return None  # not ours (404, 405 or a mount): the app answers without reading a body
 
