@@ -216,3 +216,24 @@ def test_small_routes_still_answer(client, tokens):
     assert r.status_code == 201, r.text
     model_id = register_model(client, tokens["admin"], name="guard-2")
     assert client.get(f"/v1/vehicle-models/{model_id}", headers=bearer(tokens["viewer"])).status_code == 200
+
+
+def test_a_gzip_batch_over_the_limit_once_inflated_is_413(client, tokens):
+    bomb = gzip.compress(b'{"batch_id": "' + b" " * (2 * BATCH_LIMIT_BYTES) + b'"}', compresslevel=9)
+    assert len(bomb) < BATCH_LIMIT_BYTES // 10  # small on the wire
+    r = gzip_post(client, tokens["vehicle"], bomb)
+    assert r.status_code == 413 and "inflated" in r.json()["detail"]
+
+
+def test_a_batch_with_nan_still_reaches_validation(client, tokens):
+    # orjson refuses NaN; the standard decoder's fallback (after the UTF-8 and depth checks) parses it
+    r = client.post("/v1/batches", content=b'{"batch_id": "x", "sample_rate_hz": NaN}',
+                    headers={**bearer(tokens["vehicle"]), "Content-Type": "application/json"})
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"] != "the body is not valid JSON"
+
+
+def test_a_batch_that_is_not_json_is_422(client, tokens):
+    r = client.post("/v1/batches", content=b'{"batch_id": ',
+                    headers={**bearer(tokens["vehicle"]), "Content-Type": "application/json"})
+    assert r.status_code == 422 and r.json()["detail"] == "the body is not valid JSON"
