@@ -188,20 +188,23 @@ class RequestGuard:
         self._patterned: list[tuple[str, re.Pattern, RouteRule]] = []
 
     def _index(self, routes) -> None:
-        exact = {}
+        exact, patterned = {}, []
         for route, rule in route_rules(routes):
             for method in route.methods or ():
                 if route.param_convertors:
-                    self._patterned.append((method, route.path_regex, rule))
+                    patterned.append((method, route.path_regex, rule))
                 else:
                     exact[(method, route.path)] = rule
-        self._exact = exact
+        self._exact, self._patterned = exact, patterned
 
     def _match(self, scope) -> RouteRule | None:
         """The rule of the route that will answer (a dict lookup for a fixed path, e.g. POST /v1/batches)."""
         if self._exact is None:
             self._index(scope["app"].router.routes)
         method, path = scope["method"], scope["path"]
+        root_path = scope.get("root_path", "")
+        if root_path and path.startswith(root_path):  # behind a proxy's prefix: routes match without it
+            path = path[len(root_path):] or "/"
         rule = self._exact.get((method, path))
         if rule is not None:
             return rule
