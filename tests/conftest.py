@@ -320,7 +320,7 @@ def live_server(live_server_factory) -> LiveServer:
 #: simulated fleets): ``make test`` runs them, ``make test-fast`` (unit and contract tests) leaves them out.
 INTEGRATION_MODULES = frozenset({
     "test_api_e2e.py", "test_scaled.py", "test_map_browser.py", "test_packaging.py", "test_cli.py",
-    "test_cli_service.py", "test_processing_runs.py",
+    "test_cli_service.py", "test_processing_runs.py", "test_openapi_conformance.py", "test_cli_stream.py",
 })
 
 
