@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import sqlite3
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import datetime, timezone
@@ -90,6 +92,81 @@ def make_engine(url: str) -> Engine:
     return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20, **json_codec)
 
 
+# --------------------------------------------------------------------------- classifying failures
+
+#: SQLite primary result codes (https://www.sqlite.org/rescode.html): a write the storage refuses ...
+_SQLITE_STORAGE = {8: "read-only database", 13: "disk full", 14: "database file cannot be opened"}
+#: ... and a lock held by another connection (the busy timeout ran out): worth a retry, not a fault.
+_SQLITE_BUSY = {5: "database busy", 6: "database table locked"}
+#: PostgreSQL SQLSTATEs (Appendix A of its manual): class 53 insufficient resources, a read-only transaction.
+_PG_STORAGE = {"53100": "disk full", "53200": "out of memory", "25006": "read-only database"}
+
+
+def _chain(exc: BaseException):
+    """``exc`` and its causes: SQLAlchemy's ``.orig`` (the DB-API error) and ``__cause__``/``__context__``."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        yield exc
+        exc = getattr(exc, "orig", None) or exc.__cause__ or exc.__context__
+
+
+def storage_fault(exc: BaseException) -> str | None:
+    """Why the database cannot store anything now (``"disk full"``, ``"read-only database"``), or None.
+
+    A fault that lasts until an operator clears it: the API answers 503 and ``/readyz`` not ready.
+    SQLite's result code (``sqlite3.Error.sqlite_errorcode``, Python 3.11) or PostgreSQL's SQLSTATE.
+    """
+    for e in _chain(exc):
+        if isinstance(e, sqlite3.Error):
+            code = getattr(e, "sqlite_errorcode", None)
+            if code is not None and code & 0xFF in _SQLITE_STORAGE:  # extended codes keep the primary in the low byte
+                return _SQLITE_STORAGE[code & 0xFF]
+            msg = str(e).lower()
+            if "disk is full" in msg:
+                return "disk full"
+            if "readonly database" in msg or "read-only" in msg:
+                return "read-only database"
+        sqlstate = getattr(e, "sqlstate", None)
+        if isinstance(sqlstate, str) and sqlstate in _PG_STORAGE:
+            return _PG_STORAGE[sqlstate]
+        if isinstance(e, OSError) and e.errno in (28, 30):  # ENOSPC, EROFS
+            return "disk full" if e.errno == 28 else "read-only file system"
+    return None
+
+
+def transient_cause(exc: BaseException) -> str | None:
+    """Why ``exc`` is worth another attempt later, or None when it is permanent (the data, the model, a bug).
+
+    Transient: a timeout (the observer synthesis not finishing within its bound:
+    ``estimator.observer.SynthesisError`` saying "did not finish within", or its subclass
+    ``SynthesisTimeout``; ``TimeoutError``), a lost or refused database connection (SQLAlchemy's
+    ``connection_invalidated``, psycopg's ``OperationalError``), a lock held too long, and the storage
+    faults of :func:`storage_fault`.
+    """
+    fault = storage_fault(exc)
+    if fault is not None:
+        return fault
+    for e in _chain(exc):
+        names = {c.__name__ for c in type(e).__mro__}
+        if "SynthesisTimeout" in names or ("SynthesisError" in names and "did not finish within" in str(e)):
+            return "observer synthesis timed out"
+        if isinstance(e, TimeoutError):
+            return "timed out"
+        if getattr(e, "connection_invalidated", False):
+            return "database connection lost"
+        if isinstance(e, sqlite3.Error):
+            code = getattr(e, "sqlite_errorcode", None)
+            if code is not None and code & 0xFF in _SQLITE_BUSY:
+                return _SQLITE_BUSY[code & 0xFF]
+        if type(e).__module__.startswith("psycopg") and "OperationalError" in names:
+            return "database connection lost"
+    return None
+
+
+# --------------------------------------------------------------------------- the database
+
+
 #: tables whose committed changes the road-ahead read model must see (``Database.write_seq``)
 WATCHED_TABLES = frozenset({"segments", "segment_links"})
 
@@ -107,6 +184,7 @@ class Database:
         self.sessionmaker = sessionmaker(self.engine, expire_on_commit=False)
         self._seq = itertools.count(1)
         self.write_seq = 0
+        self._storage_fault: tuple[str, float] | None = None  # (reason, time.monotonic()) of the newest one
         event.listen(self.sessionmaker, "after_flush", self._after_flush)
         event.listen(self.sessionmaker, "do_orm_execute", self._orm_execute)
         event.listen(self.sessionmaker, "after_commit", self._after_commit)
@@ -133,6 +211,43 @@ class Database:
     @staticmethod
     def _after_rollback(session) -> None:
         session.info.pop("watched_write", None)
+
+    def note_storage_fault(self, reason: str) -> None:
+        """A write was refused for ``reason`` (:func:`storage_fault`): readiness probes until a write works."""
+        self._storage_fault = (reason, time.monotonic())
+
+    def storage_problem(self) -> str | None:
+        """Why the database cannot store anything now, or None (``/readyz``).
+
+        Read-only is checked on every call (cheap: SQLite's ``query_only``, PostgreSQL's
+        ``transaction_read_only``). After a refused write (:meth:`note_storage_fault`), a write is
+        tried and rolled back (a table made in a transaction: it needs a new page, so a full SQLite
+        file refuses it too), until one succeeds.
+        """
+        with self.engine.connect() as conn:
+            if self.is_sqlite:
+                if conn.exec_driver_sql("PRAGMA query_only").scalar():
+                    return "read-only database"
+            elif conn.exec_driver_sql("SHOW transaction_read_only").scalar() == "on":
+                return "read-only database"
+            conn.rollback()
+            if self._storage_fault is None:
+                return None
+            try:
+                if self.is_sqlite:
+                    conn.exec_driver_sql("BEGIN IMMEDIATE")
+                conn.exec_driver_sql("CREATE TABLE roadahead_write_probe (x BLOB)")
+                conn.exec_driver_sql("INSERT INTO roadahead_write_probe VALUES (zeroblob(8192))" if self.is_sqlite
+                                     else "INSERT INTO roadahead_write_probe VALUES (decode(repeat('00', 8192), 'hex'))")
+            except Exception as exc:  # noqa: BLE001 - the probe's answer
+                reason = storage_fault(exc)
+                if reason is not None:
+                    return reason
+                raise
+            finally:
+                conn.rollback()  # pysqlite rolls the BEGIN IMMEDIATE back too: nothing of the probe stays
+        self._storage_fault = None
+        return None
 
     @property
     def is_sqlite(self) -> bool:

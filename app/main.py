@@ -28,7 +28,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         db = Database(settings.database_url)
         metrics = Metrics()
-        dispatcher = EmbeddedDispatcher(db, settings, metrics) if settings.embedded else CeleryDispatcher(settings)
+        dispatcher = EmbeddedDispatcher(db, settings, metrics) if settings.embedded else CeleryDispatcher(settings, metrics)
         sweeper = Sweeper(db=db, settings=settings, dispatcher=dispatcher)
         app.state.db, app.state.settings, app.state.metrics = db, settings, metrics
         app.state.dispatcher = dispatcher

@@ -6,14 +6,20 @@ validation errors name each bad field by its JSON path.
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import DBAPIError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+log = logging.getLogger("roadahead.api")
+
 PROBLEM_JSON = "application/problem+json"
+#: Retry-After of a 503 from an unavailable database [s]: about what an operator needs to free space.
+RETRY_AFTER_S = 30
 _TITLES = {400: "Bad Request", 401: "Unauthorized", 403: "Forbidden", 404: "Not Found", 405: "Method Not Allowed",
            409: "Conflict", 413: "Content Too Large", 415: "Unsupported Media Type", 422: "Unprocessable Content",
            500: "Internal Server Error", 503: "Service Unavailable"}
@@ -63,6 +69,22 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http(_req: Request, exc: StarletteHTTPException):
         return problem_response(exc.status_code, str(exc.detail), headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(DBAPIError)
+    async def _database(req: Request, exc: DBAPIError):
+        # a full or read-only database, a lost connection: 503 while it lasts (``/readyz`` says why)
+        from app.db import storage_fault, transient_cause
+
+        reason = storage_fault(exc)
+        if reason is not None:
+            req.app.state.db.note_storage_fault(reason)
+        reason = reason or transient_cause(exc)
+        if reason is None:
+            log.error("internal error", exc_info=exc)
+            return problem_response(500, f"internal error ({type(exc).__name__})")
+        log.warning("database unavailable (%s): %s", reason, exc)
+        return problem_response(503, f"the database cannot serve this now: {reason}",
+                                headers={"Retry-After": str(RETRY_AFTER_S)})
 
     @app.exception_handler(Exception)
     async def _unexpected(_req: Request, exc: Exception):  # never leak a traceback

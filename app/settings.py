@@ -27,6 +27,10 @@ class Settings(BaseSettings):
     # a received batch is worked on this long after it arrives, so a backlog's chunks come as one run
     dispatch_delay_s: float = Field(0.25, ge=0, le=60)
     stuck_after_s: float = Field(300.0, gt=0)  # a batch 'processing' this long is taken as orphaned
+    # transient failures (a timeout, a lost connection, a worker lost): retried with exponential backoff
+    max_attempts: int = Field(8, ge=1, le=100)  # attempts before a batch failing transiently ends failed
+    retry_base_s: float = Field(5.0, gt=0)  # the first retry's mean delay; doubled each attempt
+    retry_max_s: float = Field(600.0, gt=0)  # the longest retry delay
     recency_tau_days: float = Field(180.0, gt=0)  # pooling weight e-folding time
     h3_resolution: int = Field(10, ge=7, le=12)
     worker_name: str | None = Field(None, max_length=100)  # written on the batches a worker claims; default host:pid

@@ -28,7 +28,10 @@ class Batch(Base):
     claim_token: Mapped[str | None] = mapped_column(String(36), nullable=True)
     claimed_by: Mapped[str | None] = mapped_column(String(100), nullable=True)  # the worker (host:pid or its name)
     processed_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
-    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)  # claims that went on to process it (deferrals not)
+    # queued after a transient failure: not claimed before this time (exponential backoff with jitter)
+    next_attempt_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    last_error: Mapped[str | None] = mapped_column(Text, nullable=True)  # the newest failure, transient or not
     processing_seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
 
     __table_args__ = (Index("ix_batches_trip", "vehicle_id", "trip_id", "seq"),)

@@ -1,11 +1,17 @@
 """Processing one batch: claim it, run the estimator with the trip's carried state, pool, mark done.
 
 Idempotent and safe to run twice or concurrently (a task takes a batch id
-and re-fetches): a batch is *claimed* by an atomic update (queued, or
-processing for longer than ``stuck_after_s``, to ``processing`` with a fresh
-claim token); the pooling, the trip state and ``done`` are written in one
-transaction that only commits while the claim is still ours, so a batch
-processed twice is counted once.
+and re-fetches): a batch is *claimed* by an atomic update (queued and due, to
+``processing`` with a fresh claim token); the pooling, the trip state and
+``done`` are written in one transaction that only commits while the claim is
+still ours, so a batch processed twice is counted once.
+
+Failures (``app.batches.retry``): a transient one (``app.db.transient_cause``:
+a timeout, a lost connection, a storage fault, or a claim held longer than
+``stuck_after_s``, its worker lost) puts the batch back in the queue with
+``next_attempt_at`` (exponential backoff with jitter), until ``max_attempts``;
+any other ends it ``failed`` at once. ``attempts`` counts the claims that went
+on to process a batch: a deferred chunk's claim is given back uncounted.
 
 Order within a trip: chunk ``seq`` continues the estimator state left by
 ``seq - 1``. A chunk whose predecessor has not arrived waits (it stays
@@ -53,7 +59,8 @@ from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchBody, TripState
 from app.batches.service import load_parsed
-from app.db import Database, utcnow
+from app.batches.retry import gave_up_message, retry_delay_s
+from app.db import Database, storage_fault, transient_cause, utcnow
 from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
@@ -67,13 +74,14 @@ AXLE_OF_CORNER = {"FL": "front", "FR": "front", "RL": "rear", "RR": "rear"}
 
 @dataclass
 class Outcome:
-    status: str  # done | failed | deferred | skipped
+    status: str  # done | failed | retry (queued again after a transient failure) | deferred | skipped
     detail: str = ""
     next_batch_id: str | None = None
     seconds: float = 0.0
     samples: int = 0
     batches: int = 1  # chunks this outcome covers (a run: more than one)
     covered: tuple[str, ...] = ()  # the batch ids this run marked done (the first one's included)
+    retry_in_s: float | None = None  # retry: not claimed again before this many seconds
 
 
 #: The most consecutive queued chunks of one trip processed as one run (one claim, one transaction).
@@ -82,14 +90,14 @@ RUN_MAX_CHUNKS = 16
 
 # The statements run for every batch, built once (Core, on the tables: no ORM statement to build per call).
 _B, _TS = Batch.__table__, TripState.__table__
-_CLAIM = (update(_B).where(_B.c.batch_id == bindparam("b_id"),
-                           or_(_B.c.status == "queued",
-                               (_B.c.status == "processing") & (_B.c.claimed_at < bindparam("b_stuck_before"))))
+# a queued batch whose retry time (if any) has come; a stuck claim is taken over by _take_over_stuck
+_CLAIM = (update(_B).where(_B.c.batch_id == bindparam("b_id"), _B.c.status == "queued",
+                           or_(_B.c.next_attempt_at.is_(None), _B.c.next_attempt_at <= bindparam("b_now")))
           .values(status="processing", claimed_at=bindparam("b_now"), claim_token=bindparam("b_token"),
                   claimed_by=bindparam("b_by"), attempts=_B.c.attempts + 1))
 _BB = BatchBody.__table__
 _LOAD = (select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _BB.c.body, _B.c.start_time,
-                _B.c.received_at).join(_BB, _BB.c.batch_id == _B.c.batch_id).where(_B.c.batch_id == bindparam("b_id")))
+                _B.c.received_at, _B.c.attempts).join(_BB, _BB.c.batch_id == _B.c.batch_id).where(_B.c.batch_id == bindparam("b_id")))
 _STATES = select(_TS.c.corner, _TS.c.next_seq, _TS.c.version).where(_TS.c.vehicle_id == bindparam("b_vid"),
                                                                     _TS.c.trip_id == bindparam("b_tid"))
 _STATE_BLOB = select(_TS.c.state).where(_TS.c.vehicle_id == bindparam("b_vid"), _TS.c.trip_id == bindparam("b_tid"),
@@ -98,7 +106,7 @@ _PREV_STATUS = select(_B.c.status).where(_B.c.vehicle_id == bindparam("b_vid"), 
                                          _B.c.seq == bindparam("b_seq")).limit(1)
 _DONE = (update(_B).where(_B.c.batch_id.in_(bindparam("b_ids", expanding=True)),
                           _B.c.claim_token == bindparam("b_token"), _B.c.status == "processing")
-         .values(status="done", error=None, processed_at=bindparam("b_now"), claim_token=None,
+         .values(status="done", error=None, next_attempt_at=None, processed_at=bindparam("b_now"), claim_token=None,
                  processing_seconds=bindparam("b_seconds")))
 _STATES_FOR_UPDATE = select(_TS.c.corner, _TS.c.next_seq, _TS.c.last_segment_id, _TS.c.version).where(
     _TS.c.vehicle_id == bindparam("b_vid"), _TS.c.trip_id == bindparam("b_tid")).with_for_update()
@@ -121,10 +129,16 @@ _CLAIM_MANY = (update(_B).where(_B.c.batch_id.in_(bindparam("b_ids", expanding=T
                .values(status="processing", claimed_at=bindparam("b_now"), claim_token=bindparam("b_token"),
                        claimed_by=bindparam("b_by"), attempts=_B.c.attempts + 1))
 _LOAD_MANY = (select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _BB.c.body, _B.c.start_time,
-                     _B.c.received_at).join(_BB, _BB.c.batch_id == _B.c.batch_id)
+                     _B.c.received_at, _B.c.attempts).join(_BB, _BB.c.batch_id == _B.c.batch_id)
               .where(_B.c.batch_id.in_(bindparam("b_ids", expanding=True)), _B.c.claim_token == bindparam("b_token")))
+# a claim given back unused (a deferred chunk, a run's tail): not an attempt
 _RELEASE = (update(_B).where(_B.c.batch_id == bindparam("b_id"), _B.c.claim_token == bindparam("b_token"))
-            .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None))
+            .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None, attempts=_B.c.attempts - 1))
+# a claim whose failure could not be recorded: back in the queue, the attempt counted
+_RELEASE_TRIED = (update(_B).where(_B.c.batch_id == bindparam("b_id"), _B.c.claim_token == bindparam("b_token"))
+                  .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None))
+_STUCK = select(_B.c.attempts, _B.c.claim_token, _B.c.claimed_by, _B.c.claimed_at).where(
+    _B.c.batch_id == bindparam("b_id"), _B.c.status == "processing", _B.c.claimed_at < bindparam("b_stuck_before"))
 
 
 def _others_stmt(sqlite: bool):
@@ -147,13 +161,32 @@ def worker_name(settings: Settings) -> str:
     return settings.worker_name or f"{socket.gethostname()}:{os.getpid()}"
 
 
-def _claim(session: Session, batch_id: str, stuck_after_s: float, by: str) -> str | None:
+def _claim(session: Session, batch_id: str, by: str) -> str | None:
     token = str(uuid.uuid4())
-    now = utcnow()
-    res = session.execute(_CLAIM, {"b_id": batch_id, "b_stuck_before": now - timedelta(seconds=stuck_after_s),
-                                   "b_now": now, "b_token": token, "b_by": by})
+    res = session.execute(_CLAIM, {"b_id": batch_id, "b_now": utcnow(), "b_token": token, "b_by": by})
     session.commit()
     return token if res.rowcount == 1 else None
+
+
+def _take_over_stuck(db: Database, settings: Settings, batch_id: str) -> Outcome | None:
+    """A claim held longer than ``stuck_after_s`` (its worker was lost mid-batch): a transient failure.
+
+    The batch goes back to the queue with a retry time, or ends failed after ``max_attempts``;
+    None if it is not stuck. Conditional on the stuck claim's token, so two sweeps take it over once.
+    """
+    with db.session() as s:
+        now = utcnow()
+        row = s.execute(_STUCK, {"b_id": batch_id,
+                                 "b_stuck_before": now - timedelta(seconds=settings.stuck_after_s)}).first()
+        if row is None:
+            return None
+        message = f"worker {row.claimed_by or '?'} lost mid-batch (claimed at {row.claimed_at}, not finished)"
+        out = _failure_outcome(settings, attempts=row.attempts, cause="worker lost", message=message)
+        s.execute(_outcome_update(out, message, now).where(Batch.batch_id == batch_id,
+                                                            Batch.claim_token == row.claim_token))
+        s.commit()
+    log.warning("batch %s: %s; %s", batch_id, message, out.detail)
+    return out
 
 
 def _release(session: Session, batch_id: str, token: str) -> None:
@@ -161,11 +194,59 @@ def _release(session: Session, batch_id: str, token: str) -> None:
     session.commit()
 
 
-def _fail(db: Database, batch_id: str, token: str, message: str) -> None:
-    with db.session() as s:
-        s.execute(update(Batch).where(Batch.batch_id == batch_id, Batch.claim_token == token)
-                  .values(status="failed", error=message[:2000], processed_at=utcnow(), claim_token=None))
-        s.commit()
+def _failure_outcome(settings: Settings, *, attempts: int, cause: str | None, message: str) -> Outcome:
+    """What a failure after ``attempts`` attempts makes of a batch: ``failed`` or ``retry`` (``cause``: transient)."""
+    if cause is None:
+        return Outcome("failed", message)
+    if attempts >= settings.max_attempts:
+        return Outcome("failed", gave_up_message(cause=cause, attempts=attempts, error=message))
+    delay = retry_delay_s(attempts=attempts, base_s=settings.retry_base_s, max_s=settings.retry_max_s)
+    return Outcome("retry", f"transient failure ({cause}), attempt {attempts} of {settings.max_attempts}: {message}",
+                   retry_in_s=delay)
+
+
+def _outcome_update(out: Outcome, message: str, now):
+    if out.status == "failed":
+        values = dict(status="failed", error=out.detail[:2000], processed_at=now, next_attempt_at=None)
+    else:
+        values = dict(status="queued", claimed_at=None, next_attempt_at=now + timedelta(seconds=out.retry_in_s))
+    return update(Batch).values(claim_token=None, last_error=message[:2000], **values)
+
+
+def _fail(db: Database, settings: Settings, batch_id: str, token: str, exc: BaseException, *, attempts: int) -> Outcome:
+    """Record a failure of the claimed batch: ``failed`` at once when permanent, else queued for a retry.
+
+    A permanent failure's traceback is logged. When the failure cannot be written (the database
+    refuses writes), the claim is given back (queued, the attempt counted), so the batch is not
+    left ``processing``; when even that fails, the sweep takes it over after ``stuck_after_s``.
+    """
+    message = f"{type(exc).__name__}: {exc}"
+    cause = transient_cause(exc)
+    out = _failure_outcome(settings, attempts=attempts, cause=cause, message=message)
+    if cause is None:
+        log.error("batch %s failed", batch_id, exc_info=exc)
+    else:
+        log.warning("batch %s: %s", batch_id, out.detail)
+    fault = storage_fault(exc)
+    if fault is not None:
+        db.note_storage_fault(fault)
+    try:
+        with db.session() as s:
+            s.execute(_outcome_update(out, message, utcnow()).where(Batch.batch_id == batch_id,
+                                                                     Batch.claim_token == token))
+            s.commit()
+    except Exception as write_exc:  # noqa: BLE001 - the failure stays unwritten: give the claim back at least
+        log.error("batch %s: its failure could not be recorded (%s); released", batch_id, write_exc)
+        if storage_fault(write_exc) is not None:
+            db.note_storage_fault(storage_fault(write_exc))
+        try:
+            with db.session() as s:
+                s.execute(_RELEASE_TRIED, {"b_id": batch_id, "b_token": token})
+                s.commit()
+        except Exception:  # noqa: BLE001 - nothing can be written: the sweep's takeover will
+            log.exception("batch %s: its claim could not be released either", batch_id)
+        return Outcome("retry", f"failure not recorded, released: {message}", retry_in_s=settings.retry_base_s)
+    return out
 
 
 def _aware(t):
@@ -176,15 +257,16 @@ def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_ch
     """Process a batch, and its queued successors with it as one run (see the module's docstring)."""
     t0 = time.perf_counter()
     with db.session() as s:
-        token = _claim(s, batch_id, settings.stuck_after_s, worker_name(settings))
+        token = _claim(s, batch_id, worker_name(settings))
         if token is None:
-            return Outcome("skipped", "not queued (done, failed, or being processed)")
+            taken = _take_over_stuck(db, settings, batch_id)
+            return taken or Outcome("skipped", "not queued (done, failed, being processed, or waiting to retry)")
         batch = s.execute(_LOAD, {"b_id": batch_id}).one()
         try:
             decision, states = _order_decision(s, batch, settings)
         except Exception as exc:  # noqa: BLE001 - any failure is recorded on the batch
-            _fail(db, batch_id, token, f"{type(exc).__name__}: {exc}")
-            return Outcome("failed", str(exc))
+            s.rollback()
+            return _fail(db, settings, batch_id, token, exc, attempts=batch.attempts)
         if decision == "wait":
             _release(s, batch_id, token)
             return Outcome("deferred", "waiting for the previous chunk")
@@ -195,11 +277,15 @@ def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_ch
             return _run(db=db, settings=settings, run=run, token=token, continue_state=decision == "continue",
                         t0=t0, session=s, states=states)
         except Exception as exc:  # noqa: BLE001 - one bad batch never stops the others
-            log.exception("batch %s failed", batch_id)
             s.rollback()
-            _fail(db, batch_id, token, f"{type(exc).__name__}: {exc}")
-            _release_all(db, [b.batch_id for b in run[1:]], token)
-            return Outcome("failed", str(exc), next_batch_id=run[1].batch_id if len(run) > 1 else None)
+            out = _fail(db, settings, batch_id, token, exc, attempts=batch.attempts)
+            try:
+                _release_all(db, [b.batch_id for b in run[1:]], token)
+            except Exception:  # noqa: BLE001 - unreleased, they are taken over when stuck
+                log.exception("batch %s: the run's other chunks could not be released", batch_id)
+            if out.status == "failed" and len(run) > 1:  # a retry goes on with the trip in order, later
+                out.next_batch_id = run[1].batch_id
+            return out
 
 
 def _claim_successors(s: Session, batch, token: str, run_max_chunks: int, by: str) -> list:
@@ -417,8 +503,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
         except Exception as exc:  # noqa: BLE001 - the first chunk's failure is the caller's; a later one ends the run
             if i == 0:
                 raise
-            log.exception("batch %s failed", batch.batch_id)
-            failure = (batch.batch_id, f"{type(exc).__name__}: {exc}")
+            failure = (batch, exc)
             break
     if defer:
         try:
@@ -449,7 +534,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
         for name, version in written.items():
             PROCESSORS.put((str(db.url), run[0].vehicle_id, run[0].trip_id, name), version, tps[name])
     if failure is not None:
-        _fail(db, failure[0], token, failure[1])
+        _fail(db, settings, failure[0].batch_id, token, failure[1], attempts=failure[0].attempts)
     _release_all(db, rest, token)
     if outcome.status == "done" and (failure is not None or rest):
         outcome.next_batch_id = rest[0] if rest else outcome.next_batch_id

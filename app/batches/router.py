@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Annotated, Literal
 
 # Inflating gzip bodies: ISA-L's igzip through python-isal (zlib's API), 2.8x zlib's inflate on a 10 s batch
@@ -23,6 +24,7 @@ from app.deps import AdminDep, PrincipalDep, SessionDep, VehicleDep
 from app.problems import Problem
 
 router = APIRouter(prefix="/v1", tags=["batches"])
+log = logging.getLogger("roadahead.api")
 
 _BODY_SCHEMA = {"$ref": "#/components/schemas/BatchIn"}  # filled in by app.main's OpenAPI hook
 
@@ -54,6 +56,16 @@ async def read_body_limited(request: Request, limit: int) -> bytes:
     return bytes(out)
 
 
+def _dispatch_after_commit(request: Request, batch_id: str) -> None:
+    """Publish "work on ``batch_id``" (only after the commit): a broker that fails it is logged and counted,
+    not the caller's error; the batch is stored and queued, and the sweep dispatches it later."""
+    try:
+        request.app.state.dispatcher.dispatch(batch_id)
+    except Exception as exc:  # noqa: BLE001 - DispatchFailed, or whatever a dispatcher raises: never a 500 here
+        log.warning("batch %s stored, its dispatch failed (the sweep retries): %s", batch_id, exc)
+        request.app.state.metrics.dispatch_failures.inc()
+
+
 @router.post("/batches", status_code=202, response_model=BatchAccepted,
              responses={200: {"model": BatchOut, "description": "the same batch was already stored"},
                         409: {"description": "same batch_id, different body"}, 413: {}, 415: {}, 422: {}},
@@ -78,7 +90,7 @@ async def post_batch(request: Request, vehicle: VehicleDep):
         batch, created = service.store_batch(session=session, vehicle_id=vehicle.vehicle_id, raw=raw, parsed=parsed)
         if not created:
             return JSONResponse(service.batch_out(session=session, batch=batch), status_code=200)
-    request.app.state.dispatcher.dispatch(batch.batch_id)  # only after the commit
+    _dispatch_after_commit(request, batch.batch_id)
     request.app.state.metrics.batches_received.inc()
     # the BatchAccepted body as it is (response_model documents it; returning the response skips FastAPI's
     # validation and encoding of the model, a fixed cost every post)
@@ -111,7 +123,7 @@ def reprocess_batch(batch_id: str, request: Request, session: SessionDep, _admin
         raise Problem(409, f"batch {batch_id} is {batch.status}; only failed or queued batches are re-run")
     service.requeue(session, [batch_id])
     session.commit()
-    request.app.state.dispatcher.dispatch(batch_id)  # only after the commit
+    _dispatch_after_commit(request, batch_id)
     return BatchAccepted(batch_id=batch_id, status="queued", status_url=f"/v1/batches/{batch_id}")
 
 

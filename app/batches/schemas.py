@@ -54,6 +54,9 @@ class BatchOut(BaseModel):
     received_at: str
     processed_at: str | None
     segments: list[BatchSegmentOut]
+    attempts: int = Field(0, description="attempts at processing it (a chunk waiting for its predecessor is none)")
+    next_attempt_at: str | None = Field(None, description="queued after a transient failure: not tried before this")
+    last_error: str | None = Field(None, description="the newest failure, also a transient one retried since")
 
 
 class BatchListItem(BaseModel):
@@ -67,6 +70,8 @@ class BatchListItem(BaseModel):
     processed_at: str | None
     attempts: int
     claimed_by: str | None = Field(description="the worker holding it (processing) or that processed it last")
+    next_attempt_at: str | None = None
+    last_error: str | None = None
 
 
 class BatchCounts(BaseModel):

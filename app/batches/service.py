@@ -102,6 +102,8 @@ def batch_out(*, session: Session, batch: Batch) -> dict:
         "error": batch.error, "received_at": iso_utc(batch.received_at), "processed_at": iso_utc(batch.processed_at),
         "segments": [{"segment_id": s.segment_id, "corner": s.corner, "iso_class": s.iso_class,
                       "gd_n0_m3": s.gd_n0_m3} for s in segs],
+        "attempts": batch.attempts or 0, "next_attempt_at": iso_utc(batch.next_attempt_at) if
+        batch.status == "queued" else None, "last_error": batch.last_error,
     }
 
 
@@ -113,7 +115,8 @@ def requeue(session: Session, batch_ids: list[str]) -> None:
     """Put stored batches back in the queue: claim, error and claim time cleared (the caller commits)."""
     if batch_ids:
         session.execute(update(Batch).where(Batch.batch_id.in_(batch_ids))
-                        .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None, error=None))
+                        .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None, error=None,
+                                next_attempt_at=None, attempts=0))
 
 
 def _cursor_encode(received_at, batch_id: str) -> str:
@@ -151,7 +154,8 @@ def list_batches(*, session: Session, vehicle_id: str | None, status: str | None
         "batches": [{"batch_id": b.batch_id, "trip_id": b.trip_id, "seq": b.seq, "vehicle_id": b.vehicle_id,
                      "status": b.status, "error": b.error, "received_at": iso_utc(b.received_at),
                      "processed_at": iso_utc(b.processed_at), "attempts": b.attempts,
-                     "claimed_by": b.claimed_by} for b in rows],
+                     "claimed_by": b.claimed_by, "last_error": b.last_error,
+                     "next_attempt_at": iso_utc(b.next_attempt_at) if b.status == "queued" else None} for b in rows],
         "next_cursor": _cursor_encode(rows[-1].received_at, rows[-1].batch_id) if more else None,
         "counts": counts,
     }

@@ -25,6 +25,9 @@ class Metrics:
         self.processing = Histogram("roadahead_batch_processing_seconds", "Time to process one batch",
                                     buckets=(0.01, 0.05, 0.1, 0.25, 0.5, 1, 2, 5, 10, 30, 60),
                                     registry=self.registry)
+        self.dispatch_failures = Counter("roadahead_dispatch_failures_total",
+                                         "Batches stored whose dispatch to the broker failed (the sweep retries)",
+                                         registry=self.registry)
         self.outcomes = Counter("roadahead_batch_outcomes_total", "Processing outcomes", ["outcome"],
                                 registry=self.registry)
 

@@ -14,6 +14,11 @@ daemonic pool child may do (``multiprocessing`` refuses). It consumes the queue
 ``roadahead``, or ``ROADAHEAD_CELERY_QUEUE`` when set (deployments sharing one
 broker keep apart); pass ``-Q`` only to override.
 
+Workers sweep too (``app.worker.dispatch.sweep_once``, every ``sweep_interval_s``, from the
+worker's main process): a deployment whose API is down or restarting still retries and recovers
+its batches. On PostgreSQL one sweeper runs at a time (an advisory lock); on SQLite the embedded
+API process is the only sweeper, and workers do not sweep.
+
 ``celery`` is built on first access (PEP 562 module ``__getattr__``), so
 importing this module without ``ROADAHEAD_BROKER_URL`` costs and breaks nothing.
 """
@@ -24,6 +29,7 @@ import os
 import threading
 
 from celery import Celery
+from celery.signals import worker_ready, worker_shutdown
 
 from app.settings import Settings, get_settings
 
@@ -67,9 +73,52 @@ def make_celery(settings: Settings) -> Celery:
         out = process_batch(db=_database(settings.database_url), settings=settings, batch_id=batch_id)
         if out.next_batch_id:
             self.app.send_task(TASK, args=[out.next_batch_id])
+        if out.status == "retry" and out.retry_in_s is not None:  # the sweep would too, once due
+            self.app.send_task(TASK, args=[batch_id], countdown=out.retry_in_s)
         return out.status
 
     return app
+
+
+class _AppPublisher:
+    """A dispatcher (``dispatch(batch_id, delay_s=...)``) that publishes on the worker's own Celery app."""
+
+    def __init__(self, celery: Celery, metrics=None):
+        self.celery, self.metrics = celery, metrics
+
+    def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None:
+        from app.worker.dispatch import PUBLISH_RETRY, DispatchFailed
+
+        try:
+            self.celery.send_task(TASK, args=[batch_id], countdown=delay_s or None, retry=True,
+                                  retry_policy=PUBLISH_RETRY)
+        except Exception as exc:  # noqa: BLE001 - the transport's errors: the next sweep tries again
+            raise DispatchFailed(f"publishing batch {batch_id} failed: {type(exc).__name__}: {exc}") from exc
+
+
+_SWEEPER: list = []
+
+
+@worker_ready.connect
+def _start_sweeper(sender=None, **_kwargs) -> None:
+    """In the worker's main process: sweep on PostgreSQL (one sweeper at a time, ``sweep_once``'s lock)."""
+    from app.db import Database
+    from app.worker.dispatch import Sweeper
+
+    settings = get_settings()
+    if settings.database_url.startswith("sqlite") or _SWEEPER:
+        return
+    app = getattr(sender, "app", None) or celery_from_env()
+    # its own Database, not _database(): pool children forked later must not share its connections
+    sweeper = Sweeper(db=Database(settings.database_url), settings=settings, dispatcher=_AppPublisher(app))
+    sweeper.start()
+    _SWEEPER.append(sweeper)
+
+
+@worker_shutdown.connect
+def _stop_sweeper(**_kwargs) -> None:
+    while _SWEEPER:
+        _SWEEPER.pop().stop()
 
 
 def celery_from_env() -> Celery:

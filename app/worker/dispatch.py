@@ -25,7 +25,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from datetime import timedelta
 
-from sqlalchemy import or_, select
+from sqlalchemy import or_, select, text
 
 from app.batches.models import Batch
 from app.batches.processing import process_batch
@@ -127,6 +127,8 @@ class EmbeddedDispatcher:
                         self._inflight.discard(bid)
         if out is not None and out.next_batch_id:
             self.dispatch(out.next_batch_id)
+        if out is not None and out.status == "retry" and out.retry_in_s is not None:
+            self.dispatch(batch_id, delay_s=out.retry_in_s)  # the sweep would too, once due
 
     def alive(self) -> bool:
         return not self.pool._shutdown  # noqa: SLF001
@@ -140,21 +142,37 @@ class EmbeddedDispatcher:
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
+class DispatchFailed(RuntimeError):
+    """The broker did not take the task (the batch stays queued in the database for the sweep)."""
+
+
+#: kombu's publish retry policy: one retry after 0.2 s, so an unreachable broker costs a request ~0.2 s, not ~1 s.
+PUBLISH_RETRY = {"max_retries": 1, "interval_start": 0.2, "interval_step": 0.2, "interval_max": 0.2}
+
+
 class CeleryDispatcher:
     """Celery on the broker (scaled)."""
 
     kind = "celery"
 
-    def __init__(self, settings: Settings):
+    def __init__(self, settings: Settings, metrics=None):
         from app.worker.celery_app import make_celery
 
-        self.settings = settings
+        self.settings, self.metrics = settings, metrics
         self.celery = make_celery(settings)
 
     def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None:
-        """Publish the task, due ``delay_s`` from now (default ``dispatch_delay_s``: Celery's countdown)."""
+        """Publish the task, due ``delay_s`` from now (default ``dispatch_delay_s``: Celery's countdown).
+
+        Raises :class:`DispatchFailed` when the broker cannot be reached (after one quick retry: the
+        batch is stored, and the sweep dispatches it later).
+        """
         delay = self.settings.dispatch_delay_s if delay_s is None else delay_s
-        self.celery.send_task("roadahead.process_batch", args=[batch_id], countdown=delay if delay > 0 else None)
+        try:
+            self.celery.send_task("roadahead.process_batch", args=[batch_id], countdown=delay if delay > 0 else None,
+                                  retry=True, retry_policy=PUBLISH_RETRY)
+        except Exception as exc:  # noqa: BLE001 - kombu's and the transport's errors alike
+            raise DispatchFailed(f"publishing batch {batch_id} failed: {type(exc).__name__}: {exc}") from exc
 
     def alive(self) -> bool:
         try:
@@ -171,16 +189,43 @@ class CeleryDispatcher:
         pass
 
 
-def sweep_once(*, db: Database, settings: Settings, dispatcher) -> int:
-    """Dispatch every batch left queued, or processing for longer than ``stuck_after_s``."""
+#: The advisory lock key of the sweep on PostgreSQL (one sweeper at a time per database): "RASWEEP1".
+SWEEP_LOCK_KEY = int.from_bytes(b"RASWEEP1", "big") & 0x7FFF_FFFF_FFFF_FFFF
+
+
+def sweep_once(*, db: Database, settings: Settings, dispatcher) -> int | None:
+    """Dispatch every batch queued and due, or processing for longer than ``stuck_after_s``.
+
+    On PostgreSQL only one process sweeps at a time (``pg_try_advisory_lock``): None when another
+    holds the lock. A batch whose dispatch fails stays queued for the next sweep.
+    """
+    if db.is_sqlite:
+        return _sweep(db=db, settings=settings, dispatcher=dispatcher)
+    with db.engine.connect() as conn:
+        if not conn.execute(text("SELECT pg_try_advisory_lock(:k)"), {"k": SWEEP_LOCK_KEY}).scalar():
+            return None
+        try:
+            return _sweep(db=db, settings=settings, dispatcher=dispatcher)
+        finally:
+            conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": SWEEP_LOCK_KEY})
+            conn.commit()
+
+
+def _sweep(*, db: Database, settings: Settings, dispatcher) -> int:
     now = utcnow()
     with db.session() as s:
         ids = s.scalars(select(Batch.batch_id).where(or_(
-            Batch.status == "queued",
+            (Batch.status == "queued") & or_(Batch.next_attempt_at.is_(None), Batch.next_attempt_at <= now),
             (Batch.status == "processing") & (Batch.claimed_at < now - timedelta(seconds=settings.stuck_after_s)),
         )).order_by(Batch.vehicle_id, Batch.trip_id, Batch.seq).limit(10000)).all()
-    for bid in ids:
-        dispatcher.dispatch(bid, delay_s=0.0)
+    for i, bid in enumerate(ids):
+        try:
+            dispatcher.dispatch(bid, delay_s=0.0)
+        except DispatchFailed as exc:  # the broker is down: the rest wait for the next sweep too
+            log.warning("sweep: %s; %d batch(es) left for the next sweep", exc, len(ids) - i)
+            if getattr(dispatcher, "metrics", None) is not None:
+                dispatcher.metrics.dispatch_failures.inc()
+            return i
     return len(ids)
 
 
