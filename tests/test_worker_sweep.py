@@ -1,0 +1,121 @@
+"""Workers sweep (PostgreSQL + Celery on Redis, database 7), one sweeper at a time.
+
+The API stores batches while its broker is unreachable (a Redis URL on a closed port): each answers
+202, nothing is published. No API runs afterwards; a Celery worker on a reachable Redis finds the
+queued batches by its own sweep and processes them all. On PostgreSQL the sweep takes an advisory
+lock: while another session holds it, a sweep does nothing.
+"""
+
+from __future__ import annotations
+
+import secrets
+import socket
+import sys
+import time
+import uuid
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, text
+
+from conftest import make_settings, post_batch, register_vehicle
+from test_failures import _drive
+from test_scaled import Stack, _base_env, _libpq, pg_url  # noqa: F401 - pg_url is a fixture
+
+REDIS_DB7 = "redis://127.0.0.1:6379/7"  # this project's tests' Redis database on the shared server
+
+pytestmark = pytest.mark.timeout(300)
+
+
+@pytest.fixture
+def redis7():
+    import redis
+
+    client = redis.Redis.from_url(REDIS_DB7, socket_timeout=2, socket_connect_timeout=2)
+    try:
+        client.ping()
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"Redis at {REDIS_DB7} unreachable: {exc}")
+    try:
+        yield REDIS_DB7
+    finally:
+        client.close()
+
+
+def _closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_worker_sweeps_batches_the_api_could_not_publish(tmp_path, pg_url, redis7):  # noqa: F811
+    from app.main import create_app
+
+    admin = secrets.token_hex(16)
+    settings = make_settings(pg_url, admin, broker_url=f"redis://127.0.0.1:{_closed_port()}/7",
+                             sweep_interval_s=60.0)
+    docs = _drive(f"sweep-{uuid.uuid4().hex[:6]}", duration_s=6.0)
+    with TestClient(create_app(settings)) as c:
+        v = register_vehicle(c, admin)
+        for d in docs:
+            assert post_batch(c, v.token, d).status_code == 202
+        assert "roadahead_dispatch_failures_total 3.0" in c.get("/metrics").text
+    engine = create_engine(pg_url)
+    queue = f"roadahead-test-sweep-{uuid.uuid4().hex[:8]}"
+    stack = Stack(tmp_path)
+    try:
+        with engine.connect() as conn:
+            assert conn.execute(text("SELECT count(*) FROM batches WHERE status = 'queued'")).scalar() == len(docs)
+        env = _base_env(database_url=pg_url, broker_url=redis7, sweep_interval_s=1.0, chunk_wait_s=2.0,
+                        celery_queue=queue, worker_name="sweeping-worker")
+        stack.start("worker", [sys.executable, "-m", "celery", "-A", "app.worker.celery_app:celery", "worker",
+                               "--loglevel=info", "--concurrency=1", "-Q", queue, "-n", f"sweep-{queue}@%h",
+                               "--without-mingle", "--without-gossip", "--without-heartbeat"], env)
+        deadline = time.monotonic() + 240  # a hang guard only
+        while True:
+            with engine.connect() as conn:
+                counts = dict(conn.execute(text("SELECT status, count(*) FROM batches GROUP BY status")).all())
+            if counts.get("done", 0) == len(docs):
+                break
+            if stack.procs["worker"].poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"{counts}\n{stack.log('worker')}")
+            time.sleep(0.5)
+        with engine.connect() as conn:
+            by = set(conn.execute(text("SELECT claimed_by FROM batches")).scalars())
+        assert by == {"sweeping-worker"}
+    finally:
+        stack.close()
+        engine.dispose()
+        import redis
+
+        client = redis.Redis.from_url(redis7)
+        client.delete(queue)
+        client.close()
+
+
+def test_one_sweeper_at_a_time_on_postgresql(pg_url):  # noqa: F811
+    import psycopg
+
+    from app.db import Database
+    from app.worker.dispatch import SWEEP_LOCK_KEY, sweep_once
+
+    class Recorder:
+        def __init__(self):
+            self.ids = []
+
+        def dispatch(self, batch_id, *, delay_s=None):
+            self.ids.append(batch_id)
+
+    db = Database(pg_url)
+    settings = make_settings(pg_url, None)
+    holder = psycopg.connect(_libpq(pg_url), autocommit=True)
+    try:
+        holder.execute("SELECT pg_advisory_lock(%s)", (SWEEP_LOCK_KEY,))
+        assert sweep_once(db=db, settings=settings, dispatcher=Recorder()) is None  # another process sweeps
+        holder.execute("SELECT pg_advisory_unlock(%s)", (SWEEP_LOCK_KEY,))
+        assert sweep_once(db=db, settings=settings, dispatcher=Recorder()) == 0  # its turn (nothing queued)
+        # and it let go: another session gets the lock at once
+        assert holder.execute("SELECT pg_try_advisory_lock(%s)", (SWEEP_LOCK_KEY,)).fetchone()[0] is True
+    finally:
+        holder.close()
+        db.dispose()
