@@ -11,6 +11,7 @@ import secrets
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -233,6 +234,39 @@ def reprocess(status: str = typer.Option("failed", help="Which stored batches: f
 # --------------------------------------------------------------------------- demo
 
 
+@dataclass(frozen=True)
+class BatchSummary:
+    """How a set of batches ended: counts by status and the failures' reasons (most frequent first)."""
+
+    total: int
+    by_status: dict[str, int]
+    reasons: list[tuple[str, int]]
+
+    @property
+    def ok(self) -> bool:
+        return self.by_status.get("done", 0) == self.total
+
+    def text(self) -> str:
+        counts = ", ".join(f"{n} {status}" for status, n in sorted(self.by_status.items()))
+        lines = [f"batches: {self.total} ({counts})"]
+        lines += [f"  {n} x {reason}" for reason, n in self.reasons]
+        return "\n".join(lines)
+
+
+def summarize_batches(statuses: list[dict]) -> BatchSummary:
+    """Summarize ``GET /v1/batches/{id}`` bodies: a batch not done or failed counts as unfinished, with its last error."""
+    by_status: dict[str, int] = {}
+    reasons: dict[str, int] = {}
+    for st in statuses:
+        status = st.get("status") if st.get("status") in ("done", "failed") else "unfinished"
+        by_status[status] = by_status.get(status, 0) + 1
+        if status != "done":
+            why = st.get("error") or st.get("last_error") or f"still {st.get('status', 'unknown')}"
+            why = f"{status}: {why.splitlines()[0][:200]}"
+            reasons[why] = reasons.get(why, 0) + 1
+    return BatchSummary(len(statuses), by_status, sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def _wait_http(url: str, timeout_s: float) -> None:
     import httpx
 
@@ -298,6 +332,7 @@ def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
                 if r.status_code not in (200, 202):
                     raise CliError(f"upload refused: {r.status_code} {r.text[:200]}")
         ids = [(name, b["batch_id"]) for name, b in batches]
+        last: dict[str, dict] = {}  # each batch's newest status body
         with typer.progressbar(length=len(ids), label="processing", file=sys.stderr) as bar:
             done: set[str] = set()
             t_end = time.monotonic() + 600
@@ -306,6 +341,7 @@ def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
                     if bid in done:
                         continue
                     st = c.get(f"/v1/batches/{bid}", headers={"Authorization": f"Bearer {tokens[name]}"}).json()
+                    last[bid] = st
                     if st["status"] in ("done", "failed"):
                         done.add(bid)
                         bar.update(1)
@@ -326,6 +362,12 @@ def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
     typer.echo(f"map:  {base}/map#token={viewer['token']}"
                + ("" if map_ok else "  (not installed: run `make`, which runs npm ci for its Leaflet)"))
     typer.echo(f"API:  {base}/docs   segments: {base}/v1/segments?bbox=-180,-90,180,90")
+    summary = summarize_batches([last.get(bid, {"status": "unknown"}) for _name, bid in ids])
+    typer.echo(summary.text())
+    if not summary.ok:  # the demo did not work: say so by the exit status too, and do not keep serving
+        server.should_exit = True
+        thread.join(10)
+        raise typer.Exit(1)
     if keep_running:
         typer.echo("the server keeps running; Ctrl-C stops it", err=True)
         try:

@@ -1,0 +1,49 @@
+"""``roadahead demo`` ends with how its batches ended, and exits non-zero when any failed."""
+
+from __future__ import annotations
+
+import socket
+
+from typer.testing import CliRunner
+
+from app.cli import app
+from app.cli_service import summarize_batches
+
+
+def test_the_summary_counts_and_gives_the_reasons():
+    s = summarize_batches([{"status": "done"}, {"status": "done"},
+                           {"status": "failed", "error": "transient failure (observer synthesis timed out), gave up"},
+                           {"status": "failed", "error": "transient failure (observer synthesis timed out), gave up"},
+                           {"status": "failed", "error": "ValueError: bad"},
+                           {"status": "queued", "last_error": "SynthesisError: did not finish within 30 s"}])
+    assert not s.ok and s.total == 6 and s.by_status == {"done": 2, "failed": 3, "unfinished": 1}
+    assert s.reasons[0] == ("failed: transient failure (observer synthesis timed out), gave up", 2)
+    text = s.text()
+    assert "6 (2 done, 3 failed, 1 unfinished)" in text and "ValueError: bad" in text
+    assert "unfinished: SynthesisError" in text
+    assert summarize_batches([{"status": "done"}]).ok
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_a_demo_whose_batches_fail_says_why_and_exits_non_zero(tmp_path, monkeypatch):
+    import app.fleet as fleet
+    from estimator.pipeline import TripProcessor
+
+    real_fleet = fleet.simulate_fleet
+    monkeypatch.setattr(fleet, "simulate_fleet", lambda **kw: real_fleet(sections=(("C", 250.0),), **kw))
+
+    def poisoned(self, **_kwargs):
+        raise ValueError("a poisoned demo batch")
+
+    monkeypatch.setattr(TripProcessor, "feed", poisoned)
+    monkeypatch.delenv("ROADAHEAD_ADMIN_TOKEN", raising=False)
+    r = CliRunner().invoke(app, ["demo", "--exit", "--passes", "1", "--port", str(_free_port()),
+                                 "--database", str(tmp_path / "demo.db")])
+    assert r.exit_code == 1, r.output
+    assert "0 segments" in r.output
+    assert "failed: ValueError: a poisoned demo batch" in r.output and " failed)" in r.output
