@@ -68,7 +68,9 @@ function row(b) {
   cell(tr, b.attempts, 'num');
   cell(tr, time(b.received_at));
   cell(tr, time(b.processed_at));
-  cell(tr, b.error, 'error');
+  // a batch queued again after a transient failure: when it is tried next, and why the last try failed
+  const retry = b.next_attempt_at ? `retry at ${time(b.next_attempt_at)}: ${b.last_error || ''}` : null;
+  cell(tr, b.error || retry, 'error');
   const act = cell(tr, '');
   if (b.status === 'failed' && role === 'admin') {
     const btn = document.createElement('button');
