@@ -31,7 +31,7 @@ def _free_port() -> int:
 
 
 def test_a_demo_whose_batches_fail_says_why_and_exits_non_zero(tmp_path, monkeypatch):
-    import app.fleet as fleet
+    from app import fleet
     from estimator.pipeline import TripProcessor
 
     real_fleet = fleet.simulate_fleet

@@ -13,10 +13,9 @@ import socket
 import uuid
 
 import pytest
+from conftest import fresh_sqlite_url, make_settings, post_batch, register_vehicle
 from fastapi.testclient import TestClient
 from sqlalchemy import event
-
-from conftest import fresh_sqlite_url, make_settings, post_batch, register_vehicle
 from test_failures import _drive
 
 

@@ -15,10 +15,9 @@ import time
 import uuid
 
 import pytest
+from conftest import make_settings, post_batch, register_vehicle
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
-
-from conftest import make_settings, post_batch, register_vehicle
 from test_failures import _drive
 from test_scaled import Stack, _base_env, _libpq, pg_url  # noqa: F401 - pg_url is a fixture
 

@@ -207,9 +207,9 @@ def _failure_outcome(settings: Settings, *, attempts: int, cause: str | None, me
 
 def _outcome_update(out: Outcome, message: str, now):
     if out.status == "failed":
-        values = dict(status="failed", error=out.detail[:2000], processed_at=now, next_attempt_at=None)
+        values = {"status": "failed", "error": out.detail[:2000], "processed_at": now, "next_attempt_at": None}
     else:
-        values = dict(status="queued", claimed_at=None, next_attempt_at=now + timedelta(seconds=out.retry_in_s))
+        values = {"status": "queued", "claimed_at": None, "next_attempt_at": now + timedelta(seconds=out.retry_in_s)}
     return update(Batch).values(claim_token=None, last_error=message[:2000], **values)
 
 
