@@ -118,3 +118,29 @@ def test_one_sweeper_at_a_time_on_postgresql(pg_url):  # noqa: F811
     finally:
         holder.close()
         db.dispose()
+
+
+def test_the_sweeper_keeps_the_lock_and_another_takes_over_when_it_goes(pg_url):  # noqa: F811
+    from app.db import Database
+    from app.worker.dispatch import SweepLeadership, sweep_once
+
+    class Recorder:
+        def dispatch(self, batch_id, *, delay_s=None):
+            pass
+
+    db_a, db_b = Database(pg_url), Database(pg_url)
+    settings = make_settings(pg_url, None)
+    a, b = SweepLeadership(db_a), SweepLeadership(db_b)
+    try:
+        assert sweep_once(db=db_a, settings=settings, dispatcher=Recorder(), leadership=a) == 0
+        for _ in range(3):  # a keeps sweeping; b never does while a lives
+            assert sweep_once(db=db_b, settings=settings, dispatcher=Recorder(), leadership=b) is None
+            assert sweep_once(db=db_a, settings=settings, dispatcher=Recorder(), leadership=a) == 0
+        a.release()  # a's process goes (its connection closes)
+        assert sweep_once(db=db_b, settings=settings, dispatcher=Recorder(), leadership=b) == 0
+        assert sweep_once(db=db_a, settings=settings, dispatcher=Recorder(), leadership=a) is None
+    finally:
+        a.release()
+        b.release()
+        db_a.dispose()
+        db_b.dispose()

@@ -193,14 +193,56 @@ class CeleryDispatcher:
 SWEEP_LOCK_KEY = int.from_bytes(b"RASWEEP1", "big") & 0x7FFF_FFFF_FFFF_FFFF
 
 
-def sweep_once(*, db: Database, settings: Settings, dispatcher) -> int | None:
+class SweepLeadership:
+    """PostgreSQL: this process is the deployment's sweeper while it holds the session advisory lock
+    ``SWEEP_LOCK_KEY`` on a connection of its own (``pg_try_advisory_lock``); if that connection
+    breaks, the lock goes with it and another process's next try takes over."""
+
+    def __init__(self, db: Database):
+        self.db = db
+        self._conn = None
+
+    def held(self) -> bool:
+        if self._conn is not None:
+            try:
+                self._conn.exec_driver_sql("SELECT 1")
+                self._conn.rollback()
+                return True
+            except Exception:  # noqa: BLE001 - the lock went with the connection
+                log.warning("sweep: the sweeper's connection broke; trying for the lock again")
+                self.release()
+        conn = self.db.engine.connect()
+        try:
+            got = conn.execute(text("SELECT pg_try_advisory_lock(:k)"), {"k": SWEEP_LOCK_KEY}).scalar()
+            conn.commit()
+        except Exception:
+            conn.invalidate()
+            conn.close()
+            raise
+        if got:
+            self._conn = conn
+            return True
+        conn.close()
+        return False
+
+    def release(self) -> None:
+        conn, self._conn = self._conn, None
+        if conn is not None:
+            conn.invalidate()  # closed, not returned to the pool: a pooled connection must not keep the lock
+            conn.close()
+
+
+def sweep_once(*, db: Database, settings: Settings, dispatcher, leadership: SweepLeadership | None = None) -> int | None:
     """Dispatch every batch queued and due, or processing for longer than ``stuck_after_s``.
 
-    On PostgreSQL only one process sweeps at a time (``pg_try_advisory_lock``): None when another
-    holds the lock. A batch whose dispatch fails stays queued for the next sweep.
+    On PostgreSQL only one process sweeps at a time: the holder of ``leadership`` (the sweeper
+    thread's), else whoever takes the advisory lock for this one sweep; None when another process
+    holds it. A batch whose dispatch fails stays queued for the next sweep.
     """
     if db.is_sqlite:
         return _sweep(db=db, settings=settings, dispatcher=dispatcher)
+    if leadership is not None:
+        return _sweep(db=db, settings=settings, dispatcher=dispatcher) if leadership.held() else None
     with db.engine.connect() as conn:
         if not conn.execute(text("SELECT pg_try_advisory_lock(:k)"), {"k": SWEEP_LOCK_KEY}).scalar():
             return None
@@ -236,11 +278,16 @@ class Sweeper(threading.Thread):
         self.stop_event = threading.Event()
 
     def run(self) -> None:
-        while not self.stop_event.wait(self.settings.sweep_interval_s):
-            try:
-                sweep_once(db=self.db, settings=self.settings, dispatcher=self.dispatcher)
-            except Exception:  # noqa: BLE001 - the sweep keeps going
-                log.exception("sweep failed")
+        leadership = None if self.db.is_sqlite else SweepLeadership(self.db)
+        try:
+            while not self.stop_event.wait(self.settings.sweep_interval_s):
+                try:
+                    sweep_once(db=self.db, settings=self.settings, dispatcher=self.dispatcher, leadership=leadership)
+                except Exception:  # noqa: BLE001 - the sweep keeps going
+                    log.exception("sweep failed")
+        finally:
+            if leadership is not None:
+                leadership.release()
 
     def stop(self) -> None:
         self.stop_event.set()
