@@ -37,10 +37,10 @@ def test_a_demo_whose_batches_fail_says_why_and_exits_non_zero(tmp_path, monkeyp
     real_fleet = fleet.simulate_fleet
     monkeypatch.setattr(fleet, "simulate_fleet", lambda **kw: real_fleet(sections=(("C", 250.0),), **kw))
 
-    def poisoned(self, **_kwargs):
+    def poisoned(self, *_args, **_kwargs):  # before the observer synthesis: the test spends no CPU on it
         raise ValueError("a poisoned demo batch")
 
-    monkeypatch.setattr(TripProcessor, "feed", poisoned)
+    monkeypatch.setattr(TripProcessor, "__init__", poisoned)
     monkeypatch.delenv("ROADAHEAD_ADMIN_TOKEN", raising=False)
     r = CliRunner().invoke(app, ["demo", "--exit", "--passes", "1", "--port", str(_free_port()),
                                  "--database", str(tmp_path / "demo.db")])
