@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import sqlite3
 import time
 from collections.abc import Iterator
@@ -166,6 +167,10 @@ def transient_cause(exc: BaseException) -> str | None:
 
 # --------------------------------------------------------------------------- the database
 
+#: Below this much free space beside an SQLite file its disk counts as full [bytes]: a 10 s batch of
+#: four corners at 500 Hz is about 0.5 MB stored, with its WAL frames as much again.
+MIN_FREE_BYTES = 1 << 20
+
 
 #: tables whose committed changes the road-ahead read model must see (``Database.write_seq``)
 WATCHED_TABLES = frozenset({"segments", "segment_links"})
@@ -228,6 +233,12 @@ class Database:
             if self.is_sqlite:
                 if conn.exec_driver_sql("PRAGMA query_only").scalar():
                     return "read-only database"
+                # a write may still fit in the WAL file's room while the disk is full: ask the file system
+                path = conn.exec_driver_sql("PRAGMA database_list").first()[2]
+                if path:
+                    st = os.statvfs(os.path.dirname(path))
+                    if st.f_bavail * st.f_frsize < MIN_FREE_BYTES:
+                        return "disk full"
             elif conn.exec_driver_sql("SHOW transaction_read_only").scalar() == "on":
                 return "read-only database"
             conn.rollback()

@@ -111,3 +111,45 @@ def test_an_unreachable_broker_still_answers_202_and_counts_it(tmp_path):
         assert "roadahead_dispatch_failures_total 1.0" in metrics, metrics[:2000]
         ready = c.get("/readyz")
         assert ready.status_code == 503 and "unreachable" in ready.json()["checks"]["worker"]
+
+
+@pytest.fixture
+def tiny_tmpfs(tmp_path):
+    """A 4 MiB tmpfs mounted for the test (root only; skipped where mounting is not allowed)."""
+    import os
+    import subprocess
+
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)],
+                                           capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def test_a_really_full_disk_answers_503_until_space_is_freed(tiny_tmpfs):
+    """The same with a real ENOSPC: the database on a tiny tmpfs, filled up by another file."""
+    from app.main import create_app
+
+    admin = uuid.uuid4().hex
+    settings = make_settings(fresh_sqlite_url(tiny_tmpfs), admin, sweep_interval_s=60.0)
+    filler = tiny_tmpfs / "filler"
+    with TestClient(create_app(settings)) as c:
+        v = register_vehicle(c, admin)
+        with open(filler, "wb") as f:  # every free byte taken
+            try:
+                while True:
+                    f.write(b"\0" * 65536)
+                    f.flush()
+            except OSError:
+                pass
+        doc = _new_batch("t-enospc")
+        _assert_503(post_batch(c, v.token, doc), "disk full")
+        ready = c.get("/readyz")
+        assert ready.status_code == 503 and ready.json()["checks"]["storage"] == "disk full", ready.text
+        filler.unlink()
+        assert c.get("/readyz").status_code == 200
+        assert post_batch(c, v.token, doc).status_code == 202
