@@ -1,7 +1,7 @@
 """Under CPU contention every batch still ends done (issue 9, defect 3).
 
-Busy processes keep every core loaded (``os.cpu_count()`` busy loops at normal priority, killed at
-the end) while the embedded service takes a small fleet's batches. A step that times out under the
+Busy processes keep every core loaded (``BUSY_PER_CORE`` busy loops a core at normal priority, killed
+at the end) while the embedded service takes a small fleet's batches. A step that times out under the
 load (the observer synthesis has a wall-clock bound) is a transient failure: the batch is tried
 again later, not failed for good. Nothing is asserted on durations; the deadline is a hang guard.
 """
@@ -26,9 +26,13 @@ from fastapi.testclient import TestClient
 from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(2400)]
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(2400)]
 
 BUSY_LOOP = "while True:\n    pass\n"
+#: Busy loops per core: a load average of about 4 per core, as when make demo failed 16 batches (load 8-12 on
+#: 2 cores). With one per core the old code got by (its synthesis finished within its bound); with four it
+#: did not.
+BUSY_PER_CORE = 4
 
 
 def _trip(seed: int, trip_id: str) -> list[dict]:
@@ -42,14 +46,13 @@ def test_every_batch_ends_done_while_every_core_is_busy(tmp_path):
     from app.main import create_app
 
     admin = uuid.uuid4().hex
-    # retries soon (the defaults wait minutes), and many of them: the load lasts as long as the test, and on
-    # a machine loaded beyond it the synthesis may need several tries to finish within its bound
-    settings = make_settings(fresh_sqlite_url(tmp_path), admin, retry_base_s=1.0, retry_max_s=4.0,
-                             max_attempts=40, stuck_after_s=300.0)
-    busy = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(os.cpu_count() or 1)]
+    # the service's own defaults: designs synthesised once at registration with one BLAS thread, retries
+    # with backoff for what still times out
+    settings = make_settings(fresh_sqlite_url(tmp_path), admin)
+    busy = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(BUSY_PER_CORE * (os.cpu_count() or 1))]
     try:
         with TestClient(create_app(settings)) as c:
-            cars = [register_vehicle(c, admin, label=f"busy-{i}") for i in range(1)]
+            cars = [register_vehicle(c, admin, label=f"busy-{i}") for i in range(2)]
             posted = {}
             for i, car in enumerate(cars):
                 for doc in _trip(10 + i, f"busy-trip-{i}-{uuid.uuid4().hex[:6]}"):
