@@ -139,11 +139,16 @@ def test_a_really_full_disk_answers_503_until_space_is_freed(tiny_tmpfs):
     filler = tiny_tmpfs / "filler"
     with TestClient(create_app(settings)) as c:
         v = register_vehicle(c, admin)
-        with open(filler, "wb") as f:  # every free byte taken
+        with open(filler, "wb", buffering=0) as f:  # every free byte taken (unbuffered: close has nothing to flush)
+            block = b"\0" * 65536
             try:
                 while True:
-                    f.write(b"\0" * 65536)
-                    f.flush()
+                    f.write(block)
+            except OSError:
+                pass
+            try:
+                while True:
+                    f.write(b"\0")  # the last partial block too
             except OSError:
                 pass
         doc = _new_batch("t-enospc")
