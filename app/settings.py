@@ -28,6 +28,10 @@ class Settings(BaseSettings):
     dispatch_delay_s: float = Field(0.25, ge=0, le=60)
     stuck_after_s: float = Field(300.0, gt=0)  # a batch 'processing' this long is taken as orphaned
     recency_tau_days: float = Field(180.0, gt=0)  # pooling weight e-folding time
+    # a new batch's start_time: at most this far ahead of the server's clock (clock skew) ...
+    max_clock_ahead_s: float = Field(300.0, ge=0)
+    # ... and at most this old (a fleet uploading a backlog); older or later gets 422
+    max_batch_age_days: float = Field(365.0, gt=0)
     h3_resolution: int = Field(10, ge=7, le=12)
     worker_name: str | None = Field(None, max_length=100)  # written on the batches a worker claims; default host:pid
     node_modules_dir: str | None = None  # where `npm ci` put the map's Leaflet; unset: node_modules beside app/

@@ -5,7 +5,7 @@ sweep) behind starlette's TestClient. The data are simulated drives
 (``estimator.simulate``) of the thesis quarter car at 20 m/s, 500 Hz:
 
 * vehicle A drives 600 m of an ISO 8608 class C road twice (two trips),
-* vehicle B drives 600 m of a class E road a week later, uploading gzip,
+* vehicle B drives 600 m of a class E road two days later, uploading gzip,
 
 cut into 5 s batches (~140 kB of JSON each) so that they fit under the
 module's deliberately small body limit of 200 kB, which the 413 tests then
@@ -139,7 +139,7 @@ def world(client, admin_token):
     w.c2 = drive_batches(iso_class="C", seed=1, noise_seed=7, start=C_START, heading=C_HEADING, trip_id="c-2",
                          start_time="2026-12-13T11:00:00.000Z")
     w.e1 = drive_batches(iso_class="E", seed=2, start=E_START, heading=E_HEADING, trip_id="e-1",
-                         start_time="2026-12-20T10:00:00.000Z")
+                         start_time="2026-12-15T10:00:00.000Z")
     for b in w.c1 + w.c2 + w.e1:
         assert len(json.dumps(b)) < MAX_BODY_BYTES
     w.accepted = []
@@ -625,8 +625,8 @@ def test_segment_filters(client, world):
         assert got == ids(lambda p, c=cls: p["iso_class"] == c) and got
     got = {f["properties"]["segment_id"] for f in features(client, world.viewer, iso_class=",".join(classes[:2]))}
     assert got == ids(lambda p: p["iso_class"] in classes[:2])
-    # the class E road was driven on 2026-12-20; everything else on 2026-12-13
-    got = {f["properties"]["segment_id"] for f in features(client, world.viewer, updated_since="2026-12-15T00:00:00Z")}
+    # the class E road was driven on 2026-12-15; everything else on 2026-12-13
+    got = {f["properties"]["segment_id"] for f in features(client, world.viewer, updated_since="2026-12-14T00:00:00Z")}
     e_segments = {s["segment_id"] for v in world.done_b.values() for s in v["segments"]}
     assert got == e_segments and got
     assert features(client, world.viewer, updated_since="2027-01-01T00:00:00Z") == []

@@ -18,8 +18,10 @@ from app.batches import service
 from app.batches.service import decode_json
 from app.batches.models import Batch
 from app.batches.schemas import BatchAccepted, BatchList, BatchOut
-from app.batches.validation import BatchInvalid, validate_batch
+from app.batches.validation import BatchInvalid, ClockBounds, validate_batch
+from app.db import utcnow
 from app.deps import AdminDep, PrincipalDep, SessionDep, VehicleDep
+from app.inputs import StoredText
 from app.problems import Problem
 
 router = APIRouter(prefix="/v1", tags=["batches"])
@@ -56,6 +58,7 @@ async def read_body_limited(request: Request, limit: int) -> bytes:
 
 @router.post("/batches", status_code=202, response_model=BatchAccepted,
              responses={200: {"model": BatchOut, "description": "the same batch was already stored"},
+                        404: {"description": "the batch_id is another vehicle's batch"},
                         409: {"description": "same batch_id, different body"}, 413: {}, 415: {}, 422: {}},
              openapi_extra={"requestBody": {"required": True,
                                             "content": {"application/json": {"schema": _BODY_SCHEMA}}}})
@@ -70,8 +73,10 @@ async def post_batch(request: Request, vehicle: VehicleDep):
         doc = decode_json(raw)
     except (ValueError, UnicodeDecodeError) as exc:
         raise Problem(422, "the body is not valid JSON", errors=[{"path": "$", "message": str(exc)[:200]}]) from None
+    settings = request.app.state.settings
+    clock = ClockBounds(now=utcnow(), max_ahead_s=settings.max_clock_ahead_s, max_age_days=settings.max_batch_age_days)
     try:
-        parsed = validate_batch(doc)
+        parsed = validate_batch(doc, clock=clock)
     except BatchInvalid as exc:
         raise Problem(422, f"{len(exc.errors)} invalid field(s)", errors=exc.errors) from None
     with request.app.state.db.session() as session:
@@ -89,7 +94,7 @@ async def post_batch(request: Request, vehicle: VehicleDep):
 @router.get("/batches", response_model=BatchList, responses={403: {}, 422: {}})
 def list_batches(session: SessionDep, principal: PrincipalDep,
                  status: Literal["queued", "processing", "done", "failed"] | None = None,
-                 limit: Annotated[int, Query(ge=1, le=1000)] = 100, cursor: str | None = None):
+                 limit: Annotated[int, Query(ge=1, le=1000)] = 100, cursor: StoredText | None = None):
     """Batches newest first with counts by status (the operators' view): the admin sees all, a vehicle its own."""
     if principal.role not in ("admin", "vehicle"):
         raise Problem(403, "batches are listed for their vehicle or the admin")
@@ -102,7 +107,7 @@ def list_batches(session: SessionDep, principal: PrincipalDep,
 
 @router.post("/batches/{batch_id}/reprocess", status_code=202, response_model=BatchAccepted,
              responses={403: {}, 404: {}, 409: {"description": "the batch is done or being processed"}})
-def reprocess_batch(batch_id: str, request: Request, session: SessionDep, _admin: AdminDep):
+def reprocess_batch(batch_id: StoredText, request: Request, session: SessionDep, _admin: AdminDep):
     """Queue a failed (or still queued) batch again (admin). A done batch is pooled already: 409."""
     batch = session.get(Batch, batch_id)
     if batch is None:
@@ -116,7 +121,7 @@ def reprocess_batch(batch_id: str, request: Request, session: SessionDep, _admin
 
 
 @router.get("/batches/{batch_id}", response_model=BatchOut)
-def get_batch(batch_id: str, session: SessionDep, principal: PrincipalDep):
+def get_batch(batch_id: StoredText, session: SessionDep, principal: PrincipalDep):
     if principal.role not in ("admin", "vehicle"):
         raise Problem(403, "batches are read by their vehicle or the admin")
     batch = session.get(Batch, batch_id)

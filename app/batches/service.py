@@ -18,6 +18,7 @@ from app.batches.models import Batch, BatchBody, BatchSegment
 from app.batches import arrays
 from app.batches.validation import ParsedBatch, parse_rfc3339, validate_batch
 from app.db import iso_utc, utcnow
+from app.inputs import unstorable_text
 from app.problems import Problem
 
 
@@ -66,11 +67,17 @@ def store_batch(*, session: Session, vehicle_id: str, raw: bytes, parsed: Parsed
 
 def _same_or_conflict(session: Session, existing: Batch, vehicle_id: str, digest: str,
                       parsed: ParsedBatch) -> Batch:
-    """The stored batch if ``parsed`` is the same batch (same bytes, or the same values); else 409."""
+    """The stored batch if ``parsed`` is the same batch (same bytes, or the same values); else 409.
+
+    Another vehicle's batch id answers 404, as reading that batch does (the v1 contract: a vehicle never
+    learns of another's batches), and before anything of the stored batch is compared.
+    """
+    if existing.vehicle_id != vehicle_id:
+        raise Problem(404, f"batch {existing.batch_id} not found")
     same = existing.body_sha256 == digest
     if not same:  # other bytes: the same values? (a stored body of either form, read back and packed)
         same = arrays.pack(load_parsed(session.get(BatchBody, existing.batch_id).body)) == arrays.pack(parsed)
-    if existing.vehicle_id != vehicle_id or not same:
+    if not same:
         raise Problem(409, f"batch {existing.batch_id} was already stored with a different body")
     return existing
 
@@ -125,6 +132,8 @@ def _cursor_decode(cursor: str):
     try:
         text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
         when, batch_id = text.split("|", 1)
+        if unstorable_text(batch_id) is not None:
+            raise ValueError(batch_id)
         return parse_rfc3339(when), batch_id
     except (ValueError, UnicodeDecodeError):
         raise ValueError("not a cursor of this listing") from None

@@ -9,14 +9,44 @@ from __future__ import annotations
 import math
 import uuid
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
+
+from app.inputs import INT32_MAX, unstorable_text
 
 CORNERS = ("FL", "FR", "RL", "RR")
 SAMPLE_RATE_RANGE_HZ = (50.0, 5000.0)
 #: GPS at least 1 Hz: no gap between fixes longer than this. [s]
 MAX_GPS_GAP_S = 1.0 + 1e-6
+#: A batch's GPS overlaps its samples when a fix lies within their time span widened by this on each
+#: side: at 1 Hz the fix nearest an edge of the span may lie up to one interval outside it. [s]
+GPS_OVERLAP_MARGIN_S = MAX_GPS_GAP_S
+#: What a sample array may hold: JSON numbers. ``bool`` is a subclass of ``int`` that numpy would read
+#: as 1.0/0.0, and numpy reads a numeric string ("1.5") as its number: both are refused.
+_NUMBER_TYPES = frozenset({float, int})
+
+
+@dataclass(frozen=True)
+class ClockBounds:
+    """The start times a new batch may have, by the server's clock ``now`` (UTC).
+
+    From ``max_age_days`` before ``now`` (a fleet uploading its backlog) to ``max_ahead_s`` after it (clock
+    skew): a car whose clock is years ahead would otherwise outweigh every other pass (the recency weight
+    grows as exp(t / tau), ``app.segments.service``) and date its segments in the future.
+    """
+
+    now: datetime
+    max_ahead_s: float
+    max_age_days: float
+
+    @property
+    def earliest(self) -> datetime:
+        return self.now - timedelta(days=self.max_age_days)
+
+    @property
+    def latest(self) -> datetime:
+        return self.now + timedelta(seconds=self.max_ahead_s)
 
 
 @dataclass
@@ -60,17 +90,31 @@ def parse_rfc3339(value: str) -> datetime:
     dt = datetime.fromisoformat(s)
     if dt.tzinfo is None:
         raise ValueError("a time zone is required")
-    return dt.astimezone(timezone.utc)
+    try:
+        return dt.astimezone(UTC)
+    except OverflowError:  # 9999-12-31T23:59:59-12:00 or 0001-01-01T00:00:00+05:00: outside years 1-9999 in UTC
+        raise ValueError("outside the years 1-9999 once converted to UTC") from None
 
 
 def _array(errors, path, value, *, min_len=1):
     if not isinstance(value, list):
         errors.append({"path": path, "message": "must be an array of numbers"})
         return None
+    kinds = set(map(type, value))  # one pass in C, about 1.4x the conversion below
+    if not kinds <= _NUMBER_TYPES and list not in kinds:
+        i = next(i for i, x in enumerate(value) if type(x) not in _NUMBER_TYPES)
+        errors.append({"path": f"{path}[{i}]",
+                       "message": f"must be a number ({type(value[i]).__name__} given: not true, false, a string "
+                                  "or null)"})
+        return None
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         errors.append({"path": path, "message": "must be an array of numbers"})
+        return None
+    except OverflowError:  # an integer literal past float64's range
+        i = next(i for i, x in enumerate(value) if type(x) is int and abs(x) > 2**1023)
+        errors.append({"path": f"{path}[{i}]", "message": "must be a finite number (too large given)"})
         return None
     if arr.ndim != 1:
         errors.append({"path": path, "message": "must be a flat array of numbers"})
@@ -86,8 +130,11 @@ def _array(errors, path, value, *, min_len=1):
     return arr
 
 
-def validate_batch(doc) -> ParsedBatch:
-    """Validate a decoded JSON batch; raises :class:`BatchInvalid` with every problem found."""
+def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
+    """Validate a decoded JSON batch; raises :class:`BatchInvalid` with every problem found.
+
+    ``clock``: the start times a new batch may have; None (a stored batch read again) checks none.
+    """
     errors: list[dict] = []
     if not isinstance(doc, dict):
         raise BatchInvalid([{"path": "$", "message": "the body must be a JSON object"}])
@@ -101,32 +148,43 @@ def validate_batch(doc) -> ParsedBatch:
         except ValueError:
             errors.append({"path": "$.batch_id", "message": "must be a UUID"})
     trip_id = doc.get("trip_id")
-    if "trip_id" in doc and (not isinstance(trip_id, str) or not trip_id or len(trip_id) > 200):
-        errors.append({"path": "$.trip_id", "message": "must be a non-empty string of at most 200 characters"})
+    if "trip_id" in doc:
+        if not isinstance(trip_id, str) or not trip_id or len(trip_id) > 200:
+            errors.append({"path": "$.trip_id", "message": "must be a non-empty string of at most 200 characters"})
+        elif (why := unstorable_text(trip_id)) is not None:
+            errors.append({"path": "$.trip_id", "message": why})
     seq = doc.get("seq")
-    if "seq" in doc and (not isinstance(seq, int) or isinstance(seq, bool) or seq < 0):
-        errors.append({"path": "$.seq", "message": "must be an integer >= 0"})
+    if "seq" in doc and (not isinstance(seq, int) or isinstance(seq, bool) or not 0 <= seq <= INT32_MAX):
+        errors.append({"path": "$.seq", "message": f"must be an integer from 0 to {INT32_MAX}"})
     start = None
     if "start_time" in doc:
         try:
             start = parse_rfc3339(doc["start_time"])
         except (TypeError, ValueError, AttributeError):
-            errors.append({"path": "$.start_time", "message": "must be an RFC 3339 time with a zone"})
+            errors.append({"path": "$.start_time", "message": "must be an RFC 3339 time with a zone, years 1-9999"})
+        else:
+            if clock is not None and start > clock.latest:
+                errors.append({"path": "$.start_time", "message": f"is more than {clock.max_ahead_s:g} s ahead of "
+                                                                  f"the server's clock ({clock.now.isoformat()})"})
+            elif clock is not None and start < clock.earliest:
+                errors.append({"path": "$.start_time", "message": f"is more than {clock.max_age_days:g} days "
+                                                                  f"before the server's clock ({clock.now.isoformat()})"})
     fs = doc.get("sample_rate_hz")
     if "sample_rate_hz" in doc:
-        if not isinstance(fs, (int, float)) or isinstance(fs, bool) or not math.isfinite(fs) \
-                or not SAMPLE_RATE_RANGE_HZ[0] <= fs <= SAMPLE_RATE_RANGE_HZ[1]:
+        # the range test first: math.isfinite of an integer past float64's range raises OverflowError
+        if not isinstance(fs, (int, float)) or isinstance(fs, bool) \
+                or not SAMPLE_RATE_RANGE_HZ[0] <= fs <= SAMPLE_RATE_RANGE_HZ[1] or not math.isfinite(fs):
             errors.append({"path": "$.sample_rate_hz", "message": "must be a number from 50 to 5000"})
             fs = None
         else:
             fs = float(fs)
     corners: dict[str, Corner] = {}
+    length = None  # samples per corner array, once one is read
     raw_corners = doc.get("corners")
     if "corners" in doc:
         if not isinstance(raw_corners, dict) or not raw_corners:
             errors.append({"path": "$.corners", "message": "must be an object with at least one of FL, FR, RL, RR"})
         else:
-            length = None
             for name, c in raw_corners.items():
                 base = f"$.corners.{name}"
                 if name not in CORNERS:
@@ -191,6 +249,14 @@ def validate_batch(doc) -> ParsedBatch:
                 elif np.max(np.diff(t)) > MAX_GPS_GAP_S:
                     i = int(np.argmax(np.diff(t))) + 1
                     errors.append({"path": f"$.gps.t_s[{i}]", "message": "GPS must be at least 1 Hz (a gap over 1 s)"})
+                elif length is not None and fs is not None:
+                    span_s = length / fs
+                    inside = (t >= -GPS_OVERLAP_MARGIN_S) & (t <= span_s + GPS_OVERLAP_MARGIN_S)
+                    if not inside.any():
+                        errors.append({"path": "$.gps.t_s",
+                                       "message": f"no GPS fix within the samples' time span, 0 to {span_s:g} s "
+                                                  f"(+- {GPS_OVERLAP_MARGIN_S:g} s); fixes span {t[0]:g} to "
+                                                  f"{t[-1]:g} s"})
             for key, lo, hi in (("lat", -90, 90), ("lon", -180, 180), ("speed_mps", 0, 150), ("heading_deg", 0, 360)):
                 a = g.get(key)
                 if a is not None:

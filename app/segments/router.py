@@ -13,6 +13,7 @@ from sqlalchemy.orm import defer
 
 from app.batches.validation import parse_rfc3339
 from app.deps import ReaderDep, SessionDep
+from app.inputs import INT32_MAX, INT64_MAX, StoredText
 from app.problems import Problem
 from app.segments.models import Segment
 from app.segments.service import feature
@@ -46,11 +47,11 @@ def _bbox(text: str) -> tuple[float, float, float, float]:
 
 @router.get("/segments")
 def list_segments(request: Request, session: SessionDep, _p: ReaderDep, bbox: str,
-                  min_passes: Annotated[int, Query(ge=0)] = 0,
+                  min_passes: Annotated[int, Query(ge=0, le=INT32_MAX)] = 0,  # passes is an INTEGER column
                   iso_class: Annotated[str | None, Query(pattern="^[A-H](,[A-H])*$")] = None,
                   updated_since: str | None = None,
                   limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
-                  cursor: str | None = None):
+                  cursor: StoredText | None = None):
     """Segments whose centre lies in ``bbox``, as a GeoJSON FeatureCollection with ``next_cursor``."""
     lo_lon, lo_lat, hi_lon, hi_lat = _bbox(bbox)
     # the pooled spectra (two JSON lists a row) are not part of a listing: not read, not decoded
@@ -77,9 +78,9 @@ def list_segments(request: Request, session: SessionDep, _p: ReaderDep, bbox: st
 
 
 @router.get("/segments/{segment_id}")
-def get_segment(segment_id: str, session: SessionDep, _p: ReaderDep,
+def get_segment(segment_id: StoredText, session: SessionDep, _p: ReaderDep,
                 history_limit: Annotated[int, Query(ge=1, le=1000)] = 50,
-                history_offset: Annotated[int, Query(ge=0)] = 0):
+                history_offset: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0):  # SQL OFFSET is 64-bit
     seg = session.get(Segment, segment_id)
     if seg is None:
         raise Problem(404, f"segment {segment_id} not found")

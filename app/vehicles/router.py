@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Response
 
 from app.deps import AdminDep, ReaderDep, SessionDep
+from app.inputs import StoredText
 from app.problems import Problem
 from app.vehicles import service
 from app.vehicles.models import VehicleModelRow
@@ -19,7 +20,7 @@ def create_vehicle_model(body: VehicleModelIn, session: SessionDep, _admin: Admi
 
 
 @router.get("/vehicle-models/{model_id}", response_model=VehicleModelOut)
-def get_vehicle_model(model_id: str, session: SessionDep, _p: ReaderDep):
+def get_vehicle_model(model_id: StoredText, session: SessionDep, _p: ReaderDep):
     row = session.get(VehicleModelRow, model_id)
     if row is None:
         raise Problem(404, f"vehicle model {model_id} not found")
@@ -33,7 +34,7 @@ def create_vehicle(body: VehicleIn, session: SessionDep, _admin: AdminDep):
 
 
 @router.delete("/vehicles/{vehicle_id}", status_code=204)
-def delete_vehicle(vehicle_id: str, session: SessionDep, _admin: AdminDep):
+def delete_vehicle(vehicle_id: StoredText, session: SessionDep, _admin: AdminDep):
     service.revoke_vehicle(session=session, vehicle_id=vehicle_id)
     return Response(status_code=204)
 
@@ -45,6 +46,6 @@ def create_token(body: TokenIn, session: SessionDep, _admin: AdminDep):
 
 
 @router.delete("/tokens/{token_id}", status_code=204)
-def delete_token(token_id: str, session: SessionDep, _admin: AdminDep):
+def delete_token(token_id: StoredText, session: SessionDep, _admin: AdminDep):
     service.revoke_token(session=session, token_id=token_id)
     return Response(status_code=204)

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat
+
+from app.inputs import StoredText
 
 
 class DamperIn(BaseModel):
-    velocity_mps: list[float] = Field(min_length=2)
-    current_a: list[float] = Field(min_length=1)
-    force_n: list[list[float]]
+    velocity_mps: list[FiniteFloat] = Field(min_length=2)
+    current_a: list[FiniteFloat] = Field(min_length=1)
+    force_n: list[list[FiniteFloat]]
 
 
 class AxleIn(BaseModel):
@@ -28,7 +30,7 @@ class AxlesIn(BaseModel):
 
 
 class VehicleModelIn(BaseModel):
-    name: str = Field(min_length=1, max_length=200)
+    name: StoredText = Field(min_length=1, max_length=200)
     axles: AxlesIn
 
 
@@ -40,8 +42,8 @@ class VehicleModelOut(BaseModel):
 
 
 class VehicleIn(BaseModel):
-    vehicle_model_id: str
-    label: str = Field("", max_length=200)
+    vehicle_model_id: StoredText = Field(max_length=36)  # the String(36) key
+    label: StoredText = Field("", max_length=200)
 
 
 class VehicleOut(BaseModel):
@@ -53,7 +55,7 @@ class VehicleOut(BaseModel):
 
 class TokenIn(BaseModel):
     role: Literal["viewer"]
-    label: str = Field("", max_length=200)
+    label: StoredText = Field("", max_length=200)
 
 
 class TokenOut(BaseModel):
