@@ -34,7 +34,7 @@ from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchSegment
-from app.db import iso_utc
+from app.db import iso_utc, utcnow
 from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle
 from estimator import iso8608, pooled_fit
 from estimator.pipeline import POOL_GRID_EDGES, Window
@@ -293,6 +293,15 @@ _SEGS_OF_CELLS = select(_SEG_TABLE).where(_SEG_TABLE.c.cell.in_(bindparam("k_cel
 _BATCH_SEGMENT_INSERT = insert(BatchSegment.__table__)
 
 
+def pooling_time(t: datetime, now: datetime) -> datetime:
+    """A pass's time as pooling uses it: never after ``now``.
+
+    The recency weight grows as exp(t / tau): a car whose clock is ahead would decide its segments alone (with
+    tau = 180 days a chunk dated 2099 weighs e^146, some 1e63 times a pass of today), and date them in the future.
+    """
+    return min(t, now)
+
+
 def recency_weight(t: datetime, tau_days: float) -> float:
     return math.exp((t - _T0).total_seconds() / (tau_days * 86400.0))
 
@@ -338,16 +347,18 @@ def _refit_fit_failed(seg: "Segment | PooledSegment") -> bool:
 def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str, windows: list[Window],
                  window_time, tau_days: float, h3_resolution: int, count_passes: bool,
                  previous_segment_id: str | None, speed_by_window=None,
-                 ctx: PoolContext | None = None) -> tuple[list[str], str | None]:
+                 ctx: PoolContext | None = None, now: datetime | None = None) -> tuple[list[str], str | None]:
     """Pool one corner's windows of one batch; returns the segment sequence visited and the last segment.
 
-    ``window_time(w)`` gives a window's absolute time. ``count_passes``: this
+    ``window_time(w)`` gives a window's absolute time, taken as at most ``now`` (default: the server's
+    clock; :func:`pooling_time`). ``count_passes``: this
     corner counts traversals (one corner per car does). A traversal that
     continues the previous chunk's last segment is not counted again.
 
     ``ctx``: a :class:`PoolContext` shared by the calls of one batch (its corners, in order); the caller
     calls ``ctx.finish()`` after the last, before the commit. Without one, a call is complete by itself.
     """
+    now = now or utcnow()
     own_ctx = ctx is None
     if own_ctx:
         ctx = PoolContext(session)
@@ -360,7 +371,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     cells = [h3.latlng_to_cell(w.lat, w.lon, h3_resolution) for w in usable]
     ctx.prefetch(set(cells))
     for w, cell in zip(usable, cells):
-        t = window_time(w)  # a new segment's updated_at is its first pass's time, not the wall clock
+        t = pooling_time(window_time(w), now)  # a new segment's updated_at is its first pass's time
         seg = find_segment(session=session, cell=cell, lat=w.lat, lon=w.lon, heading_deg=w.heading_deg,
                            cache=cache) or \
             _new_segment(cell=cell, heading_deg=w.heading_deg, cache=cache, updated_at=t, ctx=ctx)
@@ -408,7 +419,8 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
             covered = max(step_m / 2.0, len(ws) * step_m / 2.0)
             seg.length_m = seg.length_m + (covered - seg.length_m) / seg.passes
             row = dict(segment_id=seg_id, batch_id=batch_id, vehicle_id=vehicle_id, corner=corner,
-                       passed_at=window_time(ws[0]), windows=len(ws), iso_class=iso8608.iso_class(gd) if gd else None,
+                       passed_at=pooling_time(window_time(ws[0]), now), windows=len(ws),
+                       iso_class=iso8608.iso_class(gd) if gd else None,
                        gd_n0_m3=gd, waviness=_mean([w.waviness for w in ws]),
                        iri_m_per_km=_mean([w.iri_m_per_km for w in ws]),
                        speed_mps=_mean([w.mean_speed_mps for w in ws]))
