@@ -183,6 +183,18 @@ def test_a_lone_surrogate_in_trip_id_gets_422(backend):
     assert_problem(post_raw(backend, backend.a.token, text), 422, "$.trip_id")
 
 
+@pytest.mark.parametrize("key_json", ['"\\ud800"', '"a\\u0000"'], ids=["surrogate", "nul"])
+def test_an_unknown_key_that_is_not_text_is_named_escaped(backend, key_json):
+    b = small_batch()
+    b["corners"]["XX"] = {}
+    b["corners"]["FL"]["zz"] = 1
+    text = json.dumps(b).replace('"XX"', key_json).replace('"zz"', key_json)
+    body = assert_problem(post_raw(backend, backend.a.token, text), 422)
+    escaped = json.loads(key_json).encode("utf-16", "surrogatepass").decode("utf-16", "surrogatepass")
+    want = json.dumps(escaped)[1:-1]  # the key as JSON escapes it
+    assert {e["path"] for e in body["errors"]} >= {f"$.corners.{want}", f"$.corners.FL.{want}"}, body
+
+
 def test_a_batch_started_a_minute_ahead_or_a_month_ago_is_accepted(backend):
     for t in (datetime.now(UTC) + timedelta(minutes=1), datetime.now(UTC) - timedelta(days=30)):
         r = post(backend, small_batch(start_time=_iso(t)))

@@ -19,7 +19,6 @@ from app.vehicles.models import Vehicle, VehicleModelRow
 from conftest import fresh_sqlite_url
 from estimator.pipeline import Window
 
-NOW = datetime(2026, 12, 16, 12, 0, tzinfo=UTC)
 LAT, LON, HEADING_DEG = 57.7, 11.97, 45.0
 
 
@@ -35,6 +34,7 @@ def window(gd_n0_m3: float) -> Window:
 
 def test_a_pass_dated_2099_weighs_as_a_pass_of_now_and_dates_nothing_in_the_future(tmp_path):
     db = Database(fresh_sqlite_url(tmp_path))
+    before = datetime.now(UTC)
     try:
         with db.session() as s:
             s.add(VehicleModelRow(id="m", name="m", body={}))
@@ -43,14 +43,14 @@ def test_a_pass_dated_2099_weighs_as_a_pass_of_now_and_dates_nothing_in_the_futu
                 s.add(Vehicle(id=v, vehicle_model_id="m", label=v))
                 s.flush()
                 s.add(Batch(batch_id=f"b-{v}", vehicle_id=v, trip_id=f"t-{v}", seq=0, body_sha256="0" * 64,
-                            sample_rate_hz=500.0, n_samples=1, start_time=NOW, status="processing"))
+                            sample_rate_hz=500.0, n_samples=1, start_time=before, status="processing"))
             s.commit()
             # a current pass over a smooth road, then another car's over a rough one with its clock in 2099
-            for vehicle, gd_n0_m3, when in (("va", 1e-5, NOW - timedelta(days=1)),
+            for vehicle, gd_n0_m3, when in (("va", 1e-5, before - timedelta(days=1)),
                                             ("vb", 1e-3, datetime(2099, 1, 1, tzinfo=UTC))):
                 pool_windows(session=s, batch_id=f"b-{vehicle}", vehicle_id=vehicle, trip_id=f"t-{vehicle}",
                              corner="FL", windows=[window(gd_n0_m3)], window_time=lambda _w, t=when: t,
-                             tau_days=180.0, h3_resolution=10, count_passes=True, previous_segment_id=None, now=NOW)
+                             tau_days=180.0, h3_resolution=10, count_passes=True, previous_segment_id=None)
                 s.commit()
             (seg,) = s.query(Segment).all()
             passes = s.query(SegmentPass).all()
@@ -61,6 +61,6 @@ def test_a_pass_dated_2099_weighs_as_a_pass_of_now_and_dates_nothing_in_the_futu
             assert all(np.isfinite(seg.psd_w)) and max(seg.psd_w) < 1e3
             aware = [t.replace(tzinfo=UTC) if t.tzinfo is None else t for t in [seg.updated_at] +
                      [p.passed_at for p in passes]]
-            assert max(aware) == NOW
+            assert before <= max(aware) <= datetime.now(UTC)  # the server's clock when pooled
     finally:
         db.dispose()

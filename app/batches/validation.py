@@ -6,6 +6,7 @@ schema in ``schemas.py`` documents the same body in the OpenAPI document.
 
 from __future__ import annotations
 
+import json
 import math
 import uuid
 from dataclasses import dataclass
@@ -94,6 +95,12 @@ def parse_rfc3339(value: str) -> datetime:
         return dt.astimezone(UTC)
     except OverflowError:  # 9999-12-31T23:59:59-12:00 or 0001-01-01T00:00:00+05:00: outside years 1-9999 in UTC
         raise ValueError("outside the years 1-9999 once converted to UTC") from None
+
+
+def _path_key(name: str) -> str:
+    """An object key as written in an error's path: escaped as in JSON when it is not storable text (a lone
+    surrogate could not even be encoded into the answer)."""
+    return name if unstorable_text(name) is None else json.dumps(name)[1:-1]
 
 
 def _array(errors, path, value, *, min_len=1):
@@ -186,7 +193,7 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
             errors.append({"path": "$.corners", "message": "must be an object with at least one of FL, FR, RL, RR"})
         else:
             for name, c in raw_corners.items():
-                base = f"$.corners.{name}"
+                base = f"$.corners.{_path_key(name)}"
                 if name not in CORNERS:
                     errors.append({"path": base, "message": "unknown corner: use FL, FR, RL or RR"})
                     continue
@@ -195,7 +202,7 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
                     continue
                 unknown = set(c) - {"sprung_accel_mps2", "deflection_m", "damper_current_a", "damper_force_n"}
                 for u in sorted(unknown):
-                    errors.append({"path": f"{base}.{u}", "message": "unknown field"})
+                    errors.append({"path": f"{base}.{_path_key(u)}", "message": "unknown field"})
                 arrs = {}
                 for key in ("sprung_accel_mps2", "deflection_m"):
                     if key not in c:
