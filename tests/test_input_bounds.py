@@ -22,10 +22,18 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
 import pytest
+from conftest import (
+    POSTGRES_URL,
+    RegisteredVehicle,
+    bearer,
+    fresh_sqlite_url,
+    make_settings,
+    register_model,
+    register_vehicle,
+    require_service,
+    wait_done,
+)
 from fastapi.testclient import TestClient
-
-from conftest import (POSTGRES_URL, RegisteredVehicle, bearer, fresh_sqlite_url, make_settings, register_model,
-                      register_vehicle, require_service)
 
 INT32_OVER = 2**31
 INT64_OVER = 2**63
@@ -147,6 +155,7 @@ def _with(path: str, value):
 BAD_BODIES = {
     # name: (mutation of a valid batch, the path the 422 names)
     "seq_2_31": (_with("seq", INT32_OVER), "$.seq"),
+    "seq_2_31_minus_1": (_with("seq", INT32_OVER - 1), "$.seq"),  # the worker stores seq + 1 as an INTEGER
     "seq_2_63": (_with("seq", INT64_OVER), "$.seq"),
     "start_time_overflows_late": (_with("start_time", TIMES_OUT_OF_RANGE[0]), "$.start_time"),
     "start_time_overflows_early": (_with("start_time", TIMES_OUT_OF_RANGE[1]), "$.start_time"),
@@ -161,6 +170,8 @@ BAD_BODIES = {
     "gps_true": (_with("gps.speed_mps[1]", True), "$.gps.speed_mps[1]"),
     "sample_string": (_with("gps.lat[0]", "57.7"), "$.gps.lat[0]"),
     "sample_int_past_float64": (_with("corners.FL.sprung_accel_mps2[2]", 10**400), "$.corners.FL.sprung_accel_mps2[2]"),
+    "sample_int_past_float64_after_a_large_one": (
+        lambda b: (_with("gps.lon[0]", 2**1023)(b), _with("gps.lon[2]", 10**309)(b)), "$.gps.lon[2]"),
     "rate_int_past_float64": (_with("sample_rate_hz", 10**400), "$.sample_rate_hz"),
     "gps_after_the_samples": (lambda b: _with("gps.t_s", [t + 100.0 for t in b["gps"]["t_s"]])(b), "$.gps"),
     "gps_before_the_samples": (lambda b: _with("gps.t_s", [t - 100.0 for t in b["gps"]["t_s"]])(b), "$.gps"),
@@ -290,4 +301,7 @@ def test_the_service_answers_on_the_same_connection_after_all_of_it(backend):
     r = c.get("/v1/segments", params={"bbox": "-180,-90,180,90", "updated_since": "9999-12-31T11:59:59-12:00"},
               headers=bearer(backend.viewer))
     assert r.status_code == 200, r.text
-    assert post(backend, small_batch(seq=INT32_OVER - 1)).status_code == 202
+    last = small_batch(seq=INT32_OVER - 2)
+    assert post(backend, last).status_code == 202
+    (done,) = wait_done(c, backend.a.token, [last["batch_id"]], allow_failed=True).values()
+    assert "range" not in (done["error"] or ""), done  # the trip's next seq, seq + 1, was stored too

@@ -54,6 +54,7 @@ from sqlalchemy.orm import Session
 from app.batches.models import Batch, BatchBody, TripState
 from app.batches.service import load_parsed
 from app.db import Database, utcnow
+from app.inputs import INT32_MAX
 from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
@@ -208,7 +209,7 @@ def _claim_successors(s: Session, batch, token: str, run_max_chunks: int, by: st
     if run_max_chunks <= 1:
         return []
     queued = s.execute(_SUCCESSORS, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id, "b_lo": batch.seq,
-                                     "b_hi": batch.seq + run_max_chunks - 1}).all()
+                                     "b_hi": min(batch.seq + run_max_chunks - 1, INT32_MAX)}).all()  # an INTEGER
     ids, expected = [], batch.seq + 1
     for row in queued:
         if row.seq != expected:  # a gap, or two chunks with one seq: the run ends before it

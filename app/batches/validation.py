@@ -26,6 +26,8 @@ GPS_OVERLAP_MARGIN_S = MAX_GPS_GAP_S
 #: What a sample array may hold: JSON numbers. ``bool`` is a subclass of ``int`` that numpy would read
 #: as 1.0/0.0, and numpy reads a numeric string ("1.5") as its number: both are refused.
 _NUMBER_TYPES = frozenset({float, int})
+#: The largest ``seq``: the worker stores ``seq + 1`` (the trip's next chunk) in an INTEGER column too.
+MAX_SEQ = INT32_MAX - 1
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,14 @@ def _path_key(name: str) -> str:
     return name if unstorable_text(name) is None else json.dumps(name)[1:-1]
 
 
+def _past_float64(x: int) -> bool:
+    try:
+        float(x)
+    except OverflowError:
+        return True
+    return False
+
+
 def _array(errors, path, value, *, min_len=1):
     if not isinstance(value, list):
         errors.append({"path": path, "message": "must be an array of numbers"})
@@ -120,7 +130,7 @@ def _array(errors, path, value, *, min_len=1):
         errors.append({"path": path, "message": "must be an array of numbers"})
         return None
     except OverflowError:  # an integer literal past float64's range
-        i = next(i for i, x in enumerate(value) if type(x) is int and abs(x) > 2**1023)
+        i = next(i for i, x in enumerate(value) if type(x) is int and _past_float64(x))
         errors.append({"path": f"{path}[{i}]", "message": "must be a finite number (too large given)"})
         return None
     if arr.ndim != 1:
@@ -161,8 +171,8 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
         elif (why := unstorable_text(trip_id)) is not None:
             errors.append({"path": "$.trip_id", "message": why})
     seq = doc.get("seq")
-    if "seq" in doc and (not isinstance(seq, int) or isinstance(seq, bool) or not 0 <= seq <= INT32_MAX):
-        errors.append({"path": "$.seq", "message": f"must be an integer from 0 to {INT32_MAX}"})
+    if "seq" in doc and (not isinstance(seq, int) or isinstance(seq, bool) or not 0 <= seq <= MAX_SEQ):
+        errors.append({"path": "$.seq", "message": f"must be an integer from 0 to {MAX_SEQ}"})
     start = None
     if "start_time" in doc:
         try:
