@@ -117,7 +117,7 @@ def _array(errors, path, value, *, min_len=1):
     if not isinstance(value, list):
         errors.append({"path": path, "message": "must be an array of numbers"})
         return None
-    kinds = set(map(type, value))  # one pass in C, about 1.4x the conversion below
+    kinds = set(map(type, value))  # one pass in C, about as long as the conversion below
     if not kinds <= _NUMBER_TYPES and list not in kinds:
         i = next(i for i, x in enumerate(value) if type(x) not in _NUMBER_TYPES)
         errors.append({"path": f"{path}[{i}]",
