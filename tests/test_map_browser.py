@@ -966,23 +966,34 @@ def test_without_node_modules_the_map_answers_503_saying_to_run_make(tmp_path):
         assert c.get("/map/static/map.js").status_code == 200
 
 
-def test_the_config_is_open_and_names_the_tile_layer(tmp_path):
+def test_the_config_needs_a_token_and_names_the_tile_layer_without_credentials(tmp_path):
     from fastapi.testclient import TestClient
 
     from app.main import create_app
 
     url = fresh_sqlite_url(tmp_path)
+    admin = {"Authorization": "Bearer " + "a" * 32}
     with TestClient(create_app(make_settings(url, "a" * 32))) as c:
-        assert c.get("/map/config.json").json()["tile_url"] is None
+        assert c.get("/map/config.json", headers=admin).json()["tile_url"] is None
         r = c.get("/map")
         assert r.status_code == 200 and "<title>RoadAhead" in r.text
         assert "default-src 'self'" in r.headers["content-security-policy"]
         assert c.get("/map/session").status_code == 401  # the data calls need a token
     tiles = "https://{s}.tiles.example.org/{z}/{x}/{y}.png"
     with TestClient(create_app(make_settings(url, "a" * 32, tile_url=tiles))) as c:
-        assert c.get("/map/config.json").json()["tile_url"] == tiles
+        assert c.get("/map/config.json", headers=admin).json()["tile_url"] == tiles
         assert "img-src 'self' data: blob: https://*.tiles.example.org;" in c.get("/map").headers[
             "content-security-policy"]
+    # a tile server's credentials: the user and password never leave; the key only to a token holder
+    tiles = "https://user:pa%3Ass@{s}.tiles.example.org/{z}/{x}/{y}.png?apikey=k3y"
+    with TestClient(create_app(make_settings(url, "a" * 32, tile_url=tiles))) as c:
+        r = c.get("/map/config.json")
+        assert r.status_code == 401 and "k3y" not in r.text
+        r = c.get("/map/config.json", headers=admin)
+        assert r.json()["tile_url"] == "https://{s}.tiles.example.org/{z}/{x}/{y}.png?apikey=k3y"
+        assert "user" not in r.text and "pa%3Ass" not in r.text
+        page = c.get("/map")
+        assert "pa%3Ass" not in page.headers["content-security-policy"] and "k3y" not in page.text
 
 
 def test_the_csp_names_the_tile_hosts_for_both_forms_of_subdomain_template():

@@ -7,20 +7,23 @@ from the npm registry at set-up (``make`` runs ``npm ci`` from the committed
 ``node_modules`` the page answers 503 with a problem document saying to run
 ``make``, and the rest of the service is unaffected.
 
-Open without a token (the v1 contract): ``/map``, ``/map/config.json`` and the
-static files. The page's data calls (``/v1/...``, ``/map/session``) carry the
-bearer token, which the page takes from the URL fragment or a form and keeps in
-``sessionStorage`` (``docs/map.md``).
+Open without a token (the v1 contract): ``/map`` and the static files. The
+page's data calls (``/v1/...``, ``/map/session``, ``/map/config.json``) carry
+the bearer token, which the page takes from the URL fragment or a form and keeps
+in ``sessionStorage`` (``docs/map.md``). The config needs a token because the
+tile URL it names may carry the tile server's key (``?apikey=``); a user and
+password in it (``https://user:pw@host/...``) are never served at all.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from urllib.parse import urlsplit
+from urllib.parse import urlsplit, urlunsplit
 
 from fastapi import APIRouter, FastAPI, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
+
 from app.deps import ReaderDep, SessionDep
 from app.map.service import segment_extent
 from app.problems import problem_response
@@ -106,10 +109,24 @@ def map_page_slash():
     return RedirectResponse("/map", status_code=307)
 
 
-@router.get("/map/config.json")
-def map_config(request: Request) -> dict:
-    """What the page needs before it has a token: the tile layer (null: none) and the paging it uses."""
-    return {"tile_url": request.app.state.settings.tile_url, "tile_max_zoom": 19,
+def public_tile_url(tile_url: str | None) -> str | None:
+    """The tile template without its userinfo (``user:password@``): what a browser may be given.
+
+    A key in the query stays (the page must send it to the tile server); the config is served to a token
+    holder only. None without tiles.
+    """
+    if not tile_url:
+        return None
+    parts = urlsplit(tile_url)
+    if "@" not in parts.netloc:
+        return tile_url
+    return urlunsplit(parts._replace(netloc=parts.netloc.rsplit("@", 1)[-1]))
+
+
+@router.get("/map/config.json", responses={401: {}})
+def map_config(request: Request, _p: ReaderDep) -> dict:
+    """The tile layer (null: none) and the paging the page uses. Any token (the tile URL may carry a key)."""
+    return {"tile_url": public_tile_url(request.app.state.settings.tile_url), "tile_max_zoom": 19,
             "segments_page_limit": SEGMENTS_PAGE_LIMIT, "max_segments_drawn": MAX_SEGMENTS_DRAWN,
             "api": "/v1"}
 

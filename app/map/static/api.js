@@ -121,9 +121,7 @@ export async function api(path, { method = 'GET', body, signal } = {}) {
   }
 }
 
-/** The open config (no token). */
+/** The page's config (any token: the tile URL it names may carry the tile server's key). */
 export async function config() {
-  const r = await fetch('/map/config.json', { credentials: 'omit', cache: 'no-store' });
-  if (!r.ok) throw new ApiError(r.status, r.statusText);
-  return r.json();
+  return api('/map/config.json');
 }

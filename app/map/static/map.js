@@ -641,19 +641,13 @@ async function main() {
   buildFilters();
   arrowDefs();
   ops.init();
-  cfg = await config();
 
   // one world: no zooming out past it, no panning off it (the API's bbox is WGS84 without wrapping)
-  map = L.map('map', { zoomControl: true, preferCanvas: false, minZoom: 2, maxZoom: cfg.tile_max_zoom || 19,
+  map = L.map('map', { zoomControl: true, preferCanvas: false, minZoom: 2, maxZoom: 19,
     maxBounds: [[-90, -180], [90, 180]], maxBoundsViscosity: 1, worldCopyJump: false });
   map.createPane('graticule').style.zIndex = 350;
   map.createPane('segments').style.zIndex = 450;
   segmentRenderer = L.svg({ pane: 'segments', padding: 0.5 });
-  if (cfg.tile_url) {
-    // no crossOrigin: a plain tile server sends no CORS header, and the page never reads the pixels
-    L.tileLayer(cfg.tile_url, { maxZoom: cfg.tile_max_zoom, noWrap: true }).addTo(map);
-    $('map').classList.add('with-tiles');
-  }
   new Graticule().addTo(map);
   L.control.scale({ metric: true, imperial: false, maxWidth: 160 }).addTo(map);
   legendControl().addTo(map);
@@ -696,7 +690,22 @@ async function main() {
   map.on('moveend', () => { writeView(); scheduleRefresh(); });
 }
 
-/** Check the token (/map/session: role and data extent), open where the data is, and load. */
+/**
+ * The config, once: it needs a token (the tile URL may carry the tile server's key), so it is read after
+ * the session. Sets the zoom limit and adds the tile layer.
+ */
+async function loadConfig() {
+  if (cfg) return;
+  cfg = await config();
+  map.setMaxZoom(cfg.tile_max_zoom || 19);
+  if (cfg.tile_url) {
+    // no crossOrigin: a plain tile server sends no CORS header, and the page never reads the pixels
+    L.tileLayer(cfg.tile_url, { maxZoom: cfg.tile_max_zoom, noWrap: true }).addTo(map);
+    $('map').classList.add('with-tiles');
+  }
+}
+
+/** Check the token (/map/session: role and data extent), read the config, open where the data is, and load. */
 async function start(fit = false) {
   role = null;
   ops.setRole(null); // until the session says otherwise: no admin actions
@@ -717,6 +726,14 @@ async function start(fit = false) {
       return;
     }
     status(`could not start: ${e.message}`);
+  }
+  try {
+    await loadConfig();
+  } catch (e) {
+    generation += 1;
+    setMapState('error', { generation });
+    status(`could not read the map's config: ${e.message}`);
+    return;
   }
   await refresh();
 }
