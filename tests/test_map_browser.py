@@ -947,6 +947,31 @@ def test_the_tile_layer_loads_without_cors_and_the_bbox_stays_in_range(fleet, co
     assert not rec.errors, rec.errors
 
 
+def test_the_config_is_read_with_the_token_and_the_tiles_come_without_the_servers_credentials(
+        live_server_factory, context):
+    """No fleet needed: an empty map with a tile server whose URL carries a user, a password and a key."""
+    server = live_server_factory(tile_url="http://tile-user:tile-secret@tiles.invalid/{z}/{x}/{y}.png?apikey=k3y")
+    page = context.new_page()
+    rec = Recorder(page)
+    tiles = []
+
+    def tile(route):
+        tiles.append(route.request.url)
+        route.fulfill(status=200, content_type="image/png", body=PNG)
+
+    page.route(lambda url: urlsplit(url).hostname == "tiles.invalid", tile)
+    page.goto(f"{server.url}/map#token={server.admin_token}")
+    page.wait_for_selector("#map[data-state=ready]", timeout=READY_MS)
+    page.wait_for_selector(".leaflet-tile-loaded", timeout=READY_MS)
+    paths = [urlsplit(r.url).path for r in rec.requests]
+    assert paths.index("/map/session") < paths.index("/map/config.json")  # the token first
+    (cfg_request,) = [r for r in rec.requests if urlsplit(r.url).path == "/map/config.json"]
+    assert cfg_request.all_headers()["authorization"] == f"Bearer {server.admin_token}"
+    assert tiles and all(urlsplit(u).query == "apikey=k3y" and "tile-secret" not in u and "tile-user" not in u
+                         for u in tiles), tiles
+    assert not rec.errors, rec.errors
+
+
 # --------------------------------------------------------------------------- the page's edges, in process
 
 

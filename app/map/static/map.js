@@ -362,6 +362,7 @@ async function refresh() {
   const seen = new Set();
   let pages = 0, capped = false;
   try {
+    await loadConfig(); // once, with the token: the paging below and the tile layer
     if (!none) {
       let cursor = null;
       do {
@@ -691,21 +692,27 @@ async function main() {
 }
 
 /**
- * The config, once: it needs a token (the tile URL may carry the tile server's key), so it is read after
- * the session. Sets the zoom limit and adds the tile layer.
+ * The config, once: it needs a token (the tile URL may carry the tile server's key), so it is read with
+ * the first load (after the session). Sets the zoom limit and adds the tile layer. One read shared by
+ * overlapping loads; a failed one is tried again by the next load.
  */
-async function loadConfig() {
-  if (cfg) return;
-  cfg = await config();
-  map.setMaxZoom(cfg.tile_max_zoom || 19);
-  if (cfg.tile_url) {
-    // no crossOrigin: a plain tile server sends no CORS header, and the page never reads the pixels
-    L.tileLayer(cfg.tile_url, { maxZoom: cfg.tile_max_zoom, noWrap: true }).addTo(map);
-    $('map').classList.add('with-tiles');
+let configRead = null;
+function loadConfig() {
+  if (!configRead) {
+    configRead = config().then((c) => {
+      cfg = c;
+      map.setMaxZoom(cfg.tile_max_zoom || 19);
+      if (cfg.tile_url) {
+        // no crossOrigin: a plain tile server sends no CORS header, and the page never reads the pixels
+        L.tileLayer(cfg.tile_url, { maxZoom: cfg.tile_max_zoom, noWrap: true }).addTo(map);
+        $('map').classList.add('with-tiles');
+      }
+    }, (e) => { configRead = null; throw e; });
   }
+  return configRead;
 }
 
-/** Check the token (/map/session: role and data extent), read the config, open where the data is, and load. */
+/** Check the token (/map/session: role and data extent), open where the data is, and load. */
 async function start(fit = false) {
   role = null;
   ops.setRole(null); // until the session says otherwise: no admin actions
@@ -726,14 +733,6 @@ async function start(fit = false) {
       return;
     }
     status(`could not start: ${e.message}`);
-  }
-  try {
-    await loadConfig();
-  } catch (e) {
-    generation += 1;
-    setMapState('error', { generation });
-    status(`could not read the map's config: ${e.message}`);
-    return;
   }
   await refresh();
 }
