@@ -947,6 +947,31 @@ def test_the_tile_layer_loads_without_cors_and_the_bbox_stays_in_range(fleet, co
     assert not rec.errors, rec.errors
 
 
+def test_the_config_is_read_with_the_token_and_the_tiles_come_without_the_servers_credentials(
+        live_server_factory, context):
+    """No fleet needed: an empty map with a tile server whose URL carries a user, a password and a key."""
+    server = live_server_factory(tile_url="http://tile-user:tile-secret@tiles.invalid/{z}/{x}/{y}.png?apikey=k3y")
+    page = context.new_page()
+    rec = Recorder(page)
+    tiles = []
+
+    def tile(route):
+        tiles.append(route.request.url)
+        route.fulfill(status=200, content_type="image/png", body=PNG)
+
+    page.route(lambda url: urlsplit(url).hostname == "tiles.invalid", tile)
+    page.goto(f"{server.url}/map#token={server.admin_token}")
+    page.wait_for_selector("#map[data-state=ready]", timeout=READY_MS)
+    page.wait_for_selector(".leaflet-tile-loaded", timeout=READY_MS)
+    paths = [urlsplit(r.url).path for r in rec.requests]
+    assert paths.index("/map/session") < paths.index("/map/config.json")  # the token first
+    (cfg_request,) = [r for r in rec.requests if urlsplit(r.url).path == "/map/config.json"]
+    assert cfg_request.all_headers()["authorization"] == f"Bearer {server.admin_token}"
+    assert tiles and all(urlsplit(u).query == "apikey=k3y" and "tile-secret" not in u and "tile-user" not in u
+                         for u in tiles), tiles
+    assert not rec.errors, rec.errors
+
+
 # --------------------------------------------------------------------------- the page's edges, in process
 
 
@@ -966,23 +991,34 @@ def test_without_node_modules_the_map_answers_503_saying_to_run_make(tmp_path):
         assert c.get("/map/static/map.js").status_code == 200
 
 
-def test_the_config_is_open_and_names_the_tile_layer(tmp_path):
+def test_the_config_needs_a_token_and_names_the_tile_layer_without_credentials(tmp_path):
     from fastapi.testclient import TestClient
 
     from app.main import create_app
 
     url = fresh_sqlite_url(tmp_path)
+    admin = {"Authorization": "Bearer " + "a" * 32}
     with TestClient(create_app(make_settings(url, "a" * 32))) as c:
-        assert c.get("/map/config.json").json()["tile_url"] is None
+        assert c.get("/map/config.json", headers=admin).json()["tile_url"] is None
         r = c.get("/map")
         assert r.status_code == 200 and "<title>RoadAhead" in r.text
         assert "default-src 'self'" in r.headers["content-security-policy"]
         assert c.get("/map/session").status_code == 401  # the data calls need a token
     tiles = "https://{s}.tiles.example.org/{z}/{x}/{y}.png"
     with TestClient(create_app(make_settings(url, "a" * 32, tile_url=tiles))) as c:
-        assert c.get("/map/config.json").json()["tile_url"] == tiles
+        assert c.get("/map/config.json", headers=admin).json()["tile_url"] == tiles
         assert "img-src 'self' data: blob: https://*.tiles.example.org;" in c.get("/map").headers[
             "content-security-policy"]
+    # a tile server's credentials: the user and password never leave; the key only to a token holder
+    tiles = "https://user:pa%3Ass@{s}.tiles.example.org/{z}/{x}/{y}.png?apikey=k3y"
+    with TestClient(create_app(make_settings(url, "a" * 32, tile_url=tiles))) as c:
+        r = c.get("/map/config.json")
+        assert r.status_code == 401 and "k3y" not in r.text
+        r = c.get("/map/config.json", headers=admin)
+        assert r.json()["tile_url"] == "https://{s}.tiles.example.org/{z}/{x}/{y}.png?apikey=k3y"
+        assert "user" not in r.text and "pa%3Ass" not in r.text
+        page = c.get("/map")
+        assert "pa%3Ass" not in page.headers["content-security-policy"] and "k3y" not in page.text
 
 
 def test_the_csp_names_the_tile_hosts_for_both_forms_of_subdomain_template():

@@ -362,6 +362,7 @@ async function refresh() {
   const seen = new Set();
   let pages = 0, capped = false;
   try {
+    await loadConfig(); // once, with the token: the paging below and the tile layer
     if (!none) {
       let cursor = null;
       do {
@@ -641,19 +642,13 @@ async function main() {
   buildFilters();
   arrowDefs();
   ops.init();
-  cfg = await config();
 
   // one world: no zooming out past it, no panning off it (the API's bbox is WGS84 without wrapping)
-  map = L.map('map', { zoomControl: true, preferCanvas: false, minZoom: 2, maxZoom: cfg.tile_max_zoom || 19,
+  map = L.map('map', { zoomControl: true, preferCanvas: false, minZoom: 2, maxZoom: 19,
     maxBounds: [[-90, -180], [90, 180]], maxBoundsViscosity: 1, worldCopyJump: false });
   map.createPane('graticule').style.zIndex = 350;
   map.createPane('segments').style.zIndex = 450;
   segmentRenderer = L.svg({ pane: 'segments', padding: 0.5 });
-  if (cfg.tile_url) {
-    // no crossOrigin: a plain tile server sends no CORS header, and the page never reads the pixels
-    L.tileLayer(cfg.tile_url, { maxZoom: cfg.tile_max_zoom, noWrap: true }).addTo(map);
-    $('map').classList.add('with-tiles');
-  }
   new Graticule().addTo(map);
   L.control.scale({ metric: true, imperial: false, maxWidth: 160 }).addTo(map);
   legendControl().addTo(map);
@@ -694,6 +689,27 @@ async function main() {
   zoomClass();
   await start(!view);
   map.on('moveend', () => { writeView(); scheduleRefresh(); });
+}
+
+/**
+ * The config, once: it needs a token (the tile URL may carry the tile server's key), so it is read with
+ * the first load (after the session). Sets the zoom limit and adds the tile layer. One read shared by
+ * overlapping loads; a failed one is tried again by the next load.
+ */
+let configRead = null;
+function loadConfig() {
+  if (!configRead) {
+    configRead = config().then((c) => {
+      cfg = c;
+      map.setMaxZoom(cfg.tile_max_zoom || 19);
+      if (cfg.tile_url) {
+        // no crossOrigin: a plain tile server sends no CORS header, and the page never reads the pixels
+        L.tileLayer(cfg.tile_url, { maxZoom: cfg.tile_max_zoom, noWrap: true }).addTo(map);
+        $('map').classList.add('with-tiles');
+      }
+    }, (e) => { configRead = null; throw e; });
+  }
+  return configRead;
 }
 
 /** Check the token (/map/session: role and data extent), open where the data is, and load. */
