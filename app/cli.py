@@ -763,6 +763,23 @@ def _thesis_model():
     return VehicleModel(name="thesis-quarter-car", front=THESIS_QUARTER_CAR, rear=THESIS_QUARTER_CAR)
 
 
+def _start_time(text: str | None) -> str:
+    """``--start-time`` as the batches' RFC 3339 UTC string (now, to the millisecond, when not given)."""
+    from datetime import UTC, datetime
+
+    if text is None:
+        t = datetime.now(UTC)
+    else:
+        try:
+            t = datetime.fromisoformat(text.replace("Z", "+00:00"))
+        except ValueError:
+            raise CliError(f"--start-time must be an RFC 3339 time, {text!r} was given") from None
+        if t.tzinfo is None:
+            raise CliError(f"--start-time needs a time zone (e.g. Z), {text!r} was given")
+        t = t.astimezone(UTC)
+    return t.isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
 @app.command()
 @_guard
 def simulate(
@@ -780,11 +797,15 @@ def simulate(
     damper_channel: str = typer.Option("current", "--damper-channel",
                                        help="Batches carry damper_current_a (current) or damper_force_n (force)."),
     truth: bool = typer.Option(False, "--truth", help="Also store time_s and the true_* arrays in the .npz."),
+    start_time: Optional[str] = typer.Option(
+        None, "--start-time", help="RFC 3339 time of the batches' first sample (default: now, as the service "
+                                   "refuses batches far in the past or future)."),
 ) -> None:
     """Simulate the thesis car (THESIS_QUARTER_CAR) over an ISO 8608 road."""
     road_class = _choice("--class", road_class, CLASSES, upper=True)
     corner = _choice("--corner", corner, CORNERS, upper=True)
     damper_channel = _choice("--damper-channel", damper_channel, ("current", "force"))
+    t0 = _start_time(start_time)
     if not (SAMPLE_RATE_RANGE_HZ[0] <= sample_rate_hz <= SAMPLE_RATE_RANGE_HZ[1]):
         raise CliError(f"--sample-rate-hz must be 50 to 5000, {sample_rate_hz!r} was given")
     if not (math.isfinite(speed_mps) and 0.0 < speed_mps <= 70.0):
@@ -818,7 +839,7 @@ def simulate(
     if batches_dir is not None:
         trip = trip_id or f"sim-{road_class}-{seed}"
         try:
-            batches = drive.to_batches(chunk_s, trip, corner=corner, damper_channel=damper_channel)
+            batches = drive.to_batches(chunk_s, trip, corner=corner, damper_channel=damper_channel, start_time=t0)
         except ValueError as exc:
             raise CliError(str(exc)) from None
         if batches_dir.exists() and not batches_dir.is_dir():

@@ -104,12 +104,18 @@ def fresh_sqlite_url(directory: Path, name: str = "roadahead.db") -> str:
     return url
 
 
+#: The tests' batches carry fixed dates (December 2026), so that their ids and the times they check are the
+#: same in every run; the service's bound on a batch's age (365 days by default) would refuse them a year on.
+#: tests/test_input_bounds.py checks that bound with its default.
+TEST_MAX_BATCH_AGE_DAYS = 36500
+
+
 def make_settings(database_url: str, admin_token: str | None, **overrides):
     """Test settings: embedded worker (no broker even if the environment names one), fast sweep."""
     from app.settings import Settings
 
     values = dict(database_url=database_url, admin_token=admin_token, broker_url=None, chunk_wait_s=2.0,
-                  sweep_interval_s=0.5, worker_threads=2)
+                  sweep_interval_s=0.5, worker_threads=2, max_batch_age_days=TEST_MAX_BATCH_AGE_DAYS)
     values.update(overrides)
     return Settings(**values)
 
@@ -267,7 +273,7 @@ def start_live_server(directory: Path, *, admin_token: str | None = None, ready_
     db_url = fresh_sqlite_url(directory)
     env = {k: v for k, v in os.environ.items() if not k.startswith("ROADAHEAD_")}
     values = dict(database_url=db_url, admin_token=admin_token, chunk_wait_s=2.0, sweep_interval_s=0.5,
-                  worker_threads=2)
+                  worker_threads=2, max_batch_age_days=TEST_MAX_BATCH_AGE_DAYS)
     values.update(env_overrides)
     env.update({f"ROADAHEAD_{k.upper()}": str(v) for k, v in values.items()})
     log_path = directory / "server.log"

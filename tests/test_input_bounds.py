@@ -35,6 +35,8 @@ from conftest import (
 )
 from fastapi.testclient import TestClient
 
+from app.settings import Settings
+
 INT32_OVER = 2**31
 INT64_OVER = 2**63
 #: Both overflow datetime once converted to UTC (years 1-9999).
@@ -98,7 +100,8 @@ def backend(request, tmp_path_factory, admin_token):
 def create_app_for(url: str, admin_token: str):
     from app.main import create_app
 
-    return create_app(make_settings(url, admin_token))
+    default_age_days = Settings.model_fields["max_batch_age_days"].default  # conftest widens it for fixed dates
+    return create_app(make_settings(url, admin_token, max_batch_age_days=default_age_days))
 
 
 def assert_problem(r, status: int, *paths: str) -> dict:
