@@ -149,6 +149,7 @@ def _free_port() -> int:
 
 
 def _base_env(**roadahead) -> dict:
+    roadahead.setdefault("max_batch_age_days", TEST_MAX_BATCH_AGE_DAYS)  # the batches' fixed dates (conftest)
     env = {k: v for k, v in os.environ.items() if not k.startswith("ROADAHEAD_")}
     env.update({f"ROADAHEAD_{k.upper()}": str(v) for k, v in roadahead.items()})
     env["PYTHONUNBUFFERED"] = "1"
