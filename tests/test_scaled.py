@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TEST_MAX_BATCH_AGE_DAYS
 
 ROOT = Path(__file__).resolve().parents[1]
 PG_URL = os.environ.get("ROADAHEAD_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
