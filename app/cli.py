@@ -481,11 +481,32 @@ def _show_progress(mode: Optional[bool], duration_s: float) -> bool:
     return tty and duration_s > PROGRESS_MIN_S
 
 
-def _run_processor(drive: DriveInput, car, *, observer: str, chunk_s: float, progress: bool):
+def _chain(car, sample_rate_hz: float, observer: str, design_cache: bool):
+    """The chain, its design read from the on-disk cache if there (no synthesis, no python-control import).
+
+    Returns ``(chain, design source, seconds)``: the source is ``"cache"``, ``"synthesis"`` (now cached) or
+    ``"synthesis, not cached"`` (``--no-design-cache``).
+    """
+    from estimator.chain import chain_for
+
+    t0 = time.perf_counter()
+    if not design_cache:
+        return chain_for(car, sample_rate_hz, kind=observer), "synthesis, not cached", time.perf_counter() - t0
+    from estimator.design_cache import cached_design
+
+    design, hit, _ = cached_design(car, observer, warn=_warn)
+    chain = chain_for(car, sample_rate_hz, design=design)
+    return chain, "cache" if hit else "synthesis", time.perf_counter() - t0
+
+
+def _run_processor(drive: DriveInput, car, *, observer: str, chunk_s: float, progress: bool,
+                   design_cache: bool = True):
     from estimator.pipeline import TripProcessor
 
-    tp = TripProcessor(car, drive.sample_rate_hz, observer=observer,
+    chain, source, design_s = _chain(car, drive.sample_rate_hz, observer, design_cache)
+    tp = TripProcessor(car, drive.sample_rate_hz, observer=observer, chain=chain,
                        force_measured=drive.damper_force_n is not None)
+    tp.seconds["observer_design"] = design_s  # the processor was given the chain: count its making here
     n = drive.n_samples
     step = max(1, int(round(chunk_s * drive.sample_rate_hz)))
 
@@ -514,7 +535,7 @@ def _run_processor(drive: DriveInput, car, *, observer: str, chunk_s: float, pro
     else:
         for i in range(0, n, step):
             feed(slice(i, min(i + step, n)))
-    return tp.finish()
+    return tp.finish(), source
 
 
 def _summary(result: dict, info: dict) -> str:
@@ -575,6 +596,10 @@ def process(
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
                                             help="Progress bar on stderr (default: when stderr is a terminal "
                                                  "and the drive is longer than 60 s)."),
+    design_cache: bool = typer.Option(True, "--design-cache/--no-design-cache",
+                                      help="Keep observer designs in $ROADAHEAD_CACHE_DIR, else "
+                                           "$XDG_CACHE_HOME/roadahead, else ~/.cache/roadahead: only the "
+                                           "first run for a car synthesises."),
 ) -> None:
     """Process one corner of a drive: ISO 8608 class, Gd(n0), waviness, IRI, windows."""
     observer = _choice("--observer", observer, OBSERVERS)
@@ -600,13 +625,14 @@ def process(
     for w in drive.warnings:
         _warn(w)
     t0 = time.perf_counter()
-    result = _run_processor(drive, vehicle.axle(axle), observer=observer, chunk_s=chunk_s,
-                            progress=_show_progress(progress, drive.duration_s))
+    result, design_source = _run_processor(drive, vehicle.axle(axle), observer=observer, chunk_s=chunk_s,
+                                           progress=_show_progress(progress, drive.duration_s),
+                                           design_cache=design_cache)
     out = _clean(result.to_dict())
     out["seconds"]["wall"] = time.perf_counter() - t0
     info = {"source": drive.source, "format": drive.fmt, "model": vehicle.name, "axle": axle,
             "corner": drive.corner, "trip_id": drive.trip_id, "batches": drive.batches or None,
-            "observer": observer, "sample_rate_hz": drive.sample_rate_hz, "duration_s": drive.duration_s,
+            "observer": observer, "observer_design": design_source, "sample_rate_hz": drive.sample_rate_hz, "duration_s": drive.duration_s,
             "damper_channel": "force" if drive.damper_force_n is not None else "current"}
     out["input"] = info
     if not result.windows:
