@@ -12,8 +12,11 @@ What is measured, in one run (each figure per round, rounds alternate the checko
 1. Interpreter start: ``python -c pass`` (best of 5).
 2. CLI: ``roadahead process --json --model MODEL DRIVE`` as a subprocess (``PYTHONPATH`` = the
    checkout), from start to exit; with the stages the command reports in its JSON (``seconds``:
-   observer synthesis, filter, spatial, spectrum). The drive is made once with ``roadahead
-   simulate`` (class C road at 20 m/s; cached under ``--cache-dir``, never committed).
+   observer design, filter, spatial, spectrum). The drive is made once with ``roadahead
+   simulate`` (class C road at 20 m/s; cached under ``--cache-dir``, never committed). Each checkout
+   gets its own empty observer design cache (``ROADAHEAD_CACHE_DIR``): its first run (``cold``,
+   printed apart) synthesises and fills it, the rounds then run with it warm (a checkout without the
+   cache synthesises in every run).
 3. Library: ``bench_chain.whole_chain`` on the same drive's four sample arrays in this process, a
    ``TripProcessor`` with the chain already built (the synthesis is not in it), 60 s chunks.
    Target (issue 9): CLI <= 1.5 x (library + interpreter start).
@@ -81,13 +84,16 @@ def ensure_drive(args) -> tuple[Path, Path]:
     return drive, model
 
 
-def cli_once(code: Path, drive: Path, model: Path) -> dict:
+def cli_once(code: Path, drive: Path, model: Path, design_dir: Path) -> dict:
+    load = os.getloadavg()[0]
     wall, proc = timed_run([sys.executable, "-c", CLI, "process", "--json", "--model", str(model), str(drive)],
-                           env_for(code), code)
+                           env_for(code, ROADAHEAD_CACHE_DIR=str(design_dir)), code)
     if proc.returncode != 0:
-        return {"wall_s": wall, "error": proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"}
+        return {"wall_s": wall, "load_1min": load,
+                "error": proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"}
     out = json.loads(proc.stdout)
-    return {"wall_s": wall, "stages_s": out["seconds"], "windows": len(out["windows"]),
+    return {"wall_s": wall, "load_1min": load, "stages_s": out["seconds"], "windows": len(out["windows"]),
+            "observer_design": out["input"].get("observer_design", "synthesis (no cache)"),
             "iso_class": out["iso8608"]["iso_class"], "gd_n0_m3": out["iso8608"]["gd_n0_m3"]}
 
 
@@ -168,28 +174,38 @@ def main(argv=None) -> int:
     print(f"drive {drive}: {n} samples at {fs:g} Hz")
 
     rounds = []
-    print("round  checkout  CLI wall s  synthesis s  filter s  spectrum s  CLI - synthesis s  library s")
-    for r in range(args.repeats):
+    design_tmp = tempfile.TemporaryDirectory(prefix="roadahead-designs-")
+    design_dirs = {name: Path(design_tmp.name) / name for name in codes}
+    print("round  checkout  load 1 min  CLI wall s  design s  filter s  spectrum s  CLI - design s  library s  "
+          "CLI / (library + start)  design from")
+    for r in ["cold", *range(args.repeats)]:
         for name, code in codes.items():
-            c = cli_once(code, drive, model)
+            c = cli_once(code, drive, model, design_dirs[name])
             lib = library_once(arrays, fs, car, chain)
             st = c.get("stages_s", {})
             syn = st.get("observer_design")
             rest = None if syn is None else c["wall_s"] - syn
             rounds.append({"round": r, "checkout": name, "cli": c, "library_s": lib})
-            print(f"{r:5d}  {name:8s}  {fmt(c['wall_s'])}     {fmt(syn)}    {fmt(st.get('filter'))}   "
-                  f"{fmt(st.get('spectrum'))}     {fmt(rest)}          {fmt(lib)}"
+            print(f"{r!s:>5}  {name:8s}  {c['load_1min']:10.1f}  {fmt(c['wall_s'])}     {fmt(syn)}  "
+                  f"{fmt(st.get('filter'))}   {fmt(st.get('spectrum'))}         {fmt(rest)}    {fmt(lib)}  "
+                  f"{c['wall_s'] / (lib + start):23.2f}  {c.get('observer_design', '-')}"
                   + (f"   ERROR {c['error']}" if "error" in c else ""), flush=True)
-    lib_best = min(x["library_s"] for x in rounds)
+    design_tmp.cleanup()
+    rounds_warm = [x for x in rounds if x["round"] != "cold"]
+    lib_best = min(x["library_s"] for x in rounds_warm)
     target = CLI_FACTOR * (lib_best + start)
     print(f"target: CLI <= {CLI_FACTOR} x (library {lib_best:.2f} s + start {start:.2f} s) = {target:.2f} s")
     for name in codes:
-        ok = [x["cli"] for x in rounds if x["checkout"] == name and "stages_s" in x["cli"]]
+        ok = [x["cli"] for x in rounds_warm if x["checkout"] == name and "stages_s" in x["cli"]]
         if ok:
             walls = [x["wall_s"] for x in ok]
             rest = [x["wall_s"] - x["stages_s"]["observer_design"] for x in ok]
+            ratio = [x["cli"]["wall_s"] / (x["library_s"] + start) for x in rounds_warm
+                     if x["checkout"] == name and "stages_s" in x["cli"]]
             print(f"  {name}: CLI wall median {statistics.median(walls):.2f} s (best {min(walls):.2f}); "
-                  f"without the synthesis median {statistics.median(rest):.2f} s (best {min(rest):.2f})")
+                  f"without the design median {statistics.median(rest):.2f} s (best {min(rest):.2f}); "
+                  f"CLI / (library + start) in the same round: median {statistics.median(ratio):.2f} "
+                  f"(target {CLI_FACTOR})")
 
     serve = []
     if not args.no_serve:
