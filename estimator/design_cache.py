@@ -6,8 +6,8 @@ runs in a forked, time-bounded child: seconds per process. A design is continuou
 builds the same chain, bit for bit, with numpy and scipy only (:func:`estimator.chain.chain_from_design`).
 
 Layout: one JSON file per design, ``<digest>.json`` in :func:`cache_dir`, the digest a SHA-256 of the
-car's parameters (:meth:`QuarterCar.key`), the observer kind, the weights and
-:data:`estimator.observer.DESIGN_FORMAT_VERSION`. Files are written to a temporary file in the same
+car's parameters (:meth:`QuarterCar.key`), the observer kind, the weights,
+:data:`estimator.observer.DESIGN_FORMAT_VERSION` and the synthesis code (estimator/observer.py's bytes). Files are written to a temporary file in the same
 directory and moved into place with :func:`os.replace` (atomic on POSIX and Windows), so a reader sees a
 whole file or none. A damaged file, or one of another format version, is ignored and written anew. A
 directory that cannot be created or written is not an error: the design is synthesised as without a
@@ -21,6 +21,7 @@ This module is part of the estimator and imports nothing from ``app``.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -30,6 +31,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from . import observer as _observer
 from .observer import (
     DESIGN_FORMAT_VERSION,
     ObserverDesign,
@@ -67,9 +69,20 @@ def _canonical(value):
     return value
 
 
+@functools.cache
+def _synthesis_source_digest() -> str:
+    """SHA-256 of estimator/observer.py: a changed synthesis (or its defaults) is not served an old design.
+
+    Why: the format version tells the layout, not the numbers; a fix in the synthesis that keeps the
+    layout would otherwise be hidden by the cache. Any edit of the file costs one synthesis, no more.
+    """
+    return hashlib.sha256(Path(_observer.__file__).read_bytes()).hexdigest()
+
+
 def design_digest(car: QuarterCar, kind: str, weights: ObserverWeights) -> str:
-    """SHA-256 hex digest of what a design depends on: the car, the kind, the weights and the format version."""
-    material = {"format_version": DESIGN_FORMAT_VERSION, "kind": kind,
+    """SHA-256 hex digest of what a design depends on: the car, the kind, the weights, the format version
+    and the synthesis code (:func:`_synthesis_source_digest`)."""
+    material = {"format_version": DESIGN_FORMAT_VERSION, "kind": kind, "synthesis": _synthesis_source_digest(),
                 "car": _canonical(car.key()), "weights": _canonical(weights.key())}
     return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()
 

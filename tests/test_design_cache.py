@@ -98,6 +98,12 @@ def test_the_digest_tells_car_kind_weights_and_format_apart(design):
     assert base not in others and len(others) == 3
 
 
+def test_a_changed_synthesis_is_not_served_an_old_design(monkeypatch):
+    base = design_cache.design_digest(car, "hinf", ObserverWeights())
+    monkeypatch.setattr(design_cache, "_synthesis_source_digest", lambda: "0" * 64)
+    assert design_cache.design_digest(car, "hinf", ObserverWeights()) != base
+
+
 def test_damaged_or_other_version_files_are_ignored_and_rewritten(tmp_path, design, monkeypatch):
     path = design_cache.store_design(design, car, directory=tmp_path)
     good = path.read_bytes()
