@@ -110,11 +110,11 @@ def _warn_once(directory: Path, exc: OSError, warn: Callable[[str], None] | None
     if key in _warned:
         return
     _warned.add(key)
-    msg = f"warning: observer design cache {directory} is not writable ({exc.strerror or exc}); not caching"
+    msg = f"observer design cache {directory} is not writable ({exc.strerror or exc}); not caching"
     if warn is not None:
         warn(msg)
     else:
-        print(msg, file=sys.stderr)
+        print(f"warning: {msg}", file=sys.stderr)
 
 
 def store_design(design: ObserverDesign, car: QuarterCar, *, directory: Path | None = None,

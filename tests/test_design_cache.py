@@ -140,6 +140,17 @@ def test_unwritable_directory_is_no_error_and_warns_once(tmp_path, design, monke
     assert len(warnings) == 1 and "not writable" in warnings[0]
 
 
+def test_cli_with_an_unwritable_cache_warns_once_and_processes(drive, tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv("ROADAHEAD_CACHE_DIR", str(blocker / "sub"))
+    monkeypatch.setattr(design_cache, "_warned", set())
+    r = CliRunner().invoke(app, ["process", "--json", "--model", str(drive / "model.json"), str(drive / "drive.npz")])
+    assert r.exit_code == 0, (r.stderr, r.exception)
+    assert r.stderr.count("not writable") == 1 and "warning: warning" not in r.stderr
+    assert json.loads(r.stdout)["input"]["observer_design"] == "synthesis"
+
+
 def test_location_follows_the_environment(monkeypatch, tmp_path):
     monkeypatch.setenv("ROADAHEAD_CACHE_DIR", str(tmp_path / "a"))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x"))
