@@ -334,3 +334,16 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in INTEGRATION_MODULES:
             item.add_marker(pytest.mark.integration)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _design_cache_in_a_temp_dir(tmp_path_factory):
+    """The CLI's observer-design cache (estimator.design_cache) in the run's temp folder, not ~/.cache:
+    set in the environment, so the CLI run in process and the subprocesses the tests start both use it."""
+    old = os.environ.get("ROADAHEAD_CACHE_DIR")
+    os.environ["ROADAHEAD_CACHE_DIR"] = str(tmp_path_factory.mktemp("design-cache"))
+    yield
+    if old is None:
+        os.environ.pop("ROADAHEAD_CACHE_DIR", None)
+    else:
+        os.environ["ROADAHEAD_CACHE_DIR"] = old

@@ -11,8 +11,8 @@ import pytest
 
 from conftest import bearer
 
-OPEN_OPERATIONS = {("get", "/healthz"), ("get", "/readyz"), ("get", "/metrics"), ("get", "/map"),
-                   ("get", "/map/config.json")}
+# /map/config.json needs a token: it carries the tile URL, whose query may hold a key (api.md, map.md)
+OPEN_OPERATIONS = {("get", "/healthz"), ("get", "/readyz"), ("get", "/metrics"), ("get", "/map")}
 
 
 @pytest.fixture(scope="module")
