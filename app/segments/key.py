@@ -1,0 +1,111 @@
+"""A window's segment key: a pure function of its centre and heading, so the layout never depends on arrival order.
+
+Key
+---
+``<cell>-d<centre>``: the H3 cell of the window's centre (resolution from
+the settings, 10 by default, cells about 150 m across) and the direction
+bucket its heading falls in. Each cell's circle of headings is cut into
+``BUCKETS`` = 4 buckets of ``BUCKET_WIDTH_DEG`` = 90 deg, starting at the
+cell's fixed offset ``axis_offset_deg(cell)`` = 15 + 30 j deg, with
+``j = crc32(cell) mod 3`` (a stable hash: the same on every machine and in
+every process, unlike Python's ``hash``). ``<centre>`` is the bucket's
+centre heading in whole degrees, so an id reads as a direction
+(``8a1f2506d887fff-d090``: travel around 90 deg, east). Nothing learned goes in:
+no mean heading, no existing segment, no previous window, so every upload
+order, shard or replay gives the same key, and pooling (sums) commutes.
+
+Requirements (``docs/architecture.md``, "Segments") and what the buckets give
+~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~
+
+* Opposite directions never share a segment: two headings in one bucket are
+  less than 90 deg apart, and opposite passes, each up to 15 deg off the
+  road, are at least 150 deg apart. Two buckets of 180 deg would not hold
+  (for a road running along the border both its directions fall on both
+  sides, mixed); three of 120 deg would, but would put the two streets of a
+  right-angle crossing into one segment in a quarter of the cells holding
+  one (their headings 90 deg apart). Four of 90 deg keep those apart too.
+* Passes up to 30 deg apart together: no fixed partition of the circle can
+  keep every pair within 30 deg together (chain 30 deg steps from a heading to
+  its opposite), so a pair is split exactly when a bucket border lies between
+  its two headings. For a border offset uniform relative to the road, the
+  chance is ``|delta| / 90`` per cell for a pair ``delta`` apart (1/3 at 30
+  deg). What matters for real roads is the spread of window headings on one
+  road: a window's heading is one GPS course over ground at its centre time,
+  about 1 deg at road speed (``estimator.simulate`` uses 1 deg, growing as
+  the car slows), so a pair is a few degrees apart and split in a few per cent
+  of cells, at one border.
+* The offsets are 15 deg plus a multiple of 30 deg, so every border lies at
+  15 deg plus a multiple of 30 deg: a road running at a multiple of 30 deg
+  (among them the north-south and east-west streets of a grid city) is at
+  least 15 deg from every border, and all its passes within 15 deg of it (30
+  deg apart) land in one segment, in every cell. A road running near 15 deg
+  plus a multiple of 30 deg meets a border in one cell of three (which one
+  depends on the cell's hash, so no straight road is split along its whole
+  length).
+* Cell borders: a window belongs to the cell of its own centre, never to a
+  neighbour's segment because of what is stored there or where the previous
+  window went. Where a pass's windows are cut (its start, 50 m steps) moves
+  a window's centre along the road and so, near a cell border, which of the
+  two cells it lands in; both are cells the road crosses, in driving order,
+  and each cell the road crosses is one segment per direction. A straight
+  pass gives one segment per cell it crosses, in order, each linked to the
+  next.
+* Not separated any more: two roads in one cell in the same direction
+  bucket (a frontage road beside a main road) share a segment; separating
+  them needs a learned road axis, which is what made the layout depend on
+  arrival order.
+* Stable and shardable: an id never changes and carries its cell.
+
+Segments stored under the former ids (``<cell>-<sector>``, matched by mean
+heading) keep their rows, passes and links; road ahead and the map read them
+as before (both match by cell and heading, not by id form). New windows go
+only to keys of this form, so a former segment gets no new passes and ages out
+by its ``updated_at``.
+
+References
+----------
+Uber H3 (https://h3geo.org/docs/core-library/restable): resolution 10 cells,
+average edge 75.9 m.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+BUCKETS = 4
+#: Width of a direction bucket: under 150 deg (opposite passes +-15 deg off), crossing streets apart. [deg]
+BUCKET_WIDTH_DEG = 360.0 / BUCKETS
+#: Bucket borders sit at this plus a multiple of GRID_STEP_DEG: 15 deg clear of multiples of 30 deg. [deg]
+BORDER_BASE_DEG = 15.0
+GRID_STEP_DEG = 30.0
+#: Distinct offsets of a cell's buckets: BUCKET_WIDTH_DEG / GRID_STEP_DEG.
+OFFSETS = int(BUCKET_WIDTH_DEG // GRID_STEP_DEG)
+
+
+def axis_offset_deg(cell: str) -> float:
+    """Heading where the cell's first direction bucket begins: 15 + 30 j deg, j from a stable hash of ``cell``. [deg]
+
+    >>> axis_offset_deg("8a1f2506d887fff")
+    45.0
+    """
+    return BORDER_BASE_DEG + GRID_STEP_DEG * (zlib.crc32(cell.encode("ascii")) % OFFSETS)
+
+
+def direction_bucket(cell: str, heading_deg: float) -> int:
+    """Index (0 to BUCKETS - 1) of the direction bucket of ``heading_deg`` [deg, clockwise from north] in ``cell``."""
+    return int(((heading_deg - axis_offset_deg(cell)) % 360.0) // BUCKET_WIDTH_DEG) % BUCKETS
+
+
+def bucket_centre_deg(cell: str, bucket: int) -> float:
+    """Centre heading of direction bucket ``bucket`` of ``cell``, in [0, 360). [deg]"""
+    return (axis_offset_deg(cell) + (bucket + 0.5) * BUCKET_WIDTH_DEG) % 360.0
+
+
+def segment_key(cell: str, heading_deg: float) -> str:
+    """The id of the segment a window with its centre in ``cell`` and heading ``heading_deg`` [deg] belongs to.
+
+    >>> segment_key("8a1f2506d887fff", 80.0)
+    '8a1f2506d887fff-d090'
+    """
+    centre = bucket_centre_deg(cell, direction_bucket(cell, heading_deg))
+    return f"{cell}-d{round(centre) % 360:03d}"
