@@ -1,12 +1,13 @@
 """Segments: keyed by an H3 cell and a direction of travel; passes pooled into a weighted spectrum.
 
-Key. A window goes to the segment of its centre's H3 cell (resolution 10,
-cells about 130 m across) whose mean heading is within
-``HEADING_MATCH_DEG`` of the window's heading; if none, a new segment is made
-in that cell with id ``<cell>-<heading sector>`` (16 sectors of 22.5 deg).
-Opposite directions differ by about 180 deg and never match; passes up to
-30 deg apart do (60 deg tolerance); keys are stable (an id never changes)
-and shard by cell.
+Key. A window goes to the segment ``app.segments.key.segment_key`` names: the
+H3 cell of the window's centre (resolution 10, cells about 150 m across) and
+the direction bucket of its heading in that cell (4 buckets of 90 deg at a
+fixed per-cell offset), a pure function of the window, so the layout does not
+depend on the order uploads arrive in; made if it does not exist yet. The
+analysis (opposite directions, heading noise, cell borders, segments stored
+under the former ids) is in ``app.segments.key``. Keys are stable (an id
+never changes) and shard by cell.
 
 Pooling. Each window adds its PSD, on the fixed log grid
 ``estimator.pipeline.POOL_GRID_EDGES``, with weight ``dof * exp((t - t0)/tau)``
@@ -35,17 +36,13 @@ from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchSegment
 from app.db import iso_utc
+from app.segments.key import segment_key
 from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle
 from estimator import iso8608, pooled_fit
 from estimator.pipeline import POOL_GRID_EDGES, Window
 
+#: Road ahead matches a car to a segment whose mean heading is within this of its own. [deg]
 HEADING_MATCH_DEG = 60.0
-#: A window joins a segment whose axis it is within this distance of (GPS noise, lanes). [m]
-LATERAL_M = 15.0
-#: ... and within its half-length (at least MIN_HALF_LENGTH_M) plus this along it. [m]
-MIN_HALF_LENGTH_M = 50.0
-ALONG_SLACK_M = 15.0
-SECTORS = 16
 POOL_N = np.sqrt(POOL_GRID_EDGES[:-1] * POOL_GRID_EDGES[1:])  # geometric bin centres [cycles/m]
 _T0 = datetime(2026, 1, 1, tzinfo=timezone.utc)
 _ISO_OCTAVES = math.log2(iso8608.ISO8608_BAND_CYCLES_PER_M[1] / iso8608.ISO8608_BAND_CYCLES_PER_M[0])
@@ -54,14 +51,6 @@ EARTH_RADIUS_M = 6371008.8
 
 def heading_diff_deg(a: float, b: float) -> float:
     return abs((a - b + 180.0) % 360.0 - 180.0)
-
-
-def _local_offset_m(lat0: float, lon0: float, lat: float, lon: float, heading_deg: float) -> tuple[float, float]:
-    """(along, across) of a point from (lat0, lon0) in metres, along ``heading_deg`` (flat earth, < 1 km)."""
-    north = math.radians(lat - lat0) * EARTH_RADIUS_M
-    east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
-    rad = math.radians(heading_deg)
-    return east * math.sin(rad) + north * math.cos(rad), east * math.cos(rad) - north * math.sin(rad)
 
 
 class PooledSegment:
@@ -95,75 +84,35 @@ def load_cells(session: Session, cells) -> dict[str, list[PooledSegment]]:
     return out
 
 
-def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading_deg: float,
-                 cache: dict) -> PooledSegment | None:
-    """The existing segment a window at (lat, lon, heading) belongs to, or None.
+def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: datetime) -> PooledSegment:
+    """The segment of a window centred in ``cell`` heading ``heading_deg`` [deg]: its key's row, made if missing.
 
-    First the window's own cell: its same-direction segment (within
-    ``HEADING_MATCH_DEG``, and within ``LATERAL_M`` of its axis, so a parallel
-    road is another segment). If the cell has none, a neighbouring cell's
-    segment whose stretch holds the point (within ``LATERAL_M`` across and its
-    half-length, at least ``MIN_HALF_LENGTH_M``, plus ``ALONG_SLACK_M`` along
-    its axis; the one with most windows). So a window that GPS noise moves a
-    few metres into a cell the road only grazes joins the stretch's segment
-    instead of starting a side segment there, and a cell keeps one segment per
-    direction of one road.
+    ``ctx.cache[cell]`` is loaded (:meth:`PoolContext.prefetch`): it holds every stored segment of the cell,
+    so a key not among them (nor made in this transaction) is new. A new segment's ``updated_at`` is its first
+    window's time.
     """
-    def candidates(c):
-        cands = cache.get(c)
-        if cands is None:
-            cands = cache[c] = load_cells(session, [c])[c]
-        if not cands:
-            return
-        for seg in cands:
-            if heading_diff_deg(seg.heading_deg, heading_deg) > HEADING_MATCH_DEG:
-                continue
-            along, across = _local_offset_m(seg.lat, seg.lon, lat, lon, seg.heading_deg)
-            if abs(across) <= LATERAL_M:
-                yield seg, along
-
-    own = min(candidates(cell), key=lambda sa: abs(sa[1]), default=None)
-    if own is not None:
-        return own[0]
-    best, best_key = None, None
-    for c in h3.grid_disk(cell, 1):
-        if c == cell:
-            continue
-        for seg, along in candidates(c):
-            if abs(along) > max(seg.length_m / 2.0, MIN_HALF_LENGTH_M) + ALONG_SLACK_M:
-                continue
-            key = (seg.n_windows, -abs(along))
-            if best_key is None or key > best_key:
-                best, best_key = seg, key
-    return best
-
-
-def _new_segment(*, cell: str, heading_deg: float, cache: dict, updated_at: datetime,
-                 ctx: "PoolContext") -> PooledSegment:
-    """A new segment in ``cell`` (``cache[cell]`` is loaded: it holds every segment of the cell, and ids
-    carry their cell, so an id not among them or among those made in this transaction is free)."""
-    sector = int(heading_deg % 360.0 // (360.0 / SECTORS))
-    base = f"{cell}-{sector:02d}"
-    seg_id, k = base, 1
-    taken = {sg.segment_id for sg in cache[cell]}
-    while seg_id in taken or seg_id in ctx.created:
-        k += 1
-        seg_id = f"{base}-{k}"
-    lat, lon = h3.cell_to_latlng(cell)
+    seg_id = segment_key(cell, heading_deg)
+    seg = ctx.by_id.get(seg_id)
+    if seg is not None:
+        return seg
+    if cell not in ctx.cache:
+        ctx.prefetch([cell])
     nbins = POOL_N.size
+    lat, lon = h3.cell_to_latlng(cell)
     seg = PooledSegment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
                         lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
                         psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
                         log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
     ctx.created.add(seg_id)
-    cache[cell].append(seg)
+    ctx.cache[cell].append(seg)
+    ctx.by_id[seg_id] = seg
     return seg
 
 
 class PoolContext:
     """What the pooling of one batch (all its corners, one transaction holding the locks) keeps between calls.
 
-    The candidate segments of every cell the batch touches and their neighbours, read in one query
+    The segments of every cell the batch touches, read in one query
     (:meth:`prefetch`, as :class:`PooledSegment` rows); the pooled spectra as numpy arrays, written back
     once (:meth:`finish`, which then refits each touched segment once and writes every row with Core);
     the (segment, vehicle) pairs known to exist and the link traversals to add.
@@ -172,6 +121,7 @@ class PoolContext:
     def __init__(self, session: Session):
         self.session = session
         self.cache: dict[str, list[PooledSegment]] = {}
+        self.by_id: dict[str, PooledSegment] = {}  # the segments of the loaded cells, by id
         self.created: set[str] = set()
         # segment_id -> [segment, psd_wsum, psd_w, snapshots, heading_x, heading_y, lat_sum, lon_sum, iri_wsum,
         # iri_w]: the sums pooling adds to, kept here and written back by finish()
@@ -188,10 +138,15 @@ class PoolContext:
         self.vehicle_rows: list[dict] = []
 
     def prefetch(self, cells) -> None:
-        """Load the segments of ``cells`` and their neighbours (the ones not loaded yet), in one query."""
-        want = sorted({c for cell in cells for c in h3.grid_disk(cell, 1)} - self.cache.keys())
+        """Load the segments of ``cells`` (the ones not loaded yet), in one query.
+
+        (A window's segment is in its own cell: neighbours are not needed.)
+        """
+        want = sorted(set(cells) - self.cache.keys())
         if want:
-            self.cache.update(load_cells(self.session, want))
+            loaded = load_cells(self.session, want)
+            self.cache.update(loaded)
+            self.by_id.update((sg.segment_id, sg) for segs in loaded.values() for sg in segs)
 
     def acc(self, seg: PooledSegment) -> list:
         a = self.arrays.get(seg.segment_id)
@@ -351,7 +306,6 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     own_ctx = ctx is None
     if own_ctx:
         ctx = PoolContext(session)
-    cache = ctx.cache
     visited: list[str] = []
     per_segment: dict[str, list[Window]] = defaultdict(list)
     segs: dict[str, PooledSegment] = {}
@@ -361,9 +315,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     ctx.prefetch(set(cells))
     for w, cell in zip(usable, cells):
         t = window_time(w)  # a new segment's updated_at is its first pass's time, not the wall clock
-        seg = find_segment(session=session, cell=cell, lat=w.lat, lon=w.lon, heading_deg=w.heading_deg,
-                           cache=cache) or \
-            _new_segment(cell=cell, heading_deg=w.heading_deg, cache=cache, updated_at=t, ctx=ctx)
+        seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
         acc = ctx.acc(seg)
         rw = recency_weight(t, tau_days)
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
@@ -377,7 +329,6 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
         rad = math.radians(w.heading_deg)
         acc[4] += math.sin(rad)
         acc[5] += math.cos(rad)
-        # what finding the next window's segment reads: on the segment at once
         seg.heading_deg = math.degrees(math.atan2(acc[4], acc[5])) % 360.0
         acc[6] += w.lat
         acc[7] += w.lon

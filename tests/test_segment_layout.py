@@ -1,0 +1,250 @@
+"""The segment layout is a function of the uploads, not of their order (app.segments.service, app.segments.key).
+
+Synthetic windows are pooled straight through ``pool_windows`` (no estimator): passes of one curved road
+in both directions by three cars, each pass cut at its own start (windows every 50 m), with correlated GPS
+position error, a lane offset and heading noise, and a roughness that changes along the road (so a window
+pooled into a neighbouring segment changes that segment's spectrum, not only its counts).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+from datetime import UTC, datetime, timedelta
+
+import h3
+import numpy as np
+import pytest
+from sqlalchemy import create_engine, insert, select
+from sqlalchemy.orm import Session
+
+from app import migrate
+from app.batches.models import Batch
+from app.segments import key
+from app.segments.models import Segment, SegmentLink, SegmentPass
+from app.segments.service import POOL_N, PoolContext, pool_windows
+from estimator.pipeline import Window
+
+RES = 10
+LAT0, LON0 = 57.70, 11.97
+ROAD_LENGTH_M = 1500.0
+ROAD_RADIUS_M = 1500.0  # a gentle curve: the heading turns 57 deg along the road
+STEP_M = 50.0  # window step (estimator.pipeline.PipelineConfig)
+WINDOW_M = 100.0
+LANE_M = 1.75  # half a lane: each direction keeps right of the centre line
+M_PER_DEG_LAT = 111_320.0
+
+
+def _road_point(s_m: float, heading0_deg: float) -> tuple[float, float, float]:
+    """(north, east, heading) [m, m, deg] at ``s_m`` along a constant-curvature centre line from the origin."""
+    h0 = math.radians(heading0_deg)
+    k = 1.0 / ROAD_RADIUS_M
+    north = (math.sin(h0 + k * s_m) - math.sin(h0)) / k
+    east = (math.cos(h0) - math.cos(h0 + k * s_m)) / k
+    return north, east, math.degrees(h0 + k * s_m) % 360.0
+
+
+def _latlon(north_m: float, east_m: float) -> tuple[float, float]:
+    return LAT0 + north_m / M_PER_DEG_LAT, LON0 + east_m / (M_PER_DEG_LAT * math.cos(math.radians(LAT0)))
+
+
+def _gd_along(s_m: float) -> float:
+    """The road's Gd(n0): class B to D and back along it, so neighbouring segments differ. [m^3]"""
+    return 64e-6 * 4.0 ** (1.0 + math.sin(s_m / 250.0))
+
+
+def _window(i: int, lat: float, lon: float, heading: float, gd: float, t_s: float, gen) -> Window:
+    g = gd * (POOL_N / 0.1) ** -2.0 * np.exp(0.2 * gen.standard_normal(POOL_N.size))
+    none = np.zeros(0)
+    return Window(index=i, start_m=i * STEP_M, end_m=i * STEP_M + WINDOW_M, center_time_s=t_s, lat=lat, lon=lon,
+                  heading_deg=heading % 360.0, mean_speed_mps=20.0, n_min_cycles_per_m=0.02,
+                  n_max_cycles_per_m=2.0, gd_n0_m3=gd, waviness=2.0, gd_n0_free_m3=gd, iso_class="C",
+                  iri_m_per_km=2.0 + 1e3 * gd, psd_n_cycles_per_m=none, psd_gd_m3=none, pool_gd_m3=g,
+                  pool_dof=np.full(POOL_N.size, 2.0), periodogram_gd_m3=none)
+
+
+def _pass(*, forward: bool, cut_m: float, gps_sigma_m: float, heading_sigma_deg: float, gen,
+          heading0_deg: float = 10.0, length_m: float = ROAD_LENGTH_M) -> list[Window]:
+    """One drive over the road: windows centred every 50 m from its own start ``cut_m``, in driving order."""
+    # GPS error wanders slowly (GNSS errors are correlated over seconds): one offset per pass plus a small walk
+    bias = gen.normal(0.0, gps_sigma_m, 2)
+    out = []
+    s_list = np.arange(cut_m + WINDOW_M / 2.0, length_m - WINDOW_M / 2.0, STEP_M)
+    for i, s_drive in enumerate(s_list):
+        s = s_drive if forward else length_m - s_drive
+        north, east, hdg = _road_point(s, heading0_deg)
+        if not forward:
+            hdg += 180.0
+        right = math.radians(hdg + 90.0)  # keep right
+        err = bias + gen.normal(0.0, gps_sigma_m / 3.0, 2)
+        lat, lon = _latlon(north + LANE_M * math.cos(right) + err[0], east + LANE_M * math.sin(right) + err[1])
+        out.append(_window(i, lat, lon, hdg + gen.normal(0.0, heading_sigma_deg), _gd_along(s), i * 2.5, gen))
+    return out
+
+
+def _uploads(seed: int = 7) -> list[dict]:
+    """Twelve single-pass batches: three cars, each driving the road twice each way, on different days."""
+    gen = np.random.default_rng(seed)
+    out = []
+    for car in range(3):
+        for k in range(4):
+            forward = k % 2 == 0
+            ws = _pass(forward=forward, cut_m=float(gen.uniform(0.0, STEP_M)), gps_sigma_m=3.0,
+                       heading_sigma_deg=3.0, gen=gen)
+            out.append({"batch_id": f"b-{car}-{k}", "vehicle_id": f"car-{car}", "trip_id": f"t-{car}-{k}",
+                        "start": datetime(2026, 12, 1 + 2 * k + car, 8, tzinfo=UTC), "windows": ws})
+    return out
+
+
+@pytest.fixture
+def engine(tmp_path):
+    url = f"sqlite:///{tmp_path / 'layout.db'}"
+    migrate.upgrade(url)
+    eng = create_engine(url)  # (foreign keys not enforced: no vehicle rows needed)
+    yield eng
+    eng.dispose()
+
+
+def _pool(engine, uploads) -> None:
+    """Pool each upload in its own transaction, in the order given, as the worker does one batch at a time."""
+    for up in uploads:
+        with Session(engine) as s:
+            s.execute(insert(Batch.__table__).values(
+                batch_id=up["batch_id"], vehicle_id=up["vehicle_id"], trip_id=up["trip_id"], seq=0,
+                body_sha256="0" * 64, sample_rate_hz=500.0, n_samples=1, start_time=up["start"], status="done"))
+            ctx = PoolContext(s)
+            pool_windows(session=s, batch_id=up["batch_id"], vehicle_id=up["vehicle_id"], trip_id=up["trip_id"],
+                         corner="FL", windows=up["windows"],
+                         window_time=lambda w, t0=up["start"]: t0 + timedelta(seconds=w.center_time_s),
+                         tau_days=30.0, h3_resolution=RES, count_passes=True, previous_segment_id=None, ctx=ctx)
+            ctx.finish()
+            s.commit()
+
+
+def _layout(engine) -> tuple[dict, dict, dict]:
+    """(segments by id, links, passes by segment): everything a reader of the segments could compare."""
+    with Session(engine) as s:
+        segs = {r.segment_id: r for r in s.scalars(select(Segment))}
+        links = {(r.from_segment_id, r.to_segment_id): r.count for r in s.scalars(select(SegmentLink))}
+        passes: dict = {}
+        for r in s.scalars(select(SegmentPass)):
+            passes.setdefault(r.segment_id, set()).add((r.batch_id, r.windows))
+        s.expunge_all()
+    return segs, links, passes
+
+
+def _differences(a, b) -> list[str]:
+    """What differs between two layouts, one line per segment (empty when they agree)."""
+    (sa, la, pa), (sb, lb, pb) = a, b
+    out = []
+    for sid in sorted(sa.keys() | sb.keys()):
+        x, y = sa.get(sid), sb.get(sid)
+        if x is None or y is None:
+            out.append(f"{sid}: only in {'the first' if y is None else 'the second'} layout")
+            continue
+        for col in ("cell", "n_windows", "passes", "vehicles", "iso_class"):
+            if getattr(x, col) != getattr(y, col):
+                out.append(f"{sid}: {col} {getattr(x, col)} != {getattr(y, col)}")
+        for col in ("heading_deg", "lat", "lon", "length_m", "gd_n0_m3", "iri_m_per_km", "confidence"):
+            u, v = getattr(x, col), getattr(y, col)
+            if (u is None) != (v is None) or (u is not None and not math.isclose(u, v, rel_tol=1e-9, abs_tol=1e-9)):
+                out.append(f"{sid}: {col} {u} != {v}")
+        if not np.allclose(x.psd_wsum, y.psd_wsum, rtol=1e-9, atol=0.0) or \
+                not np.allclose(x.psd_w, y.psd_w, rtol=1e-9, atol=0.0):
+            out.append(f"{sid}: pooled spectrum differs")
+        if pa.get(sid) != pb.get(sid):
+            out.append(f"{sid}: passes {sorted(pa.get(sid, ()))} != {sorted(pb.get(sid, ()))}")
+    if la != lb:
+        out.append(f"links differ: {sorted(set(la.items()) ^ set(lb.items()))}")
+    return out
+
+
+def test_the_same_uploads_in_any_order_give_the_same_segments_and_links(tmp_path):
+    uploads = _uploads()
+    orders = [list(uploads), list(reversed(uploads))]
+    rng = random.Random(3)
+    for _ in range(2):
+        orders.append(rng.sample(uploads, len(uploads)))
+    layouts = []
+    for k, order in enumerate(orders):
+        url = f"sqlite:///{tmp_path / f'order{k}.db'}"
+        migrate.upgrade(url)
+        eng = create_engine(url)
+        _pool(eng, order)
+        layouts.append(_layout(eng))
+        eng.dispose()
+    total_windows = sum(len(u["windows"]) for u in uploads)
+    for k, lay in enumerate(layouts):
+        assert sum(sg.n_windows for sg in lay[0].values()) == total_windows  # nothing lost in any order
+        assert _differences(layouts[0], lay) == [], f"order {k} differs from order 0"
+    # and the layout is the one the key gives: every window in its own centre's cell and direction bucket
+    segs = layouts[0][0]
+    want: dict = {}
+    for up in uploads:
+        for w in up["windows"]:
+            sid = key.segment_key(h3.latlng_to_cell(w.lat, w.lon, RES), w.heading_deg)
+            want[sid] = want.get(sid, 0) + 1
+    assert {sid: sg.n_windows for sid, sg in segs.items()} == want
+
+
+def test_opposite_directions_never_share_a_segment(engine):
+    _pool(engine, _uploads(seed=11))
+    with Session(engine) as s:
+        dirs: dict = {}
+        for p in s.scalars(select(SegmentPass)):
+            dirs.setdefault(p.segment_id, set()).add(int(p.batch_id.rsplit("-", 1)[1]) % 2)  # 0 forward, 1 back
+    assert dirs and all(len(d) == 1 for d in dirs.values())
+
+
+def _straight_pass(*, origin_north_m: float, heading_deg: float, cut_m: float, length_m: float, gen) -> list[Window]:
+    """A noiseless drive along a straight line from ``origin_north_m`` north of the origin."""
+    h = math.radians(heading_deg)
+    s_list = np.arange(cut_m + WINDOW_M / 2.0, length_m - WINDOW_M / 2.0, STEP_M)
+    return [_window(i, *_latlon(origin_north_m + s * math.cos(h), s * math.sin(h)), heading_deg, 1e-4, i * 2.5, gen)
+            for i, s in enumerate(s_list)]
+
+
+def test_a_straight_pass_gives_one_segment_per_cell_crossed_in_order_with_links(engine):
+    gen = np.random.default_rng(5)
+    for k, heading in enumerate((0.0, 37.0, 90.0, 251.0)):  # 5 km apart: no cell shared
+        ws = _straight_pass(origin_north_m=5000.0 * k, heading_deg=heading, cut_m=13.0, length_m=2000.0, gen=gen)
+        with Session(engine) as sess:
+            ctx = PoolContext(sess)
+            visited, last = pool_windows(
+                session=sess, batch_id=f"straight-{heading}", vehicle_id="car", trip_id=f"t-{heading}", corner="FL",
+                windows=ws, window_time=lambda w: datetime(2026, 12, 1, tzinfo=UTC), tau_days=30.0,
+                h3_resolution=RES, count_passes=True, previous_segment_id=None, ctx=ctx)
+            ctx.finish()
+            sess.commit()
+            cells = [h3.latlng_to_cell(w.lat, w.lon, RES) for w in ws]
+            crossed = [c for i, c in enumerate(cells) if i == 0 or c != cells[i - 1]]
+            assert len(set(crossed)) == len(crossed)  # a straight line enters a (convex) cell once
+            assert [sid.rsplit("-", 1)[0] for sid in visited] == crossed
+            assert visited == [key.segment_key(c, heading) for c in crossed] and last == visited[-1]
+            segs = {r.segment_id: r for r in sess.scalars(select(Segment).where(Segment.segment_id.in_(visited)))}
+            assert [segs[sid].cell for sid in visited] == crossed
+            assert all(segs[sid].passes == 1 for sid in visited)
+            links = {(r.from_segment_id, r.to_segment_id): r.count for r in sess.scalars(
+                select(SegmentLink).where(SegmentLink.from_segment_id.in_(visited)))}
+            assert links == {(a, b): 1 for a, b in itertools.pairwise(visited)}
+
+
+def test_a_segment_under_a_former_id_is_kept_and_not_pooled_into(engine):
+    ws = _pass(forward=True, cut_m=0.0, gps_sigma_m=0.0, heading_sigma_deg=0.0, gen=np.random.default_rng(1))
+    cell = h3.latlng_to_cell(ws[3].lat, ws[3].lon, RES)
+    old_id = f"{cell}-00"  # the former form: <cell>-<sector of 22.5 deg>
+    n = POOL_N.size
+    with Session(engine) as s:
+        s.add(Segment(segment_id=old_id, cell=cell, heading_deg=ws[3].heading_deg, lat=ws[3].lat, lon=ws[3].lon,
+                      n_windows=4, length_m=100.0, psd_wsum=[1e-6] * n, psd_w=[1.0] * n, passes=2, vehicles=1,
+                      iso_class="C", gd_n0_m3=256e-6, confidence=0.3,
+                      updated_at=datetime(2026, 11, 1, tzinfo=UTC)))
+        s.commit()
+    _pool(engine, [{"batch_id": "b-new", "vehicle_id": "car", "trip_id": "t", "windows": ws,
+                    "start": datetime(2026, 12, 1, tzinfo=UTC)}])
+    with Session(engine) as s:
+        old = s.get(Segment, old_id)
+        assert (old.n_windows, old.passes, old.iso_class) == (4, 2, "C")
+        new_id = key.segment_key(cell, ws[3].heading_deg)
+        assert s.get(Segment, new_id).passes == 1
