@@ -248,3 +248,40 @@ def test_a_segment_under_a_former_id_is_kept_and_not_pooled_into(engine):
         assert (old.n_windows, old.passes, old.iso_class) == (4, 2, "C")
         new_id = key.segment_key(cell, ws[3].heading_deg)
         assert s.get(Segment, new_id).passes == 1
+
+
+def test_a_trip_going_on_from_a_former_segment_links_into_the_new_ones_and_road_ahead_walks_them(engine):
+    """A trip in flight over the upgrade: its stored last segment has a former id; its next chunk's windows go
+    to keys, the traversal links the former segment to the first of them, and road ahead walks across."""
+    from app.roadahead.service import road_ahead_db
+
+    gen = np.random.default_rng(2)
+    ws = _straight_pass(origin_north_m=0.0, heading_deg=90.0, cut_m=0.0, length_m=800.0, gen=gen)
+    w0 = ws[0]
+    cell0 = h3.latlng_to_cell(w0.lat, w0.lon, RES)
+    old_id = f"{cell0}-04"  # 90 deg in the former 22.5 deg sectors
+    n = POOL_N.size
+    with Session(engine) as s:
+        s.add(Segment(segment_id=old_id, cell=cell0, heading_deg=90.0, lat=w0.lat, lon=w0.lon, n_windows=3,
+                      length_m=100.0, psd_wsum=[256e-6 * float(v / 0.1) ** -2 for v in POOL_N], psd_w=[1.0] * n,
+                      passes=1, vehicles=1, iso_class="C", gd_n0_m3=256e-6, confidence=0.3,
+                      updated_at=datetime(2026, 11, 1, tzinfo=UTC)))
+        s.commit()
+    later = ws[2:]  # the next chunk begins past the former segment's stretch
+    with Session(engine) as s:
+        s.execute(insert(Batch.__table__).values(
+            batch_id="b-next", vehicle_id="car", trip_id="t", seq=1, body_sha256="0" * 64, sample_rate_hz=500.0,
+            n_samples=1, start_time=datetime(2026, 12, 1, tzinfo=UTC), status="done"))
+        ctx = PoolContext(s)
+        visited, _ = pool_windows(session=s, batch_id="b-next", vehicle_id="car", trip_id="t", corner="FL",
+                                  windows=later, window_time=lambda w: datetime(2026, 12, 1, tzinfo=UTC),
+                                  tau_days=30.0, h3_resolution=RES, count_passes=True,
+                                  previous_segment_id=old_id, ctx=ctx)
+        ctx.finish()
+        s.commit()
+        assert old_id not in visited
+        assert s.get(SegmentLink, (old_id, visited[0])).count == 1
+        got = road_ahead_db(session=s, lat=w0.lat, lon=w0.lon, heading_deg=90.0, speed_mps=20.0,
+                            horizon_m=5000.0, resolution=RES)
+    assert got["matched_segment_id"] == old_id
+    assert [e["segment_id"] for e in got["segments"]] == [old_id, *visited]
