@@ -29,11 +29,18 @@ def test_right_angle_streets_never_share_a_key():
             assert key.segment_key(cell, h) != key.segment_key(cell, h + 90.0)
 
 
-def test_a_road_at_a_multiple_of_30_deg_keeps_passes_up_to_30_deg_apart_together():
+def test_a_road_at_a_multiple_of_45_deg_keeps_passes_up_to_45_deg_apart_together():
+    """North-south, east-west and the diagonals: 22.5 deg clear of every border, in every cell."""
     for cell in _cells(60):
-        for road in np.arange(0.0, 360.0, 30.0):
-            keys = {key.segment_key(cell, road + d) for d in np.linspace(-14.99, 14.99, 61)}
+        for road in np.arange(0.0, 360.0, 45.0):
+            keys = {key.segment_key(cell, road + d) for d in np.linspace(-22.49, 22.49, 61)}
             assert keys == {key.segment_key(cell, road)}, (cell, road)
+
+
+def test_both_offsets_occur_so_no_heading_meets_a_border_in_every_cell():
+    offsets = [key.axis_offset_deg(c) for c in _cells(60)]
+    assert set(offsets) == {22.5, 67.5}
+    assert min(offsets.count(22.5), offsets.count(67.5)) >= 15
 
 
 def test_a_pair_is_split_only_at_a_border_and_as_often_as_its_angle_over_90_deg():
@@ -50,7 +57,7 @@ def test_a_pair_is_split_only_at_a_border_and_as_often_as_its_angle_over_90_deg(
 def test_a_key_is_its_cell_and_the_centre_of_its_bucket():
     cell = "8a1f2506d887fff"
     # crc32 is the same in every process and on every machine (Python's str hash is salted per process)
-    assert key.axis_offset_deg(cell) == 45.0
-    assert [key.segment_key(cell, h) for h in (0.0, 44.9, 45.0, 90.0, 180.0, 270.0, 359.0)] == [
-        f"{cell}-d000", f"{cell}-d000", f"{cell}-d090", f"{cell}-d090", f"{cell}-d180", f"{cell}-d270",
-        f"{cell}-d000"]
+    assert key.axis_offset_deg(cell) == 22.5
+    assert [key.segment_key(cell, h) for h in (0.0, 22.4, 22.5, 45.0, 112.4, 112.5, 200.0, 292.5, 359.0)] == [
+        f"{cell}-d337", f"{cell}-d337", f"{cell}-d067", f"{cell}-d067", f"{cell}-d067", f"{cell}-d157",
+        f"{cell}-d157", f"{cell}-d337", f"{cell}-d337"]

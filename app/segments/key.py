@@ -6,11 +6,11 @@ Key
 the settings, 10 by default, cells about 150 m across) and the direction
 bucket its heading falls in. Each cell's circle of headings is cut into
 ``BUCKETS`` = 4 buckets of ``BUCKET_WIDTH_DEG`` = 90 deg, starting at the
-cell's fixed offset ``axis_offset_deg(cell)`` = 15 + 30 j deg, with
-``j = crc32(cell) mod 3`` (a stable hash: the same on every machine and in
+cell's fixed offset ``axis_offset_deg(cell)`` = 22.5 + 45 j deg, with
+``j = crc32(cell) mod 2`` (a stable hash: the same on every machine and in
 every process, unlike Python's ``hash``). ``<centre>`` is the bucket's
-centre heading in whole degrees, so an id reads as a direction
-(``8a1f2506d887fff-d090``: travel around 90 deg, east). Nothing learned goes in:
+centre heading in whole degrees (rounded down), so an id reads as a
+direction (``8a1f2506d887fff-d067``: travel around 67.5 deg). Nothing learned goes in:
 no mean heading, no existing segment, no previous window, so every upload
 order, shard or replay gives the same key, and pooling (sums) commutes.
 
@@ -34,14 +34,15 @@ Requirements (``docs/architecture.md``, "Segments") and what the buckets give
   about 1 deg at road speed (``estimator.simulate`` uses 1 deg, growing as
   the car slows), so a pair is a few degrees apart and split in a few per cent
   of cells, at one border.
-* The offsets are 15 deg plus a multiple of 30 deg, so every border lies at
-  15 deg plus a multiple of 30 deg: a road running at a multiple of 30 deg
-  (among them the north-south and east-west streets of a grid city) is at
-  least 15 deg from every border, and all its passes within 15 deg of it (30
-  deg apart) land in one segment, in every cell. A road running near 15 deg
-  plus a multiple of 30 deg meets a border in one cell of three (which one
-  depends on the cell's hash, so no straight road is split along its whole
-  length).
+* Where the borders go: street orientations are not uniform; they peak at
+  the grid directions of a city and at its diagonals (Boeing 2019 [2]). The
+  offsets are 22.5 deg plus a multiple of 45 deg, so every border lies at
+  22.5 deg plus a multiple of 45 deg: a road running at a multiple of 45 deg
+  (north-south, east-west, the diagonals) is at least 22.5 deg from every
+  border, and all its passes within 22.5 deg of it (45 deg apart) land in one
+  segment, in every cell. A road running near 22.5 deg plus a multiple of 45
+  deg meets a border in one cell of two (which one depends on the cell's
+  hash, so no straight road is split along its whole length).
 * Cell borders: a window belongs to the cell of its own centre, never to a
   neighbour's segment because of what is stored there or where the previous
   window went. Where a pass's windows are cut (its start, 50 m steps) moves
@@ -64,8 +65,10 @@ by its ``updated_at``.
 
 References
 ----------
-Uber H3 (https://h3geo.org/docs/core-library/restable): resolution 10 cells,
-average edge 75.9 m.
+[1] Uber H3 (https://h3geo.org/docs/core-library/restable): resolution 10
+    cells, average edge 75.9 m.
+[2] G. Boeing, "Urban spatial order: street network orientation,
+    configuration, and entropy", Applied Network Science 4, 67 (2019).
 """
 
 from __future__ import annotations
@@ -75,18 +78,18 @@ import zlib
 BUCKETS = 4
 #: Width of a direction bucket: under 150 deg (opposite passes +-15 deg off), crossing streets apart. [deg]
 BUCKET_WIDTH_DEG = 360.0 / BUCKETS
-#: Bucket borders sit at this plus a multiple of GRID_STEP_DEG: 15 deg clear of multiples of 30 deg. [deg]
-BORDER_BASE_DEG = 15.0
-GRID_STEP_DEG = 30.0
+#: Bucket borders sit at this plus a multiple of GRID_STEP_DEG: 22.5 deg clear of multiples of 45 deg. [deg]
+BORDER_BASE_DEG = 22.5
+GRID_STEP_DEG = 45.0
 #: Distinct offsets of a cell's buckets: BUCKET_WIDTH_DEG / GRID_STEP_DEG.
 OFFSETS = int(BUCKET_WIDTH_DEG // GRID_STEP_DEG)
 
 
 def axis_offset_deg(cell: str) -> float:
-    """Heading where the cell's first direction bucket begins: 15 + 30 j deg, j from a stable hash of ``cell``. [deg]
+    """Heading where the cell's first direction bucket begins: 22.5 + 45 j deg, j from a stable hash of ``cell``. [deg]
 
     >>> axis_offset_deg("8a1f2506d887fff")
-    45.0
+    22.5
     """
     return BORDER_BASE_DEG + GRID_STEP_DEG * (zlib.crc32(cell.encode("ascii")) % OFFSETS)
 
@@ -105,7 +108,7 @@ def segment_key(cell: str, heading_deg: float) -> str:
     """The id of the segment a window with its centre in ``cell`` and heading ``heading_deg`` [deg] belongs to.
 
     >>> segment_key("8a1f2506d887fff", 80.0)
-    '8a1f2506d887fff-d090'
+    '8a1f2506d887fff-d067'
     """
     centre = bucket_centre_deg(cell, direction_bucket(cell, heading_deg))
-    return f"{cell}-d{round(centre) % 360:03d}"
+    return f"{cell}-d{int(centre) % 360:03d}"
