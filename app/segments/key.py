@@ -50,7 +50,14 @@ Requirements (``docs/architecture.md``, "Segments") and what the buckets give
   two cells it lands in; both are cells the road crosses, in driving order,
   and each cell the road crosses is one segment per direction. A straight
   pass gives one segment per cell it crosses, in order, each linked to the
-  next.
+  next. The price: a cell that the road only grazes (a chord shorter than
+  the 50 m step) gets a window from only some passes, and so does a cell
+  that GPS error of a few metres moves a window into where the road runs
+  along a cell edge: such a segment pools part of the passes
+  (``benchmarks/bench_segment_layout.py`` counts them). Keeping them out
+  needs a rule that reads the pooled data (the former matching did, and
+  depended on arrival order); a commutative one would pool into these
+  keys as atoms and merge atoms when read.
 * Not separated any more: two roads in one cell in the same direction
   bucket (a frontage road beside a main road) share a segment; separating
   them needs a learned road axis, which is what made the layout depend on
