@@ -81,7 +81,7 @@ def _uploads(args) -> list[dict]:
                     lon = lon0 + e_m / (M_PER_DEG_LAT * math.cos(math.radians(lat0)))
                     gd = 64e-6 * 4.0 ** (1.0 + math.sin(s / 250.0))
                     w = _window(i, lat, lon, hdg + gen.normal(0.0, args.heading_deg), gd, i * 2.5, gen)
-                    w.true_direction = (road, forward)
+                    w.true_direction, w.true_s_m = (road, forward), s
                     ws.append(w)
                 out.append({"batch_id": f"b-{road}-{car}-{p}", "vehicle_id": f"car-{car}",
                             "trip_id": f"t-{road}-{car}-{p}",
@@ -169,6 +169,7 @@ def main() -> None:
           f"link rows differing: {link_diffs}")
     # segments per (cell of the window centre, true direction of travel): 1 when nothing is split
     per_cd: dict = {}
+    per_seg: dict = {}  # segment -> (uploads, positions along its road [m])
     with tempfile.TemporaryDirectory() as tmp:
         url = f"sqlite:///{tmp}/one.db"
         migrate.upgrade(url)
@@ -188,11 +189,19 @@ def main() -> None:
                     ctx.finish()
                     cell = h3.latlng_to_cell(w.lat, w.lon, RES)
                     per_cd.setdefault((cell, w.true_direction), set()).add(visited[0])
+                    ups, pos = per_seg.setdefault(visited[0], (set(), []))
+                    ups.add(up["batch_id"])
+                    pos.append(w.true_s_m)
                 s.commit()
         engine.dispose()
     counts = [len(v) for v in per_cd.values()]
     print(f"(cell, true direction) pairs: {len(counts)}; with 1 segment {counts.count(1)}, 2 {counts.count(2)}, "
           f"more {sum(c > 2 for c in counts)}")
+    # a side segment: away from the road's ends (100 m), pooling fewer passes than drove that way
+    passes_each_way = args.cars * args.passes
+    middle = [len(ups) for ups, pos in per_seg.values() if 100.0 < statistics.mean(pos) < 1400.0]
+    print(f"segments away from the road ends: {len(middle)}; with fewer passes than drove that way "
+          f"({passes_each_way}): {sum(n < passes_each_way for n in middle)}")
     print(f"pool_windows per window [us]: median {statistics.median(t_pool):.1f} (min {min(t_pool):.1f}); "
           f"with finish + commit: median {statistics.median(t_all):.1f} (min {min(t_all):.1f}); "
           f"CPU time of pool_windows: median {statistics.median(c_pool):.1f} (min {min(c_pool):.1f}); "
