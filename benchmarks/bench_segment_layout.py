@@ -11,7 +11,7 @@ direction of travel) and the time per window of ``pool_windows`` alone and of po
 commit (wall, and the process CPU time of pool_windows). Run it against another checkout with ``PYTHONPATH=<checkout>`` (the script itself needs only what
 the old code had too)::
 
-    PYTHONPATH=. .venv/bin/python benchmarks/bench_segment_layout.py
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_segment_layout.py --key-scheme cell
     PYTHONPATH=/tmp/old .venv/bin/python benchmarks/bench_segment_layout.py
 
 Timing figures are wall times: other work on the machine makes them noisy.
@@ -89,7 +89,7 @@ def _uploads(args) -> list[dict]:
     return out
 
 
-def _pool(url: str, uploads) -> tuple[float, float, float]:
+def _pool(url: str, uploads, scheme: dict) -> tuple[float, float, float]:
     """Seconds in pool_windows, in pool_windows + finish + commit (wall), and CPU seconds of pool_windows."""
     engine = create_engine(url)
     t_pool = t_all = c_pool = 0.0
@@ -104,7 +104,8 @@ def _pool(url: str, uploads) -> tuple[float, float, float]:
             pool_windows(session=s, batch_id=up["batch_id"], vehicle_id=up["vehicle_id"], trip_id=up["trip_id"],
                          corner="FL", windows=up["windows"],
                          window_time=lambda w, t0_=up["start"]: t0_ + timedelta(seconds=w.center_time_s),
-                         tau_days=30.0, h3_resolution=RES, count_passes=True, previous_segment_id=None, ctx=ctx)
+                         tau_days=30.0, h3_resolution=RES, count_passes=True, previous_segment_id=None, ctx=ctx,
+                         **scheme)
             t1, c1 = time.perf_counter(), time.process_time()
             ctx.finish()
             s.commit()
@@ -145,10 +146,12 @@ def main() -> None:
     ap.add_argument("--gps-m", type=float, default=3.0)
     ap.add_argument("--heading-deg", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--key-scheme", default=None, help="pool_windows(key_scheme=...); omitted: the code's default")
     args = ap.parse_args()
+    scheme = {} if args.key_scheme is None else {"key_scheme": args.key_scheme}
     uploads = _uploads(args)
     n_windows = sum(len(u["windows"]) for u in uploads)
-    print(f"code: {os.environ.get('PYTHONPATH', '.')}; {len(uploads)} uploads, {n_windows} windows; "
+    print(f"code: {os.environ.get('PYTHONPATH', '.')}, key scheme {args.key_scheme or 'default'}; {len(uploads)} uploads, {n_windows} windows; "
           f"gps {args.gps_m} m, heading {args.heading_deg} deg; load average {os.getloadavg()[0]:.2f}")
     rng = random.Random(args.seed)
     orders = [list(uploads)] + [rng.sample(uploads, len(uploads)) for _ in range(args.orders)]
@@ -157,7 +160,7 @@ def main() -> None:
         for k, order in enumerate(orders):
             url = f"sqlite:///{tmp}/o{k}.db"
             migrate.upgrade(url)
-            tp, ta, cp = _pool(url, order)
+            tp, ta, cp = _pool(url, order, scheme)
             c_pool.append(cp / n_windows * 1e6)
             t_pool.append(tp / n_windows * 1e6)
             t_all.append(ta / n_windows * 1e6)
@@ -185,7 +188,7 @@ def main() -> None:
                     visited, _ = pool_windows(
                         session=s, batch_id=up["batch_id"], vehicle_id=up["vehicle_id"], trip_id=up["trip_id"],
                         corner="FL", windows=[w], window_time=lambda w_, t0_=up["start"]: t0_, tau_days=30.0,
-                        h3_resolution=RES, count_passes=False, previous_segment_id=None, ctx=ctx)
+                        h3_resolution=RES, count_passes=False, previous_segment_id=None, ctx=ctx, **scheme)
                     ctx.finish()
                     cell = h3.latlng_to_cell(w.lat, w.lon, RES)
                     per_cd.setdefault((cell, w.true_direction), set()).add(visited[0])

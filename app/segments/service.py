@@ -1,13 +1,23 @@
 """Segments: keyed by an H3 cell and a direction of travel; passes pooled into a weighted spectrum.
 
-Key. A window goes to the segment ``app.segments.key.segment_key`` names: the
-H3 cell of the window's centre (resolution 10, cells about 150 m across) and
-the direction bucket of its heading in that cell (4 buckets of 90 deg at a
-fixed per-cell offset), a pure function of the window, so the layout does not
-depend on the order uploads arrive in; made if it does not exist yet. The
-analysis (opposite directions, heading noise, cell borders, segments stored
-under the former ids) is in ``app.segments.key``. Keys are stable (an id
-never changes) and shard by cell.
+Key, two schemes (``pool_windows(key_scheme=...)``; ``DEFAULT_KEY_SCHEME`` is "matched"):
+
+* "matched": a window goes to the segment of its centre's H3 cell (resolution
+  10) whose mean heading is within ``HEADING_MATCH_DEG`` and whose axis is
+  within ``LATERAL_M``, else to a neighbouring cell's segment whose stretch
+  holds it, else to a new one ``<cell>-<sector of 22.5 deg>``. Passes a few
+  metres apart stay in one segment across cell borders, but which segment a
+  window joins depends on what arrived before it (issue 9: 90-123 of 167
+  segments differ between two orders in ``benchmarks/bench_segment_layout.py``).
+* "cell": ``app.segments.key.segment_key``, the cell of the window's centre
+  and a fixed direction bucket of its heading, a pure function of the window:
+  the layout does not depend on arrival order (0 differ), but a cell the road
+  grazes, or one GPS error moves windows into, gets a side segment with part
+  of the passes (41 of 184 in the same benchmark, against 5 of 149;
+  ``tests/test_api_e2e.py::test_all_passes_over_a_stretch_land_in_one_segment``
+  fails with it). The analysis is in ``app.segments.key``.
+
+Keys are stable (an id never changes) and shard by cell.
 
 Pooling. Each window adds its PSD, on the fixed log grid
 ``estimator.pipeline.POOL_GRID_EDGES``, with weight ``dof * exp((t - t0)/tau)``
@@ -43,6 +53,16 @@ from estimator.pipeline import POOL_GRID_EDGES, Window
 
 #: Road ahead matches a car to a segment whose mean heading is within this of its own. [deg]
 HEADING_MATCH_DEG = 60.0
+#: How a window's segment is chosen: "matched" (the stored segments of its cell and its neighbours, by mean
+#: heading and axis: depends on arrival order) or "cell" (app.segments.key: a pure function of the window).
+KEY_SCHEMES = ("matched", "cell")
+DEFAULT_KEY_SCHEME = "matched"
+# the "matched" scheme: a window joins a segment whose axis it is within this distance of (GPS noise,
+# lanes) [m], and within its half-length (at least MIN_HALF_LENGTH_M) plus ALONG_SLACK_M along it [m]
+LATERAL_M = 15.0
+MIN_HALF_LENGTH_M = 50.0
+ALONG_SLACK_M = 15.0
+SECTORS = 16
 POOL_N = np.sqrt(POOL_GRID_EDGES[:-1] * POOL_GRID_EDGES[1:])  # geometric bin centres [cycles/m]
 _T0 = datetime(2026, 1, 1, tzinfo=timezone.utc)
 _ISO_OCTAVES = math.log2(iso8608.ISO8608_BAND_CYCLES_PER_M[1] / iso8608.ISO8608_BAND_CYCLES_PER_M[0])
@@ -51,6 +71,14 @@ EARTH_RADIUS_M = 6371008.8
 
 def heading_diff_deg(a: float, b: float) -> float:
     return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def _local_offset_m(lat0: float, lon0: float, lat: float, lon: float, heading_deg: float) -> tuple[float, float]:
+    """(along, across) of a point from (lat0, lon0) in metres, along ``heading_deg`` (flat earth, < 1 km)."""
+    north = math.radians(lat - lat0) * EARTH_RADIUS_M
+    east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    rad = math.radians(heading_deg)
+    return east * math.sin(rad) + north * math.cos(rad), east * math.cos(rad) - north * math.sin(rad)
 
 
 class PooledSegment:
@@ -84,6 +112,72 @@ def load_cells(session: Session, cells) -> dict[str, list[PooledSegment]]:
     return out
 
 
+def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading_deg: float,
+                 cache: dict) -> PooledSegment | None:
+    """The existing segment a window at (lat, lon, heading) belongs to, or None.
+
+    First the window's own cell: its same-direction segment (within
+    ``HEADING_MATCH_DEG``, and within ``LATERAL_M`` of its axis, so a parallel
+    road is another segment). If the cell has none, a neighbouring cell's
+    segment whose stretch holds the point (within ``LATERAL_M`` across and its
+    half-length, at least ``MIN_HALF_LENGTH_M``, plus ``ALONG_SLACK_M`` along
+    its axis; the one with most windows). So a window that GPS noise moves a
+    few metres into a cell the road only grazes joins the stretch's segment
+    instead of starting a side segment there, and a cell keeps one segment per
+    direction of one road.
+    """
+    def candidates(c):
+        cands = cache.get(c)
+        if cands is None:
+            cands = cache[c] = load_cells(session, [c])[c]
+        if not cands:
+            return
+        for seg in cands:
+            if heading_diff_deg(seg.heading_deg, heading_deg) > HEADING_MATCH_DEG:
+                continue
+            along, across = _local_offset_m(seg.lat, seg.lon, lat, lon, seg.heading_deg)
+            if abs(across) <= LATERAL_M:
+                yield seg, along
+
+    own = min(candidates(cell), key=lambda sa: abs(sa[1]), default=None)
+    if own is not None:
+        return own[0]
+    best, best_key = None, None
+    for c in h3.grid_disk(cell, 1):
+        if c == cell:
+            continue
+        for seg, along in candidates(c):
+            if abs(along) > max(seg.length_m / 2.0, MIN_HALF_LENGTH_M) + ALONG_SLACK_M:
+                continue
+            key = (seg.n_windows, -abs(along))
+            if best_key is None or key > best_key:
+                best, best_key = seg, key
+    return best
+
+
+def _new_segment(*, cell: str, heading_deg: float, cache: dict, updated_at: datetime,
+                 ctx: "PoolContext") -> PooledSegment:
+    """A new segment in ``cell`` (``cache[cell]`` is loaded: it holds every segment of the cell, and ids
+    carry their cell, so an id not among them or among those made in this transaction is free)."""
+    sector = int(heading_deg % 360.0 // (360.0 / SECTORS))
+    base = f"{cell}-{sector:02d}"
+    seg_id, k = base, 1
+    taken = {sg.segment_id for sg in cache[cell]}
+    while seg_id in taken or seg_id in ctx.created:
+        k += 1
+        seg_id = f"{base}-{k}"
+    lat, lon = h3.cell_to_latlng(cell)
+    nbins = POOL_N.size
+    seg = PooledSegment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
+                        lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
+                        psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
+                        log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
+    ctx.created.add(seg_id)
+    cache[cell].append(seg)
+    ctx.by_id[seg_id] = seg
+    return seg
+
+
 def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: datetime) -> PooledSegment:
     """The segment of a window centred in ``cell`` heading ``heading_deg`` [deg]: its key's row, made if missing.
 
@@ -96,7 +190,7 @@ def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: 
     if seg is not None:
         return seg
     if cell not in ctx.cache:
-        ctx.prefetch([cell])
+        ctx.prefetch([cell], neighbours=False)
     nbins = POOL_N.size
     lat, lon = h3.cell_to_latlng(cell)
     seg = PooledSegment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
@@ -137,12 +231,13 @@ class PoolContext:
         self.last_pass: dict[tuple[str, str, str], "dict | _PassRow"] = {}
         self.vehicle_rows: list[dict] = []
 
-    def prefetch(self, cells) -> None:
-        """Load the segments of ``cells`` (the ones not loaded yet), in one query.
+    def prefetch(self, cells, *, neighbours: bool = True) -> None:
+        """Load the segments of ``cells`` and, if ``neighbours``, of their neighbours (those not loaded yet).
 
-        (A window's segment is in its own cell: neighbours are not needed.)
+        (The "matched" key scheme may put a window into a neighbour's segment; the "cell" scheme never.)
         """
-        want = sorted(set(cells) - self.cache.keys())
+        want = sorted({c for cell in cells for c in (h3.grid_disk(cell, 1) if neighbours else (cell,))}
+                      - self.cache.keys())
         if want:
             loaded = load_cells(self.session, want)
             self.cache.update(loaded)
@@ -293,7 +388,8 @@ def _refit_fit_failed(seg: "Segment | PooledSegment") -> bool:
 def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str, windows: list[Window],
                  window_time, tau_days: float, h3_resolution: int, count_passes: bool,
                  previous_segment_id: str | None, speed_by_window=None,
-                 ctx: PoolContext | None = None) -> tuple[list[str], str | None]:
+                 ctx: PoolContext | None = None,
+                 key_scheme: str = DEFAULT_KEY_SCHEME) -> tuple[list[str], str | None]:
     """Pool one corner's windows of one batch; returns the segment sequence visited and the last segment.
 
     ``window_time(w)`` gives a window's absolute time. ``count_passes``: this
@@ -302,7 +398,11 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
 
     ``ctx``: a :class:`PoolContext` shared by the calls of one batch (its corners, in order); the caller
     calls ``ctx.finish()`` after the last, before the commit. Without one, a call is complete by itself.
+
+    ``key_scheme``: one of ``KEY_SCHEMES`` (the module docstring says what each costs).
     """
+    if key_scheme not in KEY_SCHEMES:
+        raise ValueError(f"key_scheme must be one of {KEY_SCHEMES}, {key_scheme!r} was given")
     own_ctx = ctx is None
     if own_ctx:
         ctx = PoolContext(session)
@@ -312,10 +412,15 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     usable = [w for w in windows
               if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)]
     cells = [h3.latlng_to_cell(w.lat, w.lon, h3_resolution) for w in usable]
-    ctx.prefetch(set(cells))
+    ctx.prefetch(set(cells), neighbours=key_scheme == "matched")
     for w, cell in zip(usable, cells):
         t = window_time(w)  # a new segment's updated_at is its first pass's time, not the wall clock
-        seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
+        if key_scheme == "cell":
+            seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
+        else:
+            seg = find_segment(session=session, cell=cell, lat=w.lat, lon=w.lon, heading_deg=w.heading_deg,
+                               cache=ctx.cache) or \
+                _new_segment(cell=cell, heading_deg=w.heading_deg, cache=ctx.cache, updated_at=t, ctx=ctx)
         acc = ctx.acc(seg)
         rw = recency_weight(t, tau_days)
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
