@@ -206,8 +206,8 @@ def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: 
 class PoolContext:
     """What the pooling of one batch (all its corners, one transaction holding the locks) keeps between calls.
 
-    The segments of every cell the batch touches, read in one query
-    (:meth:`prefetch`, as :class:`PooledSegment` rows); the pooled spectra as numpy arrays, written back
+    The segments of every cell the batch touches (and of their neighbours, for the "matched" key scheme),
+    read in one query (:meth:`prefetch`, as :class:`PooledSegment` rows); the pooled spectra as numpy arrays, written back
     once (:meth:`finish`, which then refits each touched segment once and writes every row with Core);
     the (segment, vehicle) pairs known to exist and the link traversals to add.
     """
