@@ -1,12 +1,23 @@
 """Segments: keyed by an H3 cell and a direction of travel; passes pooled into a weighted spectrum.
 
-Key. A window goes to the segment of its centre's H3 cell (resolution 10,
-cells about 130 m across) whose mean heading is within
-``HEADING_MATCH_DEG`` of the window's heading; if none, a new segment is made
-in that cell with id ``<cell>-<heading sector>`` (16 sectors of 22.5 deg).
-Opposite directions differ by about 180 deg and never match; passes up to
-30 deg apart do (60 deg tolerance); keys are stable (an id never changes)
-and shard by cell.
+Key, two schemes (``pool_windows(key_scheme=...)``; ``DEFAULT_KEY_SCHEME`` is "matched"):
+
+* "matched": a window goes to the segment of its centre's H3 cell (resolution
+  10) whose mean heading is within ``HEADING_MATCH_DEG`` and whose axis is
+  within ``LATERAL_M``, else to a neighbouring cell's segment whose stretch
+  holds it, else to a new one ``<cell>-<sector of 22.5 deg>``. Passes a few
+  metres apart stay in one segment across cell borders, but which segment a
+  window joins depends on what arrived before it (issue 9: 90-123 of 167
+  segments differ between two orders in ``benchmarks/bench_segment_layout.py``).
+* "cell": ``app.segments.key.segment_key``, the cell of the window's centre
+  and a fixed direction bucket of its heading, a pure function of the window:
+  the layout does not depend on arrival order (0 differ), but a cell the road
+  grazes, or one GPS error moves windows into, gets a side segment with part
+  of the passes (41 of 184 in the same benchmark, against 5 of 149;
+  ``tests/test_api_e2e.py::test_all_passes_over_a_stretch_land_in_one_segment``
+  fails with it). The analysis is in ``app.segments.key``.
+
+Keys are stable (an id never changes) and shard by cell.
 
 Pooling. Each window adds its PSD, on the fixed log grid
 ``estimator.pipeline.POOL_GRID_EDGES``, with weight ``dof * exp((t - t0)/tau)``
@@ -36,6 +47,7 @@ from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchSegment
 from app.db import iso_utc, utcnow
+from app.segments.key import segment_key
 from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle
 from estimator import iso8608
 from estimator.pool_grid import POOL_GRID_EDGES
@@ -43,10 +55,15 @@ from estimator.pool_grid import POOL_GRID_EDGES
 if TYPE_CHECKING:  # the processing chain (numba, scipy) stays off the service's start path
     from estimator.pipeline import Window
 
+#: Road ahead matches a car to a segment whose mean heading is within this of its own. [deg]
 HEADING_MATCH_DEG = 60.0
-#: A window joins a segment whose axis it is within this distance of (GPS noise, lanes). [m]
+#: How a window's segment is chosen: "matched" (the stored segments of its cell and its neighbours, by mean
+#: heading and axis: depends on arrival order) or "cell" (app.segments.key: a pure function of the window).
+KEY_SCHEMES = ("matched", "cell")
+DEFAULT_KEY_SCHEME = "matched"
+# the "matched" scheme: a window joins a segment whose axis it is within this distance of (GPS noise,
+# lanes) [m], and within its half-length (at least MIN_HALF_LENGTH_M) plus ALONG_SLACK_M along it [m]
 LATERAL_M = 15.0
-#: ... and within its half-length (at least MIN_HALF_LENGTH_M) plus this along it. [m]
 MIN_HALF_LENGTH_M = 50.0
 ALONG_SLACK_M = 15.0
 SECTORS = 16
@@ -161,14 +178,40 @@ def _new_segment(*, cell: str, heading_deg: float, cache: dict, updated_at: date
                         log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
     ctx.created.add(seg_id)
     cache[cell].append(seg)
+    ctx.by_id[seg_id] = seg
+    return seg
+
+
+def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: datetime) -> PooledSegment:
+    """The segment of a window centred in ``cell`` heading ``heading_deg`` [deg]: its key's row, made if missing.
+
+    ``ctx.cache[cell]`` is loaded (:meth:`PoolContext.prefetch`): it holds every stored segment of the cell,
+    so a key not among them (nor made in this transaction) is new. A new segment's ``updated_at`` is its first
+    window's time.
+    """
+    seg_id = segment_key(cell, heading_deg)
+    seg = ctx.by_id.get(seg_id)
+    if seg is not None:
+        return seg
+    if cell not in ctx.cache:
+        ctx.prefetch([cell], neighbours=False)
+    nbins = POOL_N.size
+    lat, lon = h3.cell_to_latlng(cell)
+    seg = PooledSegment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
+                        lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
+                        psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
+                        log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
+    ctx.created.add(seg_id)
+    ctx.cache[cell].append(seg)
+    ctx.by_id[seg_id] = seg
     return seg
 
 
 class PoolContext:
     """What the pooling of one batch (all its corners, one transaction holding the locks) keeps between calls.
 
-    The candidate segments of every cell the batch touches and their neighbours, read in one query
-    (:meth:`prefetch`, as :class:`PooledSegment` rows); the pooled spectra as numpy arrays, written back
+    The segments of every cell the batch touches (and of their neighbours, for the "matched" key scheme),
+    read in one query (:meth:`prefetch`, as :class:`PooledSegment` rows); the pooled spectra as numpy arrays, written back
     once (:meth:`finish`, which then refits each touched segment once and writes every row with Core);
     the (segment, vehicle) pairs known to exist and the link traversals to add.
     """
@@ -176,6 +219,7 @@ class PoolContext:
     def __init__(self, session: Session):
         self.session = session
         self.cache: dict[str, list[PooledSegment]] = {}
+        self.by_id: dict[str, PooledSegment] = {}  # the segments of the loaded cells, by id
         self.created: set[str] = set()
         # segment_id -> [segment, psd_wsum, psd_w, snapshots, heading_x, heading_y, lat_sum, lon_sum, iri_wsum,
         # iri_w]: the sums pooling adds to, kept here and written back by finish()
@@ -191,11 +235,17 @@ class PoolContext:
         self.last_pass: dict[tuple[str, str, str], "dict | _PassRow"] = {}
         self.vehicle_rows: list[dict] = []
 
-    def prefetch(self, cells) -> None:
-        """Load the segments of ``cells`` and their neighbours (the ones not loaded yet), in one query."""
-        want = sorted({c for cell in cells for c in h3.grid_disk(cell, 1)} - self.cache.keys())
+    def prefetch(self, cells, *, neighbours: bool = True) -> None:
+        """Load the segments of ``cells`` and, if ``neighbours``, of their neighbours (those not loaded yet).
+
+        (The "matched" key scheme may put a window into a neighbour's segment; the "cell" scheme never.)
+        """
+        want = sorted({c for cell in cells for c in (h3.grid_disk(cell, 1) if neighbours else (cell,))}
+                      - self.cache.keys())
         if want:
-            self.cache.update(load_cells(self.session, want))
+            loaded = load_cells(self.session, want)
+            self.cache.update(loaded)
+            self.by_id.update((sg.segment_id, sg) for segs in loaded.values() for sg in segs)
 
     def acc(self, seg: PooledSegment) -> list:
         a = self.arrays.get(seg.segment_id)
@@ -357,7 +407,8 @@ def _refit_fit_failed(seg: "Segment | PooledSegment") -> bool:
 def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str, windows: list[Window],
                  window_time, tau_days: float, h3_resolution: int, count_passes: bool,
                  previous_segment_id: str | None, speed_by_window=None,
-                 ctx: PoolContext | None = None, now: datetime | None = None) -> tuple[list[str], str | None]:
+                 ctx: PoolContext | None = None, now: datetime | None = None,
+                 key_scheme: str = DEFAULT_KEY_SCHEME) -> tuple[list[str], str | None]:
     """Pool one corner's windows of one batch; returns the segment sequence visited and the last segment.
 
     ``window_time(w)`` gives a window's absolute time, taken as at most ``now`` (default: the server's
@@ -367,24 +418,30 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
 
     ``ctx``: a :class:`PoolContext` shared by the calls of one batch (its corners, in order); the caller
     calls ``ctx.finish()`` after the last, before the commit. Without one, a call is complete by itself.
+
+    ``key_scheme``: one of ``KEY_SCHEMES`` (the module docstring says what each costs).
     """
+    if key_scheme not in KEY_SCHEMES:
+        raise ValueError(f"key_scheme must be one of {KEY_SCHEMES}, {key_scheme!r} was given")
     now = now or utcnow()
     own_ctx = ctx is None
     if own_ctx:
         ctx = PoolContext(session)
-    cache = ctx.cache
     visited: list[str] = []
     per_segment: dict[str, list[Window]] = defaultdict(list)
     segs: dict[str, PooledSegment] = {}
     usable = [w for w in windows
               if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)]
     cells = [h3.latlng_to_cell(w.lat, w.lon, h3_resolution) for w in usable]
-    ctx.prefetch(set(cells))
+    ctx.prefetch(set(cells), neighbours=key_scheme == "matched")
     for w, cell in zip(usable, cells):
         t = pooling_time(window_time(w), now)  # a new segment's updated_at is its first pass's time
-        seg = find_segment(session=session, cell=cell, lat=w.lat, lon=w.lon, heading_deg=w.heading_deg,
-                           cache=cache) or \
-            _new_segment(cell=cell, heading_deg=w.heading_deg, cache=cache, updated_at=t, ctx=ctx)
+        if key_scheme == "cell":
+            seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
+        else:
+            seg = find_segment(session=session, cell=cell, lat=w.lat, lon=w.lon, heading_deg=w.heading_deg,
+                               cache=ctx.cache) or \
+                _new_segment(cell=cell, heading_deg=w.heading_deg, cache=ctx.cache, updated_at=t, ctx=ctx)
         acc = ctx.acc(seg)
         rw = recency_weight(t, tau_days)
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
@@ -398,7 +455,6 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
         rad = math.radians(w.heading_deg)
         acc[4] += math.sin(rad)
         acc[5] += math.cos(rad)
-        # what finding the next window's segment reads: on the segment at once
         seg.heading_deg = math.degrees(math.atan2(acc[4], acc[5])) % 360.0
         acc[6] += w.lat
         acc[7] += w.lon
