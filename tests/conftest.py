@@ -22,6 +22,8 @@ import socket
 import subprocess
 import sys
 import time
+import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import urlsplit
@@ -95,6 +97,27 @@ def require_service(name: str, url: str) -> str:
 # --------------------------------------------------------------------------- databases and settings
 
 
+@contextmanager
+def fresh_postgres_url(prefix: str = "roadahead_test"):
+    """A new, empty PostgreSQL database on ``ROADAHEAD_TEST_POSTGRES_URL``'s server, dropped afterwards.
+
+    Unreachable: skipped, or failed with ``ROADAHEAD_REQUIRE_SERVICES=1`` (:func:`require_service`).
+    """
+    import sqlalchemy as sa
+
+    require_service("postgresql", POSTGRES_URL)
+    admin = sa.create_engine(POSTGRES_URL, isolation_level="AUTOCOMMIT")
+    name = f"{prefix}_{uuid.uuid4().hex[:8]}"
+    with admin.connect() as c:
+        c.execute(sa.text(f'CREATE DATABASE "{name}"'))
+    try:
+        yield POSTGRES_URL.rsplit("/", 1)[0] + "/" + name
+    finally:
+        with admin.connect() as c:
+            c.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
 def fresh_sqlite_url(directory: Path, name: str = "roadahead.db") -> str:
     """A new SQLite database in ``directory``, migrated to head by Alembic."""
     from app import migrate
@@ -144,7 +167,9 @@ def settings(database_url, admin_token, settings_overrides):
 @pytest.fixture(scope="module")
 def client(settings):
     """The app in process; ``with`` runs the lifespan (database, worker threads, sweep)."""
-    from app.main import create_app  # imported here: a broken app must not stop the estimator's tests
+    from app.main import (
+        create_app,  # imported here: a broken app must not stop the estimator's tests
+    )
 
     with TestClient(create_app(settings)) as c:
         yield c

@@ -1,13 +1,13 @@
 """Alembic owns the schema: the migrations go up and down on SQLite and PostgreSQL, and match the models."""
 
 import os
-import uuid
 
 import numpy as np
 import pytest
 import sqlalchemy as sa
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
+from conftest import fresh_postgres_url
 
 from app import migrate
 from app.db import make_engine
@@ -41,23 +41,8 @@ def test_sqlite_up_and_down(tmp_path):
 
 @pytest.fixture
 def pg_database():
-    try:
-        admin = sa.create_engine(PG_URL, isolation_level="AUTOCOMMIT")
-        with admin.connect() as c:
-            c.execute(sa.text("SELECT 1"))
-    except Exception as exc:  # noqa: BLE001
-        if os.environ.get("ROADAHEAD_REQUIRE_SERVICES") == "1":
-            pytest.fail(f"PostgreSQL unreachable at {PG_URL}: {exc}")
-        pytest.skip(f"PostgreSQL unreachable at {PG_URL}")
-    name = f"roadahead_mig_{uuid.uuid4().hex[:8]}"
-    with admin.connect() as c:
-        c.execute(sa.text(f'CREATE DATABASE "{name}"'))
-    try:
-        yield PG_URL.rsplit("/", 1)[0] + "/" + name
-    finally:
-        with admin.connect() as c:
-            c.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
+    with fresh_postgres_url("roadahead_mig") as url:
+        yield url
 
 
 def test_postgresql_up_and_down(pg_database):

@@ -27,7 +27,12 @@ from pathlib import Path
 
 import httpx
 import pytest
-from conftest import POSTGRES_URL, ROOT, _require_services, free_port, require_service
+from conftest import (
+    ROOT,
+    _require_services,
+    free_port,
+    fresh_postgres_url,
+)
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -184,19 +189,8 @@ def test_sqlite_upgrade_and_serve_from_an_empty_directory(installed, tmp_path):
 
 @pytest.fixture
 def pg_database_url():
-    import sqlalchemy as sa
-
-    require_service("postgresql", POSTGRES_URL)
-    admin = sa.create_engine(POSTGRES_URL, isolation_level="AUTOCOMMIT")
-    name = f"roadahead_pkg_{uuid.uuid4().hex[:8]}"
-    with admin.connect() as c:
-        c.execute(sa.text(f'CREATE DATABASE "{name}"'))
-    try:
-        yield POSTGRES_URL.rsplit("/", 1)[0] + "/" + name
-    finally:
-        with admin.connect() as c:
-            c.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
+    with fresh_postgres_url("roadahead_pkg") as url:
+        yield url
 
 
 def test_postgresql_upgrade_and_serve_from_an_empty_directory(installed, tmp_path, pg_database_url):

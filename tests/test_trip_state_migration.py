@@ -15,12 +15,12 @@ import importlib.util
 import logging
 import os
 import pickle
-import uuid
 from pathlib import Path
 
 import numpy as np
 import pytest
 import sqlalchemy as sa
+from conftest import fresh_postgres_url
 
 from app import migrate
 from app.batches.trip_state import MAGIC, load_processor
@@ -87,23 +87,8 @@ def _table(windows, f: str) -> np.ndarray:
 
 @pytest.fixture
 def pg_url():
-    try:
-        admin = sa.create_engine(PG_URL, isolation_level="AUTOCOMMIT")
-        with admin.connect() as c:
-            c.execute(sa.text("SELECT 1"))
-    except Exception as exc:  # noqa: BLE001
-        if os.environ.get("ROADAHEAD_REQUIRE_SERVICES") == "1":
-            pytest.fail(f"PostgreSQL unreachable at {PG_URL}: {exc}")
-        pytest.skip(f"PostgreSQL unreachable at {PG_URL}")
-    name = f"roadahead_ts_{uuid.uuid4().hex[:8]}"
-    with admin.connect() as c:
-        c.execute(sa.text(f'CREATE DATABASE "{name}"'))
-    try:
-        yield PG_URL.rsplit("/", 1)[0] + "/" + name
-    finally:
-        with admin.connect() as c:
-            c.execute(sa.text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
+    with fresh_postgres_url("roadahead_ts") as url:
+        yield url
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
