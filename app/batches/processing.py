@@ -534,6 +534,13 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
                 raise
             failure = (batch, exc)
             break
+    if failure is not None:
+        # The failed chunk may have fed some of its corners before it failed: their processors hold part of
+        # it, and a retry would continue from that stored state (the chunk fed twice). The chunks before it
+        # are computed again on processors of their own (the stored states are unchanged, still theirs).
+        tps.clear()
+        chunks = [_compute(s=s, model=model, batch=b, tps=tps, continue_state=continue_state, states=states,
+                           db_url=str(db.url), defer_windows=defer) for b in run[:len(chunks)]]
     if defer:
         try:
             _flush_windows(chunks)
