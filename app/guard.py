@@ -25,6 +25,7 @@ import re
 from dataclasses import dataclass
 
 from fastapi.routing import APIRoute
+from sqlalchemy.exc import DBAPIError
 
 from app.deps import (
     PRINCIPAL_SCOPE_KEY,
@@ -35,7 +36,7 @@ from app.deps import (
     require_vehicle,
 )
 from app.json_body import require_shallow, require_utf8
-from app.problems import Problem, problem_response
+from app.problems import Problem, database_problem, problem_response
 
 #: Routes whose body is a measurement batch: the batch size limit, read and decoded by their router.
 BATCH_ROUTES = frozenset({("POST", "/v1/batches"), ("POST", "/v1/window-batches")})
@@ -243,5 +244,8 @@ class RequestGuard:
             response = problem_response(exc.status, exc.detail, title=exc.title, type_=exc.type, errors=exc.errors,
                                         headers=exc.headers)
             await response(scope, receive, send)
+            return
+        except DBAPIError as exc:  # the token lookup: the app's handlers never see a middleware's errors
+            await database_problem(state, exc)(scope, receive, send)
             return
         await self.app(scope, receive, send)

@@ -55,6 +55,27 @@ def problem_response(status: int, detail: str, *, title: str | None = None, type
     return JSONResponse(body, status_code=status, media_type=PROBLEM_JSON, headers=headers)
 
 
+def database_problem(state, exc: DBAPIError) -> JSONResponse:
+    """A database error's answer: 503 with Retry-After while the database cannot serve, else 500.
+
+    A full or read-only database, a lost connection (``app.db``): 503 while it lasts (``/readyz`` says
+    why). ``state``: the app's state. Also answered by ``app.guard``, whose errors (a middleware's) never
+    reach the app's exception handlers.
+    """
+    from app.db import storage_fault, transient_cause
+
+    reason = storage_fault(exc)
+    if reason is not None:
+        state.db.note_storage_fault(reason)
+    reason = reason or transient_cause(exc)
+    if reason is None:
+        log.error("internal error", exc_info=exc)
+        return problem_response(500, f"internal error ({type(exc).__name__})")
+    log.warning("database unavailable (%s): %s", reason, exc)
+    return problem_response(503, f"the database cannot serve this now: {reason}",
+                            headers={"Retry-After": str(RETRY_AFTER_S)})
+
+
 def install(app: FastAPI) -> None:
     @app.exception_handler(Problem)
     async def _problem(_req: Request, exc: Problem):
@@ -79,19 +100,7 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(DBAPIError)
     async def _database(req: Request, exc: DBAPIError):
-        # a full or read-only database, a lost connection: 503 while it lasts (``/readyz`` says why)
-        from app.db import storage_fault, transient_cause
-
-        reason = storage_fault(exc)
-        if reason is not None:
-            req.app.state.db.note_storage_fault(reason)
-        reason = reason or transient_cause(exc)
-        if reason is None:
-            log.error("internal error", exc_info=exc)
-            return problem_response(500, f"internal error ({type(exc).__name__})")
-        log.warning("database unavailable (%s): %s", reason, exc)
-        return problem_response(503, f"the database cannot serve this now: {reason}",
-                                headers={"Retry-After": str(RETRY_AFTER_S)})
+        return database_problem(req.app.state, exc)
 
     @app.exception_handler(Exception)
     async def _unexpected(_req: Request, exc: Exception):  # never leak a traceback
