@@ -133,6 +133,25 @@ def fresh_sqlite_url(directory: Path, name: str = "roadahead.db") -> str:
 TEST_MAX_BATCH_AGE_DAYS = 36500
 
 
+def database_with_vehicle(path: Path, vehicle_id: str = "v1"):
+    """A migrated SQLite database at ``path`` with the thesis car registered (its observer designed) and
+    one vehicle ``vehicle_id`` of it; ``(url, Database)``. For tests that drive processing directly."""
+    from app import migrate
+    from app.db import Database
+    from app.vehicles.models import Vehicle
+    from app.vehicles.service import register_model as register_model_row
+
+    url = f"sqlite:///{path}"
+    migrate.upgrade(url)
+    db = Database(url)
+    with db.session() as s:
+        model = register_model_row(session=s, body=VehicleModel("thesis", THESIS_QUARTER_CAR,
+                                                                THESIS_QUARTER_CAR).to_dict())
+        s.add(Vehicle(id=vehicle_id, vehicle_model_id=model.id, label="car"))
+        s.commit()
+    return url, db
+
+
 def make_settings(database_url: str, admin_token: str | None, **overrides):
     """Test settings: embedded worker (no broker even if the environment names one), fast sweep."""
     from app.settings import Settings

@@ -14,24 +14,22 @@ import sqlite3
 from datetime import timedelta
 
 import pytest
+from conftest import database_with_vehicle
 from sqlalchemy import update
 from sqlalchemy.exc import OperationalError
 
-from app import migrate
 from app.batches import processing
 from app.batches.models import Batch
 from app.batches.processing import process_batch
 from app.batches.retry import retry_delay_s
 from app.batches.service import store_batch
 from app.batches.validation import validate_batch
-from app.db import Database, storage_fault, transient_cause, utcnow
+from app.db import storage_fault, transient_cause, utcnow
 from app.settings import Settings
-from app.vehicles.models import Vehicle
-from app.vehicles.service import register_model
 from estimator import simulate as sim
 from estimator.observer import SynthesisError
 from estimator.pipeline import TripProcessor
-from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
+from estimator.vehicle import THESIS_QUARTER_CAR
 
 TIMEOUT_MESSAGE = "H-infinity synthesis did not finish within 30 s"  # estimator.observer's own wording
 
@@ -50,14 +48,7 @@ def _drive(trip_id: str, duration_s: float = 4.0) -> list[dict]:
 @pytest.fixture
 def world(tmp_path):
     """A migrated SQLite database with one vehicle; ``store(docs)`` stores batches, ``row(id)`` reads one."""
-    url = f"sqlite:///{tmp_path / 'f.db'}"
-    migrate.upgrade(url)
-    db = Database(url)
-    with db.session() as s:
-        model = register_model(session=s, body=VehicleModel("thesis", THESIS_QUARTER_CAR,
-                                                            THESIS_QUARTER_CAR).to_dict())
-        s.add(Vehicle(id="v1", vehicle_model_id=model.id, label="car"))
-        s.commit()
+    url, db = database_with_vehicle(tmp_path / "f.db")
 
     class World:
         settings = Settings(database_url=url, admin_token=None, broker_url=None, chunk_wait_s=600.0,

@@ -15,9 +15,9 @@ import json
 
 import numpy as np
 import pytest
+from conftest import database_with_vehicle
 from sqlalchemy import select, text, update
 
-from app import migrate
 from app.batches import processing
 from app.batches.models import Batch
 from app.batches.processing import process_batch
@@ -26,11 +26,9 @@ from app.batches.trip_state import load_processor
 from app.batches.validation import validate_batch
 from app.db import Database, utcnow
 from app.settings import Settings
-from app.vehicles.models import Vehicle
-from app.vehicles.service import register_model
 from estimator import simulate as sim
 from estimator.pipeline import TripProcessor
-from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
+from estimator.vehicle import THESIS_QUARTER_CAR
 
 CORNERS = ("FL", "RR")
 
@@ -51,14 +49,7 @@ def _two_corner_trip(trip_id: str) -> list[dict]:
 
 @pytest.fixture
 def world(tmp_path):
-    url = f"sqlite:///{tmp_path / 'r.db'}"
-    migrate.upgrade(url)
-    db = Database(url)
-    with db.session() as s:
-        model = register_model(session=s, body=VehicleModel("thesis", THESIS_QUARTER_CAR,
-                                                            THESIS_QUARTER_CAR).to_dict())
-        s.add(Vehicle(id="v1", vehicle_model_id=model.id, label="car"))
-        s.commit()
+    url, db = database_with_vehicle(tmp_path / "r.db")
     settings = Settings(database_url=url, admin_token=None, broker_url=None, chunk_wait_s=600.0,
                         max_attempts=3, retry_base_s=60.0, retry_max_s=600.0)
     processing.PROCESSORS.clear()
