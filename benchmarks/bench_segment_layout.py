@@ -11,8 +11,8 @@ direction of travel) and the time per window of ``pool_windows`` alone and of po
 commit (wall, and the process CPU time of pool_windows). Run it against another checkout with ``PYTHONPATH=<checkout>`` (the script itself needs only what
 the old code had too)::
 
-    PYTHONPATH=. .venv/bin/python benchmarks/bench_segment_layout.py --key-scheme cell
-    PYTHONPATH=/tmp/old .venv/bin/python benchmarks/bench_segment_layout.py
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_segment_layout.py
+    PYTHONPATH=/tmp/old .venv/bin/python benchmarks/bench_segment_layout.py [--key-scheme cell]
 
 Timing figures are wall times: other work on the machine makes them noisy.
 """
@@ -146,7 +146,8 @@ def main() -> None:
     ap.add_argument("--gps-m", type=float, default=3.0)
     ap.add_argument("--heading-deg", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--key-scheme", default=None, help="pool_windows(key_scheme=...); omitted: the code's default")
+    ap.add_argument("--key-scheme", default=None, help="pool_windows(key_scheme=...) of a checkout that had it "
+                                                          "(before migration 0007); omitted: the code's default")
     args = ap.parse_args()
     scheme = {} if args.key_scheme is None else {"key_scheme": args.key_scheme}
     uploads = _uploads(args)
@@ -165,6 +166,18 @@ def main() -> None:
             t_pool.append(tp / n_windows * 1e6)
             t_all.append(ta / n_windows * 1e6)
             layouts.append(_layout(url))
+        # the segment each atom is part of in order 0 (code with atoms: app.segments.layout; else none)
+        atom_segment: dict = {}
+        try:
+            from app.segments.models import SegmentAtom
+        except ImportError:
+            SegmentAtom = None
+        if SegmentAtom is not None:
+            engine = create_engine(f"sqlite:///{tmp}/o0.db")
+            with Session(engine) as s:
+                atom_segment = dict(s.execute(select(SegmentAtom.atom_id, SegmentAtom.segment_id)).all())
+            engine.dispose()
+            print(f"atoms in order 0: {len(atom_segment)}, in {len(set(atom_segment.values()))} segments")
     base_segs, base_links = layouts[0]
     diffs = [_differing(base_segs, segs) for segs, _l in layouts[1:]]
     link_diffs = [len(set(base_links.items()) ^ set(links.items())) for _s, links in layouts[1:]]
@@ -191,8 +204,9 @@ def main() -> None:
                         h3_resolution=RES, count_passes=False, previous_segment_id=None, ctx=ctx, **scheme)
                     ctx.finish()
                     cell = h3.latlng_to_cell(w.lat, w.lon, RES)
-                    per_cd.setdefault((cell, w.true_direction), set()).add(visited[0])
-                    ups, pos = per_seg.setdefault(visited[0], (set(), []))
+                    seg_id = atom_segment.get(visited[0], visited[0])  # (with atoms: the atom's segment)
+                    per_cd.setdefault((cell, w.true_direction), set()).add(seg_id)
+                    ups, pos = per_seg.setdefault(seg_id, (set(), []))
                     ups.add(up["batch_id"])
                     pos.append(w.true_s_m)
                 s.commit()

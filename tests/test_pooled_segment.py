@@ -1,11 +1,12 @@
-"""Pooling's plain segment rows carry every column of the segments table (app.segments.service)."""
+"""Pooling's plain rows carry every column of the atoms table, and of the segments table (app.segments.service)."""
 
-from app.segments.models import Segment
+from app.segments.models import Segment, SegmentAtom
 from app.segments.service import PooledSegment
 
 
-def test_pooled_segment_has_the_columns_of_the_table():
-    assert set(PooledSegment.__slots__) == {c.key for c in Segment.__table__.columns}
+def test_pooled_segment_has_the_columns_of_the_tables():
+    assert set(PooledSegment.__slots__) == {c.key for c in SegmentAtom.__table__.columns}
+    assert {c.key for c in Segment.__table__.columns} <= set(PooledSegment.__slots__)
 
 
 def test_a_pooled_segment_refits_like_an_orm_one():

@@ -326,14 +326,15 @@ def _wait_all_done(engine, n: int, timeout_s: float) -> float:
 
 
 def _snapshot(engine) -> dict:
-    """What the segment store holds, keyed by H3 cell (segment ids depend on who came first)."""
+    """What the segment store holds, keyed by H3 cell (passes and batch rows name atoms, the rest segments)."""
     from sqlalchemy import text
 
     with engine.connect() as conn:
         segs = conn.execute(text("SELECT segment_id, cell, passes, vehicles, gd_n0_m3, n_windows "
                                  "FROM segments")).all()
         bs_windows = conn.execute(text("SELECT count(*) FROM batch_segments")).scalar()
-        cell_of = {s.segment_id: s.cell for s in segs}
+        atoms = conn.execute(text("SELECT atom_id, cell, passes FROM segment_atoms")).all()
+        cell_of = {a.atom_id: a.cell for a in atoms} | {s.segment_id: s.cell for s in segs}
         bseg = conn.execute(text("SELECT batch_id, segment_id, corner FROM batch_segments")).all()
         spass = conn.execute(text("SELECT batch_id, segment_id, corner FROM segment_passes")).all()
         links = conn.execute(text("SELECT from_segment_id, to_segment_id, count FROM segment_links")).all()
@@ -341,7 +342,7 @@ def _snapshot(engine) -> dict:
     per_cell = Counter(s.cell for s in segs)
     # the store agrees with itself: pooled counters vs the rows written in the same transactions
     # (a lost update between two workers pooling into one segment shows here)
-    assert sum(s.passes for s in segs) == len(spass), "segments.passes disagrees with segment_passes rows"
+    assert sum(a.passes for a in atoms) == len(spass), "segment_atoms.passes disagrees with segment_passes rows"
     assert len(bseg) == bs_windows
     return {
         "segments_per_cell": per_cell,

@@ -22,7 +22,7 @@ from sqlalchemy.orm import Session
 from app import migrate
 from app.batches.models import Batch
 from app.segments import key
-from app.segments.models import Segment, SegmentLink, SegmentPass
+from app.segments.models import Segment, SegmentAtom, SegmentLink, SegmentPass
 from app.segments.service import POOL_N, PoolContext, pool_windows
 from estimator.pipeline import Window
 
@@ -106,7 +106,7 @@ def engine(tmp_path):
     eng.dispose()
 
 
-def _pool(engine, uploads, key_scheme: str = "cell") -> None:
+def _pool(engine, uploads) -> None:
     """Pool each upload in its own transaction, in the order given, as the worker does one batch at a time."""
     for up in uploads:
         with Session(engine) as s:
@@ -117,8 +117,7 @@ def _pool(engine, uploads, key_scheme: str = "cell") -> None:
             pool_windows(session=s, batch_id=up["batch_id"], vehicle_id=up["vehicle_id"], trip_id=up["trip_id"],
                          corner="FL", windows=up["windows"],
                          window_time=lambda w, t0=up["start"]: t0 + timedelta(seconds=w.center_time_s),
-                         tau_days=30.0, h3_resolution=RES, count_passes=True, previous_segment_id=None, ctx=ctx,
-                         key_scheme=key_scheme)
+                         tau_days=30.0, h3_resolution=RES, count_passes=True, previous_segment_id=None, ctx=ctx)
             ctx.finish()
             s.commit()
 
@@ -161,12 +160,7 @@ def _differences(a, b) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("key_scheme", [
-    "cell",
-    pytest.param("matched", marks=pytest.mark.xfail(strict=True, reason=(
-        "issue 9: the default scheme matches stored segments, so the layout depends on arrival order"))),
-])
-def test_the_same_uploads_in_any_order_give_the_same_segments_and_links(tmp_path, key_scheme):
+def test_the_same_uploads_in_any_order_give_the_same_segments_and_links(tmp_path):
     uploads = _uploads()
     orders = [list(uploads), list(reversed(uploads))]
     rng = random.Random(3)
@@ -177,21 +171,56 @@ def test_the_same_uploads_in_any_order_give_the_same_segments_and_links(tmp_path
         url = f"sqlite:///{tmp_path / f'order{k}.db'}"
         migrate.upgrade(url)
         eng = create_engine(url)
-        _pool(eng, order, key_scheme)
+        _pool(eng, order)
         layouts.append(_layout(eng))
         eng.dispose()
     total_windows = sum(len(u["windows"]) for u in uploads)
     for k, lay in enumerate(layouts):
         assert sum(sg.n_windows for sg in lay[0].values()) == total_windows  # nothing lost in any order
         assert _differences(layouts[0], lay) == [], f"order {k} differs from order 0"
-    # and the layout is the one the key gives: every window in its own centre's cell and direction bucket
-    segs = layouts[0][0]
+    # and the atoms are the ones the key gives: every window in its own centre's cell and direction bucket
     want: dict = {}
     for up in uploads:
         for w in up["windows"]:
             sid = key.segment_key(h3.latlng_to_cell(w.lat, w.lon, RES), w.heading_deg)
             want[sid] = want.get(sid, 0) + 1
-    assert {sid: sg.n_windows for sid, sg in segs.items()} == want
+    eng = create_engine(f"sqlite:///{tmp_path / 'order0.db'}")
+    with Session(eng) as s:
+        atoms = {a.atom_id: a for a in s.scalars(select(SegmentAtom))}
+    eng.dispose()
+    assert {aid: a.n_windows for aid, a in atoms.items()} == want
+    # each segment is a group of atoms, named by its root, and holds their windows
+    segs = layouts[0][0]
+    for sid, sg in segs.items():
+        assert atoms[sid].parent_id is None
+        assert sg.n_windows == sum(a.n_windows for a in atoms.values() if a.segment_id == sid)
+    assert {a.segment_id for a in atoms.values()} == set(segs)
+
+
+def _along_m(lat: float, lon: float) -> float:
+    """Distance along the road of the point nearest (lat, lon) (the test road's arc from the origin). [m]"""
+    north = (lat - LAT0) * M_PER_DEG_LAT
+    east = (lon - LON0) * M_PER_DEG_LAT * math.cos(math.radians(LAT0))
+    s_grid = np.arange(0.0, ROAD_LENGTH_M, 1.0)
+    pts = np.array([_road_point(s, 10.0)[:2] for s in s_grid])
+    return float(s_grid[np.argmin(np.hypot(pts[:, 0] - north, pts[:, 1] - east))])
+
+
+@pytest.mark.parametrize("seed", [7, 11, 13])
+def test_every_pass_over_a_stretch_lands_in_its_segment(engine, seed):
+    """GPS error of 3 m and heading noise of 3 deg: no segment away from the road's ends pools only part of the
+    passes that drove that way (a cell the road grazes, a bucket border or a cell border crossed by GPS error
+    would each give one with the atoms alone)."""
+    uploads = _uploads(seed)
+    _pool(engine, uploads)
+    each_way = len(uploads) // 2
+    with Session(engine) as s:
+        segs = list(s.scalars(select(Segment)))
+        atoms = list(s.scalars(select(SegmentAtom)))
+    side = [(sg.segment_id, sg.passes) for sg in segs
+            if WINDOW_M < _along_m(sg.lat, sg.lon) < ROAD_LENGTH_M - WINDOW_M and sg.passes < each_way]
+    assert side == []
+    assert len(atoms) > len(segs)  # (the atoms alone would have split some: the rule had work to do)
 
 
 def test_opposite_directions_never_share_a_segment(engine):
@@ -220,7 +249,7 @@ def test_a_straight_pass_gives_one_segment_per_cell_crossed_in_order_with_links(
             visited, last = pool_windows(
                 session=sess, batch_id=f"straight-{heading}", vehicle_id="car", trip_id=f"t-{heading}", corner="FL",
                 windows=ws, window_time=lambda w: datetime(2026, 12, 1, tzinfo=UTC), tau_days=30.0,
-                h3_resolution=RES, count_passes=True, previous_segment_id=None, ctx=ctx, key_scheme="cell")
+                h3_resolution=RES, count_passes=True, previous_segment_id=None, ctx=ctx)
             ctx.finish()
             sess.commit()
             cells = [h3.latlng_to_cell(w.lat, w.lon, RES) for w in ws]
@@ -236,24 +265,36 @@ def test_a_straight_pass_gives_one_segment_per_cell_crossed_in_order_with_links(
             assert links == {(a, b): 1 for a, b in itertools.pairwise(visited)}
 
 
-def test_a_segment_under_a_former_id_is_kept_and_not_pooled_into(engine):
+def _add_former(s: Session, **cols) -> None:
+    """A segment stored before atoms existed, as migration 0007 leaves it: its row, and an atom of the same id."""
+    s.add(Segment(**cols))
+    s.add(SegmentAtom(atom_id=cols["segment_id"], parent_id=None, trips_bitmap=None, **cols))
+
+
+def test_a_segment_under_a_former_id_keeps_its_sums_and_its_id_for_the_new_windows_on_its_stretch(engine):
     ws = _pass(forward=True, cut_m=0.0, gps_sigma_m=0.0, heading_sigma_deg=0.0, gen=np.random.default_rng(1))
     cell = h3.latlng_to_cell(ws[3].lat, ws[3].lon, RES)
     old_id = f"{cell}-00"  # the former form: <cell>-<sector of 22.5 deg>
     n = POOL_N.size
     with Session(engine) as s:
-        s.add(Segment(segment_id=old_id, cell=cell, heading_deg=ws[3].heading_deg, lat=ws[3].lat, lon=ws[3].lon,
+        _add_former(s, segment_id=old_id, cell=cell, heading_deg=ws[3].heading_deg, lat=ws[3].lat, lon=ws[3].lon,
                       n_windows=4, length_m=100.0, psd_wsum=[1e-6] * n, psd_w=[1.0] * n, passes=2, vehicles=1,
                       iso_class="C", gd_n0_m3=256e-6, confidence=0.3,
-                      updated_at=datetime(2026, 11, 1, tzinfo=UTC)))
+                      updated_at=datetime(2026, 11, 1, tzinfo=UTC))
         s.commit()
     _pool(engine, [{"batch_id": "b-new", "vehicle_id": "car", "trip_id": "t", "windows": ws,
                     "start": datetime(2026, 12, 1, tzinfo=UTC)}])
     with Session(engine) as s:
-        old = s.get(Segment, old_id)
-        assert (old.n_windows, old.passes, old.iso_class) == (4, 2, "C")
+        old = s.get(SegmentAtom, old_id)
+        assert (old.n_windows, old.passes, old.iso_class, old.segment_id) == (4, 2, "C", old_id)
+        # the new windows of its cell and direction go to an atom of the new key, which joins the former segment
+        # (it holds more passes, in the same cell and direction): the segment keeps its id and gains the pass
         new_id = key.segment_key(cell, ws[3].heading_deg)
-        assert s.get(Segment, new_id).passes == 1
+        new = s.get(SegmentAtom, new_id)
+        assert (new.passes, new.parent_id, new.segment_id) == (1, old_id, old_id)
+        assert s.get(Segment, new_id) is None
+        seg = s.get(Segment, old_id)
+        assert seg.n_windows == 4 + new.n_windows and seg.passes == 1  # passes: the distinct trips of its pass rows (none stored here for the former)
 
 
 def test_a_trip_going_on_from_a_former_segment_links_into_the_new_ones_and_road_ahead_walks_them(engine):
@@ -268,10 +309,10 @@ def test_a_trip_going_on_from_a_former_segment_links_into_the_new_ones_and_road_
     old_id = f"{cell0}-04"  # 90 deg in the former 22.5 deg sectors
     n = POOL_N.size
     with Session(engine) as s:
-        s.add(Segment(segment_id=old_id, cell=cell0, heading_deg=90.0, lat=w0.lat, lon=w0.lon, n_windows=3,
+        _add_former(s, segment_id=old_id, cell=cell0, heading_deg=90.0, lat=w0.lat, lon=w0.lon, n_windows=3,
                       length_m=100.0, psd_wsum=[256e-6 * float(v / 0.1) ** -2 for v in POOL_N], psd_w=[1.0] * n,
                       passes=1, vehicles=1, iso_class="C", gd_n0_m3=256e-6, confidence=0.3,
-                      updated_at=datetime(2026, 11, 1, tzinfo=UTC)))
+                      updated_at=datetime(2026, 11, 1, tzinfo=UTC))
         s.commit()
     later = ws[2:]  # the next chunk begins past the former segment's stretch
     with Session(engine) as s:
@@ -282,7 +323,7 @@ def test_a_trip_going_on_from_a_former_segment_links_into_the_new_ones_and_road_
         visited, _ = pool_windows(session=s, batch_id="b-next", vehicle_id="car", trip_id="t", corner="FL",
                                   windows=later, window_time=lambda w: datetime(2026, 12, 1, tzinfo=UTC),
                                   tau_days=30.0, h3_resolution=RES, count_passes=True,
-                                  previous_segment_id=old_id, ctx=ctx, key_scheme="cell")
+                                  previous_segment_id=old_id, ctx=ctx)
         ctx.finish()
         s.commit()
         assert old_id not in visited
@@ -291,3 +332,35 @@ def test_a_trip_going_on_from_a_former_segment_links_into_the_new_ones_and_road_
                             horizon_m=5000.0, resolution=RES)
     assert got["matched_segment_id"] == old_id
     assert [e["segment_id"] for e in got["segments"]] == [old_id, *visited]
+
+
+def test_an_atom_that_joined_a_segment_still_names_it(engine):
+    """An atom id handed out before its atom joined another (e.g. in a batch's segments) still resolves."""
+    from app.segments import layout
+
+    _pool(engine, _uploads(seed=13))
+    with Session(engine) as s:
+        joined = [a for a in s.scalars(select(SegmentAtom)) if a.parent_id is not None]
+        assert joined
+        for a in joined:
+            assert layout.segment_of(s, a.atom_id) == a.segment_id != a.atom_id
+            assert s.get(Segment, a.atom_id) is None and s.get(Segment, a.segment_id) is not None
+            assert a.atom_id in layout.members(s, a.segment_id)
+        assert layout.segment_of(s, "no-such-id") is None
+
+
+def test_trip_bitmaps_count_and_overlap():
+    from app.segments import layout
+
+    def bitmap(trips):
+        out = None
+        for t in trips:
+            out = layout.bitmap_or(out, layout.trip_bitmap("car", t))
+        return out
+
+    a, b = bitmap(f"t{i}" for i in range(40)), bitmap(f"u{i}" for i in range(40))
+    assert abs(layout.estimated_trips(a) - 40) < 4 and layout.bitmap_or(a, a) == a
+    assert layout.trips_overlap_little(a, b)  # disjoint sets
+    assert not layout.trips_overlap_little(a, bitmap(f"t{i}" for i in range(10, 50)))  # 30 of 40 shared
+    assert not layout.trips_overlap_little(a, None)  # unknown (a former segment): never "disjoint"
+    assert layout.bitmap_or(layout.bitmap_or(a, b), a) == layout.bitmap_or(b, a)  # commutative, idempotent

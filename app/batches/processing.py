@@ -593,11 +593,12 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
             # at the first write, so two workers would read the same segment sums and one update be lost.
             s.connection().exec_driver_sql("BEGIN IMMEDIATE")
         else:
-            # Pooling reads a segment, adds to it and writes it back, and may create one: two workers on
-            # one cell would lose an update, or split one direction into two segments. Lock every cell
-            # the run touches and their neighbours (a window may join a neighbour's segment), in sorted order.
+            # Pooling reads an atom, adds to it and writes it back, and may create one; the layout then reads
+            # the atoms of two rings around the touched cells and rewrites the segments there
+            # (app.segments.layout): two workers near one cell would lose an update or read a stale group.
+            # Lock every cell the run touches and two rings around it, in sorted order.
             cells = sorted({c for w in every_window if w.lat is not None
-                            for c in h3.grid_disk(h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution), 1)})
+                            for c in h3.grid_disk(h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution), 2)})
             for cell in cells:
                 s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
         # every chunk's and corner's candidate segments (the cells and their neighbours) in one query, under the lock

@@ -15,6 +15,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchBody, BatchSegment
+from app.segments.models import SegmentAtom
 from app.batches import arrays
 from app.batches.validation import ParsedBatch, parse_rfc3339, validate_batch
 from app.db import iso_utc, utcnow
@@ -102,13 +103,21 @@ def load_parsed(body: bytes) -> ParsedBatch:
 
 
 def batch_out(*, session: Session, batch: Batch) -> dict:
-    segs = session.scalars(select(BatchSegment).where(BatchSegment.batch_id == batch.batch_id)
-                           .order_by(BatchSegment.id)).all()
+    rows = session.execute(select(BatchSegment, SegmentAtom.segment_id.label("group_id"))
+                           .outerjoin(SegmentAtom, SegmentAtom.atom_id == BatchSegment.segment_id)
+                           .where(BatchSegment.batch_id == batch.batch_id).order_by(BatchSegment.id)).all()
+    # a row per atom the batch pooled into, named by the segment the atom is part of now (once per corner)
+    segs, seen = [], set()
+    for s, group_id in rows:
+        sid = group_id or s.segment_id
+        if (sid, s.corner) not in seen:
+            seen.add((sid, s.corner))
+            segs.append((sid, s))
     return {
         "batch_id": batch.batch_id, "trip_id": batch.trip_id, "seq": batch.seq, "status": batch.status,
         "error": batch.error, "received_at": iso_utc(batch.received_at), "processed_at": iso_utc(batch.processed_at),
-        "segments": [{"segment_id": s.segment_id, "corner": s.corner, "iso_class": s.iso_class,
-                      "gd_n0_m3": s.gd_n0_m3} for s in segs],
+        "segments": [{"segment_id": sid, "corner": s.corner, "iso_class": s.iso_class,
+                      "gd_n0_m3": s.gd_n0_m3} for sid, s in segs],
         "attempts": batch.attempts or 0, "next_attempt_at": iso_utc(batch.next_attempt_at) if
         batch.status == "queued" else None, "last_error": batch.last_error,
     }

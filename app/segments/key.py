@@ -1,4 +1,6 @@
-"""A window's segment key: a pure function of its centre and heading, so the layout never depends on arrival order.
+"""A window's atom key: a pure function of its centre and heading, so what is pooled where never depends on order.
+
+(An atom is what pooling adds to; a segment, what is read, is a group of atoms: ``app.segments.layout``.)
 
 Key
 ---
@@ -55,9 +57,9 @@ Requirements (``docs/architecture.md``, "Segments") and what the buckets give
   that GPS error of a few metres moves a window into where the road runs
   along a cell edge: such a segment pools part of the passes
   (``benchmarks/bench_segment_layout.py`` counts them). Keeping them out
-  needs a rule that reads the pooled data (the former matching did, and
-  depended on arrival order); a commutative one would pool into these
-  keys as atoms and merge atoms when read.
+  needs a rule that reads the pooled data (the former matching did while
+  pooling, and so depended on arrival order): ``app.segments.layout`` reads
+  the atoms after pooling and joins such an atom to its stretch's.
 * Not separated any more: two roads in one cell in the same direction
   bucket (a frontage road beside a main road) share a segment; separating
   them needs a learned road axis, which is what made the layout depend on
@@ -65,10 +67,9 @@ Requirements (``docs/architecture.md``, "Segments") and what the buckets give
 * Stable and shardable: an id never changes and carries its cell.
 
 Segments stored under the former ids (``<cell>-<sector>``, matched by mean
-heading) keep their rows, passes and links; road ahead and the map read them
-as before (both match by cell and heading, not by id form). New windows go
-only to keys of this form, so a former segment gets no new passes and ages out
-by its ``updated_at``.
+heading) became atoms of the same ids (migration 0007): they keep their rows,
+passes and links, get no new windows themselves, and an atom of this form on
+their stretch joins them (``app.segments.layout``), so they keep their ids.
 
 References
 ----------

@@ -15,6 +15,7 @@ from app.batches.validation import parse_rfc3339
 from app.deps import ReaderDep, SessionDep
 from app.inputs import INT32_MAX, INT64_MAX, StoredText
 from app.problems import Problem
+from app.segments import layout
 from app.segments.models import Segment
 from app.segments.service import feature
 
@@ -81,7 +82,9 @@ def list_segments(request: Request, session: SessionDep, _p: ReaderDep, bbox: st
 def get_segment(segment_id: StoredText, session: SessionDep, _p: ReaderDep,
                 history_limit: Annotated[int, Query(ge=1, le=1000)] = 50,
                 history_offset: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0):  # SQL OFFSET is 64-bit
-    seg = session.get(Segment, segment_id)
+    # an atom that joined another segment answers with that segment (its id stays valid)
+    group_id = layout.segment_of(session, segment_id)
+    seg = None if group_id is None else session.get(Segment, group_id)
     if seg is None:
         raise Problem(404, f"segment {segment_id} not found")
     return feature(seg, detail=True, session=session, history_limit=history_limit, history_offset=history_offset)

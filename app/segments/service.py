@@ -1,23 +1,15 @@
 """Segments: keyed by an H3 cell and a direction of travel; passes pooled into a weighted spectrum.
 
-Key, two schemes (``pool_windows(key_scheme=...)``; ``DEFAULT_KEY_SCHEME`` is "matched"):
+Key. A window is pooled into the atom of its centre's H3 cell (resolution 10)
+and direction bucket, ``app.segments.key.segment_key``: a pure function of the
+window, so what is pooled where does not depend on the order of the uploads.
+What is read is a segment, a group of atoms (``app.segments.layout``): an
+atom that GPS error or a grazed cell gave part of the passes over a stretch
+joins the atom that holds the stretch, by a rule that reads the atoms alone.
+``PoolContext.finish`` writes the atoms, then regroups and rewrites the
+segments where the batch pooled.
 
-* "matched": a window goes to the segment of its centre's H3 cell (resolution
-  10) whose mean heading is within ``HEADING_MATCH_DEG`` and whose axis is
-  within ``LATERAL_M``, else to a neighbouring cell's segment whose stretch
-  holds it, else to a new one ``<cell>-<sector of 22.5 deg>``. Passes a few
-  metres apart stay in one segment across cell borders, but which segment a
-  window joins depends on what arrived before it (issue 9: 90-123 of 167
-  segments differ between two orders in ``benchmarks/bench_segment_layout.py``).
-* "cell": ``app.segments.key.segment_key``, the cell of the window's centre
-  and a fixed direction bucket of its heading, a pure function of the window:
-  the layout does not depend on arrival order (0 differ), but a cell the road
-  grazes, or one GPS error moves windows into, gets a side segment with part
-  of the passes (41 of 184 in the same benchmark, against 5 of 149;
-  ``tests/test_api_e2e.py::test_all_passes_over_a_stretch_land_in_one_segment``
-  fails with it). The analysis is in ``app.segments.key``.
-
-Keys are stable (an id never changes) and shard by cell.
+Atom ids are stable (an id never changes) and shard by cell.
 
 Pooling. Each window adds its PSD, on the fixed log grid
 ``estimator.pipeline.POOL_GRID_EDGES``, with weight ``dof * exp((t - t0)/tau)``
@@ -47,8 +39,9 @@ from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchSegment
 from app.db import iso_utc, utcnow
+from app.segments import layout
 from app.segments.key import segment_key
-from app.segments.models import Segment, SegmentLink, SegmentPass, SegmentVehicle
+from app.segments.models import AtomLink, Segment, SegmentAtom, SegmentPass, SegmentVehicle
 from estimator import iso8608
 from estimator.pool_grid import POOL_GRID_EDGES
 
@@ -57,16 +50,6 @@ if TYPE_CHECKING:  # the processing chain (numba, scipy) stays off the service's
 
 #: Road ahead matches a car to a segment whose mean heading is within this of its own. [deg]
 HEADING_MATCH_DEG = 60.0
-#: How a window's segment is chosen: "matched" (the stored segments of its cell and its neighbours, by mean
-#: heading and axis: depends on arrival order) or "cell" (app.segments.key: a pure function of the window).
-KEY_SCHEMES = ("matched", "cell")
-DEFAULT_KEY_SCHEME = "matched"
-# the "matched" scheme: a window joins a segment whose axis it is within this distance of (GPS noise,
-# lanes) [m], and within its half-length (at least MIN_HALF_LENGTH_M) plus ALONG_SLACK_M along it [m]
-LATERAL_M = 15.0
-MIN_HALF_LENGTH_M = 50.0
-ALONG_SLACK_M = 15.0
-SECTORS = 16
 POOL_N = np.sqrt(POOL_GRID_EDGES[:-1] * POOL_GRID_EDGES[1:])  # geometric bin centres [cycles/m]
 _T0 = datetime(2026, 1, 1, tzinfo=timezone.utc)
 _ISO_OCTAVES = math.log2(iso8608.ISO8608_BAND_CYCLES_PER_M[1] / iso8608.ISO8608_BAND_CYCLES_PER_M[0])
@@ -86,13 +69,13 @@ def _local_offset_m(lat0: float, lon0: float, lat: float, lon: float, heading_de
 
 
 class PooledSegment:
-    """A ``segments`` row as pooling reads and changes it: plain attributes named as the columns, no ORM.
+    """A ``segment_atoms`` row as pooling reads and changes it: plain attributes named as the columns, no ORM.
 
     (Pooling touches tens of segments a chunk; ORM instances add their identity map, attribute
     instrumentation and flush bookkeeping to every read and change of them.)
     """
 
-    __slots__ = ("segment_id", "cell", "heading_deg", "heading_x", "heading_y", "lat", "lon", "lat_sum", "lon_sum",
+    __slots__ = ("atom_id", "parent_id", "segment_id", "trips_bitmap", "cell", "heading_deg", "heading_x", "heading_y", "lat", "lon", "lat_sum", "lon_sum",
                  "n_windows", "length_m", "psd_wsum", "psd_w", "iri_wsum", "iri_w", "log_gd_sum", "log_gd_sq_sum",
                  "passes", "vehicles", "iso_class", "gd_n0_m3", "waviness", "iri_m_per_km", "n_min_cycles_per_m",
                  "n_max_cycles_per_m", "confidence", "updated_at")
@@ -107,7 +90,7 @@ class PooledSegment:
 
 
 def load_cells(session: Session, cells) -> dict[str, list[PooledSegment]]:
-    """The segments of ``cells``, by cell (every cell given is a key), read with Core in one query per 500."""
+    """The atoms of ``cells``, by cell (every cell given is a key), read with Core in one query per 500."""
     out: dict[str, list[PooledSegment]] = {c: [] for c in cells}
     want = sorted(out)
     for i in range(0, len(want), 500):
@@ -116,88 +99,22 @@ def load_cells(session: Session, cells) -> dict[str, list[PooledSegment]]:
     return out
 
 
-def find_segment(*, session: Session, cell: str, lat: float, lon: float, heading_deg: float,
-                 cache: dict) -> PooledSegment | None:
-    """The existing segment a window at (lat, lon, heading) belongs to, or None.
-
-    First the window's own cell: its same-direction segment (within
-    ``HEADING_MATCH_DEG``, and within ``LATERAL_M`` of its axis, so a parallel
-    road is another segment). If the cell has none, a neighbouring cell's
-    segment whose stretch holds the point (within ``LATERAL_M`` across and its
-    half-length, at least ``MIN_HALF_LENGTH_M``, plus ``ALONG_SLACK_M`` along
-    its axis; the one with most windows). So a window that GPS noise moves a
-    few metres into a cell the road only grazes joins the stretch's segment
-    instead of starting a side segment there, and a cell keeps one segment per
-    direction of one road.
-    """
-    def candidates(c):
-        cands = cache.get(c)
-        if cands is None:
-            cands = cache[c] = load_cells(session, [c])[c]
-        if not cands:
-            return
-        for seg in cands:
-            if heading_diff_deg(seg.heading_deg, heading_deg) > HEADING_MATCH_DEG:
-                continue
-            along, across = _local_offset_m(seg.lat, seg.lon, lat, lon, seg.heading_deg)
-            if abs(across) <= LATERAL_M:
-                yield seg, along
-
-    own = min(candidates(cell), key=lambda sa: abs(sa[1]), default=None)
-    if own is not None:
-        return own[0]
-    best, best_key = None, None
-    for c in h3.grid_disk(cell, 1):
-        if c == cell:
-            continue
-        for seg, along in candidates(c):
-            if abs(along) > max(seg.length_m / 2.0, MIN_HALF_LENGTH_M) + ALONG_SLACK_M:
-                continue
-            key = (seg.n_windows, -abs(along))
-            if best_key is None or key > best_key:
-                best, best_key = seg, key
-    return best
-
-
-def _new_segment(*, cell: str, heading_deg: float, cache: dict, updated_at: datetime,
-                 ctx: "PoolContext") -> PooledSegment:
-    """A new segment in ``cell`` (``cache[cell]`` is loaded: it holds every segment of the cell, and ids
-    carry their cell, so an id not among them or among those made in this transaction is free)."""
-    sector = int(heading_deg % 360.0 // (360.0 / SECTORS))
-    base = f"{cell}-{sector:02d}"
-    seg_id, k = base, 1
-    taken = {sg.segment_id for sg in cache[cell]}
-    while seg_id in taken or seg_id in ctx.created:
-        k += 1
-        seg_id = f"{base}-{k}"
-    lat, lon = h3.cell_to_latlng(cell)
-    nbins = POOL_N.size
-    seg = PooledSegment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
-                        lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
-                        psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
-                        log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
-    ctx.created.add(seg_id)
-    cache[cell].append(seg)
-    ctx.by_id[seg_id] = seg
-    return seg
-
-
 def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: datetime) -> PooledSegment:
-    """The segment of a window centred in ``cell`` heading ``heading_deg`` [deg]: its key's row, made if missing.
+    """The atom of a window centred in ``cell`` heading ``heading_deg`` [deg]: its key's row, made if missing.
 
-    ``ctx.cache[cell]`` is loaded (:meth:`PoolContext.prefetch`): it holds every stored segment of the cell,
-    so a key not among them (nor made in this transaction) is new. A new segment's ``updated_at`` is its first
-    window's time.
+    ``ctx.cache[cell]`` is loaded (:meth:`PoolContext.prefetch`): it holds every stored atom of the cell,
+    so a key not among them (nor made in this transaction) is new. A new atom's ``updated_at`` is its first
+    window's time; it is the root of its own group until :func:`app.segments.layout.regroup` says otherwise.
     """
     seg_id = segment_key(cell, heading_deg)
     seg = ctx.by_id.get(seg_id)
     if seg is not None:
         return seg
     if cell not in ctx.cache:
-        ctx.prefetch([cell], neighbours=False)
+        ctx.prefetch([cell])
     nbins = POOL_N.size
     lat, lon = h3.cell_to_latlng(cell)
-    seg = PooledSegment(segment_id=seg_id, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
+    seg = PooledSegment(atom_id=seg_id, parent_id=None, segment_id=seg_id, trips_bitmap=None, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
                         lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
                         psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
                         log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
@@ -210,8 +127,7 @@ def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: 
 class PoolContext:
     """What the pooling of one batch (all its corners, one transaction holding the locks) keeps between calls.
 
-    The segments of every cell the batch touches (and of their neighbours, for the "matched" key scheme),
-    read in one query (:meth:`prefetch`, as :class:`PooledSegment` rows); the pooled spectra as numpy arrays, written back
+    The atoms of every cell the batch touches, read in one query (:meth:`prefetch`, as :class:`PooledSegment` rows); the pooled spectra as numpy arrays, written back
     once (:meth:`finish`, which then refits each touched segment once and writes every row with Core);
     the (segment, vehicle) pairs known to exist and the link traversals to add.
     """
@@ -219,7 +135,7 @@ class PoolContext:
     def __init__(self, session: Session):
         self.session = session
         self.cache: dict[str, list[PooledSegment]] = {}
-        self.by_id: dict[str, PooledSegment] = {}  # the segments of the loaded cells, by id
+        self.by_id: dict[str, PooledSegment] = {}  # the atoms of the loaded cells, by id
         self.created: set[str] = set()
         # segment_id -> [segment, psd_wsum, psd_w, snapshots, heading_x, heading_y, lat_sum, lon_sum, iri_wsum,
         # iri_w]: the sums pooling adds to, kept here and written back by finish()
@@ -235,22 +151,18 @@ class PoolContext:
         self.last_pass: dict[tuple[str, str, str], "dict | _PassRow"] = {}
         self.vehicle_rows: list[dict] = []
 
-    def prefetch(self, cells, *, neighbours: bool = True) -> None:
-        """Load the segments of ``cells`` and, if ``neighbours``, of their neighbours (those not loaded yet).
-
-        (The "matched" key scheme may put a window into a neighbour's segment; the "cell" scheme never.)
-        """
-        want = sorted({c for cell in cells for c in (h3.grid_disk(cell, 1) if neighbours else (cell,))}
-                      - self.cache.keys())
+    def prefetch(self, cells) -> None:
+        """Load the atoms of ``cells`` (those not loaded yet)."""
+        want = sorted(set(cells) - self.cache.keys())
         if want:
             loaded = load_cells(self.session, want)
             self.cache.update(loaded)
-            self.by_id.update((sg.segment_id, sg) for segs in loaded.values() for sg in segs)
+            self.by_id.update((sg.atom_id, sg) for segs in loaded.values() for sg in segs)
 
     def acc(self, seg: PooledSegment) -> list:
-        a = self.arrays.get(seg.segment_id)
+        a = self.arrays.get(seg.atom_id)
         if a is None:
-            a = self.arrays[seg.segment_id] = [seg, np.asarray(seg.psd_wsum), np.asarray(seg.psd_w), [],
+            a = self.arrays[seg.atom_id] = [seg, np.asarray(seg.psd_wsum), np.asarray(seg.psd_w), [],
                                                seg.heading_x, seg.heading_y, seg.lat_sum, seg.lon_sum,
                                                seg.iri_wsum, seg.iri_w]
         return a
@@ -285,11 +197,12 @@ class PoolContext:
                 if fit is not None:
                     seg.gd_n0_m3, seg.iso_class, seg.waviness = fit
                     break
-        # The touched segments written in one statement each way, before the rows that refer to them.
+        # The touched atoms written in one statement each way, before the rows that refer to them.
         old, new = [], []
-        for seg, *_rest in self.arrays.values():
+        touched = [seg for seg, *_rest in self.arrays.values()]
+        for seg in touched:
             row = {"k_" + c: getattr(seg, c) for c in _SEG_COLUMNS}
-            (new if seg.segment_id in self.created else old).append(row)
+            (new if seg.atom_id in self.created else old).append(row)
         if new:
             self.session.execute(_SEG_INSERT, new)
         if old:
@@ -307,15 +220,17 @@ class PoolContext:
         self.passes, self.vehicle_rows, self.batch_segments = [], [], []
         self.last_pass = {}
         self.links = {}
+        if touched:  # the read model, where this batch pooled
+            layout.regroup(self.session, {seg.atom_id: seg.cell for seg in touched})
 
 
-_SEG_TABLE = Segment.__table__
+_SEG_TABLE = SegmentAtom.__table__
 _SEG_COLUMNS = [c.key for c in _SEG_TABLE.columns]
 _SEG_INSERT = insert(_SEG_TABLE).values({c: bindparam("k_" + c) for c in _SEG_COLUMNS})
-# (a segment's id and cell never change: not set, so SQLite leaves the cell index alone)
-_SEG_UPDATE = update(_SEG_TABLE).where(_SEG_TABLE.c.segment_id == bindparam("k_segment_id")).values(
-    {c: bindparam("k_" + c) for c in _SEG_COLUMNS if c not in ("segment_id", "cell")})
-_PASS_TABLE, _LINK_TABLE = SegmentPass.__table__, SegmentLink.__table__
+# (an atom's id and cell never change: not set, so SQLite leaves the cell index alone; its group is the layout's)
+_SEG_UPDATE = update(_SEG_TABLE).where(_SEG_TABLE.c.atom_id == bindparam("k_atom_id")).values(
+    {c: bindparam("k_" + c) for c in _SEG_COLUMNS if c not in ("atom_id", "cell", "parent_id", "segment_id")})
+_PASS_TABLE, _LINK_TABLE = SegmentPass.__table__, AtomLink.__table__
 _PASS_INSERT = insert(_PASS_TABLE)
 _PASS_FIELDS = ["windows", "iso_class", "gd_n0_m3", "waviness", "iri_m_per_km", "speed_mps"]
 _PASS_UPDATE = update(_PASS_TABLE).where(_PASS_TABLE.c.id == bindparam("k_id")).values(
@@ -332,10 +247,10 @@ _VEHICLE_INSERT = insert(SegmentVehicle.__table__)
 
 
 def _link_upsert(dialect):
-    """Add ``k_count`` traversals to the link ``(k_from, k_to)``, made if missing (no read first)."""
-    ins = dialect.insert(_LINK_TABLE).values(from_segment_id=bindparam("k_from"), to_segment_id=bindparam("k_to"),
+    """Add ``k_count`` traversals to the atom link ``(k_from, k_to)``, made if missing (no read first)."""
+    ins = dialect.insert(_LINK_TABLE).values(from_atom_id=bindparam("k_from"), to_atom_id=bindparam("k_to"),
                                              count=bindparam("k_count"))
-    return ins.on_conflict_do_update(index_elements=[_LINK_TABLE.c.from_segment_id, _LINK_TABLE.c.to_segment_id],
+    return ins.on_conflict_do_update(index_elements=[_LINK_TABLE.c.from_atom_id, _LINK_TABLE.c.to_atom_id],
                                      set_={"count": _LINK_TABLE.c.count + ins.excluded.count})
 
 
@@ -407,9 +322,8 @@ def _refit_fit_failed(seg: "Segment | PooledSegment") -> bool:
 def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str, windows: list[Window],
                  window_time, tau_days: float, h3_resolution: int, count_passes: bool,
                  previous_segment_id: str | None, speed_by_window=None,
-                 ctx: PoolContext | None = None, now: datetime | None = None,
-                 key_scheme: str = DEFAULT_KEY_SCHEME) -> tuple[list[str], str | None]:
-    """Pool one corner's windows of one batch; returns the segment sequence visited and the last segment.
+                 ctx: PoolContext | None = None, now: datetime | None = None) -> tuple[list[str], str | None]:
+    """Pool one corner's windows of one batch; returns the atoms visited, in order, and the last one.
 
     ``window_time(w)`` gives a window's absolute time, taken as at most ``now`` (default: the server's
     clock; :func:`pooling_time`). ``count_passes``: this
@@ -419,10 +333,8 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     ``ctx``: a :class:`PoolContext` shared by the calls of one batch (its corners, in order); the caller
     calls ``ctx.finish()`` after the last, before the commit. Without one, a call is complete by itself.
 
-    ``key_scheme``: one of ``KEY_SCHEMES`` (the module docstring says what each costs).
+    ``previous_segment_id``: the atom where the trip's previous chunk ended.
     """
-    if key_scheme not in KEY_SCHEMES:
-        raise ValueError(f"key_scheme must be one of {KEY_SCHEMES}, {key_scheme!r} was given")
     now = now or utcnow()
     own_ctx = ctx is None
     if own_ctx:
@@ -433,15 +345,13 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     usable = [w for w in windows
               if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)]
     cells = [h3.latlng_to_cell(w.lat, w.lon, h3_resolution) for w in usable]
-    ctx.prefetch(set(cells), neighbours=key_scheme == "matched")
+    ctx.prefetch(set(cells))
+    trip_bit = layout.trip_bitmap(vehicle_id, trip_id) if count_passes else None
     for w, cell in zip(usable, cells):
-        t = pooling_time(window_time(w), now)  # a new segment's updated_at is its first pass's time
-        if key_scheme == "cell":
-            seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
-        else:
-            seg = find_segment(session=session, cell=cell, lat=w.lat, lon=w.lon, heading_deg=w.heading_deg,
-                               cache=ctx.cache) or \
-                _new_segment(cell=cell, heading_deg=w.heading_deg, cache=ctx.cache, updated_at=t, ctx=ctx)
+        t = pooling_time(window_time(w), now)  # a new atom's updated_at is its first pass's time
+        seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
+        if trip_bit is not None:
+            seg.trips_bitmap = layout.bitmap_or(seg.trips_bitmap, trip_bit)
         acc = ctx.acc(seg)
         rw = recency_weight(t, tau_days)
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
@@ -462,10 +372,10 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
         seg.lat, seg.lon = acc[6] / n, acc[7] / n
         if seg.updated_at is None or t > _aware(seg.updated_at):
             seg.updated_at = t
-        if not visited or visited[-1] != seg.segment_id:
-            visited.append(seg.segment_id)
-        per_segment[seg.segment_id].append(w)
-        segs[seg.segment_id] = seg
+        if not visited or visited[-1] != seg.atom_id:
+            visited.append(seg.atom_id)
+        per_segment[seg.atom_id].append(w)
+        segs[seg.atom_id] = seg
     # traversals, history, vehicles, batch contributions
     if count_passes:
         ctx.vehicles_known([sid for sid in per_segment
@@ -543,10 +453,10 @@ def _extend_pass(*, session: Session, seg: PooledSegment, vehicle_id: str, trip_
     extended it (an earlier chunk of the same trip pooled in the same transaction), else the trip's newest
     stored one over this segment.
     """
-    key = (seg.segment_id, vehicle_id, corner)
+    key = (seg.atom_id, vehicle_id, corner)
     held = ctx.last_pass.get(key)
     if held is None:
-        row = session.execute(_PASS_LAST, {"k_seg": seg.segment_id, "k_vid": vehicle_id, "k_corner": corner,
+        row = session.execute(_PASS_LAST, {"k_seg": seg.atom_id, "k_vid": vehicle_id, "k_corner": corner,
                                            "k_tid": trip_id}).first()
         if row is None:
             return
@@ -617,7 +527,7 @@ def feature(seg: Segment, *, detail: bool = False, session: Session | None = Non
         bands = iso8608.octave_bands(n, g, band=(float(n.min()), float(n.max()))) if n.size >= 2 else []
         feat["octave_bands"] = [{"n_c_cycles_per_m": b_.n_c_cycles_per_m, "gd_m3": b_.gd_m3, "iso_class": b_.iso_class}
                                 for b_ in bands if b_.n_bins > 0]
-        rows = session.scalars(select(SegmentPass).where(SegmentPass.segment_id == seg.segment_id)
+        rows = session.scalars(select(SegmentPass).where(SegmentPass.segment_id.in_(layout.members(session, seg.segment_id)))
                                .order_by(SegmentPass.passed_at.desc(), SegmentPass.id.desc())
                                .offset(history_offset).limit(history_limit)).all()
         feat["history"] = [{"passed_at": iso_utc(r.passed_at), "batch_id": r.batch_id,
