@@ -12,8 +12,8 @@ and the filtered derivative that gives ``zddot_us_hat`` from the estimated
 inputs ``[d, zddot_s, v, F]``. It is designed in continuous time, discretised
 at the batch's sample rate (Tustin), and each input's path is turned into
 second-order sections from its poles and zeros (no ``ss2tf``: method.md
-warns that polynomial forms lose accuracy) and run as ``scipy.signal.sosfilt``
-runs them, carrying the filter state from chunk to chunk: compiled (numba)
+warns that polynomial forms lose accuracy; ``zpk2sos``) and run as
+``scipy.signal.sosfilt`` runs them, carrying the filter state from chunk to chunk: compiled (numba)
 with the same direct-form II transposed arithmetic in the same order, so the
 output equals sosfilt's to the last bit (``_sosfilt``; sosfilt itself is the
 fallback with ``_COMPILED = False``). See "compiled sections" below for the
@@ -28,17 +28,26 @@ true road to the estimate; ``estimator.pipeline`` divides the spectrum by it
 
 Building a chain from a design (:func:`chain_from_design`) needs no
 python-control (which imports matplotlib): the interconnection as block
-matrices, Tustin by ``scipy.signal.cont2discrete``, the minimal realisation
-and zeros of each path by the SLICOT routines python-control called for them
-(TB01PD, AB08ND, through slycot). python-control is imported only when a
+matrices, Tustin as ``scipy.signal.cont2discrete`` runs it, the minimal
+realisation and zeros of each path by the SLICOT routines python-control
+called for them (TB01PD, AB08ND, through slycot), the sections as
+``scipy.signal.zpk2sos`` pairs them. python-control is imported only when a
 design has to be synthesised (:func:`chain_for` on a cache miss,
 :func:`build_chain`).
+
+No scipy.signal either: its package import alone took 0.66 s of every
+``roadahead process`` run (a fresh process per drive). The few functions
+the chain uses (``tf2ss``, ``cont2discrete``, ``zpk2sos``, ``butter``,
+``sosfreqz``) are :mod:`estimator.dsp`'s numpy equivalents, equal to scipy's
+bit for bit; scipy.linalg and slycot are imported only to discretise
+(:func:`chain_from_design`). Running a chain (:meth:`RoadChain.run`) and its
+responses are numpy and numba.
 
 References
 ----------
 .. [1] Madhusudhana, "Road profile estimation and classification", Chalmers
    (MSc thesis, Chalmers University of Technology), eq. 2.8.
-.. [2] scipy.signal.zpk2sos, sosfilt.
+.. [2] scipy.signal.zpk2sos, sosfilt (estimator.dsp, ``_sosfilt``).
 .. [3] Varga, "Minimal realization procedures based on balancing and related
    techniques", 1991 (the orthogonal staircase of SLICOT TB01PD, which
    ``control.minreal`` calls).
@@ -51,7 +60,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import linalg, signal
+
+from . import dsp
 
 try:  # numba is a dependency (pyproject); scipy's sosfilt below stays as the reference and fallback
     from numba import njit as _njit
@@ -96,7 +106,7 @@ _MINREAL_TOL = 1e-9
 def _filtered_derivative(cutoff_hz: float) -> Abcd:
     """``s wc^2 / (s^2 + sqrt(2) wc s + wc^2)``: a derivative with a 2nd-order Butterworth roll-off."""
     wc = TWO_PI * cutoff_hz
-    a, b, c, d = signal.tf2ss([wc**2, 0.0], [1.0, np.sqrt(2.0) * wc, wc**2])
+    a, b, c, d = dsp.tf2ss([wc**2, 0.0], [1.0, np.sqrt(2.0) * wc, wc**2])
     return a, b, c, d
 
 
@@ -121,8 +131,7 @@ def _continuous_chain(car: QuarterCar, design: ObserverDesign, cutoff_hz: float)
 
 def _tustin(sys_c: Abcd, fs: float) -> Abcd:
     """Bilinear (Tustin) discretisation at ``fs`` [Hz] (what ``control.c2d(..., 'tustin')`` runs)."""
-    a, b, c, d, _dt = signal.cont2discrete(sys_c, 1.0 / fs, method="bilinear")
-    return a, b, c, d
+    return dsp.tustin(sys_c, 1.0 / fs)
 
 
 def _minimal_siso(sys_d: Abcd, tol: float = _MINREAL_TOL) -> Abcd:
@@ -148,6 +157,7 @@ def _minimal_siso(sys_d: Abcd, tol: float = _MINREAL_TOL) -> Abcd:
 def _siso_zeros(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Finite transmission zeros: SLICOT AB08ND's reduced pencil, then its generalised eigenvalues
     (what ``control.zeros`` runs)."""
+    from scipy import linalg
     from slycot import ab08nd
 
     out = ab08nd(a.shape[0], b.shape[1], c.shape[0], a, b, c, d)
@@ -175,7 +185,7 @@ def _siso_to_sos(sys_d: Abcd, fs: float) -> np.ndarray:
     k = h_ss / h_zpk
     if abs(k.imag) > 1e-6 * abs(k):
         raise ArithmeticError("pole-zero gain is not real; the realisation is ill-conditioned")
-    return signal.zpk2sos(zeros, poles, k.real)
+    return dsp.zpk2sos(zeros, poles, k.real)
 
 
 def _frequency_response(sys_c: Abcd, omega_rad_s: np.ndarray) -> np.ndarray:
@@ -397,6 +407,8 @@ def _sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray, out: np.ndarray | N
     x = np.ascontiguousarray(x, dtype=float)
     zi = np.ascontiguousarray(zi, dtype=float)
     if not _COMPILED:
+        from scipy import signal  # the reference path only
+
         y, zf = signal.sosfilt(sos, x, zi=zi)
         if out is None:
             return y, zf
@@ -531,16 +543,15 @@ class RoadChain:
         z = np.exp(1j * TWO_PI * np.asarray(f_hz, dtype=float) / self.sample_rate_hz)
         out = np.empty((4, z.size), dtype=complex)
         w = TWO_PI * np.asarray(f_hz) / self.sample_rate_hz
-        _, h_out = signal.sosfreqz(self.output_sos, worN=w)
+        h_out = dsp.sosfreqz(self.output_sos, w)
         for j, sos in enumerate(self.input_sos):
-            _, h = signal.sosfreqz(sos, worN=w)
+            h = dsp.sosfreqz(sos, w)
             out[j] = h * h_out
         del z
         return out
 
     def velocity_response(self, f_hz: np.ndarray) -> np.ndarray:
-        _, h = signal.sosfreqz(self.velocity_sos, worN=TWO_PI * np.asarray(f_hz) / self.sample_rate_hz)
-        return h
+        return dsp.sosfreqz(self.velocity_sos, TWO_PI * np.asarray(f_hz) / self.sample_rate_hz)
 
     def road_gain(self, f_hz, *, force_measured: bool = False, car: QuarterCar | None = None) -> np.ndarray:
         """Complex response from the true road to the rebuilt road at temporal frequency ``f_hz``.
@@ -609,7 +620,7 @@ def _check_rate(sample_rate_hz) -> float:
 
 
 def chain_from_design(car: QuarterCar, sample_rate_hz: float, design: ObserverDesign) -> RoadChain:
-    """Discretise the chain of a given (stored) observer design at ``sample_rate_hz``; numpy and scipy only.
+    """Discretise the chain of a given (stored) observer design at ``sample_rate_hz``; numpy, scipy.linalg, slycot.
 
     Parameters
     ----------
@@ -637,7 +648,7 @@ def chain_from_design(car: QuarterCar, sample_rate_hz: float, design: ObserverDe
     sos = tuple(_siso_to_sos((a, b[:, j:j + 1], c, d[:, j:j + 1]), fs) for j in range(4))
     vel_c = _filtered_derivative(cutoff)
     vel_sos = _siso_to_sos(_tustin(vel_c, fs), fs)
-    out_sos = signal.butter(OUTPUT_LOWPASS_ORDER, min(OUTPUT_LOWPASS_HZ, 0.4 * fs), fs=fs, output="sos")
+    out_sos = dsp.butter_lowpass(OUTPUT_LOWPASS_ORDER, min(OUTPUT_LOWPASS_HZ, 0.4 * fs), fs)
     return RoadChain(car, fs, design, cont, sos, vel_sos, vel_c, out_sos, time.perf_counter() - t0)
 
 

@@ -27,9 +27,12 @@ exact for a profile slope held constant over each step: no integration
 error, for any spacing.
 
 Speed: the recursion is linear, so it is run in the modal coordinates of
-``S`` (two complex first-order recursions, one per conjugate pole pair) by
-``scipy.signal.lfilter`` with the modal initial state as ``zi``; there is no
-Python loop over samples (10^7 points in 0.3-0.6 s on one core).
+``S`` (two complex first-order recursions, one per conjugate pole pair),
+compiled (``_modal_chunk``, the arithmetic of ``scipy.signal.lfilter`` with the
+modal initial state as ``zi``, which it replaced; lfilter remains the path
+without numba). ``S = expm(A dt)`` is :func:`estimator.dsp.expm`: no scipy is
+imported by this module (``roadahead process`` is a fresh process per drive,
+and scipy.signal alone took 0.66 s to import).
 
 References
 ----------
@@ -51,9 +54,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
 
+from .dsp import expm
 from .profile_io import ProfileError
 
 try:  # numba is a dependency (pyproject); without it the batch runs row by row
@@ -154,7 +156,7 @@ def _discrete_modes(dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     ``w = (C V)`` and the map ``T`` from state to modal coordinates.
     """
     a, b, c_out = GOLDEN_CAR.state_matrices()
-    s = scipy.linalg.expm(a * dt_s)
+    s = expm(a * dt_s)
     p = np.linalg.solve(a, (s - np.eye(4)) @ b)  # zero-order hold of the slope
     lam, v = np.linalg.eig(s)
     keep = lam.imag > 0.0
@@ -250,15 +252,21 @@ def _rectified_slope(
     _, _, lam, g, w, t = _discrete_modes(dx / GOLDEN_CAR.speed_mps)
     state = t @ z0  # modal initial state, one value per kept mode
     rs = np.empty(u.size)
-    a_coefs = [np.array([1.0, -lam_j]) for lam_j in lam]
+    if _njit is None:  # pragma: no cover - numba missing: scipy's lfilter, the reference
+        import scipy.signal
+
+        a_coefs = [np.array([1.0, -lam_j]) for lam_j in lam]
     for lo in range(0, u.size, _CHUNK_STEPS):
         uc = u[lo : lo + _CHUNK_STEPS]
         out = np.zeros(uc.size)
-        for j in range(lam.size):
-            # m[i] = lam m[i-1] + g u[i] with m[-1] = state: zi = lam * state.
-            m, _ = scipy.signal.lfilter([g[j]], a_coefs[j], uc, zi=[lam[j] * state[j]])
-            out += 2.0 * (w[j] * m).real  # the conjugate mode gives the conjugate
-            state[j] = m[-1]
+        if _njit is not None:
+            _modal_chunk(np.ascontiguousarray(uc), lam, g, w, state, out)
+        else:  # pragma: no cover - numba missing
+            for j in range(lam.size):
+                # m[i] = lam m[i-1] + g u[i] with m[-1] = state: zi = lam * state.
+                m, _ = scipy.signal.lfilter([g[j]], a_coefs[j], uc, zi=[lam[j] * state[j]])
+                out += 2.0 * (w[j] * m).real  # the conjugate mode gives the conjugate
+                state[j] = m[-1]
         rs[lo : lo + uc.size] = np.abs(out)
     return rs
 
@@ -308,6 +316,32 @@ def iri_m_per_km(elevation_m: Any, spacing_m: float, *, initial_slope_length_m: 
 
 
 if _njit is not None:
+    @_njit(cache=True, nogil=True, error_model="numpy")
+    def _modal_chunk(u, lam, g, w, state, out):  # pragma: no cover - compiled
+        """``out += 2 Re(w_j m_j)`` over the modes of one chunk, ``m_j[i] = lam_j m_j[i-1] + g_j u[i]``
+        from ``m_j[-1] = state[j]``; ``state`` updated to each mode's last ``m_j`` (the next chunk's start).
+
+        What ``scipy.signal.lfilter([g], [1, -lam], u, zi=[lam * s])`` computes on a real ``u``, in its
+        order: the initial ``z = lam s``, then per sample ``y = z + g u`` and ``z = lam y`` (complex,
+        per component), the modes accumulated one after the other as ``out += 2 Re(w y)``
+        (``tests/test_iri.py`` compares it with lfilter).
+        """
+        for j in range(lam.shape[0]):
+            lr, li, gr, gi = lam[j].real, lam[j].imag, g[j].real, g[j].imag
+            wr, wi = w[j].real, w[j].imag
+            sr, si = state[j].real, state[j].imag
+            zr, zi = lr * sr - li * si, lr * si + li * sr
+            yr = sr
+            yi = si
+            for i in range(u.shape[0]):
+                x = u[i]
+                yr = zr + gr * x
+                yi = zi + gi * x
+                zr = lr * yr - li * yi
+                zi = li * yr + lr * yi
+                out[i] += 2.0 * (wr * yr - wi * yi)
+            state[j] = complex(yr, yi)
+
     @_njit(cache=True, nogil=True, error_model="numpy")
     def _modal_rs(u, lam, g, w, state, rs):  # pragma: no cover - compiled
         """``RS`` of each row: the modal recursions of ``_rectified_slope`` with lfilter's arithmetic.

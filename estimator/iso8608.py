@@ -65,8 +65,11 @@ from typing import Any
 
 import numpy as np
 
-# scipy.optimize and scipy.special are imported where used (brentq, digamma): the service imports this
-# module on its start path for the constants and iso_class, which need numpy only.
+from .dsp import brentq
+
+# scipy.special is imported where used (digamma): the service imports this module on its start path for
+# the constants and iso_class, which need numpy only. The free-waviness root is estimator.dsp.brentq
+# (scipy.optimize.brentq's iteration, bit for bit, without scipy's import on the CLI's path).
 
 __all__ = [
     "Iso8608Error",
@@ -407,9 +410,7 @@ def fit_free_waviness(n_cycles_per_m: Any, gd_m3: Any, *, dof: Any = None,
         raise Iso8608Error(f"the fitted waviness lies outside waviness_bounds={tuple(waviness_bounds)} "
                            f"(score {s_lo:.3g} at {w_lo:g}, {s_hi:.3g} at {w_hi:g}); the PSD in band "
                            f"{tuple(band)} is not a road-like power law")
-    from scipy import optimize
-
-    w = optimize.brentq(score, w_lo, w_hi, xtol=1e-10)
+    w = brentq(score, w_lo, w_hi, xtol=1e-10)
     g0 = np.sum(nu * p * (n / N0_CYCLES_PER_M) ** w) / np.sum(nu)
     return _result(g0, w, n, "whittle")
 

@@ -12,7 +12,9 @@ frequency ``n`` [cycles/m], normalised so that its integral is the variance::
 * :func:`welch_displacement_psd` is the estimator of thesis section 3.2:
   Welch's averaged, modified periodogram [3] with a Hamming window and 50 %
   overlap, with ``scipy.signal.welch`` underneath and each segment's linear
-  trend removed. It also reports the equivalent degrees of freedom of each
+  trend removed (:func:`welch_displacement_psd_batch`, the processing path's,
+  is the same estimate on numpy alone: this module imports no scipy, see
+  :mod:`estimator.dsp`). It also reports the equivalent degrees of freedom of each
   bin (Welch's formula for overlapped segments [3], [5]), which the
   unbiased fits of :mod:`estimator.iso8608` and the pooling use.
 * :func:`to_log_grid` band-averages a PSD onto fixed log-spaced bins so
@@ -44,8 +46,8 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
-import scipy.fft
-from scipy import signal
+
+from .dsp import hamming
 
 try:  # numba is a dependency (pyproject); the batch functions have numpy fallbacks
     from numba import njit as _njit
@@ -69,6 +71,15 @@ __all__ = [
 
 #: Window of the thesis' Welch estimate (section 3.2 of [2]): low side lobes.
 WELCH_WINDOW = "hamming"
+
+
+def _get_window(window: str, nperseg: int) -> np.ndarray:
+    """``scipy.signal.get_window(window, nperseg)``: the Hamming window without importing scipy.signal."""
+    if window == "hamming":
+        return hamming(nperseg)
+    from scipy import signal  # another window: only off the processing path
+
+    return signal.get_window(window, nperseg)
 #: Segment overlap of the thesis' Welch estimate (section 3.2 of [2]).
 WELCH_OVERLAP = 0.5
 #: Lowest bin index (``n = k / segment_length``) whose (prewhitened) Welch value
@@ -218,7 +229,7 @@ def welch_equivalent_dof(n_segments: int, nperseg: int, noverlap: int,
     """
     if n_segments < 1:
         raise SpectrumError(f"n_segments must be at least 1, {n_segments} was given")
-    w = signal.get_window(window, nperseg)
+    w = _get_window(window, nperseg)
     step = nperseg - noverlap
     s2 = np.sum(w * w) ** 2
     ratio = 1.0
@@ -325,6 +336,8 @@ def welch_displacement_psd(elevation_m: Any, spacing_m: float, *, segment_length
                             f"segment of segment_length_m={seg:g} ({nperseg} samples)")
     noverlap = int(round(ov * nperseg))
     noverlap = min(noverlap, nperseg - 1)  # scipy needs at least one new sample per segment
+    from scipy import signal  # here, not at import: the processing path runs the batch function
+
     n, p = signal.welch(y, fs=1.0 / dx, window=WELCH_WINDOW, nperseg=nperseg, noverlap=noverlap,
                         nfft=nperseg, detrend="constant" if prewhiten else "linear",
                         return_onesided=True, scaling="density", average="mean")
@@ -430,7 +443,7 @@ def _welch_plan(n_samples: int, nperseg: int, noverlap: int, dx: float):
     density scale ``1 / (fs sum w^2)``, the one-sided doubling, the mean over
     the segments and the first difference's ``1 / |H(n)|^2`` (0 at ``n = 0``).
     """
-    win = signal.get_window(WELCH_WINDOW, nperseg)
+    win = _get_window(WELCH_WINDOW, nperseg)
     step = nperseg - noverlap
     k = (n_samples - noverlap) // step
     n = np.fft.rfftfreq(nperseg, dx)
@@ -460,14 +473,16 @@ def welch_displacement_psd_batch(elevations_m: Any, spacing_m: float, *, segment
     one :class:`SpatialPsd` whose ``gd_m3`` has shape ``(W, len(n))``, row
     ``i`` being ``welch_displacement_psd(elevations_m[i], ...)``'s ``gd_m3`` to
     rounding (the same slope, segment means, Hamming window and density
-    scale; one ``scipy.fft.rfft`` over every segment of every row, and the
+    scale; one ``numpy.fft.rfft`` over every segment of every row, and the
     window, scale and degrees of freedom made once per length). Measured
     difference: below 1e-13 relative.
 
     Why: the pipeline estimates two PSDs of every 100 m window; one call per
     window cost ~0.3 ms (``scipy.signal.welch`` set-up, the window and the dof
     rebuilt each call), this 6-8 us per window in batches of ~20 (compiled
-    slope, detrend and power around one rfft; numpy without numba).
+    slope, detrend and power around one rfft; numpy without numba). The rfft
+    is numpy's, not ``scipy.fft``'s: the same pocketfft, equal to it bit for
+    bit on these lengths (``tests/test_dsp.py``), without scipy's ~0.2 s import.
     """
     dx = _positive_float("spacing_m", spacing_m)
     seg = _positive_float("segment_length_m", segment_length_m)
@@ -490,14 +505,14 @@ def welch_displacement_psd_batch(elevations_m: Any, spacing_m: float, *, segment
         _slopes(np.ascontiguousarray(z), dx, y)
         segs = np.empty((z.shape[0], k, nperseg))
         _detrended_segments(y, win, step, segs)
-        x = scipy.fft.rfft(segs, axis=2)
+        x = np.fft.rfft(segs, axis=2)
         p = np.empty((z.shape[0], n.size))
         _segment_power(x, factor, p)
     else:
         y = np.diff(z, axis=1, prepend=2.0 * z[:, :1] - z[:, 1:2]) / dx
         segs = np.lib.stride_tricks.sliding_window_view(y, nperseg, axis=1)[:, ::step][:, :k]
         segs = segs - segs.mean(axis=2, keepdims=True)  # detrend="constant" on the slope
-        x = scipy.fft.rfft(segs * win, axis=2)
+        x = np.fft.rfft(segs * win, axis=2)
         p = (x.real * x.real + x.imag * x.imag).sum(axis=1) * factor
     seg_m = nperseg * dx
     return SpatialPsd(n_cycles_per_m=n, gd_m3=p, n_segments=int(k), dof=dof, spacing_m=dx,
@@ -535,7 +550,7 @@ def _neighbour_correlation(window: str, nperseg: int, max_lag: int) -> np.ndarra
     ([5], section 6.6); for the Hamming window it is 0.39 at one bin, 0.02
     at two and negligible beyond.
     """
-    w2 = signal.get_window(window, nperseg) ** 2
+    w2 = _get_window(window, nperseg) ** 2
     spec = np.abs(np.fft.rfft(w2)) ** 2
     rho = spec[: max_lag + 1] / spec[0]
     return rho
