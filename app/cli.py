@@ -482,7 +482,8 @@ def _show_progress(mode: Optional[bool], duration_s: float) -> bool:
 
 
 def _chain(car, sample_rate_hz: float, observer: str, design_cache: bool):
-    """The chain, its design read from the on-disk cache if there (no synthesis, no python-control import).
+    """The chain, its design and its sections read from the on-disk cache if there (no synthesis, no
+    python-control, scipy.linalg or slycot import: ``estimator.design_cache.cached_chain``).
 
     Returns ``(chain, design source, seconds)``: the source is ``"cache"``, ``"synthesis"`` (now cached) or
     ``"synthesis, not cached"`` (``--no-design-cache``).
@@ -492,10 +493,9 @@ def _chain(car, sample_rate_hz: float, observer: str, design_cache: bool):
     t0 = time.perf_counter()
     if not design_cache:
         return chain_for(car, sample_rate_hz, kind=observer), "synthesis, not cached", time.perf_counter() - t0
-    from estimator.design_cache import cached_design
+    from estimator.design_cache import cached_chain
 
-    design, hit, _ = cached_design(car, observer, warn=_warn)
-    chain = chain_for(car, sample_rate_hz, design=design)
+    chain, hit, _ = cached_chain(car, sample_rate_hz, observer, warn=_warn)
     return chain, "cache" if hit else "synthesis", time.perf_counter() - t0
 
 

@@ -40,7 +40,10 @@ No scipy.signal either: its package import alone took 0.66 s of every
 the chain uses (``tf2ss``, ``cont2discrete``, ``zpk2sos``, ``butter``,
 ``sosfreqz``) are :mod:`estimator.dsp`'s numpy equivalents, equal to scipy's
 bit for bit; scipy.linalg and slycot are imported only to discretise
-(:func:`chain_from_design`). Running a chain (:meth:`RoadChain.run`) and its
+(:func:`chain_from_design`), and a discretisation kept as plain data
+(:func:`chain_sections`) rebuilds the same chain with numpy alone
+(:func:`chain_from_sections`; ``roadahead process`` keeps them in its cache,
+``estimator.design_cache``). Running a chain (:meth:`RoadChain.run`) and its
 responses are numpy and numba.
 
 References
@@ -76,7 +79,8 @@ from .observer import (
 )
 from .vehicle import QuarterCar
 
-__all__ = ["ChainState", "RoadChain", "build_chain", "chain_for", "chain_from_design", "clear_chain_cache"]
+__all__ = ["ChainState", "RoadChain", "build_chain", "chain_for", "chain_from_design", "chain_from_sections",
+           "chain_sections", "clear_chain_cache", "SECTIONS_FORMAT_VERSION"]
 
 TWO_PI = 2.0 * np.pi
 #: Cut-off of the low-pass on the unsprung acceleration and of the deflection
@@ -652,6 +656,60 @@ def chain_from_design(car: QuarterCar, sample_rate_hz: float, design: ObserverDe
     return RoadChain(car, fs, design, cont, sos, vel_sos, vel_c, out_sos, time.perf_counter() - t0)
 
 
+#: Layout version of :func:`chain_sections` records (a record of another version is not read).
+SECTIONS_FORMAT_VERSION = 1
+
+
+def chain_sections(chain: RoadChain) -> dict:
+    """The discretisation of ``chain`` as plain data: its sample rate and sections, JSON-ready and exact
+    (Python writes the shortest repr that reads back to the same double).
+
+    What :func:`chain_from_sections` rebuilds the chain from, with numpy alone; the design and the car
+    are not in it (the caller keeps them, e.g. ``estimator.design_cache`` keys a record by both).
+    """
+    return {"format_version": SECTIONS_FORMAT_VERSION, "sample_rate_hz": chain.sample_rate_hz,
+            "input_sos": [s.tolist() for s in chain.input_sos], "velocity_sos": chain.velocity_sos.tolist(),
+            "output_sos": chain.output_sos.tolist()}
+
+
+def _sections_array(value, what: str) -> np.ndarray:
+    sos = np.array(value, dtype=float)
+    if sos.ndim != 2 or sos.shape[1] != 6 or sos.shape[0] < 1 or not np.all(np.isfinite(sos)) \
+            or not np.all(sos[:, 3] == 1.0):
+        raise ValueError(f"{what} must be finite sections of shape (n >= 1, 6) with a0 = 1")
+    return sos
+
+
+def chain_from_sections(car: QuarterCar, sample_rate_hz: float, design: ObserverDesign,
+                        sections: dict) -> RoadChain:
+    """The chain :func:`chain_from_design` makes of ``design`` at ``sample_rate_hz``, from its
+    :func:`chain_sections` record: no discretisation, so no scipy and no slycot (numpy only).
+
+    The record must come from that car, design and rate (its rate is checked, the rest is the caller's
+    key); the continuous-time parts (for the responses) are rebuilt from ``car`` and ``design`` as
+    :func:`chain_from_design` builds them. Raises ``ValueError`` for a record of another version or rate,
+    or with malformed sections.
+    """
+    fs = _check_rate(sample_rate_hz)
+    t0 = time.perf_counter()
+    try:
+        version, rate = sections["format_version"], float(sections["sample_rate_hz"])
+        ins, vel, out = sections["input_sos"], sections["velocity_sos"], sections["output_sos"]
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"not a chain sections record ({exc!r})") from None
+    if version != SECTIONS_FORMAT_VERSION:
+        raise ValueError(f"sections format_version must be {SECTIONS_FORMAT_VERSION}, {version!r} was given")
+    if rate != fs:
+        raise ValueError(f"the sections are for {rate:g} Hz, not {fs:g} Hz")
+    if not isinstance(ins, list) or len(ins) != 4:
+        raise ValueError("input_sos must hold the four input paths [d, a_s, v, F]")
+    sos = tuple(_sections_array(x, f"input_sos[{j}]") for j, x in enumerate(ins))
+    cutoff = _derivative_cutoff_hz(fs)
+    return RoadChain(car, fs, design, _continuous_chain(car, design, cutoff), sos,
+                     _sections_array(vel, "velocity_sos"), _filtered_derivative(cutoff),
+                     _sections_array(out, "output_sos"), time.perf_counter() - t0)
+
+
 def build_chain(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
                 weights: ObserverWeights | None = None, timeout_s: float = 30.0) -> RoadChain:
     """Design the observer (a synthesis, every call) and discretise the whole chain at ``sample_rate_hz``."""
@@ -674,13 +732,16 @@ _CACHE_LOCK = threading.Lock()
 
 def chain_for(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
               weights: ObserverWeights | None = None, timeout_s: float = 30.0,
-              design: ObserverDesign | None = None) -> RoadChain:
+              design: ObserverDesign | None = None, sections: dict | None = None) -> RoadChain:
     """The chain for a car at a rate, cached per car parameters, sample rate, observer kind and weights.
 
     The designs are cached too (continuous time, one per car, kind and weights): a second rate is a
     discretisation, not a synthesis. ``design``: a stored design to use (it is remembered for the car,
     so later calls, a trip state unpickled among them, find it); without one, a design cached here, else
     a synthesis. ``design.kind`` and ``design.weights`` win over ``kind`` and ``weights``.
+    ``sections``: the :func:`chain_sections` record of ``design``'s chain at this rate: the chain is
+    rebuilt from it (:func:`chain_from_sections`) instead of discretised, unless another design is
+    already remembered for the car (then the record is not that design's and is not used).
     """
     if design is not None:
         kind, wt = design.kind, design.weights
@@ -699,9 +760,22 @@ def chain_for(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
         known = design_observer(car, kind, wt, timeout_s=timeout_s)
         with _CACHE_LOCK:
             known = _DESIGNS.setdefault(dkey, known)
-    chain = chain_from_design(car, sample_rate_hz, known)
+    if sections is not None and _same_design(known, design):
+        chain = chain_from_sections(car, sample_rate_hz, known, sections)
+    else:
+        chain = chain_from_design(car, sample_rate_hz, known)
     with _CACHE_LOCK:
         return _CACHE.setdefault(key, chain)
+
+
+def _same_design(a: ObserverDesign | None, b: ObserverDesign | None) -> bool:
+    """The same design for the chain: kind, matrices and nominal damping (the synthesis time aside)."""
+    if a is b:
+        return True
+    if a is None or b is None:
+        return False
+    return (a.kind == b.kind and a.b0_n_s_per_m == b.b0_n_s_per_m
+            and all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("a", "b", "c", "d")))
 
 
 def clear_chain_cache() -> None:

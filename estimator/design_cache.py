@@ -1,9 +1,18 @@
-"""On-disk cache of observer designs, so that a process (the offline ``roadahead process``) synthesises once.
+"""On-disk cache of observer designs and their discretisations, so that a process (the offline
+``roadahead process``) synthesises once and discretises once per rate.
 
 The H-infinity synthesis imports python-control, slycot's SB10AD and matplotlib (through control) and
 runs in a forked, time-bounded child: seconds per process. A design is continuous-time plain data
 (:class:`estimator.observer.ObserverDesign`, exact through JSON), so a later process reads it back and
-builds the same chain, bit for bit, with numpy and scipy only (:func:`estimator.chain.chain_from_design`).
+builds the same chain, bit for bit, with numpy, scipy.linalg and slycot (:func:`estimator.chain.chain_from_design`).
+
+Discretising it needs scipy.linalg (generalised eigenvalues) and slycot (minimal realisation), 0.2 s of
+imports per process; so the chain's sections at a rate are kept too (:func:`cached_chain`), and a later
+process rebuilds the chain from them with numpy alone (:func:`estimator.chain.chain_from_sections`),
+bit for bit. A sections record is named by a SHA-256 of the design's matrices (its content, not how it
+was asked for), the car, the rate, :data:`estimator.chain.SECTIONS_FORMAT_VERSION` and the discretisation
+code (estimator/chain.py's and estimator/dsp.py's bytes): ``sections/<digest>.json`` in the cache directory,
+written and read as the designs are.
 
 Layout: one JSON file per design, ``<digest>.json`` in :func:`cache_dir`, the digest a SHA-256 of the
 car's parameters (:meth:`QuarterCar.key`), the observer kind, the weights,
@@ -31,7 +40,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from . import chain as _chain
+from . import dsp as _dsp
 from . import observer as _observer
+from .chain import SECTIONS_FORMAT_VERSION, RoadChain, _same_design, chain_for, chain_sections
 from .observer import (
     DESIGN_FORMAT_VERSION,
     ObserverDesign,
@@ -40,7 +52,8 @@ from .observer import (
 )
 from .vehicle import QuarterCar
 
-__all__ = ["cache_dir", "cached_design", "design_digest", "load_design", "store_design"]
+__all__ = ["cache_dir", "cached_chain", "cached_design", "design_digest", "load_design", "sections_digest",
+           "store_design"]
 
 _warned: set[str] = set()
 
@@ -124,13 +137,18 @@ def store_design(design: ObserverDesign, car: QuarterCar, *, directory: Path | N
     An unwritable directory gives one warning per directory and process (``warn``, else stderr).
     """
     directory = Path(directory or cache_dir())
-    path = _path(directory, car, design.kind, design.weights)
+    return _write_atomic(directory, _path(directory, car, design.kind, design.weights), design.to_dict(), warn)
+
+
+def _write_atomic(directory: Path, path: Path, data: dict, warn: Callable[[str], None] | None) -> Path | None:
+    """``data`` as JSON at ``path`` (in ``directory`` or below it) by a temporary file and :func:`os.replace`;
+    ``None`` if not writable (one warning per cache ``directory``)."""
     tmp = None
     try:
-        directory.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp", dir=directory)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(design.to_dict(), f)
+            json.dump(data, f)
         os.replace(tmp, path)
         return path
     except OSError as exc:
@@ -155,3 +173,54 @@ def cached_design(car: QuarterCar, kind: str = "hinf", weights: ObserverWeights 
     design = design_observer(car, kind, wt, timeout_s=timeout_s)
     store_design(design, car, directory=directory, warn=warn)
     return design, False, time.perf_counter() - t0
+
+
+@functools.cache
+def _discretisation_source_digest() -> str:
+    """SHA-256 of estimator/chain.py and estimator/dsp.py: changed discretisation code is not served old sections."""
+    h = hashlib.sha256()
+    for module in (_chain, _dsp):
+        h.update(Path(module.__file__).read_bytes())
+    return h.hexdigest()
+
+
+def sections_digest(car: QuarterCar, design: ObserverDesign, sample_rate_hz: float) -> str:
+    """SHA-256 hex digest of what a chain's sections depend on: the design's matrices and nominal damping,
+    the car, the rate, the sections format and the discretisation code."""
+    d = design.to_dict()
+    material = {"format_version": SECTIONS_FORMAT_VERSION, "code": _discretisation_source_digest(),
+                "car": _canonical(car.key()), "sample_rate_hz": float.hex(float(sample_rate_hz)),
+                "design": _canonical({k: d[k] for k in ("kind", "a", "b", "c", "d", "b0_n_s_per_m")})}
+    return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()
+
+
+def cached_chain(car: QuarterCar, sample_rate_hz: float, kind: str = "hinf", weights: ObserverWeights | None = None,
+                 *, directory: Path | None = None, timeout_s: float = 30.0,
+                 warn: Callable[[str], None] | None = None) -> tuple[RoadChain, bool, float]:
+    """The chain of the cached design at ``sample_rate_hz``: ``(chain, design_was_cached, seconds)``.
+
+    The design as :func:`cached_design` gives it; the chain rebuilt from its sections in the cache
+    (numpy only: no scipy.linalg or slycot import), else discretised by
+    :func:`estimator.chain.chain_for` and its sections stored. A damaged record, or one of another
+    version, is ignored and written anew. The chain is :func:`estimator.chain.chain_for`'s (cached in
+    memory for the process), equal bit for bit to a freshly discretised one.
+    """
+    t0 = time.perf_counter()
+    design, hit, _ = cached_design(car, kind, weights, directory=directory, timeout_s=timeout_s, warn=warn)
+    directory = Path(directory or cache_dir())
+    path = directory / "sections" / f"{sections_digest(car, design, sample_rate_hz)}.json"
+    chain = None
+    try:
+        record = json.loads(path.read_bytes())
+    except (OSError, ValueError):  # absent, unreadable, damaged
+        record = None
+    if isinstance(record, dict):
+        try:
+            chain = chain_for(car, sample_rate_hz, design=design, sections=record)
+        except ValueError:  # another version, another rate, malformed sections
+            chain = None
+    if chain is None:
+        chain = chain_for(car, sample_rate_hz, design=design)
+        if _same_design(chain.design, design):  # (another design remembered for the car: not these sections)
+            _write_atomic(directory, path, chain_sections(chain), warn)
+    return chain, hit, time.perf_counter() - t0

@@ -6,6 +6,8 @@
   (checked in a subprocess, from its ``sys.modules``).
 - Damaged and other-version files are ignored and rewritten; an unwritable directory is no error,
   one warning.
+- The chain's sections are cached too (``cached_chain``): a chain rebuilt from them equals the
+  discretised one bit for bit, and a warm CLI run discretises nothing (no slycot import).
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ from typer.testing import CliRunner
 
 from app.cli import app
 from estimator import design_cache, simulate
-from estimator.chain import chain_from_design
+from estimator import chain as chain_mod
+from estimator.chain import chain_from_design, chain_sections, clear_chain_cache
 from estimator.observer import DESIGN_FORMAT_VERSION, ObserverWeights, design_observer
 from estimator.vehicle import THESIS_QUARTER_CAR
 
@@ -190,3 +193,84 @@ def test_second_cli_run_reads_the_design_and_imports_no_control(drive, tmp_path)
     assert no_cache["input"].pop("observer_design") == "synthesis, not cached"
     no_cache.pop("seconds")
     assert no_cache == first and not (tmp_path / "unused").exists()
+
+
+def test_cached_chain_is_rebuilt_from_its_sections_bit_for_bit(tmp_path, design, monkeypatch):
+    design_cache.store_design(design, car, directory=tmp_path)
+    clear_chain_cache()
+    first, hit, _ = design_cache.cached_chain(car, FS_HZ, directory=tmp_path)
+    assert hit
+    (record,) = (tmp_path / "sections").iterdir()
+    assert json.loads(record.read_text()) == chain_sections(first)
+    clear_chain_cache()
+
+    def no_discretisation(*args, **kwargs):
+        raise AssertionError("the sections were in the cache: nothing is discretised")
+    monkeypatch.setattr(chain_mod, "chain_from_design", no_discretisation)
+    again, hit, _ = design_cache.cached_chain(car, FS_HZ, directory=tmp_path)
+    monkeypatch.undo()
+    clear_chain_cache()
+    fresh = chain_from_design(car, FS_HZ, design)
+    for x, y, z in zip(_chain_arrays(fresh), _chain_arrays(first), _chain_arrays(again), strict=True):
+        assert np.array_equal(x, y) and np.array_equal(x, z)
+    for x, y in zip(fresh.continuous_abcd + fresh.velocity_continuous_abcd,
+                    again.continuous_abcd + again.velocity_continuous_abcd):
+        assert np.array_equal(x, y)
+    f = np.geomspace(0.01, 0.5 * FS_HZ, 300)
+    assert np.array_equal(fresh.road_gain(f), again.road_gain(f))
+    assert all(np.array_equal(a, b) for a, b in zip(fresh.noise_components(f).values(),
+                                                     again.noise_components(f).values()))
+    rng = np.random.default_rng(2)
+    n = 5000
+    inputs = {"deflection_m": 1e-3 * rng.standard_normal(n), "sprung_accel_mps2": rng.standard_normal(n),
+              "damper_current_a": np.full(n, 1.0)}
+    assert np.array_equal(fresh.run(**inputs)[0], again.run(**inputs)[0])
+
+
+def test_sections_digest_tells_design_rate_car_and_code_apart(design, monkeypatch):
+    base = design_cache.sections_digest(car, design, FS_HZ)
+    assert base == design_cache.sections_digest(car, dataclasses.replace(design, synthesis_seconds=9.0), FS_HZ)
+    other_design = dataclasses.replace(design, a=design.a * (1 + 1e-15))
+    heavier = dataclasses.replace(car, sprung_mass_kg=car.sprung_mass_kg + 1e-9)
+    others = {design_cache.sections_digest(car, other_design, FS_HZ),
+              design_cache.sections_digest(car, design, 1000.0),
+              design_cache.sections_digest(heavier, design, FS_HZ)}
+    assert base not in others and len(others) == 3
+    monkeypatch.setattr(design_cache, "_discretisation_source_digest", lambda: "0" * 64)
+    assert design_cache.sections_digest(car, design, FS_HZ) != base
+
+
+def test_damaged_or_other_version_sections_are_ignored_and_rewritten(tmp_path, design):
+    design_cache.store_design(design, car, directory=tmp_path)
+    clear_chain_cache()
+    good_chain, _, _ = design_cache.cached_chain(car, FS_HZ, directory=tmp_path)
+    (path,) = (tmp_path / "sections").iterdir()
+    good = path.read_bytes()
+    stale, other_rate, short = (json.loads(good) for _ in range(3))
+    stale["format_version"] += 1
+    other_rate["sample_rate_hz"] = 1000.0
+    short["input_sos"] = short["input_sos"][:3]
+    for bad in (good[: len(good) // 2], b"[]", json.dumps(stale).encode(), json.dumps(other_rate).encode(),
+                json.dumps(short).encode()):
+        path.write_bytes(bad)
+        clear_chain_cache()
+        got, hit, _ = design_cache.cached_chain(car, FS_HZ, directory=tmp_path)
+        assert hit and all(np.array_equal(x, y) for x, y in zip(_chain_arrays(got), _chain_arrays(good_chain)))
+        assert path.read_bytes() == good  # written anew
+    assert sorted(p.name for p in (tmp_path / "sections").iterdir()) == [path.name]  # no temporary file left
+    clear_chain_cache()
+
+
+def test_second_cli_run_reads_the_sections_and_discretises_nothing(drive, tmp_path):
+    """A warm run imports no slycot (the minimal realisation) and no python-control; the JSON is the same."""
+    cache = tmp_path / "cache"
+    first = _cli(drive, cache, tmp_path / "m1.json")
+    second = _cli(drive, cache, tmp_path / "m2.json")
+    loaded = set(json.loads((tmp_path / "m2.json").read_text()))
+    assert "numpy" in loaded and "estimator" in loaded  # the list is real
+    assert not loaded & {"slycot", "control", "matplotlib"}, loaded & {"slycot", "control", "matplotlib"}
+    assert "slycot" in set(json.loads((tmp_path / "m1.json").read_text()))  # the first run discretised
+    assert len(list((cache / "sections").glob("*.json"))) == 1
+    for out in (first, second):
+        out.pop("seconds"), out["input"].pop("observer_design")
+    assert first == second
