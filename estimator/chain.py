@@ -12,8 +12,8 @@ and the filtered derivative that gives ``zddot_us_hat`` from the estimated
 inputs ``[d, zddot_s, v, F]``. It is designed in continuous time, discretised
 at the batch's sample rate (Tustin), and each input's path is turned into
 second-order sections from its poles and zeros (no ``ss2tf``: method.md
-warns that polynomial forms lose accuracy) and run as ``scipy.signal.sosfilt``
-runs them, carrying the filter state from chunk to chunk: compiled (numba)
+warns that polynomial forms lose accuracy; ``zpk2sos``) and run as
+``scipy.signal.sosfilt`` runs them, carrying the filter state from chunk to chunk: compiled (numba)
 with the same direct-form II transposed arithmetic in the same order, so the
 output equals sosfilt's to the last bit (``_sosfilt``; sosfilt itself is the
 fallback with ``_COMPILED = False``). See "compiled sections" below for the
@@ -28,17 +28,29 @@ true road to the estimate; ``estimator.pipeline`` divides the spectrum by it
 
 Building a chain from a design (:func:`chain_from_design`) needs no
 python-control (which imports matplotlib): the interconnection as block
-matrices, Tustin by ``scipy.signal.cont2discrete``, the minimal realisation
-and zeros of each path by the SLICOT routines python-control called for them
-(TB01PD, AB08ND, through slycot). python-control is imported only when a
+matrices, Tustin as ``scipy.signal.cont2discrete`` runs it, the minimal
+realisation and zeros of each path by the SLICOT routines python-control
+called for them (TB01PD, AB08ND, through slycot), the sections as
+``scipy.signal.zpk2sos`` pairs them. python-control is imported only when a
 design has to be synthesised (:func:`chain_for` on a cache miss,
 :func:`build_chain`).
+
+No scipy.signal either: its package import alone took 0.66 s of every
+``roadahead process`` run (a fresh process per drive). The few functions
+the chain uses (``tf2ss``, ``cont2discrete``, ``zpk2sos``, ``butter``,
+``sosfreqz``) are :mod:`estimator.dsp`'s numpy equivalents, equal to scipy's
+bit for bit; scipy.linalg and slycot are imported only to discretise
+(:func:`chain_from_design`), and a discretisation kept as plain data
+(:func:`chain_sections`) rebuilds the same chain with numpy alone
+(:func:`chain_from_sections`; ``roadahead process`` keeps them in its cache,
+``estimator.design_cache``). Running a chain (:meth:`RoadChain.run`) and its
+responses are numpy and numba.
 
 References
 ----------
 .. [1] Madhusudhana, "Road profile estimation and classification", Chalmers
    (MSc thesis, Chalmers University of Technology), eq. 2.8.
-.. [2] scipy.signal.zpk2sos, sosfilt.
+.. [2] scipy.signal.zpk2sos, sosfilt (estimator.dsp, ``_sosfilt``).
 .. [3] Varga, "Minimal realization procedures based on balancing and related
    techniques", 1991 (the orthogonal staircase of SLICOT TB01PD, which
    ``control.minreal`` calls).
@@ -51,7 +63,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import linalg, signal
+
+from . import dsp
 
 try:  # numba is a dependency (pyproject); scipy's sosfilt below stays as the reference and fallback
     from numba import njit as _njit
@@ -66,7 +79,8 @@ from .observer import (
 )
 from .vehicle import QuarterCar
 
-__all__ = ["ChainState", "RoadChain", "build_chain", "chain_for", "chain_from_design", "clear_chain_cache"]
+__all__ = ["ChainState", "RoadChain", "build_chain", "chain_for", "chain_from_design", "chain_from_sections",
+           "chain_sections", "clear_chain_cache", "SECTIONS_FORMAT_VERSION"]
 
 TWO_PI = 2.0 * np.pi
 #: Cut-off of the low-pass on the unsprung acceleration and of the deflection
@@ -96,7 +110,7 @@ _MINREAL_TOL = 1e-9
 def _filtered_derivative(cutoff_hz: float) -> Abcd:
     """``s wc^2 / (s^2 + sqrt(2) wc s + wc^2)``: a derivative with a 2nd-order Butterworth roll-off."""
     wc = TWO_PI * cutoff_hz
-    a, b, c, d = signal.tf2ss([wc**2, 0.0], [1.0, np.sqrt(2.0) * wc, wc**2])
+    a, b, c, d = dsp.tf2ss([wc**2, 0.0], [1.0, np.sqrt(2.0) * wc, wc**2])
     return a, b, c, d
 
 
@@ -121,8 +135,7 @@ def _continuous_chain(car: QuarterCar, design: ObserverDesign, cutoff_hz: float)
 
 def _tustin(sys_c: Abcd, fs: float) -> Abcd:
     """Bilinear (Tustin) discretisation at ``fs`` [Hz] (what ``control.c2d(..., 'tustin')`` runs)."""
-    a, b, c, d, _dt = signal.cont2discrete(sys_c, 1.0 / fs, method="bilinear")
-    return a, b, c, d
+    return dsp.tustin(sys_c, 1.0 / fs)
 
 
 def _minimal_siso(sys_d: Abcd, tol: float = _MINREAL_TOL) -> Abcd:
@@ -148,6 +161,7 @@ def _minimal_siso(sys_d: Abcd, tol: float = _MINREAL_TOL) -> Abcd:
 def _siso_zeros(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Finite transmission zeros: SLICOT AB08ND's reduced pencil, then its generalised eigenvalues
     (what ``control.zeros`` runs)."""
+    from scipy import linalg
     from slycot import ab08nd
 
     out = ab08nd(a.shape[0], b.shape[1], c.shape[0], a, b, c, d)
@@ -175,14 +189,21 @@ def _siso_to_sos(sys_d: Abcd, fs: float) -> np.ndarray:
     k = h_ss / h_zpk
     if abs(k.imag) > 1e-6 * abs(k):
         raise ArithmeticError("pole-zero gain is not real; the realisation is ill-conditioned")
-    return signal.zpk2sos(zeros, poles, k.real)
+    return dsp.zpk2sos(zeros, poles, k.real)
 
 
 def _frequency_response(sys_c: Abcd, omega_rad_s: np.ndarray) -> np.ndarray:
-    """``C (j w I - A)^-1 B + D`` of a continuous system, shape (outputs, inputs, len(w))."""
+    """``C (j w I - A)^-1 B + D`` of a continuous system, shape (outputs, inputs, len(w)).
+
+    One stacked solve over the frequencies: numpy runs LAPACK's gesv on each matrix of the stack as it
+    does for one, so the numbers are those of a loop of solves (tests/test_observer.py), ~17x faster for
+    the 1200 frequencies of a processor's tables (20 -> 1.2 ms; a fresh ``roadahead process`` pays it).
+    """
     a, b, c, d = sys_c
-    eye = np.eye(a.shape[0])
-    return np.stack([c @ np.linalg.solve(1j * w * eye - a, b) + d for w in omega_rad_s], axis=-1)
+    w = np.asarray(omega_rad_s, dtype=float).reshape(-1)
+    m = 1j * w[:, None, None] * np.eye(a.shape[0]) - a
+    x = np.linalg.solve(m, np.broadcast_to(b, (w.size,) + b.shape))
+    return np.moveaxis(c @ x + d, 0, -1)
 
 
 # --------------------------------------------------------------------------- compiled sections
@@ -397,6 +418,8 @@ def _sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray, out: np.ndarray | N
     x = np.ascontiguousarray(x, dtype=float)
     zi = np.ascontiguousarray(zi, dtype=float)
     if not _COMPILED:
+        from scipy import signal  # the reference path only
+
         y, zf = signal.sosfilt(sos, x, zi=zi)
         if out is None:
             return y, zf
@@ -531,16 +554,15 @@ class RoadChain:
         z = np.exp(1j * TWO_PI * np.asarray(f_hz, dtype=float) / self.sample_rate_hz)
         out = np.empty((4, z.size), dtype=complex)
         w = TWO_PI * np.asarray(f_hz) / self.sample_rate_hz
-        _, h_out = signal.sosfreqz(self.output_sos, worN=w)
+        h_out = dsp.sosfreqz(self.output_sos, w)
         for j, sos in enumerate(self.input_sos):
-            _, h = signal.sosfreqz(sos, worN=w)
+            h = dsp.sosfreqz(sos, w)
             out[j] = h * h_out
         del z
         return out
 
     def velocity_response(self, f_hz: np.ndarray) -> np.ndarray:
-        _, h = signal.sosfreqz(self.velocity_sos, worN=TWO_PI * np.asarray(f_hz) / self.sample_rate_hz)
-        return h
+        return dsp.sosfreqz(self.velocity_sos, TWO_PI * np.asarray(f_hz) / self.sample_rate_hz)
 
     def road_gain(self, f_hz, *, force_measured: bool = False, car: QuarterCar | None = None) -> np.ndarray:
         """Complex response from the true road to the rebuilt road at temporal frequency ``f_hz``.
@@ -609,7 +631,7 @@ def _check_rate(sample_rate_hz) -> float:
 
 
 def chain_from_design(car: QuarterCar, sample_rate_hz: float, design: ObserverDesign) -> RoadChain:
-    """Discretise the chain of a given (stored) observer design at ``sample_rate_hz``; numpy and scipy only.
+    """Discretise the chain of a given (stored) observer design at ``sample_rate_hz``; numpy, scipy.linalg, slycot.
 
     Parameters
     ----------
@@ -637,8 +659,62 @@ def chain_from_design(car: QuarterCar, sample_rate_hz: float, design: ObserverDe
     sos = tuple(_siso_to_sos((a, b[:, j:j + 1], c, d[:, j:j + 1]), fs) for j in range(4))
     vel_c = _filtered_derivative(cutoff)
     vel_sos = _siso_to_sos(_tustin(vel_c, fs), fs)
-    out_sos = signal.butter(OUTPUT_LOWPASS_ORDER, min(OUTPUT_LOWPASS_HZ, 0.4 * fs), fs=fs, output="sos")
+    out_sos = dsp.butter_lowpass(OUTPUT_LOWPASS_ORDER, min(OUTPUT_LOWPASS_HZ, 0.4 * fs), fs)
     return RoadChain(car, fs, design, cont, sos, vel_sos, vel_c, out_sos, time.perf_counter() - t0)
+
+
+#: Layout version of :func:`chain_sections` records (a record of another version is not read).
+SECTIONS_FORMAT_VERSION = 1
+
+
+def chain_sections(chain: RoadChain) -> dict:
+    """The discretisation of ``chain`` as plain data: its sample rate and sections, JSON-ready and exact
+    (Python writes the shortest repr that reads back to the same double).
+
+    What :func:`chain_from_sections` rebuilds the chain from, with numpy alone; the design and the car
+    are not in it (the caller keeps them, e.g. ``estimator.design_cache`` keys a record by both).
+    """
+    return {"format_version": SECTIONS_FORMAT_VERSION, "sample_rate_hz": chain.sample_rate_hz,
+            "input_sos": [s.tolist() for s in chain.input_sos], "velocity_sos": chain.velocity_sos.tolist(),
+            "output_sos": chain.output_sos.tolist()}
+
+
+def _sections_array(value, what: str) -> np.ndarray:
+    sos = np.array(value, dtype=float)
+    if sos.ndim != 2 or sos.shape[1] != 6 or sos.shape[0] < 1 or not np.all(np.isfinite(sos)) \
+            or not np.all(sos[:, 3] == 1.0):
+        raise ValueError(f"{what} must be finite sections of shape (n >= 1, 6) with a0 = 1")
+    return sos
+
+
+def chain_from_sections(car: QuarterCar, sample_rate_hz: float, design: ObserverDesign,
+                        sections: dict) -> RoadChain:
+    """The chain :func:`chain_from_design` makes of ``design`` at ``sample_rate_hz``, from its
+    :func:`chain_sections` record: no discretisation, so no scipy and no slycot (numpy only).
+
+    The record must come from that car, design and rate (its rate is checked, the rest is the caller's
+    key); the continuous-time parts (for the responses) are rebuilt from ``car`` and ``design`` as
+    :func:`chain_from_design` builds them. Raises ``ValueError`` for a record of another version or rate,
+    or with malformed sections.
+    """
+    fs = _check_rate(sample_rate_hz)
+    t0 = time.perf_counter()
+    try:
+        version, rate = sections["format_version"], float(sections["sample_rate_hz"])
+        ins, vel, out = sections["input_sos"], sections["velocity_sos"], sections["output_sos"]
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"not a chain sections record ({exc!r})") from None
+    if version != SECTIONS_FORMAT_VERSION:
+        raise ValueError(f"sections format_version must be {SECTIONS_FORMAT_VERSION}, {version!r} was given")
+    if rate != fs:
+        raise ValueError(f"the sections are for {rate:g} Hz, not {fs:g} Hz")
+    if not isinstance(ins, list) or len(ins) != 4:
+        raise ValueError("input_sos must hold the four input paths [d, a_s, v, F]")
+    sos = tuple(_sections_array(x, f"input_sos[{j}]") for j, x in enumerate(ins))
+    cutoff = _derivative_cutoff_hz(fs)
+    return RoadChain(car, fs, design, _continuous_chain(car, design, cutoff), sos,
+                     _sections_array(vel, "velocity_sos"), _filtered_derivative(cutoff),
+                     _sections_array(out, "output_sos"), time.perf_counter() - t0)
 
 
 def build_chain(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
@@ -663,13 +739,16 @@ _CACHE_LOCK = threading.Lock()
 
 def chain_for(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
               weights: ObserverWeights | None = None, timeout_s: float = 30.0,
-              design: ObserverDesign | None = None) -> RoadChain:
+              design: ObserverDesign | None = None, sections: dict | None = None) -> RoadChain:
     """The chain for a car at a rate, cached per car parameters, sample rate, observer kind and weights.
 
     The designs are cached too (continuous time, one per car, kind and weights): a second rate is a
     discretisation, not a synthesis. ``design``: a stored design to use (it is remembered for the car,
     so later calls, a trip state unpickled among them, find it); without one, a design cached here, else
     a synthesis. ``design.kind`` and ``design.weights`` win over ``kind`` and ``weights``.
+    ``sections``: the :func:`chain_sections` record of ``design``'s chain at this rate: the chain is
+    rebuilt from it (:func:`chain_from_sections`) instead of discretised, unless another design is
+    already remembered for the car (then the record is not that design's and is not used).
     """
     if design is not None:
         kind, wt = design.kind, design.weights
@@ -688,9 +767,22 @@ def chain_for(car: QuarterCar, sample_rate_hz: float, *, kind: str = "hinf",
         known = design_observer(car, kind, wt, timeout_s=timeout_s)
         with _CACHE_LOCK:
             known = _DESIGNS.setdefault(dkey, known)
-    chain = chain_from_design(car, sample_rate_hz, known)
+    if sections is not None and _same_design(known, design):
+        chain = chain_from_sections(car, sample_rate_hz, known, sections)
+    else:
+        chain = chain_from_design(car, sample_rate_hz, known)
     with _CACHE_LOCK:
         return _CACHE.setdefault(key, chain)
+
+
+def _same_design(a: ObserverDesign | None, b: ObserverDesign | None) -> bool:
+    """The same design for the chain: kind, matrices and nominal damping (the synthesis time aside)."""
+    if a is b:
+        return True
+    if a is None or b is None:
+        return False
+    return (a.kind == b.kind and a.b0_n_s_per_m == b.b0_n_s_per_m
+            and all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("a", "b", "c", "d")))
 
 
 def clear_chain_cache() -> None:
