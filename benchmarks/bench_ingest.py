@@ -497,9 +497,11 @@ def _instrument(att: Attribution):
     if hasattr(proc, "pickle"):  # the code before issue 9 pickled the trip state
         att.replace(proc, "pickle", _Shim(pickle, loads=att.wrap("pickle", pickle.loads),
                                           dumps=att.wrap("pickle", pickle.dumps)))
-    else:  # a versioned record (app.batches.trip_state)
-        att.patch(proc, "dump_processor", "pickle")
-        att.patch(proc, "load_processor", "pickle")
+    else:  # a versioned record (app.batches.trip_state), imported by processing.py where it is used
+        import app.batches.trip_state as trip_state
+
+        att.patch(trip_state, "dump_processor", "pickle")
+        att.patch(trip_state, "load_processor", "pickle")
     att.patch(proc, "pool_windows", "pooling")
     import app.segments.service as seg_svc
     if hasattr(seg_svc, "PoolContext"):  # the batch-level pooling context: its prefetch and finish are pooling
