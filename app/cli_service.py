@@ -115,15 +115,11 @@ def _db():
     return Database(_settings().database_url)
 
 
-def _problem_to_cli(exc) -> CliError:
-    return CliError(exc.detail)
-
-
 @admin_app.command("add-model")
 @_guard
 def admin_add_model(model: Path = typer.Argument(..., help="A v1 vehicle-model body (JSON).")) -> None:
     """Register a vehicle model; prints its id."""
-    from app.problems import Problem
+    from app.errors import DomainError
     from app.vehicles.service import register_model
 
     try:
@@ -133,8 +129,8 @@ def admin_add_model(model: Path = typer.Argument(..., help="A v1 vehicle-model b
     with _db().session() as s:
         try:
             row = register_model(session=s, body=body)
-        except Problem as exc:
-            raise _problem_to_cli(exc) from None
+        except DomainError as exc:  # the service's refusal, its detail as the one line
+            raise CliError(exc.detail) from None
         typer.echo(row.id)
 
 
@@ -142,14 +138,14 @@ def admin_add_model(model: Path = typer.Argument(..., help="A v1 vehicle-model b
 @_guard
 def admin_add_vehicle(model_id: str = typer.Option(..., "--model-id"), label: str = typer.Option("")) -> None:
     """Register a vehicle; prints its id and its token (shown once)."""
-    from app.problems import Problem
+    from app.errors import DomainError
     from app.vehicles.service import register_vehicle
 
     with _db().session() as s:
         try:
             v, raw = register_vehicle(session=s, vehicle_model_id=model_id, label=label)
-        except Problem as exc:
-            raise _problem_to_cli(exc) from None
+        except DomainError as exc:  # the service's refusal, its detail as the one line
+            raise CliError(exc.detail) from None
         typer.echo(json.dumps({"id": v.id, "token": raw}))
 
 
@@ -165,14 +161,14 @@ def admin_add_viewer(label: str = typer.Option("")) -> None:
 
 
 def _revoke(revoke, **ids: str) -> None:
-    """Run a revoking service call (revoke_token, revoke_vehicle) on ``ids``; a 404 becomes a CLI error."""
-    from app.problems import Problem
+    """Run a revoking service call (revoke_token, revoke_vehicle) on ``ids``; NotFound becomes a CLI error."""
+    from app.errors import DomainError
 
     with _db().session() as s:
         try:
             revoke(session=s, **ids)
-        except Problem as exc:
-            raise _problem_to_cli(exc) from None
+        except DomainError as exc:  # the service's refusal, its detail as the one line
+            raise CliError(exc.detail) from None
     typer.echo("revoked")
 
 

@@ -9,6 +9,7 @@ from fastapi import FastAPI
 from app import problems
 from app.batches.router import router as batches_router
 from app.db import Database
+from app.errors import DomainError
 from app.guard import RequestGuard
 from app.map.router import mount_static as mount_map_static
 from app.map.router import router as map_router
@@ -48,6 +49,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="RoadAhead", version="1.0.0", lifespan=lifespan,
                   description="Road roughness (ISO 8608, IRI) from cars' suspension sensors: the v1 contract.")
     problems.install(app)
+    # the services' refusals (app.errors), mapped to problem documents in one place
+    app.add_exception_handler(DomainError, problems.domain_error_handler)
 
     app.add_middleware(RequestGuard)  # inside the metrics: its refusals are counted
     app.add_middleware(MetricsMiddleware)

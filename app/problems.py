@@ -1,7 +1,7 @@
 """RFC 9457 problem documents for every error, and the project's own exceptions.
 
-Third-party exceptions are translated at the boundary (here) into problems;
-validation errors name each bad field by its JSON path.
+Third-party exceptions and the services' domain errors (``app.errors``) are translated at the
+boundary (here) into problems; validation errors name each bad field by its JSON path.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DBAPIError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from app.errors import Conflict, DomainError, Invalid, NotFound, Unavailable
 
 log = logging.getLogger("roadahead.api")
 
@@ -74,6 +76,27 @@ def database_problem(state, exc: DBAPIError) -> JSONResponse:
     log.warning("database unavailable (%s): %s", reason, exc)
     return problem_response(503, f"the database cannot serve this now: {reason}",
                             headers={"Retry-After": str(RETRY_AFTER_S)})
+
+
+#: The status of each kind of domain refusal (``app.errors``).
+DOMAIN_STATUS = ((NotFound, 404), (Conflict, 409), (Invalid, 422), (Unavailable, 503))
+
+
+def domain_problem(exc: DomainError) -> JSONResponse:
+    """A service's refusal as the API answers it: the status of its kind, its detail, the bad field
+    (``errors``) of an :class:`~app.errors.Invalid`, ``Retry-After`` of an :class:`~app.errors.Unavailable`."""
+    status = next((code for kind, code in DOMAIN_STATUS if isinstance(exc, kind)), None)
+    if status is None:  # a kind without a status here is a bug of the service, not the caller's
+        log.error("unmapped domain error", exc_info=exc)
+        return problem_response(500, f"internal error ({type(exc).__name__})")
+    errors = exc.field_errors() if isinstance(exc, Invalid) else None
+    headers = {"Retry-After": str(exc.retry_after_s)} if isinstance(exc, Unavailable) else None
+    return problem_response(status, exc.detail, errors=errors, headers=headers)
+
+
+async def domain_error_handler(_req: Request, exc: DomainError) -> JSONResponse:
+    """The app's handler of :class:`~app.errors.DomainError` (``app.main`` registers it)."""
+    return domain_problem(exc)
 
 
 def install(app: FastAPI) -> None:

@@ -209,3 +209,16 @@ def test_the_cli_prints_a_services_refusal_as_one_line_and_exits_2(cli_env, monk
     good.write_text(json.dumps(_model_body()))
     _cli_error(runner.invoke(app, ["admin", "add-model", str(good)]),
                "axles.front: did not finish within 30 s; try again later")
+
+
+def test_a_kind_of_refusal_without_a_status_is_an_internal_error_not_the_callers():
+    from app.errors import DomainError
+    from app.problems import domain_problem
+
+    class Odd(DomainError):
+        pass
+
+    r = domain_problem(Odd("something the service did not say"))
+    assert r.status_code == 500 and r.media_type == PROBLEM_JSON
+    assert json.loads(r.body) == {"type": "about:blank", "title": "Internal Server Error", "status": 500,
+                                  "detail": "internal error (Odd)"}

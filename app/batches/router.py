@@ -17,7 +17,6 @@ from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
 
 from app.batches import service
-from app.batches.models import Batch
 from app.batches.schemas import BatchAccepted, BatchList, BatchOut
 from app.batches.service import decode_json
 from app.batches.validation import BatchInvalid, ClockBounds, validate_batch
@@ -145,24 +144,15 @@ def list_batches(session: SessionDep, principal: PrincipalDep,
     """Batches newest first with counts by status (the operators' view): the admin sees all, a vehicle its own."""
     if principal.role not in ("admin", "vehicle"):
         raise Problem(403, "batches are listed for their vehicle or the admin")
-    try:
-        return service.list_batches(session=session, limit=limit, status=status, cursor=cursor,
-                                    vehicle_id=principal.vehicle_id if principal.role == "vehicle" else None)
-    except ValueError as exc:
-        raise Problem(422, str(exc), errors=[{"path": "$.query.cursor", "message": str(exc)}]) from None
+    return service.list_batches(session=session, limit=limit, status=status, cursor=cursor,
+                                vehicle_id=principal.vehicle_id if principal.role == "vehicle" else None)
 
 
 @router.post("/batches/{batch_id}/reprocess", status_code=202, response_model=BatchAccepted,
              responses={403: {}, 404: {}, 409: {"description": "the batch is done or being processed"}})
 def reprocess_batch(batch_id: StoredText, request: Request, session: SessionDep, _admin: AdminDep):
     """Queue a failed (or still queued) batch again (admin). A done batch is pooled already: 409."""
-    batch = session.get(Batch, batch_id)
-    if batch is None:
-        raise Problem(404, f"batch {batch_id} not found")
-    if batch.status not in ("failed", "queued"):
-        raise Problem(409, f"batch {batch_id} is {batch.status}; only failed or queued batches are re-run")
-    service.requeue(session, [batch_id])
-    session.commit()
+    service.reprocess(session=session, batch_id=batch_id)
     _dispatch_after_commit(request, batch_id)
     return BatchAccepted(batch_id=batch_id, status="queued", status_url=f"/v1/batches/{batch_id}")
 
@@ -171,7 +161,6 @@ def reprocess_batch(batch_id: StoredText, request: Request, session: SessionDep,
 def get_batch(batch_id: StoredText, session: SessionDep, principal: PrincipalDep):
     if principal.role not in ("admin", "vehicle"):
         raise Problem(403, "batches are read by their vehicle or the admin")
-    batch = session.get(Batch, batch_id)
-    if batch is None or (principal.role == "vehicle" and batch.vehicle_id != principal.vehicle_id):
-        raise Problem(404, f"batch {batch_id} not found")
+    batch = service.get_batch(session=session, batch_id=batch_id,
+                              vehicle_id=principal.vehicle_id if principal.role == "vehicle" else None)
     return service.batch_out(session=session, batch=batch)

@@ -19,8 +19,8 @@ from app.segments.models import SegmentAtom
 from app.batches import arrays
 from app.batches.validation import ParsedBatch, parse_rfc3339, validate_batch
 from app.db import iso_utc, utcnow
+from app.errors import Conflict, Invalid, NotFound
 from app.inputs import unstorable_text
-from app.problems import Problem
 
 
 def decode_json(raw: bytes):
@@ -40,7 +40,7 @@ _BODY_INSERT = insert(BatchBody.__table__)
 
 
 def store_batch(*, session: Session, vehicle_id: str, raw: bytes, parsed: ParsedBatch) -> tuple[Batch, bool]:
-    """Store a validated batch; ``(batch, created)``. Same id and body: the stored one; other body: 409.
+    """Store a validated batch; ``(batch, created)``. Same id and body: the stored one; other body: Conflict.
 
     Stored: the validated arrays, packed (``app.batches.arrays``: no recompression, no decoding
     again in the worker), and the SHA-256 of the body as received (``raw``, inflated). A repeat
@@ -68,18 +68,18 @@ def store_batch(*, session: Session, vehicle_id: str, raw: bytes, parsed: Parsed
 
 def _same_or_conflict(session: Session, existing: Batch, vehicle_id: str, digest: str,
                       parsed: ParsedBatch) -> Batch:
-    """The stored batch if ``parsed`` is the same batch (same bytes, or the same values); else 409.
+    """The stored batch if ``parsed`` is the same batch (same bytes, or the same values); else Conflict.
 
-    Another vehicle's batch id answers 404, as reading that batch does (the v1 contract: a vehicle never
+    Another vehicle's batch id is NotFound, as reading that batch is (the v1 contract: a vehicle never
     learns of another's batches), and before anything of the stored batch is compared.
     """
     if existing.vehicle_id != vehicle_id:
-        raise Problem(404, f"batch {existing.batch_id} not found")
+        raise NotFound(f"batch {existing.batch_id} not found")
     same = existing.body_sha256 == digest
     if not same:  # other bytes: the same values? (a stored body of either form, read back and packed)
         same = arrays.pack(load_parsed(session.get(BatchBody, existing.batch_id).body)) == arrays.pack(parsed)
     if not same:
-        raise Problem(409, f"batch {existing.batch_id} was already stored with a different body")
+        raise Conflict(f"batch {existing.batch_id} was already stored with a different body")
     return existing
 
 
@@ -100,6 +100,14 @@ def load_parsed(body: bytes) -> ParsedBatch:
     if arrays.is_packed(body):
         return arrays.unpack(body)
     return validate_batch(decode_json(gunzip(body)))
+
+
+def get_batch(*, session: Session, batch_id: str, vehicle_id: str | None) -> Batch:
+    """The stored batch ``batch_id``; ``vehicle_id``: only that vehicle's (another's is NotFound too)."""
+    batch = session.get(Batch, batch_id)
+    if batch is None or (vehicle_id is not None and batch.vehicle_id != vehicle_id):
+        raise NotFound(f"batch {batch_id} not found")
+    return batch
 
 
 def batch_out(*, session: Session, batch: Batch) -> dict:
@@ -135,6 +143,18 @@ def requeue(session: Session, batch_ids: list[str]) -> None:
                                 next_attempt_at=None, attempts=0))
 
 
+def reprocess(*, session: Session, batch_id: str) -> None:
+    """Queue a failed (or still queued) batch again, committed. A done batch is pooled already, and one
+    being processed is someone's: Conflict (pooling it twice would count it twice)."""
+    batch = session.get(Batch, batch_id)
+    if batch is None:
+        raise NotFound(f"batch {batch_id} not found")
+    if batch.status not in ("failed", "queued"):
+        raise Conflict(f"batch {batch_id} is {batch.status}; only failed or queued batches are re-run")
+    requeue(session, [batch_id])
+    session.commit()
+
+
 def _cursor_encode(received_at, batch_id: str) -> str:
     raw = f"{iso_utc(received_at)}|{batch_id}".encode()
     return base64.urlsafe_b64encode(raw).decode().rstrip("=")
@@ -153,7 +173,10 @@ def _cursor_decode(cursor: str):
 
 def list_batches(*, session: Session, vehicle_id: str | None, status: str | None, limit: int,
                  cursor: str | None) -> dict:
-    """Batches newest first (an operator's view), with counts by status; ``vehicle_id`` limits to one car's."""
+    """Batches newest first (an operator's view), with counts by status; ``vehicle_id`` limits to one car's.
+
+    A ``cursor`` this listing did not give is :class:`~app.errors.Invalid`.
+    """
     q = select(Batch)
     counts_q = select(Batch.status, func.count()).group_by(Batch.status)
     if vehicle_id is not None:
@@ -162,7 +185,10 @@ def list_batches(*, session: Session, vehicle_id: str | None, status: str | None
     if status is not None:
         q = q.where(Batch.status == status)
     if cursor:
-        when, after_id = _cursor_decode(cursor)
+        try:
+            when, after_id = _cursor_decode(cursor)
+        except ValueError as exc:
+            raise Invalid(str(exc), field="$.query.cursor", message=str(exc)) from None
         q = q.where(or_(Batch.received_at < when, and_(Batch.received_at == when, Batch.batch_id > after_id)))
     rows = session.scalars(q.order_by(Batch.received_at.desc(), Batch.batch_id).limit(limit + 1)).all()
     more = len(rows) > limit

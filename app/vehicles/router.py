@@ -6,9 +6,7 @@ from fastapi import APIRouter, Response
 
 from app.deps import AdminDep, ReaderDep, SessionDep
 from app.inputs import StoredText
-from app.problems import Problem
 from app.vehicles import service
-from app.vehicles.models import VehicleModelRow
 from app.vehicles.schemas import TokenIn, TokenOut, VehicleIn, VehicleModelIn, VehicleModelOut, VehicleOut
 
 router = APIRouter(prefix="/v1", tags=["vehicles"])
@@ -21,10 +19,7 @@ def create_vehicle_model(body: VehicleModelIn, session: SessionDep, _admin: Admi
 
 @router.get("/vehicle-models/{model_id}", response_model=VehicleModelOut)
 def get_vehicle_model(model_id: StoredText, session: SessionDep, _p: ReaderDep):
-    row = session.get(VehicleModelRow, model_id)
-    if row is None:
-        raise Problem(404, f"vehicle model {model_id} not found")
-    return service.model_out(row)
+    return service.model_out(service.get_model(session=session, model_id=model_id))
 
 
 @router.post("/vehicles", status_code=201, response_model=VehicleOut)

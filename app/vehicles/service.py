@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session
 from app.auth.service import create_token, revoke
 from app.auth.models import Token
 from app.db import iso_utc, utcnow
-from app.problems import Problem
+from app.errors import Invalid, NotFound, Unavailable
 from app.vehicles.models import Vehicle, VehicleModelRow
 
 #: Retry-After of a registration whose synthesis ran out of time [s] (about one synthesis bound).
@@ -18,7 +18,11 @@ SYNTHESIS_RETRY_AFTER_S = 30
 
 
 def register_model(*, session: Session, body: dict) -> VehicleModelRow:
-    """Validate the model, synthesise each axle's observer and store both (problems: 422, or 503 on a timeout)."""
+    """Validate the model, synthesise each axle's observer and store both.
+
+    Raises :class:`~app.errors.Invalid` (a bad field, an axle without an observer) or
+    :class:`~app.errors.Unavailable` (the synthesis ran out of time: retry the same body later).
+    """
     # the estimator (numba, scipy) on first use, off the server's start path
     from app.vehicles import designs
     from estimator.observer import SynthesisError, SynthesisTimeout
@@ -27,16 +31,15 @@ def register_model(*, session: Session, body: dict) -> VehicleModelRow:
     try:
         vm = VehicleModel.from_dict(body)
     except VehicleModelError as exc:
-        raise Problem(422, str(exc), errors=[{"path": _error_path(str(exc)), "message": str(exc)}]) from None
+        raise Invalid(str(exc), field=_error_path(str(exc)), message=str(exc)) from None
     try:
         axle_designs = designs.synthesise_axles(vm, timeout_s=designs.SYNTHESIS_TIMEOUT_S)
     except SynthesisTimeout as exc:  # the machine's load, not the model: try again later
-        raise Problem(503, f"axles.{exc.axle}: {exc}; try again later",
-                      headers={"Retry-After": str(SYNTHESIS_RETRY_AFTER_S)}) from None
+        raise Unavailable(f"axles.{exc.axle}: {exc}; try again later",
+                          retry_after_s=SYNTHESIS_RETRY_AFTER_S) from None
     except SynthesisError as exc:
         detail = f"axles.{exc.axle}: the observer cannot be synthesised for this axle: {exc}"
-        raise Problem(422, detail, errors=[{"path": f"$.axles.{exc.axle}", "message": str(exc),
-                                            "gamma": exc.gamma}]) from None
+        raise Invalid(detail, field=f"$.axles.{exc.axle}", message=str(exc), gamma=exc.gamma) from None
     row = VehicleModelRow(id=str(uuid.uuid4()), name=vm.name, body=vm.to_dict())
     session.add(row)
     session.flush()
@@ -56,14 +59,21 @@ def _error_path(message: str) -> str:
     return "$." + ".".join(parts) if parts else "$"
 
 
+def get_model(*, session: Session, model_id: str) -> VehicleModelRow:
+    row = session.get(VehicleModelRow, model_id)
+    if row is None:
+        raise NotFound(f"vehicle model {model_id} not found")
+    return row
+
+
 def model_out(row: VehicleModelRow) -> dict:
     return {"id": row.id, "name": row.name, "axles": row.body["axles"], "created_at": iso_utc(row.created_at)}
 
 
 def register_vehicle(*, session: Session, vehicle_model_id: str, label: str) -> tuple[Vehicle, str]:
     if session.get(VehicleModelRow, vehicle_model_id) is None:
-        raise Problem(422, f"vehicle_model_id {vehicle_model_id!r} does not exist",
-                      errors=[{"path": "$.vehicle_model_id", "message": "unknown vehicle model"}])
+        raise Invalid(f"vehicle_model_id {vehicle_model_id!r} does not exist", field="$.vehicle_model_id",
+                      message="unknown vehicle model")
     vehicle = Vehicle(id=str(uuid.uuid4()), vehicle_model_id=vehicle_model_id, label=label)
     session.add(vehicle)
     session.flush()
@@ -75,7 +85,7 @@ def register_vehicle(*, session: Session, vehicle_model_id: str, label: str) -> 
 def revoke_vehicle(*, session: Session, vehicle_id: str) -> None:
     vehicle = session.get(Vehicle, vehicle_id)
     if vehicle is None or vehicle.revoked_at is not None:
-        raise Problem(404, f"vehicle {vehicle_id} not found")
+        raise NotFound(f"vehicle {vehicle_id} not found")
     vehicle.revoked_at = utcnow()
     for tok in session.query(Token).filter(Token.vehicle_id == vehicle_id, Token.revoked_at.is_(None)):
         tok.revoked_at = utcnow()
@@ -90,5 +100,5 @@ def create_viewer_token(*, session: Session, label: str) -> tuple[Token, str]:
 
 def revoke_token(*, session: Session, token_id: str) -> None:
     if not revoke(session=session, token_id=token_id):
-        raise Problem(404, f"token {token_id} not found")
+        raise NotFound(f"token {token_id} not found")
     session.commit()
