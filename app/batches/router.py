@@ -15,6 +15,7 @@ except ImportError:  # pragma: no cover - a platform without the wheel
 import orjson
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
 
 from app.batches import service
 from app.batches.schemas import BatchAccepted, BatchList, BatchOut
@@ -112,12 +113,22 @@ def _dispatch_after_commit(request: Request, batch_id: str) -> None:
              openapi_extra={"requestBody": {"required": True,
                                             "content": {"application/json": {"schema": _BODY_SCHEMA}}}})
 async def post_batch(request: Request, vehicle: VehicleDep):
-    # The session is opened here, not by the SessionDep dependency: FastAPI enters and leaves a sync
-    # generator dependency on the threadpool, two thread hops a request (a tenth of accepting a 10 s batch).
+    # The body is read here, on the event loop (streamed, bounded as it comes: app.guard checked the token
+    # and the declared length before it); what blocks (decoding, validation, the commit, a broker's
+    # publish) runs on the threadpool, in one hop.
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype != "application/json":
         raise Problem(415, f"Content-Type must be application/json, {ctype or 'none'} was given")
     raw = await read_body_limited(request, request.app.state.settings.max_body_bytes)
+    return await run_in_threadpool(_accept, request, vehicle.vehicle_id, raw)
+
+
+def _accept(request: Request, vehicle_id: str, raw: bytes) -> JSONResponse:
+    """A batch body read whole: decoded, validated, stored and committed, then dispatched (off the loop).
+
+    The session is opened here, not by the SessionDep dependency: FastAPI enters and leaves a sync
+    generator dependency on the threadpool, two more thread hops a request.
+    """
     doc = decode_batch_json(raw)
     settings = request.app.state.settings
     clock = ClockBounds(now=utcnow(), max_ahead_s=settings.max_clock_ahead_s, max_age_days=settings.max_batch_age_days)
@@ -126,7 +137,7 @@ async def post_batch(request: Request, vehicle: VehicleDep):
     except BatchInvalid as exc:
         raise Problem(422, f"{len(exc.errors)} invalid field(s)", errors=exc.errors) from None
     with request.app.state.db.session() as session:
-        batch, created = service.store_batch(session=session, vehicle_id=vehicle.vehicle_id, raw=raw, parsed=parsed)
+        batch, created = service.store_batch(session=session, vehicle_id=vehicle_id, raw=raw, parsed=parsed)
         if not created:
             return JSONResponse(service.batch_out(session=session, batch=batch), status_code=200)
     _dispatch_after_commit(request, batch.batch_id)

@@ -1,0 +1,69 @@
+"""``POST /v1/batches`` reads its body on the event loop and does what blocks off it (app.batches.router).
+
+Decoding, validation, the store and its commit, and the dispatch (a broker's publish over the network)
+run on the threadpool, so one large batch does not stall every other request of the process. The
+answers are those of before (tests/test_api_contract.py, tests/test_domain_errors.py).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import uuid
+from datetime import UTC, datetime, timedelta
+
+import pytest
+
+import app.batches.router as router
+import app.batches.service as service
+from tests.conftest import post_batch, register_vehicle
+
+
+def _on_the_loop() -> bool:
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        return False
+    return True
+
+
+@pytest.fixture
+def seen(client, monkeypatch):
+    """Where each blocking step of the accept path ran: (step, on an event loop, thread name)."""
+    steps: list[tuple[str, bool, str]] = []
+
+    def watched(name, fn):
+        def call(*a, **k):
+            steps.append((name, _on_the_loop(), threading.current_thread().name))
+            return fn(*a, **k)
+        return call
+
+    monkeypatch.setattr(router, "decode_batch_json", watched("decode", router.decode_batch_json))
+    monkeypatch.setattr(router, "validate_batch", watched("validate", router.validate_batch))
+    monkeypatch.setattr(service, "store_batch", watched("store", service.store_batch))
+    dispatcher = client.app.state.dispatcher
+    monkeypatch.setattr(dispatcher, "dispatch", watched("dispatch", dispatcher.dispatch))
+    return steps
+
+
+def _batch() -> dict:
+    n = 100
+    start = (datetime.now(UTC) - timedelta(hours=1)).isoformat().replace("+00:00", "Z")
+    return {"batch_id": str(uuid.uuid4()), "trip_id": f"thread-{uuid.uuid4().hex[:8]}", "seq": 0,
+            "start_time": start, "sample_rate_hz": 50.0,
+            "corners": {"FL": {"sprung_accel_mps2": [0.01 * (i % 7) for i in range(n)],
+                               "deflection_m": [1e-4 * (i % 5) for i in range(n)], "damper_current_a": [0.8] * n}},
+            "gps": {"t_s": [0.0, 0.5, 1.0, 1.5], "lat": [57.7, 57.70005, 57.7001, 57.70015],
+                    "lon": [11.97, 11.97005, 11.9701, 11.97015], "speed_mps": [20.0] * 4, "heading_deg": [45.0] * 4}}
+
+
+def test_decoding_validation_store_and_dispatch_run_off_the_event_loop(client, admin_token, seen):
+    car = register_vehicle(client, admin_token, label="thread")
+    doc = _batch()
+    assert post_batch(client, car.token, doc).status_code == 202
+    assert [s[0] for s in seen] == ["decode", "validate", "store", "dispatch"]
+    assert not any(on_loop for _name, on_loop, _thread in seen), seen
+    assert len({thread for *_rest, thread in seen}) == 1, seen  # one thread hop, not one a step
+    seen.clear()
+    assert post_batch(client, car.token, doc, gzip_body=True).status_code == 200  # the repeat: stored already
+    assert [s[0] for s in seen] == ["decode", "validate", "store"] and not any(s[1] for s in seen), seen
