@@ -58,7 +58,7 @@ from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchBody, TripState
-from app.batches.service import load_parsed
+from app.batches.service import load_parsed, record_contributions
 from app.batches.retry import gave_up_message, retry_delay_s
 from app.db import Database, storage_fault, transient_cause, utcnow
 from app.inputs import INT32_MAX
@@ -621,7 +621,8 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
                     count_passes=name == primary, previous_segment_id=last_segment.get(name), ctx=ctx)
                 last_seq[name] = seq
             samples += n
-        ctx.finish()  # the pooled spectra written back, each touched segment refitted once
+        # the pooled spectra written back, each touched segment refitted once; then what each batch added where
+        record_contributions(s, ctx.finish())
         full, late, new = [], [], []
         for name, seq in last_seq.items():
             st = states.get(name)

@@ -7,6 +7,8 @@ import gzip
 import hashlib
 import json
 import zlib
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import orjson
 
@@ -21,6 +23,9 @@ from app.batches.validation import ParsedBatch, parse_rfc3339, validate_batch
 from app.db import iso_utc, utcnow
 from app.errors import Conflict, Invalid, NotFound
 from app.inputs import unstorable_text
+
+if TYPE_CHECKING:
+    from app.segments.service import BatchContribution
 
 
 def decode_json(raw: bytes):
@@ -100,6 +105,18 @@ def load_parsed(body: bytes) -> ParsedBatch:
     if arrays.is_packed(body):
         return arrays.unpack(body)
     return validate_batch(decode_json(gunzip(body)))
+
+
+_BATCH_SEGMENT_INSERT = insert(BatchSegment.__table__)
+
+
+def record_contributions(session: Session, contributions: Sequence[BatchContribution]) -> None:
+    """Write what pooling says the batches contributed (``PoolContext.finish``) as their ``batch_segments``
+    rows, in the caller's transaction: one statement, ids in the order pooled."""
+    if contributions:
+        session.execute(_BATCH_SEGMENT_INSERT, [
+            {"batch_id": c.batch_id, "segment_id": c.atom_id, "corner": c.corner, "iso_class": c.iso_class,
+             "gd_n0_m3": c.gd_n0_m3} for c in contributions])
 
 
 def get_batch(*, session: Session, batch_id: str, vehicle_id: str | None) -> Batch:

@@ -7,7 +7,10 @@ What is read is a segment, a group of atoms (``app.segments.layout``): an
 atom that GPS error or a grazed cell gave part of the passes over a stretch
 joins the atom that holds the stretch, by a rule that reads the atoms alone.
 ``PoolContext.finish`` writes the atoms, then regroups and rewrites the
-segments where the batch pooled.
+segments where the batch pooled. It returns what each corner of the batch
+added to each atom (:class:`BatchContribution`): the batches domain writes
+those rows (``batch_segments``), in the same transaction; pooling writes
+nothing of the batches tables.
 
 Atom ids are stable (an id never changes) and shard by cell.
 
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from dataclasses import dataclass, replace
 from datetime import datetime, timedelta, timezone
 from typing import TYPE_CHECKING
 
@@ -37,7 +41,7 @@ from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
-from app.batches.models import Batch, BatchSegment
+from app.batches.models import Batch
 from app.db import iso_utc, utcnow
 from app.segments import layout
 from app.segments.key import segment_key
@@ -124,12 +128,66 @@ def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: 
     return seg
 
 
+@dataclass(frozen=True, slots=True)
+class PsdSums:
+    """A pooled spectrum on the pool grid (:data:`POOL_N`): two sums per bin, the mean being their ratio."""
+
+    weighted_gd_m3: np.ndarray  # sum over the windows of weight x Gd(n) [m^3]
+    weight: np.ndarray  # sum of the weights (dof x recency weight)
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentSums:
+    """The sums pooling adds to for one atom (its columns of the same meaning), kept by :class:`PoolContext`
+    over a batch and written back by :meth:`PoolContext.finish`."""
+
+    psd: PsdSums  # psd_wsum, psd_w
+    heading_sin_sum: float  # sum of sin(heading) of the windows (heading_x)
+    heading_cos_sum: float  # sum of cos(heading) (heading_y)
+    lat_sum_deg: float  # sum of the windows' centre latitudes [deg] (lat_sum)
+    lon_sum_deg: float  # (lon_sum) [deg]
+    iri_weighted_sum_m_per_km: float  # sum of recency weight x IRI [m/km] (iri_wsum)
+    iri_weight: float  # sum of those weights (iri_w)
+    corner_psds: tuple[PsdSums, ...] = ()  # psd after each corner pooled so far (the refit's fallbacks)
+
+    @classmethod
+    def of(cls, seg: PooledSegment) -> SegmentSums:
+        """The sums an atom holds as read (or as made)."""
+        return cls(PsdSums(np.asarray(seg.psd_wsum), np.asarray(seg.psd_w)), seg.heading_x, seg.heading_y,
+                   seg.lat_sum, seg.lon_sum, seg.iri_wsum, seg.iri_w)
+
+    def plus_window(self, *, bin_weight: np.ndarray, gd_m3: np.ndarray, recency: float,
+                    iri_m_per_km: float | None, heading_rad: float, lat_deg: float, lon_deg: float) -> SegmentSums:
+        """These sums and one window: ``bin_weight`` (dof x recency) per bin of its ``gd_m3`` [m^3], its
+        ``recency`` weight, IRI [m/km] (None or not finite: not counted), heading [rad] and centre [deg]."""
+        iri_ok = iri_m_per_km is not None and math.isfinite(iri_m_per_km)
+        return SegmentSums(
+            PsdSums(self.psd.weighted_gd_m3 + bin_weight * gd_m3, self.psd.weight + bin_weight),
+            self.heading_sin_sum + math.sin(heading_rad), self.heading_cos_sum + math.cos(heading_rad),
+            self.lat_sum_deg + lat_deg, self.lon_sum_deg + lon_deg,
+            self.iri_weighted_sum_m_per_km + recency * iri_m_per_km if iri_ok else self.iri_weighted_sum_m_per_km,
+            self.iri_weight + recency if iri_ok else self.iri_weight, self.corner_psds)
+
+
+@dataclass(frozen=True, slots=True)
+class BatchContribution:
+    """What one corner of a batch pooled into one atom: a ``batch_segments`` row, written by the batches
+    domain (``app.batches.service.record_contributions``)."""
+
+    batch_id: str
+    atom_id: str  # (the row's segment_id: ``GET /v1/batches/{id}`` names the segment the atom is part of)
+    corner: str
+    iso_class: str | None
+    gd_n0_m3: float | None  # the geometric mean of the corner's windows' Gd(n0) there [m^3]
+
+
 class PoolContext:
     """What the pooling of one batch (all its corners, one transaction holding the locks) keeps between calls.
 
-    The atoms of every cell the batch touches, read in one query (:meth:`prefetch`, as :class:`PooledSegment` rows); the pooled spectra as numpy arrays, written back
-    once (:meth:`finish`, which then refits each touched segment once and writes every row with Core);
-    the (segment, vehicle) pairs known to exist and the link traversals to add.
+    The atoms of every cell the batch touches, read in one query (:meth:`prefetch`, as :class:`PooledSegment`
+    rows); the sums pooling adds to (:class:`SegmentSums`), written back once (:meth:`finish`, which then
+    refits each touched segment once and writes every row with Core); the (segment, vehicle) pairs known to
+    exist, the link traversals to add, and the batch's contributions (returned by :meth:`finish`).
     """
 
     def __init__(self, session: Session):
@@ -137,13 +195,13 @@ class PoolContext:
         self.cache: dict[str, list[PooledSegment]] = {}
         self.by_id: dict[str, PooledSegment] = {}  # the atoms of the loaded cells, by id
         self.created: set[str] = set()
-        # segment_id -> [segment, psd_wsum, psd_w, snapshots, heading_x, heading_y, lat_sum, lon_sum, iri_wsum,
-        # iri_w]: the sums pooling adds to, kept here and written back by finish()
-        self.arrays: dict[str, list] = {}
+        # the atoms pooled into, in the order first pooled, and their sums (written back by finish())
+        self.touched: dict[str, PooledSegment] = {}
+        self.sums: dict[str, SegmentSums] = {}
         self.seg_vehicles: set[tuple[str, str]] = set()
         self.links: dict[tuple[str, str], int] = {}  # (from, to) -> traversals to add (an upsert in finish)
-        # rows written by finish(), in this order (ids in the order pooled)
-        self.batch_segments: list[dict] = []
+        self.contributions: list[BatchContribution] = []  # in the order pooled; finish() returns them
+        # rows written by finish(), in this order
         self.passes: list[dict] = []
         # the newest pass of each (segment, vehicle, corner) this context wrote or extended: a pending row
         # (a dict of self.passes) or one read from the database (a _PassRow, written back by finish()); a
@@ -159,13 +217,13 @@ class PoolContext:
             self.cache.update(loaded)
             self.by_id.update((sg.atom_id, sg) for segs in loaded.values() for sg in segs)
 
-    def acc(self, seg: PooledSegment) -> list:
-        a = self.arrays.get(seg.atom_id)
-        if a is None:
-            a = self.arrays[seg.atom_id] = [seg, np.asarray(seg.psd_wsum), np.asarray(seg.psd_w), [],
-                                               seg.heading_x, seg.heading_y, seg.lat_sum, seg.lon_sum,
-                                               seg.iri_wsum, seg.iri_w]
-        return a
+    def sums_of(self, seg: PooledSegment) -> SegmentSums:
+        """The sums of ``seg`` in this batch so far (its stored ones when first pooled into)."""
+        sums = self.sums.get(seg.atom_id)
+        if sums is None:
+            self.touched[seg.atom_id] = seg
+            sums = self.sums[seg.atom_id] = SegmentSums.of(seg)
+        return sums
 
     def vehicles_known(self, seg_ids, vehicle_id: str) -> None:
         ask = [i for i in seg_ids if (i, vehicle_id) not in self.seg_vehicles and i not in self.created]
@@ -176,30 +234,33 @@ class PoolContext:
     def snapshot(self, seg_ids) -> None:
         """After one corner: the sums its refit would have seen (replayed only if the last fit fails)."""
         for sid in seg_ids:
-            a = self.arrays[sid]
-            a[3].append((a[1], a[2]))
+            sums = self.sums[sid]
+            self.sums[sid] = replace(sums, corner_psds=sums.corner_psds + (sums.psd,))
 
-    def finish(self) -> None:
+    def finish(self) -> tuple[BatchContribution, ...]:
         """Write the pooled spectra back and refit each touched segment once (as after its last corner).
 
-        Also inserts the batch's ``batch_segments`` rows, in one statement (ids in the order pooled).
+        Returns the batch's contributions, in the order pooled, for the batches domain to write in the
+        same transaction.
         """
-        for _sid, (seg, ws, w, snaps, hx, hy, lat_sum, lon_sum, iri_wsum, iri_w) in self.arrays.items():
-            seg.psd_wsum = ws.tolist()
-            seg.psd_w = w.tolist()
-            seg.heading_x, seg.heading_y, seg.lat_sum, seg.lon_sum = hx, hy, lat_sum, lon_sum
-            seg.iri_wsum, seg.iri_w = iri_wsum, iri_w
+        for sid, sums in self.sums.items():
+            seg = self.touched[sid]
+            seg.psd_wsum = sums.psd.weighted_gd_m3.tolist()
+            seg.psd_w = sums.psd.weight.tolist()
+            seg.heading_x, seg.heading_y = sums.heading_sin_sum, sums.heading_cos_sum
+            seg.lat_sum, seg.lon_sum = sums.lat_sum_deg, sums.lon_sum_deg
+            seg.iri_wsum, seg.iri_w = sums.iri_weighted_sum_m_per_km, sums.iri_weight
             if not _refit_fit_failed(seg):
                 continue
             # the last corner's fit failed: the class stays as the latest earlier corner's refit left it
-            for ws_k, w_k in reversed(snaps[:-1]):
-                fit = _fit_pooled(w_k, ws_k)
+            for psd in reversed(sums.corner_psds[:-1]):
+                fit = _fit_pooled(psd.weight, psd.weighted_gd_m3)
                 if fit is not None:
                     seg.gd_n0_m3, seg.iso_class, seg.waviness = fit
                     break
         # The touched atoms written in one statement each way, before the rows that refer to them.
         old, new = [], []
-        touched = [seg for seg, *_rest in self.arrays.values()]
+        touched = list(self.touched.values())
         for seg in touched:
             row = {"k_" + c: getattr(seg, c) for c in _SEG_COLUMNS}
             (new if seg.atom_id in self.created else old).append(row)
@@ -207,21 +268,23 @@ class PoolContext:
             self.session.execute(_SEG_INSERT, new)
         if old:
             self.session.execute(_SEG_UPDATE, old)
-        self.arrays = {}
+        self.touched, self.sums = {}, {}
         # the links as one upsert, in key order (two writers on one link row lock it in the same order)
         links = [{"k_from": a, "k_to": b, "k_count": c} for (a, b), c in sorted(self.links.items())]
         pass_updates = [{"k_id": r.id, **{"k_" + c: getattr(r, c) for c in _PASS_FIELDS}}
                         for r in self.last_pass.values() if isinstance(r, _PassRow)]
         for stmt, rows in ((_PASS_INSERT, self.passes), (_VEHICLE_INSERT, self.vehicle_rows),
                            (_LINK_UPSERT[self.session.get_bind().dialect.name], links),
-                           (_PASS_UPDATE, pass_updates), (_BATCH_SEGMENT_INSERT, self.batch_segments)):
+                           (_PASS_UPDATE, pass_updates)):
             if rows:
                 self.session.execute(stmt, rows)
-        self.passes, self.vehicle_rows, self.batch_segments = [], [], []
+        contributions, self.contributions = tuple(self.contributions), []
+        self.passes, self.vehicle_rows = [], []
         self.last_pass = {}
         self.links = {}
         if touched:  # the read model, where this batch pooled
             layout.regroup(self.session, {seg.atom_id: seg.cell for seg in touched})
+        return contributions
 
 
 _SEG_TABLE = SegmentAtom.__table__
@@ -259,7 +322,6 @@ _VEHICLES_OF = select(SegmentVehicle.__table__.c.segment_id).where(
     SegmentVehicle.__table__.c.vehicle_id == bindparam("k_vid"),
     SegmentVehicle.__table__.c.segment_id.in_(bindparam("k_segs", expanding=True)))
 _SEGS_OF_CELLS = select(_SEG_TABLE).where(_SEG_TABLE.c.cell.in_(bindparam("k_cells", expanding=True)))
-_BATCH_SEGMENT_INSERT = insert(BatchSegment.__table__)
 
 
 def pooling_time(t: datetime, now: datetime) -> datetime:
@@ -331,7 +393,9 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     continues the previous chunk's last segment is not counted again.
 
     ``ctx``: a :class:`PoolContext` shared by the calls of one batch (its corners, in order); the caller
-    calls ``ctx.finish()`` after the last, before the commit. Without one, a call is complete by itself.
+    calls ``ctx.finish()`` after the last, before the commit, and writes the contributions it returns
+    (``app.batches.service.record_contributions``). Without one, a call is complete by itself, its
+    contributions left unwritten.
 
     ``previous_segment_id``: the atom where the trip's previous chunk ended.
     """
@@ -352,24 +416,15 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
         seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
         if trip_bit is not None:
             seg.trips_bitmap = layout.bitmap_or(seg.trips_bitmap, trip_bit)
-        acc = ctx.acc(seg)
         rw = recency_weight(t, tau_days)
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
         val = np.nan_to_num(np.asarray(w.pool_gd_m3, dtype=float))
-        wt = dof * rw
-        acc[1] = acc[1] + wt * val
-        acc[2] = acc[2] + wt
-        if w.iri_m_per_km is not None and math.isfinite(w.iri_m_per_km):
-            acc[8] += rw * w.iri_m_per_km
-            acc[9] += rw
-        rad = math.radians(w.heading_deg)
-        acc[4] += math.sin(rad)
-        acc[5] += math.cos(rad)
-        seg.heading_deg = math.degrees(math.atan2(acc[4], acc[5])) % 360.0
-        acc[6] += w.lat
-        acc[7] += w.lon
+        sums = ctx.sums[seg.atom_id] = ctx.sums_of(seg).plus_window(
+            bin_weight=dof * rw, gd_m3=val, recency=rw, iri_m_per_km=w.iri_m_per_km,
+            heading_rad=math.radians(w.heading_deg), lat_deg=w.lat, lon_deg=w.lon)
+        seg.heading_deg = math.degrees(math.atan2(sums.heading_sin_sum, sums.heading_cos_sum)) % 360.0
         n = seg.n_windows = seg.n_windows + 1
-        seg.lat, seg.lon = acc[6] / n, acc[7] / n
+        seg.lat, seg.lon = sums.lat_sum_deg / n, sums.lon_sum_deg / n
         if seg.updated_at is None or t > _aware(seg.updated_at):
             seg.updated_at = t
         if not visited or visited[-1] != seg.atom_id:
@@ -409,8 +464,8 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
         elif count_passes:  # the traversal began in the previous chunk: that pass grows, as if uncut
             _extend_pass(session=session, seg=seg, vehicle_id=vehicle_id, trip_id=trip_id, corner=corner, ws=ws,
                          step_m=step_m, ctx=ctx)
-        ctx.batch_segments.append({"batch_id": batch_id, "segment_id": seg_id, "corner": corner,
-                                   "iso_class": iso8608.iso_class(gd) if gd else None, "gd_n0_m3": gd})
+        ctx.contributions.append(BatchContribution(batch_id=batch_id, atom_id=seg_id, corner=corner,
+                                                   iso_class=iso8608.iso_class(gd) if gd else None, gd_n0_m3=gd))
     ctx.snapshot(per_segment)
     # successor links along the traversal, including across the chunk boundary
     if count_passes:
