@@ -204,6 +204,7 @@ def reprocess(status: str = typer.Option("failed", help="Which stored batches: f
     from app.batches.models import Batch
     from app.batches.processing import process_batch
     from app.batches.service import requeue
+    from app.processing_context import ProcessingContext
 
     if status not in ("failed", "queued", "stuck"):
         raise CliError("--status must be failed, queued or stuck")
@@ -216,9 +217,11 @@ def reprocess(status: str = typer.Option("failed", help="Which stored batches: f
         ids = list(s.scalars(q.order_by(Batch.vehicle_id, Batch.trip_id, Batch.seq)))
         requeue(s, ids)
         s.commit()
+    context = ProcessingContext()  # this command's caches, across its batches
     with typer.progressbar(ids, label=f"reprocessing {len(ids)} batch(es)", file=sys.stderr) as bar:
         for bid in bar:  # a trip's chunks queued in a row go as one run: the later ids are then skipped here
-            process_batch(db=db, settings=settings.model_copy(update={"chunk_wait_s": 0.0}), batch_id=bid)
+            process_batch(db=db, settings=settings.model_copy(update={"chunk_wait_s": 0.0}), batch_id=bid,
+                          context=context)
     counts: dict[str, int] = {}
     with db.session() as s:
         for i in range(0, len(ids), 500):

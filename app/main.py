@@ -16,6 +16,7 @@ from app.map.router import router as map_router
 from app.openapi import build_openapi
 from app.ops.metrics import Metrics, MetricsMiddleware
 from app.ops.router import router as ops_router
+from app.processing_context import ProcessingContext
 from app.roadahead.graph import RoadModel
 from app.roadahead.router import router as roadahead_router
 from app.segments.router import router as segments_router
@@ -31,7 +32,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         db = Database(settings.database_url)
         metrics = Metrics()
-        dispatcher = EmbeddedDispatcher(db, settings, metrics) if settings.embedded else CeleryDispatcher(settings, metrics)
+        # the embedded worker threads' caches (trip processors, vehicle models, observer designs): this app's own
+        processing = app.state.processing = ProcessingContext()
+        dispatcher = (EmbeddedDispatcher(db, settings, metrics, context=processing) if settings.embedded
+                      else CeleryDispatcher(settings, metrics))
         sweeper = Sweeper(db=db, settings=settings, dispatcher=dispatcher)
         app.state.db, app.state.settings, app.state.metrics = db, settings, metrics
         app.state.dispatcher = dispatcher

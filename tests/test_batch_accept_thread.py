@@ -16,7 +16,7 @@ import pytest
 
 import app.batches.router as router
 import app.batches.service as service
-from tests.conftest import post_batch, register_vehicle
+from conftest import post_batch, register_vehicle
 
 
 def _on_the_loop() -> bool:

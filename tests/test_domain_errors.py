@@ -19,7 +19,7 @@ from app.batches.models import Batch
 from app.db import Database
 from estimator.observer import SynthesisError, SynthesisTimeout
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
-from tests.conftest import bearer, post_batch, register_vehicle
+from conftest import bearer, post_batch, register_vehicle
 
 PROBLEM_JSON = "application/problem+json"
 

@@ -26,7 +26,7 @@ from app.segments.service import (
     SegmentSums,
     pool_windows,
 )
-from tests.test_segment_layout import _pass
+from test_segment_layout import _pass
 
 
 def _reference_acc(seg: PooledSegment, windows, weights) -> list:

@@ -33,9 +33,16 @@ the ones after it are queued again. The dispatcher waits
 ``dispatch_delay_s`` before it works on a received batch, so that runs form
 (``app.worker.dispatch``).
 
-Between chunks a worker keeps the trip's processors in memory
-(:class:`_ProcessorMemo`, checked against the stored state's version), so a
-trip it goes on with is not read back from its stored record (``app.batches.trip_state``).
+Between chunks a worker keeps the trip's processors in memory, checked against
+the stored state's version, so a trip it goes on with is not read back from its
+stored record (``app.batches.trip_state``); that memory, the decoded vehicle
+models and the observer designs are the caller's :class:`~app.processing_context.ProcessingContext`
+(``context=``; the process's default when none is given).
+
+What a chunk's compute leaves for the commit is a :class:`ChunkResult` (one
+:class:`CornerResult` a corner); pooling returns what each batch contributed
+to which atom, and the commit writes those rows (``batch_segments``) with
+the rest.
 """
 
 from __future__ import annotations
@@ -43,12 +50,10 @@ from __future__ import annotations
 import logging
 import os
 import socket
-import threading
 import time
 import uuid
-from collections import OrderedDict
-from dataclasses import dataclass
-from datetime import timedelta, timezone
+from dataclasses import dataclass, replace
+from datetime import datetime, timedelta, timezone
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -62,12 +67,13 @@ from app.batches.service import load_parsed, record_contributions
 from app.batches.retry import gave_up_message, retry_delay_s
 from app.db import Database, storage_fault, transient_cause, utcnow
 from app.inputs import INT32_MAX
+from app.processing_context import ProcessingContext, VehicleModelMemo, default_context
 from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
 
 if TYPE_CHECKING:  # the estimator (numba, scipy) is imported by the first batch, not at the server's start
-    from estimator.pipeline import TripProcessor
+    from estimator.pipeline import TripProcessor, Window
     from estimator.vehicle import VehicleModel
 
 log = logging.getLogger("roadahead.worker")
@@ -75,7 +81,7 @@ log = logging.getLogger("roadahead.worker")
 AXLE_OF_CORNER = {"FL": "front", "FR": "front", "RL": "rear", "RR": "rear"}
 
 
-@dataclass
+@dataclass(frozen=True)
 class Outcome:
     status: str  # done | failed | retry (queued again after a transient failure) | deferred | skipped
     detail: str = ""
@@ -89,6 +95,46 @@ class Outcome:
 
 #: The most consecutive queued chunks of one trip processed as one run (one claim, one transaction).
 RUN_MAX_CHUNKS = 16
+
+
+@dataclass(frozen=True)
+class CornerResult:
+    """One corner of one chunk as the estimator left it for the commit."""
+
+    windows: tuple[Window, ...]  # completed by this chunk (a run's: filled in by _flush_windows)
+    trip_time_before_s: float  # the trip's time on ``processor`` before this chunk [s]
+    first_window: int  # the window indices this chunk completed on ``processor``: [first_window, end_window)
+    end_window: int
+    processor: TripProcessor
+
+
+@dataclass(frozen=True)
+class ChunkResult:
+    """One chunk (batch) of a run, computed: what the commit pools, and where its windows lie in time."""
+
+    batch_id: str
+    vehicle_id: str
+    trip_id: str
+    seq: int
+    start_time: datetime  # the chunk's first sample, aware (UTC)
+    corners: dict[str, CornerResult]
+    samples: int  # samples of the chunk, all its corners together
+
+
+@dataclass(frozen=True)
+class OrderDecision:
+    """How a chunk goes on (:func:`_order_decision`), and the trip's states read for it."""
+
+    action: str  # continue (from the stored state) | fresh (on a fresh state) | wait
+    states: dict  # corner -> the trip state's (corner, next_seq, version) row
+
+
+@dataclass(frozen=True)
+class Committed:
+    """What :func:`_commit` did: the outcome, and the trip state version stored for each corner it replaced."""
+
+    outcome: Outcome
+    state_versions: dict[str, int]
 
 
 # The statements run for every batch, built once (Core, on the tables: no ORM statement to build per call).
@@ -256,8 +302,14 @@ def _aware(t):
     return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
 
 
-def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_chunks: int = RUN_MAX_CHUNKS) -> Outcome:
-    """Process a batch, and its queued successors with it as one run (see the module's docstring)."""
+def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_chunks: int = RUN_MAX_CHUNKS,
+                  context: ProcessingContext | None = None) -> Outcome:
+    """Process a batch, and its queued successors with it as one run (see the module's docstring).
+
+    ``context``: the caller's caches (trip processors, vehicle models, observer designs); None: the
+    process's default (``app.processing_context.default_context``).
+    """
+    context = default_context() if context is None else context
     t0 = time.perf_counter()
     with db.session() as s:
         token = _claim(s, batch_id, worker_name(settings))
@@ -266,19 +318,19 @@ def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_ch
             return taken or Outcome("skipped", "not queued (done, failed, being processed, or waiting to retry)")
         batch = s.execute(_LOAD, {"b_id": batch_id}).one()
         try:
-            decision, states = _order_decision(s, batch, settings)
+            decision = _order_decision(s, batch, settings)
         except Exception as exc:  # noqa: BLE001 - any failure is recorded on the batch
             s.rollback()
             return _fail(db, settings, batch_id, token, exc, attempts=batch.attempts)
-        if decision == "wait":
+        if decision.action == "wait":
             _release(s, batch_id, token)
             return Outcome("deferred", "waiting for the previous chunk")
-        late = decision == "fresh" and batch.seq < _trip_next_seq(states)
+        late = decision.action == "fresh" and batch.seq < _trip_next_seq(decision.states)
         run = [batch] + ([] if late else _claim_successors(s, batch, token, run_max_chunks, worker_name(settings)))
         try:
             # the compute reads the batches and the trip states the order decision just read (same session)
-            return _run(db=db, settings=settings, run=run, token=token, continue_state=decision == "continue",
-                        t0=t0, session=s, states=states)
+            return _run(db=db, settings=settings, run=run, token=token, continue_state=decision.action == "continue",
+                        t0=t0, session=s, states=decision.states, context=context)
         except Exception as exc:  # noqa: BLE001 - one bad batch never stops the others
             s.rollback()
             out = _fail(db, settings, batch_id, token, exc, attempts=batch.attempts)
@@ -287,7 +339,7 @@ def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_ch
             except Exception:  # noqa: BLE001 - unreleased, they are taken over when stuck
                 log.exception("batch %s: the run's other chunks could not be released", batch_id)
             if out.status == "failed" and len(run) > 1:  # a retry goes on with the trip in order, later
-                out.next_batch_id = run[1].batch_id
+                out = replace(out, next_batch_id=run[1].batch_id)
             return out
 
 
@@ -329,39 +381,8 @@ def _release_all(db: Database, batch_ids: list[str], token: str) -> None:
             s.commit()
 
 
-class _ProcessorMemo:
-    """The trip processors this process left after its last commits, by (database, vehicle, trip, corner).
-
-    Each is kept with the version of the trip state its commit wrote. The next chunk of the trip takes it
-    when the stored state still has that version (no other worker went on with the trip since), instead
-    of reading and rebuilding the stored state. Taking removes it: a run that fails
-    or loses its claim leaves nothing behind that the database does not hold. Bounded (least recently
-    left first out); shared by the worker threads.
-    """
-
-    def __init__(self, size: int = 512):
-        self.size = size
-        self._items: OrderedDict[tuple[str, str, str, str], tuple[int, TripProcessor]] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def take(self, key: tuple[str, str, str, str], version: int | None) -> TripProcessor | None:
-        with self._lock:
-            hit = self._items.pop(key, None)
-        return hit[1] if hit is not None and hit[0] == version else None
-
-    def put(self, key: tuple[str, str, str, str], version: int, tp: TripProcessor) -> None:
-        with self._lock:
-            self._items[key] = (version, tp)
-            self._items.move_to_end(key)
-            while len(self._items) > self.size:
-                self._items.popitem(last=False)
-
-    def clear(self) -> None:
-        with self._lock:
-            self._items.clear()
-
-
-PROCESSORS = _ProcessorMemo()
+#: The processors of the default processing context (callers that pass no context; tests clear it).
+PROCESSORS = default_context().processors
 
 
 def _trip_states(s: Session, batch) -> dict:
@@ -373,7 +394,7 @@ def _trip_next_seq(states: dict) -> int:
     return max((st.next_seq for st in states.values()), default=0)
 
 
-def _order_decision(s: Session, batch, settings: Settings) -> tuple[str, dict]:
+def _order_decision(s: Session, batch, settings: Settings) -> OrderDecision:
     """``continue`` (seq is next), ``fresh`` (a gap waited out, or a late chunk) or ``wait``.
 
     One chunk of a trip at a time: among the trip's batches being processed,
@@ -386,73 +407,67 @@ def _order_decision(s: Session, batch, settings: Settings) -> tuple[str, dict]:
                        {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id, "b_id": batch.batch_id,
                         "b_fresh": fresh_claim}).all()
     if any((o.seq, o.batch_id) < (batch.seq, batch.batch_id) for o in others):
-        return "wait", {}
+        return OrderDecision("wait", {})
     states = _trip_states(s, batch)
     nxt = _trip_next_seq(states)
     if batch.seq == nxt:
-        return "continue", states
+        return OrderDecision("continue", states)
     if batch.seq < nxt:
-        return "fresh", states  # late: its successors were processed without it
+        return OrderDecision("fresh", states)  # late: its successors were processed without it
     waited = (utcnow() - _aware(batch.received_at)).total_seconds()
     prev = s.execute(_PREV_STATUS, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id,
                                     "b_seq": batch.seq - 1}).first()
     if prev is not None and prev.status in ("queued", "processing"):
         # it has arrived and will be processed (a stuck one is swept): only a missing one times out
-        return "wait", states
+        return OrderDecision("wait", states)
     if prev is None and waited < settings.chunk_wait_s:
-        return "wait", states
-    return "fresh", states
+        return OrderDecision("wait", states)
+    return OrderDecision("fresh", states)
 
 
 #: Attempts of the pooling transaction before the batch is failed (a concurrent writer, a deadlock).
 COMMIT_ATTEMPTS = 6
 
 
-#: Decoded vehicle models by vehicle id (a vehicle keeps its model; a model row is never changed).
-_MODELS: dict[str, VehicleModel] = {}
 _MODEL_OF = select(VehicleModelRow.__table__.c.body).select_from(
     Vehicle.__table__.join(VehicleModelRow.__table__)).where(Vehicle.__table__.c.id == bindparam("b_vid"))
 
 
-def _vehicle_model(s: Session, vehicle_id: str) -> VehicleModel:
-    model = _MODELS.get(vehicle_id)
+def _vehicle_model(s: Session, vehicle_id: str, models: VehicleModelMemo) -> VehicleModel:
+    model = models.get(vehicle_id)
     if model is None:
         from estimator.vehicle import VehicleModel
 
         model = VehicleModel.from_dict(s.execute(_MODEL_OF, {"b_vid": vehicle_id}).scalar_one())
-        if len(_MODELS) > 10000:
-            _MODELS.clear()
-        _MODELS[vehicle_id] = model
+        models.put(vehicle_id, model)
     return model
 
 
 def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_state: bool, states: dict,
-             db_url: str = "", defer_windows: bool = False):
+             context: ProcessingContext, db_url: str = "", defer_windows: bool = False) -> ChunkResult:
     """Run the estimator on one chunk, continuing the processors in ``tps`` (by corner; updated in place).
 
     ``tps`` holds the run's processors; a corner not in it continues from its stored state (``states``)
-    when ``continue_state``. Returns ``(info, results, samples)``: results by corner are
-    ``[windows, seconds of the trip before this chunk, (first, end) window indices it completed, processor]``;
-    with ``defer_windows`` the windows are left to :func:`_flush_windows` (an empty list until then).
+    when ``continue_state``, taken from ``context.processors`` when it holds it. With ``defer_windows``
+    the windows are left to :func:`_flush_windows` (none until then).
     """
     parsed = load_parsed(batch.body)
     fs = parsed.sample_rate_hz
     t = np.arange(parsed.n_samples) / fs
     speed = np.interp(t, parsed.gps_t_s, parsed.gps_speed_mps)
-    info = (batch.vehicle_id, batch.trip_id, batch.seq, _aware(batch.start_time))
     from app.vehicles.designs import axle_chain  # the estimator, on the first batch (not at start)
 
-    results = {}
+    corners = {}
     for name, corner in parsed.corners.items():
         car = model.axle(AXLE_OF_CORNER[name])
         # the axle's stored design, discretised at this rate (first, so an unpickled state finds it cached)
         chain = axle_chain(session=s, vehicle_id=batch.vehicle_id, axle=AXLE_OF_CORNER[name], car=car,
-                           sample_rate_hz=fs)
+                           sample_rate_hz=fs, memo=context.designs)
         tp = tps.get(name)
         if tp is None and continue_state:
             st = states.get(name)
             if st is not None:
-                tp = PROCESSORS.take((db_url, batch.vehicle_id, batch.trip_id, name), st.version)
+                tp = context.processors.take((db_url, batch.vehicle_id, batch.trip_id, name), st.version)
                 if tp is None:
                     blob = s.execute(_STATE_BLOB, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id,
                                                    "b_corner": name}).scalar()
@@ -475,8 +490,11 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
                           defer_windows=defer_windows)
         tp.windows = []  # the trip state carries filters and tails, not the windows already pooled
         tps[name] = tp
-        results[name] = [windows, t_before, (k_first, tp.windows_completed), tp]
-    return info, results, parsed.n_samples * len(parsed.corners)
+        corners[name] = CornerResult(windows=tuple(windows), trip_time_before_s=t_before, first_window=k_first,
+                                     end_window=tp.windows_completed, processor=tp)
+    return ChunkResult(batch_id=batch.batch_id, vehicle_id=batch.vehicle_id, trip_id=batch.trip_id, seq=batch.seq,
+                       start_time=_aware(batch.start_time), corners=corners,
+                       samples=parsed.n_samples * len(parsed.corners))
 
 
 def _stored_processor(blob: bytes, batch, corner: str, car, chain=None) -> TripProcessor | None:
@@ -496,97 +514,102 @@ def _stored_processor(blob: bytes, batch, corner: str, car, chain=None) -> TripP
         return None
 
 
-def _flush_windows(chunks: list) -> None:
-    """Compute the windows a run's chunks left undone (one batch per processor) and give each to its chunk.
+def _flush_windows(chunks: list[ChunkResult]) -> list[ChunkResult]:
+    """Compute the windows a run's chunks left undone (one batch per processor); the chunks with them.
 
     Every processor the chunks used is flushed, also one a chunk replaced (a corner whose sample rate or
     model changed within the run starts a new processor, counting its windows from 0 again): a window
     goes to the chunk that completed it on the same processor.
     """
-    owners: dict[int, tuple[TripProcessor, list]] = {}
-    for _info, results, _n in chunks:
-        for windows, _t, k_range, tp in results.values():
-            owners.setdefault(id(tp), (tp, []))[1].append((k_range, windows))
+    # by processor: the (chunk, corner) that completed each range of its window indices
+    owners: dict[int, tuple[TripProcessor, list[tuple[int, int, int, str]]]] = {}
+    for i, chunk in enumerate(chunks):
+        for name, c in chunk.corners.items():
+            owners.setdefault(id(c.processor), (c.processor, []))[1].append((c.first_window, c.end_window, i, name))
+    flushed: dict[tuple[int, str], list[Window]] = {}
     for tp, ranges in owners.values():
         done = tp.flush_windows()
         tp.windows = []
         for w in done:
-            for (k0, k1), into in ranges:
+            for k0, k1, i, name in ranges:
                 if k0 <= w.index < k1:
-                    into.append(w)
+                    flushed.setdefault((i, name), []).append(w)
                     break
+    return [replace(chunk, corners={name: replace(c, windows=c.windows + tuple(flushed.get((i, name), ())))
+                                    for name, c in chunk.corners.items()})
+            for i, chunk in enumerate(chunks)]
 
 
 def _run(*, db: Database, settings: Settings, run: list, token: str, continue_state: bool, t0: float,
-         session: Session, states: dict) -> Outcome:
+         session: Session, states: dict, context: ProcessingContext) -> Outcome:
     # 1. compute: the run's chunks in order, the estimator state carried in memory (no write, no lock held)
     s = session
-    model = _vehicle_model(s, run[0].vehicle_id)
+    model = _vehicle_model(s, run[0].vehicle_id, context.models)
     tps: dict[str, TripProcessor] = {}
-    chunks, failure = [], None
+    chunks: list[ChunkResult] = []
+    failed, failure = None, None  # the chunk that ended the run, and why
     defer = len(run) > 1  # a run's windows computed together at its end (estimator.pipeline: feed, defer_windows)
+
+    def compute(batch, defer_windows: bool) -> ChunkResult:
+        return _compute(s=s, model=model, batch=batch, tps=tps, continue_state=continue_state, states=states,
+                        context=context, db_url=str(db.url), defer_windows=defer_windows)
+
     for i, batch in enumerate(run):
         try:
-            chunks.append(_compute(s=s, model=model, batch=batch, tps=tps, continue_state=continue_state,
-                                   states=states, db_url=str(db.url), defer_windows=defer))
+            chunks.append(compute(batch, defer))
         except Exception as exc:  # noqa: BLE001 - the first chunk's failure is the caller's; a later one ends the run
             if i == 0:
                 raise
-            failure = (batch, exc)
+            failed, failure = batch, exc
             break
-    if failure is not None:
+    if failed is not None:
         # The failed chunk may have fed some of its corners before it failed: their processors hold part of
         # it, and a retry would continue from that stored state (the chunk fed twice). The chunks before it
         # are computed again on processors of their own (the stored states are unchanged, still theirs).
         tps.clear()
-        chunks = [_compute(s=s, model=model, batch=b, tps=tps, continue_state=continue_state, states=states,
-                           db_url=str(db.url), defer_windows=defer) for b in run[:len(chunks)]]
+        chunks = [compute(b, defer) for b in run[:len(chunks)]]
     if defer:
         try:
-            _flush_windows(chunks)
+            chunks = _flush_windows(chunks)
         except Exception:  # noqa: BLE001 - the run's windows failed together: the first chunk alone, as if no run
             log.exception("batch %s: the run's windows failed; its first chunk is processed alone", run[0].batch_id)
             tps.clear()
-            chunks, failure = [_compute(s=s, model=model, batch=run[0], tps=tps, continue_state=continue_state,
-                                        states=states, db_url=str(db.url))], None
+            chunks, failed, failure = [compute(run[0], False)], None, None
     from app.batches.trip_state import dump_processor
 
     blobs = {name: dump_processor(tp) for name, tp in tps.items()}
     s.rollback()  # end the read transaction before the write one (another connection) begins
-    done_ids = [b.batch_id for b in run[:len(chunks)]]
-    rest = [b.batch_id for b in run[len(chunks) + (failure is not None):]]
+    done_ids = [c.batch_id for c in chunks]
+    rest = [b.batch_id for b in run[len(chunks) + (failed is not None):]]
     # 2. commit: pooling, trip states and done in one transaction, retried on a concurrent writer
-    written: dict[str, int] = {}
     for attempt in range(COMMIT_ATTEMPTS):
         try:
-            written.clear()
-            outcome = _commit(db=db, settings=settings, batch_ids=done_ids, token=token, chunks=chunks,
-                              blobs=blobs, continue_state=continue_state, t0=t0, written=written)
+            committed = _commit(db=db, settings=settings, token=token, chunks=chunks, blobs=blobs,
+                                continue_state=continue_state, t0=t0)
             break
         except (IntegrityError, OperationalError) as exc:
             if attempt == COMMIT_ATTEMPTS - 1:
                 raise
             log.info("batch %s: pooling retried after %s", done_ids[0], type(exc.orig).__name__)
             time.sleep(0.05 * (attempt + 1))
+    outcome = committed.outcome
     if outcome.status == "done":  # the processors whose state was stored, for the trip's next chunk
-        for name, version in written.items():
-            PROCESSORS.put((str(db.url), run[0].vehicle_id, run[0].trip_id, name), version, tps[name])
-    if failure is not None:
-        _fail(db, settings, failure[0].batch_id, token, failure[1], attempts=failure[0].attempts)
+        for name, version in committed.state_versions.items():
+            context.processors.put((str(db.url), run[0].vehicle_id, run[0].trip_id, name), version, tps[name])
+    if failed is not None:
+        _fail(db, settings, failed.batch_id, token, failure, attempts=failed.attempts)
     _release_all(db, rest, token)
-    if outcome.status == "done" and (failure is not None or rest):
-        outcome.next_batch_id = rest[0] if rest else outcome.next_batch_id
+    if outcome.status == "done" and (failed is not None or rest):
+        outcome = replace(outcome, next_batch_id=rest[0] if rest else outcome.next_batch_id)
     return outcome
 
 
-def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: str, chunks: list, blobs: dict,
-            continue_state: bool, t0: float, written: dict) -> Outcome:
-    """Pool, store the trip states and mark the chunks done, in one transaction.
-
-    ``written`` is filled with the state version stored for each corner whose state this replaced.
-    """
-    vehicle_id, trip_id, _seq, _start = chunks[0][0]
-    every_window = [w for _info, results, _n in chunks for ws, *_rest in results.values() for w in ws]
+def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkResult], blobs: dict,
+            continue_state: bool, t0: float) -> Committed:
+    """Pool, store the trip states and mark the chunks done, in one transaction."""
+    vehicle_id, trip_id = chunks[0].vehicle_id, chunks[0].trip_id
+    batch_ids = [c.batch_id for c in chunks]
+    every_window = [w for c in chunks for corner in c.corners.values() for w in corner.windows]
     with db.session() as s:
         if db.is_sqlite:
             # Take the write lock before reading what is updated below: pysqlite begins a transaction only
@@ -610,20 +633,22 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
         last_segment = {name: st.last_segment_id for name, st in states.items()} if continue_state else {}
         last_seq: dict[str, int] = {}
         samples = 0
-        for (info, results, n), batch_id in zip(chunks, batch_ids):
-            _vid, _tid, seq, start = info
-            primary = sorted(results)[0]
-            for name, (windows, t_before, *_rest) in results.items():
+        for chunk in chunks:
+            primary = sorted(chunk.corners)[0]
+            for name, corner in chunk.corners.items():
                 _visited, last_segment[name] = pool_windows(
-                    session=s, batch_id=batch_id, vehicle_id=vehicle_id, trip_id=trip_id, corner=name, windows=windows,
-                    window_time=lambda w, tb=t_before, t0_=start: pass_time(t0_, w.center_time_s - tb),
+                    session=s, batch_id=chunk.batch_id, vehicle_id=vehicle_id, trip_id=trip_id, corner=name,
+                    windows=corner.windows,
+                    window_time=lambda w, tb=corner.trip_time_before_s, t0_=chunk.start_time: pass_time(
+                        t0_, w.center_time_s - tb),
                     tau_days=settings.recency_tau_days, h3_resolution=settings.h3_resolution,
                     count_passes=name == primary, previous_segment_id=last_segment.get(name), ctx=ctx)
-                last_seq[name] = seq
-            samples += n
+                last_seq[name] = chunk.seq
+            samples += chunk.samples
         # the pooled spectra written back, each touched segment refitted once; then what each batch added where
         record_contributions(s, ctx.finish())
         full, late, new = [], [], []
+        written: dict[str, int] = {}
         for name, seq in last_seq.items():
             st = states.get(name)
             row = {"k_vid": vehicle_id, "k_tid": trip_id, "k_corner": name, "k_at": utcnow(),
@@ -645,8 +670,8 @@ def _commit(*, db: Database, settings: Settings, batch_ids: list[str], token: st
                                 "b_seconds": seconds / len(batch_ids)})
         if res.rowcount != len(batch_ids):
             s.rollback()
-            return Outcome("skipped", "the claim was taken over; nothing written")
+            return Committed(Outcome("skipped", "the claim was taken over; nothing written"), {})
         s.commit()
-        nxt = s.execute(_NEXT, {"b_vid": vehicle_id, "b_tid": trip_id, "b_seq": chunks[-1][0][2] + 1}).scalar()
-        return Outcome("done", next_batch_id=nxt, seconds=seconds, samples=samples, batches=len(batch_ids),
-                       covered=tuple(batch_ids))
+        nxt = s.execute(_NEXT, {"b_vid": vehicle_id, "b_tid": trip_id, "b_seq": chunks[-1].seq + 1}).scalar()
+        return Committed(Outcome("done", next_batch_id=nxt, seconds=seconds, samples=samples, batches=len(batch_ids),
+                                 covered=tuple(batch_ids)), written)

@@ -5,7 +5,8 @@ synthesised when a model is registered (:func:`synthesise_axles`, ``POST /v1/veh
 in ``observer_designs``. A worker reads it (:func:`axle_chain`), keeps it in memory and lets
 ``estimator.chain.chain_for`` discretise and cache it per rate. A model registered before designs were
 stored has none: the first worker that needs it synthesises it and stores it, so a fleet synthesises
-each model once, not once per process and per rate.
+each model once, not once per process and per rate. What a worker keeps in memory is the
+``designs`` of its ``app.processing_context.ProcessingContext`` (a :class:`DesignMemo`).
 
 A synthesis that runs out of time raises ``SynthesisTimeout``: transient (a loaded machine), not the
 model's fault; the caller may retry (registration answers 503 with Retry-After).
@@ -16,12 +17,12 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import threading
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from app.processing_context import DesignMemo, default_context
 from app.vehicles.models import ObserverDesignRow, Vehicle
 from estimator.chain import RoadChain, chain_for
 from estimator.observer import (
@@ -99,58 +100,38 @@ def _store(*, session: Session, vehicle_model_id: str, axle: str, car: QuarterCa
             own.rollback()
 
 
-class _DesignMemo:
-    """Designs and model ids this process has read or made, by (database, model id, axle) and vehicle id."""
-
-    def __init__(self):
-        self._designs: dict[tuple[str, str, str], ObserverDesign] = {}
-        self._model_of: dict[tuple[str, str], str] = {}
-        self._lock = threading.Lock()
-        self._making: dict[tuple[str, str, str], threading.Lock] = {}
-
-    def making(self, key: tuple[str, str, str]) -> threading.Lock:
-        """One lock per design: worker threads needing the same missing design wait for one synthesis."""
-        with self._lock:
-            return self._making.setdefault(key, threading.Lock())
-
-    def clear(self) -> None:
-        with self._lock:
-            self._designs.clear()
-            self._model_of.clear()
-            self._making.clear()
+#: The designs of the default processing context (callers that pass no memo; tests clear it).
+MEMO = default_context().designs
 
 
-MEMO = _DesignMemo()
-
-
-def axle_design(*, session: Session, vehicle_id: str, axle: str, car: QuarterCar) -> ObserverDesign:
-    """The design of a vehicle's axle: in memory, else stored, else synthesised once and stored."""
+def axle_design(*, session: Session, vehicle_id: str, axle: str, car: QuarterCar,
+                memo: DesignMemo | None = None) -> ObserverDesign:
+    """The design of a vehicle's axle: in ``memo`` (default :data:`MEMO`), else stored, else synthesised
+    once and stored."""
+    memo = MEMO if memo is None else memo
     db = str(session.get_bind().url)
-    with MEMO._lock:
-        model_id = MEMO._model_of.get((db, vehicle_id))
+    model_id = memo.model_of((db, vehicle_id))
     if model_id is None:
         model_id = session.execute(select(Vehicle.vehicle_model_id).where(Vehicle.id == vehicle_id)).scalar_one()
-        with MEMO._lock:
-            MEMO._model_of[(db, vehicle_id)] = model_id
+        memo.remember_model((db, vehicle_id), model_id)
     key = (db, model_id, axle)
-    with MEMO._lock:
-        design = MEMO._designs.get(key)
+    design = memo.design(key)
     if design is not None:
         return design
-    with MEMO.making(key):
-        with MEMO._lock:
-            design = MEMO._designs.get(key)  # another thread made it while this one waited
+    with memo.making(key):
+        design = memo.design(key)  # another thread made it while this one waited
         if design is None:
             design = stored_design(session=session, vehicle_model_id=model_id, axle=axle, car=car)
         if design is None:
             log.info("vehicle model %s %s axle: no stored design, synthesising it", model_id, axle)
             design = design_observer(car, KIND, timeout_s=SYNTHESIS_TIMEOUT_S)  # SynthesisTimeout: transient
             _store(session=session, vehicle_model_id=model_id, axle=axle, car=car, design=design)
-        with MEMO._lock:
-            return MEMO._designs.setdefault(key, design)
+        return memo.keep(key, design)
 
 
-def axle_chain(*, session: Session, vehicle_id: str, axle: str, car: QuarterCar, sample_rate_hz: float) -> RoadChain:
-    """The chain of a vehicle's axle at a rate: its stored design discretised (cached per rate in memory)."""
-    design = axle_design(session=session, vehicle_id=vehicle_id, axle=axle, car=car)
+def axle_chain(*, session: Session, vehicle_id: str, axle: str, car: QuarterCar, sample_rate_hz: float,
+               memo: DesignMemo | None = None) -> RoadChain:
+    """The chain of a vehicle's axle at a rate: its design (:func:`axle_design`, ``memo``) discretised
+    (``estimator.chain.chain_for``: cached per rate in memory)."""
+    design = axle_design(session=session, vehicle_id=vehicle_id, axle=axle, car=car, memo=memo)
     return chain_for(car, sample_rate_hz, design=design)

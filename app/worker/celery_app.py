@@ -31,6 +31,7 @@ import threading
 from celery import Celery
 from celery.signals import worker_ready, worker_shutdown
 
+from app.processing_context import ProcessingContext
 from app.settings import Settings, get_settings
 
 QUEUE = "roadahead"
@@ -58,6 +59,8 @@ def queue_name(settings: Settings) -> str:
 
 
 def make_celery(settings: Settings) -> Celery:
+    """The Celery app; its task processes on a ProcessingContext of its own (one per worker process: a
+    prefork child starts with a copy of this one, empty, as the parent processes nothing)."""
     if not settings.broker_url:
         raise RuntimeError("ROADAHEAD_BROKER_URL is not set: the Celery worker needs a broker "
                            "(redis://... or amqp://...)")
@@ -65,12 +68,14 @@ def make_celery(settings: Settings) -> Celery:
     app.conf.update(task_acks_late=True, task_reject_on_worker_lost=True, worker_prefetch_multiplier=1,
                     task_default_queue=queue_name(settings), broker_connection_retry_on_startup=True,
                     task_ignore_result=True)  # no result backend: the database is the source of truth
+    context = ProcessingContext()
 
     @app.task(name=TASK, bind=True)
     def process_batch_task(self, batch_id: str) -> str:
         from app.batches.processing import process_batch
 
-        out = process_batch(db=_database(settings.database_url), settings=settings, batch_id=batch_id)
+        out = process_batch(db=_database(settings.database_url), settings=settings, batch_id=batch_id,
+                            context=context)
         if out.next_batch_id:
             self.app.send_task(TASK, args=[out.next_batch_id])
         if out.status == "retry" and out.retry_in_s is not None:  # the sweep would too, once due

@@ -30,6 +30,7 @@ from sqlalchemy import or_, select, text
 from app.batches.models import Batch
 from app.batches.processing import process_batch
 from app.db import Database, utcnow
+from app.processing_context import ProcessingContext
 from app.settings import Settings
 
 log = logging.getLogger("roadahead.worker")
@@ -78,12 +79,19 @@ class _Later(threading.Thread):
 
 
 class EmbeddedDispatcher:
-    """Threads inside the API process (the embedded default)."""
+    """Threads inside the API process (the embedded default).
+
+    ``context``: the caches its threads share between batches (``app.processing_context``; the app makes
+    one); None: ``process_batch``'s process-wide default.
+    """
 
     kind = "embedded"
 
-    def __init__(self, db: Database, settings: Settings, metrics=None, *, clock=time.monotonic):
+    def __init__(self, db: Database, settings: Settings, metrics=None, *, clock=time.monotonic,
+                 context: ProcessingContext | None = None):
         self.db, self.settings, self.metrics = db, settings, metrics
+        self.context = context
+        self._process_kwargs = {} if context is None else {"context": context}
         self.clock = clock  # seconds, monotonic; the dispatch delay is measured on it
         self.pool = ThreadPoolExecutor(max_workers=settings.worker_threads, thread_name_prefix="roadahead-worker")
         self._inflight: set[str] = set()
@@ -117,7 +125,7 @@ class EmbeddedDispatcher:
 
     def _work(self, batch_id: str) -> None:
         try:
-            out = process_batch(db=self.db, settings=self.settings, batch_id=batch_id)
+            out = process_batch(db=self.db, settings=self.settings, batch_id=batch_id, **self._process_kwargs)
             if self.metrics is not None:
                 self.metrics.observe_outcome(out)
         except Exception:  # noqa: BLE001 - a worker thread never dies of one batch
