@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from contextlib import asynccontextmanager
 
+import anyio
 from fastapi import FastAPI
 
 from app import problems
@@ -39,6 +40,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         sweeper = Sweeper(db=db, settings=settings, dispatcher=dispatcher)
         app.state.db, app.state.settings, app.state.metrics = db, settings, metrics
         app.state.dispatcher = dispatcher
+        # the batch bodies decoded, validated and stored one at a time, off the event loop (app.batches.router)
+        app.state.batch_accept_limiter = anyio.CapacityLimiter(1)
         road_model = app.state.road_model = RoadModel(db)  # road-ahead's read model, kept fresh by a thread
         road_model.start()
         sweeper.start()

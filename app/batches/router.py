@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 from typing import Annotated, Literal
 
@@ -12,10 +13,10 @@ try:
 except ImportError:  # pragma: no cover - a platform without the wheel
     import zlib
 
+import anyio
 import orjson
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
-from starlette.concurrency import run_in_threadpool
 
 from app.batches import service
 from app.batches.schemas import BatchAccepted, BatchList, BatchOut
@@ -115,12 +116,14 @@ def _dispatch_after_commit(request: Request, batch_id: str) -> None:
 async def post_batch(request: Request, vehicle: VehicleDep):
     # The body is read here, on the event loop (streamed, bounded as it comes: app.guard checked the token
     # and the declared length before it); what blocks (decoding, validation, the commit, a broker's
-    # publish) runs on the threadpool, in one hop.
+    # publish) runs on the threadpool, in one hop, one batch at a time: that work holds the GIL, and
+    # batches decoded on several threads at once only contend for it.
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype != "application/json":
         raise Problem(415, f"Content-Type must be application/json, {ctype or 'none'} was given")
     raw = await read_body_limited(request, request.app.state.settings.max_body_bytes)
-    return await run_in_threadpool(_accept, request, vehicle.vehicle_id, raw)
+    return await anyio.to_thread.run_sync(functools.partial(_accept, request, vehicle.vehicle_id, raw),
+                                          limiter=request.app.state.batch_accept_limiter)
 
 
 def _accept(request: Request, vehicle_id: str, raw: bytes) -> JSONResponse:
