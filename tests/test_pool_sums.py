@@ -50,15 +50,15 @@ def _reference_acc(seg: PooledSegment, windows, weights) -> list:
     return acc
 
 
-def test_segment_sums_add_a_window_as_the_slots_did(monkeypatch):
+def test_segment_sums_add_a_window_as_the_slots_did():
     gen = np.random.default_rng(3)
     windows = _pass(forward=True, cut_m=10.0, gps_sigma_m=3.0, heading_sigma_deg=5.0, gen=gen)
     windows[2].pool_gd_m3[4] = np.nan  # nan_to_num'd
     windows[3].iri_m_per_km = float("nan")  # not counted
     windows[4].iri_m_per_km = None
     weights = gen.uniform(0.5, 2e3, len(windows))
-    seg = PooledSegment(psd_wsum=gen.uniform(0, 1e-3, POOL_N.size).tolist(), psd_w=gen.uniform(0, 9, POOL_N.size).tolist(),
-                        heading_x=0.3, heading_y=-1.2, lat_sum=57.1, lon_sum=11.9, iri_wsum=17.0, iri_w=3.0)
+    seg = PooledSegment(psd_wsum=gen.uniform(0, 1e-3, POOL_N.size).tolist(),
+                        psd_w=gen.uniform(0, 9, POOL_N.size).tolist(), heading_x=0.3, heading_y=-1.2, lat_sum=57.1, lon_sum=11.9, iri_wsum=17.0, iri_w=3.0)
     ref = _reference_acc(seg, windows, weights)
     sums = SegmentSums.of(seg)
     for w, rw in zip(windows, weights):

@@ -91,6 +91,7 @@ class EmbeddedDispatcher:
                  context: ProcessingContext | None = None):
         self.db, self.settings, self.metrics = db, settings, metrics
         self.context = context
+        # without one, process_batch is called with (db, settings, batch_id) only: its default context
         self._process_kwargs = {} if context is None else {"context": context}
         self.clock = clock  # seconds, monotonic; the dispatch delay is measured on it
         self.pool = ThreadPoolExecutor(max_workers=settings.worker_threads, thread_name_prefix="roadahead-worker")
