@@ -4,17 +4,20 @@ from __future__ import annotations
 
 from contextlib import asynccontextmanager
 
+import anyio
 from fastapi import FastAPI
 
 from app import problems
 from app.batches.router import router as batches_router
 from app.db import Database
+from app.errors import DomainError
 from app.guard import RequestGuard
 from app.map.router import mount_static as mount_map_static
 from app.map.router import router as map_router
 from app.openapi import build_openapi
 from app.ops.metrics import Metrics, MetricsMiddleware
 from app.ops.router import router as ops_router
+from app.processing_context import ProcessingContext
 from app.roadahead.graph import RoadModel
 from app.roadahead.router import router as roadahead_router
 from app.segments.router import router as segments_router
@@ -30,10 +33,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         db = Database(settings.database_url)
         metrics = Metrics()
-        dispatcher = EmbeddedDispatcher(db, settings, metrics) if settings.embedded else CeleryDispatcher(settings, metrics)
+        # the embedded worker threads' caches (trip processors, vehicle models, observer designs): this app's own
+        processing = app.state.processing = ProcessingContext()
+        dispatcher = (EmbeddedDispatcher(db, settings, metrics, context=processing) if settings.embedded
+                      else CeleryDispatcher(settings, metrics))
         sweeper = Sweeper(db=db, settings=settings, dispatcher=dispatcher)
         app.state.db, app.state.settings, app.state.metrics = db, settings, metrics
         app.state.dispatcher = dispatcher
+        # the batch bodies decoded, validated and stored one at a time, off the event loop (app.batches.router)
+        app.state.batch_accept_limiter = anyio.CapacityLimiter(1)
         road_model = app.state.road_model = RoadModel(db)  # road-ahead's read model, kept fresh by a thread
         road_model.start()
         sweeper.start()
@@ -48,6 +56,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="RoadAhead", version="1.0.0", lifespan=lifespan,
                   description="Road roughness (ISO 8608, IRI) from cars' suspension sensors: the v1 contract.")
     problems.install(app)
+    # the services' refusals (app.errors), mapped to problem documents in one place
+    app.add_exception_handler(DomainError, problems.domain_error_handler)
 
     app.add_middleware(RequestGuard)  # inside the metrics: its refusals are counted
     app.add_middleware(MetricsMiddleware)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 from typing import Annotated, Literal
 
@@ -12,12 +13,12 @@ try:
 except ImportError:  # pragma: no cover - a platform without the wheel
     import zlib
 
+import anyio
 import orjson
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
 
 from app.batches import service
-from app.batches.models import Batch
 from app.batches.schemas import BatchAccepted, BatchList, BatchOut
 from app.batches.service import decode_json
 from app.batches.validation import BatchInvalid, ClockBounds, validate_batch
@@ -113,12 +114,24 @@ def _dispatch_after_commit(request: Request, batch_id: str) -> None:
              openapi_extra={"requestBody": {"required": True,
                                             "content": {"application/json": {"schema": _BODY_SCHEMA}}}})
 async def post_batch(request: Request, vehicle: VehicleDep):
-    # The session is opened here, not by the SessionDep dependency: FastAPI enters and leaves a sync
-    # generator dependency on the threadpool, two thread hops a request (a tenth of accepting a 10 s batch).
+    # The body is read here, on the event loop (streamed, bounded as it comes: app.guard checked the token
+    # and the declared length before it); what blocks (decoding, validation, the commit, a broker's
+    # publish) runs on the threadpool, in one hop, one batch at a time: that work holds the GIL, and
+    # batches decoded on several threads at once only contend for it.
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype != "application/json":
         raise Problem(415, f"Content-Type must be application/json, {ctype or 'none'} was given")
     raw = await read_body_limited(request, request.app.state.settings.max_body_bytes)
+    return await anyio.to_thread.run_sync(functools.partial(_accept, request, vehicle.vehicle_id, raw),
+                                          limiter=request.app.state.batch_accept_limiter)
+
+
+def _accept(request: Request, vehicle_id: str, raw: bytes) -> JSONResponse:
+    """A batch body read whole: decoded, validated, stored and committed, then dispatched (off the loop).
+
+    The session is opened here, not by the SessionDep dependency: FastAPI enters and leaves a sync
+    generator dependency on the threadpool, two more thread hops a request.
+    """
     doc = decode_batch_json(raw)
     settings = request.app.state.settings
     clock = ClockBounds(now=utcnow(), max_ahead_s=settings.max_clock_ahead_s, max_age_days=settings.max_batch_age_days)
@@ -127,7 +140,7 @@ async def post_batch(request: Request, vehicle: VehicleDep):
     except BatchInvalid as exc:
         raise Problem(422, f"{len(exc.errors)} invalid field(s)", errors=exc.errors) from None
     with request.app.state.db.session() as session:
-        batch, created = service.store_batch(session=session, vehicle_id=vehicle.vehicle_id, raw=raw, parsed=parsed)
+        batch, created = service.store_batch(session=session, vehicle_id=vehicle_id, raw=raw, parsed=parsed)
         if not created:
             return JSONResponse(service.batch_out(session=session, batch=batch), status_code=200)
     _dispatch_after_commit(request, batch.batch_id)
@@ -145,24 +158,15 @@ def list_batches(session: SessionDep, principal: PrincipalDep,
     """Batches newest first with counts by status (the operators' view): the admin sees all, a vehicle its own."""
     if principal.role not in ("admin", "vehicle"):
         raise Problem(403, "batches are listed for their vehicle or the admin")
-    try:
-        return service.list_batches(session=session, limit=limit, status=status, cursor=cursor,
-                                    vehicle_id=principal.vehicle_id if principal.role == "vehicle" else None)
-    except ValueError as exc:
-        raise Problem(422, str(exc), errors=[{"path": "$.query.cursor", "message": str(exc)}]) from None
+    return service.list_batches(session=session, limit=limit, status=status, cursor=cursor,
+                                vehicle_id=principal.vehicle_id if principal.role == "vehicle" else None)
 
 
 @router.post("/batches/{batch_id}/reprocess", status_code=202, response_model=BatchAccepted,
              responses={403: {}, 404: {}, 409: {"description": "the batch is done or being processed"}})
 def reprocess_batch(batch_id: StoredText, request: Request, session: SessionDep, _admin: AdminDep):
     """Queue a failed (or still queued) batch again (admin). A done batch is pooled already: 409."""
-    batch = session.get(Batch, batch_id)
-    if batch is None:
-        raise Problem(404, f"batch {batch_id} not found")
-    if batch.status not in ("failed", "queued"):
-        raise Problem(409, f"batch {batch_id} is {batch.status}; only failed or queued batches are re-run")
-    service.requeue(session, [batch_id])
-    session.commit()
+    service.reprocess(session=session, batch_id=batch_id)
     _dispatch_after_commit(request, batch_id)
     return BatchAccepted(batch_id=batch_id, status="queued", status_url=f"/v1/batches/{batch_id}")
 
@@ -171,7 +175,6 @@ def reprocess_batch(batch_id: StoredText, request: Request, session: SessionDep,
 def get_batch(batch_id: StoredText, session: SessionDep, principal: PrincipalDep):
     if principal.role not in ("admin", "vehicle"):
         raise Problem(403, "batches are read by their vehicle or the admin")
-    batch = session.get(Batch, batch_id)
-    if batch is None or (principal.role == "vehicle" and batch.vehicle_id != principal.vehicle_id):
-        raise Problem(404, f"batch {batch_id} not found")
+    batch = service.get_batch(session=session, batch_id=batch_id,
+                              vehicle_id=principal.vehicle_id if principal.role == "vehicle" else None)
     return service.batch_out(session=session, batch=batch)
