@@ -14,13 +14,14 @@ What is measured, all in one run:
    with ``--baseline-roads`` (10) = 1,000 segments. A viewer token is made in each database.
 2. Server: ``uvicorn app.main:create_app --factory`` as a child process on a loopback port (the same
    ``start_server`` as bench_road_ahead), one per database.
-3. Page: headless ``/usr/bin/chromium`` driven by Playwright (1400 x 900 window), ``/map#token=...`` with
-   no view in the fragment, so the page opens on the bbox of all segments (every one of them in view).
-   Each load is a fresh browser context (no cache). From the page's own timings
-   (``window.roadaheadMap.perf``, ms since navigation start): first segment added, all added, and the
-   frame after that painted (two requestAnimationFrame). From the Resource Timing API: bytes of the
-   segments JSON and of everything, requests. From the Chrome DevTools Protocol after a forced garbage
-   collection (``HeapProfiler.collectGarbage``, ``Performance.getMetrics``): JS heap used, DOM nodes.
+3. Page: headless ``/usr/bin/chromium`` driven by Playwright (1400 x 900 window), ``/map?instrument=1#token=...``
+   with no view in the fragment, so the page opens on the bbox of all segments (every one of them in view).
+   Each load is a fresh browser context (no cache). From the page's own timings (``window.roadaheadMap.perf``,
+   there only with ``?instrument=1``: app/map/static/instrument.js; ms since navigation start): first
+   segment added, all added, and the frame after that painted (two requestAnimationFrame). From the
+   Resource Timing API: bytes of the segments JSON and of everything, requests. From the Chrome DevTools
+   Protocol after a forced garbage collection (``HeapProfiler.collectGarbage``, ``Performance.getMetrics``):
+   JS heap used, DOM nodes.
    The median of ``--repeats`` (3) loads is printed.
 4. Refresh: with all segments drawn, ``map.panBy`` 300 px north (no animation), and back; zoom in one level
    and out again. Each is ``moveend`` -> 250 ms debounce -> ``GET /v1/segments`` of the new bbox ->
@@ -60,6 +61,8 @@ VIEWPORT = {"width": 1400, "height": 900}
 PER_ROAD = 100
 #: Each move of the refresh table is timed this many times (median), with the lines' halo filter on and off.
 REFRESH_REPEATS = 3
+#: The page with its timings and the Leaflet map on window.roadaheadMap (nothing there without the flag).
+PAGE = "/map?instrument=1"
 
 
 def seed(tmp: Path, name: str, roads: int, seed_: int, rb) -> dict:
@@ -102,7 +105,7 @@ def load_page(browser, base: str, token: str, *, refreshes: bool) -> dict:
     page.on("pageerror", lambda e: errors.append(str(e)))
     cdp = ctx.new_cdp_session(page)
     cdp.send("Performance.enable")
-    page.goto(f"{base}/map#token={token}")
+    page.goto(f"{base}{PAGE}#token={token}")
     page.wait_for_selector("#map[data-state=ready]", timeout=180_000)
     page.wait_for_function("() => window.roadaheadMap.perf.paintedAt !== null", timeout=60_000)
     perf = page.evaluate("() => window.roadaheadMap.perf")

@@ -19,7 +19,10 @@ back with ``page.route`` and let go at the end.
 
 The test contract the page keeps (docs/map.md): each drawn segment is an
 element with class ``segment`` and ``data-segment-id``; the detail panel is
-``#segment-detail`` and its PSD chart ``[data-chart="psd"]``.
+``#segment-detail`` and its PSD chart ``[data-chart="psd"]``. The tests open
+``/map?instrument=1`` (``PAGE``), where the page sets ``window.roadaheadMap``
+(its timings, call counters and the Leaflet map); without the flag it puts
+nothing on ``window``.
 
 Without ``/usr/bin/chromium`` these tests skip, unless ``ROADAHEAD_REQUIRE_SERVICES=1``
 (CI), where they fail.
@@ -52,6 +55,8 @@ SHOTS = ROOT / "out" / "screenshots"
 #: The test road: 1.2 km, three ISO 8608 sections (app.fleet's simulator), driven once by each car.
 SECTIONS = (("B", 400.0), ("D", 400.0), ("C", 400.0))
 READY_MS = 30_000
+#: The page as the tests open it: instrumented (window.roadaheadMap, app/map/static/instrument.js).
+PAGE = "/map?instrument=1"
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -157,11 +162,11 @@ def context(browser):
     ctx.close()
 
 
-def open_map(context, f, token: str | None, *, fragment: str = ""):
+def open_map(context, f, token: str | None, *, fragment: str = "", instrument: bool = True):
     page = context.new_page()
     rec = Recorder(page)
     frag = "&".join(x for x in ((f"token={token}" if token else ""), fragment) if x)
-    page.goto(f"{f.url}/map" + (f"#{frag}" if frag else ""))
+    page.goto(f"{f.url}{PAGE if instrument else '/map'}" + (f"#{frag}" if frag else ""))
     if token:
         page.wait_for_selector("#map[data-state=ready]", timeout=READY_MS)
     return page, rec
@@ -855,7 +860,7 @@ def test_the_page_size_comes_from_the_config_and_every_page_is_drawn(fleet, cont
     page = context.new_page()
     rec = Recorder(page)
     config_route(page, fleet, segments_page_limit=3)
-    page.goto(f"{fleet.url}/map#token={fleet.viewer}")
+    page.goto(f"{fleet.url}{PAGE}#token={fleet.viewer}")
     page.wait_for_selector("#map[data-state=ready]", timeout=READY_MS)
     bbox = page.get_attribute("#map", "data-bbox")
     want = segments(fleet, bbox)
@@ -924,7 +929,7 @@ def test_the_tile_layer_loads_without_cors_and_the_bbox_stays_in_range(fleet, co
 
     config_route(page, fleet, tile_url=f"{fleet.url}/test-tiles/{{z}}/{{x}}/{{y}}.png", tile_max_zoom=17)
     page.route(lambda url: urlsplit(url).path.startswith("/test-tiles/"), tile)
-    page.goto(f"{fleet.url}/map#token={fleet.viewer}")
+    page.goto(f"{fleet.url}{PAGE}#token={fleet.viewer}")
     page.wait_for_selector("#map[data-state=ready]", timeout=READY_MS)
     page.wait_for_selector(".leaflet-tile-loaded", timeout=READY_MS)
     assert tiles and page.locator(".leaflet-tile").count() >= 1
@@ -969,6 +974,25 @@ def test_the_config_is_read_with_the_token_and_the_tiles_come_without_the_server
     assert cfg_request.all_headers()["authorization"] == f"Bearer {server.admin_token}"
     assert tiles and all(urlsplit(u).query == "apikey=k3y" and "tile-secret" not in u and "tile-user" not in u
                          for u in tiles), tiles
+    assert not rec.errors, rec.errors
+
+
+# --------------------------------------------------------------------------- 9. nothing on window
+
+
+def test_without_the_instrument_flag_the_page_puts_nothing_on_window(fleet, context):
+    page, rec = open_map(context, fleet, fleet.viewer, instrument=False)
+    want = ids(segments(fleet, page.get_attribute("#map", "data-bbox")))
+    assert set(drawn_ids(page)) == want  # the same page otherwise
+    assert page.evaluate("() => 'roadaheadMap' in window") is False
+    assert not rec.errors, rec.errors
+    page.close()
+    page, rec = open_map(context, fleet, fleet.viewer)
+    assert page.evaluate("() => Object.keys(window.roadaheadMap).sort()") == ["map", "perf", "stats"]
+    perf = page.evaluate("() => roadaheadMap.perf")
+    assert perf["refreshes"][-1]["segments"] == len(drawn_ids(page)) == len(want)
+    assert perf["allAt"] >= perf["firstAt"] > 0
+    assert page.evaluate("() => roadaheadMap.stats.requests") >= 3  # /map/session, /map/config.json, /v1/segments
     assert not rec.errors, rec.errors
 
 
