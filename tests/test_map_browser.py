@@ -977,7 +977,38 @@ def test_the_config_is_read_with_the_token_and_the_tiles_come_without_the_server
     assert not rec.errors, rec.errors
 
 
-# --------------------------------------------------------------------------- 9. nothing on window
+# --------------------------------------------------------------------------- 9. the class table, the flag
+
+
+def test_the_class_table_is_the_servers_read_once_without_a_token(fleet, context):
+    page, rec = open_map(context, fleet, fleet.viewer)
+    reads = [r for r in rec.requests if urlsplit(r.url).path == "/map/iso8608.json"]
+    assert len(reads) == 1 and "authorization" not in reads[0].all_headers()
+    served = fleet.http.get("/map/iso8608.json").json()
+    got = page.evaluate("""async () => { const m = await import('/map/static/iso8608.js');
+        return { n0: m.N0_CYCLES_PER_M, w: m.WAVINESS, band: m.ISO_BAND_CYCLES_PER_M,
+                 classes: m.CLASSES.map((c) => [c.letter, c.lower, c.mean, c.upper === Infinity ? null : c.upper]) }; }""")
+    assert got == {"n0": served["n0_cycles_per_m"], "w": served["waviness"], "band": served["band_cycles_per_m"],
+                   "classes": [[c["letter"], c["lower_gd_n0_m3"], c["mean_gd_n0_m3"], c["upper_gd_n0_m3"]]
+                               for c in served["classes"]]}
+    # the legend and the filters write the ranges as the page's own copy of the table did (edd1289)
+    ranges = ["< 32", "32–128", "128–512", "512–2048", "2048–8192", "8192–32768", "32768–131072", "≥ 131072"]
+    legend = page.eval_on_selector_all(".legend .legend-row span", "els => els.map(e => e.textContent)")
+    assert legend == [f"{c}  {r}" for c, r in zip("ABCDEFGH", ranges)] + ["no class (not yet fitted)"]
+    titles = page.eval_on_selector_all("#class-filter label", "els => els.map(e => e.title)")
+    assert titles == [f"Gd(n0) {r} ×10⁻⁶ m³" for r in ranges]
+    assert not rec.errors, rec.errors
+    page.close()
+    # without the table the page does not start, and says so
+    page = context.new_page()
+    rec = Recorder(page)
+    page.route(lambda url: urlsplit(url).path == "/map/iso8608.json",
+               lambda route: route.fulfill(status=503, content_type="application/problem+json",
+                                           body=json.dumps({"title": "down", "status": 503, "detail": "down"})))
+    page.goto(f"{fleet.url}{PAGE}#token={fleet.viewer}")
+    page.wait_for_selector("#map[data-state=error]", timeout=READY_MS)
+    assert "the map failed to start" in page.locator("#status").inner_text()
+    assert all("503" in e for e in rec.errors), rec.errors
 
 
 def test_without_the_instrument_flag_the_page_puts_nothing_on_window(fleet, context):

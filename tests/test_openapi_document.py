@@ -12,7 +12,8 @@ import pytest
 from conftest import bearer
 
 # /map/config.json needs a token: it carries the tile URL, whose query may hold a key (api.md, map.md)
-OPEN_OPERATIONS = {("get", "/healthz"), ("get", "/readyz"), ("get", "/metrics"), ("get", "/map")}
+OPEN_OPERATIONS = {("get", "/healthz"), ("get", "/readyz"), ("get", "/metrics"), ("get", "/map"),
+                   ("get", "/map/iso8608.json")}
 
 
 @pytest.fixture(scope="module")

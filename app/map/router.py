@@ -7,7 +7,9 @@ from the npm registry at set-up (``make`` runs ``npm ci`` from the committed
 ``node_modules`` the page answers 503 with a problem document saying to run
 ``make``, and the rest of the service is unaffected.
 
-Open without a token (the v1 contract): ``/map`` and the static files. The
+Open without a token (the v1 contract): ``/map``, the static files and
+``/map/iso8608.json`` (ISO 8608's class table, made from ``estimator.iso8608``:
+the page draws its bands, legend and filters from it and keeps no copy). The
 page's data calls (``/v1/...``, ``/map/session``, ``/map/config.json``) carry
 the bearer token, which the page takes from the URL fragment or a form and keeps
 in ``sessionStorage`` (``docs/map.md``). The config needs a token because the
@@ -23,9 +25,10 @@ from urllib.parse import urlsplit, urlunsplit
 from fastapi import APIRouter, FastAPI, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, Field
 
 from app.deps import ReaderDep, SessionDep
-from app.map.service import segment_extent
+from app.map.service import iso8608_table, segment_extent
 from app.problems import problem_response
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -129,6 +132,31 @@ def map_config(request: Request, _p: ReaderDep) -> dict:
     return {"tile_url": public_tile_url(request.app.state.settings.tile_url), "tile_max_zoom": 19,
             "segments_page_limit": SEGMENTS_PAGE_LIMIT, "max_segments_drawn": MAX_SEGMENTS_DRAWN,
             "api": "/v1"}
+
+
+class Iso8608Class(BaseModel):
+    """One ISO 8608 road class: ``lower_gd_n0_m3 <= Gd(n0) < upper_gd_n0_m3``. [m^3]"""
+
+    letter: str = Field(examples=["C"])
+    lower_gd_n0_m3: float = Field(description="A: 0 (ISO 8608 gives no lower limit)")
+    mean_gd_n0_m3: float = Field(description="the geometric mean of the limits")
+    upper_gd_n0_m3: float | None = Field(description="H: null (ISO 8608 gives no upper limit)")
+
+
+class Iso8608Table(BaseModel):
+    """ISO 8608's classification: ``Gd(n) = Gd(n0) (n / n0)^-waviness``, classes A-H by ``Gd(n0)``."""
+
+    n0_cycles_per_m: float = Field(description="the reference spatial frequency n0 [cycles/m]")
+    waviness: float = Field(description="the waviness w of the classification [-]")
+    band_cycles_per_m: list[float] = Field(min_length=2, max_length=2,
+                                           description="the classification band [n_min, n_max] [cycles/m]")
+    classes: list[Iso8608Class] = Field(description="A (smoothest) to H (roughest)")
+
+
+@router.get("/map/iso8608.json", response_model=Iso8608Table)
+def map_iso8608() -> dict:
+    """ISO 8608's class table (``estimator.iso8608``), the one the page draws. Open: it holds nothing private."""
+    return iso8608_table()
 
 
 @router.get("/map/session")

@@ -91,7 +91,8 @@ export function psdChart(container, { psd, gdN0, octaves = [], band = null }) {
   const nAll = finitePositive([...pts.map((p) => p[0]), ...ISO_BAND_CYCLES_PER_M]);
   const xlo = 10 ** Math.floor(Math.log10(Math.min(...nAll))), xhi = 10 ** Math.ceil(Math.log10(Math.max(...nAll)));
   const ys = pts.map((p) => p[1]);
-  if (gdN0 > 0) ys.push(shift(gdN0, Math.max(xlo, 0.011)), shift(gdN0, Math.min(xhi, 2.83)));
+  const [bandLo, bandHi] = ISO_BAND_CYCLES_PER_M;
+  if (gdN0 > 0) ys.push(shift(gdN0, Math.max(xlo, bandLo)), shift(gdN0, Math.min(xhi, bandHi)));
   for (const o of octaves) if (o.gd_m3 > 0) ys.push(o.gd_m3);
   const yv = finitePositive(ys);
   let ylo = yv.length ? 10 ** Math.floor(Math.log10(Math.min(...yv)) - 0.3) : 1e-8;

@@ -25,7 +25,7 @@ export function filterParams() {
   return { params: p, none: cls.length === 0 };
 }
 
-/** The class check boxes, and `onChange()` on any change of the form. */
+/** The class check boxes (after the ISO 8608 table is read), and `onChange()` on any change of the form. */
 export function buildFilters(onChange) {
   const box = $('class-filter');
   for (const c of CLASSES) {

@@ -1,10 +1,10 @@
 // ISO 8608 road classes A-H and the map's colour for each.
 //
-// Class limits, Gd(n0) at n0 = 0.1 cycles/m with waviness 2 [m^3]: ISO 8608 as tabulated in
-// docs/method.md section 4, the same table as estimator/iso8608.py (ISO8608_CLASSES).
-// Class k (A = 0 ... H = 7) has the geometric mean 16e-6 * 4^k and the limits
-// 2^(2k+3)e-6 .. 2^(2k+5)e-6; A has no lower and H no upper limit (the nominal ones are kept here
-// for drawing the bands).
+// The classes come from the server, GET /map/iso8608.json (app/map/router.py), which makes them from
+// estimator/iso8608.py's constants: the limits and means of Gd(n0) at n0 = 0.1 cycles/m with waviness 2
+// [m^3] (docs/method.md section 4), n0, the waviness and ISO 8608's band. The page keeps no copy:
+// loadIsoTable() reads it once at start (map.js awaits it before drawing anything); until then CLASSES is
+// empty. A has no lower limit (0) and H no upper one (Infinity; null in the JSON).
 //
 // Colours: viridis (van der Walt and Smith, matplotlib 2015), perceptually uniform, ordered in
 // lightness and readable with the common colour-vision deficiencies (and in greyscale), sampled at 8
@@ -14,27 +14,67 @@
 // thin dark halo (map.css), and F-H a second cue (classLine). Unclassified segments (iso_class null) are
 // grey. See docs/map.md.
 
-export const N0_CYCLES_PER_M = 0.1;
-export const WAVINESS = 2;
-/** ISO 8608's classification band [cycles/m] (estimator/iso8608.py ISO8608_BAND_CYCLES_PER_M). */
-export const ISO_BAND_CYCLES_PER_M = [0.011, 2.83];
-
+const TABLE_URL = '/map/iso8608.json';
+/** One colour per class, A first (the palette is the page's; the classes are the server's). */
 const VIRIDIS_0_085_REVERSED = ['#9bd93c', '#52c569', '#24aa83', '#228d8d', '#2d708e', '#3c508b', '#472c7a', '#440154'];
+const NO_CLASS = { colour: '#888888' };
 
-export const CLASSES = 'ABCDEFGH'.split('').map((letter, k) => ({
-  letter,
-  index: k,
-  mean: 16e-6 * 4 ** k,
-  lower: 2 ** (2 * k + 3) * 1e-6, // nominal for A (ISO 8608 gives none)
-  upper: 2 ** (2 * k + 5) * 1e-6, // nominal for H
-  colour: VIRIDIS_0_085_REVERSED[k],
-}));
+// Live bindings: set by loadIsoTable(), read by the modules that import them.
+/** n0 of Gd(n) = Gd(n0) (n/n0)^-w [cycles/m]. */
+export let N0_CYCLES_PER_M = NaN;
+/** The waviness w of the classification [-]. */
+export let WAVINESS = NaN;
+/** ISO 8608's classification band [n_min, n_max] [cycles/m]. */
+export let ISO_BAND_CYCLES_PER_M = [NaN, NaN];
 
-export const BY_LETTER = Object.fromEntries(CLASSES.map((c) => [c.letter, c]));
+/** The classes A-H: { letter, index, lower, mean, upper, colour }, the limits and mean of Gd(n0) [m^3]. */
+export const CLASSES = [];
+/** CLASSES by letter. */
+export const BY_LETTER = {};
+
+let tableRead = null;
+
+/**
+ * Read the class table from the server, once (one read shared by every caller; a failed one is tried
+ * again by the next call). Resolves when CLASSES, BY_LETTER and the constants above are set.
+ */
+export function loadIsoTable() {
+  if (!tableRead) {
+    tableRead = fetchTable().then(setTable, (e) => { tableRead = null; throw e; });
+  }
+  return tableRead;
+}
+
+async function fetchTable() {
+  // open (no token) and from this origin, like the static files
+  const r = await fetch(TABLE_URL, { headers: { Accept: 'application/json' }, credentials: 'omit',
+    referrerPolicy: 'no-referrer' });
+  if (!r.ok) throw new Error(`${TABLE_URL}: ${r.status} ${r.statusText}`);
+  return r.json();
+}
+
+function setTable(t) {
+  if (!Array.isArray(t.classes) || t.classes.length !== VIRIDIS_0_085_REVERSED.length) {
+    throw new Error(`${TABLE_URL}: ${VIRIDIS_0_085_REVERSED.length} classes expected`);
+  }
+  N0_CYCLES_PER_M = t.n0_cycles_per_m;
+  WAVINESS = t.waviness;
+  ISO_BAND_CYCLES_PER_M = [...t.band_cycles_per_m];
+  CLASSES.splice(0, CLASSES.length, ...t.classes.map((c, k) => ({
+    letter: c.letter,
+    index: k,
+    mean: c.mean_gd_n0_m3,
+    lower: c.lower_gd_n0_m3,
+    upper: c.upper_gd_n0_m3 === null ? Infinity : c.upper_gd_n0_m3,
+    colour: VIRIDIS_0_085_REVERSED[k],
+  })));
+  for (const k of Object.keys(BY_LETTER)) delete BY_LETTER[k];
+  for (const c of CLASSES) BY_LETTER[c.letter] = c;
+}
 
 /** The colour of a class letter; grey for an unknown or missing class. */
 export function classColour(letter) {
-  return (BY_LETTER[letter] || { colour: '#888888' }).colour;
+  return (BY_LETTER[letter] || NO_CLASS).colour;
 }
 
 /**
@@ -52,15 +92,15 @@ export function classLine(letter) {
   };
 }
 
-/** A class's Gd at n (the band edges as Gd(n) = Gd(n0) (n/n0)^-2). [m^3] */
+/** A class's Gd at n (the band edges as Gd(n) = Gd(n0) (n/n0)^-w). [m^3] */
 export function shift(gdN0, n) {
   return gdN0 * (n / N0_CYCLES_PER_M) ** -WAVINESS;
 }
 
-/** "lower-upper" of a class in 1e-6 m^3, as ISO 8608's table writes it. */
+/** "lower-upper" of a class in 1e-6 m^3, as ISO 8608's table writes it (A: "< upper", H: "≥ lower"). */
 export function classRange(c) {
-  const lo = c.index === 0 ? '' : `${Math.round(c.lower * 1e6)}`;
-  const hi = c.index === 7 ? '' : `${Math.round(c.upper * 1e6)}`;
+  const lo = c.lower > 0 ? `${Math.round(c.lower * 1e6)}` : '';
+  const hi = Number.isFinite(c.upper) ? `${Math.round(c.upper * 1e6)}` : '';
   if (!lo) return `< ${hi}`;
   if (!hi) return `≥ ${lo}`;
   return `${lo}–${hi}`;

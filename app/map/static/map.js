@@ -3,7 +3,7 @@
 // Leaflet comes from node_modules (served at /map/vendor/leaflet/). docs/map.md describes it all.
 //
 // This module puts the page together; each part is its own module: the token form (token.js; the token
-// and the API calls: api.js), the ISO 8608 classes and palette (iso8608.js), the filters (filters.js), the
+// and the API calls: api.js), the ISO 8608 table and palette (iso8608.js), the filters (filters.js), the
 // segments on the map (layers.js), loading them (refresh.js), the legend (legend.js), the detail panel
 // (detail.js), #map's state and the status line (status.js), the timings for the benchmark
 // (instrument.js), the grid (graticule.js), export (export.js) and the operators' view (ops.js).
@@ -17,6 +17,7 @@
 import * as L from '../vendor/leaflet/leaflet-src.esm.js';
 import { adoptFragmentToken, allowTokenPrompt, api, ApiError, clearToken, getToken, onToken, setTokenPrompt, stats }
   from './api.js';
+import { loadIsoTable } from './iso8608.js';
 import { showTokenState, submitTokenForm, tokenPrompt } from './token.js';
 import { buildFilters } from './filters.js';
 import { legendControl } from './legend.js';
@@ -75,6 +76,7 @@ async function main() {
   setTokenPrompt(tokenPrompt);
   onToken((t) => showTokenState(t, null));
   showTokenState(getToken(), null);
+  await loadIsoTable(); // the classes of the filters, the legend and the lines
   buildFilters(() => scheduleRefresh(0));
   arrowDefs();
   ops.init();
