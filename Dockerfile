@@ -2,11 +2,12 @@
 # The image holds the installed wheel only (the migrations ship inside it, app/migrate.py), no source tree.
 ARG PYTHON_VERSION=3.11
 
-# The map page's Leaflet, from the npm registry as package-lock.json pins it (never a CDN at run time).
+# The map page's Leaflet, from the npm registry as package-lock.json pins it (never a CDN at run time);
+# not the devDependencies (the JS linter).
 FROM node:20-slim AS map-libraries
 WORKDIR /build
 COPY package.json package-lock.json ./
-RUN npm ci --ignore-scripts --no-audit --no-fund
+RUN npm ci --omit=dev --ignore-scripts --no-audit --no-fund
 
 # The wheel, built from the package's sources (pyproject.toml says what goes in).
 FROM python:${PYTHON_VERSION}-slim AS wheel

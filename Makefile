@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv node browser test test-fast demo bench accuracy clean
+.PHONY: venv node browser lint-js test test-fast demo bench accuracy clean
 
 venv: $(STAMP)
 
@@ -17,7 +17,8 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 # The map page's browser libraries (Leaflet), from the npm registry as package-lock.json pins them;
-# served from node_modules by the app (app/map/router.py), never committed.
+# served from node_modules by the app (app/map/router.py), never committed. The devDependencies
+# (the JS linter) come along.
 NODE_STAMP := node_modules/.installed
 
 node: $(NODE_STAMP)
@@ -26,6 +27,10 @@ $(NODE_STAMP): package.json package-lock.json
 	@command -v npm >/dev/null 2>&1 || { echo "make: npm not found (Node.js is needed to install the map's Leaflet)"; exit 1; }
 	npm ci --ignore-scripts --no-audit --no-fund
 	@touch $(NODE_STAMP)
+
+# The map's JavaScript (app/map/static) under ESLint, as eslint.config.js configures it; no warning passes.
+lint-js: node
+	node_modules/.bin/eslint --max-warnings 0 .
 
 # A real headless Chromium for the map's browser tests (Debian's package; Playwright drives it).
 browser:

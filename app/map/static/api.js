@@ -46,7 +46,7 @@ export function clearToken() {
   onTokenChange();
 }
 
-let tokenListeners = [];
+const tokenListeners = [];
 export function onToken(fn) {
   tokenListeners.push(fn);
 }
@@ -109,8 +109,8 @@ export async function api(path, { method = 'GET', body, signal } = {}) {
     });
     const text = await r.text();
     stats.bytes += text.length;
-    let doc = null;
-    try { doc = text ? JSON.parse(text) : null; } catch (_e) { doc = null; }
+    let doc;
+    try { doc = text ? JSON.parse(text) : null; } catch { doc = null; } // not JSON: no problem detail
     if (r.status === 401) {
       if (getToken() === token) clearToken();
       await ask('The token was refused (unknown or revoked): enter another one.');
