@@ -76,9 +76,7 @@ async function main() {
   setTokenPrompt(tokenPrompt);
   onToken((t) => showTokenState(t, null));
   showTokenState(getToken(), null);
-  await loadIsoTable(); // the classes of the filters, the legend and the lines
-  buildFilters(() => scheduleRefresh(0));
-  arrowDefs();
+  const tableRead = loadIsoTable(); // on its way while the map is set up
   ops.init();
 
   // one world: no zooming out past it, no panning off it (the API's bbox is WGS84 without wrapping)
@@ -87,11 +85,15 @@ async function main() {
   map.createPane('graticule').style.zIndex = 350;
   new Graticule().addTo(map);
   L.control.scale({ metric: true, imperial: false, maxWidth: 160 }).addTo(map);
-  legendControl().addTo(map);
   initLayers(map, { onOpen: (id) => openDetail(id) });
   initRefresh(map);
   initDetail();
   expose({ stats, map });
+
+  await tableRead; // the classes of the filters, the legend and the lines: nothing below runs without them
+  buildFilters(() => scheduleRefresh(0));
+  arrowDefs();
+  legendControl().addTo(map);
   const zoomClass = () => $('map').classList.toggle('arrows', map.getZoom() >= ARROW_MIN_ZOOM);
   map.on('zoomend', zoomClass);
 
