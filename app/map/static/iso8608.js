@@ -46,9 +46,9 @@ export function loadIsoTable() {
 }
 
 async function fetchTable() {
-  // open (no token) and from this origin, like the static files
-  const r = await fetch(TABLE_URL, { headers: { Accept: 'application/json' }, credentials: 'omit',
-    referrerPolicy: 'no-referrer' });
+  // open (no token), from this origin; the request index.html preloads (`as="fetch"`, crossorigin
+  // anonymous), so no other option: a request that differs from the preload would be a second one
+  const r = await fetch(TABLE_URL, { credentials: 'same-origin' });
   if (!r.ok) throw new Error(`${TABLE_URL}: ${r.status} ${r.statusText}`);
   return r.json();
 }
