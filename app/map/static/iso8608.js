@@ -40,7 +40,7 @@ let tableRead = null;
  */
 export function loadIsoTable() {
   if (!tableRead) {
-    tableRead = fetchTable().then(setTable, (e) => { tableRead = null; throw e; });
+    tableRead = fetchTable().then(setTable).catch((e) => { tableRead = null; throw e; });
   }
   return tableRead;
 }
