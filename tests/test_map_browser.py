@@ -19,7 +19,10 @@ back with ``page.route`` and let go at the end.
 
 The test contract the page keeps (docs/map.md): each drawn segment is an
 element with class ``segment`` and ``data-segment-id``; the detail panel is
-``#segment-detail`` and its PSD chart ``[data-chart="psd"]``.
+``#segment-detail`` and its PSD chart ``[data-chart="psd"]``. The tests open
+``/map?instrument=1`` (``PAGE``), where the page sets ``window.roadaheadMap``
+(its timings, call counters and the Leaflet map); without the flag it puts
+nothing on ``window``.
 
 Without ``/usr/bin/chromium`` these tests skip, unless ``ROADAHEAD_REQUIRE_SERVICES=1``
 (CI), where they fail.
@@ -52,6 +55,8 @@ SHOTS = ROOT / "out" / "screenshots"
 #: The test road: 1.2 km, three ISO 8608 sections (app.fleet's simulator), driven once by each car.
 SECTIONS = (("B", 400.0), ("D", 400.0), ("C", 400.0))
 READY_MS = 30_000
+#: The page as the tests open it: instrumented (window.roadaheadMap, app/map/static/instrument.js).
+PAGE = "/map?instrument=1"
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -157,11 +162,11 @@ def context(browser):
     ctx.close()
 
 
-def open_map(context, f, token: str | None, *, fragment: str = ""):
+def open_map(context, f, token: str | None, *, fragment: str = "", instrument: bool = True):
     page = context.new_page()
     rec = Recorder(page)
     frag = "&".join(x for x in ((f"token={token}" if token else ""), fragment) if x)
-    page.goto(f"{f.url}/map" + (f"#{frag}" if frag else ""))
+    page.goto(f"{f.url}{PAGE if instrument else '/map'}" + (f"#{frag}" if frag else ""))
     if token:
         page.wait_for_selector("#map[data-state=ready]", timeout=READY_MS)
     return page, rec
@@ -855,7 +860,7 @@ def test_the_page_size_comes_from_the_config_and_every_page_is_drawn(fleet, cont
     page = context.new_page()
     rec = Recorder(page)
     config_route(page, fleet, segments_page_limit=3)
-    page.goto(f"{fleet.url}/map#token={fleet.viewer}")
+    page.goto(f"{fleet.url}{PAGE}#token={fleet.viewer}")
     page.wait_for_selector("#map[data-state=ready]", timeout=READY_MS)
     bbox = page.get_attribute("#map", "data-bbox")
     want = segments(fleet, bbox)
@@ -924,7 +929,7 @@ def test_the_tile_layer_loads_without_cors_and_the_bbox_stays_in_range(fleet, co
 
     config_route(page, fleet, tile_url=f"{fleet.url}/test-tiles/{{z}}/{{x}}/{{y}}.png", tile_max_zoom=17)
     page.route(lambda url: urlsplit(url).path.startswith("/test-tiles/"), tile)
-    page.goto(f"{fleet.url}/map#token={fleet.viewer}")
+    page.goto(f"{fleet.url}{PAGE}#token={fleet.viewer}")
     page.wait_for_selector("#map[data-state=ready]", timeout=READY_MS)
     page.wait_for_selector(".leaflet-tile-loaded", timeout=READY_MS)
     assert tiles and page.locator(".leaflet-tile").count() >= 1
@@ -969,6 +974,56 @@ def test_the_config_is_read_with_the_token_and_the_tiles_come_without_the_server
     assert cfg_request.all_headers()["authorization"] == f"Bearer {server.admin_token}"
     assert tiles and all(urlsplit(u).query == "apikey=k3y" and "tile-secret" not in u and "tile-user" not in u
                          for u in tiles), tiles
+    assert not rec.errors, rec.errors
+
+
+# --------------------------------------------------------------------------- 9. the class table, the flag
+
+
+def test_the_class_table_is_the_servers_read_once_without_a_token(fleet, context):
+    page, rec = open_map(context, fleet, fleet.viewer)
+    reads = [r for r in rec.requests if urlsplit(r.url).path == "/map/iso8608.json"]
+    assert len(reads) == 1 and "authorization" not in reads[0].all_headers()
+    served = fleet.http.get("/map/iso8608.json").json()
+    got = page.evaluate("""async () => { const m = await import('/map/static/iso8608.js');
+        return { n0: m.N0_CYCLES_PER_M, w: m.WAVINESS, band: m.ISO_BAND_CYCLES_PER_M,
+                 classes: m.CLASSES.map((c) => [c.letter, c.lower, c.mean, c.upper === Infinity ? null : c.upper]) }; }""")
+    assert got == {"n0": served["n0_cycles_per_m"], "w": served["waviness"], "band": served["band_cycles_per_m"],
+                   "classes": [[c["letter"], c["lower_gd_n0_m3"], c["mean_gd_n0_m3"], c["upper_gd_n0_m3"]]
+                               for c in served["classes"]]}
+    # the legend and the filters write the ranges as the page's own copy of the table did (edd1289)
+    ranges = ["< 32", "32–128", "128–512", "512–2048", "2048–8192", "8192–32768", "32768–131072", "≥ 131072"]
+    legend = page.eval_on_selector_all(".legend .legend-row span", "els => els.map(e => e.textContent)")
+    assert legend == [f"{c}  {r}" for c, r in zip("ABCDEFGH", ranges)] + ["no class (not yet fitted)"]
+    titles = page.eval_on_selector_all("#class-filter label", "els => els.map(e => e.title)")
+    assert titles == [f"Gd(n0) {r} ×10⁻⁶ m³" for r in ranges]
+    assert not rec.errors, rec.errors
+    page.close()
+    # without the table the page does not start, and says so
+    page = context.new_page()
+    rec = Recorder(page)
+    page.route(lambda url: urlsplit(url).path == "/map/iso8608.json",
+               lambda route: route.fulfill(status=503, content_type="application/problem+json",
+                                           body=json.dumps({"title": "down", "status": 503, "detail": "down"})))
+    page.goto(f"{fleet.url}{PAGE}#token={fleet.viewer}")
+    page.wait_for_selector("#map[data-state=error]", timeout=READY_MS)
+    assert "the map failed to start" in page.locator("#status").inner_text()
+    assert all("503" in e for e in rec.errors), rec.errors
+
+
+def test_without_the_instrument_flag_the_page_puts_nothing_on_window(fleet, context):
+    page, rec = open_map(context, fleet, fleet.viewer, instrument=False)
+    want = ids(segments(fleet, page.get_attribute("#map", "data-bbox")))
+    assert set(drawn_ids(page)) == want  # the same page otherwise
+    assert page.evaluate("() => 'roadaheadMap' in window") is False
+    assert not rec.errors, rec.errors
+    page.close()
+    page, rec = open_map(context, fleet, fleet.viewer)
+    assert page.evaluate("() => Object.keys(window.roadaheadMap).sort()") == ["map", "perf", "stats"]
+    perf = page.evaluate("() => roadaheadMap.perf")
+    assert perf["refreshes"][-1]["segments"] == len(drawn_ids(page)) == len(want)
+    assert perf["allAt"] >= perf["firstAt"] > 0
+    assert page.evaluate("() => roadaheadMap.stats.requests") >= 3  # /map/session, /map/config.json, /v1/segments
     assert not rec.errors, rec.errors
 
 
