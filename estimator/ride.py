@@ -27,6 +27,11 @@ The rule (documented here, pinned by ``tests/test_ride.py``)
 Where the segment's spectrum does not cover a band at this speed, it is
 extended with its fitted ``Gd(n0) (n / n0)^-w`` line.
 
+:func:`ride_hint` gives the rule's figures for one road; :func:`ride_hints`
+the band and hint of many roads at one speed in one numpy pass (road ahead:
+every segment of an answer), the same arithmetic. :func:`ride_curve` prepares
+a road's measured spectrum for either, once.
+
 References
 ----------
 .. [1] Madhusudhana (MSc thesis, Chalmers University of Technology), section 4.3.3 and eq. 3.7.
@@ -36,12 +41,14 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from .iso8608 import ISO8608_CLASSES, N0_CYCLES_PER_M
 
-__all__ = ["RideHint", "ride_hint", "PRIMARY_BAND_HZ", "SECONDARY_BAND_HZ"]
+__all__ = ["RideHint", "RideCurve", "ride_hint", "ride_hints", "ride_curve", "PRIMARY_BAND_HZ",
+           "SECONDARY_BAND_HZ"]
 
 #: Primary ride (thesis 4.3.3: below about 6 Hz), from the body's lowest useful frequency. [Hz]
 PRIMARY_BAND_HZ = (0.5, 6.0)
@@ -52,8 +59,25 @@ SECONDARY_RATIO = 2.0
 PRIMARY_RATIO = 0.5
 #: Below this Gd(n0) (the upper limit of class B) the hint is always "normal". [m^3]
 SMOOTH_GD_N0_M3 = ISO8608_CLASSES[1].upper_gd_n0_m3
+#: Points of each band's geometric frequency grid for the trapezoid integrals. [-]
+BAND_POINTS = 64
 
 _HINT = {"primary": "firm", "secondary": "soft", "broadband": "normal"}
+#: The velocity-power ratio of a w = 2 road: the bands' width ratio (22 / 5.5 = 4). [-]
+_ISO_RATIO = (SECONDARY_BAND_HZ[1] - SECONDARY_BAND_HZ[0]) / (PRIMARY_BAND_HZ[1] - PRIMARY_BAND_HZ[0])
+# both bands' grids end to end, made once (np.geomspace was most of a call's time); read-only
+_F_PRIMARY_HZ = np.geomspace(*PRIMARY_BAND_HZ, BAND_POINTS)
+_F_SECONDARY_HZ = np.geomspace(*SECONDARY_BAND_HZ, BAND_POINTS)
+_F_HZ = np.concatenate([_F_PRIMARY_HZ, _F_SECONDARY_HZ])
+_OMEGA2 = (2 * np.pi * _F_HZ) ** 2  # (2 pi f)^2 on the grids [rad^2/s^2]
+#: The trapezoids' widths over both grids, 0 between the bands (that term is never summed). [Hz]
+_DF_HZ = np.concatenate([np.diff(_F_PRIMARY_HZ), [0.0], np.diff(_F_SECONDARY_HZ)])
+#: Offset of log n between roads' curves laid end to end for one ``np.interp``: each curve's log n must
+#: span less than this (any n between 1e-13 and 1e13 cycles/m). [-]
+_CURVE_SHIFT = 64.0
+_SHIFTS = (_CURVE_SHIFT * np.arange(256.0))[:, None]  # the shifts of the first 256 roads, a column
+for _a in (_F_PRIMARY_HZ, _F_SECONDARY_HZ, _F_HZ, _OMEGA2, _DF_HZ, _SHIFTS):
+    _a.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -65,32 +89,82 @@ class RideHint:
     secondary_velocity_power_m2_per_s2: float
 
 
-_GRIDS: dict = {}
+class RideCurve(NamedTuple):
+    """A road's measured spectrum as the rule reads it: the usable bins, ascending in n (:func:`ride_curve`)."""
+
+    n_cycles_per_m: np.ndarray
+    log_n: np.ndarray  # ln of n_cycles_per_m
+    log_gd_m3: np.ndarray  # ln of Gd(n)
 
 
-def _grid(f_lo, f_hi, points):
-    """The band's frequency grid, made once (read-only): ``np.geomspace`` was most of a call's time."""
-    key = (f_lo, f_hi, points)
-    f = _GRIDS.get(key)
-    if f is None:
-        f = np.geomspace(f_lo, f_hi, points)
-        f.setflags(write=False)
-        _GRIDS[key] = f
-    return f
+def ride_curve(n_cycles_per_m, gd_m3) -> RideCurve:
+    """The usable bins of a road's PSD (finite, positive), sorted by n, with their logs.
+
+    Parameters
+    ----------
+    n_cycles_per_m, gd_m3 : array-like
+        The road's (pooled) PSD: spatial frequencies [cycles/m] and ``Gd(n)`` [m^3]; NaN or non-positive
+        bins are dropped.
+    """
+    n = np.asarray(n_cycles_per_m, dtype=float)
+    g = np.asarray(gd_m3, dtype=float)
+    ok = np.isfinite(n) & np.isfinite(g) & (n > 0) & (g > 0)
+    order = np.argsort(n[ok])
+    n, g = n[ok][order], g[ok][order]
+    return RideCurve(n, np.log(n), np.log(g))
 
 
-def _band_power(f_lo, f_hi, speed_mps, n, gd, gd_n0_m3, waviness, points=64):
-    f = _grid(f_lo, f_hi, points)
-    n_f = f / speed_mps
-    model = gd_n0_m3 * (n_f / N0_CYCLES_PER_M) ** (-waviness)
-    if n is not None and n.size >= 2:
-        inside = (n_f >= n[0]) & (n_f <= n[-1])
-        measured = np.exp(np.interp(np.log(n_f), np.log(n), np.log(gd)))
-        g_n = np.where(inside, measured, model)
-    else:
-        g_n = model
-    g_f = g_n / speed_mps
-    return float(np.trapezoid((2 * np.pi * f) ** 2 * g_f, f))
+def _speed(speed_mps) -> float:
+    v = float(speed_mps)
+    if not np.isfinite(v) or v <= 0:
+        raise ValueError(f"speed_mps must be positive, {speed_mps!r} was given")
+    return v
+
+
+def _check_gd_n0(gd_n0_m3) -> None:
+    if not (np.isfinite(gd_n0_m3) and gd_n0_m3 > 0):
+        raise ValueError(f"gd_n0_m3 must be positive, {gd_n0_m3!r} was given")
+
+
+def _velocity_powers(v: float, gd_n0_m3: np.ndarray, waviness: np.ndarray, curves) -> tuple:
+    """Road velocity power in the primary and the secondary band of each road at ``v``. [m^2/s^2]
+
+    The measured log-PSD curves are laid end to end along log n (``_CURVE_SHIFT`` apart), so one
+    ``np.interp`` evaluates all of them; outside its curve's bins a road has its fitted line. The
+    integrals are ``np.trapezoid``'s arithmetic (the same numbers), both bands in one expression.
+    """
+    k = len(curves)
+    n_f = _F_HZ / v
+    g = gd_n0_m3[:, None] * (n_f / N0_CYCLES_PER_M)[None, :] ** (-waviness[:, None])
+    lo, hi, xs, ys = [], [], [], []
+    for i, c in enumerate(curves):
+        n = None if c is None else c[0]
+        if n is not None and len(n) >= 2:
+            lo.append(n[0])
+            hi.append(n[-1])
+            xs.append(np.add(c[1], _CURVE_SHIFT * i, dtype=float))
+            ys.append(c[2])
+        else:
+            lo.append(np.inf)
+            hi.append(-np.inf)
+    if xs:
+        shifts = _SHIFTS[:k] if k <= len(_SHIFTS) else (_CURVE_SHIFT * np.arange(float(k)))[:, None]
+        measured = np.exp(np.interp(np.log(n_f)[None, :] + shifts, np.concatenate(xs), np.concatenate(ys)))
+        inside = (n_f >= np.array(lo)[:, None]) & (n_f <= np.array(hi)[:, None])
+        g = np.where(inside, measured, g)
+    y = _OMEGA2 * (g / v)  # G(f) = Gd(f / v) / v
+    t = _DF_HZ * (y[:, 1:] + y[:, :-1]) / 2.0
+    return t[:, :BAND_POINTS - 1].sum(axis=1), t[:, BAND_POINTS:].sum(axis=1)
+
+
+def _rule(gd_n0_m3: list, e_p: list, e_s: list) -> list[tuple[str, str, float]]:
+    """(band, hint, ratio to ISO) of each road from its Gd(n0) and band velocity powers (the module's rule)."""
+    out = []
+    for g0, ep, es in zip(gd_n0_m3, e_p, e_s):
+        r = (es / ep) / _ISO_RATIO if ep > 0 else float("inf")
+        band = "secondary" if r > SECONDARY_RATIO else "primary" if r < PRIMARY_RATIO else "broadband"
+        out.append((band, "normal" if g0 < SMOOTH_GD_N0_M3 else _HINT[band], r))
+    return out
 
 
 def ride_hint(*, speed_mps: float, gd_n0_m3: float, waviness: float = 2.0,
@@ -115,23 +189,47 @@ def ride_hint(*, speed_mps: float, gd_n0_m3: float, waviness: float = 2.0,
     >>> ride_hint(speed_mps=20.0, gd_n0_m3=1024e-6, waviness=3.0).damper_hint
     'firm'
     """
-    v = float(speed_mps)
-    if not np.isfinite(v) or v <= 0:
-        raise ValueError(f"speed_mps must be positive, {speed_mps!r} was given")
-    if not (np.isfinite(gd_n0_m3) and gd_n0_m3 > 0):
-        raise ValueError(f"gd_n0_m3 must be positive, {gd_n0_m3!r} was given")
+    v = _speed(speed_mps)
+    _check_gd_n0(gd_n0_m3)
     w = float(waviness) if waviness is not None and np.isfinite(waviness) else 2.0
-    n = g = None
-    if n_cycles_per_m is not None and gd_m3 is not None:
-        n = np.asarray(n_cycles_per_m, dtype=float)
-        g = np.asarray(gd_m3, dtype=float)
-        ok = np.isfinite(n) & np.isfinite(g) & (n > 0) & (g > 0)
-        order = np.argsort(n[ok])
-        n, g = n[ok][order], g[ok][order]
-    e_p = _band_power(*PRIMARY_BAND_HZ, v, n, g, gd_n0_m3, w)
-    e_s = _band_power(*SECONDARY_BAND_HZ, v, n, g, gd_n0_m3, w)
-    iso_ratio = (SECONDARY_BAND_HZ[1] - SECONDARY_BAND_HZ[0]) / (PRIMARY_BAND_HZ[1] - PRIMARY_BAND_HZ[0])
-    r = (e_s / e_p) / iso_ratio if e_p > 0 else float("inf")
-    band = "secondary" if r > SECONDARY_RATIO else "primary" if r < PRIMARY_RATIO else "broadband"
-    hint = "normal" if gd_n0_m3 < SMOOTH_GD_N0_M3 else _HINT[band]
+    curve = ride_curve(n_cycles_per_m, gd_m3) if n_cycles_per_m is not None and gd_m3 is not None else None
+    e_p, e_s = _velocity_powers(v, np.array([gd_n0_m3], dtype=float), np.array([w]), [curve])
+    e_p, e_s = float(e_p[0]), float(e_s[0])
+    ((band, hint, r),) = _rule([gd_n0_m3], [e_p], [e_s])
     return RideHint(band, hint, float(r), e_p, e_s)
+
+
+def ride_hints(speed_mps: float, gd_n0_m3: Sequence[float], waviness: Sequence[float | None],
+               curves: Sequence[RideCurve | None]) -> list[tuple[str, str]]:
+    """``(ride_band, damper_hint)`` of :func:`ride_hint` for many roads at one speed, in one pass.
+
+    Parameters
+    ----------
+    speed_mps : float
+        The asking car's speed, > 0. [m/s]
+    gd_n0_m3 : sequence of float
+        Each road's ``Gd(n0)``, > 0. [m^3]
+    waviness : sequence of float or None
+        Each road's free-fit waviness; None or NaN is 2. [-]
+    curves : sequence of RideCurve or None
+        Each road's measured spectrum from :func:`ride_curve` (any ``(n, log n, log Gd)`` triple of
+        ascending bins); None, or fewer than 2 bins: the fitted line alone.
+
+    Examples
+    --------
+    >>> ride_hints(20.0, [1024e-6, 1024e-6, 40e-6], [2.0, 3.0, None], [None, None, None])
+    [('broadband', 'normal'), ('primary', 'firm'), ('broadband', 'normal')]
+    """
+    v = _speed(speed_mps)
+    if not len(gd_n0_m3):
+        return []
+    gd0 = np.array(gd_n0_m3, dtype=float)  # None is NaN
+    if not (gd0.min() > 0 and gd0.max() < np.inf):  # NaN fails the first
+        for x in gd_n0_m3:
+            _check_gd_n0(x)  # raises as ride_hint does
+    w = np.array(waviness, dtype=float)
+    finite = np.isfinite(w)
+    if not finite.all():
+        w[~finite] = 2.0
+    e_p, e_s = _velocity_powers(v, gd0, w, curves)
+    return [(band, hint) for band, hint, _r in _rule(gd0.tolist(), e_p.tolist(), e_s.tolist())]
