@@ -36,9 +36,10 @@ What is measured, all on one server in one run:
    ``/healthz``, then ``/v1/road-ahead``, ``--closed-seconds`` (8) each.
 5. In process: ``app.roadahead.service.road_ahead`` on the same database
    (no HTTP), its time per call, and a cProfile split (matching, successor
-   queries, ``session.get``, the entries' ``ride_hint``, the rest). Then the read model the endpoint
-   answers from (``app.roadahead.graph``): its load time, time per call, an idle change check, and how
-   many of 500 answers differ from the database walk.
+   queries, ``session.get``, the segments' views, the answer's ``ride_hints``, the rest). Then the read
+   model the endpoint answers from (``app.roadahead.graph``): its load time, time per call as a dict
+   and as the endpoint's JSON body, an idle change check, and how many of 500 answers differ from the
+   database walk.
 
 Targets (the issue): p99 <= 10 ms at 200 requests/s, and road-ahead throughput
 >= half of /healthz on the same server.
@@ -488,11 +489,14 @@ def in_process(url: str, queries: list[dict], resolution: int) -> dict:
     t0 = time.perf_counter()
     model.refresh()
     load_s = time.perf_counter() - t0
-    mtimes, mismatches = [], 0
+    mtimes, jtimes, mismatches = [], [], 0
     for i, q in enumerate(queries):
         t0 = time.perf_counter()
         got = model.road_ahead(resolution=resolution, **q)
-        mtimes.append(time.perf_counter() - t0)
+        t1 = time.perf_counter()
+        model.road_ahead_json(resolution=resolution, **q)
+        jtimes.append(time.perf_counter() - t1)
+        mtimes.append(t1 - t0)
         if i < 500:
             with db.session() as s:
                 mismatches += got != service.road_ahead_db(session=s, resolution=resolution, **q)
@@ -505,29 +509,26 @@ def in_process(url: str, queries: list[dict], resolution: int) -> dict:
     def is_(k, suffix, name):
         return k[0].replace("\\", "/").endswith(suffix) and k[2] == name
 
-    def edge(callee, caller) -> float:
-        return sum(e[3] for k, v in st.items() if callee(k) for ck, e in v[4].items() if caller(ck))
+    def cum(suffix, name) -> float:
+        return sum(v[3] for k, v in st.items() if is_(k, suffix, name))
 
     from_ra = lambda k: is_(k, "app/roadahead/service.py", "road_ahead")  # noqa: E731
     total = sum(v[3] for k, v in st.items() if from_ra(k))
-    match = edge(lambda k: is_(k, "app/roadahead/service.py", "match_segment"), from_ra)
-    scalars = edge(lambda k: "/sqlalchemy/" in k[0] and k[2] in ("scalars", "execute", "scalar"), from_ra)
-    get = edge(lambda k: "/sqlalchemy/" in k[0] and k[2] == "get", from_ra)
-    entry = edge(lambda k: is_(k, "app/roadahead/service.py", "_entry"), from_ra)
-    ride = sum(v[3] for k, v in st.items() if is_(k, "estimator/ride.py", "ride_hint"))
-    select_build = edge(lambda k: "/sqlalchemy/" in k[0] and k[2] in ("select", "where", "order_by", "desc"),
-                        from_ra)
-    parts = [("match_segment (h3 ring, candidates query, nearest)", match),
-             ("successor queries (session.scalars(...).first())", scalars),
-             ("building the select statements", select_build),
-             ("session.get(Segment) per step", get),
-             ("_entry: of it ride_hint", ride), ("_entry: the rest (numpy, iso_utc, dict)", entry - ride)]
+    view = cum("app/roadahead/walk.py", "segment_view")
+    ride = cum("estimator/ride.py", "ride_hints")
+    parts = [("matching (h3 ring, candidates query, nearest)", cum("app/roadahead/walk.py", "_nearest")),
+             ("successor queries (building and running them)", cum("app/roadahead/service.py", "best_successor")),
+             ("session.get(Segment) per step", cum("app/roadahead/service.py", "segment") - view),
+             ("segment_view per segment (PSD curve, answer fields)", view),
+             ("the answer: ride_hints (one pass)", ride),
+             ("the answer: the rest (dicts)", cum("app/roadahead/walk.py", "_answer") - ride)]
     parts.append(("other", total - sum(v for _, v in parts)))
     return {"calls": len(queries), "mean_ms": 1e3 * sum(times) / len(times), "p50_ms": 1e3 * pct(times, 50),
             "p99_ms": 1e3 * pct(times, 99), "mean_segments": sum(lens) / len(lens),
             "empty": sum(1 for n in lens if n == 0), "profile_total_s": total, "profile": parts, "prof": prof,
             "model": {"load_s": load_s, "idle_check_ms": 1e3 * check_s, "mean_ms": 1e3 * sum(mtimes) / len(mtimes),
-                      "p99_ms": 1e3 * pct(mtimes, 99), "mismatches_of_500": mismatches}}
+                      "p99_ms": 1e3 * pct(mtimes, 99), "json_mean_ms": 1e3 * sum(jtimes) / len(jtimes),
+                      "json_p99_ms": 1e3 * pct(jtimes, 99), "mismatches_of_500": mismatches}}
 
 
 # ----------------------------------------------------------------------------- main
@@ -674,7 +675,8 @@ def main() -> int:
     t.show()
     m = ip["model"]
     print(f"\n  read model (app.roadahead.graph, what the endpoint answers from): loaded in {m['load_s']:.2f} s, "
-          f"{m['mean_ms']:.3f} ms per call (p99 {m['p99_ms']:.3f}), idle change check {m['idle_check_ms']:.2f} ms; "
+          f"{m['mean_ms']:.3f} ms per call (p99 {m['p99_ms']:.3f}), as the JSON body {m['json_mean_ms']:.3f} ms "
+          f"(p99 {m['json_p99_ms']:.3f}), idle change check {m['idle_check_ms']:.2f} ms; "
           f"answers differing from the database walk: {m['mismatches_of_500']} of 500")
     print("\n  top 12 by own time:")
     pstats.Stats(prof).sort_stats("tottime").print_stats(12)

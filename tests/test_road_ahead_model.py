@@ -20,7 +20,8 @@ from sqlalchemy import select, update
 from app import migrate
 from app.db import Database
 from app.roadahead import service
-from app.roadahead.graph import RoadModel, ride_bands
+from app.roadahead.graph import RoadModel
+from app.roadahead.walk import ride_bands
 from app.roadahead.router import RoadAheadOut
 from fastapi.responses import JSONResponse
 from app.segments.models import Segment, SegmentLink

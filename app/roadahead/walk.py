@@ -1,0 +1,257 @@
+"""The road ahead: one walk over a source of segments, the read model's snapshot or the database.
+
+Matching: the segments of the car's H3 cell and the ring of ``MATCH_RING`` cells around it that have a
+class and a mean heading within ``HEADING_MATCH_DEG`` of the car's (so the opposite direction, about
+180 deg off, is never matched); the nearest centre wins, within ``MATCH_RADIUS_M``.
+
+By heading: the walk follows the source's best successor (the most travelled link) at each step until
+``horizon_m``, an unknown stretch (no successor, or one without a class) or a segment already visited.
+Offsets are metres along the path from the car: the first segment ends where its far half-length ends,
+its centre projected on the car's heading; every segment counts at least ``MIN_SEGMENT_LENGTH_M``.
+
+Along a posted route (GeoJSON LineString coordinates, lon-lat): a sample every ``ROUTE_STEP_M`` up to
+``horizon_m``, each matched with its leg's bearing; consecutive samples on one segment make a run, a
+segment already passed is not listed again, and the first sample off the known road ends the list.
+
+``ride_band`` and ``damper_hint`` are :func:`estimator.ride.ride_hints` at the asking car's speed, for all
+the answer's segments in one pass.
+
+Constants
+---------
+========================  ======  =========================================================
+``MATCH_RADIUS_M``        120 m   farthest segment centre a car is matched to
+``HEADING_MATCH_DEG``     60 deg  largest heading difference matched (``app.segments.service``)
+``MATCH_RING``            1       rings of H3 cells around the car's cell that are searched
+``MIN_SEGMENT_LENGTH_M``  25 m    least length a segment adds to the offsets
+``ROUTE_STEP_M``          20 m    spacing of a posted route's samples
+========================  ======  =========================================================
+
+A source (:class:`SegmentSource`) answers three questions; :class:`SegView` is the one shape of a
+segment here, built by :func:`segment_view` from a database row or an ORM ``Segment``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable, Protocol
+
+import h3
+import numpy as np
+import orjson
+
+from app.db import iso_utc
+from app.segments.service import EARTH_RADIUS_M, HEADING_MATCH_DEG, POOL_N, heading_diff_deg
+from estimator.ride import ride_curve, ride_hints
+
+__all__ = ["MATCH_RADIUS_M", "HEADING_MATCH_DEG", "MATCH_RING", "MIN_SEGMENT_LENGTH_M", "ROUTE_STEP_M",
+           "SegmentSource", "SegView", "segment_view", "walk_heading", "walk_route", "ride_bands", "answer",
+           "answer_json", "road_ahead", "road_ahead_json", "road_ahead_route"]
+
+# the walk's constants: the table in the module docstring says what each is
+MATCH_RADIUS_M = 120.0
+MATCH_RING = 1
+MIN_SEGMENT_LENGTH_M = 25.0
+ROUTE_STEP_M = 20.0
+
+
+class SegmentSource(Protocol):
+    """Where the walk reads segments from (``graph.Snapshot``, ``service.DatabaseSource``)."""
+
+    def candidates(self, cells: tuple[str, ...]) -> Iterable:
+        """The segments in these H3 cells (sorted), in the source's order: the nearest wins, ties to the first.
+
+        Each has at least ``segment_id``, ``lat``, ``lon``, ``heading_deg`` and ``iso_class``.
+        """
+
+    def segment(self, segment_id: str) -> SegView | None:
+        """The segment of this id, None if there is none."""
+
+    def best_successor(self, segment_id: str) -> str | None:
+        """The id of the most travelled link's end from this segment, ties to the smallest id; None if none."""
+
+
+class SegView:
+    """One segment as road ahead reads it (immutable once made).
+
+    ``n``, ``logn``, ``logg``: the measured spectrum's usable bins as :func:`estimator.ride.ride_curve`
+    gives them; ``static``: the answer's fields that do not depend on the query, in the response's order,
+    and ``wire`` the same as the response encodes them; ``fp``: what the read model's change scan compares.
+    """
+
+    __slots__ = ("segment_id", "cell", "lat", "lon", "heading_deg", "length_m", "iso_class", "gd_n0_m3",
+                 "waviness", "n", "logn", "logg", "static", "wire", "fp")
+
+
+def _as_sent(x):
+    """``x`` for orjson so that it writes what Starlette's ``JSONResponse`` (``json.dumps``) would.
+
+    The two spell some floats differently (``6.4e-05`` against ``0.000064``): those go as a pre-encoded
+    ``orjson.Fragment`` of ``repr``, which is ``json.dumps``'s spelling. Non-finite floats stay: orjson
+    writes ``null`` (``json.dumps`` with ``allow_nan=False`` refuses them).
+    """
+    if type(x) is float and math.isfinite(x):
+        spelled = repr(x).encode()
+        if orjson.dumps(x) != spelled:
+            return orjson.Fragment(spelled)
+    return x
+
+
+def segment_view(s) -> SegView:
+    """A :class:`SegView` of ``s``: anything with the ``segments`` columns as attributes (a row, a ``Segment``)."""
+    v = SegView()
+    v.segment_id, v.cell, v.lat, v.lon, v.heading_deg, v.length_m = (
+        s.segment_id, s.cell, s.lat, s.lon, s.heading_deg, s.length_m)
+    v.iso_class, v.gd_n0_m3, v.waviness = s.iso_class, s.gd_n0_m3, s.waviness
+    w, ws = np.asarray(s.psd_w, dtype=float), np.asarray(s.psd_wsum, dtype=float)
+    ok = w > 0
+    v.n, v.logn, v.logg = ride_curve(POOL_N[ok], ws[ok] / w[ok])
+    v.static = (s.segment_id, s.iso_class, s.gd_n0_m3, s.iri_m_per_km, round(s.confidence, 3), s.passes,
+                iso_utc(s.updated_at))
+    v.wire = tuple(_as_sent(x) for x in v.static)
+    v.fp = (s.n_windows, s.passes, s.updated_at)
+    return v
+
+
+def _dist_m(lat1, lon1, lat2, lon2) -> float:
+    x = math.radians(lon2 - lon1) * math.cos(math.radians((lat1 + lat2) / 2))
+    y = math.radians(lat2 - lat1)
+    return EARTH_RADIUS_M * math.hypot(x, y)
+
+
+def _bearing_deg(lat1, lon1, lat2, lon2) -> float:
+    x = math.radians(lon2 - lon1) * math.cos(math.radians((lat1 + lat2) / 2))
+    y = math.radians(lat2 - lat1)
+    return math.degrees(math.atan2(x, y)) % 360.0
+
+
+def _nearest(src: SegmentSource, lat: float, lon: float, heading_deg: float, resolution: int):
+    """The matched candidate (see the module docstring), None when there is none."""
+    cells = tuple(sorted(h3.grid_disk(h3.latlng_to_cell(lat, lon, resolution), MATCH_RING)))
+    best, best_d = None, MATCH_RADIUS_M
+    for seg in src.candidates(cells):
+        if heading_diff_deg(seg.heading_deg, heading_deg) > HEADING_MATCH_DEG or seg.iso_class is None:
+            continue
+        d = _dist_m(lat, lon, seg.lat, seg.lon)
+        if d < best_d:
+            best, best_d = seg, d
+    return best
+
+
+def walk_heading(src: SegmentSource, *, lat: float, lon: float, heading_deg: float, horizon_m: float,
+                 resolution: int) -> list[tuple[SegView, float, float]]:
+    """The path ahead of a car at (``lat``, ``lon``) heading ``heading_deg``: [(segment, start_m, end_m)]."""
+    best = _nearest(src, lat, lon, heading_deg, resolution)
+    seg = None if best is None else src.segment(best.segment_id)
+    if seg is None:
+        return []
+    along = ((seg.lat - lat) * math.cos(math.radians(heading_deg)) * math.pi / 180 * EARTH_RADIUS_M
+             + (seg.lon - lon) * math.sin(math.radians(heading_deg)) * math.pi / 180 * EARTH_RADIUS_M
+             * math.cos(math.radians(lat)))
+    end = max(0.0, along + max(seg.length_m, MIN_SEGMENT_LENGTH_M) / 2.0)
+    path = [(seg, 0.0, end)]
+    seen = {seg.segment_id}
+    while end < horizon_m:
+        nid = src.best_successor(seg.segment_id)
+        if nid is None or nid in seen:
+            break
+        seg = src.segment(nid)
+        if seg is None or seg.iso_class is None:
+            break
+        seen.add(nid)
+        start, end = end, end + max(seg.length_m, MIN_SEGMENT_LENGTH_M)
+        path.append((seg, start, end))
+    return path
+
+
+def walk_route(src: SegmentSource, *, coordinates: list, horizon_m: float,
+               resolution: int) -> list[tuple[SegView, float, float]]:
+    """The path along a planned route (lon-lat positions): [(segment, start_m, end_m)]."""
+    pts = []  # (distance along, lat, lon, heading)
+    total = 0.0
+    for (lon1, lat1), (lon2, lat2) in zip(coordinates, coordinates[1:]):
+        d = _dist_m(lat1, lon1, lat2, lon2)
+        if d <= 0:
+            continue
+        hd = _bearing_deg(lat1, lon1, lat2, lon2)
+        k = 0.0
+        while k < d and total + k <= horizon_m:
+            f = k / d
+            pts.append((total + k, lat1 + f * (lat2 - lat1), lon1 + f * (lon2 - lon1), hd))
+            k += ROUTE_STEP_M
+        total += d
+        if total > horizon_m:
+            break
+    runs: list[list] = []  # [segment id, start, end]
+    for i, (dist, lat, lon, hd) in enumerate(pts):
+        seg = _nearest(src, lat, lon, hd, resolution)
+        if seg is None:
+            break  # an unknown stretch ends the list
+        # a sample stands for the path up to the next one (closer than ROUTE_STEP_M at a vertex of the route)
+        upto = pts[i + 1][0] if i + 1 < len(pts) else dist + ROUTE_STEP_M
+        if runs and runs[-1][0] == seg.segment_id:
+            runs[-1][2] = upto
+        else:
+            if any(r[0] == seg.segment_id for r in runs):
+                continue
+            runs.append([seg.segment_id, dist, upto])
+    path = []
+    for sid, start, end in runs:
+        seg = src.segment(sid)
+        if seg is None:
+            break
+        path.append((seg, start, min(end, horizon_m, total)))
+    return path
+
+
+def ride_bands(speed_mps: float, segs) -> list[tuple[str, str]]:
+    """(ride band, damper hint) of each segment at ``speed_mps``: ``estimator.ride.ride_hints`` of their curves.
+
+    A segment without a waviness (None or 0) has 2, as everywhere in the service.
+    """
+    return ride_hints(speed_mps, [s.gd_n0_m3 for s in segs], [s.waviness or 2.0 for s in segs],
+                      [(s.n, s.logn, s.logg) for s in segs])
+
+
+def _answer(path, speed_mps: float, wire: bool) -> dict:
+    if not path:
+        return {"matched_segment_id": None, "segments": []}
+    out = []
+    for (seg, start, end), (band, hint) in zip(path, ride_bands(speed_mps, [p[0] for p in path])):
+        sid, iso, gd, iri, conf, passes, upd = seg.wire if wire else seg.static
+        out.append({"segment_id": sid, "offset_start_m": round(start, 1), "offset_end_m": round(end, 1),
+                    "iso_class": iso, "gd_n0_m3": gd, "iri_m_per_km": iri, "confidence": conf, "passes": passes,
+                    "updated_at": upd, "ride_band": band, "damper_hint": hint})
+    return {"matched_segment_id": out[0]["segment_id"], "segments": out}
+
+
+def answer(path, speed_mps: float) -> dict:
+    """The answer (``RoadAheadOut``'s fields, in its order) for a path at the car's speed."""
+    return _answer(path, speed_mps, wire=False)
+
+
+def answer_json(path, speed_mps: float) -> bytes:
+    """The answer's body: the bytes ``JSONResponse(RoadAheadOut(**answer(...)).model_dump(mode="json"))`` has.
+
+    Offsets need no care: rounded to 0.1 m and between 0 and 1e16, orjson and ``json.dumps`` spell them alike.
+    """
+    return orjson.dumps(_answer(path, speed_mps, wire=True))
+
+
+def road_ahead(src: SegmentSource, *, lat: float, lon: float, heading_deg: float, speed_mps: float,
+               horizon_m: float, resolution: int) -> dict:
+    """The road ahead of a car by position and heading, to ``horizon_m`` metres."""
+    return answer(walk_heading(src, lat=lat, lon=lon, heading_deg=heading_deg, horizon_m=horizon_m,
+                               resolution=resolution), speed_mps)
+
+
+def road_ahead_json(src: SegmentSource, *, lat: float, lon: float, heading_deg: float, speed_mps: float,
+                    horizon_m: float, resolution: int) -> bytes:
+    """:func:`road_ahead` as the response's body."""
+    return answer_json(walk_heading(src, lat=lat, lon=lon, heading_deg=heading_deg, horizon_m=horizon_m,
+                                    resolution=resolution), speed_mps)
+
+
+def road_ahead_route(src: SegmentSource, *, coordinates: list, speed_mps: float, horizon_m: float,
+                     resolution: int) -> dict:
+    """The road ahead along a planned route (GeoJSON LineString coordinates, lon-lat)."""
+    return answer(walk_route(src, coordinates=coordinates, horizon_m=horizon_m, resolution=resolution), speed_mps)
