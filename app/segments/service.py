@@ -57,19 +57,9 @@ HEADING_MATCH_DEG = 60.0
 POOL_N = np.sqrt(POOL_GRID_EDGES[:-1] * POOL_GRID_EDGES[1:])  # geometric bin centres [cycles/m]
 _T0 = datetime(2026, 1, 1, tzinfo=timezone.utc)
 _ISO_OCTAVES = math.log2(iso8608.ISO8608_BAND_CYCLES_PER_M[1] / iso8608.ISO8608_BAND_CYCLES_PER_M[0])
-EARTH_RADIUS_M = 6371008.8
-
-
-def heading_diff_deg(a: float, b: float) -> float:
-    return abs((a - b + 180.0) % 360.0 - 180.0)
-
-
-def _local_offset_m(lat0: float, lon0: float, lat: float, lon: float, heading_deg: float) -> tuple[float, float]:
-    """(along, across) of a point from (lat0, lon0) in metres, along ``heading_deg`` (flat earth, < 1 km)."""
-    north = math.radians(lat - lat0) * EARTH_RADIUS_M
-    east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
-    rad = math.radians(heading_deg)
-    return east * math.sin(rad) + north * math.cos(rad), east * math.cos(rad) - north * math.sin(rad)
+# (defined with the layout, which measures offsets between atoms; road ahead imports them from here)
+EARTH_RADIUS_M = layout.EARTH_RADIUS_M
+heading_diff_deg = layout.heading_diff_deg
 
 
 class PooledSegment:
