@@ -648,8 +648,8 @@ class TripProcessor:
             raise ValueError(f"sprung_accel_mps2, deflection_m and speed_mps must be 1-D of one length, "
                              f"shapes {a.shape}, {d.shape}, {v.shape} were given")
         if lat is not None and lon is not None:
-            t = (self.samples + np.arange(a.size)) / self.fs
-            self._add_gps(t if gps_time_s is None else np.asarray(gps_time_s, dtype=float), lat, lon, heading_deg)
+            self._add_gps(None if gps_time_s is None else np.asarray(gps_time_s, dtype=float), lat, lon,
+                          heading_deg, a.size)
         t0 = time.perf_counter()
         road, _vel, _force, self.state = self.chain.run(
             deflection_m=d, sprung_accel_mps2=a, damper_current_a=damper_current_a,
@@ -677,18 +677,33 @@ class TripProcessor:
         self.seconds["spatial"] += t2 - t1
         return self._emit_windows(defer=defer_windows)
 
-    def _add_gps(self, t_s, lat, lon, heading_deg) -> None:
-        """Keep GPS fixes at most ``GPS_KEEP_HZ`` (per-sample positions are thinned) for the window centres."""
-        t_s = np.asarray(t_s, dtype=float)
-        hd = np.full(t_s.size, np.nan) if heading_deg is None else np.asarray(heading_deg, dtype=float)
-        fix = np.vstack([t_s, np.asarray(lat, dtype=float), np.asarray(lon, dtype=float), hd])
-        dt = (t_s[-1] - t_s[0]) / (t_s.size - 1) if t_s.size > 1 else 0.0
+    def _add_gps(self, t_s, lat, lon, heading_deg, n_samples: int) -> None:
+        """Keep GPS fixes at most ``GPS_KEEP_HZ`` (per-sample positions are thinned) for the window centres.
+
+        ``t_s`` None: one fix per sample of this chunk, at the samples' times ``(samples + i) / fs``,
+        computed only for the fixes kept (as numpy computes them for all). Only the kept fixes are read:
+        per-sample positions of a long chunk are not copied whole (was ~0.35 ms a 60 s chunk at 1 kHz).
+        """
+        lat, lon = np.asarray(lat, dtype=float), np.asarray(lon, dtype=float)
+        hd = None if heading_deg is None else np.asarray(heading_deg, dtype=float)
+        n = n_samples if t_s is None else t_s.size
+        bad_shape = any(x.ndim != 1 or x.size != n for x in (lat, lon, hd) if x is not None)
+        if bad_shape or (t_s is not None and t_s.ndim != 1):
+            sizes = [x.shape for x in (t_s, lat, lon, hd) if x is not None]
+            raise ValueError(f"GPS arrays must be 1-D, one value per fix, of equal length; shapes {sizes} were given")
+        if t_s is None:
+            ends = (self.samples + np.array([0, n - 1])) / self.fs
+            dt = (ends[1] - ends[0]) / (n - 1) if n > 1 else 0.0
+        else:
+            dt = (t_s[-1] - t_s[0]) / (t_s.size - 1) if t_s.size > 1 else 0.0
+        pick = slice(None)
         if dt > 0:
             step = max(1, int(round(1.0 / (GPS_KEEP_HZ * dt))))
-            keep = np.zeros(t_s.size, dtype=bool)
-            keep[::step] = True
-            keep[-1] = True
-            fix = fix[:, keep]
+            pick = np.arange(0, n, step)
+            if pick[-1] != n - 1:
+                pick = np.append(pick, n - 1)
+        t_keep = (self.samples + np.arange(n)[pick]) / self.fs if t_s is None else t_s[pick]
+        fix = np.vstack([t_keep, lat[pick], lon[pick], np.full(t_keep.size, np.nan) if hd is None else hd[pick]])
         self._gps = np.hstack([self._gps, fix])
 
     def _moving_average(self, z: np.ndarray) -> np.ndarray:
@@ -876,6 +891,12 @@ class TripProcessor:
         fi = 0
         gps = self._gps if self._gps.shape[1] else None
         gps_heading = gps is not None and bool(np.all(np.isfinite(gps[3])))
+        if gps is not None:  # every window's position at once: np.interp per element, as per window before
+            tg, la, lo_, hd = gps
+            lat_list, lon_list = np.interp(center, tg, la).tolist(), np.interp(center, tg, lo_).tolist()
+            if gps_heading:  # _circular_interp's sine and cosine, interpolated for all the centres
+                rad = np.deg2rad(hd)
+                hd_sin, hd_cos = np.interp(center, tg, np.sin(rad)), np.interp(center, tg, np.cos(rad))
         k_list, center_list, lo_list, hi_list = ks.tolist(), center.tolist(), band_lo.tolist(), band_hi.tolist()
         fit_list, iri_list, fitted_list, count_list = fits.tolist(), iri.tolist(), fitted.tolist(), count.tolist()
         for i in range(nw):
@@ -884,11 +905,9 @@ class TripProcessor:
             center_t = center_list[i]
             lat = lon = hdg = None
             if gps is not None:
-                tg, la, lo_, hd = gps
-                lat = float(np.interp(center_t, tg, la))
-                lon = float(np.interp(center_t, tg, lo_))
+                lat, lon = lat_list[i], lon_list[i]
                 if gps_heading:
-                    hdg = _circular_interp(center_t, tg, hd)
+                    hdg = float(np.rad2deg(np.arctan2(hd_sin[i], hd_cos[i])) % 360.0)  # as _circular_interp
             if fitted_list[i]:
                 _, g0, wv, gf, _ = fit_list[i]
                 cls = str(classes[fi])

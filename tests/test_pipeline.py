@@ -121,3 +121,55 @@ def test_finish_computes_the_windows_a_deferred_feed_left(drive):
     assert b.feed(**kw, defer_windows=True) == []
     ra, rb = a.finish(), b.finish()
     assert len(rb.windows) == len(ra.windows) > 0 and rb.fit.gd_n0_m3 == ra.fit.gd_n0_m3
+
+
+def _thinned_fixes(t, lat, lon, hd):
+    """The fixes ``TripProcessor`` kept of one chunk before they were read thinned (26fa6f9): all the
+    fixes stacked, then every ``round(1 / (10 Hz dt))``-th and the last."""
+    fix = np.vstack([t, lat, lon, np.full(t.size, np.nan) if hd is None else hd])
+    dt = (t[-1] - t[0]) / (t.size - 1) if t.size > 1 else 0.0
+    if dt > 0:
+        keep = np.zeros(t.size, dtype=bool)
+        keep[::max(1, int(round(1.0 / (10.0 * dt))))] = True
+        keep[-1] = True
+        fix = fix[:, keep]
+    return fix
+
+
+@pytest.mark.parametrize("chunk, heading, gps_clock", [(1237, True, False), (5000, False, False),
+                                                        (None, True, False), (2500, True, True)])
+def test_window_positions_are_the_per_window_interpolation_bit_for_bit(drive, chunk, heading, gps_clock):
+    """The fixes kept (read thinned, not copied whole) and every window's position interpolated for all
+    windows at once equal what thinning all the fixes and interpolating window by window gave."""
+    from estimator.pipeline import _circular_interp
+
+    fs, n = drive.sample_rate_hz, drive.n_samples
+    lat, lon, hd = drive.gps.at(drive.time_s)
+    step = chunk or n
+    tp, fixes = TripProcessor(CAR, fs), []
+    for i in range(0, n, step):
+        sl = slice(i, min(i + step, n))
+        t = (i + np.arange(sl.stop - i)) / fs
+        if gps_clock:  # batch input: 5 Hz fixes with their own times
+            pick = np.arange(0, t.size, int(fs / 5))
+            g = dict(lat=lat[sl][pick], lon=lon[sl][pick], heading_deg=hd[sl][pick], gps_time_s=t[pick] + 0.01)
+            fixes.append(_thinned_fixes(t[pick] + 0.01, lat[sl][pick], lon[sl][pick], hd[sl][pick]))
+        else:
+            g = dict(lat=lat[sl], lon=lon[sl], heading_deg=hd[sl] if heading else None)
+            fixes.append(_thinned_fixes(t, lat[sl], lon[sl], hd[sl] if heading else None))
+        tp.feed(**_inputs(drive, sl), **g)
+    res = tp.finish()
+    tg, la, lo, h = np.hstack(fixes)
+    assert len(res.windows) > 5
+    for w in res.windows:
+        assert w.lat == float(np.interp(w.center_time_s, tg, la))
+        assert w.lon == float(np.interp(w.center_time_s, tg, lo))
+        assert w.heading_deg == (_circular_interp(w.center_time_s, tg, h) if heading else None)
+
+
+def test_gps_of_another_length_is_refused():
+    tp = TripProcessor(CAR, 500.0)
+    z = np.zeros(1000)
+    with pytest.raises(ValueError, match="GPS arrays"):
+        tp.feed(sprung_accel_mps2=z, deflection_m=z, speed_mps=z + 10.0, damper_current_a=z,
+                lat=np.zeros(999), lon=np.zeros(1000))
