@@ -44,6 +44,7 @@ References
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -151,8 +152,8 @@ class Window:
     periodogram_gd_m3: np.ndarray = field(repr=False)
 
     def to_dict(self) -> dict:
-        def f(x):
-            return None if x is None or not np.isfinite(x) else float(x)
+        def f(x):  # math.isfinite: np.isfinite on a scalar cost ~1 us, 11 a window
+            return None if x is None or not math.isfinite(x) else float(x)
         return {
             "index": self.index, "start_m": self.start_m, "end_m": self.end_m,
             "center_time_s": f(self.center_time_s), "lat": f(self.lat), "lon": f(self.lon),

@@ -68,6 +68,20 @@ def test_sos_chain_equals_state_space_chain():
     assert np.max(np.abs(ch._chain_response(f) - h_ss) / np.abs(h_ss)) < 5e-5
 
 
+def test_frequency_response_is_the_loop_of_solves_bit_for_bit():
+    """The stacked solve of ``chain._frequency_response`` against one solve per frequency (26fa6f9's)."""
+    from estimator.chain import _frequency_response
+    from estimator.observer import quarter_car_matrices
+
+    ch = chain_for(CAR, 500.0)
+    a, b, c, d = quarter_car_matrices(CAR, ch.design.b0_n_s_per_m)
+    w = 2 * np.pi * np.geomspace(1e-6, 250.0, 1200)
+    for sys_c in ((a, b[:, 1:2], c[0:3], d[0:3, 1:2]), (a, b, c, d), ch.continuous_abcd, ch.velocity_continuous_abcd):
+        eye = np.eye(sys_c[0].shape[0])
+        loop = np.stack([sys_c[2] @ np.linalg.solve(1j * x * eye - sys_c[0], sys_c[1]) + sys_c[3] for x in w], axis=-1)
+        assert np.array_equal(_frequency_response(sys_c, w), loop)
+
+
 @pytest.mark.parametrize("fs", [200.0, 500.0, 2000.0])
 def test_road_gain_is_near_unity_in_the_band(fs):
     ch = chain_for(CAR, fs)
