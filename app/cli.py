@@ -126,6 +126,27 @@ def _dump_json(obj: Any) -> None:
     typer.echo(text.decode())
 
 
+_freeze_registered = False
+
+
+def _freeze_at_exit() -> None:
+    """At interpreter exit, move every object to gc's permanent generation before the final collections.
+
+    Why: after processing, the interpreter's shutdown collections walk every object numba's compiler
+    and typing registries made (hundreds of thousands): measured 0.14-0.17 s of a ``roadahead process``
+    run, after its output. :func:`gc.freeze` at exit (an atexit handler, so it runs only when the
+    process ends, never inside a test run that invokes the command) leaves them to be freed with the
+    process. Registered once.
+    """
+    global _freeze_registered
+    if not _freeze_registered:
+        import atexit
+        import gc
+
+        atexit.register(gc.freeze)
+        _freeze_registered = True
+
+
 def _choice(name: str, value: str, choices: tuple[str, ...], *, upper: bool = False) -> str:
     v = value.upper() if upper else value.lower()
     if v not in choices:
@@ -234,9 +255,10 @@ def _check_rate(value: Any, where: str) -> float:
 
 
 def _check_gps_ranges(lat, lon, where: str) -> None:
-    if lat is not None and np.any(np.abs(lat) > 90.0):
+    """``lat`` within +-90 and ``lon`` within +-180 degrees (by their extremes: no temporary arrays)."""
+    if lat is not None and lat.size and not (-90.0 <= lat.min() and lat.max() <= 90.0):
         raise CliError(f"{where}: lat must be -90 to 90 degrees")
-    if lon is not None and np.any(np.abs(lon) > 180.0):
+    if lon is not None and lon.size and not (-180.0 <= lon.min() and lon.max() <= 180.0):
         raise CliError(f"{where}: lon must be -180 to 180 degrees")
 
 
@@ -249,19 +271,51 @@ def _as_1d_samples(name: str, value: np.ndarray, where: str) -> np.ndarray:
     """:func:`_as_1d` for a (memory-mapped) .npz member: checked where it lies, not copied to float.
 
     Real numbers stay in their dtype (``TripProcessor.feed`` converts each chunk); other dtypes go
-    through :func:`_as_1d`.
+    through :func:`_as_1d`. Finite by its sum first (one pass, no temporary array: a NaN or an infinity
+    makes the sum non-finite, so a finite sum means finite values; a sum that overflows is checked
+    value by value), which was a third of the .npz load of a 2 h drive.
     """
     if value.dtype.kind not in "fiu":
         return _as_1d(name, value, where)
     if value.ndim != 1:
         raise CliError(f"{where}: {name} must be one value per sample (1-D), shape {value.shape} was given")
-    if value.dtype.kind == "f":
+    if value.dtype.kind == "f" and not np.isfinite(np.sum(value)):
         finite = np.isfinite(value)
         if not finite.all():
             bad = np.flatnonzero(~finite)
             raise CliError(f"{where}: {name} must be finite, {name}[{bad[0]}] = {float(value[bad[0]])!r} "
                            f"({bad.size} non-finite values)")
     return value
+
+
+class _Background:
+    """``fn(*args)`` in a daemon thread, started now; :meth:`result` waits for it and returns its value
+    or raises its exception.
+
+    Why: checking a long drive's arrays (one pass over each, ~60 ms for 400 MB of a 2 h drive, mostly
+    the first touch of the mapped pages) runs in numpy without the GIL, so it overlaps the imports the
+    model's loading makes (numba). Daemon: a process that fails before :meth:`result` does not wait.
+    """
+
+    def __init__(self, fn: Callable, *args):
+        import threading
+
+        self._value: Any = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(fn, args), name="roadahead-load", daemon=True)
+        self._thread.start()
+
+    def _run(self, fn: Callable, args: tuple) -> None:
+        try:
+            self._value = fn(*args)
+        except BaseException as exc:  # handed to result(), in the caller's thread
+            self._error = exc
+
+    def result(self) -> Any:
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 def _load_npz(path: Path) -> DriveInput:
@@ -607,14 +661,17 @@ def process(
     corner = None if corner is None else _choice("--corner", corner, CORNERS, upper=True)
     if not (math.isfinite(chunk_s) and chunk_s > 0):
         raise CliError(f"--chunk-s must be positive, {chunk_s!r} was given")
-    vehicle = _load_model(model)
     npz = [p for p in inputs if p.suffix.lower() == ".npz"]
+    # one .npz: mapped and checked in a thread while the model loads (and imports numba); errors come
+    # in the same order as before (the model's first)
+    loading = _Background(_load_npz, npz[0]) if len(npz) == len(inputs) == 1 else None
+    vehicle = _load_model(model)
     if npz:
         if len(inputs) > 1:
             raise CliError("give one .npz file, or batch JSON files, not both or several .npz")
         if corner is not None:
             _warn("--corner applies to batch input only; ignored for .npz")
-        drive = _load_npz(npz[0])
+        drive = loading.result()
     else:
         drive = _load_batches(inputs, corner)
     if drive.n_samples < drive.sample_rate_hz:
@@ -628,7 +685,9 @@ def process(
     result, design_source = _run_processor(drive, vehicle.axle(axle), observer=observer, chunk_s=chunk_s,
                                            progress=_show_progress(progress, drive.duration_s),
                                            design_cache=design_cache)
-    out = _clean(result.to_dict())
+    out = result.to_dict()
+    if not as_json:  # _dump_json writes numpy values and non-finite floats itself, as _clean would
+        out = _clean(out)
     out["seconds"]["wall"] = time.perf_counter() - t0
     info = {"source": drive.source, "format": drive.fmt, "model": vehicle.name, "axle": axle,
             "corner": drive.corner, "trip_id": drive.trip_id, "batches": drive.batches or None,
@@ -646,6 +705,7 @@ def process(
         _dump_json(out)
     else:
         typer.echo(_summary(out, info))
+    _freeze_at_exit()
 
 
 # =========================================================================== profile analyze
