@@ -126,6 +126,31 @@ def _dump_json(obj: Any) -> None:
     typer.echo(text.decode())
 
 
+#: Free memory glibc's malloc keeps at the top of its heap for ``process`` (``M_TOP_PAD``). [bytes]
+MALLOC_TOP_PAD_BYTES = 64 << 20
+_M_TOP_PAD = -2  # <malloc.h>
+
+
+def _keep_freed_heap() -> None:
+    """Ask glibc's malloc to keep :data:`MALLOC_TOP_PAD_BYTES` of freed heap for reuse (``mallopt(M_TOP_PAD)``).
+
+    Why: processing allocates and frees arrays of ~0.1-1 MB a chunk and a window batch. A fresh process's
+    malloc trims its heap as they are freed and grows it again for the next ones, so their pages are
+    faulted in anew each time: measured on the 2 h bench drive, 140-150k minor page faults and 1.43-1.50 s
+    for the processing in a fresh process against ~3k and 1.06-1.09 s in a warm one (the library bench);
+    with the pad ~18k and 1.13-1.18 s (32 MB: 1.15 s, 16 MB: 1.21 s, 8 MB: 1.38 s). The memory is the
+    process's own and goes with it. Linux with glibc only (elsewhere nothing is done); never fails.
+    """
+    try:
+        if not sys.platform.startswith("linux") or not (os.confstr("CS_GNU_LIBC_VERSION") or "").startswith("glibc"):
+            return
+        import ctypes
+
+        ctypes.CDLL(None).mallopt(_M_TOP_PAD, MALLOC_TOP_PAD_BYTES)
+    except (OSError, ValueError, AttributeError):  # no confstr name, no libc symbol: leave malloc as it is
+        pass
+
+
 _freeze_registered = False
 
 
@@ -661,6 +686,7 @@ def process(
     corner = None if corner is None else _choice("--corner", corner, CORNERS, upper=True)
     if not (math.isfinite(chunk_s) and chunk_s > 0):
         raise CliError(f"--chunk-s must be positive, {chunk_s!r} was given")
+    _keep_freed_heap()
     npz = [p for p in inputs if p.suffix.lower() == ".npz"]
     # one .npz: mapped and checked in a thread while the model loads (and imports numba); errors come
     # in the same order as before (the model's first)
