@@ -24,7 +24,7 @@ uploading a backlog, a burst after a tunnel), up to ``RUN_MAX_CHUNKS``
 consecutive chunks of the trip are claimed together and processed as one
 run: the estimator state stays in memory between them (not stored), their
 windows are computed together at the end (``TripProcessor.feed`` with
-``defer_windows``), the candidate segments are read once, and the pooling,
+``defer_windows``), the atoms of their cells are read once, and the pooling,
 the trip state and every chunk's ``done`` are one transaction. The rows
 written are those of the chunks processed one by one
 (``tests/test_processing_runs.py`` compares them); a chunk whose compute
@@ -610,6 +610,9 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
     vehicle_id, trip_id = chunks[0].vehicle_id, chunks[0].trip_id
     batch_ids = [c.batch_id for c in chunks]
     every_window = [w for c in chunks for corner in c.corners.values() for w in corner.windows]
+    # the cells the run pools into (pooling skips a window without position, heading or Gd(n0))
+    cells = {h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution) for w in every_window
+             if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)}
     with db.session() as s:
         if db.is_sqlite:
             # Take the write lock before reading what is updated below: pysqlite begins a transaction only
@@ -620,14 +623,11 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
             # the atoms of two rings around the touched cells and rewrites the segments there
             # (app.segments.layout): two workers near one cell would lose an update or read a stale group.
             # Lock every cell the run touches and two rings around it, in sorted order.
-            cells = sorted({c for w in every_window if w.lat is not None
-                            for c in h3.grid_disk(h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution), 2)})
-            for cell in cells:
+            for cell in sorted({c for cell in cells for c in h3.grid_disk(cell, 2)}):
                 s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
-        # every chunk's and corner's candidate segments (the cells and their neighbours) in one query, under the lock
+        # every chunk's and corner's atoms in one query, under the lock
         ctx = PoolContext(s)
-        ctx.prefetch({h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution) for w in every_window
-                      if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)})
+        ctx.prefetch(cells)
         # (the carried state itself is not read: it is only replaced)
         states = {st.corner: st for st in s.execute(_STATES_FOR_UPDATE, {"b_vid": vehicle_id, "b_tid": trip_id})}
         last_segment = {name: st.last_segment_id for name, st in states.items()} if continue_state else {}
