@@ -4,9 +4,14 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv node browser lint-js test test-fast demo bench accuracy clean
+.PHONY: venv kernels node browser lint-js test test-fast demo bench accuracy clean
 
 venv: $(STAMP)
+
+# The estimator's compiled kernels (estimator/_c) rebuilt in place when their sources changed (pip's
+# editable install builds them once; setuptools skips what is up to date).
+kernels: venv
+	$(BIN)/python -W ignore -c "from setuptools import setup; setup()" -q build_ext --inplace
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c "import sys; sys.exit(sys.version_info < (3, 11))" >/dev/null 2>&1 || \
@@ -37,23 +42,23 @@ browser:
 	@test -x /usr/bin/chromium || { SUDO=$$(test "$$(id -u)" = 0 || echo sudo); \
 	  $$SUDO apt-get update && $$SUDO apt-get install -y chromium; }
 
-test: venv node browser
+test: venv kernels node browser
 	$(BIN)/python -m pytest -q
 
 # Unit and contract tests only (no live servers, brokers, browser or long accuracy runs), e.g. on
 # another Python: make test-fast PYTHON=python3.13 VENV=.venv-py3.13
-test-fast: venv node
+test-fast: venv kernels node
 	$(BIN)/python -m pytest -q -m "not slow and not integration"
 
 # The embedded service on 127.0.0.1:8000 with a simulated fleet driven through it over HTTP;
 # prints the map URL and a viewer token, and keeps serving until Ctrl-C.
-demo: venv node
+demo: venv kernels node
 	$(BIN)/roadahead demo --host 127.0.0.1 --port 8000
 
-bench: venv
+bench: venv kernels
 	$(BIN)/python benchmarks/bench_chain.py
 
-accuracy: venv
+accuracy: venv kernels
 	$(BIN)/python benchmarks/accuracy_table.py
 
 clean:
