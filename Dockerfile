@@ -9,9 +9,12 @@ WORKDIR /build
 COPY package.json package-lock.json ./
 RUN npm ci --omit=dev --ignore-scripts --no-audit --no-fund
 
-# The wheel, built from the package's sources (pyproject.toml says what goes in).
+# The wheel, built from the package's sources (pyproject.toml says what goes in), with the estimator's
+# C kernels (estimator/_c) compiled here: hence the compiler.
 FROM python:${PYTHON_VERSION}-slim AS wheel
 ENV PIP_NO_CACHE_DIR=1
+RUN apt-get update && apt-get install -y --no-install-recommends build-essential \
+    && rm -rf /var/lib/apt/lists/*
 WORKDIR /build
 COPY pyproject.toml README.md ./
 COPY estimator ./estimator

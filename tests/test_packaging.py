@@ -38,7 +38,7 @@ pytestmark = pytest.mark.timeout(600)
 
 #: Not part of the source the wheel is built from (the venvs, npm's folder, build leftovers).
 NOT_SOURCE = shutil.ignore_patterns(".git", ".venv*", "node_modules", "__pycache__", "build", "dist", "*.egg-info",
-                                    ".pytest_cache", "out", "*.db", "*.db-wal", "*.db-shm")
+                                    ".pytest_cache", "out", "*.db", "*.db-wal", "*.db-shm", "*.so")
 #: What the migrations package must hold for Alembic (app/migrate.py reads it by path).
 MIGRATION_FILES = ["migrations/__init__.py", "migrations/env.py", "migrations/script.py.mako"] + sorted(
     f"migrations/versions/{p.name}" for p in (ROOT / "migrations" / "versions").glob("*.py"))
@@ -100,6 +100,9 @@ def test_the_wheel_ships_the_migrations_and_the_map_files_and_no_ini(installed):
     static = {f"app/map/static/{p.name}" for p in (ROOT / "app" / "map" / "static").iterdir() if p.is_file()}
     assert static <= names, sorted(static - names)
     assert not any(n.endswith("alembic.ini") for n in names)
+    # the compiled kernels, built from estimator/_c by the wheel's build (the copy held no .so)
+    for kernel in ("_c_filters", "_c_spectrum", "_c_windows"):
+        assert any(n.startswith(f"estimator/{kernel}.") and n.endswith(".so") for n in names), kernel
     (metadata,) = [n for n in names if n.endswith(".dist-info/METADATA")]
     headers = HeaderParser().parsestr(zipfile.ZipFile(installed.wheel).read(metadata).decode())
     assert headers["License-Expression"] == "Apache-2.0"  # an SPDX expression, not the deprecated table

@@ -7,9 +7,10 @@ import and is needed only when a batch is processed, so it must stay off that
 path: the first batch imports it. Checked in a fresh interpreter through
 ``sys.modules`` (an import made by this test process would hide it).
 
-Processing itself (``roadahead process``, a worker's batch) needs numpy and
-numba, not scipy.signal, scipy.stats, python-control or matplotlib: checked for
-the modules, for a CLI run and for a stored design processed as a worker does.
+Processing itself (``roadahead process``, a worker's batch) needs numpy and the
+estimator's compiled kernels (``estimator._c_*``), not numba, scipy.signal,
+scipy.stats, python-control or matplotlib: checked for the modules, for a CLI run
+and for a stored design processed as a worker does.
 """
 
 from __future__ import annotations
@@ -60,8 +61,11 @@ def test_cli_help_imports_no_scientific_stack():
 #: What processing a drive must not import (issue 9, "the offline tool as fast as the library"): the
 #: scipy.signal package import alone took 0.66 s of every ``roadahead process`` run (its ``__init__``
 #: parses docstrings and imports scipy.stats); python-control brings matplotlib. estimator.dsp stands
-#: in for what the path used of them.
-NOT_ON_THE_PROCESSING_PATH = ("scipy.signal", "scipy.stats", "matplotlib", "control")
+#: in for what the path used of them. numba cost a fresh process ~0.5 s before its first kernel ran
+#: (its import, its registries, and scipy.linalg for its BLAS check): the kernels are C (estimator/_c).
+NOT_ON_THE_PROCESSING_PATH = ("numba", "llvmlite", "scipy.signal", "scipy.stats", "matplotlib", "control")
+#: The compiled kernels a processing run loads.
+KERNELS = ("estimator._c_filters", "estimator._c_spectrum", "estimator._c_windows")
 
 
 def _all_modules_after(statement: str, **env_extra: str) -> set[str]:
@@ -85,7 +89,7 @@ def _forbidden(loaded: set[str]) -> list[str]:
     # the worker's processing modules
     "import app.batches.processing, app.batches.trip_state, app.vehicles.designs",
 ])
-def test_processing_modules_import_no_scipy_signal(statement):
+def test_processing_modules_import_no_jit_and_no_scipy_signal(statement):
     loaded = _all_modules_after(statement)
     assert "estimator.chain" in loaded or "app.cli" in loaded  # the statement ran
     assert not _forbidden(loaded), f"{statement!r} imported {_forbidden(loaded)}"
@@ -115,7 +119,7 @@ def short_drive(tmp_path_factory):
     return d
 
 
-def test_cli_process_imports_no_scipy_signal(short_drive, tmp_path):
+def test_cli_process_imports_no_jit_and_no_scipy_signal(short_drive, tmp_path):
     """``roadahead process`` as a user runs it: the first run fills the design cache, the second is the
     ordinary run (a synthesis imports python-control, so only the second is checked)."""
     run = ("import sys\nfrom app.cli import app\nsys.argv = ['roadahead', 'process', '--json', '--model', "
@@ -124,11 +128,11 @@ def test_cli_process_imports_no_scipy_signal(short_drive, tmp_path):
     cache = {"ROADAHEAD_CACHE_DIR": str(tmp_path / "cache")}
     _all_modules_after(run, **cache)
     loaded = _all_modules_after(run, **cache)
-    assert "estimator.pipeline" in loaded and "numba" in loaded  # it processed
+    assert "estimator.pipeline" in loaded and set(KERNELS) <= loaded  # it processed
     assert not _forbidden(loaded), _forbidden(loaded)
 
 
-def test_processing_a_stored_design_imports_no_scipy_signal(short_drive):
+def test_processing_a_stored_design_imports_no_jit_and_no_scipy_signal(short_drive):
     """The worker's path: a stored design discretised (estimator.chain.chain_from_design) and a drive
     processed with it."""
     run = f"""
@@ -148,5 +152,5 @@ with np.load({str(short_drive / 'drive.npz')!r}) as z:
 assert tp.finish().windows
 """
     loaded = _all_modules_after(run)
-    assert "slycot" in loaded  # it discretised
+    assert "slycot" in loaded and set(KERNELS) <= loaded  # it discretised and processed
     assert not _forbidden(loaded), _forbidden(loaded)
