@@ -29,12 +29,12 @@ Speed (``benchmarks/bench_chain.py``: 2 h at 1 kHz, 60 s chunks, one core):
 the whole chain went from 1.0 to ~12-14 M samples/s with the same numbers.
 The filter stage runs compiled sections (``estimator.chain``) and a compiled
 damper map (``DamperMap.force_n``), bit for bit as before; the resampling is
-one compiled pass (``_resample``), bit for bit; the windows a chunk completes
+compiled (``_resample``), bit for bit; the windows a chunk completes
 are done together (``TripProcessor._windows_batch``, 2.2 ms -> ~0.1 ms a
 window), every field within 1e-10 relative of the one-window-at-a-time path
 (kept as ``TripProcessor._window``: the reference, and the path for
-configurations the batch does not cover). The kernels compile once into
-numba's on-disk cache; a new process loads them on its first chunk (~0.3 s).
+configurations the batch does not cover). This module's kernels are C
+(``estimator._c_windows``, built with the package): nothing compiles at run time.
 
 References
 ----------
@@ -50,13 +50,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numba import njit
 
+from . import _c_windows
 from . import iri as iri_mod
 from . import iso8608, spectrum
 from .chain import RoadChain, chain_for
 from .pool_grid import POOL_GRID_EDGES
-from .pooled_fit import waviness_root
 from .spatial import TEMPORAL_BAND_HZ, SpatialResampler, moving_average_gain, seen_band_cycles_per_m
 from .vehicle import QuarterCar
 
@@ -211,90 +210,25 @@ def _circular_interp(t, tp, deg):
     return float(np.rad2deg(np.arctan2(s, c)) % 360.0)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _resample_kernel(s0, fs, v, y, has_last, last_t, last_v, last_y, x0, k_first, spacing,
-                     min_speed):  # pragma: no cover - compiled
-    """``SpatialResampler.feed`` and ``np.interp(tg, t, v)`` in one pass, the same arithmetic.
-
-    The times are ``t_i = (s0 + i) / fs`` as the caller's numpy computes them.
-    Distance by the running sum of ``0.5 (v_i + v_{i+1}) (t_{i+1} - t_i)`` (as
-    ``cumsum``), the grid points' brackets by a forward walk (``searchsorted``
-    'left', clipped to [1, n - 1]), the linear weights and NaN for invalid
-    samples as ``feed`` does; the speed at the grid times as ``np.interp``
-    (its bracket, its formula, its end values).
-    Returns ``(k_last, z, tg, vg, distance)``; no grid point when ``k_last < k_first``.
-    """
-    m = v.shape[0]
-    t = np.empty(m)
-    for i in range(m):
-        t[i] = (s0 + i) / fs
-    off = 1 if has_last else 0
-    n = m + off
-    tt = np.empty(n)
-    vv = np.empty(n)
-    yy = np.empty(n)
-    if has_last:
-        tt[0], vv[0], yy[0] = last_t, last_v, last_y
-    for i in range(m):
-        tt[off + i] = t[i]
-        vi = v[i]
-        vv[off + i] = vi if (vi >= 0.0 or vi != vi) else 0.0  # np.maximum(v, 0): reversing travels no road
-        yy[off + i] = y[i]
-    x = np.empty(n)
-    x[0] = x0 + 0.0
-    c = 0.0
-    for i in range(n - 1):
-        d = 0.5 * (vv[i + 1] + vv[i]) * (tt[i + 1] - tt[i])
-        c = d if i == 0 else c + d
-        x[i + 1] = x0 + c
-    k_last = int(np.floor(x[n - 1] / spacing + 1e-9))
-    cnt = max(k_last - k_first + 1, 0)
-    z = np.empty(cnt)
-    tg = np.empty(cnt)
-    vg = np.empty(cnt)
-    j = 0
-    ti = 0
-    for q in range(cnt):
-        g = (k_first + q) * spacing
-        while j < n and x[j] < g:
-            j += 1
-        jj = min(max(j, 1), n - 1)
-        x_lo, x_hi = x[jj - 1], x[jj]
-        w = (g - x_lo) / (x_hi - x_lo) if x_hi > x_lo else 1.0
-        zq = yy[jj - 1] + w * (yy[jj] - yy[jj - 1])
-        tq = tt[jj - 1] + w * (tt[jj] - tt[jj - 1])
-        if not (vv[jj - 1] >= min_speed and vv[jj] >= min_speed):
-            zq = np.nan
-        z[q] = zq
-        tg[q] = tq
-        # np.interp(tq, t, v)
-        if tq != tq:
-            vg[q] = np.nan
-        elif tq < t[0]:
-            vg[q] = v[0]
-        elif tq >= t[m - 1]:
-            vg[q] = v[m - 1]
-        else:
-            while ti > 0 and t[ti] > tq:
-                ti -= 1
-            while t[ti + 1] <= tq:
-                ti += 1
-            if t[ti] == tq:
-                vg[q] = v[ti]
-            else:
-                vg[q] = (v[ti + 1] - v[ti]) / (t[ti + 1] - t[ti]) * (tq - t[ti]) + v[ti]
-    return k_last, z, tg, vg, x[n - 1]
-
-
 def _resample(res: SpatialResampler, s0: int, fs: float, v: np.ndarray, road: np.ndarray):
     """``res.feed(t, v, road)`` with ``t = (s0 + arange(len(v))) / fs`` and the speed at the grid
-    times, compiled; returns ``(z, tg, vg)``.
+    times, compiled (``estimator._c_windows``); returns ``(z, tg, vg)``.
+
+    The same arithmetic as ``feed`` and ``np.interp``: the times ``t_i = (s0 +
+    i) / fs`` as numpy computes them, the distance by the running sum of
+    ``0.5 (v_i + v_{i+1}) (t_{i+1} - t_i)`` (as ``cumsum``), the grid points'
+    brackets by a forward walk (``searchsorted`` 'left', clipped to [1, n -
+    1]), the linear weights and NaN for invalid samples as ``feed`` does; the
+    speed at the grid times as ``np.interp`` (its bracket, its formula, its
+    end values). Two passes: the distances (which give the number of grid
+    points), then the grid points into arrays allocated here.
 
     Why: the numpy ``feed`` (three concatenations, ``cumsum``, ``searchsorted``)
     and ``np.interp`` took 0.13 s of the 2 h benchmark (a fifth of the whole
     chain once the rest was fast); this ~30 ms. Measured equal to ``feed``
     and ``np.interp`` to the last bit (drives with stops and reversing, chunks
     of 1 to 10^5 samples); the resampler's state is updated as ``feed`` does.
+    Non-finite distances (non-finite speeds) go through ``feed`` itself.
     """
     def numpy_feed():
         t = (s0 + np.arange(v.size)) / fs
@@ -303,15 +237,23 @@ def _resample(res: SpatialResampler, s0: int, fs: float, v: np.ndarray, road: np
 
     if type(res) is not SpatialResampler or v.size == 0:
         return numpy_feed()
+    vc, yc = np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(road, dtype=float)
+    m = vc.size
     has_last = res._last_t is not None
-    k_last, z, tg, vg, dist = _resample_kernel(
-        int(s0), float(fs), np.ascontiguousarray(v, dtype=float),
-        np.ascontiguousarray(road, dtype=float), has_last, float(res._last_t) if has_last else 0.0,
-        float(res._last_v), float(res._last_y), float(res.distance_m), int(res._next_index),
-        float(res.spacing_m), float(res.min_speed_mps))
-    if not np.isfinite(dist):  # non-finite speeds: let feed raise or cope as it does
+    last_t, last_v, last_y = (float(res._last_t) if has_last else 0.0), float(res._last_v), float(res._last_y)
+    s0i, fsf, spacing = int(s0), float(fs), float(res.spacing_m)
+    x = np.empty(m + has_last)
+    dist = _c_windows.resample_distance(vc, m, has_last, last_t, last_v, s0i, fsf, float(res.distance_m), x)
+    if not math.isfinite(dist):  # non-finite speeds: let feed raise or cope as it does
         return numpy_feed()
-    t_last = (s0 + np.arange(v.size - 1, v.size)) / fs  # t[-1], computed as numpy computes t
+    k_first = int(res._next_index)
+    k_last = math.floor(dist / spacing + 1e-9)
+    cnt = max(k_last - k_first + 1, 0)
+    z, tg, vg = np.empty(cnt), np.empty(cnt), np.empty(cnt)
+    if cnt:
+        _c_windows.resample_grid(vc, yc, m, has_last, last_t, last_v, last_y, s0i, fsf, x, k_first, cnt,
+                                 spacing, float(res.min_speed_mps), z, tg, vg)
+    t_last = (s0 + np.arange(m - 1, m)) / fs  # t[-1], computed as numpy computes t
     res._last_t, res._last_v, res._last_y = float(t_last[0]), float(np.maximum(v[-1], 0.0)), float(road[-1])
     res.distance_m = float(dist)
     if k_last >= res._next_index:
@@ -319,29 +261,25 @@ def _resample(res: SpatialResampler, s0: int, fs: float, v: np.ndarray, road: np
     return z, tg, vg
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _chord_removed(z, out):  # pragma: no cover - compiled
-    """``z - np.linspace(z[:, 0], z[:, -1], m, axis=1)`` with numpy's linspace arithmetic.
+def _f64_out(a: np.ndarray, name: str) -> np.ndarray:
+    """``a`` itself when the kernels can write into it (C-contiguous float64), else TypeError."""
+    if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable):
+        raise TypeError(f"{name} must be a writeable C-contiguous float64 array")
+    return a
+
+
+def _chord_removed(z, out):
+    """``z - np.linspace(z[:, 0], z[:, -1], m, axis=1)`` into ``out`` with numpy's linspace arithmetic.
 
     ``y_i = i * step + start`` with ``step = (stop - start) / (m - 1)`` (or,
     when any row's step is 0, ``(i / (m - 1)) * delta + start`` for all rows,
-    as numpy does for denormals), the last point ``stop``. One pass instead of
-    numpy's five (4.6 -> 0.6 us a window).
+    as numpy does for denormals), the last point ``stop``. One compiled pass
+    (``estimator._c_windows``) instead of numpy's five (4.6 -> 0.6 us a window).
     """
-    nr, m = z.shape
-    div = m - 1
-    any_zero = False
-    for r in range(nr):
-        if (z[r, m - 1] - z[r, 0]) / div == 0.0:
-            any_zero = True
-    for r in range(nr):
-        start = z[r, 0]
-        delta = z[r, m - 1] - start
-        step = delta / div
-        for i in range(m - 1):
-            y = (i / div) * delta + start if any_zero else i * step + start
-            out[r, i] = z[r, i] - y
-        out[r, m - 1] = z[r, m - 1] - z[r, m - 1]
+    z = np.ascontiguousarray(z, dtype=float)
+    if z.ndim != 2 or out.shape != z.shape:
+        raise ValueError(f"z must be 2-D and out of its shape, shapes {z.shape}, {out.shape} were given")
+    _c_windows.chord_removed(z, z.shape[0], z.shape[1], _f64_out(out, "out"))
 
 
 #: Windows done together at most (a whole drive fed at once is cut into batches of this many):
@@ -377,8 +315,7 @@ def _row_quantiles(x: np.ndarray, q: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _interp_two(lf, xp, fp, sp, fps, sps, j_off, out, outs):  # pragma: no cover - compiled
+def _interp_two(lf, xp, fp, sp, fps, sps, j_off, out, outs):
     """``np.interp(lf[w], xp, fp)`` into ``out`` and ``np.interp(lf[w], xp, fps[w])`` into ``outs``.
 
     numpy's formula with its precomputed slopes ``sp[j] = (fp[j+1] - fp[j]) /
@@ -386,95 +323,48 @@ def _interp_two(lf, xp, fp, sp, fps, sps, j_off, out, outs):  # pragma: no cover
     fp[j]``, ``fp[j]`` on a grid point, the end values at and beyond the
     ends. One bracket for both; along ``c`` the abscissae rise, so the
     bracket walks on from the last one. ``fps``/``sps`` hold table columns
-    ``j_off..``: only those the batch's frequencies reach.
+    ``j_off..``: only those the batch's frequencies reach (a frequency that
+    needs another column raises ValueError). Compiled: ``estimator._c_windows``.
     """
-    nx = xp.shape[0]
-    x0, xl = xp[0], xp[nx - 1]
-    inv = (nx - 1) / (xl - x0)
-    for w in range(lf.shape[0]):
-        for q in range(lf.shape[1]):
-            j = 0
-            for c in range(lf.shape[2]):
-                x = lf[w, q, c]
-                if x != x:
-                    out[w, q, c] = np.nan
-                    outs[w, q, c] = np.nan
-                elif x <= x0:
-                    out[w, q, c] = fp[0]
-                    outs[w, q, c] = fps[w, 0 - j_off]
-                elif x >= xl:
-                    out[w, q, c] = fp[nx - 1]
-                    outs[w, q, c] = fps[w, nx - 1 - j_off]
-                else:
-                    if c == 0 or xp[j] > x:
-                        j = min(max(int((x - x0) * inv), 0), nx - 2)
-                        while j > 0 and xp[j] > x:
-                            j -= 1
-                    while xp[j + 1] <= x:
-                        j += 1
-                    if xp[j] == x:
-                        out[w, q, c] = fp[j]
-                        outs[w, q, c] = fps[w, j - j_off]
-                    else:
-                        d = x - xp[j]
-                        out[w, q, c] = sp[j] * d + fp[j]
-                        outs[w, q, c] = sps[w, j - j_off] * d + fps[w, j - j_off]
+    lf = np.ascontiguousarray(lf, dtype=float)
+    xp, fp, sp = (np.ascontiguousarray(a, dtype=float) for a in (xp, fp, sp))
+    fps, sps = np.ascontiguousarray(fps, dtype=float), np.ascontiguousarray(sps, dtype=float)
+    if lf.ndim != 3 or fps.ndim != 2 or sps.ndim != 2 or out.shape != lf.shape or outs.shape != lf.shape:
+        raise ValueError(f"lf must be 3-D, fps and sps 2-D, out and outs of lf's shape; shapes {lf.shape}, "
+                         f"{fps.shape}, {sps.shape}, {out.shape}, {outs.shape} were given")
+    _c_windows.interp_two(lf, *lf.shape, xp, xp.size, fp, sp, fps, fps.shape[1], sps, sps.shape[1], int(j_off),
+                          _f64_out(out, "out"), _f64_out(outs, "outs"))
 
 
-@njit(cache=True, nogil=True)
-def _slope_moments(ss, i0, i1, m1, m2):  # pragma: no cover - compiled
-    """``m1[i] = ss[i0:i1].mean()``, ``m2[i] = mean(ss[i0:i1]**2)`` where ``i1 > i0``: numpy's pairwise sums."""
-    sq = ss * ss
-    for i in range(i0.shape[0]):
-        n = i1[i] - i0[i]
-        if n > 0:
-            m1[i] = spectrum._pairwise_sum(ss, i0[i], n) / n
-            m2[i] = spectrum._pairwise_sum(sq, i0[i], n) / n
+def _slope_moments(ss, i0, i1, m1, m2):
+    """``m1[i] = ss[i0:i1].mean()``, ``m2[i] = mean(ss[i0:i1]**2)`` where ``i1 > i0``: numpy's pairwise sums.
+
+    Compiled (``estimator._c_windows``); the squares only over the span the runs cover.
+    """
+    ss = np.ascontiguousarray(ss, dtype=float)
+    i0, i1 = np.ascontiguousarray(i0, dtype=np.int64), np.ascontiguousarray(i1, dtype=np.int64)
+    if i0.ndim != 1 or i1.shape != i0.shape or m1.shape != i0.shape or m2.shape != i0.shape:
+        raise ValueError(f"i0, i1, m1, m2 must be 1-D of one length, shapes {i0.shape}, {i1.shape}, {m1.shape}, "
+                         f"{m2.shape} were given")
+    _c_windows.slope_moments(ss, ss.size, i0, i1, i0.size, _f64_out(m1, "m1"), _f64_out(m2, "m2"))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _whittle_fits(n, gd, n0, w_lo, w_hi, w_fixed, out):  # pragma: no cover - compiled
+def _whittle_fits(n, gd, n0, w_lo, w_hi, w_fixed, out):
     """iso8608.fit_gd_n0 and fit_free_waviness (unit weights) on each row's finite bins.
 
     ``out[r] = (bins, Gd(n0) at w_fixed, free w, free Gd(n0), status)``, status 0
     when both fits exist, 1 when the free waviness has no root in
     ``[w_lo, w_hi]`` (the per-window path's Iso8608Error: both are dropped).
-    The free ``w``: ``estimator.pooled_fit.waviness_root`` (unit weights).
+    ``x = log(n / n0)``, ``Gd(n0) = mean(p * (n / n0) ** w)`` (``pow``), the
+    free ``w``: ``estimator.pooled_fit.waviness_root`` (unit weights, from
+    2.0, on ``x`` minus its mean). Compiled: ``estimator._c_windows``.
     """
-    m = gd.shape[1]
-    p = np.empty(m)
-    x = np.empty(m)
-    nr = np.empty(m)
-    for r in range(gd.shape[0]):
-        cnt = 0
-        for c in range(m):
-            if gd[r, c] == gd[r, c]:
-                p[cnt] = gd[r, c]
-                nr[cnt] = n[c] / n0
-                x[cnt] = np.log(nr[cnt])
-                cnt += 1
-        out[r, 0] = cnt
-        out[r, 1] = out[r, 2] = out[r, 3] = np.nan
-        out[r, 4] = 1.0
-        if cnt < 3:
-            continue
-        g0 = 0.0
-        xm = 0.0
-        for i in range(cnt):
-            g0 += p[i] * nr[i] ** w_fixed
-            xm += x[i]
-        xm /= cnt
-        xc = x[:cnt] - xm
-        w = waviness_root(p[:cnt], xc, w_lo, w_hi, 2.0)
-        if not np.isfinite(w):
-            continue
-        gf = 0.0
-        for i in range(cnt):
-            gf += p[i] * nr[i] ** w
-        out[r, 1] = g0 / cnt
-        out[r, 2] = w
-        out[r, 3] = gf / cnt
-        out[r, 4] = 0.0
+    n, gd = np.ascontiguousarray(n, dtype=float), np.ascontiguousarray(gd, dtype=float)
+    if n.ndim != 1 or gd.ndim != 2 or gd.shape[1] != n.size or out.shape != (gd.shape[0], 5):
+        raise ValueError(f"n must be 1-D, gd (rows, n.size), out (rows, 5); shapes {n.shape}, {gd.shape}, "
+                         f"{out.shape} were given")
+    _c_windows.whittle_fits(n, n.size, gd, gd.shape[0], float(n0), float(w_lo), float(w_hi), float(w_fixed),
+                            _f64_out(out, "out"))
 
 
 @dataclass(frozen=True, eq=False)
