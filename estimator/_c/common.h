@@ -14,10 +14,11 @@
 #include <math.h>
 #include <stdint.h>
 
-/* Fail with ValueError unless the buffer holds at least `count` items of `itemsize` bytes. */
+/* Fail with ValueError unless the buffer holds at least `count` items of `itemsize` bytes (a count
+ * whose byte size overflows fails too). */
 static inline int ra_check_len(const Py_buffer *buf, Py_ssize_t count, Py_ssize_t itemsize, const char *name)
 {
-    if (count < 0 || buf->len < count * itemsize) {
+    if (count < 0 || (itemsize > 0 && count > PY_SSIZE_T_MAX / itemsize) || buf->len < count * itemsize) {
         PyErr_Format(PyExc_ValueError, "%s: %zd items of %zd bytes expected, the buffer holds %zd bytes",
                      name, count, itemsize, buf->len);
         return -1;
