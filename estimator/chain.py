@@ -13,11 +13,10 @@ inputs ``[d, zddot_s, v, F]``. It is designed in continuous time, discretised
 at the batch's sample rate (Tustin), and each input's path is turned into
 second-order sections from its poles and zeros (no ``ss2tf``: method.md
 warns that polynomial forms lose accuracy; ``zpk2sos``) and run as
-``scipy.signal.sosfilt`` runs them, carrying the filter state from chunk to chunk: compiled (numba)
-with the same direct-form II transposed arithmetic in the same order, so the
-output equals sosfilt's to the last bit (``_sosfilt``; sosfilt itself is the
-fallback with ``_COMPILED = False``). See "compiled sections" below for the
-measured effect.
+``scipy.signal.sosfilt`` runs them, carrying the filter state from chunk to chunk: compiled (C,
+estimator/_c/filters.c) with the same direct-form II transposed arithmetic in the same order, so
+the output equals sosfilt's to the last bit (``_sosfilt``; sosfilt itself is the reference path
+with ``_COMPILED = False``). See "compiled sections" below.
 
 The deflection velocity ``v`` is the deflection through a band-limited
 differentiator (Butterworth low-pass times ``s``), also run as sections.
@@ -44,7 +43,7 @@ bit for bit; scipy.linalg and slycot are imported only to discretise
 (:func:`chain_sections`) rebuilds the same chain with numpy alone
 (:func:`chain_from_sections`; ``roadahead process`` keeps them in its cache,
 ``estimator.design_cache``). Running a chain (:meth:`RoadChain.run`) and its
-responses are numpy and numba.
+responses are numpy and the compiled sections.
 
 References
 ----------
@@ -64,13 +63,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import dsp
-
-try:  # numba is a dependency (pyproject); scipy's sosfilt below stays as the reference and fallback
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - numba missing
-    _njit = None
-
+from . import _c_filters, dsp
 from .observer import (
     ObserverDesign,
     ObserverWeights,
@@ -209,206 +202,33 @@ def _frequency_response(sys_c: Abcd, omega_rad_s: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- compiled sections
 #
 # Why: scipy's ``sosfilt`` keeps each section's two delays in memory and walks a
-# runtime-length section loop per sample; the whole filter stage (velocity,
-# damper map, 4 paths of 5-7 sections, the output low-pass) ran at ~13 M
-# samples/s. ``_cascade`` runs up to 8 sections with the delays in registers
-# (the section count is a loop-invariant branch), the same direct-form II
-# transposed arithmetic as scipy's ``_sosfilt`` in the same order, so the
-# output is equal to the last bit (tests/test_observer.py, benchmarks).
-# Measured (1 kHz, 60 s chunks): a 7-section path ~150 -> ~210 M samples/s (see ``_df2t``);
-# the whole ``RoadChain.run`` 13 -> ~33 M samples/s.
-if _njit is not None:
-    @_njit(cache=True, nogil=True, inline="always")
-    def _df2t(x, sos, s, z0, z1, unit):  # pragma: no cover - compiled
-        # scipy's _sosfilt: y = b0 x + z0; z0 = b1 x - a1 y + z1; z1 = b2 x - a2 y (a0 = 1).
-        # With b0 == 1 (every section but the first, from zpk2sos), b0 * x is x exactly: skipped.
-        if unit:
-            y = x + z0
-        else:
-            y = sos[s, 0] * x + z0
-        return y, sos[s, 1] * x - sos[s, 4] * y + z1, sos[s, 2] * x - sos[s, 5] * y
+# runtime-length section loop per sample. The C kernels (estimator/_c/filters.c,
+# ``RA_DF2T``) run up to 8 sections with the delays in locals, one loop per section
+# count, the same direct-form II transposed arithmetic as scipy's ``_sosfilt`` in the
+# same order, so the output is equal to the last bit (tests/test_c_filters.py):
+# ``y = b0 x + z0; z0 = b1 x - a1 y + z1; z1 = b2 x - a2 y`` (a0 = 1), and with
+# ``b0 == 1`` (every section but the first, from zpk2sos) ``b0 x`` is ``x`` exactly and
+# skipped (``unit``). ``_pair8`` runs two paths in the two lanes of a vector, each lane
+# doing the scalar operations.
+def _cascade8(x, sos, zi, out, accumulate, unit):
+    """``out = sosfilt(sos, x, zi)`` (or ``out += ...``) for at most 8 sections; ``zi`` updated in place.
 
-    @_njit(cache=True, nogil=True, error_model="numpy")
-    def _cascade8(x, sos, zi, out, accumulate, unit):  # pragma: no cover - compiled
-        """``out = sosfilt(sos, x, zi)`` (or ``out += ...``) for at most 8 sections; ``zi`` updated in place.
+    ``x``, ``out``: float64 of one length (may be the same array); ``sos`` (n, 6) and ``zi`` (n, 2),
+    float64, C-contiguous. ``unit``: sections 1.. have ``b0 == 1`` (one multiply fewer per section).
+    """
+    _c_filters.cascade8(x, sos, zi, out, x.shape[0], sos.shape[0], accumulate, unit)
 
-        ``unit``: sections 1.. have ``b0 == 1`` (the loop is unswitched on it:
-        one multiply fewer per section, 41 -> 56 M samples/s for the 4 paths).
-        """
-        ns = sos.shape[0]
-        a0 = zi[0, 0]
-        a1 = zi[0, 1]
-        b0 = zi[1, 0] if ns > 1 else 0.0
-        b1 = zi[1, 1] if ns > 1 else 0.0
-        c0 = zi[2, 0] if ns > 2 else 0.0
-        c1 = zi[2, 1] if ns > 2 else 0.0
-        d0 = zi[3, 0] if ns > 3 else 0.0
-        d1 = zi[3, 1] if ns > 3 else 0.0
-        e0 = zi[4, 0] if ns > 4 else 0.0
-        e1 = zi[4, 1] if ns > 4 else 0.0
-        f0 = zi[5, 0] if ns > 5 else 0.0
-        f1 = zi[5, 1] if ns > 5 else 0.0
-        g0 = zi[6, 0] if ns > 6 else 0.0
-        g1 = zi[6, 1] if ns > 6 else 0.0
-        h0 = zi[7, 0] if ns > 7 else 0.0
-        h1 = zi[7, 1] if ns > 7 else 0.0
-        for n in range(x.shape[0]):
-            y, a0, a1 = _df2t(x[n], sos, 0, a0, a1, False)
-            if ns > 1:
-                y, b0, b1 = _df2t(y, sos, 1, b0, b1, unit)
-            if ns > 2:
-                y, c0, c1 = _df2t(y, sos, 2, c0, c1, unit)
-            if ns > 3:
-                y, d0, d1 = _df2t(y, sos, 3, d0, d1, unit)
-            if ns > 4:
-                y, e0, e1 = _df2t(y, sos, 4, e0, e1, unit)
-            if ns > 5:
-                y, f0, f1 = _df2t(y, sos, 5, f0, f1, unit)
-            if ns > 6:
-                y, g0, g1 = _df2t(y, sos, 6, g0, g1, unit)
-            if ns > 7:
-                y, h0, h1 = _df2t(y, sos, 7, h0, h1, unit)
-            if accumulate:
-                out[n] = out[n] + y
-            else:
-                out[n] = y
-        zi[0, 0] = a0
-        zi[0, 1] = a1
-        if ns > 1:
-            zi[1, 0] = b0
-            zi[1, 1] = b1
-        if ns > 2:
-            zi[2, 0] = c0
-            zi[2, 1] = c1
-        if ns > 3:
-            zi[3, 0] = d0
-            zi[3, 1] = d1
-        if ns > 4:
-            zi[4, 0] = e0
-            zi[4, 1] = e1
-        if ns > 5:
-            zi[5, 0] = f0
-            zi[5, 1] = f1
-        if ns > 6:
-            zi[6, 0] = g0
-            zi[6, 1] = g1
-        if ns > 7:
-            zi[7, 0] = h0
-            zi[7, 1] = h1
 
-    @_njit(cache=True, nogil=True, error_model="numpy")
-    def _pair8(xa, sa, za, ua, xb, sb, zb, ub, out, accumulate, so, zo, uo, lowpass):  # pragma: no cover - compiled
-        """Two paths of at most 8 sections in one loop: ``out = ya + yb`` or ``(out + ya) + yb``,
-        then, with ``lowpass``, through ``so`` (at most 2 sections). The per-path arithmetic of
-        ``_cascade8``; two independent recursions per loop give the core more to overlap (+12 %)."""
-        na, nb, no = sa.shape[0], sb.shape[0], so.shape[0]
-        a00, a01 = za[0, 0], za[0, 1]
-        a10 = za[1, 0] if na > 1 else 0.0
-        a11 = za[1, 1] if na > 1 else 0.0
-        a20 = za[2, 0] if na > 2 else 0.0
-        a21 = za[2, 1] if na > 2 else 0.0
-        a30 = za[3, 0] if na > 3 else 0.0
-        a31 = za[3, 1] if na > 3 else 0.0
-        a40 = za[4, 0] if na > 4 else 0.0
-        a41 = za[4, 1] if na > 4 else 0.0
-        a50 = za[5, 0] if na > 5 else 0.0
-        a51 = za[5, 1] if na > 5 else 0.0
-        a60 = za[6, 0] if na > 6 else 0.0
-        a61 = za[6, 1] if na > 6 else 0.0
-        a70 = za[7, 0] if na > 7 else 0.0
-        a71 = za[7, 1] if na > 7 else 0.0
-        b00, b01 = zb[0, 0], zb[0, 1]
-        b10 = zb[1, 0] if nb > 1 else 0.0
-        b11 = zb[1, 1] if nb > 1 else 0.0
-        b20 = zb[2, 0] if nb > 2 else 0.0
-        b21 = zb[2, 1] if nb > 2 else 0.0
-        b30 = zb[3, 0] if nb > 3 else 0.0
-        b31 = zb[3, 1] if nb > 3 else 0.0
-        b40 = zb[4, 0] if nb > 4 else 0.0
-        b41 = zb[4, 1] if nb > 4 else 0.0
-        b50 = zb[5, 0] if nb > 5 else 0.0
-        b51 = zb[5, 1] if nb > 5 else 0.0
-        b60 = zb[6, 0] if nb > 6 else 0.0
-        b61 = zb[6, 1] if nb > 6 else 0.0
-        b70 = zb[7, 0] if nb > 7 else 0.0
-        b71 = zb[7, 1] if nb > 7 else 0.0
-        o00, o01 = zo[0, 0], zo[0, 1]
-        o10 = zo[1, 0] if no > 1 else 0.0
-        o11 = zo[1, 1] if no > 1 else 0.0
-        for n in range(xa.shape[0]):
-            ya, a00, a01 = _df2t(xa[n], sa, 0, a00, a01, False)
-            if na > 1:
-                ya, a10, a11 = _df2t(ya, sa, 1, a10, a11, ua)
-            if na > 2:
-                ya, a20, a21 = _df2t(ya, sa, 2, a20, a21, ua)
-            if na > 3:
-                ya, a30, a31 = _df2t(ya, sa, 3, a30, a31, ua)
-            if na > 4:
-                ya, a40, a41 = _df2t(ya, sa, 4, a40, a41, ua)
-            if na > 5:
-                ya, a50, a51 = _df2t(ya, sa, 5, a50, a51, ua)
-            if na > 6:
-                ya, a60, a61 = _df2t(ya, sa, 6, a60, a61, ua)
-            if na > 7:
-                ya, a70, a71 = _df2t(ya, sa, 7, a70, a71, ua)
-            yb, b00, b01 = _df2t(xb[n], sb, 0, b00, b01, False)
-            if nb > 1:
-                yb, b10, b11 = _df2t(yb, sb, 1, b10, b11, ub)
-            if nb > 2:
-                yb, b20, b21 = _df2t(yb, sb, 2, b20, b21, ub)
-            if nb > 3:
-                yb, b30, b31 = _df2t(yb, sb, 3, b30, b31, ub)
-            if nb > 4:
-                yb, b40, b41 = _df2t(yb, sb, 4, b40, b41, ub)
-            if nb > 5:
-                yb, b50, b51 = _df2t(yb, sb, 5, b50, b51, ub)
-            if nb > 6:
-                yb, b60, b61 = _df2t(yb, sb, 6, b60, b61, ub)
-            if nb > 7:
-                yb, b70, b71 = _df2t(yb, sb, 7, b70, b71, ub)
-            r = (out[n] + ya) + yb if accumulate else ya + yb
-            if lowpass:
-                r, o00, o01 = _df2t(r, so, 0, o00, o01, False)
-                if no > 1:
-                    r, o10, o11 = _df2t(r, so, 1, o10, o11, uo)
-            out[n] = r
-        za[0, 0], za[0, 1] = a00, a01
-        if na > 1:
-            za[1, 0], za[1, 1] = a10, a11
-        if na > 2:
-            za[2, 0], za[2, 1] = a20, a21
-        if na > 3:
-            za[3, 0], za[3, 1] = a30, a31
-        if na > 4:
-            za[4, 0], za[4, 1] = a40, a41
-        if na > 5:
-            za[5, 0], za[5, 1] = a50, a51
-        if na > 6:
-            za[6, 0], za[6, 1] = a60, a61
-        if na > 7:
-            za[7, 0], za[7, 1] = a70, a71
-        zb[0, 0], zb[0, 1] = b00, b01
-        if nb > 1:
-            zb[1, 0], zb[1, 1] = b10, b11
-        if nb > 2:
-            zb[2, 0], zb[2, 1] = b20, b21
-        if nb > 3:
-            zb[3, 0], zb[3, 1] = b30, b31
-        if nb > 4:
-            zb[4, 0], zb[4, 1] = b40, b41
-        if nb > 5:
-            zb[5, 0], zb[5, 1] = b50, b51
-        if nb > 6:
-            zb[6, 0], zb[6, 1] = b60, b61
-        if nb > 7:
-            zb[7, 0], zb[7, 1] = b70, b71
-        if lowpass:
-            zo[0, 0], zo[0, 1] = o00, o01
-            if no > 1:
-                zo[1, 0], zo[1, 1] = o10, o11
+def _pair8(xa, sa, za, ua, xb, sb, zb, ub, out, accumulate, so, zo, uo, lowpass):
+    """Two paths of at most 8 sections in one loop: ``out = ya + yb`` or ``(out + ya) + yb``,
+    then, with ``lowpass``, through ``so`` (at most 2 sections). The per-path arithmetic of
+    ``_cascade8``; ``za``, ``zb`` and (with ``lowpass``) ``zo`` updated in place."""
+    _c_filters.pair8(xa, sa, za, ua, xb, sb, zb, ub, out, accumulate, so, zo, uo, lowpass,
+                     xa.shape[0], sa.shape[0], sb.shape[0], so.shape[0])
+
 
 #: Run the sections compiled (set False for scipy's sosfilt, the reference path).
-_COMPILED = _njit is not None
+_COMPILED = True
 
 
 def _sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray, out: np.ndarray | None = None,
