@@ -26,10 +26,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-try:  # numba is a dependency (pyproject); the numpy path below stays as the reference and fallback
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - numba missing
-    _njit = None
+from . import _c_filters  # the numpy path below stays as the reference (``_COMPILED = False``)
 
 __all__ = [
     "VehicleModelError",
@@ -137,8 +134,8 @@ class DamperMap:
 
         Speed: arrays go through a compiled loop (``_force_compiled``) doing the
         numpy path's arithmetic operation for operation (equal to the last bit,
-        NaN and clamping included; ``tests/test_vehicle.py``); the numpy path
-        (``_force_n_numpy``) is the fallback and the reference. Measured on the
+        NaN and clamping included; ``tests/test_c_filters.py``); the numpy path
+        (``_force_n_numpy``) is the reference. Measured on the
         benchmark's drive (60 s chunks, 1 kHz): 30 M lookups/s -> about 200 M/s.
         """
         if _COMPILED:
@@ -205,56 +202,25 @@ class DamperMap:
         return DamperMap(self.velocity_mps, self.current_a, self.force_table_n * factor)
 
 
-if _njit is not None:
-    @_njit(cache=True, nogil=True, error_model="numpy")
-    def _force_compiled(v, c, vg, cg, table, slopes, scale, uniform, out):  # pragma: no cover - compiled
-        """``DamperMap._force_n_numpy`` per element, the same operations in the same order.
+def _force_compiled(v, c, vg, cg, table, slopes, scale, uniform, out):
+    """``DamperMap._force_n_numpy`` per element, the same operations in the same order (C,
+    estimator/_c/filters.c); ``v``, ``c``, ``out`` float64 of one length, the rest from
+    ``DamperMap._lookup_tables``.
 
-        Current: clamped, ``k = searchsorted(grid, c, 'right') - 1`` clipped to
-        ``[0, I - 2]`` (counted branch-free), ``t = (c - grid[k]) / (grid[k+1] - grid[k])``.
-        Velocity: each row as ``np.interp`` does it, ``slope[j] * (v - vg[j]) + f[j]``
-        inside (``slope * 0 + f[j]`` is ``f[j]`` on a grid point), the end values
-        beyond the grid and at its last point; then ``lo + t * (hi - lo)``.
-        NaN in, NaN out. Branch-free on a uniform grid, so LLVM vectorises the loop.
-        """
-        ni = cg.shape[0]
-        nj = vg.shape[0]
-        v0 = vg[0]
-        v_end = vg[nj - 1]
-        for n in range(v.shape[0]):
-            x = v[n]
-            cn = c[n]
-            cc = min(max(cn, cg[0]), cg[ni - 1])
-            k = 0
-            for i in range(1, ni - 1):
-                k += cg[i] <= cc
-            t = (cc - cg[k]) / (cg[k + 1] - cg[k])
-            xx = min(max(x, v0), v_end)
-            if x != x:
-                xx = v0  # NaN: any in-range index; the result is NaN below
-            j = min(max(int((xx - v0) * scale), 0), nj - 2)
-            if uniform:
-                j -= vg[j] > xx
-                j += vg[j + 1] <= xx
-                j = min(max(j, 0), nj - 2)
-            else:
-                while j > 0 and vg[j] > xx:
-                    j -= 1
-                while j < nj - 2 and vg[j + 1] <= xx:
-                    j += 1
-            dv = xx - vg[j]
-            lo = slopes[k, j] * dv + table[k, j]
-            hi = slopes[k + 1, j] * dv + table[k + 1, j]
-            if xx >= v_end:
-                lo = table[k, nj - 1]
-                hi = table[k + 1, nj - 1]
-            f = lo + t * (hi - lo)
-            if (x != x) | (cn != cn):
-                f = np.nan
-            out[n] = f
+    Current: clamped, ``k = searchsorted(grid, c, 'right') - 1`` clipped to
+    ``[0, I - 2]`` (counted branch-free), ``t = (c - grid[k]) / (grid[k+1] - grid[k])``.
+    Velocity: each row as ``np.interp`` does it, ``slope[j] * (v - vg[j]) + f[j]``
+    inside (``slope * 0 + f[j]`` is ``f[j]`` on a grid point), the end values
+    beyond the grid and at its last point; then ``lo + t * (hi - lo)``.
+    NaN in, NaN out. On a uniform grid the bracket is the seed ``int((v - vg[0]) * scale)``
+    corrected by at most one step each way (no search).
+    """
+    _c_filters.damper_force(v, c, vg, cg, table, slopes, float(scale), bool(uniform), out,
+                            v.shape[0], cg.shape[0], vg.shape[0])
+
 
 #: Use the compiled lookup (set False to run the numpy reference path).
-_COMPILED = _njit is not None
+_COMPILED = True
 
 
 @dataclass(frozen=True)

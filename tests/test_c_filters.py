@@ -3,6 +3,7 @@
 - The sections (``chain._cascade8``, ``_pair8``, ``_sosfilt``, ``RoadChain.road``): scipy.signal's
   ``sosfilt`` and the chain's scipy path (``chain._COMPILED = False``), bit for bit (but for the sign
   of a NaN after an infinite input, which neither numba's loops nor these kept equal to scipy's).
+- The damper map (``vehicle._force_compiled``): ``DamperMap._force_n_numpy``, bit for bit (NaN included).
 - A buffer shorter than the sizes given, or a section count out of range, raises ValueError.
 """
 
@@ -14,8 +15,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from estimator import _c_filters, chain
-from estimator.vehicle import THESIS_QUARTER_CAR
+from estimator import _c_filters, chain, vehicle
+from estimator.vehicle import THESIS_QUARTER_CAR, DamperMap
 
 
 def _rng(seed: int) -> np.random.Generator:
@@ -176,3 +177,54 @@ def test_sections_written_arrays_must_be_writable_contiguous():
         chain._cascade8(x, sos, zi, np.zeros(10), False, True)
     with pytest.raises((TypeError, BufferError, ValueError)):
         chain._cascade8(x, sos, np.zeros((2, 4))[:, ::2], np.zeros(10), False, True)  # not contiguous
+
+
+# --------------------------------------------------------------------------- damper map
+def _maps(rng):
+    yield THESIS_QUARTER_CAR.damper
+    for ni in (2, 3, 5):
+        for nj in (2, 3, 31):
+            for uniform in (True, False):
+                vg = np.linspace(-1.5, 1.5, nj) if uniform else np.unique(rng.uniform(-2.0, 2.0, nj))
+                if vg.size < 2:
+                    continue
+                f = np.sign(vg)[None, :] * np.abs(rng.normal(size=(ni, vg.size))) * 1000.0
+                yield DamperMap(vg, np.sort(rng.uniform(0.1, 2.0, ni)), f)
+
+
+def test_damper_force_is_the_numpy_path_bit_for_bit():
+    rng = _rng(4)
+    for m in _maps(rng):
+        n = 2000
+        v, c = rng.normal(scale=1.0, size=n), rng.uniform(-0.5, 2.5, size=n)
+        v[:m.velocity_mps.size] = m.velocity_mps  # on the grid
+        c[:m.current_a.size] = m.current_a
+        v[100:110] = [np.nan, np.inf, -np.inf, -0.0, 0.0, m.velocity_mps[-1], m.velocity_mps[0], 5.0, -5.0, 0.0]
+        c[110:116] = [np.nan, np.inf, -np.inf, 0.0, m.current_a[-1], m.current_a[0]]
+        got = m.force_n(v, c)
+        assert _same(got, m._force_n_numpy(v, c)), m.force_table_n.shape
+        assert np.isnan(got[100]) and np.isnan(got[110])
+    m = THESIS_QUARTER_CAR.damper
+    assert float(m.force_n(0.5, 1.0)) == float(m._force_n_numpy(0.5, 1.0))
+    assert _same(m.force_n(np.zeros((3, 4)), 1.0), m._force_n_numpy(np.zeros((3, 4)), 1.0))  # broadcast, 2-D
+
+
+def test_damper_force_is_the_numpy_path_when_not_compiled(monkeypatch):
+    m = THESIS_QUARTER_CAR.damper
+    v, c = _rng(5).normal(size=50), np.full(50, 0.9)
+    monkeypatch.setattr(vehicle, "_COMPILED", False)
+    assert _same(m.force_n(v, c), m._force_n_numpy(v, c))
+
+
+def test_damper_force_wrong_sizes_raise_value_error():
+    x, out = np.zeros(10), np.zeros(10)
+    m = THESIS_QUARTER_CAR.damper
+    vg, cg, table, slopes, scale, uniform = m._lookup_tables()
+    force = _c_filters.damper_force
+    good = dict(v=x, c=x, vg=vg, cg=cg, table=table, slopes=slopes, scale=scale, uniform=uniform, out=out, n=10,
+                ni=cg.size, nj=vg.size)
+    force(*good.values())
+    for change in [{"n": 11}, {"c": x[:9]}, {"out": out[:9]}, {"vg": vg[:-1]}, {"cg": cg[:-1]},
+                   {"table": table[:-1]}, {"slopes": slopes[:-1]}, {"ni": 1}, {"nj": 1}, {"ni": 2**62}]:
+        with pytest.raises(ValueError):
+            force(*(good | change).values())

@@ -2,6 +2,7 @@
  *
  * - cascade8, pair8: second-order sections in direct form II transposed, scipy.signal's _sosfilt
  *   arithmetic in its order (estimator.chain._cascade8, _pair8).
+ * - damper_force: the damper map's bilinear, clamped lookup (estimator.vehicle._force_compiled).
  */
 #include "common.h"
 
@@ -384,9 +385,103 @@ done:
     return res;
 }
 
+/* --------------------------------------------------------------------------- damper map */
+
+/* Python's max(a, b) and min(a, b) (numba's too): the first argument unless the second compares
+ * greater (less), so a NaN first argument is kept and a NaN second one is not. */
+static inline double py_max(double a, double b) { return b > a ? b : a; }
+static inline double py_min(double a, double b) { return b < a ? b : a; }
+static inline Py_ssize_t idx_max(Py_ssize_t a, Py_ssize_t b) { return b > a ? b : a; }
+static inline Py_ssize_t idx_min(Py_ssize_t a, Py_ssize_t b) { return b < a ? b : a; }
+
+/* DamperMap._force_n_numpy per element, the same operations in the same order
+ * (estimator.vehicle._force_compiled documents the steps). */
+static void damper_force_run(const double *v, const double *c, const double *vg, const double *cg,
+                             const double *table, const double *slopes, double scale, int uniform, double *out,
+                             Py_ssize_t n, Py_ssize_t ni, Py_ssize_t nj)
+{
+    const double v0 = vg[0], v_end = vg[nj - 1];
+    const double c0 = cg[0], c_end = cg[ni - 1];
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double x = v[i], cn = c[i];
+        const double cc = py_min(py_max(cn, c0), c_end);
+        Py_ssize_t k = 0;
+        for (Py_ssize_t m = 1; m < ni - 1; m++)
+            k += cg[m] <= cc;
+        double xx = py_min(py_max(x, v0), v_end);
+        if (x != x)
+            xx = v0; /* NaN: any in-range index; the result is NaN below */
+        Py_ssize_t j = idx_min(idx_max((Py_ssize_t)((xx - v0) * scale), 0), nj - 2);
+        if (uniform) {
+            j -= vg[j] > xx;
+            j += vg[j + 1] <= xx;
+            j = idx_min(idx_max(j, 0), nj - 2);
+        } else {
+            while (j > 0 && vg[j] > xx)
+                j--;
+            while (j < nj - 2 && vg[j + 1] <= xx)
+                j++;
+        }
+        const double dv = xx - vg[j];
+        const double t = (cc - cg[k]) / (cg[k + 1] - cg[k]);
+        double lo = slopes[k * (nj - 1) + j] * dv + table[k * nj + j];
+        double hi = slopes[(k + 1) * (nj - 1) + j] * dv + table[(k + 1) * nj + j];
+        if (xx >= v_end) {
+            lo = table[k * nj + nj - 1];
+            hi = table[(k + 1) * nj + nj - 1];
+        }
+        double f = lo + t * (hi - lo);
+        if ((x != x) | (cn != cn))
+            f = NAN;
+        out[i] = f;
+    }
+}
+
+PyDoc_STRVAR(damper_force_doc,
+"damper_force(v, c, vg, cg, table, slopes, scale, uniform, out, n, ni, nj)\n--\n\n"
+"out[:n] = the damper map's force at velocities v and currents c: velocity grid vg (nj >= 2),\n"
+"current grid cg (ni >= 2), forces table (ni x nj), np.interp's slopes (ni x nj-1), the bracket\n"
+"seed's scale and whether the velocity grid is uniform. float64, C-contiguous.");
+
+static PyObject *damper_force(PyObject *self, PyObject *args)
+{
+    Py_buffer v, c, vg, cg, table, slopes, out;
+    double scale;
+    int uniform;
+    Py_ssize_t n, ni, nj;
+    PyObject *res = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*dpw*nnn", &v, &c, &vg, &cg, &table, &slopes, &scale, &uniform, &out,
+                          &n, &ni, &nj))
+        return NULL;
+    if (ni < 2 || nj < 2 || ni > PY_SSIZE_T_MAX / 8 / nj) {
+        PyErr_Format(PyExc_ValueError, "a damper map needs at least 2 currents and 2 velocities, %zd and %zd were given",
+                     ni, nj);
+        goto done;
+    }
+    if (ra_check_len(&v, n, 8, "v") < 0 || ra_check_len(&c, n, 8, "c") < 0 || ra_check_len(&vg, nj, 8, "vg") < 0
+        || ra_check_len(&cg, ni, 8, "cg") < 0 || ra_check_len(&table, ni * nj, 8, "table") < 0
+        || ra_check_len(&slopes, ni * (nj - 1), 8, "slopes") < 0 || ra_check_len(&out, n, 8, "out") < 0)
+        goto done;
+    Py_BEGIN_ALLOW_THREADS
+    damper_force_run(v.buf, c.buf, vg.buf, cg.buf, table.buf, slopes.buf, scale, uniform, out.buf, n, ni, nj);
+    Py_END_ALLOW_THREADS
+    res = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&v);
+    PyBuffer_Release(&c);
+    PyBuffer_Release(&vg);
+    PyBuffer_Release(&cg);
+    PyBuffer_Release(&table);
+    PyBuffer_Release(&slopes);
+    PyBuffer_Release(&out);
+    return res;
+}
+
 static PyMethodDef methods[] = {
     {"cascade8", cascade8, METH_VARARGS, cascade8_doc},
     {"pair8", pair8, METH_VARARGS, pair8_doc},
+    {"damper_force", damper_force, METH_VARARGS, damper_force_doc},
     {NULL, NULL, 0, NULL},
 };
 
