@@ -28,9 +28,9 @@ error, for any spacing.
 
 Speed: the recursion is linear, so it is run in the modal coordinates of
 ``S`` (two complex first-order recursions, one per conjugate pole pair),
-compiled (``_modal_chunk``, the arithmetic of ``scipy.signal.lfilter`` with the
-modal initial state as ``zi``, which it replaced; lfilter remains the path
-without numba). ``S = expm(A dt)`` is :func:`estimator.dsp.expm`: no scipy is
+compiled (``_modal_chunk``, C, the arithmetic of ``scipy.signal.lfilter`` with the
+modal initial state as ``zi``, which it replaced; ``tests/test_dsp.py`` compares the
+two). ``S = expm(A dt)`` is :func:`estimator.dsp.expm`: no scipy is
 imported by this module (``roadahead process`` is a fresh process per drive,
 and scipy.signal alone took 0.66 s to import).
 
@@ -55,13 +55,10 @@ from typing import Any
 
 import numpy as np
 
+from . import _c_filters
 from .dsp import expm
 from .profile_io import ProfileError
 
-try:  # numba is a dependency (pyproject); without it the batch runs row by row
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - numba missing
-    _njit = None
 
 __all__ = [
     "ProfileError",
@@ -252,21 +249,10 @@ def _rectified_slope(
     _, _, lam, g, w, t = _discrete_modes(dx / GOLDEN_CAR.speed_mps)
     state = t @ z0  # modal initial state, one value per kept mode
     rs = np.empty(u.size)
-    if _njit is None:  # pragma: no cover - numba missing: scipy's lfilter, the reference
-        import scipy.signal
-
-        a_coefs = [np.array([1.0, -lam_j]) for lam_j in lam]
     for lo in range(0, u.size, _CHUNK_STEPS):
         uc = u[lo : lo + _CHUNK_STEPS]
         out = np.zeros(uc.size)
-        if _njit is not None:
-            _modal_chunk(np.ascontiguousarray(uc), lam, g, w, state, out)
-        else:  # pragma: no cover - numba missing
-            for j in range(lam.size):
-                # m[i] = lam m[i-1] + g u[i] with m[-1] = state: zi = lam * state.
-                m, _ = scipy.signal.lfilter([g[j]], a_coefs[j], uc, zi=[lam[j] * state[j]])
-                out += 2.0 * (w[j] * m).real  # the conjugate mode gives the conjugate
-                state[j] = m[-1]
+        _modal_chunk(np.ascontiguousarray(uc), lam, g, w, state, out)
         rs[lo : lo + uc.size] = np.abs(out)
     return rs
 
@@ -315,101 +301,48 @@ def iri_m_per_km(elevation_m: Any, spacing_m: float, *, initial_slope_length_m: 
     return float(1000.0 * rs.mean())
 
 
-if _njit is not None:
-    @_njit(cache=True, nogil=True, error_model="numpy")
-    def _modal_chunk(u, lam, g, w, state, out):  # pragma: no cover - compiled
-        """``out += 2 Re(w_j m_j)`` over the modes of one chunk, ``m_j[i] = lam_j m_j[i-1] + g_j u[i]``
-        from ``m_j[-1] = state[j]``; ``state`` updated to each mode's last ``m_j`` (the next chunk's start).
+def _writable(a: np.ndarray, dtype, name: str) -> np.ndarray:
+    """``a`` itself (a kernel writes into it): C-contiguous of ``dtype``, else TypeError."""
+    if not (isinstance(a, np.ndarray) and a.dtype == dtype and a.flags.c_contiguous):
+        raise TypeError(f"{name} must be a C-contiguous {np.dtype(dtype).name} array")
+    return a
 
-        What ``scipy.signal.lfilter([g], [1, -lam], u, zi=[lam * s])`` computes on a real ``u``, in its
-        order: the initial ``z = lam s``, then per sample ``y = z + g u`` and ``z = lam y`` (complex,
-        per component), the modes accumulated one after the other as ``out += 2 Re(w y)``
-        (``tests/test_iri.py`` compares it with lfilter).
-        """
-        for j in range(lam.shape[0]):
-            lr, li, gr, gi = lam[j].real, lam[j].imag, g[j].real, g[j].imag
-            wr, wi = w[j].real, w[j].imag
-            sr, si = state[j].real, state[j].imag
-            zr, zi = lr * sr - li * si, lr * si + li * sr
-            yr = sr
-            yi = si
-            for i in range(u.shape[0]):
-                x = u[i]
-                yr = zr + gr * x
-                yi = zi + gi * x
-                zr = lr * yr - li * yi
-                zi = li * yr + lr * yi
-                out[i] += 2.0 * (wr * yr - wi * yi)
-            state[j] = complex(yr, yi)
 
-    @_njit(cache=True, nogil=True, error_model="numpy")
-    def _modal_rs(u, lam, g, w, state, rs):  # pragma: no cover - compiled
-        """``RS`` of each row: the modal recursions of ``_rectified_slope`` with lfilter's arithmetic.
+def _modal_chunk(u, lam, g, w, state, out):
+    """``out += 2 Re(w_j m_j)`` over the modes of one chunk, ``m_j[i] = lam_j m_j[i-1] + g_j u[i]``
+    from ``m_j[-1] = state[j]``; ``state`` updated to each mode's last ``m_j`` (the next chunk's start).
 
-        ``scipy.signal.lfilter([g], [1, -lam], u, zi=[lam * s])`` on a real
-        ``u`` computes ``y = z + g u`` and then ``z = lam y`` (complex); this is
-        written out per component in the same order, and the output summed
-        over the modes in their order, ``(0 + 2 Re(w0 y0)) + 2 Re(w1 y1)``. The
-        recursion is latency-bound, so two rows and both modes of the Golden
-        Car run in one loop (four independent chains): 15 -> ~4 us a row.
-        """
-        nr, ns = u.shape
-        nm = lam.shape[0]
-        if nm != 2:
-            for r in range(nr):
-                for i in range(ns):
-                    rs[r, i] = 0.0
-                for j in range(nm):
-                    lr, li, gr, gi = lam[j].real, lam[j].imag, g[j].real, g[j].imag
-                    wr, wi = w[j].real, w[j].imag
-                    sr, si = state[r, j].real, state[r, j].imag
-                    zr, zi = lr * sr - li * si, lr * si + li * sr
-                    for i in range(ns):
-                        x = u[r, i]
-                        yr = zr + gr * x
-                        yi = zi + gi * x
-                        zr = lr * yr - li * yi
-                        zi = li * yr + lr * yi
-                        rs[r, i] += 2.0 * (wr * yr - wi * yi)
-                for i in range(ns):
-                    rs[r, i] = abs(rs[r, i])
-            return
-        ar, ai, br, bi = lam[0].real, lam[0].imag, lam[1].real, lam[1].imag
-        gar, gai, gbr, gbi = g[0].real, g[0].imag, g[1].real, g[1].imag
-        war, wai, wbr, wbi = w[0].real, w[0].imag, w[1].real, w[1].imag
-        for r0 in range(0, nr, 2):
-            r1 = min(r0 + 1, nr - 1)  # an odd last row runs twice (same result)
-            s0 = state[r0, 0]
-            s1 = state[r0, 1]
-            t0 = state[r1, 0]
-            t1 = state[r1, 1]
-            p_r, p_i = ar * s0.real - ai * s0.imag, ar * s0.imag + ai * s0.real  # row r0, mode 0
-            q_r, q_i = br * s1.real - bi * s1.imag, br * s1.imag + bi * s1.real  # row r0, mode 1
-            m_r, m_i = ar * t0.real - ai * t0.imag, ar * t0.imag + ai * t0.real  # row r1, mode 0
-            n_r, n_i = br * t1.real - bi * t1.imag, br * t1.imag + bi * t1.real  # row r1, mode 1
-            for i in range(ns):
-                x = u[r0, i]
-                yr = p_r + gar * x
-                yi = p_i + gai * x
-                p_r = ar * yr - ai * yi
-                p_i = ai * yr + ar * yi
-                out0 = 0.0 + 2.0 * (war * yr - wai * yi)
-                yr = q_r + gbr * x
-                yi = q_i + gbi * x
-                q_r = br * yr - bi * yi
-                q_i = bi * yr + br * yi
-                rs[r0, i] = abs(out0 + 2.0 * (wbr * yr - wbi * yi))
-                x = u[r1, i]
-                yr = m_r + gar * x
-                yi = m_i + gai * x
-                m_r = ar * yr - ai * yi
-                m_i = ai * yr + ar * yi
-                out1 = 0.0 + 2.0 * (war * yr - wai * yi)
-                yr = n_r + gbr * x
-                yi = n_i + gbi * x
-                n_r = br * yr - bi * yi
-                n_i = bi * yr + br * yi
-                rs[r1, i] = abs(out1 + 2.0 * (wbr * yr - wbi * yi))
+    What ``scipy.signal.lfilter([g], [1, -lam], u, zi=[lam * s])`` computes on a real ``u``, in its
+    order: the initial ``z = lam s``, then per sample ``y = z + g u`` and ``z = lam y`` (complex,
+    per component), the modes accumulated one after the other as ``out += 2 Re(w y)``
+    (``tests/test_dsp.py`` compares it with lfilter). C (estimator/_c/filters.c); ``u`` and ``out``
+    float64, ``lam``, ``g``, ``w`` and ``state`` complex128.
+    """
+    u = np.ascontiguousarray(u, dtype=np.float64)
+    lam, g, w = (np.ascontiguousarray(a, dtype=np.complex128) for a in (lam, g, w))
+    _c_filters.modal_chunk(u, lam, g, w, _writable(state, np.complex128, "state"),
+                           _writable(out, np.float64, "out"), u.shape[0], lam.shape[0])
+
+
+def _modal_rs(u, lam, g, w, state, rs):
+    """``RS`` of each row: the modal recursions of ``_rectified_slope`` with lfilter's arithmetic.
+
+    ``scipy.signal.lfilter([g], [1, -lam], u, zi=[lam * s])`` on a real
+    ``u`` computes ``y = z + g u`` and then ``z = lam y`` (complex); this is
+    written out per component in the same order, and the output summed
+    over the modes in their order, ``(0 + 2 Re(w0 y0)) + 2 Re(w1 y1)``. The
+    recursion is latency-bound, so two rows and both modes of the Golden
+    Car run in one loop (four independent chains). C (estimator/_c/filters.c):
+    ``u``, ``rs`` float64 (rows, steps), ``state`` complex128 (rows, modes).
+    """
+    u = np.ascontiguousarray(u, dtype=np.float64)
+    lam, g, w = (np.ascontiguousarray(a, dtype=np.complex128) for a in (lam, g, w))
+    state = np.ascontiguousarray(state, dtype=np.complex128)
+    if u.ndim != 2 or rs.shape != u.shape or state.shape != (u.shape[0], lam.shape[0]):
+        raise ValueError(f"u and rs must be (rows, steps) and state (rows, modes): {u.shape}, {rs.shape}, "
+                         f"{state.shape} were given")
+    _c_filters.modal_rs(u, lam, g, w, state, _writable(rs, np.float64, "rs"), u.shape[0], u.shape[1],
+                        lam.shape[0])
 
 
 def iri_m_per_km_batch(elevations_m: Any, spacing_m: float, *,
@@ -436,8 +369,6 @@ def iri_m_per_km_batch(elevations_m: Any, spacing_m: float, *,
         raise ProfileError(f"elevations_m must be 2-D (one profile per row), shape {y.shape} was given")
     if y.shape[0] == 0:
         return np.empty(0)
-    if _njit is None:
-        return np.array([iri_m_per_km(row, dx, initial_slope_length_m=initial_slope_length_m) for row in y])
     if not np.all(np.isfinite(y)):
         bad = np.argwhere(~np.isfinite(y))[0]
         raise ProfileError(f"elevation_m must be finite, elevations_m[{bad[0]}, {bad[1]}] = "

@@ -4,6 +4,8 @@
   ``sosfilt`` and the chain's scipy path (``chain._COMPILED = False``), bit for bit (but for the sign
   of a NaN after an infinite input, which neither numba's loops nor these kept equal to scipy's).
 - The damper map (``vehicle._force_compiled``): ``DamperMap._force_n_numpy``, bit for bit (NaN included).
+- The Golden Car's modal recursions (``iri._modal_chunk``, ``_modal_rs``): the same recursion in Python
+  floats, operation for operation, bit for bit (and lfilter to rounding, ``tests/test_dsp.py``).
 - A buffer shorter than the sizes given, or a section count out of range, raises ValueError.
 """
 
@@ -15,7 +17,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from estimator import _c_filters, chain, vehicle
+from estimator import _c_filters, chain, iri, vehicle
 from estimator.vehicle import THESIS_QUARTER_CAR, DamperMap
 
 
@@ -228,3 +230,95 @@ def test_damper_force_wrong_sizes_raise_value_error():
                    {"table": table[:-1]}, {"slopes": slopes[:-1]}, {"ni": 1}, {"nj": 1}, {"ni": 2**62}]:
         with pytest.raises(ValueError):
             force(*(good | change).values())
+
+
+# --------------------------------------------------------------------------- IRI modal recursions
+def _modal_reference(u, lam, g, w, state):
+    """``_modal_chunk``'s recursion in Python floats, the same operations in the same order."""
+    out = [0.0] * len(u)
+    state = list(state)
+    for j in range(len(lam)):
+        lr, li, gr, gi = lam[j].real, lam[j].imag, g[j].real, g[j].imag
+        wr, wi = w[j].real, w[j].imag
+        sr, si = state[j].real, state[j].imag
+        zr, zi = lr * sr - li * si, lr * si + li * sr
+        yr, yi = sr, si
+        for i, x in enumerate(u):
+            x = float(x)
+            yr = zr + gr * x
+            yi = zi + gi * x
+            zr = lr * yr - li * yi
+            zi = li * yr + lr * yi
+            out[i] += 2.0 * (wr * yr - wi * yi)
+        state[j] = complex(yr, yi)
+    return np.array(out, dtype=float), np.array(state, dtype=complex)
+
+
+def _modes(rng, k):
+    lam = rng.uniform(0.5, 0.999, k) * np.exp(1j * rng.uniform(0.0, np.pi, k))
+    return lam, rng.normal(size=k) + 1j * rng.normal(size=k), rng.normal(size=k) + 1j * rng.normal(size=k)
+
+
+def test_modal_chunk_is_the_python_recursion_bit_for_bit():
+    rng = _rng(6)
+    for k in (1, 2, 3):
+        for n in (0, 1, 2, 300):
+            lam, g, w = _modes(rng, k)
+            u = _signal(rng, n)
+            state = rng.normal(size=k) + 1j * rng.normal(size=k)
+            ref, ref_state = _modal_reference(u, lam, g, w, state)
+            out = np.zeros(n)
+            iri._modal_chunk(u, lam, g, w, state, out)
+            assert _same(out, ref) and _same(state, ref_state), (k, n)
+
+
+def test_modal_rs_is_modal_chunk_per_row_bit_for_bit():
+    rng = _rng(7)
+    for k in (1, 2, 3):
+        for nr, ns in [(1, 1), (2, 5), (3, 200), (5, 37)]:  # odd row counts too
+            lam, g, w = _modes(rng, k)
+            u = rng.normal(size=(nr, ns))
+            state = rng.normal(size=(nr, k)) + 1j * rng.normal(size=(nr, k))
+            rs = np.empty((nr, ns))
+            iri._modal_rs(u, lam, g, w, state, rs)
+            for r in range(nr):
+                out = np.zeros(ns)
+                iri._modal_chunk(u[r], lam, g, w, state[r].copy(), out)
+                assert _same(rs[r], np.abs(out)), (k, nr, ns, r)
+
+
+def test_iri_batch_is_the_single_profile_iri():
+    rng = _rng(8)
+    y = np.cumsum(rng.normal(scale=1e-3, size=(5, 900)), axis=1)
+    batch = iri.iri_m_per_km_batch(y, 0.1)
+    single = np.array([iri.iri_m_per_km(row, 0.1) for row in y])
+    np.testing.assert_allclose(batch, single, rtol=1e-13)
+
+
+def test_modal_wrong_sizes_raise_value_error():
+    x, out = np.zeros(10), np.zeros(10)
+    lam, g, w = _modes(_rng(10), 2)
+    state = np.zeros(2, dtype=complex)
+    chunk = _c_filters.modal_chunk
+    chunk(x, lam, g, w, state, out, 10, 2)
+    for args in [(x, lam, g, w, state, out, 11, 2), (x, lam, g, w, state, out, 10, 3),
+                 (x, lam, g, w, state.real.copy(), out, 10, 2), (x, lam, g[:1], w, state, out, 10, 2)]:
+        with pytest.raises(ValueError):
+            chunk(*args)
+    u, rs, st = np.zeros((3, 4)), np.zeros((3, 4)), np.zeros((3, 2), dtype=complex)
+    modal_rs = _c_filters.modal_rs
+    modal_rs(u, lam, g, w, st, rs, 3, 4, 2)
+    for args in [(u, lam, g, w, st, rs, 4, 4, 2), (u, lam, g, w, st, rs[:2], 3, 4, 2),
+                 (u, lam, g, w, st[:2], rs, 3, 4, 2), (u, lam, g, w, st, rs, 3, 4, 3),
+                 (u, lam, g, w, st, rs, -1, 4, 2), (u, lam, g, w, st, rs, 2**40, 2**40, 2)]:
+        with pytest.raises(ValueError):
+            modal_rs(*args)
+
+
+def test_modal_written_arrays_must_be_complex_or_float64():
+    x = np.zeros(10)
+    lam, g, w = _modes(_rng(12), 2)
+    with pytest.raises(TypeError):
+        iri._modal_chunk(x, lam, g, w, np.zeros(4), np.zeros(10))  # float64 state: not complex
+    with pytest.raises(TypeError):
+        iri._modal_rs(np.zeros((2, 10)), lam, g, w, np.zeros((2, 2), complex), np.zeros((2, 10), np.float32))

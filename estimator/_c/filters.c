@@ -3,6 +3,10 @@
  * - cascade8, pair8: second-order sections in direct form II transposed, scipy.signal's _sosfilt
  *   arithmetic in its order (estimator.chain._cascade8, _pair8).
  * - damper_force: the damper map's bilinear, clamped lookup (estimator.vehicle._force_compiled).
+ * - modal_chunk, modal_rs: the Golden Car's modal recursions, scipy.signal.lfilter's arithmetic
+ *   (estimator.iri._modal_chunk, _modal_rs).
+ *
+ * Complex arrays (complex128) come in as interleaved (real, imaginary) doubles.
  */
 #include "common.h"
 
@@ -478,10 +482,178 @@ done:
     return res;
 }
 
+/* --------------------------------------------------------------------------- IRI modal recursions
+ *
+ * Per mode m[i] = lam m[i-1] + g u[i] from m[-1] = s, as scipy.signal.lfilter([g], [1, -lam], u,
+ * zi=[lam s]) computes it on a real u: z = lam s, then per sample y = z + g u, z = lam y, written
+ * out per component in lfilter's order.
+ */
+
+static void modal_chunk_run(const double *u, const double *lam, const double *g, const double *w, double *state,
+                            double *out, Py_ssize_t n, Py_ssize_t nm)
+{
+    for (Py_ssize_t j = 0; j < nm; j++) {
+        const double lr = lam[2 * j], li = lam[2 * j + 1], gr = g[2 * j], gi = g[2 * j + 1];
+        const double wr = w[2 * j], wi = w[2 * j + 1];
+        const double sr = state[2 * j], si = state[2 * j + 1];
+        double zr = lr * sr - li * si, zi = lr * si + li * sr;
+        double yr = sr, yi = si;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            const double x = u[i];
+            yr = zr + gr * x;
+            yi = zi + gi * x;
+            zr = lr * yr - li * yi;
+            zi = li * yr + lr * yi;
+            out[i] += 2.0 * (wr * yr - wi * yi);
+        }
+        state[2 * j] = yr;
+        state[2 * j + 1] = yi;
+    }
+}
+
+PyDoc_STRVAR(modal_chunk_doc,
+"modal_chunk(u, lam, g, w, state, out, n, nm)\n--\n\n"
+"out[:n] += 2 Re(w_j m_j) over nm modes, m_j[i] = lam_j m_j[i-1] + g_j u[i] from m_j[-1] = state[j];\n"
+"state updated to each mode's last m_j. u, out float64; lam, g, w, state complex128.");
+
+static PyObject *modal_chunk(PyObject *self, PyObject *args)
+{
+    Py_buffer u, lam, g, w, state, out;
+    Py_ssize_t n, nm;
+    PyObject *res = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*w*w*nn", &u, &lam, &g, &w, &state, &out, &n, &nm))
+        return NULL;
+    if (ra_check_len(&u, n, 8, "u") < 0 || ra_check_len(&lam, nm, 16, "lam") < 0 || ra_check_len(&g, nm, 16, "g") < 0
+        || ra_check_len(&w, nm, 16, "w") < 0 || ra_check_len(&state, nm, 16, "state") < 0
+        || ra_check_len(&out, n, 8, "out") < 0)
+        goto done;
+    Py_BEGIN_ALLOW_THREADS
+    modal_chunk_run(u.buf, lam.buf, g.buf, w.buf, state.buf, out.buf, n, nm);
+    Py_END_ALLOW_THREADS
+    res = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&u);
+    PyBuffer_Release(&lam);
+    PyBuffer_Release(&g);
+    PyBuffer_Release(&w);
+    PyBuffer_Release(&state);
+    PyBuffer_Release(&out);
+    return res;
+}
+
+/* RS of each of nr rows of ns steps (u, rs: nr x ns; state: nr x nm). Two modes (the Golden Car):
+ * two rows and both modes in one loop, four independent recursions, the output summed over the
+ * modes as (0 + 2 Re(w0 y0)) + 2 Re(w1 y1); other mode counts row by row, mode by mode. */
+static void modal_rs_run(const double *u, const double *lam, const double *g, const double *w, const double *state,
+                         double *rs, Py_ssize_t nr, Py_ssize_t ns, Py_ssize_t nm)
+{
+    if (nm != 2) {
+        for (Py_ssize_t r = 0; r < nr; r++) {
+            const double *ur = u + r * ns;
+            double *rr = rs + r * ns;
+            for (Py_ssize_t i = 0; i < ns; i++)
+                rr[i] = 0.0;
+            for (Py_ssize_t j = 0; j < nm; j++) {
+                const double lr = lam[2 * j], li = lam[2 * j + 1], gr = g[2 * j], gi = g[2 * j + 1];
+                const double wr = w[2 * j], wi = w[2 * j + 1];
+                const double sr = state[2 * (r * nm + j)], si = state[2 * (r * nm + j) + 1];
+                double zr = lr * sr - li * si, zi = lr * si + li * sr;
+                for (Py_ssize_t i = 0; i < ns; i++) {
+                    const double x = ur[i];
+                    const double yr = zr + gr * x;
+                    const double yi = zi + gi * x;
+                    zr = lr * yr - li * yi;
+                    zi = li * yr + lr * yi;
+                    rr[i] += 2.0 * (wr * yr - wi * yi);
+                }
+            }
+            for (Py_ssize_t i = 0; i < ns; i++)
+                rr[i] = fabs(rr[i]);
+        }
+        return;
+    }
+    const double ar = lam[0], ai = lam[1], br = lam[2], bi = lam[3];
+    const double gar = g[0], gai = g[1], gbr = g[2], gbi = g[3];
+    const double war = w[0], wai = w[1], wbr = w[2], wbi = w[3];
+    for (Py_ssize_t r0 = 0; r0 < nr; r0 += 2) {
+        const Py_ssize_t r1 = r0 + 1 < nr - 1 ? r0 + 1 : nr - 1; /* an odd last row runs twice (same result) */
+        const double *s = state + 4 * r0, *t = state + 4 * r1; /* row's [mode 0 re, im, mode 1 re, im] */
+        double p_r = ar * s[0] - ai * s[1], p_i = ar * s[1] + ai * s[0]; /* row r0, mode 0 */
+        double q_r = br * s[2] - bi * s[3], q_i = br * s[3] + bi * s[2]; /* row r0, mode 1 */
+        double m_r = ar * t[0] - ai * t[1], m_i = ar * t[1] + ai * t[0]; /* row r1, mode 0 */
+        double n_r = br * t[2] - bi * t[3], n_i = br * t[3] + bi * t[2]; /* row r1, mode 1 */
+        const double *u0 = u + r0 * ns, *u1 = u + r1 * ns;
+        double *rs0 = rs + r0 * ns, *rs1 = rs + r1 * ns;
+        for (Py_ssize_t i = 0; i < ns; i++) {
+            double x = u0[i], yr, yi, out0, out1;
+            yr = p_r + gar * x;
+            yi = p_i + gai * x;
+            p_r = ar * yr - ai * yi;
+            p_i = ai * yr + ar * yi;
+            out0 = 0.0 + 2.0 * (war * yr - wai * yi);
+            yr = q_r + gbr * x;
+            yi = q_i + gbi * x;
+            q_r = br * yr - bi * yi;
+            q_i = bi * yr + br * yi;
+            rs0[i] = fabs(out0 + 2.0 * (wbr * yr - wbi * yi));
+            x = u1[i];
+            yr = m_r + gar * x;
+            yi = m_i + gai * x;
+            m_r = ar * yr - ai * yi;
+            m_i = ai * yr + ar * yi;
+            out1 = 0.0 + 2.0 * (war * yr - wai * yi);
+            yr = n_r + gbr * x;
+            yi = n_i + gbi * x;
+            n_r = br * yr - bi * yi;
+            n_i = bi * yr + br * yi;
+            rs1[i] = fabs(out1 + 2.0 * (wbr * yr - wbi * yi));
+        }
+    }
+}
+
+PyDoc_STRVAR(modal_rs_doc,
+"modal_rs(u, lam, g, w, state, rs, nr, ns, nm)\n--\n\n"
+"rs (nr x ns) = |sum over nm modes of 2 Re(w_j m_j)| per row, m_j from the row's state (nr x nm)\n"
+"as in modal_chunk. u, rs float64; lam, g, w, state complex128.");
+
+static PyObject *modal_rs(PyObject *self, PyObject *args)
+{
+    Py_buffer u, lam, g, w, state, rs;
+    Py_ssize_t nr, ns, nm;
+    PyObject *res = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*w*nnn", &u, &lam, &g, &w, &state, &rs, &nr, &ns, &nm))
+        return NULL;
+    if (nr < 0 || ns < 0 || nm < 0 || (ns > 0 && nr > PY_SSIZE_T_MAX / 16 / ns)
+        || (nm > 0 && nr > PY_SSIZE_T_MAX / 16 / nm)) {
+        PyErr_SetString(PyExc_ValueError, "nr, ns and nm must be non-negative sizes");
+        goto done;
+    }
+    if (ra_check_len(&u, nr * ns, 8, "u") < 0 || ra_check_len(&lam, nm, 16, "lam") < 0
+        || ra_check_len(&g, nm, 16, "g") < 0 || ra_check_len(&w, nm, 16, "w") < 0
+        || ra_check_len(&state, nr * nm, 16, "state") < 0 || ra_check_len(&rs, nr * ns, 8, "rs") < 0)
+        goto done;
+    Py_BEGIN_ALLOW_THREADS
+    modal_rs_run(u.buf, lam.buf, g.buf, w.buf, state.buf, rs.buf, nr, ns, nm);
+    Py_END_ALLOW_THREADS
+    res = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&u);
+    PyBuffer_Release(&lam);
+    PyBuffer_Release(&g);
+    PyBuffer_Release(&w);
+    PyBuffer_Release(&state);
+    PyBuffer_Release(&rs);
+    return res;
+}
+
 static PyMethodDef methods[] = {
     {"cascade8", cascade8, METH_VARARGS, cascade8_doc},
     {"pair8", pair8, METH_VARARGS, pair8_doc},
     {"damper_force", damper_force, METH_VARARGS, damper_force_doc},
+    {"modal_chunk", modal_chunk, METH_VARARGS, modal_chunk_doc},
+    {"modal_rs", modal_rs, METH_VARARGS, modal_rs_doc},
     {NULL, NULL, 0, NULL},
 };
 
