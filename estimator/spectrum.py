@@ -47,12 +47,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import _c_spectrum
 from .dsp import hamming
-
-try:  # numba is a dependency (pyproject); the batch functions have numpy fallbacks
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - numba missing
-    _njit = None
 
 __all__ = [
     "SpectrumError",
@@ -359,80 +355,69 @@ def welch_displacement_psd(elevation_m: Any, spacing_m: float, *, segment_length
                       n_min_resolved_cycles_per_m=MIN_RESOLVED_BIN / seg_m)
 
 
-if _njit is not None:
-    @_njit(cache=True, nogil=True)
-    def _pairwise_sum(a, lo, n):  # pragma: no cover - compiled
-        """``np.sum(a[lo:lo + n])`` for a contiguous float64 ``a``: numpy's pairwise summation, bit for bit."""
-        if n < 8:
-            res = 0.0
-            for i in range(n):
-                res += a[lo + i]
-            return res
-        if n <= 128:
-            r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-            r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-            i = 8
-            while i < n - (n % 8):
-                r0 += a[lo + i]
-                r1 += a[lo + i + 1]
-                r2 += a[lo + i + 2]
-                r3 += a[lo + i + 3]
-                r4 += a[lo + i + 4]
-                r5 += a[lo + i + 5]
-                r6 += a[lo + i + 6]
-                r7 += a[lo + i + 7]
-                i += 8
-            res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-            while i < n:
-                res += a[lo + i]
-                i += 1
-            return res
-        n2 = n // 2
-        n2 -= n2 % 8
-        return _pairwise_sum(a, lo, n2) + _pairwise_sum(a, lo + n2, n - n2)
-
-    @_njit(cache=True, nogil=True)
-    def _slopes(z, dx, out):  # pragma: no cover - compiled
-        """``np.diff(z, axis=1, prepend=2 z[:, :1] - z[:, 1:2]) / dx``, the same operations."""
-        for r in range(z.shape[0]):
-            out[r, 0] = (z[r, 0] - (2.0 * z[r, 0] - z[r, 1])) / dx
-            for i in range(1, z.shape[1]):
-                out[r, i] = (z[r, i] - z[r, i - 1]) / dx
-
-    @_njit(cache=True, nogil=True)
-    def _detrended_segments(y, win, step, out):  # pragma: no cover - compiled
-        """``out[r, j] = (seg - seg.mean()) * win`` for segment ``j`` of row ``r`` (numpy's mean, bit for bit)."""
-        nps = win.shape[0]
-        for r in range(y.shape[0]):
-            row = y[r]
-            for j in range(out.shape[1]):
-                lo = j * step
-                mean = _pairwise_sum(row, lo, nps) / nps
-                for i in range(nps):
-                    out[r, j, i] = (row[lo + i] - mean) * win[i]
-
-    @_njit(cache=True, nogil=True)
-    def _segment_power(x, factor, out):  # pragma: no cover - compiled
-        """``out[r] = sum_j |x[r, j]|^2 * factor`` (the segments summed in order)."""
-        for r in range(x.shape[0]):
-            for f in range(x.shape[2]):
-                v = x[r, 0, f]
-                acc = v.real * v.real + v.imag * v.imag
-                for j in range(1, x.shape[1]):
-                    v = x[r, j, f]
-                    acc += v.real * v.real + v.imag * v.imag
-                out[r, f] = acc * factor[f]
+def _slopes(z, dx, out):
+    """``np.diff(z, axis=1, prepend=2 z[:, :1] - z[:, 1:2]) / dx``, the same operations (compiled)."""
+    _c_spectrum.slopes(z, z.shape[0], z.shape[1], dx, out)
 
 
-    @_njit(cache=True, nogil=True)
-    def _binned_sums(use, gd, cols, bin_of, sums, counts):  # pragma: no cover - compiled
-        """Per row, the used values of ``gd[:, cols]`` summed into their bins, in column order."""
-        for r in range(gd.shape[0]):
-            for c in range(cols.shape[0]):
-                j = cols[c]
-                if use[r, j]:
-                    sums[r, bin_of[c]] += gd[r, j]
-                    counts[r, bin_of[c]] += 1
+def _detrended_segments(y, win, step, out):
+    """``out[r, j] = (seg - seg.mean()) * win`` for segment ``j`` of row ``r`` (numpy's mean, bit for bit)."""
+    _c_spectrum.detrended_segments(y, y.shape[0], y.shape[1], win, win.shape[0], step, out.shape[1], out)
+
+
+def _segment_power(x, factor, out):
+    """``out[r] = sum_j |x[r, j]|^2 * factor`` (the segments summed in order; ``x`` complex128)."""
+    x = np.ascontiguousarray(x, dtype=np.complex128)
+    _c_spectrum.segment_power(x, x.shape[0], x.shape[1], x.shape[2], factor, out)
+
+
+def _binned_sums(use, gd, cols, bin_of, sums, counts):
+    """Per row, the used values of ``gd[:, cols]`` summed into their bins, in column order."""
+    _c_spectrum.binned_sums(use, gd, gd.shape[0], gd.shape[1], cols, cols.shape[0], bin_of, sums.shape[1], sums,
+                            counts)
+
+
+def _pairwise_sum_source(a, lo, n):  # pragma: no cover - compiled (see __getattr__)
+    """``np.sum(a[lo:lo + n])`` for a contiguous float64 ``a``: numpy's pairwise summation, bit for bit."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise_sum(a, lo, n2) + _pairwise_sum(a, lo + n2, n - n2)
+
+
+def __getattr__(name: str):
+    # _pairwise_sum is called from estimator.pipeline's numba kernels: jitted when first looked up, so
+    # that importing this module does not import numba (the kernels here are C, estimator._c_spectrum)
+    if name == "_pairwise_sum":
+        from numba import njit
+
+        global _pairwise_sum
+        _pairwise_sum = njit(cache=True, nogil=True)(_pairwise_sum_source)
+        return _pairwise_sum
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @functools.lru_cache(maxsize=32)
@@ -479,8 +464,8 @@ def welch_displacement_psd_batch(elevations_m: Any, spacing_m: float, *, segment
 
     Why: the pipeline estimates two PSDs of every 100 m window; one call per
     window cost ~0.3 ms (``scipy.signal.welch`` set-up, the window and the dof
-    rebuilt each call), this 6-8 us per window in batches of ~20 (compiled
-    slope, detrend and power around one rfft; numpy without numba). The rfft
+    rebuilt each call), this 6-8 us per window in batches of ~20 (slope,
+    detrend and power in C, ``estimator._c_spectrum``, around one rfft). The rfft
     is numpy's, not ``scipy.fft``'s: the same pocketfft, equal to it bit for
     bit on these lengths (``tests/test_dsp.py``), without scipy's ~0.2 s import.
     """
@@ -500,20 +485,15 @@ def welch_displacement_psd_batch(elevations_m: Any, spacing_m: float, *, segment
         raise SpectrumError(f"segment_length_m={seg:g} needs 8 to {z.shape[1]} samples of spacing_m={dx:g}, "
                             f"{nperseg} were asked")
     win, step, k, n, factor, dof = _welch_plan(z.shape[1], nperseg, noverlap, dx)
-    if _njit is not None:  # the same operations, without the temporaries
-        y = np.empty(z.shape)
-        _slopes(np.ascontiguousarray(z), dx, y)
-        segs = np.empty((z.shape[0], k, nperseg))
-        _detrended_segments(y, win, step, segs)
-        x = np.fft.rfft(segs, axis=2)
-        p = np.empty((z.shape[0], n.size))
-        _segment_power(x, factor, p)
-    else:
-        y = np.diff(z, axis=1, prepend=2.0 * z[:, :1] - z[:, 1:2]) / dx
-        segs = np.lib.stride_tricks.sliding_window_view(y, nperseg, axis=1)[:, ::step][:, :k]
-        segs = segs - segs.mean(axis=2, keepdims=True)  # detrend="constant" on the slope
-        x = np.fft.rfft(segs * win, axis=2)
-        p = (x.real * x.real + x.imag * x.imag).sum(axis=1) * factor
+    # np.diff, the segments' mean removal and windowing, then |rfft|^2 summed over the segments: the same
+    # operations in C, without numpy's temporaries
+    y = np.empty(z.shape)
+    _slopes(np.ascontiguousarray(z), dx, y)
+    segs = np.empty((z.shape[0], k, nperseg))
+    _detrended_segments(y, win, step, segs)
+    x = np.fft.rfft(segs, axis=2)
+    p = np.empty((z.shape[0], n.size))
+    _segment_power(x, factor, p)
     seg_m = nperseg * dx
     return SpatialPsd(n_cycles_per_m=n, gd_m3=p, n_segments=int(k), dof=dof, spacing_m=dx,
                       segment_length_m=seg_m, overlap=noverlap / nperseg,
@@ -635,7 +615,7 @@ def _mean_dof_table(nu: float, m_max: int, window: str, nperseg: int) -> np.ndar
 
 @functools.lru_cache(maxsize=16)
 def _grid_layout(n_bytes: bytes, dof_bytes: bytes, edges_bytes: bytes, window: str, nperseg: int):
-    """Which raw bins fall in which output bin (a 0/1 matrix, and each column's bin), and the dof of a mean
+    """Which raw bins fall in an output bin (their columns, and each column's bin), and the dof of a mean
     per bin and count.
 
     ``table[j, m]`` is the dof of a mean of ``m`` of bin ``j``'s raw bins when
@@ -645,8 +625,6 @@ def _grid_layout(n_bytes: bytes, dof_bytes: bytes, edges_bytes: bytes, window: s
     m_bins = edges.size - 1
     idx = np.searchsorted(edges, n, side="right") - 1  # bin j holds edges[j] <= n < edges[j + 1]
     cols = np.flatnonzero((idx >= 0) & (idx < m_bins))
-    member = np.zeros((cols.size, m_bins))
-    member[np.arange(cols.size), idx[cols]] = 1.0
     bounds = np.searchsorted(idx[cols], np.arange(m_bins + 1))  # n ascending: each bin's columns are a run
     width = int(np.max(np.diff(bounds), initial=0))
     table = np.zeros((m_bins, width + 1))
@@ -659,9 +637,9 @@ def _grid_layout(n_bytes: bytes, dof_bytes: bytes, edges_bytes: bytes, window: s
             table[j] = np.nan
             mixed.append((int(j), cj))
     bin_of = np.ascontiguousarray(idx[cols])  # the output bin of each column
-    for a in (cols, member, table, bin_of):
+    for a in (cols, table, bin_of):
         a.setflags(write=False)
-    return cols, member, table, tuple(mixed), bin_of
+    return cols, table, tuple(mixed), bin_of
 
 
 def to_log_grid_batch(psd: SpatialPsd, use: Any, edges_cycles_per_m: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -686,20 +664,14 @@ def to_log_grid_batch(psd: SpatialPsd, use: Any, edges_cycles_per_m: Any) -> tup
     dof = np.ascontiguousarray(np.broadcast_to(psd.dof, n.shape), dtype=float)
     gd = np.atleast_2d(np.asarray(psd.gd_m3, dtype=float))
     use = np.broadcast_to(np.asarray(use, dtype=bool), gd.shape)
-    cols, member, table, mixed, bin_of = _grid_layout(n.tobytes(), dof.tobytes(), edges.tobytes(), psd.window,
-                                                      psd.nperseg)
+    cols, table, mixed, bin_of = _grid_layout(n.tobytes(), dof.tobytes(), edges.tobytes(), psd.window, psd.nperseg)
     m_bins = edges.size - 1
-    if _njit is not None:
-        # each row's sums in column order, as to_log_grid's bincount adds them: a row's result does not
-        # depend on the other rows (a matrix product's blocking does, by an ulp: a run of chunks batched
-        # together would not give the numbers of the chunks one by one)
-        sums = np.zeros((gd.shape[0], m_bins))
-        counts = np.zeros((gd.shape[0], m_bins), dtype=np.int64)
-        _binned_sums(np.ascontiguousarray(use), np.ascontiguousarray(gd), cols, bin_of, sums, counts)
-    else:
-        u = use[:, cols]
-        counts = (u.astype(float) @ member).astype(int)
-        sums = np.where(u, gd[:, cols], 0.0) @ member
+    # each row's sums in column order, as to_log_grid's bincount adds them: a row's result does not
+    # depend on the other rows (a matrix product's blocking does, by an ulp: a run of chunks batched
+    # together would not give the numbers of the chunks one by one)
+    sums = np.zeros((gd.shape[0], m_bins))
+    counts = np.zeros((gd.shape[0], m_bins), dtype=np.int64)
+    _binned_sums(np.ascontiguousarray(use), np.ascontiguousarray(gd), cols, bin_of, sums, counts)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
     out_dof = table[np.arange(m_bins)[None, :], counts]
