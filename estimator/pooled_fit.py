@@ -9,7 +9,8 @@ adds to them: the Whittle fits of :mod:`estimator.iso8608`
 :func:`~estimator.iso8608.fit_free_waviness`) on the bins with weight, each
 bin weighted by its share of the largest weight. Through numpy and
 ``scipy.optimize.brentq`` the two fits took ~0.6 ms a segment, most of it
-call overhead on ~40 bins; compiled they take a few microseconds.
+call overhead on ~40 bins; compiled (C, ``estimator._c_spectrum``) they take
+a few microseconds.
 
 Same estimates as those functions: ``Gd(n0) = sum nu P (n/n0)^w / sum nu``;
 the free ``w`` the root of the profile-likelihood score in ``[0, 6]``, by
@@ -21,8 +22,8 @@ pooled spectra, failures included).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from estimator import _c_spectrum
 from estimator.iso8608 import ISO8608_WAVINESS, N0_CYCLES_PER_M
 
 #: ``fit_pooled``'s status: both fits made (the waviness may still be NaN: no root in its bounds) ...
@@ -36,8 +37,13 @@ FIT_TOO_FEW_BINS = 2
 WAVINESS_BOUNDS = (0.0, 6.0)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _score(nu_p, xc, w):  # pragma: no cover - compiled
+def _fit_pooled(n, w, ws, n0, w_fixed, w_lo, w_hi, out):
+    """``out = (status, Gd(n0) at w_fixed, free w, n_min, n_max)`` of the pooled sums ``w``, ``ws`` on the bins
+    ``n`` (contiguous float64), the C kernel of :func:`fit_pooled` (common.h's waviness root)."""
+    _c_spectrum.fit_pooled(n, w, ws, n.shape[0], n0, w_fixed, w_lo, w_hi, out)
+
+
+def _score_source(nu_p, xc, w):  # pragma: no cover - compiled (see __getattr__)
     """fit_free_waviness's score at ``w`` and its derivative (``nu_p``: weight x PSD, ``xc``: centred log n)."""
     se = 0.0
     sx = 0.0
@@ -51,12 +57,11 @@ def _score(nu_p, xc, w):  # pragma: no cover - compiled
     return s, sxx / se - s * s
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def waviness_root(nu_p, xc, w_lo, w_hi, w_start):  # pragma: no cover - compiled
+def _waviness_root_source(nu_p, xc, w_lo, w_hi, w_start):  # pragma: no cover - compiled (see __getattr__)
     """fit_free_waviness's ``w``: the score's root in ``[w_lo, w_hi]``, NaN when the score does not change
     sign there (fit_free_waviness raises). Newton steps from ``w_start`` kept inside the bracket (bisection
-    otherwise), to 1e-13; brentq stops at 1e-10. Shared by this module and ``estimator.pipeline``'s
-    per-window fits."""
+    otherwise), to 1e-13; brentq stops at 1e-10. The arithmetic of common.h's ``ra_waviness_root``, which
+    ``_fit_pooled`` runs."""
     s_lo, _ = _score(nu_p, xc, w_lo)
     s_hi, _ = _score(nu_p, xc, w_hi)
     if not (s_lo < 0.0 < s_hi):
@@ -81,77 +86,17 @@ def waviness_root(nu_p, xc, w_lo, w_hi, w_start):  # pragma: no cover - compiled
     return w
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _fit_pooled(n, w, ws, n0, w_fixed, w_lo, w_hi, out):  # pragma: no cover - compiled
-    m = n.shape[0]
-    nn = np.empty(m)
-    g = np.empty(m)
-    nu = np.empty(m)
-    cnt = 0
-    w_max = 0.0
-    for i in range(m):
-        if w[i] > 0.0:
-            nn[cnt] = n[i]
-            g[cnt] = ws[i] / w[i]
-            nu[cnt] = w[i]
-            if w[i] > w_max:
-                w_max = w[i]
-            cnt += 1
-    out[0] = FIT_TOO_FEW_BINS
-    out[1] = out[2] = out[3] = out[4] = np.nan
-    if cnt < 3:
-        return
-    lo = nn[0]
-    hi = nn[0]
-    for i in range(cnt):
-        lo = min(lo, nn[i])
-        hi = max(hi, nn[i])
-    out[3] = lo
-    out[4] = hi
-    out[0] = FIT_FAILED
-    any_positive = False
-    for i in range(cnt):
-        if not (np.isfinite(g[i]) and g[i] >= 0.0):
-            return  # fit_gd_n0: gd_m3 must be finite and non-negative
-        if g[i] > 0.0:
-            any_positive = True
-    if not any_positive:
-        return  # fit_gd_n0: zero over the whole band
-    if not np.isfinite(w_max):
-        return  # fit_gd_n0: the dof (weight / largest weight) must be positive and finite
-    s_nu = 0.0
-    s_g0 = 0.0
-    s_x = 0.0
-    x = np.empty(cnt)
-    for i in range(cnt):
-        nu[i] = nu[i] / w_max
-        if not nu[i] > 0.0:
-            return  # a weight that underflows against the largest: the same refusal
-        r = nn[i] / n0
-        x[i] = np.log(r)
-        s_nu += nu[i]
-        s_g0 += nu[i] * g[i] * r ** w_fixed
-        s_x += nu[i] * x[i]
-    g0 = s_g0 / s_nu
-    if not (np.isfinite(g0) and g0 > 0.0):
-        return  # iso_class of the fit refuses it (an underflow or overflow): fit_gd_n0 raises
-    out[0] = FIT_OK
-    out[1] = g0
-    xm = s_x / s_nu
-    nu_p = np.empty(cnt)
-    xc = np.empty(cnt)
-    for i in range(cnt):
-        nu_p[i] = nu[i] * g[i]
-        xc[i] = x[i] - xm
-    wv = waviness_root(nu_p, xc, w_lo, w_hi, w_fixed)
-    if not np.isfinite(wv):
-        return  # no root inside the bounds: fit_free_waviness raises, the waviness is None
-    s_gf = 0.0
-    for i in range(cnt):
-        s_gf += nu[i] * g[i] * (nn[i] / n0) ** wv
-    gf = s_gf / s_nu
-    if np.isfinite(gf) and gf > 0.0:  # else fit_free_waviness's result (its class) raises: no waviness
-        out[2] = wv
+def __getattr__(name: str):
+    # waviness_root (and its _score) are called from estimator.pipeline's numba kernels: jitted when first
+    # looked up, so that importing this module (the service's refits) does not import numba
+    if name in ("waviness_root", "_score"):
+        from numba import njit
+
+        global _score, waviness_root
+        _score = njit(cache=True, nogil=True, error_model="numpy")(_score_source)
+        waviness_root = njit(cache=True, nogil=True, error_model="numpy")(_waviness_root_source)
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def fit_pooled(n_cycles_per_m: np.ndarray, weight: np.ndarray, weighted_sum_m3: np.ndarray

@@ -1,8 +1,8 @@
-"""estimator._c_spectrum, the C kernels of estimator.spectrum, against numpy.
+"""estimator._c_spectrum, the C kernels of estimator.spectrum and estimator.pooled_fit, against numpy and scipy.
 
 Each Welch and grid kernel does the arithmetic of the numpy expression it replaces, in the same order:
-equal bit for bit (NaN and infinities included). A buffer shorter than the sizes stated, or an index
-outside them, raises ValueError.
+equal bit for bit (NaN and infinities included). The waviness root matches scipy's brentq on the same score
+to its tolerance. A buffer shorter than the sizes stated, or an index outside them, raises ValueError.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from estimator import _c_spectrum as C
-from estimator import spectrum
+from estimator import pooled_fit, spectrum
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -99,6 +99,33 @@ def test_binned_sums_are_bincount_row_by_row(rows, nf, m):
             assert _same(counts[r], np.bincount(bin_of[u], minlength=m).astype(np.int64))
 
 
+def _score(nu_p, xc, w):
+    e = nu_p * np.exp(w * xc)
+    return np.sum(e * xc) / np.sum(e)
+
+
+def test_waviness_root_is_the_scores_root():
+    from scipy.optimize import brentq
+
+    rng = np.random.default_rng(8608)
+    seen = {True: 0, False: 0}
+    for i in range(300):
+        m = int(rng.integers(3, 60))
+        x = np.sort(rng.uniform(-3.0, 3.0, m))
+        xc = x - x.mean()
+        wav = rng.uniform(-1.0, 7.0)  # outside [0, 6] now and then: no root
+        nu_p = np.exp(-wav * xc) * rng.gamma(4.0, 0.25, m) * 10 ** rng.uniform(-8, 0)
+        w = C.waviness_root(nu_p, xc, m, 0.0, 6.0, 2.0)
+        has_root = _score(nu_p, xc, 0.0) < 0.0 < _score(nu_p, xc, 6.0)
+        seen[has_root] += 1
+        if has_root:
+            assert w == pytest.approx(brentq(lambda v: _score(nu_p, xc, v), 0.0, 6.0, xtol=1e-13), abs=1e-10)
+        else:
+            assert np.isnan(w)
+    assert seen[True] and seen[False]
+    assert np.isnan(C.waviness_root(np.empty(0), np.empty(0), 0, 0.0, 6.0, 2.0))
+
+
 def _raises(fn, *args):
     with pytest.raises(ValueError):
         fn(*args)
@@ -143,6 +170,14 @@ def test_wrong_sizes_raise_value_error():
     _raises(C.binned_sums, use[:1].copy(), gd, 2, 6, cols, 3, bin_of, 2, sums, counts)
     _raises(C.binned_sums, use, gd, 3, 6, cols, 3, bin_of, 2, sums, counts)
 
+    v = np.ones(4)
+    _raises(C.waviness_root, v, v, 5, 0.0, 6.0, 2.0)
+    C.fit_pooled(v, v, v, 4, 0.1, 2.0, 0.0, 6.0, np.zeros(5))
+    _raises(C.fit_pooled, v, v, v, 5, 0.1, 2.0, 0.0, 6.0, np.zeros(5))
+    _raises(C.fit_pooled, v, v, np.ones(3), 4, 0.1, 2.0, 0.0, 6.0, np.zeros(5))
+    _raises(C.fit_pooled, v, v, v, 4, 0.1, 2.0, 0.0, 6.0, np.zeros(4))
+    _raises(C.fit_pooled, v, v, v, -1, 0.1, 2.0, 0.0, 6.0, np.zeros(5))
+
 
 def test_outputs_must_be_writable():
     out = np.zeros((3, 10))
@@ -151,10 +186,12 @@ def test_outputs_must_be_writable():
         C.slopes(np.zeros((3, 10)), 3, 10, 0.1, out)
 
 
-def test_the_module_imports_without_numba():
-    """estimator.pipeline's numba kernels reach _pairwise_sum, jitted on first lookup."""
-    code = "import json, sys\nimport estimator.spectrum\nprint(json.dumps('numba' in sys.modules))"
+def test_the_kernels_modules_import_without_numba():
+    """estimator.pipeline's numba kernels reach _pairwise_sum and waviness_root, jitted on first lookup."""
+    code = ("import json, sys\nimport estimator.spectrum, estimator.pooled_fit\n"
+            "print(json.dumps('numba' in sys.modules))")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
                          timeout=120, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) is False
+    assert np.isnan(pooled_fit.fit_pooled(np.ones(2), np.ones(2), np.ones(2))[1])

@@ -1,10 +1,12 @@
 /* estimator._c_spectrum: RoadAhead's compiled spectrum kernels (see common.h for the conventions).
  *
  * The Welch batch of estimator.spectrum (slopes, detrended windowed segments, segment power), the
- * log-grid sums of to_log_grid_batch. Each one does the arithmetic of the numpy or Python code its
- * docstring names, in the same order.
+ * log-grid sums of to_log_grid_batch, and the pooled ISO 8608 fit of estimator.pooled_fit. Each one
+ * does the arithmetic of the numpy or Python code its docstring names, in the same order.
  */
 #include "common.h"
+
+#include <stdlib.h>
 
 /* a * b for sizes, or -1 when either is negative or the product would overflow (ra_check_len then refuses
  * it: a huge stated size must not wrap around to a small one). */
@@ -206,6 +208,132 @@ fail:
     return NULL;
 }
 
+/* waviness_root(nu_p, xc, m, w_lo, w_hi, w_start) -> float: common.h's ra_waviness_root. */
+static PyObject *waviness_root(PyObject *self, PyObject *args)
+{
+    Py_buffer b[2] = {{0}};
+    Py_ssize_t m;
+    double w_lo, w_hi, w_start, w;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*nddd", &b[0], &b[1], &m, &w_lo, &w_hi, &w_start))
+        return NULL;
+    if (check_len(&b[0], m, 8, "waviness_root nu_p") || check_len(&b[1], m, 8, "waviness_root xc")) {
+        release(b, 2);
+        return NULL;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    w = ra_waviness_root((const double *)b[0].buf, (const double *)b[1].buf, m, w_lo, w_hi, w_start);
+    Py_END_ALLOW_THREADS
+    release(b, 2);
+    return PyFloat_FromDouble(w);
+}
+
+/* Python's min(a, b) and max(a, b) on floats (the first unless the second compares below / above it). */
+static inline double py_min(double a, double b) { return b < a ? b : a; }
+static inline double py_max(double a, double b) { return b > a ? b : a; }
+
+/* estimator.pooled_fit._fit_pooled on m bins; tmp holds 6 m doubles. */
+static void fit_pooled_core(const double *n, const double *w, const double *ws, Py_ssize_t m, double n0,
+                            double w_fixed, double w_lo, double w_hi, double *out, double *tmp)
+{
+    double *nn = tmp, *g = tmp + m, *nu = tmp + 2 * m, *x = tmp + 3 * m, *nu_p = tmp + 4 * m, *xc = tmp + 5 * m;
+    Py_ssize_t cnt = 0;
+    double w_max = 0.0;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        if (w[i] > 0.0) {
+            nn[cnt] = n[i];
+            g[cnt] = ws[i] / w[i];
+            nu[cnt] = w[i];
+            if (w[i] > w_max)
+                w_max = w[i];
+            cnt++;
+        }
+    }
+    out[0] = 2.0; /* FIT_TOO_FEW_BINS */
+    out[1] = out[2] = out[3] = out[4] = NAN;
+    if (cnt < 3)
+        return;
+    double lo = nn[0], hi = nn[0];
+    for (Py_ssize_t i = 0; i < cnt; i++) {
+        lo = py_min(lo, nn[i]);
+        hi = py_max(hi, nn[i]);
+    }
+    out[3] = lo;
+    out[4] = hi;
+    out[0] = 1.0; /* FIT_FAILED */
+    int any_positive = 0;
+    for (Py_ssize_t i = 0; i < cnt; i++) {
+        if (!(isfinite(g[i]) && g[i] >= 0.0))
+            return; /* fit_gd_n0: gd_m3 must be finite and non-negative */
+        if (g[i] > 0.0)
+            any_positive = 1;
+    }
+    if (!any_positive)
+        return; /* fit_gd_n0: zero over the whole band */
+    if (!isfinite(w_max))
+        return; /* fit_gd_n0: the dof (weight / largest weight) must be positive and finite */
+    double s_nu = 0.0, s_g0 = 0.0, s_x = 0.0;
+    for (Py_ssize_t i = 0; i < cnt; i++) {
+        nu[i] = nu[i] / w_max;
+        if (!(nu[i] > 0.0))
+            return; /* a weight that underflows against the largest: the same refusal */
+        double r = nn[i] / n0;
+        x[i] = log(r);
+        s_nu += nu[i];
+        s_g0 += nu[i] * g[i] * pow(r, w_fixed);
+        s_x += nu[i] * x[i];
+    }
+    double g0 = s_g0 / s_nu;
+    if (!(isfinite(g0) && g0 > 0.0))
+        return; /* iso_class of the fit refuses it (an underflow or overflow): fit_gd_n0 raises */
+    out[0] = 0.0; /* FIT_OK */
+    out[1] = g0;
+    double xm = s_x / s_nu;
+    for (Py_ssize_t i = 0; i < cnt; i++) {
+        nu_p[i] = nu[i] * g[i];
+        xc[i] = x[i] - xm;
+    }
+    double wv = ra_waviness_root(nu_p, xc, cnt, w_lo, w_hi, w_fixed);
+    if (!isfinite(wv))
+        return; /* no root inside the bounds: fit_free_waviness raises, the waviness is None */
+    double s_gf = 0.0;
+    for (Py_ssize_t i = 0; i < cnt; i++)
+        s_gf += nu[i] * g[i] * pow(nn[i] / n0, wv);
+    double gf = s_gf / s_nu;
+    if (isfinite(gf) && gf > 0.0) /* else fit_free_waviness's result (its class) raises: no waviness */
+        out[2] = wv;
+}
+
+/* fit_pooled(n, w, ws, m, n0, w_fixed, w_lo, w_hi, out): estimator.pooled_fit._fit_pooled, out 5 float64. */
+static PyObject *fit_pooled(PyObject *self, PyObject *args)
+{
+    Py_buffer b[4] = {{0}};
+    Py_ssize_t m;
+    double n0, w_fixed, w_lo, w_hi;
+    double *tmp = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*nddddw*", &b[0], &b[1], &b[2], &m, &n0, &w_fixed, &w_lo, &w_hi, &b[3]))
+        return NULL;
+    if (check_len(&b[0], m, 8, "fit_pooled n") || check_len(&b[1], m, 8, "fit_pooled w") ||
+        check_len(&b[2], m, 8, "fit_pooled ws") || check_len(&b[3], 5, 8, "fit_pooled out"))
+        goto fail;
+    tmp = (double *)malloc((size_t)(6 * (m > 0 ? m : 1)) * sizeof(double));
+    if (tmp == NULL) {
+        PyErr_NoMemory();
+        goto fail;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    fit_pooled_core((const double *)b[0].buf, (const double *)b[1].buf, (const double *)b[2].buf, m, n0, w_fixed,
+                    w_lo, w_hi, (double *)b[3].buf, tmp);
+    Py_END_ALLOW_THREADS
+    free(tmp);
+    release(b, 4);
+    Py_RETURN_NONE;
+fail:
+    release(b, 4);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"slopes", slopes, METH_VARARGS, "slopes(z, rows, cols, dx, out): the prewhitening first difference."},
     {"detrended_segments", detrended_segments, METH_VARARGS,
@@ -214,6 +342,10 @@ static PyMethodDef methods[] = {
      "segment_power(x, rows, k, nf, factor, out): the segments' |rfft|^2 summed, times factor."},
     {"binned_sums", binned_sums, METH_VARARGS,
      "binned_sums(use, gd, rows, nf, cols, ncols, bin_of, m, sums, counts): used values summed into bins."},
+    {"waviness_root", waviness_root, METH_VARARGS,
+     "waviness_root(nu_p, xc, m, w_lo, w_hi, w_start) -> float: fit_free_waviness's w (NaN: no root)."},
+    {"fit_pooled", fit_pooled, METH_VARARGS,
+     "fit_pooled(n, w, ws, m, n0, w_fixed, w_lo, w_hi, out): the ISO 8608 fits of pooled sums."},
     {NULL, NULL, 0, NULL},
 };
 
