@@ -43,60 +43,16 @@ def _fit_pooled(n, w, ws, n0, w_fixed, w_lo, w_hi, out):
     _c_spectrum.fit_pooled(n, w, ws, n.shape[0], n0, w_fixed, w_lo, w_hi, out)
 
 
-def _score_source(nu_p, xc, w):  # pragma: no cover - compiled (see __getattr__)
-    """fit_free_waviness's score at ``w`` and its derivative (``nu_p``: weight x PSD, ``xc``: centred log n)."""
-    se = 0.0
-    sx = 0.0
-    sxx = 0.0
-    for i in range(nu_p.shape[0]):
-        e = nu_p[i] * np.exp(w * xc[i])
-        se += e
-        sx += e * xc[i]
-        sxx += e * xc[i] * xc[i]
-    s = sx / se
-    return s, sxx / se - s * s
-
-
-def _waviness_root_source(nu_p, xc, w_lo, w_hi, w_start):  # pragma: no cover - compiled (see __getattr__)
+def waviness_root(nu_p: np.ndarray, xc: np.ndarray, w_lo: float, w_hi: float, w_start: float) -> float:
     """fit_free_waviness's ``w``: the score's root in ``[w_lo, w_hi]``, NaN when the score does not change
     sign there (fit_free_waviness raises). Newton steps from ``w_start`` kept inside the bracket (bisection
-    otherwise), to 1e-13; brentq stops at 1e-10. The arithmetic of common.h's ``ra_waviness_root``, which
-    ``_fit_pooled`` runs."""
-    s_lo, _ = _score(nu_p, xc, w_lo)
-    s_hi, _ = _score(nu_p, xc, w_hi)
-    if not (s_lo < 0.0 < s_hi):
-        return np.nan
-    a, b = w_lo, w_hi
-    w = min(max(w_start, a), b)
-    for _ in range(200):
-        s, ds = _score(nu_p, xc, w)
-        if s == 0.0:
-            break
-        if s < 0.0:
-            a = w
-        else:
-            b = w
-        wn = w - s / ds if ds > 0.0 else 0.5 * (a + b)
-        if not (a < wn < b):
-            wn = 0.5 * (a + b)
-        if abs(wn - w) <= 1e-13 or b - a <= 1e-13:
-            w = wn
-            break
-        w = wn
-    return w
-
-
-def __getattr__(name: str):
-    # waviness_root (and its _score) are called from estimator.pipeline's numba kernels: jitted when first
-    # looked up, so that importing this module (the service's refits) does not import numba
-    if name in ("waviness_root", "_score"):
-        from numba import njit
-
-        global _score, waviness_root
-        _score = njit(cache=True, nogil=True, error_model="numpy")(_score_source)
-        waviness_root = njit(cache=True, nogil=True, error_model="numpy")(_waviness_root_source)
-        return globals()[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    otherwise), to 1e-13; brentq stops at 1e-10. common.h's ``ra_waviness_root``, which :func:`fit_pooled`
+    and ``estimator.pipeline``'s window fits run (``nu_p``: weight x PSD, ``xc``: centred log n)."""
+    nu_p = np.ascontiguousarray(nu_p, dtype=float)
+    xc = np.ascontiguousarray(xc, dtype=float)
+    if nu_p.shape != xc.shape or nu_p.ndim != 1:
+        raise ValueError(f"nu_p and xc must be 1-D of one length, {nu_p.shape} and {xc.shape} were given")
+    return _c_spectrum.waviness_root(nu_p, xc, nu_p.shape[0], float(w_lo), float(w_hi), float(w_start))
 
 
 def fit_pooled(n_cycles_per_m: np.ndarray, weight: np.ndarray, weighted_sum_m3: np.ndarray

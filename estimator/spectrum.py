@@ -377,49 +377,6 @@ def _binned_sums(use, gd, cols, bin_of, sums, counts):
                             counts)
 
 
-def _pairwise_sum_source(a, lo, n):  # pragma: no cover - compiled (see __getattr__)
-    """``np.sum(a[lo:lo + n])`` for a contiguous float64 ``a``: numpy's pairwise summation, bit for bit."""
-    if n < 8:
-        res = 0.0
-        for i in range(n):
-            res += a[lo + i]
-        return res
-    if n <= 128:
-        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-        i = 8
-        while i < n - (n % 8):
-            r0 += a[lo + i]
-            r1 += a[lo + i + 1]
-            r2 += a[lo + i + 2]
-            r3 += a[lo + i + 3]
-            r4 += a[lo + i + 4]
-            r5 += a[lo + i + 5]
-            r6 += a[lo + i + 6]
-            r7 += a[lo + i + 7]
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += a[lo + i]
-            i += 1
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return _pairwise_sum(a, lo, n2) + _pairwise_sum(a, lo + n2, n - n2)
-
-
-def __getattr__(name: str):
-    # _pairwise_sum is called from estimator.pipeline's numba kernels: jitted when first looked up, so
-    # that importing this module does not import numba (the kernels here are C, estimator._c_spectrum)
-    if name == "_pairwise_sum":
-        from numba import njit
-
-        global _pairwise_sum
-        _pairwise_sum = njit(cache=True, nogil=True)(_pairwise_sum_source)
-        return _pairwise_sum
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 @functools.lru_cache(maxsize=32)
 def _welch_plan(n_samples: int, nperseg: int, noverlap: int, dx: float):
     """What a prewhitened Welch estimate of ``n_samples`` needs, made once per length.

@@ -187,7 +187,7 @@ def test_outputs_must_be_writable():
 
 
 def test_the_kernels_modules_import_without_numba():
-    """estimator.pipeline's numba kernels reach _pairwise_sum and waviness_root, jitted on first lookup."""
+    """The spectrum and the pooled fit run on estimator._c_spectrum alone."""
     code = ("import json, sys\nimport estimator.spectrum, estimator.pooled_fit\n"
             "print(json.dumps('numba' in sys.modules))")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -195,3 +195,15 @@ def test_the_kernels_modules_import_without_numba():
                          timeout=120, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) is False
     assert np.isnan(pooled_fit.fit_pooled(np.ones(2), np.ones(2), np.ones(2))[1])
+
+
+def test_the_python_waviness_root_is_the_kernels():
+    rng = np.random.default_rng(5)
+    for m in (3, 9, 40):
+        nu_p, xc = rng.uniform(0.1, 2.0, m), np.sort(rng.normal(size=m))
+        xc -= xc.mean()
+        got = pooled_fit.waviness_root(nu_p, xc, 0.0, 6.0, 2.0)
+        want = C.waviness_root(nu_p, xc, m, 0.0, 6.0, 2.0)
+        assert got == want or (np.isnan(got) and np.isnan(want))
+    with pytest.raises(ValueError):
+        pooled_fit.waviness_root(np.ones(3), np.ones(4), 0.0, 6.0, 2.0)
