@@ -231,6 +231,8 @@ class DriveInput:
     trip_id: Optional[str] = None
     batches: int = 0
     warnings: list = field(default_factory=list)
+    #: False for an .npz: its values are checked chunk by chunk as they are processed (_run_processor).
+    values_checked: bool = True
 
     @property
     def n_samples(self) -> int:
@@ -293,54 +295,36 @@ NPZ_KEYS = ("sample_rate_hz", "sprung_accel_mps2", "deflection_m", "speed_mps", 
 
 
 def _as_1d_samples(name: str, value: np.ndarray, where: str) -> np.ndarray:
-    """:func:`_as_1d` for a (memory-mapped) .npz member: checked where it lies, not copied to float.
+    """:func:`_as_1d` for a (memory-mapped) .npz member: its shape checked where it lies, not copied to float.
 
     Real numbers stay in their dtype (``TripProcessor.feed`` converts each chunk); other dtypes go
-    through :func:`_as_1d`. Finite by its sum first (one pass, no temporary array: a NaN or an infinity
-    makes the sum non-finite, so a finite sum means finite values; a sum that overflows is checked
-    value by value), which was a third of the .npz load of a 2 h drive.
+    through :func:`_as_1d`. The values of a real array are checked chunk by chunk as they are processed
+    (:func:`_check_chunk_values`), so the file is read once.
     """
     if value.dtype.kind not in "fiu":
         return _as_1d(name, value, where)
     if value.ndim != 1:
         raise CliError(f"{where}: {name} must be one value per sample (1-D), shape {value.shape} was given")
-    if value.dtype.kind == "f" and not np.isfinite(np.sum(value)):
-        finite = np.isfinite(value)
-        if not finite.all():
-            bad = np.flatnonzero(~finite)
-            raise CliError(f"{where}: {name} must be finite, {name}[{bad[0]}] = {float(value[bad[0]])!r} "
-                           f"({bad.size} non-finite values)")
     return value
 
 
-class _Background:
-    """``fn(*args)`` in a daemon thread, started now; :meth:`result` waits for it and returns its value
-    or raises its exception.
+def _check_chunk_values(name: str, chunk: np.ndarray, first_index: int, where: str) -> None:
+    """A chunk of a drive's array: finite samples, and ``lat``/``lon`` within +-90/+-180 degrees.
 
-    Why: checking a long drive's arrays (one pass over each, ~60 ms for 400 MB of a 2 h drive, mostly
-    the first touch of the mapped pages) runs in numpy without the GIL, so it overlaps the imports the
-    model's loading makes (numba). Daemon: a process that fails before :meth:`result` does not wait.
+    Finite by its sum first (no temporary array: a NaN or an infinity makes the sum non-finite, so a
+    finite sum means finite values; a sum that overflows is checked value by value). ``first_index``:
+    the chunk's first sample in the drive, for the message.
     """
-
-    def __init__(self, fn: Callable, *args):
-        import threading
-
-        self._value: Any = None
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, args=(fn, args), name="roadahead-load", daemon=True)
-        self._thread.start()
-
-    def _run(self, fn: Callable, args: tuple) -> None:
-        try:
-            self._value = fn(*args)
-        except BaseException as exc:  # handed to result(), in the caller's thread
-            self._error = exc
-
-    def result(self) -> Any:
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return self._value
+    if chunk.dtype.kind == "f" and not np.isfinite(np.sum(chunk)):
+        finite = np.isfinite(chunk)
+        if not finite.all():
+            bad = np.flatnonzero(~finite)
+            raise CliError(f"{where}: {name} must be finite, {name}[{first_index + int(bad[0])}] = "
+                           f"{float(chunk[bad[0]])!r}")
+    if name == "lat" and chunk.size and not (-90.0 <= chunk.min() and chunk.max() <= 90.0):
+        raise CliError(f"{where}: lat must be -90 to 90 degrees")
+    if name == "lon" and chunk.size and not (-180.0 <= chunk.min() and chunk.max() <= 180.0):
+        raise CliError(f"{where}: lon must be -180 to 180 degrees")
 
 
 def _load_npz(path: Path) -> DriveInput:
@@ -370,8 +354,7 @@ def _load_npz(path: Path) -> DriveInput:
     if ("lat" in arrays) != ("lon" in arrays):
         raise CliError(f"{where}: lat and lon must come together")
     _equal_lengths(arrays, where)
-    _check_gps_ranges(arrays.get("lat"), arrays.get("lon"), where)
-    return DriveInput(source=where, fmt="npz", sample_rate_hz=fs,
+    return DriveInput(source=where, fmt="npz", sample_rate_hz=fs, values_checked=False,
                       sprung_accel_mps2=arrays["sprung_accel_mps2"], deflection_m=arrays["deflection_m"],
                       speed_mps=arrays["speed_mps"], damper_current_a=arrays.get("damper_current_a"),
                       damper_force_n=arrays.get("damper_force_n"), lat=arrays.get("lat"),
@@ -589,14 +572,18 @@ def _run_processor(drive: DriveInput, car, *, observer: str, chunk_s: float, pro
     n = drive.n_samples
     step = max(1, int(round(chunk_s * drive.sample_rate_hz)))
 
-    def pick(x, sl):  # a plain view of the chunk (the input may be a memmap): no copy
-        return None if x is None else np.asarray(x[sl])
+    names = ("sprung_accel_mps2", "deflection_m", "speed_mps", "damper_current_a", "damper_force_n", "lat", "lon",
+             "heading_deg")
 
     def feed(sl):
-        tp.feed(sprung_accel_mps2=pick(drive.sprung_accel_mps2, sl), deflection_m=pick(drive.deflection_m, sl),
-                speed_mps=pick(drive.speed_mps, sl), damper_current_a=pick(drive.damper_current_a, sl),
-                damper_force_n=pick(drive.damper_force_n, sl), lat=pick(drive.lat, sl),
-                lon=pick(drive.lon, sl), heading_deg=pick(drive.heading_deg, sl))
+        chunks = {}
+        for name in names:
+            x = getattr(drive, name)
+            if x is not None:
+                chunks[name] = np.asarray(x[sl])  # a plain view of the chunk (the input may be a memmap): no copy
+                if not drive.values_checked:
+                    _check_chunk_values(name, chunks[name], sl.start, drive.source)
+        tp.feed(**chunks)
 
     if progress:
         from rich.console import Console
@@ -688,16 +675,13 @@ def process(
         raise CliError(f"--chunk-s must be positive, {chunk_s!r} was given")
     _keep_freed_heap()
     npz = [p for p in inputs if p.suffix.lower() == ".npz"]
-    # one .npz: mapped and checked in a thread while the model loads (and imports numba); errors come
-    # in the same order as before (the model's first)
-    loading = _Background(_load_npz, npz[0]) if len(npz) == len(inputs) == 1 else None
     vehicle = _load_model(model)
     if npz:
         if len(inputs) > 1:
             raise CliError("give one .npz file, or batch JSON files, not both or several .npz")
         if corner is not None:
             _warn("--corner applies to batch input only; ignored for .npz")
-        drive = loading.result()
+        drive = _load_npz(npz[0])
     else:
         drive = _load_batches(inputs, corner)
     if drive.n_samples < drive.sample_rate_hz:

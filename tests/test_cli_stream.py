@@ -70,3 +70,25 @@ def test_process_npz_equals_the_in_memory_10s_chunk_path(drive_npz):
     assert len(want["windows"]) == 62  # 3200 m: windows of 100 m every 50 m (as measured on this drive)
     assert cli["samples"] == want["samples"] == x["deflection_m"].size
     _close(cli, want)
+
+
+@pytest.mark.parametrize(("key", "index", "value", "message"), [
+    ("deflection_m", 0, np.nan, "deflection_m must be finite, deflection_m[0] = nan"),
+    ("sprung_accel_mps2", 61_234, np.inf, "sprung_accel_mps2 must be finite, sprung_accel_mps2[61234] = inf"),
+    ("speed_mps", -1, -np.inf, "speed_mps must be finite, speed_mps[{last}] = -inf"),
+    ("lat", 45_000, 91.0, "lat must be -90 to 90 degrees"),
+    ("lon", -1, -180.5, "lon must be -180 to 180 degrees"),
+])
+def test_a_bad_value_anywhere_in_an_npz_is_refused_by_name(drive_npz, tmp_path, key, index, value, message):
+    """A non-finite sample or an impossible GPS position, at the start, inside a later chunk or at the very
+    end of the drive: exit 2 with the file, the key and (for samples) the index, and no result on stdout."""
+    with np.load(drive_npz / "drive.npz") as z:
+        x = {k: z[k].copy() for k in z.files}
+    x[key][index] = value
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **x)
+    r = CliRunner().invoke(app, ["process", "--json", "--model", str(drive_npz / "model.json"), str(bad)])
+    assert r.exit_code == 2, (r.stdout[-300:], r.stderr)  # a usage or input error, as for every CliError
+    assert message.format(last=x[key].size - 1) in r.stderr, r.stderr
+    assert str(bad) in r.stderr
+    assert r.stdout == ""
