@@ -31,10 +31,11 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 import numpy as np
 import typer
@@ -201,11 +202,11 @@ def _read_json(path: Path, what: str) -> Any:
         raise CliError(f"{what} {path} is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
 
 
-def _fmt_e6(x: Optional[float]) -> str:
+def _fmt_e6(x: float | None) -> str:
     return "-" if x is None else f"{x * 1e6:.1f}e-6"
 
 
-def _fmt(x: Optional[float], spec: str = ".2f") -> str:
+def _fmt(x: float | None, spec: str = ".2f") -> str:
     return "-" if x is None or not math.isfinite(x) else format(x, spec)
 
 
@@ -222,13 +223,13 @@ class DriveInput:
     sprung_accel_mps2: np.ndarray
     deflection_m: np.ndarray
     speed_mps: np.ndarray
-    damper_current_a: Optional[np.ndarray] = None
-    damper_force_n: Optional[np.ndarray] = None
-    lat: Optional[np.ndarray] = None
-    lon: Optional[np.ndarray] = None
-    heading_deg: Optional[np.ndarray] = None
-    corner: Optional[str] = None
-    trip_id: Optional[str] = None
+    damper_current_a: np.ndarray | None = None
+    damper_force_n: np.ndarray | None = None
+    lat: np.ndarray | None = None
+    lon: np.ndarray | None = None
+    heading_deg: np.ndarray | None = None
+    corner: str | None = None
+    trip_id: str | None = None
     batches: int = 0
     warnings: list = field(default_factory=list)
 
@@ -403,7 +404,7 @@ def _batch_files(paths: list[Path]) -> list[Path]:
     return files
 
 
-def _load_batches(paths: list[Path], corner: Optional[str]) -> DriveInput:
+def _load_batches(paths: list[Path], corner: str | None) -> DriveInput:
     files = _batch_files(paths)
     batches: list[tuple[str, dict]] = []
     for f in files:
@@ -550,7 +551,7 @@ def _load_model(path: Path):
         raise CliError(f"invalid vehicle model {path}: {exc}") from None
 
 
-def _show_progress(mode: Optional[bool], duration_s: float) -> bool:
+def _show_progress(mode: bool | None, duration_s: float) -> bool:
     if mode is not None:
         return mode
     try:
@@ -665,14 +666,14 @@ def process(
     inputs: list[Path] = typer.Argument(..., metavar="INPUT...",
                                          help="An .npz drive, or batch JSON file(s) of one trip (or a directory of them)."),
     model: Path = typer.Option(..., "--model", "-m", help="Vehicle model JSON (the body of POST /v1/vehicle-models)."),
-    axle: Optional[str] = typer.Option(None, help="front or rear (default: from the corner, F* front, R* rear; "
+    axle: str | None = typer.Option(None, help="front or rear (default: from the corner, F* front, R* rear; "
                                                    "front for .npz)."),
-    corner: Optional[str] = typer.Option(None, help="Batch input: FL, FR, RL or RR (default: the first present)."),
+    corner: str | None = typer.Option(None, help="Batch input: FL, FR, RL or RR (default: the first present)."),
     observer: str = typer.Option("hinf", help="hinf or kalman."),
     chunk_s: float = typer.Option(60.0, "--chunk-s", help="Feed the processor in chunks of this many seconds "
                                                          "(results do not depend on it)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
+    progress: bool | None = typer.Option(None, "--progress/--no-progress",
                                             help="Progress bar on stderr (default: when stderr is a terminal "
                                                  "and the drive is longer than 60 s)."),
     design_cache: bool = typer.Option(True, "--design-cache/--no-design-cache",
@@ -749,8 +750,8 @@ def _auto_segment_m(length_m: float) -> float:
     return min(spectrum.MIN_RESOLVED_BIN / ISO8608_BAND_CYCLES_PER_M[0], length_m / 2.0)
 
 
-def _analyze_profile(path: Path, elevation_unit: str, segment_m: Optional[float],
-                     spacing_m: Optional[float]) -> dict:
+def _analyze_profile(path: Path, elevation_unit: str, segment_m: float | None,
+                     spacing_m: float | None) -> dict:
     from estimator import iri as iri_mod
     from estimator import iso8608, spectrum
     from estimator.profile_io import ELEVATION_UNITS_M, ProfileError, load_profile, resample_uniform
@@ -848,11 +849,11 @@ def _profile_summary(r: dict) -> str:
 def profile_analyze(
     path: Path = typer.Argument(..., help="Two columns: distance [m] and elevation (comma or whitespace)."),
     elevation_unit: str = typer.Option("m", "--elevation-unit", help="Unit of the elevation column: m or mm."),
-    segment_m: Optional[float] = typer.Option(
+    segment_m: float | None = typer.Option(
         None, "--segment-m",
         help="Welch segment length [m]; the fit starts at 3 / segment cycles/m. "
              "Default: min(273 m, half the profile), which reaches ISO 8608's 0.011 cycles/m."),
-    spacing_m: Optional[float] = typer.Option(None, "--spacing-m",
+    spacing_m: float | None = typer.Option(None, "--spacing-m",
                                               help="Resample spacing [m] (default: the file's median spacing)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:
@@ -901,15 +902,15 @@ def simulate(
     sample_rate_hz: float = typer.Option(500.0, "--sample-rate-hz", help="Sensor sample rate, 50-5000 [Hz]."),
     length_m: float = typer.Option(2000.0, "--length-m", help="Road length; the car drives to its end [m]."),
     seed: int = typer.Option(0, "--seed", help="Random seed (road and sensor noise)."),
-    batches_dir: Optional[Path] = typer.Option(None, "--batches-dir",
+    batches_dir: Path | None = typer.Option(None, "--batches-dir",
                                                help="Also write the drive as v1 batch JSON files here."),
     chunk_s: float = typer.Option(10.0, "--chunk-s", help="Batch length [s]."),
     corner: str = typer.Option("FL", "--corner", help="Corner named in the batches."),
-    trip_id: Optional[str] = typer.Option(None, "--trip-id", help="trip_id of the batches (default sim-CLASS-SEED)."),
+    trip_id: str | None = typer.Option(None, "--trip-id", help="trip_id of the batches (default sim-CLASS-SEED)."),
     damper_channel: str = typer.Option("current", "--damper-channel",
                                        help="Batches carry damper_current_a (current) or damper_force_n (force)."),
     truth: bool = typer.Option(False, "--truth", help="Also store time_s and the true_* arrays in the .npz."),
-    start_time: Optional[str] = typer.Option(
+    start_time: str | None = typer.Option(
         None, "--start-time", help="RFC 3339 time of the batches' first sample (default: now, as the service "
                                    "refuses batches far in the past or future)."),
 ) -> None:

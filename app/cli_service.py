@@ -13,7 +13,6 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -194,7 +193,7 @@ def admin_revoke_vehicle(vehicle_id: str) -> None:
 @app.command()
 @_guard
 def reprocess(status: str = typer.Option("failed", help="Which stored batches: failed, queued or stuck."),
-              batch_id: Optional[list[str]] = typer.Option(None, "--batch-id", help="Only these batches.")) -> None:
+              batch_id: list[str] | None = typer.Option(None, "--batch-id", help="Only these batches.")) -> None:
     """Re-run stored batches here, with progress (failed ones after a fix; queued or stuck ones now).
 
     Batches already ``done`` are never re-run: they are pooled, and pooling twice would count them twice.

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import uuid
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import numpy as np
 
@@ -42,7 +42,7 @@ def simulate_fleet(*, sections=DEMO_SECTIONS, passes_per_car: int = 2, seed: int
     """Every pass of every car over one route; returns the passes and the section joins [m]."""
     rng = np.random.default_rng(seed)
     road, joins = sim.sectioned_road(list(sections), rng=rng)
-    start_time = start_time or datetime.now(timezone.utc) - timedelta(hours=2)
+    start_time = start_time or datetime.now(UTC) - timedelta(hours=2)
     out = []
     names = list(cars or VALIDATION_CARS)
     k = 0

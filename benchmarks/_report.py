@@ -31,7 +31,7 @@ class Table:
         widths = [max(len(c), *(len(r[i]) for r in self.rows)) if self.rows else len(c)
                   for i, c in enumerate(self.columns)]
         print(f"\n{self.title}")
-        print("  " + "  ".join(c.ljust(w) for c, w in zip(self.columns, widths)))
+        print("  " + "  ".join(c.ljust(w) for c, w in zip(self.columns, widths, strict=False)))
         print("  " + "  ".join("-" * w for w in widths))
         for r in self.rows:
-            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=False))))

@@ -52,10 +52,11 @@ import platform  # noqa: E402
 import pstats  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
 from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
 
@@ -448,7 +449,7 @@ def main(argv=None) -> int:
 
     t = Table(f"Throughput, single thread ({n:,} samples; best of {args.repeats}; M samples/s)",
               ["stage", "time", "M samples/s", "x dlsim chain"])
-    t.add("whole chain: TripProcessor.feed x {} + finish".format(len(range(0, n, chunk))), fmt_s(t_whole),
+    t.add(f"whole chain: TripProcessor.feed x {len(range(0, n, chunk))} + finish", fmt_s(t_whole),
           f"{whole_rate / 1e6:.2f}", f"{whole_rate / dl_chain_rate:.1f}")
     t.add("  same runs, process CPU time of the best (time.process_time)", fmt_s(secs["cpu"]),
           f"{msps(n, secs['cpu']):.2f}", "")

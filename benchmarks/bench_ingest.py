@@ -86,6 +86,7 @@ from pathlib import Path  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
 from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
+
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
@@ -219,7 +220,7 @@ async def upload(base: str, trips: list[Trip], tokens: dict, *, encoding: str, c
             headers = {"Authorization": f"Bearer {tokens[tr.car]}", "Content-Type": "application/json"}
             if encoding == "gzip":
                 headers["Content-Encoding"] = "gzip"
-            for body, n in zip(tr.bodies, tr.samples):
+            for body, n in zip(tr.bodies, tr.samples, strict=False):
                 if time.time() > deadline:
                     return
                 t0 = time.time()
@@ -254,7 +255,7 @@ def wait_done(db_path: Path, trip_ids: list[str], n_batches: int, deadline: floa
         con.close()
     t_last = None
     if last:
-        t_last = _dt.datetime.fromisoformat(str(last)).replace(tzinfo=_dt.timezone.utc).timestamp()
+        t_last = _dt.datetime.fromisoformat(str(last)).replace(tzinfo=_dt.UTC).timestamp()
     return {"status": rows, "t_last_done": t_last, "busy_s": busy or 0.0, "runs": commits or 0}
 
 
@@ -335,7 +336,7 @@ def baseline_store_encode(trips: list[Trip]) -> dict:
     samples = sum(n for tr in trips for n in tr.samples)
     t_pack = t_sha = t_gz = 0.0
     for tr in trips:
-        for doc, body in zip(tr.docs, tr.plain):
+        for doc, body in zip(tr.docs, tr.plain, strict=False):
             parsed = validate_batch(doc)
             t0 = time.perf_counter()
             pack(parsed)
@@ -481,15 +482,14 @@ class _Shim:
 
 def _instrument(att: Attribution):
     """Wrap the pieces of the accept and processing paths (undone by ``att.restore()``)."""
+    import pickle
+
     from sqlalchemy.orm import Session
 
+    import app.batches.arrays as arrays
     import app.batches.processing as proc
     import app.batches.service as svc
     from estimator.pipeline import TripProcessor
-
-    import pickle
-
-    import app.batches.arrays as arrays
 
     att.replace(svc, "hashlib", _Shim(hashlib, sha256=att.wrap("sha256", hashlib.sha256)))
     att.patch(arrays, "pack", "pack")
@@ -567,7 +567,7 @@ def runs_in_process(trips: list[Trip], tmp: Path, name: str, repeats: int = 3) -
     from sqlalchemy import select
 
     from app.batches.models import Batch
-    from app.batches.processing import RUN_MAX_CHUNKS, PROCESSORS, process_batch
+    from app.batches.processing import PROCESSORS, RUN_MAX_CHUNKS, process_batch
     from app.settings import Settings
 
     samples = sum(n for tr in trips for n in tr.samples)
@@ -786,7 +786,7 @@ def main() -> int:
 
     from app.fleet import simulate_fleet
 
-    print(f"bench_ingest: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
+    print(f"bench_ingest: {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
           f"nproc {os.cpu_count()}, Python {platform.python_version()}, numpy {np.__version__}")
     t0 = time.perf_counter()
     fleet, _joins = simulate_fleet(passes_per_car=args.passes, seed=1)
@@ -807,7 +807,7 @@ def main() -> int:
         tr.docs, tr.bodies, tr.plain, tr.samples = tr.docs[:2], tr.bodies[:2], tr.plain[:2], tr.samples[:2]
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-ingest-"))
-    results: dict = {"date_utc": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
+    results: dict = {"date_utc": f"{_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
                      "nproc": os.cpu_count(), "python": platform.python_version(), "cases": []}
     from app.settings import Settings
 
@@ -903,7 +903,7 @@ def main() -> int:
                       f"{pr['samples'] / 1e6:.2f} M samples: {tt:.2f} s timed = {msps(pr['samples'], tt):.2f} "
                       f"M samples/s ({tc:.2f} s under cProfile)",
                       ["part", "timed s", "timed share", "cProfile s", "cProfile share"])
-            for (name, v), (_n2, vc) in zip(pr["timed"][key], pr["cprofile"][key]):
+            for (name, v), (_n2, vc) in zip(pr["timed"][key], pr["cprofile"][key], strict=False):
                 t.add(name, f"{v:.3f}", f"{100 * v / tt:5.1f} %" if tt else "-", f"{vc:.3f}",
                       f"{100 * vc / tc:5.1f} %" if tc else "-")
             t.show()

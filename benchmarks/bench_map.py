@@ -183,7 +183,7 @@ def main() -> int:
 
     t_start = time.time()
     load0 = os.getloadavg()
-    print(f"bench_map: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {cpu_model()}, nproc {os.cpu_count()}, "
+    print(f"bench_map: {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC, {cpu_model()}, nproc {os.cpu_count()}, "
           f"Python {platform.python_version()}, load average {load0[0]:.2f}")
     import bench_road_ahead as rb  # its build_segments, make_viewer_token, start_server (this folder is on sys.path)
     tmp = Path(tempfile.mkdtemp(prefix="bench-map-"))
@@ -191,7 +191,7 @@ def main() -> int:
              "base": seed(tmp, "base", args.baseline_roads, args.seed + 1, rb)}
     for k, v in sizes.items():
         print(f"data ({k}): {v['built']['segments']} segments built in {v['built']['seconds']:.1f} s")
-    res: dict = {"date_utc": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
+    res: dict = {"date_utc": f"{_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
                  "nproc": os.cpu_count(), "load_average_start": load0}
     servers = []
     try:

@@ -75,6 +75,7 @@ from pathlib import Path  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
 from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
+
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
@@ -124,7 +125,7 @@ def build_segments(url: str, *, roads: int, per_road: int, seed: int, h3_resolut
     rng = np.random.default_rng(seed)
     class_gd = {c: 16e-6 * 4 ** i for i, c in enumerate("ABCDEFGH")}  # ISO 8608 geometric class means [m^3]
     iri_of = {"B": 1.5, "C": 3.0, "D": 6.0, "E": 12.0}
-    now = _dt.datetime.now(_dt.timezone.utc)
+    now = _dt.datetime.now(_dt.UTC)
     seg_rows, link_rows, ids = [], [], {}
     used: set[str] = set()
     t0 = time.perf_counter()
@@ -292,7 +293,7 @@ async def _open_loop(cfg: dict) -> dict:
         t_sent = clock()
         try:
             status, size = await asyncio.wait_for(_roundtrip(conn, reqs[i % len(reqs)]), cfg["timeout_s"])
-        except (OSError, asyncio.IncompleteReadError, asyncio.TimeoutError, RuntimeError, ValueError) as exc:
+        except (TimeoutError, OSError, asyncio.IncompleteReadError, RuntimeError, ValueError) as exc:
             kind = "timeout" if isinstance(exc, asyncio.TimeoutError) else "error"
             statuses[kind] = statuses.get(kind, 0) + 1
             lat.append(float("inf"))  # a failure counts as slower than anything in the percentiles
@@ -558,7 +559,7 @@ def main() -> int:
     from app import migrate
 
     load0 = os.getloadavg()
-    print(f"bench_road_ahead: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
+    print(f"bench_road_ahead: {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
           f"nproc {os.cpu_count()}, Python {platform.python_version()}, load average {load0[0]:.2f}")
     tmp = Path(tempfile.mkdtemp(prefix="bench-road-ahead-"))
     db_path = tmp / "segments.db"
@@ -574,7 +575,7 @@ def main() -> int:
 
     env = dict(os.environ, ROADAHEAD_DATABASE_URL=url, ROADAHEAD_ADMIN_TOKEN=secrets.token_hex(16))
     env.pop("ROADAHEAD_BROKER_URL", None)
-    res: dict = {"date_utc": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
+    res: dict = {"date_utc": f"{_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
                  "nproc": os.cpu_count(), "python": platform.python_version(), "load_average_start": load0,
                  "data": built}
     have_wrk = shutil.which("wrk") is not None and not args.no_wrk

@@ -25,7 +25,7 @@ def weights_table(wt: ObserverWeights) -> None:
     w_e = (s / wt.performance_high_frequency_peak + wb) / (s + wb / wt.performance_low_frequency_gain)
     print("| f Hz | |W_zr| m/unit | |W_Fd|/F_ref | |W_e| shape |")
     print("|---|---|---|---|")
-    for f, a, b, c in zip(F_HZ, np.abs(w_zr), np.abs(w_fd), np.abs(w_e)):
+    for f, a, b, c in zip(F_HZ, np.abs(w_zr), np.abs(w_fd), np.abs(w_e), strict=False):
         print(f"| {f:g} | {a:.3g} | {b:.2f} | {c:.3f} |")
 
 

@@ -44,7 +44,7 @@ References
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -182,7 +182,7 @@ def _conjugate_halves(x: np.ndarray, tol: float | None = None) -> tuple[np.ndarr
     # runs of (nearly) equal real part: order each run by |imag|, in both halves alike
     tied = np.diff(upper.real) <= tol * abs(upper[:-1])
     edges = np.diff(np.concatenate(([0], tied, [0])))
-    for start, stop in zip(np.nonzero(edges > 0)[0], np.nonzero(edges < 0)[0] + 1):
+    for start, stop in zip(np.nonzero(edges > 0)[0], np.nonzero(edges < 0)[0] + 1, strict=False):
         for run in (upper[start:stop], lower[start:stop]):
             run[...] = run[np.lexsort([abs(run.imag)])]
     if any(abs(upper - lower.conj()) > tol * abs(lower)):

@@ -40,8 +40,9 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -160,7 +161,7 @@ def _velocity_powers(v: float, gd_n0_m3: np.ndarray, waviness: np.ndarray, curve
 def _rule(gd_n0_m3: list, e_p: list, e_s: list) -> list[tuple[str, str, float]]:
     """(band, hint, ratio to ISO) of each road from its Gd(n0) and band velocity powers (the module's rule)."""
     out = []
-    for g0, ep, es in zip(gd_n0_m3, e_p, e_s):
+    for g0, ep, es in zip(gd_n0_m3, e_p, e_s, strict=False):
         r = (es / ep) / _ISO_RATIO if ep > 0 else float("inf")
         band = "secondary" if r > SECONDARY_RATIO else "primary" if r < PRIMARY_RATIO else "broadband"
         out.append((band, "normal" if g0 < SMOOTH_GD_N0_M3 else _HINT[band], r))

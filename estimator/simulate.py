@@ -80,9 +80,10 @@ from __future__ import annotations
 
 import math
 import uuid
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from datetime import datetime, timedelta, timezone
-from typing import Any, Sequence
+from datetime import UTC, datetime, timedelta
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -238,7 +239,7 @@ class Road:
         object.__setattr__(self, "event_positions_m", np.asarray(self.event_positions_m, dtype=float))
 
     @classmethod
-    def from_profile(cls, distance_m: Any, elevation_m: Any) -> "Road":
+    def from_profile(cls, distance_m: Any, elevation_m: Any) -> Road:
         """A road from a measured or hand-made profile on a uniform grid."""
         return cls(np.asarray(distance_m, dtype=float), np.asarray(elevation_m, dtype=float))
 
@@ -424,7 +425,7 @@ def add_events(road: Road, *, positions_m: Any, heights_m: Any, lengths_m: Any) 
         raise ValueError(f"lengths_m must be positive, {L.tolist()} was given")
     z = road.elevation_m.copy()
     x = road.distance_m
-    for xe, he, le in zip(x0, h, L):
+    for xe, he, le in zip(x0, h, L, strict=False):
         i0, i1 = np.searchsorted(x, [xe, xe + le])
         u = (x[i0:i1] - xe) / le
         z[i0:i1] += he * 0.5 * (1.0 - np.cos(2.0 * np.pi * u))
@@ -637,7 +638,7 @@ class SensorSpec:
             raise ValueError(f"antialias_cutoff_ratio must be in (0, 0.5), {self.antialias_cutoff_ratio!r} was given")
 
     @classmethod
-    def noiseless(cls, **overrides) -> "SensorSpec":
+    def noiseless(cls, **overrides) -> SensorSpec:
         """No noise, bias, offset or quantisation; the anti-alias front end kept."""
         zero = dict(accel_noise_std_mps2=0.0, accel_bias_mps2=0.0, accel_bias_random_walk_mps2_per_sqrt_s=0.0,
                     accel_quantum_mps2=0.0, deflection_noise_std_m=0.0, deflection_quantum_m=0.0,
@@ -647,7 +648,7 @@ class SensorSpec:
         return cls(**zero)
 
     @classmethod
-    def ideal(cls) -> "SensorSpec":
+    def ideal(cls) -> SensorSpec:
         """Noiseless point samples of the truth (no anti-alias filter)."""
         return cls.noiseless(antialias="none")
 
@@ -701,11 +702,11 @@ class ControlLaw:
         _non_negative("current_time_constant_s", self.current_time_constant_s)
 
     @classmethod
-    def constant(cls, current_a: float, **kwargs) -> "ControlLaw":
+    def constant(cls, current_a: float, **kwargs) -> ControlLaw:
         return cls(kind="constant", current_a=float(current_a), **kwargs)
 
     @classmethod
-    def skyhook(cls, **kwargs) -> "ControlLaw":
+    def skyhook(cls, **kwargs) -> ControlLaw:
         return cls(kind="skyhook", **kwargs)
 
 
@@ -1166,7 +1167,7 @@ class Drive:
             t_start = start_time
         if t_start.tzinfo is None:
             raise ValueError(f"start_time must carry a time zone, {start_time!r} was given")
-        t_start = t_start.astimezone(timezone.utc)
+        t_start = t_start.astimezone(UTC)
         values = {"sprung_accel_mps2": self.sprung_accel_mps2, "deflection_m": self.deflection_m}
         if damper_channel == "current":
             values["damper_current_a"] = self.damper_current_a
@@ -1175,7 +1176,7 @@ class Drive:
         g = self.gps
         fix_pos = g.t_s * fs  # fix times in samples, to compare with the integer chunk bounds
         batches = []
-        for seq, (i0, i1) in enumerate(zip(bounds[:-1], bounds[1:])):
+        for seq, (i0, i1) in enumerate(zip(bounds[:-1], bounds[1:], strict=False)):
             last = i1 == n
             sel = (fix_pos >= i0 - 1e-6) & ((fix_pos < i1 - 1e-6) | last)
             t0 = i0 / fs

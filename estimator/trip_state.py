@@ -211,7 +211,7 @@ def _car(scalars: dict, arrays: dict, expected: QuarterCar | None) -> QuarterCar
         return QuarterCar(*(scalars[k] for k in _CAR_SCALARS), DamperMap(*table))
     d = expected.damper
     if any(float(scalars[k]) != getattr(expected, k) for k in _CAR_SCALARS) or not all(
-            np.array_equal(a, b) for a, b in zip(table, (d.velocity_mps, d.current_a, d.force_table_n))):
+            np.array_equal(a, b) for a, b in zip(table, (d.velocity_mps, d.current_a, d.force_table_n), strict=False)):
         raise TripStateError("the state is of another car (the vehicle's model is not the one it ran on)")
     return expected
 
@@ -229,7 +229,7 @@ def _chain_state(chain: RoadChain, header: dict, arrays: dict) -> ChainState:
     for name, got, want in [("chain.velocity_zi", st.velocity_zi, fresh.velocity_zi),
                             ("chain.output_zi", st.output_zi, fresh.output_zi),
                             *((f"chain.input_zi.{j}", g, w) for j, (g, w) in enumerate(zip(st.input_zi,
-                                                                                         fresh.input_zi)))]:
+                                                                                         fresh.input_zi, strict=False)))]:
         if got.shape != want.shape:
             raise TripStateError(f"{name} has shape {got.shape}, the chain's sections need {want.shape}")
     return st

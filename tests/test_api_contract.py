@@ -26,10 +26,10 @@ from datetime import datetime
 
 import numpy as np
 import pytest
+from conftest import bearer, make_settings, post_batch, register_model, register_vehicle, wait_done
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, func, select
 
-from conftest import bearer, make_settings, post_batch, register_model, register_vehicle, wait_done
 from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
 
@@ -62,7 +62,7 @@ def assert_problem(r, status: int, *paths: str) -> dict:
         errors = body.get("errors")
         assert isinstance(errors, list) and errors, body
         got = [e["path"] for e in errors]
-        assert all(p.startswith("$") and e.get("message") for p, e in zip(got, errors)), errors
+        assert all(p.startswith("$") and e.get("message") for p, e in zip(got, errors, strict=False)), errors
         for p in paths:
             assert any(g == p or g.startswith((p + "[", p + ".")) for g in got), f"{p} not named in {got}"
     return body
@@ -286,7 +286,7 @@ def test_invalid_vehicle_model_gets_422_naming_the_field(client, world, case, pa
 
 
 def test_batches_are_accepted_with_202_and_a_status_url(client, world):
-    for b, r in zip(world.c1 + world.c2 + world.e1, world.accepted):
+    for b, r in zip(world.c1 + world.c2 + world.e1, world.accepted, strict=False):
         body = r.json()
         assert body == {"batch_id": b["batch_id"], "status": "queued", "status_url": f"/v1/batches/{b['batch_id']}"}
     token = world.a.token

@@ -31,8 +31,8 @@ import random
 import httpx
 import numpy as np
 import pytest
-
 from conftest import bearer, wait_done
+
 from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
 
@@ -226,13 +226,13 @@ def _check_sequence(fleet, segments: list[dict]) -> list[float]:
     assert segments
     by_id = {ft["properties"]["segment_id"]: ft for ft in fleet.features}
     places = [centre_along_m(by_id[s["segment_id"]]) for s in segments]
-    assert all(b > a for a, b in zip(places, places[1:])), [round(p) for p in places]
+    assert all(b > a for a, b in zip(places, places[1:], strict=False)), [round(p) for p in places]
     for s in segments:
         assert s["offset_end_m"] > s["offset_start_m"] >= 0
-    for a, b in zip(segments, segments[1:]):
+    for a, b in zip(segments, segments[1:], strict=False):
         assert b["offset_start_m"] >= a["offset_end_m"] - 1e-6
         assert b["offset_start_m"] > a["offset_start_m"]
-    judged = [(section_class(p), s["iso_class"]) for p, s in zip(places, segments) if section_class(p)]
+    judged = [(section_class(p), s["iso_class"]) for p, s in zip(places, segments, strict=False) if section_class(p)]
     assert judged and sum(w == g for w, g in judged) >= 0.9 * len(judged), judged
     for s in segments:
         assert s["ride_band"] in ("primary", "secondary", "broadband")
@@ -252,7 +252,7 @@ def test_road_ahead_from_the_start_follows_the_route_in_driving_order(fleet):
     places = _check_sequence(fleet, segs)
     # the walk reaches the horizon and the offsets say where the segments are (within a segment's length)
     assert segs[-1]["offset_end_m"] >= 1500 or places[-1] > ROUTE_M - 150
-    errors = [abs((s["offset_start_m"] + s["offset_end_m"]) / 2 - p) for s, p in zip(segs, places)]
+    errors = [abs((s["offset_start_m"] + s["offset_end_m"]) / 2 - p) for s, p in zip(segs, places, strict=False)]
     print(f"\nroad ahead: {len(segs)} segments to {segs[-1]['offset_end_m']:.0f} m, last centre at "
           f"{places[-1]:.0f} m along; offset error median {np.median(errors):.0f} m, max {max(errors):.0f} m")
     assert places[-1] > 1300
@@ -339,11 +339,11 @@ def test_one_batch_or_shuffled_chunks_give_the_same_segments(live_server_factory
     results = []
     clients = [httpx.Client(base_url=s.url, timeout=60.0) for s in servers]
     try:
-        tokens = [register(c, s.admin_token, "sedan", THESIS_QUARTER_CAR) for c, s in zip(clients, servers)]
+        tokens = [register(c, s.admin_token, "sedan", THESIS_QUARTER_CAR) for c, s in zip(clients, servers, strict=False)]
         assert post(clients[0], tokens[0], whole[0], gzip_body=True).status_code == 202
         for b in order:
             assert post(clients[1], tokens[1], b, gzip_body=False).status_code == 202
-        for c, tok, batches in zip(clients, tokens, (whole, chunks)):
+        for c, tok, batches in zip(clients, tokens, (whole, chunks), strict=False):
             wait_done(c, tok, [b["batch_id"] for b in batches], timeout=120)
             results.append({ft["properties"]["segment_id"]: ft["properties"] for ft in all_features(c, tok)})
     finally:

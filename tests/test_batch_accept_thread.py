@@ -15,10 +15,10 @@ import uuid
 from datetime import UTC, datetime, timedelta
 
 import pytest
+from conftest import post_batch, register_vehicle
 
 import app.batches.router as router
 import app.batches.service as service
-from conftest import post_batch, register_vehicle
 
 HANG_GUARD_S = 30.0  # only ever reached when the behaviour under test is broken
 
@@ -102,4 +102,4 @@ def test_batches_are_accepted_one_at_a_time_while_the_loop_serves_others(client,
         t.join()
     assert served_meanwhile == [True] and codes == [202] * 3
     spans.sort()
-    assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:])), spans  # never two at once
+    assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:], strict=False)), spans  # never two at once

@@ -24,8 +24,8 @@ import pytest
 from typer.testing import CliRunner
 
 from app.cli import app
-from estimator import design_cache, simulate
 from estimator import chain as chain_mod
+from estimator import design_cache, simulate
 from estimator.chain import chain_from_design, chain_sections, clear_chain_cache
 from estimator.observer import DESIGN_FORMAT_VERSION, ObserverWeights, design_observer
 from estimator.vehicle import THESIS_QUARTER_CAR
@@ -214,12 +214,12 @@ def test_cached_chain_is_rebuilt_from_its_sections_bit_for_bit(tmp_path, design,
     for x, y, z in zip(_chain_arrays(fresh), _chain_arrays(first), _chain_arrays(again), strict=True):
         assert np.array_equal(x, y) and np.array_equal(x, z)
     for x, y in zip(fresh.continuous_abcd + fresh.velocity_continuous_abcd,
-                    again.continuous_abcd + again.velocity_continuous_abcd):
+                    again.continuous_abcd + again.velocity_continuous_abcd, strict=False):
         assert np.array_equal(x, y)
     f = np.geomspace(0.01, 0.5 * FS_HZ, 300)
     assert np.array_equal(fresh.road_gain(f), again.road_gain(f))
     assert all(np.array_equal(a, b) for a, b in zip(fresh.noise_components(f).values(),
-                                                     again.noise_components(f).values()))
+                                                     again.noise_components(f).values(), strict=False))
     rng = np.random.default_rng(2)
     n = 5000
     inputs = {"deflection_m": 1e-3 * rng.standard_normal(n), "sprung_accel_mps2": rng.standard_normal(n),
@@ -255,7 +255,7 @@ def test_damaged_or_other_version_sections_are_ignored_and_rewritten(tmp_path, d
         path.write_bytes(bad)
         clear_chain_cache()
         got, hit, _ = design_cache.cached_chain(car, FS_HZ, directory=tmp_path)
-        assert hit and all(np.array_equal(x, y) for x, y in zip(_chain_arrays(got), _chain_arrays(good_chain)))
+        assert hit and all(np.array_equal(x, y) for x, y in zip(_chain_arrays(got), _chain_arrays(good_chain), strict=False))
         assert path.read_bytes() == good  # written anew
     assert sorted(p.name for p in (tmp_path / "sections").iterdir()) == [path.name]  # no temporary file left
     clear_chain_cache()

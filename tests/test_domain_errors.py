@@ -12,6 +12,7 @@ import uuid
 from datetime import UTC, datetime, timedelta
 
 import pytest
+from conftest import bearer, post_batch, register_vehicle
 from sqlalchemy import update
 from typer.testing import CliRunner
 
@@ -19,7 +20,6 @@ from app.batches.models import Batch
 from app.db import Database
 from estimator.observer import SynthesisError, SynthesisTimeout
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
-from conftest import bearer, post_batch, register_vehicle
 
 PROBLEM_JSON = "application/problem+json"
 

@@ -39,13 +39,12 @@ import os
 import re
 import sqlite3
 import time
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from urllib.parse import parse_qs, urlsplit
 from zoneinfo import ZoneInfo
 
 import httpx
 import pytest
-
 from conftest import ROOT, _require_services, bearer, fresh_sqlite_url, make_settings, register_vehicle, wait_done
 
 CHROMIUM = "/usr/bin/chromium"
@@ -351,7 +350,7 @@ def test_a_click_opens_the_detail_with_the_psd_and_the_class(fleet, context):
 
     page_classes = palette(page)["classes"]
     assert [c["letter"] for c in page_classes] == [c.letter for c in ISO8608_CLASSES] == list("ABCDEFGH")
-    for k, (js, py) in enumerate(zip(page_classes, ISO8608_CLASSES)):
+    for k, (js, py) in enumerate(zip(page_classes, ISO8608_CLASSES, strict=False)):
         assert js["mean"] == pytest.approx(py.mean_gd_n0_m3, rel=1e-12), py.letter
         if k > 0:  # A has no lower limit (0 in Python; the page draws it open below)
             assert js["lower"] == pytest.approx(py.lower_gd_n0_m3, rel=1e-12), py.letter
@@ -364,7 +363,7 @@ def test_a_click_opens_the_detail_with_the_psd_and_the_class(fleet, context):
         pts = [tuple(map(float, xy.split(","))) for xy in poly.get_attribute("points").split()]
         bands[poly.get_attribute("data-class")] = pts  # [x_lo, lo], [x_hi, lo], [x_hi, hi], [x_lo, hi]
     assert list(bands) == list("ABCDEFGH")
-    for a, b in zip("ABCDEFG", "BCDEFGH"):
+    for a, b in zip("ABCDEFG", "BCDEFGH", strict=False):
         assert bands[a][3] == pytest.approx(bands[b][0], abs=0.15)
         assert bands[a][2] == pytest.approx(bands[b][1], abs=0.15)
     n0 = chart.locator("circle.n0")
@@ -416,7 +415,7 @@ def test_segments_are_keyboard_buttons_and_escape_closes_the_detail(fleet, conte
         width: +r.querySelector('line').getAttribute('stroke-width'),
         dash: r.querySelector('line').getAttribute('stroke-dasharray') }))""")
     assert [r["cls"] for r in rows] == list("ABCDEFGH") + ["none"]
-    for r, c in zip(rows, pal["classes"] + [dict(pal["none"], letter=None)]):
+    for r, c in zip(rows, pal["classes"] + [dict(pal["none"], letter=None)], strict=False):
         assert (r["stroke"], r["width"], r["dash"]) == (c["colour"], c["line"]["weight"], c["line"]["dash"]), r
     widths = {r["cls"]: r["width"] for r in rows}
     assert min(widths[x] for x in "FGH") > max(widths[x] for x in "ABCDE")
@@ -528,7 +527,7 @@ def test_updated_since_is_the_local_time_sent_as_utc(fleet, browser):
         # after the newest pass: nothing; before the oldest: everything
         for when, expect in ((newest + timedelta(minutes=1), set()), (oldest - timedelta(minutes=1), ids(everything))):
             local = when.astimezone(tz).replace(microsecond=0)
-            utc = when.astimezone(timezone.utc).replace(microsecond=0)
+            utc = when.astimezone(UTC).replace(microsecond=0)
             assert local.hour != utc.hour  # the conversion is visible
             g = generation(page)
             page.fill("#updated-since", local.strftime("%Y-%m-%dT%H:%M:%S"))
@@ -773,10 +772,10 @@ def test_the_operators_view_lists_batches_by_status_and_reprocesses(fleet, conte
 
 def _failed_batch(fleet, label: str = "ops-car") -> tuple[str, str, str]:
     """A batch of a new car, processed, then marked failed: (batch_id, error, the car's token)."""
+    import numpy as np
+
     from estimator import simulate as sim
     from estimator.vehicle import THESIS_QUARTER_CAR
-
-    import numpy as np
 
     v = register_vehicle(fleet.http, fleet.admin, label=label)
     rng = np.random.default_rng(5)
@@ -994,7 +993,7 @@ def test_the_class_table_is_the_servers_read_once_without_a_token(fleet, context
     # the legend and the filters write the ranges as the page's own copy of the table did (edd1289)
     ranges = ["< 32", "32–128", "128–512", "512–2048", "2048–8192", "8192–32768", "32768–131072", "≥ 131072"]
     legend = page.eval_on_selector_all(".legend .legend-row span", "els => els.map(e => e.textContent)")
-    assert legend == [f"{c}  {r}" for c, r in zip("ABCDEFGH", ranges)] + ["no class (not yet fitted)"]
+    assert legend == [f"{c}  {r}" for c, r in zip("ABCDEFGH", ranges, strict=False)] + ["no class (not yet fitted)"]
     titles = page.eval_on_selector_all("#class-filter label", "els => els.map(e => e.title)")
     assert titles == [f"Gd(n0) {r} ×10⁻⁶ m³" for r in ranges]
     assert not rec.errors, rec.errors

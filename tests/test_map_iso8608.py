@@ -27,7 +27,7 @@ def test_the_table_is_the_estimators(table):
     assert table["waviness"] == ISO8608_WAVINESS == 2.0
     assert table["band_cycles_per_m"] == list(ISO8608_BAND_CYCLES_PER_M) == [0.011, 2.83]
     assert [c["letter"] for c in table["classes"]] == [c.letter for c in ISO8608_CLASSES] == list("ABCDEFGH")
-    for got, want in zip(table["classes"], ISO8608_CLASSES):
+    for got, want in zip(table["classes"], ISO8608_CLASSES, strict=False):
         assert got["lower_gd_n0_m3"] == want.lower_gd_n0_m3, want.letter  # the same doubles, not approximately
         assert got["mean_gd_n0_m3"] == want.mean_gd_n0_m3, want.letter
         if math.isfinite(want.upper_gd_n0_m3):

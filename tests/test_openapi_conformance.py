@@ -22,8 +22,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-
 from conftest import bearer
+
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
 
 pytest.importorskip("schemathesis")

@@ -13,9 +13,8 @@ import gzip
 import json
 
 import pytest
-from fastapi.testclient import TestClient
-
 from conftest import bearer, register_model, register_vehicle
+from fastapi.testclient import TestClient
 
 BATCH_LIMIT_BYTES = 256 * 1024
 SMALL_LIMIT_BYTES = 64 * 1024

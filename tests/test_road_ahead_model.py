@@ -15,15 +15,15 @@ from datetime import timedelta
 from pathlib import Path
 
 import pytest
+from fastapi.responses import JSONResponse
 from sqlalchemy import select, update
 
 from app import migrate
 from app.db import Database
 from app.roadahead import service
 from app.roadahead.graph import RoadModel
-from app.roadahead.walk import ride_bands
 from app.roadahead.router import RoadAheadOut
-from fastapi.responses import JSONResponse
+from app.roadahead.walk import ride_bands
 from app.segments.models import Segment, SegmentLink
 from app.segments.service import POOL_N, refit
 from estimator.ride import ride_hint
@@ -75,7 +75,7 @@ def _same(db, model, queries) -> int:
         got = model.road_ahead(resolution=RES, **q)
         assert got == ref, q
         assert list(got) == list(ref)
-        for a, b in zip(got["segments"], ref["segments"]):
+        for a, b in zip(got["segments"], ref["segments"], strict=False):
             assert list(a) == list(b)  # the same fields in the same order
         # the endpoint's bytes: what FastAPI would send for the reference through the response model
         assert model.road_ahead_json(resolution=RES, **q) == JSONResponse(
@@ -108,7 +108,7 @@ def test_ride_bands_match_ride_hint_over_speeds():
         segs.append(s)
     for v in (1.0, 5.0, 13.7, 20.0, 33.3, 100.0):
         got = ride_bands(v, segs)
-        for s, (band, hint) in zip(segs, got):
+        for s, (band, hint) in zip(segs, got, strict=False):
             ref = ride_hint(speed_mps=v, gd_n0_m3=s.gd_n0_m3, waviness=s.waviness or 2.0,
                             n_cycles_per_m=s.raw[0], gd_m3=s.raw[1])
             assert (band, hint) == (ref.ride_band, ref.damper_hint)

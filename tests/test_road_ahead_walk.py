@@ -12,7 +12,7 @@ import json
 import math
 import random
 import sys
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -126,7 +126,7 @@ def test_the_body_is_the_former_encoders_and_the_response_models(world):
 def test_values_spelled_as_json_dumps_does_over_magnitudes():
     """Made-up segments: floats from 1e-12 to 1e22, non-finite ones (null, as before), offsets of 0.1 m."""
     rng = random.Random(3)
-    t0 = datetime(2026, 12, 1, tzinfo=timezone.utc)
+    t0 = datetime(2026, 12, 1, tzinfo=UTC)
 
     def fl():
         return rng.choice([10 ** rng.uniform(-12, 22), rng.uniform(0, 10), 0.0, None, math.nan, math.inf])
@@ -224,7 +224,7 @@ def test_a_segment_without_a_class_ends_the_walk_on_both(world):
         c.execute(update(t).where(t.c.segment_id.in_(cut)).values(iso_class=None, n_windows=t.c.n_windows + 1))
     model.refresh()
     shorter = 0
-    for q, before in zip(qs, paths):
+    for q, before in zip(qs, paths, strict=False):
         with db.session() as s:
             ref = service.road_ahead_db(session=s, resolution=RES, **q)
         assert model.road_ahead(resolution=RES, **q) == ref

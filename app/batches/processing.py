@@ -53,18 +53,18 @@ import socket
 import time
 import uuid
 from dataclasses import dataclass, replace
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from typing import TYPE_CHECKING
 
-import numpy as np
 import h3
+import numpy as np
 from sqlalchemy import bindparam, insert, or_, select, text, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, BatchBody, TripState
-from app.batches.service import load_parsed, record_contributions
 from app.batches.retry import gave_up_message, retry_delay_s
+from app.batches.service import load_parsed, record_contributions
 from app.db import Database, storage_fault, transient_cause, utcnow
 from app.inputs import INT32_MAX
 from app.processing_context import ProcessingContext, VehicleModelMemo, default_context
@@ -299,7 +299,7 @@ def _fail(db: Database, settings: Settings, batch_id: str, token: str, exc: Base
 
 
 def _aware(t):
-    return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
+    return t if t.tzinfo else t.replace(tzinfo=UTC)
 
 
 def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_chunks: int = RUN_MAX_CHUNKS,
@@ -623,7 +623,7 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
             # the atoms of two rings around the touched cells and rewrites the segments there
             # (app.segments.layout): two workers near one cell would lose an update or read a stale group.
             # Lock every cell the run touches and two rings around it, in sorted order.
-            for cell in sorted({c for cell in cells for c in h3.grid_disk(cell, 2)}):
+            for cell in sorted({c for home in cells for c in h3.grid_disk(home, 2)}):
                 s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
         # every chunk's and corner's atoms in one query, under the lock
         ctx = PoolContext(s)

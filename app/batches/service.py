@@ -11,18 +11,17 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import orjson
-
 from sqlalchemy import and_, func, insert, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.batches.models import Batch, BatchBody, BatchSegment
-from app.segments.models import SegmentAtom
 from app.batches import arrays
+from app.batches.models import Batch, BatchBody, BatchSegment
 from app.batches.validation import ParsedBatch, parse_rfc3339, validate_batch
 from app.db import iso_utc, utcnow
 from app.errors import Conflict, Invalid, NotFound
 from app.inputs import unstorable_text
+from app.segments.models import SegmentAtom
 
 if TYPE_CHECKING:
     from app.segments.service import BatchContribution

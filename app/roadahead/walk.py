@@ -33,7 +33,8 @@ segment here, built by :func:`segment_view` from a database row or an ORM ``Segm
 from __future__ import annotations
 
 import math
-from typing import Iterable, Protocol
+from collections.abc import Iterable
+from typing import Protocol
 
 import h3
 import numpy as np
@@ -168,7 +169,7 @@ def walk_route(src: SegmentSource, *, coordinates: list, horizon_m: float,
     """The path along a planned route (lon-lat positions): [(segment, start_m, end_m)]."""
     pts = []  # (distance along, lat, lon, heading)
     total = 0.0
-    for (lon1, lat1), (lon2, lat2) in zip(coordinates, coordinates[1:]):
+    for (lon1, lat1), (lon2, lat2) in zip(coordinates, coordinates[1:], strict=False):
         d = _dist_m(lat1, lon1, lat2, lon2)
         if d <= 0:
             continue
@@ -216,7 +217,7 @@ def _answer(path, speed_mps: float, wire: bool) -> dict:
     if not path:
         return {"matched_segment_id": None, "segments": []}
     out = []
-    for (seg, start, end), (band, hint) in zip(path, ride_bands(speed_mps, [p[0] for p in path])):
+    for (seg, start, end), (band, hint) in zip(path, ride_bands(speed_mps, [p[0] for p in path]), strict=False):
         sid, iso, gd, iri, conf, passes, upd = seg.wire if wire else seg.static
         out.append({"segment_id": sid, "offset_start_m": round(start, 1), "offset_end_m": round(end, 1),
                     "iso_class": iso, "gd_n0_m3": gd, "iri_m_per_km": iri, "confidence": conf, "passes": passes,

@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from dataclasses import dataclass, replace
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from typing import TYPE_CHECKING
 
 import h3
@@ -55,7 +55,7 @@ if TYPE_CHECKING:  # the processing chain (numba, scipy) stays off the service's
 #: Road ahead matches a car to a segment whose mean heading is within this of its own. [deg]
 HEADING_MATCH_DEG = 60.0
 POOL_N = np.sqrt(POOL_GRID_EDGES[:-1] * POOL_GRID_EDGES[1:])  # geometric bin centres [cycles/m]
-_T0 = datetime(2026, 1, 1, tzinfo=timezone.utc)
+_T0 = datetime(2026, 1, 1, tzinfo=UTC)
 _ISO_OCTAVES = math.log2(iso8608.ISO8608_BAND_CYCLES_PER_M[1] / iso8608.ISO8608_BAND_CYCLES_PER_M[0])
 # (defined with the layout, which measures offsets between atoms; road ahead imports them from here)
 EARTH_RADIUS_M = layout.EARTH_RADIUS_M
@@ -79,7 +79,7 @@ class PooledSegment:
             setattr(self, name, columns.get(name))
 
     @classmethod
-    def from_row(cls, row) -> "PooledSegment":
+    def from_row(cls, row) -> PooledSegment:
         return cls(**row._mapping)
 
 
@@ -196,7 +196,7 @@ class PoolContext:
         # the newest pass of each (segment, vehicle, corner) this context wrote or extended: a pending row
         # (a dict of self.passes) or one read from the database (a _PassRow, written back by finish()); a
         # later chunk of the same trip pooled in this context extends it there, not the stale stored row
-        self.last_pass: dict[tuple[str, str, str], "dict | _PassRow"] = {}
+        self.last_pass: dict[tuple[str, str, str], dict | _PassRow] = {}
         self.vehicle_rows: list[dict] = []
 
     def prefetch(self, cells) -> None:
@@ -338,12 +338,12 @@ def _fit_pooled(w, ws):
     return g0, iso8608.iso_class(g0), (wav if math.isfinite(wav) else None)
 
 
-def refit(seg: "Segment | PooledSegment") -> None:
+def refit(seg: Segment | PooledSegment) -> None:
     """Class, Gd(n0), waviness, band and confidence from the pooled sums."""
     _refit_fit_failed(seg)
 
 
-def _refit_fit_failed(seg: "Segment | PooledSegment") -> bool:
+def _refit_fit_failed(seg: Segment | PooledSegment) -> bool:
     """:func:`refit`; True when there were >= 3 bins but the Gd(n0) fit failed (the class was kept).
 
     The fits are those of ``estimator.iso8608`` (``fit_gd_n0``, ``fit_free_waviness``, each bin weighted
@@ -401,7 +401,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     cells = [h3.latlng_to_cell(w.lat, w.lon, h3_resolution) for w in usable]
     ctx.prefetch(set(cells))
     trip_bit = layout.trip_bitmap(vehicle_id, trip_id) if count_passes else None
-    for w, cell in zip(usable, cells):
+    for w, cell in zip(usable, cells, strict=False):
         t = pooling_time(window_time(w), now)  # a new atom's updated_at is its first pass's time
         seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
         if trip_bit is not None:
@@ -460,7 +460,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     # successor links along the traversal, including across the chunk boundary
     if count_passes:
         chain = ([previous_segment_id] if previous_segment_id else []) + visited
-        for pair in zip(chain, chain[1:]):
+        for pair in zip(chain, chain[1:], strict=False):
             if pair[0] != pair[1]:
                 ctx.links[pair] = ctx.links.get(pair, 0) + 1
     if own_ctx:
@@ -538,7 +538,7 @@ def _mean(xs):
 
 
 def _aware(t: datetime) -> datetime:
-    return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
+    return t if t.tzinfo else t.replace(tzinfo=UTC)
 
 
 def offset_point(lat: float, lon: float, heading_deg: float, distance_m: float) -> tuple[float, float]:

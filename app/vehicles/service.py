@@ -7,8 +7,8 @@ import uuid
 
 from sqlalchemy.orm import Session
 
-from app.auth.service import create_token, revoke
 from app.auth.models import Token
+from app.auth.service import create_token, revoke
 from app.db import iso_utc, utcnow
 from app.errors import Invalid, NotFound, Unavailable
 from app.vehicles.models import Vehicle, VehicleModelRow

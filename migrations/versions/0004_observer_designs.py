@@ -9,15 +9,15 @@ The H-infinity design of each axle is synthesised when a model is registered and
 registered before this revision get no row here: no synthesis runs inside the migration; the
 first worker that needs a design synthesises and stores it (``app.vehicles.designs``).
 """
-from typing import Sequence, Union
+from collections.abc import Sequence
 
 import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0004_observer_designs"
-down_revision: Union[str, None] = "0003"  # the revision id of 0003_packed_bodies.py
-branch_labels: Union[str, Sequence[str], None] = None
-depends_on: Union[str, Sequence[str], None] = None
+down_revision: str | None = "0003"  # the revision id of 0003_packed_bodies.py
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
 
 
 def upgrade() -> None:

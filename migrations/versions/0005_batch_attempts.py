@@ -9,15 +9,15 @@ lost mid-batch) goes back to ``queued`` with ``next_attempt_at``: it is not clai
 ``last_error`` keeps the newest failure's message (``error`` stays the final one of a failed batch).
 Both are nullable: the rows already stored need no value.
 """
-from typing import Sequence, Union
+from collections.abc import Sequence
 
 import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0005_batch_attempts"
-down_revision: Union[str, None] = "0004_observer_designs"
-branch_labels: Union[str, Sequence[str], None] = None
-depends_on: Union[str, Sequence[str], None] = None
+down_revision: str | None = "0004_observer_designs"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
 
 
 def upgrade() -> None:

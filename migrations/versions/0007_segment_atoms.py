@@ -18,15 +18,15 @@ segment joins only an atom of its own cell.
 Downgrade: drops the atoms and their links; ``segments``, ``segment_links`` and the passes stay as the
 read model left them.
 """
-from typing import Sequence, Union
+from collections.abc import Sequence
 
 import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0007_segment_atoms"
-down_revision: Union[str, None] = "0006_trip_state_records"
-branch_labels: Union[str, Sequence[str], None] = None
-depends_on: Union[str, Sequence[str], None] = None
+down_revision: str | None = "0006_trip_state_records"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
 
 POOLED = ["cell", "heading_deg", "heading_x", "heading_y", "lat", "lon", "lat_sum", "lon_sum", "n_windows",
           "length_m", "psd_wsum", "psd_w", "iri_wsum", "iri_w", "log_gd_sum", "log_gd_sq_sum", "passes", "vehicles",
