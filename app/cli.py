@@ -427,7 +427,8 @@ def _load_batches(paths: list[Path], corner: str | None) -> DriveInput:
             raise CliError(f"{where}: seq must be a whole number >= 0, {b.get('seq')!r} was given")
     trips = {b.get("trip_id") for _, b in batches}
     if len(trips) > 1:
-        raise CliError(f"the batches belong to more than one trip: {sorted(map(str, trips))}; process one trip at a time")
+        raise CliError(f"the batches belong to more than one trip: {sorted(map(str, trips))}; "
+                       "process one trip at a time")
     batches.sort(key=lambda wb: wb[1].get("seq", 0))
     seqs = [b.get("seq", 0) for _, b in batches]
     dup = sorted({s for s in seqs if seqs.count(s) > 1})
@@ -664,7 +665,8 @@ def _summary(result: dict, info: dict) -> str:
 @_guard
 def process(
     inputs: list[Path] = typer.Argument(..., metavar="INPUT...",
-                                         help="An .npz drive, or batch JSON file(s) of one trip (or a directory of them)."),
+                                         help="An .npz drive, or batch JSON file(s) of one trip "
+                                              "(or a directory of them)."),
     model: Path = typer.Option(..., "--model", "-m", help="Vehicle model JSON (the body of POST /v1/vehicle-models)."),
     axle: str | None = typer.Option(None, help="front or rear (default: from the corner, F* front, R* rear; "
                                                    "front for .npz)."),
@@ -718,7 +720,8 @@ def process(
     out["seconds"]["wall"] = time.perf_counter() - t0
     info = {"source": drive.source, "format": drive.fmt, "model": vehicle.name, "axle": axle,
             "corner": drive.corner, "trip_id": drive.trip_id, "batches": drive.batches or None,
-            "observer": observer, "observer_design": design_source, "sample_rate_hz": drive.sample_rate_hz, "duration_s": drive.duration_s,
+            "observer": observer, "observer_design": design_source, "sample_rate_hz": drive.sample_rate_hz,
+            "duration_s": drive.duration_s,
             "damper_channel": "force" if drive.damper_force_n is not None else "current"}
     out["input"] = info
     if not result.windows:

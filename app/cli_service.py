@@ -252,7 +252,10 @@ class BatchSummary:
 
 
 def summarize_batches(statuses: list[dict]) -> BatchSummary:
-    """Summarize ``GET /v1/batches/{id}`` bodies: a batch not done or failed counts as unfinished, with its last error."""
+    """Summarize ``GET /v1/batches/{id}`` bodies.
+
+    A batch not done or failed counts as unfinished, with its last error.
+    """
     by_status: dict[str, int] = {}
     reasons: dict[str, int] = {}
     for st in statuses:

@@ -249,7 +249,8 @@ class Database:
                     conn.exec_driver_sql("BEGIN IMMEDIATE")
                 conn.exec_driver_sql("CREATE TABLE roadahead_write_probe (x BLOB)")
                 conn.exec_driver_sql("INSERT INTO roadahead_write_probe VALUES (zeroblob(8192))" if self.is_sqlite
-                                     else "INSERT INTO roadahead_write_probe VALUES (decode(repeat('00', 8192), 'hex'))")
+                                     else "INSERT INTO roadahead_write_probe "
+                                          "VALUES (decode(repeat('00', 8192), 'hex'))")
             except Exception as exc:  # noqa: BLE001 - the probe's answer
                 reason = storage_fault(exc)
                 if reason is not None:

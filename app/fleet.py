@@ -38,7 +38,8 @@ def car_models() -> dict[str, dict]:
 
 
 def simulate_fleet(*, sections=DEMO_SECTIONS, passes_per_car: int = 2, seed: int = 0, sample_rate_hz: float = 500.0,
-                   chunk_s: float = 10.0, start_time: datetime | None = None, cars=None) -> tuple[list[Pass], np.ndarray]:
+                   chunk_s: float = 10.0, start_time: datetime | None = None,
+                   cars=None) -> tuple[list[Pass], np.ndarray]:
     """Every pass of every car over one route; returns the passes and the section joins [m]."""
     rng = np.random.default_rng(seed)
     road, joins = sim.sectioned_road(list(sections), rng=rng)

@@ -134,7 +134,8 @@ def static_operations(app: FastAPI) -> dict:
     """A ``GET`` path item per static mount (the map's HTML, JS, CSS, images): FastAPI leaves mounts out.
 
     ``file_path`` is one of the files there (an enum, so that a client and schemathesis know them); the
-    200 lists their media types as Starlette's ``FileResponse`` sends them (``mimetypes``, else application/octet-stream).
+    200 lists their media types as Starlette's ``FileResponse`` sends them (``mimetypes``, else
+    application/octet-stream).
     """
     items = {}
     for route in app.routes:

@@ -34,4 +34,5 @@ class Table:
         print("  " + "  ".join(c.ljust(w) for c, w in zip(self.columns, widths, strict=False)))
         print("  " + "  ".join("-" * w for w in widths))
         for r in self.rows:
-            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=False))))
+            print("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w)
+                                   for i, (c, w) in enumerate(zip(r, widths, strict=False))))

@@ -420,7 +420,8 @@ def main(argv=None) -> int:
     chunk = max(1, int(round(args.chunk_seconds * fs)))
     sim_rate = info["simulated_samples"] / info["simulate_s"]
     print(f"\nInput: {n:,} samples = {args.hours:g} h at {fs:g} Hz, thesis quarter car, ISO 8608 class C road, "
-          f"20 +- 4 m/s, " + (f"stops at {', '.join(f'{s / 60:.0f}' for s in info['stops_s'])} min" if info['stops_s'] else "no stops"))
+          f"20 +- 4 m/s, " + (f"stops at {', '.join(f'{s / 60:.0f}' for s in info['stops_s'])} min"
+                              if info['stops_s'] else "no stops"))
     print(f"  simulated {info['simulated_s'] / 60:.1f} min ({info['simulated_samples']:,} samples, "
           f"{info['distance_km']:.1f} km, RK4 at {info['internal_rate_hz']:g} Hz): road {info['road_s']:.1f} s, "
           f"simulate_drive {info['simulate_s']:.1f} s ({sim_rate / 1e6:.2f} M output samples/s)")
@@ -469,7 +470,8 @@ def main(argv=None) -> int:
     t.add("filter stage, one call on all samples", fmt_s(t_one), f"{msps(n, t_one):.2f}", "")
     t.add(f"dlsim chain on {n_base:,} samples (v, map, observer)", fmt_s(base["dlsim_chain_s"]),
           f"{dl_chain_rate / 1e6:.3f}", "1.0")
-    t.add(f"dlsim observer only ({base['states']} states, 4 inputs{', incl. output low-pass' if base['output_lowpass_sections'] else ''})", fmt_s(base["dlsim_observer_s"]),
+    t.add(f"dlsim observer only ({base['states']} states, 4 inputs"
+          f"{', incl. output low-pass' if base['output_lowpass_sections'] else ''})", fmt_s(base["dlsim_observer_s"]),
           f"{dl_obs_rate / 1e6:.3f}", "")
     t.add(f"SOS observer only, same {n_base:,} samples", fmt_s(base["sos_observer_s"]),
           f"{sos_obs_rate / 1e6:.1f}", f"{sos_obs_rate / dl_obs_rate:.0f} (vs dlsim obs)")
@@ -481,9 +483,11 @@ def main(argv=None) -> int:
     print(f"  drive result: {nw} windows, drive class {fit.iso_class if fit else None}, Gd(n0) "
           f"{fit.gd_n0_m3 * 1e6 if fit else float('nan'):.0f}e-6 m^3, IRI "
           f"{res.iri_m_per_km if res.iri_m_per_km is not None else float('nan'):.2f} m/km")
+    same_or_not = ('same observer' if max(base['rel_rms_observer'], base['rel_rms_chain']) < EQUALITY_TOL
+                   else 'DIFFERENT')
     print(f"  dlsim = SOS check on {n_base:,} samples: relative rms {base['rel_rms_observer']:.1e} (observer, same "
           f"inputs), {base['rel_rms_chain']:.1e} (whole filter stage), {base['rel_rms_velocity']:.1e} (velocity) "
-          f"-> {'same observer' if max(base['rel_rms_observer'], base['rel_rms_chain']) < EQUALITY_TOL else 'DIFFERENT'}"
+          f"-> {same_or_not}"
           f" (tolerance {EQUALITY_TOL:g})")
     print(f"  c2d of the {base['states']}-state chain: {base['c2d_s'] * 1e3:.1f} ms; dlsim chain split: velocity "
           f"{base['dlsim_velocity_s']:.2f} s, map {base['dlsim_map_s'] * 1e3:.1f} ms, observer "
@@ -513,8 +517,9 @@ def main(argv=None) -> int:
                   fmt_s(r["hinfsyn_child_s"]), f"{r['gamma']:.3f}", fmt_s(r["build_chain_cold_s"]),
                   fmt_s(r["chain_for_cold_s"]), fmt_s(r["chain_for_cached_s"]), r["sections"])
         t.show()
-        print("  hinf_observer: wall time incl. the forked, time-bounded child; 'of it SB10AD': hinfsyn inside the child."
-              " cold = after clear_chain_cache(); cached = a dict lookup keyed by the car's parameters.")
+        print("  hinf_observer: wall time incl. the forked, time-bounded child; 'of it SB10AD': "
+              "hinfsyn inside the child. cold = after clear_chain_cache(); "
+              "cached = a dict lookup keyed by the car's parameters.")
         out["synthesis"] = rows
         out["first_chain_for_s"] = t_first_chain
 
@@ -529,7 +534,8 @@ def main(argv=None) -> int:
           f"{verdict(filter_rate >= TARGET_SAMPLES_PER_S)}")
     print(f"  >= {TARGET_RATIO:g} x dlsim, filter stage vs dlsim chain         : {ratio_filter:6.0f} x     "
           f"{verdict(ratio_filter >= TARGET_RATIO)}")
-    print(f"  >= {TARGET_RATIO:g} x dlsim, SOS observer vs dlsim observer      : {sos_obs_rate / dl_obs_rate:6.0f} x     "
+    print(f"  >= {TARGET_RATIO:g} x dlsim, SOS observer vs dlsim observer      : "
+          f"{sos_obs_rate / dl_obs_rate:6.0f} x     "
           f"{verdict(sos_obs_rate / dl_obs_rate >= TARGET_RATIO)}")
     print(f"  >= {TARGET_RATIO:g} x dlsim, whole chain vs dlsim chain          : {ratio_whole:6.1f} x     "
           f"{verdict(ratio_whole >= TARGET_RATIO)}")

@@ -396,10 +396,11 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
     db_all = _edge_ct(st, _in_sqlalchemy, _in_app)
     parts = [("stored body: unpack the packed arrays", unpack),
              ("estimator: TripProcessor.feed + flush_windows", feed),
-             ("estimator: TripProcessor() construction", build), ("trip state: pickle or record, load + dump", pickling),
+             ("estimator: TripProcessor() construction", build),
+             ("trip state: pickle or record, load + dump", pickling),
              ("pooling (pool_windows without its DB calls)", pool_total - pool_db),
-             ("DB + ORM: of it inside pool_windows", pool_db), ("DB + ORM: the rest (claim, order, commit, ...)",
-                                                               db_all - pool_db)]
+             ("DB + ORM: of it inside pool_windows", pool_db),
+             ("DB + ORM: the rest (claim, order, commit, ...)", db_all - pool_db)]
     parts.append(("other (model load, GPS interpolation, ...)", total - sum(v for _, v in parts)))
     return total, parts
 
@@ -416,8 +417,8 @@ def accept_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, float]
     sha = _edge_ct(st, lambda k: k[0] == "~" and "sha256" in k[2], from_store)
     packing = _edge_ct(st, lambda k: _is(k, "app/batches/arrays.py", "pack"), from_store)
     db = _edge_ct(st, _in_sqlalchemy, _in_app)
-    parts = [("gunzip (gzip bodies)", gunzip), ("JSON decode: decode_json (orjson)", loads), ("validation (validate_batch)",
-                                                                                    validation),
+    parts = [("gunzip (gzip bodies)", gunzip), ("JSON decode: decode_json (orjson)", loads),
+             ("validation (validate_batch)", validation),
              ("sha256", sha), ("pack arrays (the store form)", packing),
              ("DB + ORM (insert, commit)", db)]
     parts.append(("other", total - sum(v for _, v in parts)))
@@ -738,8 +739,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
             worker_cpu_acc = sum(cpu_acc_end.get(t, 0) - cpu0.get(t, 0) for t in worker_tids | sweep_tids)
             accept_cpu = (proc_acc_end - proc0) - worker_cpu_acc  # event loop + sync-dependency threads
             lat = sorted(x[1] - x[0] for x in ok)
-            row = {"corners": corners, "encoding": enc, "dispatch_delay_s": delay, "batches": n_batches, "samples": samples,
-                   "body_mb": nbytes / 1e6, "status_codes": sorted({x[2] for x in log}),
+            row = {"corners": corners, "encoding": enc, "dispatch_delay_s": delay, "batches": n_batches,
+                   "samples": samples, "body_mb": nbytes / 1e6, "status_codes": sorted({x[2] for x in log}),
                    "batch_status": done["status"], "accept_wall_s": t_acc, "processed_wall_s": t_proc,
                    "accepted_msps": msps(acc_samples, t_acc), "processed_msps": msps(samples, t_proc),
                    "post_p50_ms": 1e3 * lat[len(lat) // 2] if lat else None,
@@ -749,7 +750,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
                    "accept_msps_per_cpu_s": msps(acc_samples, accept_cpu),
                    "processed_msps_per_cpu_s": msps(samples, worker_cpu)}
             rows.append(row)
-            print(f"  {corners} corner(s) {enc:5s}, dispatch delay {delay:g} s: {n_batches} batches, {samples / 1e6:.2f} M samples, "
+            print(f"  {corners} corner(s) {enc:5s}, dispatch delay {delay:g} s: {n_batches} batches, "
+                  f"{samples / 1e6:.2f} M samples, "
                   f"{nbytes / 1e6:.1f} MB sent; accepted in {t_acc:.2f} s, all processed in {t_proc:.2f} s "
                   f"{done['status']}")
     finally:
@@ -883,7 +885,8 @@ def main() -> int:
         e, p, g, s = b["estimator"], b["decode_plain"], b["decode_gzip"], b["store_encode"]
         t.add(b["corners"], f"{msps(e['samples'], e['feed_s']):.2f}", f"{msps(p['samples'], p['loads_s']):.2f}",
               f"{msps(p['samples'], p['decode_s']):.2f}",
-              f"{msps(p['samples'], p['validate_s']):.1f}", f"{msps(p['samples'], p['decode_s'] + p['validate_s']):.2f}",
+              f"{msps(p['samples'], p['validate_s']):.1f}",
+              f"{msps(p['samples'], p['decode_s'] + p['validate_s']):.2f}",
               f"{msps(g['samples'], g['gunzip_s'] + g['decode_s'] + g['validate_s']):.2f}",
               f"{msps(s['samples'], s['pack_s']):.1f}", f"{msps(s['samples'], s['sha_s']):.1f}",
               f"{msps(s['samples'], s['gzip_s']):.2f}", e["windows"])

@@ -91,8 +91,8 @@ def _refresh(page, action_js: str) -> dict:
     _wait_generation(page, g)
     p = page.evaluate("() => window.roadaheadMap.perf")
     last = p["refreshes"][-1]
-    return {"segments": last["segments"], "request_to_drawn_ms": last["ms"], "request_to_painted_ms": last["painted_ms"],
-            "input_to_painted_ms": p["paintedAt"] - t_input}
+    return {"segments": last["segments"], "request_to_drawn_ms": last["ms"],
+            "request_to_painted_ms": last["painted_ms"], "input_to_painted_ms": p["paintedAt"] - t_input}
 
 
 def load_page(browser, base: str, token: str, *, refreshes: bool) -> dict:

@@ -8,8 +8,8 @@ correlated GPS error (``--gps-m``, 1 sigma), a lane offset and a window heading 
 Prints, for ``--orders`` random permutations of the uploads against the first order: how many segments differ
 (only in one layout, or another window count, pass count or pooled spectrum), the segments per (cell, true
 direction of travel) and the time per window of ``pool_windows`` alone and of pooling with ``finish`` and the
-commit (wall, and the process CPU time of pool_windows). Run it against another checkout with ``PYTHONPATH=<checkout>`` (the script itself needs only what
-the old code had too)::
+commit (wall, and the process CPU time of pool_windows). Run it against another checkout with
+``PYTHONPATH=<checkout>`` (the script itself needs only what the old code had too)::
 
     PYTHONPATH=. .venv/bin/python benchmarks/bench_segment_layout.py
     PYTHONPATH=/tmp/old .venv/bin/python benchmarks/bench_segment_layout.py [--key-scheme cell]
@@ -152,7 +152,8 @@ def main() -> None:
     scheme = {} if args.key_scheme is None else {"key_scheme": args.key_scheme}
     uploads = _uploads(args)
     n_windows = sum(len(u["windows"]) for u in uploads)
-    print(f"code: {os.environ.get('PYTHONPATH', '.')}, key scheme {args.key_scheme or 'default'}; {len(uploads)} uploads, {n_windows} windows; "
+    print(f"code: {os.environ.get('PYTHONPATH', '.')}, key scheme {args.key_scheme or 'default'}; "
+          f"{len(uploads)} uploads, {n_windows} windows; "
           f"gps {args.gps_m} m, heading {args.heading_deg} deg; load average {os.getloadavg()[0]:.2f}")
     rng = random.Random(args.seed)
     orders = [list(uploads)] + [rng.sample(uploads, len(uploads)) for _ in range(args.orders)]

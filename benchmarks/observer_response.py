@@ -41,7 +41,8 @@ def main() -> None:
             ch = chain_for(car, 500.0, kind=kind)
             h = np.abs(ch.road_gain(F_HZ))
             g = ch.design.gamma
-            print(f"| {name} | {kind} | {'-' if g is None else f'{g:.4f}'} | " + " | ".join(f"{x:.2f}" for x in h) + " |")
+            print(f"| {name} | {kind} | {'-' if g is None else f'{g:.4f}'} | "
+                  + " | ".join(f"{x:.2f}" for x in h) + " |")
     ch = chain_for(VALIDATION_CARS["thesis-sedan"], 500.0)
     print(f"\nH-infinity observer order {ch.design.system.nstates} (with known-input superposition), "
           f"second-order sections per input: {[s.shape[0] for s in ch.input_sos]}")

@@ -16,11 +16,11 @@ written and read as the designs are.
 
 Layout: one JSON file per design, ``<digest>.json`` in :func:`cache_dir`, the digest a SHA-256 of the
 car's parameters (:meth:`QuarterCar.key`), the observer kind, the weights,
-:data:`estimator.observer.DESIGN_FORMAT_VERSION` and the synthesis code (estimator/observer.py's bytes). Files are written to a temporary file in the same
-directory and moved into place with :func:`os.replace` (atomic on POSIX and Windows), so a reader sees a
-whole file or none. A damaged file, or one of another format version, is ignored and written anew. A
-directory that cannot be created or written is not an error: the design is synthesised as without a
-cache, and one warning goes to stderr.
+:data:`estimator.observer.DESIGN_FORMAT_VERSION` and the synthesis code (estimator/observer.py's bytes).
+Files are written to a temporary file in the same directory and moved into place with :func:`os.replace`
+(atomic on POSIX and Windows), so a reader sees a whole file or none. A damaged file, or one of another
+format version, is ignored and written anew. A directory that cannot be created or written is not an
+error: the design is synthesised as without a cache, and one warning goes to stderr.
 
 Location: ``$ROADAHEAD_CACHE_DIR``, else ``$XDG_CACHE_HOME/roadahead``, else ``~/.cache/roadahead``
 (the XDG Base Directory Specification, https://specifications.freedesktop.org/basedir-spec/latest/).
@@ -59,7 +59,10 @@ _warned: set[str] = set()
 
 
 def cache_dir() -> Path:
-    """The cache directory: ``$ROADAHEAD_CACHE_DIR``, else ``$XDG_CACHE_HOME/roadahead``, else ``~/.cache/roadahead``."""
+    """The cache directory.
+
+    ``$ROADAHEAD_CACHE_DIR``, else ``$XDG_CACHE_HOME/roadahead``, else ``~/.cache/roadahead``.
+    """
     explicit = os.environ.get("ROADAHEAD_CACHE_DIR")
     if explicit:
         return Path(explicit)

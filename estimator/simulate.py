@@ -1239,7 +1239,8 @@ def _gps_track(t: np.ndarray, path_m: np.ndarray, speed: np.ndarray, *, start_la
     """GPS fixes along a straight or constant-curvature path (flat earth, WGS84 radii)."""
     lat0, lon0 = (float(start_lat_lon[0]), float(start_lat_lon[1]))
     if not (-89.0 <= lat0 <= 89.0 and -180.0 <= lon0 <= 180.0):
-        raise ValueError(f"start_lat_lon must be (lat, lon) in degrees away from the poles, {start_lat_lon!r} was given")
+        raise ValueError(f"start_lat_lon must be (lat, lon) in degrees away from the poles, "
+                         f"{start_lat_lon!r} was given")
     heading = np.deg2rad(float(heading_deg)) + (path_m / curve_radius_m if curve_radius_m else 0.0 * path_m)
     ds = np.diff(path_m)
     east = np.concatenate([[0.0], np.cumsum(0.5 * (np.sin(heading[1:]) + np.sin(heading[:-1])) * ds)])

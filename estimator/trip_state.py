@@ -228,8 +228,8 @@ def _chain_state(chain: RoadChain, header: dict, arrays: dict) -> ChainState:
                     samples_seen=_int(header, "chain_samples_seen"))
     for name, got, want in [("chain.velocity_zi", st.velocity_zi, fresh.velocity_zi),
                             ("chain.output_zi", st.output_zi, fresh.output_zi),
-                            *((f"chain.input_zi.{j}", g, w) for j, (g, w) in enumerate(zip(st.input_zi,
-                                                                                         fresh.input_zi, strict=False)))]:
+                            *((f"chain.input_zi.{j}", g, w)
+                              for j, (g, w) in enumerate(zip(st.input_zi, fresh.input_zi, strict=False)))]:
         if got.shape != want.shape:
             raise TripStateError(f"{name} has shape {got.shape}, the chain's sections need {want.shape}")
     return st

@@ -1,4 +1,5 @@
-"""Every guarantee of the v1 wire contract (docs/api.md, kept in step with the v1 contract), tried against the app in process.
+"""Every guarantee of the v1 wire contract (docs/api.md, kept in step with the v1 contract), tried against the app
+in process.
 
 The app runs whole (Alembic-migrated SQLite, embedded worker threads, the
 sweep) behind starlette's TestClient. The data are simulated drives
@@ -470,7 +471,8 @@ def test_a_rejected_batch_leaves_nothing_and_stops_nothing(client, world, reject
 SENTINEL_DEFLECTION_M = 0.0123456789
 
 
-def test_a_batch_failing_in_processing_ends_failed_readably_others_go_on_and_a_rerun_after_the_fix_is_done(client, world, monkeypatch):
+def test_a_batch_failing_in_processing_ends_failed_readably_others_go_on_and_a_rerun_after_the_fix_is_done(
+        client, world, monkeypatch):
     from estimator.pipeline import TripProcessor
 
     real_feed = TripProcessor.feed

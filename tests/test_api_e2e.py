@@ -339,7 +339,8 @@ def test_one_batch_or_shuffled_chunks_give_the_same_segments(live_server_factory
     results = []
     clients = [httpx.Client(base_url=s.url, timeout=60.0) for s in servers]
     try:
-        tokens = [register(c, s.admin_token, "sedan", THESIS_QUARTER_CAR) for c, s in zip(clients, servers, strict=False)]
+        tokens = [register(c, s.admin_token, "sedan", THESIS_QUARTER_CAR)
+                  for c, s in zip(clients, servers, strict=False)]
         assert post(clients[0], tokens[0], whole[0], gzip_body=True).status_code == 202
         for b in order:
             assert post(clients[1], tokens[1], b, gzip_body=False).status_code == 202

@@ -255,7 +255,8 @@ def test_damaged_or_other_version_sections_are_ignored_and_rewritten(tmp_path, d
         path.write_bytes(bad)
         clear_chain_cache()
         got, hit, _ = design_cache.cached_chain(car, FS_HZ, directory=tmp_path)
-        assert hit and all(np.array_equal(x, y) for x, y in zip(_chain_arrays(got), _chain_arrays(good_chain), strict=False))
+        assert hit and all(np.array_equal(x, y)
+                           for x, y in zip(_chain_arrays(got), _chain_arrays(good_chain), strict=False))
         assert path.read_bytes() == good  # written anew
     assert sorted(p.name for p in (tmp_path / "sections").iterdir()) == [path.name]  # no temporary file left
     clear_chain_cache()

@@ -236,7 +236,8 @@ def release(route) -> None:
 
 
 #: A 1x1 PNG, as a tile server would send.
-PNG = base64.b64decode("iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR42mNk+M9QDwADhgGAWjR9awAAAABJRU5ErkJggg==")
+PNG = base64.b64decode("iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJ"
+                       "AAAADUlEQVR42mNk+M9QDwADhgGAWjR9awAAAABJRU5ErkJggg==")
 
 
 # --------------------------------------------------------------------------- 1. offline, no errors
@@ -281,8 +282,8 @@ def test_the_fleets_segments_are_drawn_coloured_by_class(fleet, context):
     assert set(got) == ids(fleet.features)
     # each line in the palette colour (iso8608.js) of the class the API gives it, with its class's width
     pal = palette(page)
-    drawn = {x["id"]: x for x in page.eval_on_selector_all(
-        ".segment[data-segment-id]", """els => els.map(e => ({ id: e.dataset.segmentId, stroke: e.getAttribute('stroke'),
+    drawn = {x["id"]: x for x in page.eval_on_selector_all(".segment[data-segment-id]",
+        """els => els.map(e => ({ id: e.dataset.segmentId, stroke: e.getAttribute('stroke'),
             width: e.getAttribute('stroke-width'), d: e.getAttribute('d'), cls: e.getAttribute('class') }))""")}
     line = {c["letter"]: c["line"] for c in pal["classes"]}
     for ft in want:
@@ -986,7 +987,8 @@ def test_the_class_table_is_the_servers_read_once_without_a_token(fleet, context
     served = fleet.http.get("/map/iso8608.json").json()
     got = page.evaluate("""async () => { const m = await import('/map/static/iso8608.js');
         return { n0: m.N0_CYCLES_PER_M, w: m.WAVINESS, band: m.ISO_BAND_CYCLES_PER_M,
-                 classes: m.CLASSES.map((c) => [c.letter, c.lower, c.mean, c.upper === Infinity ? null : c.upper]) }; }""")
+                 classes: m.CLASSES.map((c) => [c.letter, c.lower, c.mean, """
+                        """c.upper === Infinity ? null : c.upper]) }; }""")
     assert got == {"n0": served["n0_cycles_per_m"], "w": served["waviness"], "band": served["band_cycles_per_m"],
                    "classes": [[c["letter"], c["lower_gd_n0_m3"], c["mean_gd_n0_m3"], c["upper_gd_n0_m3"]]
                                for c in served["classes"]]}

@@ -181,7 +181,8 @@ def test_sqlite_upgrade_and_serve_from_an_empty_directory(installed, tmp_path):
         js = httpx.get(served.url + "/map/static/map.js", timeout=10.0)
         assert js.status_code == 200 and js.content == (ROOT / "app" / "map" / "static" / "map.js").read_bytes()
         css = httpx.get(served.url + "/map/vendor/leaflet/leaflet.css", timeout=10.0)
-        assert css.status_code == 200 and css.content == (NODE_MODULES / "leaflet" / "dist" / "leaflet.css").read_bytes()
+        assert css.status_code == 200 and css.content == (
+            NODE_MODULES / "leaflet" / "dist" / "leaflet.css").read_bytes()
     finally:
         served.stop()
     assert sorted(p.name for p in workdir.iterdir() if not p.name.startswith("roadahead.db-")) == ["roadahead.db"]

@@ -72,7 +72,8 @@ def _former_ride_hint(speed_mps, gd_n0_m3, waviness, n_cycles_per_m=None, gd_m3=
     e_s = _former_band_power(8.0, 30.0, speed_mps, n, g, gd_n0_m3, w)
     r = (e_s / e_p) / 4.0 if e_p > 0 else float("inf")
     band = "secondary" if r > 2.0 else "primary" if r < 0.5 else "broadband"
-    hint = "normal" if gd_n0_m3 < SMOOTH_GD_N0_M3 else {"primary": "firm", "secondary": "soft", "broadband": "normal"}[band]
+    hint = ("normal" if gd_n0_m3 < SMOOTH_GD_N0_M3
+            else {"primary": "firm", "secondary": "soft", "broadband": "normal"}[band])
     return band, hint, r, e_p, e_s
 
 

@@ -294,7 +294,8 @@ def test_a_segment_under_a_former_id_keeps_its_sums_and_its_id_for_the_new_windo
         assert (new.passes, new.parent_id, new.segment_id) == (1, old_id, old_id)
         assert s.get(Segment, new_id) is None
         seg = s.get(Segment, old_id)
-        assert seg.n_windows == 4 + new.n_windows and seg.passes == 1  # passes: the distinct trips of its pass rows (none stored here for the former)
+        # passes: the distinct trips of its pass rows (none stored here for the former)
+        assert seg.n_windows == 4 + new.n_windows and seg.passes == 1
 
 
 def test_a_trip_going_on_from_a_former_segment_links_into_the_new_ones_and_road_ahead_walks_them(engine):

@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Built from pieces so that this file does not match itself.
 _SHARED = "sha" + "red"
-OUTSIDE_REFERENCE = re.compile(rf"\.\./{_SHARED}\b|\b{_SHARED}/(docs|data|seed|hooks)\b|ROADAHEAD_{_SHARED.upper()}_DATA")
+OUTSIDE_REFERENCE = re.compile(rf"\.\./{_SHARED}\b|\b{_SHARED}/(docs|data|seed|hooks)\b"
+                               rf"|ROADAHEAD_{_SHARED.upper()}_DATA")
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +58,7 @@ def test_a_clone_has_the_test_data_and_the_contract(clone):
 
 def test_the_pattern_catches_what_it_must():
     # The check above is only as good as its pattern: it must see each way the outside was named.
-    for line in (f"roadahead profile analyze ../{_SHARED}/data/michalsorel-iri/profile_1.txt", f"see ``{_SHARED}/docs/method.md``", f"``{_SHARED}/seed``", f"ROADAHEAD_{_SHARED.upper()}_DATA"):
+    for line in (f"roadahead profile analyze ../{_SHARED}/data/michalsorel-iri/profile_1.txt",
+                 f"see ``{_SHARED}/docs/method.md``", f"``{_SHARED}/seed``", f"ROADAHEAD_{_SHARED.upper()}_DATA"):
         assert OUTSIDE_REFERENCE.search(line), line
     assert not OUTSIDE_REFERENCE.search("the chain's own tables, shared by every processor")

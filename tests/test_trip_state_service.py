@@ -3,9 +3,9 @@
 A trip of three chunks on the thesis car (SQLite). Continuing from the stored record (the worker's
 memo of processors cleared before each chunk) must write the rows that continuing in memory writes.
 A stored state this code cannot read (a record of a newer version, a pickle left by an older version,
-damaged bytes, a pickle that runs a command) must not fail the chunk (every retry would fail the same: a crash loop): the chunk is
-processed on a fresh state, the refusal logged with its reason. On 996f69f such a chunk failed
-(``pickle.loads``) -- or, for a pickle, ran whatever the pickle said.
+damaged bytes, a pickle that runs a command) must not fail the chunk (every retry would fail the same: a
+crash loop): the chunk is processed on a fresh state, the refusal logged with its reason. On 996f69f such
+a chunk failed (``pickle.loads``) -- or, for a pickle, ran whatever the pickle said.
 """
 
 from __future__ import annotations

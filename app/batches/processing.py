@@ -146,7 +146,8 @@ _CLAIM = (update(_B).where(_B.c.batch_id == bindparam("b_id"), _B.c.status == "q
                   claimed_by=bindparam("b_by"), attempts=_B.c.attempts + 1))
 _BB = BatchBody.__table__
 _LOAD = (select(_B.c.batch_id, _B.c.vehicle_id, _B.c.trip_id, _B.c.seq, _BB.c.body, _B.c.start_time,
-                _B.c.received_at, _B.c.attempts).join(_BB, _BB.c.batch_id == _B.c.batch_id).where(_B.c.batch_id == bindparam("b_id")))
+                _B.c.received_at, _B.c.attempts)
+         .join(_BB, _BB.c.batch_id == _B.c.batch_id).where(_B.c.batch_id == bindparam("b_id")))
 _STATES = select(_TS.c.corner, _TS.c.next_seq, _TS.c.version).where(_TS.c.vehicle_id == bindparam("b_vid"),
                                                                     _TS.c.trip_id == bindparam("b_tid"))
 _STATE_BLOB = select(_TS.c.state).where(_TS.c.vehicle_id == bindparam("b_vid"), _TS.c.trip_id == bindparam("b_tid"),

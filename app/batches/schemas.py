@@ -10,7 +10,8 @@ from app.batches.validation import MAX_SEQ
 
 
 class CornerIn(BaseModel):
-    sprung_accel_mps2: list[float] = Field(description="Vertical body acceleration, up positive, gravity removed [m/s^2]")
+    sprung_accel_mps2: list[float] = Field(
+        description="Vertical body acceleration, up positive, gravity removed [m/s^2]")
     deflection_m: list[float] = Field(description="Sprung minus unsprung position, extension positive [m]")
     damper_current_a: list[float] | None = Field(None, description="Coil current [A] (or damper_force_n)")
     damper_force_n: list[float] | None = Field(None, description="Measured resisting force [N] (or damper_current_a)")

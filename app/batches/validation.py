@@ -213,8 +213,9 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
                 errors.append({"path": "$.start_time", "message": f"is more than {clock.max_ahead_s:g} s ahead of "
                                                                   f"the server's clock ({clock.now.isoformat()})"})
             elif clock is not None and start < clock.earliest:
-                errors.append({"path": "$.start_time", "message": f"is more than {clock.max_age_days:g} days "
-                                                                  f"before the server's clock ({clock.now.isoformat()})"})
+                errors.append({"path": "$.start_time",
+                               "message": f"is more than {clock.max_age_days:g} days "
+                                          f"before the server's clock ({clock.now.isoformat()})"})
     fs = doc.get("sample_rate_hz")
     if "sample_rate_hz" in doc:
         # the range test first: math.isfinite of an integer past float64's range raises OverflowError

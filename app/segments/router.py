@@ -56,8 +56,9 @@ def list_segments(request: Request, session: SessionDep, _p: ReaderDep, bbox: st
     """Segments whose centre lies in ``bbox``, as a GeoJSON FeatureCollection with ``next_cursor``."""
     lo_lon, lo_lat, hi_lon, hi_lat = _bbox(bbox)
     # the pooled spectra (two JSON lists a row) are not part of a listing: not read, not decoded
-    q = select(Segment).options(defer(Segment.psd_wsum), defer(Segment.psd_w)).where(Segment.lon >= lo_lon, Segment.lon <= hi_lon, Segment.lat >= lo_lat,
-                              Segment.lat <= hi_lat, Segment.passes >= min_passes)
+    q = (select(Segment).options(defer(Segment.psd_wsum), defer(Segment.psd_w))
+         .where(Segment.lon >= lo_lon, Segment.lon <= hi_lon, Segment.lat >= lo_lat,
+                Segment.lat <= hi_lat, Segment.passes >= min_passes))
     if iso_class:
         q = q.where(Segment.iso_class.in_(iso_class.split(",")))
     if updated_since:

@@ -69,10 +69,10 @@ class PooledSegment:
     instrumentation and flush bookkeeping to every read and change of them.)
     """
 
-    __slots__ = ("atom_id", "parent_id", "segment_id", "trips_bitmap", "cell", "heading_deg", "heading_x", "heading_y", "lat", "lon", "lat_sum", "lon_sum",
-                 "n_windows", "length_m", "psd_wsum", "psd_w", "iri_wsum", "iri_w", "log_gd_sum", "log_gd_sq_sum",
-                 "passes", "vehicles", "iso_class", "gd_n0_m3", "waviness", "iri_m_per_km", "n_min_cycles_per_m",
-                 "n_max_cycles_per_m", "confidence", "updated_at")
+    __slots__ = ("atom_id", "parent_id", "segment_id", "trips_bitmap", "cell", "heading_deg", "heading_x",
+                 "heading_y", "lat", "lon", "lat_sum", "lon_sum", "n_windows", "length_m", "psd_wsum", "psd_w",
+                 "iri_wsum", "iri_w", "log_gd_sum", "log_gd_sq_sum", "passes", "vehicles", "iso_class", "gd_n0_m3",
+                 "waviness", "iri_m_per_km", "n_min_cycles_per_m", "n_max_cycles_per_m", "confidence", "updated_at")
 
     def __init__(self, **columns):
         for name in self.__slots__:
@@ -108,8 +108,9 @@ def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: 
         ctx.prefetch([cell])
     nbins = POOL_N.size
     lat, lon = h3.cell_to_latlng(cell)
-    seg = PooledSegment(atom_id=seg_id, parent_id=None, segment_id=seg_id, trips_bitmap=None, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
-                        lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
+    seg = PooledSegment(atom_id=seg_id, parent_id=None, segment_id=seg_id, trips_bitmap=None, cell=cell,
+                        heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0, lat=lat, lon=lon,
+                        lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
                         psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
                         log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
     ctx.created.add(seg_id)
@@ -572,7 +573,8 @@ def feature(seg: Segment, *, detail: bool = False, session: Session | None = Non
         bands = iso8608.octave_bands(n, g, band=(float(n.min()), float(n.max()))) if n.size >= 2 else []
         feat["octave_bands"] = [{"n_c_cycles_per_m": b_.n_c_cycles_per_m, "gd_m3": b_.gd_m3, "iso_class": b_.iso_class}
                                 for b_ in bands if b_.n_bins > 0]
-        rows = session.scalars(select(SegmentPass).where(SegmentPass.segment_id.in_(layout.members(session, seg.segment_id)))
+        rows = session.scalars(select(SegmentPass)
+                               .where(SegmentPass.segment_id.in_(layout.members(session, seg.segment_id)))
                                .order_by(SegmentPass.passed_at.desc(), SegmentPass.id.desc())
                                .offset(history_offset).limit(history_limit)).all()
         feat["history"] = [{"passed_at": iso_utc(r.passed_at), "batch_id": r.batch_id,

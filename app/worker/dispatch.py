@@ -247,7 +247,8 @@ class SweepLeadership:
             conn.close()
 
 
-def sweep_once(*, db: Database, settings: Settings, dispatcher, leadership: SweepLeadership | None = None) -> int | None:
+def sweep_once(*, db: Database, settings: Settings, dispatcher,
+               leadership: SweepLeadership | None = None) -> int | None:
     """Dispatch every batch queued and due, or processing for longer than ``stuck_after_s``.
 
     On PostgreSQL only one process sweeps at a time: the holder of ``leadership`` (the sweeper

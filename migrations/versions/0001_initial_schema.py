@@ -94,7 +94,8 @@ def upgrade() -> None:
     sa.Column('waviness', sa.Float(), nullable=True),
     sa.Column('iri_m_per_km', sa.Float(), nullable=True),
     sa.Column('speed_mps', sa.Float(), nullable=True),
-    sa.ForeignKeyConstraint(['segment_id'], ['segments.segment_id'], name=op.f('fk_segment_passes_segment_id_segments')),
+    sa.ForeignKeyConstraint(['segment_id'], ['segments.segment_id'],
+                            name=op.f('fk_segment_passes_segment_id_segments')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_segment_passes'))
     )
     with op.batch_alter_table('segment_passes', schema=None) as batch_op:
@@ -105,7 +106,8 @@ def upgrade() -> None:
     op.create_table('segment_vehicles',
     sa.Column('segment_id', sa.String(length=64), nullable=False),
     sa.Column('vehicle_id', sa.String(length=36), nullable=False),
-    sa.ForeignKeyConstraint(['segment_id'], ['segments.segment_id'], name=op.f('fk_segment_vehicles_segment_id_segments')),
+    sa.ForeignKeyConstraint(['segment_id'], ['segments.segment_id'],
+                            name=op.f('fk_segment_vehicles_segment_id_segments')),
     sa.PrimaryKeyConstraint('segment_id', 'vehicle_id', name=op.f('pk_segment_vehicles'))
     )
     op.create_table('vehicles',
@@ -114,7 +116,8 @@ def upgrade() -> None:
     sa.Column('label', sa.String(length=200), nullable=False),
     sa.Column('created_at', sa.DateTime(timezone=True), nullable=False),
     sa.Column('revoked_at', sa.DateTime(timezone=True), nullable=True),
-    sa.ForeignKeyConstraint(['vehicle_model_id'], ['vehicle_models.id'], name=op.f('fk_vehicles_vehicle_model_id_vehicle_models')),
+    sa.ForeignKeyConstraint(['vehicle_model_id'], ['vehicle_models.id'],
+                            name=op.f('fk_vehicles_vehicle_model_id_vehicle_models')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_vehicles'))
     )
     with op.batch_alter_table('vehicles', schema=None) as batch_op:
@@ -167,7 +170,8 @@ def upgrade() -> None:
     sa.Column('corner', sa.String(length=2), nullable=False),
     sa.Column('iso_class', sa.String(length=1), nullable=True),
     sa.Column('gd_n0_m3', sa.Float(), nullable=True),
-    sa.ForeignKeyConstraint(['batch_id'], ['batches.batch_id'], name=op.f('fk_batch_segments_batch_id_batches'), ondelete='CASCADE'),
+    sa.ForeignKeyConstraint(['batch_id'], ['batches.batch_id'], name=op.f('fk_batch_segments_batch_id_batches'),
+                            ondelete='CASCADE'),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_batch_segments'))
     )
     with op.batch_alter_table('batch_segments', schema=None) as batch_op:
