@@ -700,6 +700,7 @@ def process(
             raise CliError("give one .npz file, or batch JSON files, not both or several .npz")
         if corner is not None:
             _warn("--corner applies to batch input only; ignored for .npz")
+        assert loading is not None  # one input, an .npz
         drive = loading.result()
     else:
         drive = _load_batches(inputs, corner)

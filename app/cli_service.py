@@ -259,7 +259,8 @@ def summarize_batches(statuses: list[dict]) -> BatchSummary:
     by_status: dict[str, int] = {}
     reasons: dict[str, int] = {}
     for st in statuses:
-        status = st.get("status") if st.get("status") in ("done", "failed") else "unfinished"
+        raw = st.get("status")
+        status = str(raw) if raw in ("done", "failed") else "unfinished"
         by_status[status] = by_status.get(status, 0) + 1
         if status != "done":
             why = st.get("error") or st.get("last_error") or f"still {st.get('status', 'unknown')}"

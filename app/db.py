@@ -13,9 +13,10 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
+from typing import ClassVar
 
 import orjson
-from sqlalchemy import MetaData, create_engine, event
+from sqlalchemy import MetaData, Table, create_engine, event
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 
@@ -30,6 +31,8 @@ NAMING_CONVENTION = {
 
 class Base(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    # every model here is mapped to a Table (DeclarativeBase types it as any FromClause): for Core statements
+    __table__: ClassVar[Table]
 
 
 def utcnow() -> datetime:
@@ -103,13 +106,14 @@ _SQLITE_BUSY = {5: "database busy", 6: "database table locked"}
 _PG_STORAGE = {"53100": "disk full", "53200": "out of memory", "25006": "read-only database"}
 
 
-def _chain(exc: BaseException):
+def _chain(exc: BaseException) -> Iterator[BaseException]:
     """``exc`` and its causes: SQLAlchemy's ``.orig`` (the DB-API error) and ``__cause__``/``__context__``."""
     seen: set[int] = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        yield exc
-        exc = getattr(exc, "orig", None) or exc.__cause__ or exc.__context__
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        seen.add(id(cur))
+        yield cur
+        cur = getattr(cur, "orig", None) or cur.__cause__ or cur.__context__
 
 
 def storage_fault(exc: BaseException) -> str | None:
@@ -234,7 +238,9 @@ class Database:
                 if conn.exec_driver_sql("PRAGMA query_only").scalar():
                     return "read-only database"
                 # a write may still fit in the WAL file's room while the disk is full: ask the file system
-                path = conn.exec_driver_sql("PRAGMA database_list").first()[2]
+                main = conn.exec_driver_sql("PRAGMA database_list").first()
+                assert main is not None  # the list has "main" at least
+                path = main[2]
                 if path:
                     st = os.statvfs(os.path.dirname(path))
                     if st.f_bavail * st.f_frsize < MIN_FREE_BYTES:

@@ -37,7 +37,7 @@ class Invalid(DomainError):
         super().__init__(detail)
         self.field, self.message, self.context = field, message, context
 
-    def field_errors(self) -> list[dict]:
+    def field_errors(self) -> list[dict[str, Any]]:
         return [{"path": self.field, "message": self.message, **self.context}]
 
 

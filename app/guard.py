@@ -188,8 +188,9 @@ class RequestGuard:
         self._exact: dict[tuple[str, str], RouteRule] | None = None
         self._patterned: list[tuple[str, re.Pattern, RouteRule]] = []
 
-    def _index(self, routes) -> None:
-        exact, patterned = {}, []
+    def _index(self, routes) -> dict[tuple[str, str], RouteRule]:
+        exact: dict[tuple[str, str], RouteRule] = {}
+        patterned: list[tuple[str, re.Pattern, RouteRule]] = []
         for route, rule in route_rules(routes):
             for method in route.methods or ():
                 if route.param_convertors:
@@ -197,16 +198,18 @@ class RequestGuard:
                 else:
                     exact[(method, route.path)] = rule
         self._exact, self._patterned = exact, patterned
+        return exact
 
     def _match(self, scope) -> RouteRule | None:
         """The rule of the route that will answer (a dict lookup for a fixed path, e.g. POST /v1/batches)."""
-        if self._exact is None:
-            self._index(scope["app"].router.routes)
+        exact = self._exact
+        if exact is None:
+            exact = self._index(scope["app"].router.routes)
         method, path = scope["method"], scope["path"]
         root_path = scope.get("root_path", "")
         if root_path and path.startswith(root_path):  # behind a proxy's prefix: routes match without it
             path = path[len(root_path):] or "/"
-        rule = self._exact.get((method, path))
+        rule = exact.get((method, path))
         if rule is not None:
             return rule
         for route_method, regex, rule in self._patterned:

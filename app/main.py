@@ -57,7 +57,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Road roughness (ISO 8608, IRI) from cars' suspension sensors: the v1 contract.")
     problems.install(app)
     # the services' refusals (app.errors), mapped to problem documents in one place
-    app.add_exception_handler(DomainError, problems.domain_error_handler)
+    # (Starlette types a handler's exception as Exception; this one is registered for DomainError only)
+    app.add_exception_handler(DomainError, problems.domain_error_handler)  # type: ignore[arg-type]
 
     app.add_middleware(RequestGuard)  # inside the metrics: its refusals are counted
     app.add_middleware(MetricsMiddleware)
@@ -71,5 +72,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             app.openapi_schema = build_openapi(app)  # true to what is sent: app/openapi.py
         return app.openapi_schema
 
-    app.openapi = openapi
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's documented way to replace the schema
     return app

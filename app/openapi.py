@@ -142,6 +142,7 @@ def static_operations(app: FastAPI) -> dict:
         files_app = getattr(route, "app", None)
         if not isinstance(route, Mount) or not isinstance(files_app, StaticFiles) or not files_app.directory:
             continue
+        assert route.name is not None, f"the static mount {route.path} has no name (its operationId)"
         root = Path(files_app.directory)
         files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()) if root.is_dir() else []
         # Starlette's FileResponse: mimetypes' guess, else application/octet-stream (text/plain before 0.4x)

@@ -98,7 +98,7 @@ class DesignMemo:
     ``app.vehicles.designs.axle_design`` reads and fills it; unbounded, cleared only by :meth:`clear`.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._designs: dict[tuple[str, str, str], ObserverDesign] = {}
         self._model_of: dict[tuple[str, str], str] = {}
         self._lock = threading.Lock()

@@ -183,6 +183,7 @@ def _discretisation_source_digest() -> str:
     """SHA-256 of estimator/chain.py and estimator/dsp.py: changed discretisation code is not served old sections."""
     h = hashlib.sha256()
     for module in (_chain, _dsp):
+        assert module.__file__ is not None  # (source modules, not namespace packages)
         h.update(Path(module.__file__).read_bytes())
     return h.hexdigest()
 

@@ -98,10 +98,10 @@ def sosfreqz(sos: np.ndarray, w_rad_per_sample) -> np.ndarray:
     w = np.atleast_1d(np.asarray(w_rad_per_sample, dtype=float))
     w = _TWO_PI * w / _TWO_PI  # as scipy's freqz with its default fs = 2 pi (not always w itself)
     zm1 = np.exp(-1j * w)
-    h = 1.0
+    h: complex | np.ndarray = 1.0
     for row in sos:
         h = h * (_polyval_ascending(zm1, row[:3]) / _polyval_ascending(zm1, row[3:]))
-    return h
+    return np.asarray(h)  # (already an array: sos has a section at least)
 
 
 # --------------------------------------------------------------------------- state space

@@ -61,7 +61,7 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 
@@ -180,6 +180,10 @@ def displacement_psd_m3(n_cycles_per_m: Any, gd_n0_m3: Any, waviness: Any = ISO8
     return np.asarray(gd_n0_m3, dtype=float) * (n / N0_CYCLES_PER_M) ** (-np.asarray(waviness, dtype=float))
 
 
+@overload
+def iso_class(gd_n0_m3: float) -> str: ...
+@overload
+def iso_class(gd_n0_m3: Any) -> str | np.ndarray: ...
 def iso_class(gd_n0_m3: Any) -> str | np.ndarray:
     """ISO 8608 class letter of ``Gd(n0)``, vectorised.
 

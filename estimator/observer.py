@@ -55,6 +55,7 @@ import select
 import signal
 import time
 from dataclasses import asdict, dataclass, field, fields
+from typing import Any
 
 import numpy as np
 
@@ -98,6 +99,9 @@ class SynthesisError(RuntimeError):
 
     ``gamma`` is the achieved H-infinity norm when the synthesis got that far, else None.
     """
+
+    #: the axle it was for: set by the caller that knows it (app.vehicles.designs.synthesise_axles)
+    axle: str
 
     def __init__(self, message: str, *, gamma: float | None = None):
         super().__init__(message)
@@ -194,7 +198,8 @@ class ObserverWeights:
     def from_dict(cls, data: dict) -> ObserverWeights:
         """Inverse of :meth:`to_dict`; a field missing from ``data`` keeps its default."""
         known = {f.name for f in fields(cls)}
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in known})
+        values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in known}
+        return cls(**values)
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,7 +248,8 @@ class ObserverDesign:
         mats = [np.array(data[k], dtype=float).reshape(shape) for k, shape in
                 (("a", (n, n)), ("b", (n, -1)), ("c", (-1, n)))]
         d = np.array(data["d"], dtype=float).reshape(mats[2].shape[0], mats[1].shape[1])
-        return cls(data["kind"], *mats, d, float(data["b0_n_s_per_m"]),
+        a, b, c = mats
+        return cls(data["kind"], a, b, c, d, float(data["b0_n_s_per_m"]),
                    None if data["gamma"] is None else float(data["gamma"]), float(data["synthesis_seconds"]),
                    ObserverWeights.from_dict(data["weights"]))
 

@@ -98,6 +98,10 @@ class RideCurve(NamedTuple):
     log_gd_m3: np.ndarray  # ln of Gd(n)
 
 
+#: what ride_hints takes as a road's measured spectrum: a RideCurve or any (n, log n, log Gd) triple
+CurveLike = RideCurve | tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 def ride_curve(n_cycles_per_m, gd_m3) -> RideCurve:
     """The usable bins of a road's PSD (finite, positive), sorted by n, with their logs.
 
@@ -201,7 +205,7 @@ def ride_hint(*, speed_mps: float, gd_n0_m3: float, waviness: float = 2.0,
 
 
 def ride_hints(speed_mps: float, gd_n0_m3: Sequence[float], waviness: Sequence[float | None],
-               curves: Sequence[RideCurve | None]) -> list[tuple[str, str]]:
+               curves: Sequence[CurveLike | None]) -> list[tuple[str, str]]:
     """``(ride_band, damper_hint)`` of :func:`ride_hint` for many roads at one speed, in one pass.
 
     Parameters

@@ -83,7 +83,7 @@ import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime, timedelta
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numba import njit
@@ -127,10 +127,21 @@ ISO8608_CLASS_GD_N0_M3 = {c.letter: c.mean_gd_n0_m3 for c in ISO8608_CLASSES}
 WGS84_SEMI_MAJOR_AXIS_M = 6378137.0
 WGS84_FLATTENING = 1.0 / 298.257223563
 
+
+class _EventDefaults(TypedDict):
+    """The shape of :data:`EVENT_DEFAULTS`."""
+
+    bump_fraction: float
+    bump_height_m: tuple[float, float]
+    bump_length_m: tuple[float, float]
+    pothole_depth_m: tuple[float, float]
+    pothole_length_m: tuple[float, float]
+
+
 #: Random discrete events (ours, not from a standard): raised-cosine shapes.
 #: Bumps like patches and joints, potholes as a tyre sees them (a tyre
 #: bridges sharp edges, so the cosine is already the enveloped shape).
-EVENT_DEFAULTS = {
+EVENT_DEFAULTS: _EventDefaults = {
     "bump_fraction": 0.5,             # share of events that are bumps [-]
     "bump_height_m": (0.01, 0.04),    # uniform range of bump heights [m]
     "bump_length_m": (0.5, 2.5),      # uniform range of bump lengths [m]
@@ -275,12 +286,14 @@ class Road:
         n = np.asarray(n_cycles_per_m, dtype=float)
         n0 = ISO8608_N0_CYCLES_PER_M
         if self.generator == "iso8608":
+            assert self.n_band_cycles_per_m is not None  # an iso8608 road has its band
             lo, hi = self.n_band_cycles_per_m
             with np.errstate(divide="ignore"):
                 g = self.gd_n0_m3 * (np.abs(n) / n0) ** (-self.waviness)
             return np.where((n >= lo) & (n <= hi), g, 0.0)
         if self.generator == "shaped_noise":
             nc = self.cutoff_cycles_per_m
+            assert nc is not None  # a shaped_noise road has its cut-off
             return self.gd_n0_m3 * n0 ** 2 / (n ** 2 + nc ** 2)
         raise ValueError(f"a {self.generator!r} road has no model PSD")
 
@@ -640,7 +653,8 @@ class SensorSpec:
     @classmethod
     def noiseless(cls, **overrides) -> SensorSpec:
         """No noise, bias, offset or quantisation; the anti-alias front end kept."""
-        zero = dict(accel_noise_std_mps2=0.0, accel_bias_mps2=0.0, accel_bias_random_walk_mps2_per_sqrt_s=0.0,
+        zero: dict[str, Any] = dict(
+                    accel_noise_std_mps2=0.0, accel_bias_mps2=0.0, accel_bias_random_walk_mps2_per_sqrt_s=0.0,
                     accel_quantum_mps2=0.0, deflection_noise_std_m=0.0, deflection_quantum_m=0.0,
                     deflection_offset_m=0.0, current_noise_std_a=0.0, force_noise_std_n=0.0,
                     speed_noise_std_mps=0.0, speed_scale_error=0.0)
@@ -720,7 +734,7 @@ class ControlLaw:
 # need not match numpy bit for bit.
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _current_bracket(c, cgrid):  # pragma: no cover - compiled
     """(k, t): the current clamped to the grid, its bracket and blend weight.
 
@@ -740,7 +754,7 @@ def _current_bracket(c, cgrid):  # pragma: no cover - compiled
     return k, (cc - cgrid[k]) / (cgrid[k + 1] - cgrid[k])
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _damper_force_kt(v, k, t, vel, vel_scale, table, slopes):  # pragma: no cover - compiled
     """Map force at velocity v between current rows k and k + 1 (weight t).
 
@@ -775,7 +789,7 @@ def _damper_force_kt(v, k, t, vel, vel_scale, table, slopes):  # pragma: no cove
     return lo_f + t * (hi_f - lo_f)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _damper_force(v, c, vel, cgrid, table, slopes):  # pragma: no cover - compiled
     """``DamperMap.force_n`` for one (velocity, current), same arithmetic. [N]"""
     k, t = _current_bracket(c, cgrid)
@@ -797,7 +811,7 @@ def _damper_force_many(v, c, vel, cgrid, table, slopes):  # pragma: no cover - c
     return out
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _road_height(x, x0, inv_dx, z):  # pragma: no cover - compiled
     """Road height and slope at distance x, linear on the grid, held beyond it."""
     n = z.shape[0]
@@ -811,7 +825,7 @@ def _road_height(x, x0, inv_dx, z):  # pragma: no cover - compiled
     return z[i] + (u - i) * dz, dz * inv_dx
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _motion(t, dt, v, xn):  # pragma: no cover - compiled
     """Distance and speed at time t from a piecewise-linear speed on a uniform grid."""
     n = v.shape[0]
@@ -823,7 +837,7 @@ def _motion(t, dt, v, xn):  # pragma: no cover - compiled
     return xn[i] + (v[i] + 0.5 * acc * tau) * tau, v[i] + acc * tau
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _rhs(zs, vs, zus, vus, zr, zrd, k, t, p, vel, vel_scale, table, slopes):  # pragma: no cover - compiled
     """Accelerations of both masses, damper force and tyre load.
 
@@ -1109,7 +1123,8 @@ class Drive:
         ``include_truth`` also ``time_s`` and ``true_*`` arrays.
         """
         lat, lon, hd = self.gps.at(self.time_s)
-        data = dict(sample_rate_hz=np.float64(self.sample_rate_hz), sprung_accel_mps2=self.sprung_accel_mps2,
+        data: dict[str, Any] = dict(
+                    sample_rate_hz=np.float64(self.sample_rate_hz), sprung_accel_mps2=self.sprung_accel_mps2,
                     deflection_m=self.deflection_m, damper_current_a=self.damper_current_a,
                     speed_mps=self.measured_speed_mps, lat=lat, lon=lon, heading_deg=hd)
         if include_truth:
@@ -1477,7 +1492,8 @@ def sectioned_road(sections: Sequence[tuple[str | float, float]], *, rng: np.ran
     Returns the road and the section boundaries (distances from the start, [m]).
     """
     gen = _rng(rng)
-    parts, joins, z_end, x0 = [], [0.0], 0.0, 0.0
+    parts: list[tuple[np.ndarray, np.ndarray]] = []
+    joins, z_end, x0 = [0.0], 0.0, 0.0
     for cls, length in sections:
         r = iso8608_road(cls, length_m=float(length), spacing_m=spacing_m, waviness=waviness, rng=gen)
         z = r.elevation_m - r.elevation_m[0] + z_end

@@ -208,7 +208,7 @@ def _car(scalars: dict, arrays: dict, expected: QuarterCar | None) -> QuarterCar
     """The record's quarter car: ``expected`` when it is that car, else built (and validated) from the record."""
     table = [_array(arrays, f"car.damper.{k}", n) for k, n in (("velocity_mps", 1), ("current_a", 1), ("force_n", 2))]
     if expected is None:
-        return QuarterCar(*(scalars[k] for k in _CAR_SCALARS), DamperMap(*table))
+        return QuarterCar(**{k: scalars[k] for k in _CAR_SCALARS}, damper=DamperMap(*table))
     d = expected.damper
     if any(float(scalars[k]) != getattr(expected, k) for k in _CAR_SCALARS) or not all(
             np.array_equal(a, b) for a, b in zip(table, (d.velocity_mps, d.current_a, d.force_table_n), strict=False)):

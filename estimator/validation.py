@@ -82,8 +82,8 @@ def run_case(case: Case, config: ProcessingConfig | None = None) -> dict:
     z = np.interp(grid, x, drive.road_elevation_at_tyre_m)
     per = int(round(cfg.window_length_m / cfg.spacing_m))
     step = int(round(cfg.window_step_m / cfg.spacing_m))
-    true_iri = [iri_mod.iri_m_per_km(z[i:i + per], cfg.spacing_m) for i in range(0, z.size - per + 1, step)]
-    true_iri = float(np.mean(true_iri)) if true_iri else float("nan")
+    iris = [iri_mod.iri_m_per_km(z[i:i + per], cfg.spacing_m) for i in range(0, z.size - per + 1, step)]
+    true_iri = float(np.mean(iris)) if iris else float("nan")
     fit = res.fit
     out = {
         "case": case, "true_class": case.iso_class, "true_gd_n0_m3": road.gd_n0_m3,

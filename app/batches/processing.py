@@ -54,11 +54,11 @@ import time
 import uuid
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, cast
 
 import h3
 import numpy as np
-from sqlalchemy import bindparam, insert, or_, select, text, update
+from sqlalchemy import ColumnElement, CursorResult, bindparam, insert, or_, select, text, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
@@ -195,7 +195,8 @@ def _others_stmt(sqlite: bool):
     # SQLite: through the status index (few rows are processing), not the trip's (``|| ''`` keeps SQLite off
     # it): that one reads every chunk of the trip, and status and claimed_at sit behind the stored body in the
     # row, in its overflow pages.
-    vid, tid = _B.c.vehicle_id, _B.c.trip_id
+    vid: ColumnElement[str] = _B.c.vehicle_id
+    tid: ColumnElement[str] = _B.c.trip_id
     if sqlite:
         vid, tid = vid.concat(""), tid.concat("")
     return select(_B.c.seq, _B.c.batch_id).where(
@@ -213,7 +214,9 @@ def worker_name(settings: Settings) -> str:
 
 def _claim(session: Session, batch_id: str, by: str) -> str | None:
     token = str(uuid.uuid4())
-    res = session.execute(_CLAIM, {"b_id": batch_id, "b_now": utcnow(), "b_token": token, "b_by": by})
+    # (an UPDATE's result is a CursorResult, which has the rowcount)
+    res = cast(CursorResult[Any], session.execute(_CLAIM, {"b_id": batch_id, "b_now": utcnow(), "b_token": token,
+                                                            "b_by": by}))
     session.commit()
     return token if res.rowcount == 1 else None
 
@@ -259,6 +262,7 @@ def _outcome_update(out: Outcome, message: str, now):
     if out.status == "failed":
         values = {"status": "failed", "error": out.detail[:2000], "processed_at": now, "next_attempt_at": None}
     else:
+        assert out.retry_in_s is not None, "a retry outcome has its delay"
         values = {"status": "queued", "claimed_at": None, "next_attempt_at": now + timedelta(seconds=out.retry_in_s)}
     return update(Batch).values(claim_token=None, last_error=message[:2000], **values)
 
@@ -287,8 +291,9 @@ def _fail(db: Database, settings: Settings, batch_id: str, token: str, exc: Base
             s.commit()
     except Exception as write_exc:  # noqa: BLE001 - the failure stays unwritten: give the claim back at least
         log.error("batch %s: its failure could not be recorded (%s); released", batch_id, write_exc)
-        if storage_fault(write_exc) is not None:
-            db.note_storage_fault(storage_fault(write_exc))
+        write_fault = storage_fault(write_exc)
+        if write_fault is not None:
+            db.note_storage_fault(write_fault)
         try:
             with db.session() as s:
                 s.execute(_RELEASE_TRIED, {"b_id": batch_id, "b_token": token})
@@ -597,7 +602,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     if outcome.status == "done":  # the processors whose state was stored, for the trip's next chunk
         for name, version in committed.state_versions.items():
             context.processors.put((str(db.url), run[0].vehicle_id, run[0].trip_id, name), version, tps[name])
-    if failed is not None:
+    if failed is not None and failure is not None:  # (set together)
         _fail(db, settings, failed.batch_id, token, failure, attempts=failed.attempts)
     _release_all(db, rest, token)
     if outcome.status == "done" and (failed is not None or rest):
@@ -652,14 +657,14 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
         written: dict[str, int] = {}
         for name, seq in last_seq.items():
             st = states.get(name)
-            row = {"k_vid": vehicle_id, "k_tid": trip_id, "k_corner": name, "k_at": utcnow(),
-                   "k_version": ((st.version or 0) if st is not None else 0) + 1}
+            version = ((st.version or 0) if st is not None else 0) + 1
+            row = {"k_vid": vehicle_id, "k_tid": trip_id, "k_corner": name, "k_at": utcnow(), "k_version": version}
             if st is None:
                 new.append(dict(row, k_state=blobs[name], k_next=seq + 1, k_last=last_segment[name]))
-                written[name] = row["k_version"]
+                written[name] = version
             elif seq >= (st.next_seq or 0):  # a late chunk does not rewind the trip
                 full.append(dict(row, k_state=blobs[name], k_next=seq + 1, k_last=last_segment[name]))
-                written[name] = row["k_version"]
+                written[name] = version
             else:
                 late.append(row)
         for stmt, rows in ((_TS_INSERT, new), (_TS_UPDATE, full), (_TS_TOUCH, late)):
@@ -667,8 +672,8 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
                 s.execute(stmt, rows)
         seconds = time.perf_counter() - t0
         now = utcnow()
-        res = s.execute(_DONE, {"b_ids": batch_ids, "b_token": token, "b_now": now,
-                                "b_seconds": seconds / len(batch_ids)})
+        res = cast(CursorResult[Any], s.execute(_DONE, {"b_ids": batch_ids, "b_token": token, "b_now": now,
+                                                        "b_seconds": seconds / len(batch_ids)}))
         if res.rowcount != len(batch_ids):
             s.rollback()
             return Committed(Outcome("skipped", "the claim was taken over; nothing written"), {})

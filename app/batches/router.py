@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import functools
 import logging
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 # Inflating gzip bodies: ISA-L's igzip through python-isal (zlib's API), 2.8x zlib's inflate on a 10 s batch
 # (0.29 ms against 0.80, benchmarks/README.md); zlib where its wheel is missing.
-try:
-    from isal import isal_zlib as zlib
-except ImportError:  # pragma: no cover - a platform without the wheel
+if TYPE_CHECKING:  # the same API, checked against the standard library's types
     import zlib
+else:
+    try:
+        from isal import isal_zlib as zlib
+    except ImportError:  # pragma: no cover - a platform without the wheel
+        import zlib
 
 import anyio
 import orjson
@@ -122,6 +125,7 @@ async def post_batch(request: Request, vehicle: VehicleDep):
     if ctype != "application/json":
         raise Problem(415, f"Content-Type must be application/json, {ctype or 'none'} was given")
     raw = await read_body_limited(request, request.app.state.settings.max_body_bytes)
+    assert vehicle.vehicle_id is not None  # require_vehicle: a vehicle's token
     return await anyio.to_thread.run_sync(functools.partial(_accept, request, vehicle.vehicle_id, raw),
                                           limiter=request.app.state.batch_accept_limiter)
 

@@ -8,7 +8,8 @@ import hashlib
 import json
 import zlib
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from datetime import datetime
+from typing import TYPE_CHECKING, Any
 
 import orjson
 from sqlalchemy import and_, func, insert, or_, select, update
@@ -27,7 +28,7 @@ if TYPE_CHECKING:
     from app.segments.service import BatchContribution
 
 
-def decode_json(raw: bytes):
+def decode_json(raw: bytes) -> Any:
     """Decode a JSON body: orjson (several times faster on number arrays), else the standard library.
 
     orjson refuses the non-standard ``NaN``/``Infinity`` tokens; the standard decoder accepts them, so
@@ -81,7 +82,9 @@ def _same_or_conflict(session: Session, existing: Batch, vehicle_id: str, digest
         raise NotFound(f"batch {existing.batch_id} not found")
     same = existing.body_sha256 == digest
     if not same:  # other bytes: the same values? (a stored body of either form, read back and packed)
-        same = arrays.pack(load_parsed(session.get(BatchBody, existing.batch_id).body)) == arrays.pack(parsed)
+        stored = session.get(BatchBody, existing.batch_id)
+        assert stored is not None  # a batch row has its body row (one transaction writes both)
+        same = arrays.pack(load_parsed(stored.body)) == arrays.pack(parsed)
     if not same:
         raise Conflict(f"batch {existing.batch_id} was already stored with a different body")
     return existing
@@ -126,12 +129,13 @@ def get_batch(*, session: Session, batch_id: str, vehicle_id: str | None) -> Bat
     return batch
 
 
-def batch_out(*, session: Session, batch: Batch) -> dict:
+def batch_out(*, session: Session, batch: Batch) -> dict[str, Any]:
     rows = session.execute(select(BatchSegment, SegmentAtom.segment_id.label("group_id"))
                            .outerjoin(SegmentAtom, SegmentAtom.atom_id == BatchSegment.segment_id)
                            .where(BatchSegment.batch_id == batch.batch_id).order_by(BatchSegment.id)).all()
     # a row per atom the batch pooled into, named by the segment the atom is part of now (once per corner)
-    segs, seen = [], set()
+    segs: list[tuple[str, BatchSegment]] = []
+    seen: set[tuple[str, str]] = set()
     for s, group_id in rows:
         sid = group_id or s.segment_id
         if (sid, s.corner) not in seen:
@@ -171,12 +175,12 @@ def reprocess(*, session: Session, batch_id: str) -> None:
     session.commit()
 
 
-def _cursor_encode(received_at, batch_id: str) -> str:
+def _cursor_encode(received_at: datetime | None, batch_id: str) -> str:
     raw = f"{iso_utc(received_at)}|{batch_id}".encode()
     return base64.urlsafe_b64encode(raw).decode().rstrip("=")
 
 
-def _cursor_decode(cursor: str):
+def _cursor_decode(cursor: str) -> tuple[datetime, str]:
     try:
         text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
         when, batch_id = text.split("|", 1)
@@ -188,7 +192,7 @@ def _cursor_decode(cursor: str):
 
 
 def list_batches(*, session: Session, vehicle_id: str | None, status: str | None, limit: int,
-                 cursor: str | None) -> dict:
+                 cursor: str | None) -> dict[str, Any]:
     """Batches newest first (an operator's view), with counts by status; ``vehicle_id`` limits to one car's.
 
     A ``cursor`` this listing did not give is :class:`~app.errors.Invalid`.

@@ -313,5 +313,7 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
                         errors.append({"path": f"$.gps.{key}[{i}]", "message": f"out of range [{lo}, {hi}]"})
     if errors:
         raise BatchInvalid(errors)
+    # (no error: each of them was present and valid)
+    assert batch_id is not None and trip_id is not None and seq is not None and start is not None and fs is not None
     return ParsedBatch(batch_id, trip_id, seq, start, fs, corners, g["t_s"], g["lat"], g["lon"],
                        g["speed_mps"], g["heading_deg"])

@@ -172,6 +172,7 @@ class _VendorFiles(StaticFiles):
     """Static files from node_modules: a 503 problem (run ``make``), not a 500, while it is not installed."""
 
     async def __call__(self, scope, receive, send) -> None:
+        assert self.directory is not None  # made with a directory (mount_map_static), never packages
         if scope["type"] == "http" and not Path(self.directory).is_dir():
             response = problem_response(503, "the map's browser libraries (node_modules/leaflet) are not installed: "
                                              "run `make` (npm ci from package-lock.json)", title="Map not installed")

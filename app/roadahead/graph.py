@@ -29,11 +29,12 @@ import gc
 import logging
 import threading
 import time
+from typing import Any
 
 from sqlalchemy import func, select
 
 from app.roadahead import walk
-from app.roadahead.walk import segment_view
+from app.roadahead.walk import SegView, segment_view
 from app.segments.models import Segment, SegmentLink
 
 log = logging.getLogger(__name__)
@@ -54,24 +55,25 @@ class Snapshot:
 
     __slots__ = ("by_cell", "by_id", "nxt", "links", "check")
 
-    def __init__(self, by_cell: dict, by_id: dict, nxt: dict, links: dict, check: tuple):
+    def __init__(self, by_cell: dict[str, tuple[SegView, ...]], by_id: dict[str, SegView], nxt: dict[str, str],
+                 links: dict[tuple[str, str], int], check: tuple):
         self.by_cell, self.by_id, self.nxt, self.links, self.check = by_cell, by_id, nxt, links, check
 
-    def candidates(self, cells: tuple[str, ...]) -> list:
+    def candidates(self, cells: tuple[str, ...]) -> list[SegView]:
         """The segments of ``cells``, cell by cell, each cell's in load order (new ones last)."""
         by_cell = self.by_cell
         return [v for c in cells for v in by_cell.get(c, ())]
 
-    def segment(self, segment_id: str):
+    def segment(self, segment_id: str) -> SegView | None:
         return self.by_id.get(segment_id)
 
     def best_successor(self, segment_id: str) -> str | None:
         return self.nxt.get(segment_id)
 
 
-def _best_successors(links: dict) -> dict:
+def _best_successors(links: dict[tuple[str, str], int]) -> dict[str, str]:
     """``from -> to`` of the most travelled link, ties to the smallest ``to`` (the reference's ORDER BY)."""
-    best: dict = {}
+    best: dict[str, tuple[str, int]] = {}
     for (a, b), n in links.items():
         cur = best.get(a)
         if cur is None or n > cur[1] or (n == cur[1] and b < cur[0]):
@@ -79,8 +81,8 @@ def _best_successors(links: dict) -> dict:
     return {a: b for a, (b, _n) in best.items()}
 
 
-def _by_cell(views) -> dict:
-    out: dict = {}
+def _by_cell(views: list[SegView]) -> dict[str, tuple[SegView, ...]]:
+    out: dict[str, list[SegView]] = {}
     for v in views:
         out.setdefault(v.cell, []).append(v)
     return {c: tuple(vs) for c, vs in out.items()}
@@ -92,7 +94,7 @@ def change_check(conn) -> tuple:
     return tuple(seg), tuple(lnk)
 
 
-def _read_links(conn) -> dict:
+def _read_links(conn) -> dict[tuple[str, str], int]:
     return {(a, b): n for a, b, n in conn.execute(select(_L.c.from_segment_id, _L.c.to_segment_id, _L.c["count"]))}
 
 
@@ -134,7 +136,7 @@ def refresh_snapshot(db, snap: Snapshot) -> Snapshot:
                 for c in cells:
                     by_cell.pop(c, None)
                 # in a cell, the segments in load order (new ones last), as the reference reads them
-                touched = {c: [] for c in cells}
+                touched: dict[str, list[SegView]] = {c: [] for c in cells}
                 for c in cells:
                     for v in snap.by_cell.get(c, ()):
                         cur = by_id.get(v.segment_id)
@@ -212,10 +214,14 @@ class RoadModel:
         if self._thread is not None:
             self._thread.join(timeout=5)
 
-    def road_ahead(self, **kw) -> dict:
+    def road_ahead(self, **kw: Any) -> dict[str, Any]:
         """``walk.road_ahead`` on the current snapshot (the keywords of ``service.road_ahead``, no session)."""
-        return walk.road_ahead(self.snap, **kw)
+        snap = self.snap
+        assert snap is not None, "the read model is not loaded yet (ready is False)"
+        return walk.road_ahead(snap, **kw)
 
-    def road_ahead_json(self, **kw) -> bytes:
+    def road_ahead_json(self, **kw: Any) -> bytes:
         """``walk.road_ahead_json`` on the current snapshot: the endpoint's body."""
-        return walk.road_ahead_json(self.snap, **kw)
+        snap = self.snap
+        assert snap is not None, "the read model is not loaded yet (ready is False)"
+        return walk.road_ahead_json(snap, **kw)

@@ -33,8 +33,9 @@ segment here, built by :func:`segment_view` from a database row or an ORM ``Segm
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from typing import Protocol
+from collections.abc import Iterable, Sequence
+from datetime import datetime
+from typing import Any, Protocol, cast
 
 import h3
 import numpy as np
@@ -55,10 +56,25 @@ MIN_SEGMENT_LENGTH_M = 25.0
 ROUTE_STEP_M = 20.0
 
 
+class Candidate(Protocol):
+    """What matching reads of a candidate segment (a :class:`SegView`, an ORM ``Segment``)."""
+
+    @property
+    def segment_id(self) -> str: ...
+    @property
+    def lat(self) -> float: ...
+    @property
+    def lon(self) -> float: ...
+    @property
+    def heading_deg(self) -> float: ...
+    @property
+    def iso_class(self) -> str | None: ...
+
+
 class SegmentSource(Protocol):
     """Where the walk reads segments from (``graph.Snapshot``, ``service.DatabaseSource``)."""
 
-    def candidates(self, cells: tuple[str, ...]) -> Iterable:
+    def candidates(self, cells: tuple[str, ...]) -> Iterable[Candidate]:
         """The segments in these H3 cells (sorted), in the source's order: the nearest wins, ties to the first.
 
         Each has at least ``segment_id``, ``lat``, ``lon``, ``heading_deg`` and ``iso_class``.
@@ -81,9 +97,30 @@ class SegView:
 
     __slots__ = ("segment_id", "cell", "lat", "lon", "heading_deg", "length_m", "iso_class", "gd_n0_m3",
                  "waviness", "n", "logn", "logg", "static", "wire", "fp")
+    # declarations only, the slots hold the values
+    segment_id: str
+    cell: str
+    lat: float
+    lon: float
+    heading_deg: float
+    length_m: float
+    iso_class: str | None
+    gd_n0_m3: float | None
+    waviness: float | None
+    n: np.ndarray
+    logn: np.ndarray
+    logg: np.ndarray
+    # segment_id, iso_class, gd_n0_m3, iri_m_per_km, confidence, passes, updated_at (RFC 3339)
+    static: tuple[str, str | None, float | None, float | None, float, int, str | None]
+    wire: tuple[object, ...]
+    fp: tuple[int, int, datetime]  # n_windows, passes, updated_at
 
 
-def _as_sent(x):
+#: a walk's path: (segment, start_m, end_m) from the car
+WalkPath = list[tuple[SegView, float, float]]
+
+
+def _as_sent(x: object) -> object:
     """``x`` for orjson so that it writes what Starlette's ``JSONResponse`` (``json.dumps``) would.
 
     The two spell some floats differently (``6.4e-05`` against ``0.000064``): those go as a pre-encoded
@@ -97,7 +134,7 @@ def _as_sent(x):
     return x
 
 
-def segment_view(s) -> SegView:
+def segment_view(s: Any) -> SegView:
     """A :class:`SegView` of ``s``: anything with the ``segments`` columns as attributes (a row, a ``Segment``)."""
     v = SegView()
     v.segment_id, v.cell, v.lat, v.lon, v.heading_deg, v.length_m = (
@@ -113,22 +150,23 @@ def segment_view(s) -> SegView:
     return v
 
 
-def _dist_m(lat1, lon1, lat2, lon2) -> float:
+def _dist_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
     x = math.radians(lon2 - lon1) * math.cos(math.radians((lat1 + lat2) / 2))
     y = math.radians(lat2 - lat1)
     return EARTH_RADIUS_M * math.hypot(x, y)
 
 
-def _bearing_deg(lat1, lon1, lat2, lon2) -> float:
+def _bearing_deg(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
     x = math.radians(lon2 - lon1) * math.cos(math.radians((lat1 + lat2) / 2))
     y = math.radians(lat2 - lat1)
     return math.degrees(math.atan2(x, y)) % 360.0
 
 
-def _nearest(src: SegmentSource, lat: float, lon: float, heading_deg: float, resolution: int):
+def _nearest(src: SegmentSource, lat: float, lon: float, heading_deg: float, resolution: int) -> Candidate | None:
     """The matched candidate (see the module docstring), None when there is none."""
     cells = tuple(sorted(h3.grid_disk(h3.latlng_to_cell(lat, lon, resolution), MATCH_RING)))
-    best, best_d = None, MATCH_RADIUS_M
+    best: Candidate | None = None
+    best_d = MATCH_RADIUS_M
     for seg in src.candidates(cells):
         if heading_diff_deg(seg.heading_deg, heading_deg) > HEADING_MATCH_DEG or seg.iso_class is None:
             continue
@@ -139,7 +177,7 @@ def _nearest(src: SegmentSource, lat: float, lon: float, heading_deg: float, res
 
 
 def walk_heading(src: SegmentSource, *, lat: float, lon: float, heading_deg: float, horizon_m: float,
-                 resolution: int) -> list[tuple[SegView, float, float]]:
+                 resolution: int) -> WalkPath:
     """The path ahead of a car at (``lat``, ``lon``) heading ``heading_deg``: [(segment, start_m, end_m)]."""
     best = _nearest(src, lat, lon, heading_deg, resolution)
     seg = None if best is None else src.segment(best.segment_id)
@@ -149,7 +187,7 @@ def walk_heading(src: SegmentSource, *, lat: float, lon: float, heading_deg: flo
              + (seg.lon - lon) * math.sin(math.radians(heading_deg)) * math.pi / 180 * EARTH_RADIUS_M
              * math.cos(math.radians(lat)))
     end = max(0.0, along + max(seg.length_m, MIN_SEGMENT_LENGTH_M) / 2.0)
-    path = [(seg, 0.0, end)]
+    path: WalkPath = [(seg, 0.0, end)]
     seen = {seg.segment_id}
     while end < horizon_m:
         nid = src.best_successor(seg.segment_id)
@@ -164,10 +202,10 @@ def walk_heading(src: SegmentSource, *, lat: float, lon: float, heading_deg: flo
     return path
 
 
-def walk_route(src: SegmentSource, *, coordinates: list, horizon_m: float,
-               resolution: int) -> list[tuple[SegView, float, float]]:
+def walk_route(src: SegmentSource, *, coordinates: Sequence[Sequence[float]], horizon_m: float,
+               resolution: int) -> WalkPath:
     """The path along a planned route (lon-lat positions): [(segment, start_m, end_m)]."""
-    pts = []  # (distance along, lat, lon, heading)
+    pts: list[tuple[float, float, float, float]] = []  # (distance along, lat, lon, heading)
     total = 0.0
     for (lon1, lat1), (lon2, lat2) in zip(coordinates, coordinates[1:], strict=False):
         d = _dist_m(lat1, lon1, lat2, lon2)
@@ -182,7 +220,7 @@ def walk_route(src: SegmentSource, *, coordinates: list, horizon_m: float,
         total += d
         if total > horizon_m:
             break
-    runs: list[list] = []  # [segment id, start, end]
+    runs: list[tuple[str, float, float]] = []  # (segment id, start, end)
     for i, (dist, lat, lon, hd) in enumerate(pts):
         seg = _nearest(src, lat, lon, hd, resolution)
         if seg is None:
@@ -190,12 +228,12 @@ def walk_route(src: SegmentSource, *, coordinates: list, horizon_m: float,
         # a sample stands for the path up to the next one (closer than ROUTE_STEP_M at a vertex of the route)
         upto = pts[i + 1][0] if i + 1 < len(pts) else dist + ROUTE_STEP_M
         if runs and runs[-1][0] == seg.segment_id:
-            runs[-1][2] = upto
+            runs[-1] = (runs[-1][0], runs[-1][1], upto)
         else:
             if any(r[0] == seg.segment_id for r in runs):
                 continue
-            runs.append([seg.segment_id, dist, upto])
-    path = []
+            runs.append((seg.segment_id, dist, upto))
+    path: WalkPath = []
     for sid, start, end in runs:
         seg = src.segment(sid)
         if seg is None:
@@ -204,19 +242,20 @@ def walk_route(src: SegmentSource, *, coordinates: list, horizon_m: float,
     return path
 
 
-def ride_bands(speed_mps: float, segs) -> list[tuple[str, str]]:
+def ride_bands(speed_mps: float, segs: Sequence[SegView]) -> list[tuple[str, str]]:
     """(ride band, damper hint) of each segment at ``speed_mps``: ``estimator.ride.ride_hints`` of their curves.
 
     A segment without a waviness (None or 0) has 2, as everywhere in the service.
     """
-    return ride_hints(speed_mps, [s.gd_n0_m3 for s in segs], [s.waviness or 2.0 for s in segs],
+    # (the walks keep segments with a class, and a segment with a class has its Gd(n0))
+    return ride_hints(speed_mps, cast(list[float], [s.gd_n0_m3 for s in segs]), [s.waviness or 2.0 for s in segs],
                       [(s.n, s.logn, s.logg) for s in segs])
 
 
-def _answer(path, speed_mps: float, wire: bool) -> dict:
+def _answer(path: WalkPath, speed_mps: float, wire: bool) -> dict[str, Any]:
     if not path:
         return {"matched_segment_id": None, "segments": []}
-    out = []
+    out: list[dict[str, Any]] = []
     for (seg, start, end), (band, hint) in zip(path, ride_bands(speed_mps, [p[0] for p in path]), strict=False):
         sid, iso, gd, iri, conf, passes, upd = seg.wire if wire else seg.static
         out.append({"segment_id": sid, "offset_start_m": round(start, 1), "offset_end_m": round(end, 1),
@@ -225,12 +264,12 @@ def _answer(path, speed_mps: float, wire: bool) -> dict:
     return {"matched_segment_id": out[0]["segment_id"], "segments": out}
 
 
-def answer(path, speed_mps: float) -> dict:
+def answer(path: WalkPath, speed_mps: float) -> dict[str, Any]:
     """The answer (``RoadAheadOut``'s fields, in its order) for a path at the car's speed."""
     return _answer(path, speed_mps, wire=False)
 
 
-def answer_json(path, speed_mps: float) -> bytes:
+def answer_json(path: WalkPath, speed_mps: float) -> bytes:
     """The answer's body: the bytes ``JSONResponse(RoadAheadOut(**answer(...)).model_dump(mode="json"))`` has.
 
     Offsets need no care: rounded to 0.1 m and between 0 and 1e16, orjson and ``json.dumps`` spell them alike.
@@ -239,7 +278,7 @@ def answer_json(path, speed_mps: float) -> bytes:
 
 
 def road_ahead(src: SegmentSource, *, lat: float, lon: float, heading_deg: float, speed_mps: float,
-               horizon_m: float, resolution: int) -> dict:
+               horizon_m: float, resolution: int) -> dict[str, Any]:
     """The road ahead of a car by position and heading, to ``horizon_m`` metres."""
     return answer(walk_heading(src, lat=lat, lon=lon, heading_deg=heading_deg, horizon_m=horizon_m,
                                resolution=resolution), speed_mps)
@@ -252,7 +291,7 @@ def road_ahead_json(src: SegmentSource, *, lat: float, lon: float, heading_deg: 
                                     resolution=resolution), speed_mps)
 
 
-def road_ahead_route(src: SegmentSource, *, coordinates: list, speed_mps: float, horizon_m: float,
-                     resolution: int) -> dict:
+def road_ahead_route(src: SegmentSource, *, coordinates: Sequence[Sequence[float]], speed_mps: float,
+                     horizon_m: float, resolution: int) -> dict[str, Any]:
     """The road ahead along a planned route (GeoJSON LineString coordinates, lon-lat)."""
     return answer(walk_route(src, coordinates=coordinates, horizon_m=horizon_m, resolution=resolution), speed_mps)

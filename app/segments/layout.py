@@ -61,10 +61,11 @@ from __future__ import annotations
 import hashlib
 import math
 from collections import defaultdict
+from typing import Any, overload
 
 import h3
 import numpy as np
-from sqlalchemy import bindparam, delete, func, insert, select, update
+from sqlalchemy import Row, bindparam, delete, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch
@@ -95,6 +96,10 @@ def trip_bitmap(vehicle_id: str, trip_id: str) -> bytes:
     return (1 << (int.from_bytes(digest, "big") % BITMAP_BITS)).to_bytes(BITMAP_BITS // 8, "big")
 
 
+@overload
+def bitmap_or(a: bytes | None, b: bytes) -> bytes: ...
+@overload
+def bitmap_or(a: bytes | None, b: bytes | None) -> bytes | None: ...
 def bitmap_or(a: bytes | None, b: bytes | None) -> bytes | None:
     if a is None or b is None:
         return b if a is None else a
@@ -152,7 +157,7 @@ def choose_parent(atom, neighbours) -> str | None:
     return None if best is None else best.atom_id
 
 
-def _atoms_where(session: Session, clause) -> dict[str, object]:
+def _atoms_where(session: Session, clause) -> dict[str, Row[Any]]:
     """The atoms ``clause`` selects, by id, without their spectra (the layout reads positions and counts)."""
     return {r.atom_id: r for r in session.execute(select(*_LIGHT).where(clause))}
 
@@ -167,7 +172,7 @@ def regroup(session: Session, touched: dict[str, str]) -> set[str]:
     cells = set(touched.values())
     ring1 = {c for cell in cells for c in h3.grid_disk(cell, 1)}
     ring2 = sorted({c for cell in ring1 for c in h3.grid_disk(cell, 1)})
-    atoms: dict[str, object] = {}
+    atoms: dict[str, Row[Any]] = {}
     for i in range(0, len(ring2), 500):
         atoms.update(_atoms_where(session, _A.c.cell.in_(ring2[i:i + 500])))
     by_cell: dict[str, list] = defaultdict(list)
@@ -292,7 +297,8 @@ def _materialise(session: Session, groups: set[str]) -> None:
 def _relink(session: Session, groups: list[str]) -> None:
     """``segment_links`` from and to ``groups``: their atoms' links, between different segments."""
     L, FA, TA = AtomLink.__table__, _A.alias("fa"), _A.alias("ta")
-    q = select(L.c.from_atom_id, L.c.to_atom_id, L.c.count, FA.c.segment_id.label("g_from"),
+    # (the count labelled: a Row's .count is also Sequence.count to a type checker)
+    q = select(L.c.from_atom_id, L.c.to_atom_id, L.c.count.label("n"), FA.c.segment_id.label("g_from"),
                TA.c.segment_id.label("g_to")).join(FA, FA.c.atom_id == L.c.from_atom_id).join(
         TA, TA.c.atom_id == L.c.to_atom_id)
     links: dict[tuple[str, str], int] = defaultdict(int)
@@ -305,7 +311,7 @@ def _relink(session: Session, groups: list[str]) -> None:
                     continue
                 seen.add((r.from_atom_id, r.to_atom_id))
                 if r.g_from != r.g_to:
-                    links[(r.g_from, r.g_to)] += r.count
+                    links[(r.g_from, r.g_to)] += r.n
     SL = SegmentLink.__table__
     for i in range(0, len(groups), 500):
         part = groups[i:i + 500]

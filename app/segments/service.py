@@ -31,9 +31,10 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import h3
 import numpy as np
@@ -73,8 +74,39 @@ class PooledSegment:
                  "heading_y", "lat", "lon", "lat_sum", "lon_sum", "n_windows", "length_m", "psd_wsum", "psd_w",
                  "iri_wsum", "iri_w", "log_gd_sum", "log_gd_sq_sum", "passes", "vehicles", "iso_class", "gd_n0_m3",
                  "waviness", "iri_m_per_km", "n_min_cycles_per_m", "n_max_cycles_per_m", "confidence", "updated_at")
+    # the columns' types (app.segments.models.SegmentAtom); declarations only, the slots hold the values
+    atom_id: str
+    parent_id: str | None
+    segment_id: str
+    trips_bitmap: bytes | None
+    cell: str
+    heading_deg: float
+    heading_x: float
+    heading_y: float
+    lat: float
+    lon: float
+    lat_sum: float
+    lon_sum: float
+    n_windows: int
+    length_m: float
+    psd_wsum: list[float]
+    psd_w: list[float]
+    iri_wsum: float
+    iri_w: float
+    log_gd_sum: float
+    log_gd_sq_sum: float
+    passes: int
+    vehicles: int
+    iso_class: str | None
+    gd_n0_m3: float | None
+    waviness: float | None
+    iri_m_per_km: float | None
+    n_min_cycles_per_m: float | None
+    n_max_cycles_per_m: float | None
+    confidence: float
+    updated_at: datetime
 
-    def __init__(self, **columns):
+    def __init__(self, **columns: Any) -> None:
         for name in self.__slots__:
             setattr(self, name, columns.get(name))
 
@@ -151,13 +183,14 @@ class SegmentSums:
                     iri_m_per_km: float | None, heading_rad: float, lat_deg: float, lon_deg: float) -> SegmentSums:
         """These sums and one window: ``bin_weight`` (dof x recency) per bin of its ``gd_m3`` [m^3], its
         ``recency`` weight, IRI [m/km] (None or not finite: not counted), heading [rad] and centre [deg]."""
-        iri_ok = iri_m_per_km is not None and math.isfinite(iri_m_per_km)
+        if iri_m_per_km is not None and math.isfinite(iri_m_per_km):
+            iri_sum, iri_weight = self.iri_weighted_sum_m_per_km + recency * iri_m_per_km, self.iri_weight + recency
+        else:
+            iri_sum, iri_weight = self.iri_weighted_sum_m_per_km, self.iri_weight
         return SegmentSums(
             PsdSums(self.psd.weighted_gd_m3 + bin_weight * gd_m3, self.psd.weight + bin_weight),
             self.heading_sin_sum + math.sin(heading_rad), self.heading_cos_sum + math.cos(heading_rad),
-            self.lat_sum_deg + lat_deg, self.lon_sum_deg + lon_deg,
-            self.iri_weighted_sum_m_per_km + recency * iri_m_per_km if iri_ok else self.iri_weighted_sum_m_per_km,
-            self.iri_weight + recency if iri_ok else self.iri_weight, self.corner_psds)
+            self.lat_sum_deg + lat_deg, self.lon_sum_deg + lon_deg, iri_sum, iri_weight, self.corner_psds)
 
 
 @dataclass(frozen=True, slots=True)
@@ -250,7 +283,8 @@ class PoolContext:
                     seg.gd_n0_m3, seg.iso_class, seg.waviness = fit
                     break
         # The touched atoms written in one statement each way, before the rows that refer to them.
-        old, new = [], []
+        old: list[dict[str, Any]] = []
+        new: list[dict[str, Any]] = []
         touched = list(self.touched.values())
         for seg in touched:
             row = {"k_" + c: getattr(seg, c) for c in _SEG_COLUMNS}
@@ -372,7 +406,8 @@ def _refit_fit_failed(seg: Segment | PooledSegment) -> bool:
     return status == pooled_fit.FIT_FAILED
 
 
-def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str, windows: list[Window],
+def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str,
+                 windows: Sequence[Window],
                  window_time, tau_days: float, h3_resolution: int, count_passes: bool,
                  previous_segment_id: str | None, speed_by_window=None,
                  ctx: PoolContext | None = None, now: datetime | None = None) -> tuple[list[str], str | None]:
@@ -392,7 +427,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     """
     now = now or utcnow()
     own_ctx = ctx is None
-    if own_ctx:
+    if ctx is None:
         ctx = PoolContext(session)
     visited: list[str] = []
     per_segment: dict[str, list[Window]] = defaultdict(list)
@@ -403,6 +438,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     ctx.prefetch(set(cells))
     trip_bit = layout.trip_bitmap(vehicle_id, trip_id) if count_passes else None
     for w, cell in zip(usable, cells, strict=False):
+        assert w.heading_deg is not None and w.lat is not None and w.lon is not None  # usable: filtered above
         t = pooling_time(window_time(w), now)  # a new atom's updated_at is its first pass's time
         seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
         if trip_bit is not None:
@@ -472,8 +508,16 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
 class _PassRow:
     """The fields of a stored ``segment_passes`` row that :func:`_extend_pass` reads and changes."""
 
-    def __init__(self, row):
-        self.id = row.id
+    # _PASS_FIELDS, set by name below (app.segments.models.SegmentPass's types)
+    windows: int
+    iso_class: str | None
+    gd_n0_m3: float | None
+    waviness: float | None
+    iri_m_per_km: float | None
+    speed_mps: float | None
+
+    def __init__(self, row: Any) -> None:
+        self.id: int = row.id
         for c in _PASS_FIELDS:
             setattr(self, c, getattr(row, c))
 
@@ -562,10 +606,11 @@ def feature(seg: Segment, *, detail: bool = False, session: Session | None = Non
         "confidence": round(seg.confidence, 3), "n_min_cycles_per_m": seg.n_min_cycles_per_m,
         "n_max_cycles_per_m": seg.n_max_cycles_per_m, "updated_at": iso_utc(seg.updated_at),
     }
-    feat = {"type": "Feature", "id": seg.segment_id,
+    feat: dict[str, Any] = {"type": "Feature", "id": seg.segment_id,
             "geometry": {"type": "LineString", "coordinates": [[a[1], a[0]], [b[1], b[0]]]},
             "properties": props}
     if detail:
+        assert session is not None, "detail=True reads the history: pass the session"
         w, ws = np.asarray(seg.psd_w), np.asarray(seg.psd_wsum)
         ok = w > 0
         n, g = POOL_N[ok], ws[ok] / w[ok]

@@ -68,7 +68,7 @@ def synthesise_axles(model: VehicleModel, *, timeout_s: float = SYNTHESIS_TIMEOU
             try:
                 same = design_observer(car, KIND, timeout_s=timeout_s)
             except Exception as exc:
-                exc.axle = axle
+                exc.axle = axle  # type: ignore[attr-defined]  # tagged on whatever error, for the caller
                 raise
         designs[axle] = same
     return designs
@@ -109,7 +109,7 @@ def axle_design(*, session: Session, vehicle_id: str, axle: str, car: QuarterCar
     """The design of a vehicle's axle: in ``memo`` (default :data:`MEMO`), else stored, else synthesised
     once and stored."""
     memo = MEMO if memo is None else memo
-    db = str(session.get_bind().url)
+    db = str(session.get_bind().engine.url)  # (a Connection or the Engine: the same URL)
     model_id = memo.model_of((db, vehicle_id))
     if model_id is None:
         model_id = session.execute(select(Vehicle.vehicle_model_id).where(Vehicle.id == vehicle_id)).scalar_one()

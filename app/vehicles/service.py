@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import uuid
+from typing import Any
 
 from sqlalchemy.orm import Session
 
@@ -17,7 +18,7 @@ from app.vehicles.models import Vehicle, VehicleModelRow
 SYNTHESIS_RETRY_AFTER_S = 30
 
 
-def register_model(*, session: Session, body: dict) -> VehicleModelRow:
+def register_model(*, session: Session, body: dict[str, Any]) -> VehicleModelRow:
     """Validate the model, synthesise each axle's observer and store both.
 
     Raises :class:`~app.errors.Invalid` (a bad field, an axle without an observer) or
@@ -66,7 +67,7 @@ def get_model(*, session: Session, model_id: str) -> VehicleModelRow:
     return row
 
 
-def model_out(row: VehicleModelRow) -> dict:
+def model_out(row: VehicleModelRow) -> dict[str, Any]:
     return {"id": row.id, "name": row.name, "axles": row.body["axles"], "created_at": iso_utc(row.created_at)}
 
 

@@ -24,8 +24,9 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from datetime import timedelta
+from typing import Any
 
-from sqlalchemy import or_, select, text
+from sqlalchemy import Connection, or_, select, text
 
 from app.batches.models import Batch
 from app.batches.processing import process_batch
@@ -92,7 +93,7 @@ class EmbeddedDispatcher:
         self.db, self.settings, self.metrics = db, settings, metrics
         self.context = context
         # without one, process_batch is called with (db, settings, batch_id) only: its default context
-        self._process_kwargs = {} if context is None else {"context": context}
+        self._process_kwargs: dict[str, Any] = {} if context is None else {"context": context}
         self.clock = clock  # seconds, monotonic; the dispatch delay is measured on it
         self.pool = ThreadPoolExecutor(max_workers=settings.worker_threads, thread_name_prefix="roadahead-worker")
         self._inflight: set[str] = set()
@@ -103,6 +104,7 @@ class EmbeddedDispatcher:
     def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None:
         """Work on ``batch_id`` after ``delay_s`` (default ``dispatch_delay_s``; see the module's docstring)."""
         delay = self.settings.dispatch_delay_s if delay_s is None else delay_s
+        later = None
         with self._lock:
             if batch_id in self._inflight:
                 return
@@ -112,8 +114,9 @@ class EmbeddedDispatcher:
                 if self._later is None:
                     self._later = _Later(self._due, self.clock)
                     self._later.start()
-        if delay > 0:
-            self._later.add(self.clock() + delay, batch_id)
+                later = self._later
+        if later is not None:  # (delay > 0)
+            later.add(self.clock() + delay, batch_id)
         else:
             self.pool.submit(self._work, batch_id)
 
@@ -215,7 +218,7 @@ class SweepLeadership:
 
     def __init__(self, db: Database):
         self.db = db
-        self._conn = None
+        self._conn: Connection | None = None
 
     def held(self) -> bool:
         if self._conn is not None:
