@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv node browser lint-js test test-fast demo bench accuracy clean
+.PHONY: venv node browser lint lint-js test test-fast demo bench accuracy clean
 
 venv: $(STAMP)
 
@@ -27,6 +27,11 @@ $(NODE_STAMP): package.json package-lock.json
 	@command -v npm >/dev/null 2>&1 || { echo "make: npm not found (Node.js is needed to install the map's Leaflet)"; exit 1; }
 	npm ci --ignore-scripts --no-audit --no-fund
 	@touch $(NODE_STAMP)
+
+# The Python under ruff (pyproject.toml [tool.ruff]) and mypy ([tool.mypy]: app and estimator), from the venv.
+lint: venv
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 # The map's JavaScript (app/map/static) under ESLint, as eslint.config.js configures it; no warning passes.
 lint-js: node
