@@ -13,7 +13,6 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -194,7 +193,7 @@ def admin_revoke_vehicle(vehicle_id: str) -> None:
 @app.command()
 @_guard
 def reprocess(status: str = typer.Option("failed", help="Which stored batches: failed, queued or stuck."),
-              batch_id: Optional[list[str]] = typer.Option(None, "--batch-id", help="Only these batches.")) -> None:
+              batch_id: list[str] | None = typer.Option(None, "--batch-id", help="Only these batches.")) -> None:
     """Re-run stored batches here, with progress (failed ones after a fix; queued or stuck ones now).
 
     Batches already ``done`` are never re-run: they are pooled, and pooling twice would count them twice.
@@ -253,11 +252,15 @@ class BatchSummary:
 
 
 def summarize_batches(statuses: list[dict]) -> BatchSummary:
-    """Summarize ``GET /v1/batches/{id}`` bodies: a batch not done or failed counts as unfinished, with its last error."""
+    """Summarize ``GET /v1/batches/{id}`` bodies.
+
+    A batch not done or failed counts as unfinished, with its last error.
+    """
     by_status: dict[str, int] = {}
     reasons: dict[str, int] = {}
     for st in statuses:
-        status = st.get("status") if st.get("status") in ("done", "failed") else "unfinished"
+        raw = st.get("status")
+        status = str(raw) if raw in ("done", "failed") else "unfinished"
         by_status[status] = by_status.get(status, 0) + 1
         if status != "done":
             why = st.get("error") or st.get("last_error") or f"still {st.get('status', 'unknown')}"

@@ -134,13 +134,15 @@ def static_operations(app: FastAPI) -> dict:
     """A ``GET`` path item per static mount (the map's HTML, JS, CSS, images): FastAPI leaves mounts out.
 
     ``file_path`` is one of the files there (an enum, so that a client and schemathesis know them); the
-    200 lists their media types as Starlette's ``FileResponse`` sends them (``mimetypes``, else application/octet-stream).
+    200 lists their media types as Starlette's ``FileResponse`` sends them (``mimetypes``, else
+    application/octet-stream).
     """
     items = {}
     for route in app.routes:
         files_app = getattr(route, "app", None)
         if not isinstance(route, Mount) or not isinstance(files_app, StaticFiles) or not files_app.directory:
             continue
+        assert route.name is not None, f"the static mount {route.path} has no name (its operationId)"
         root = Path(files_app.directory)
         files = sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()) if root.is_dir() else []
         # Starlette's FileResponse: mimetypes' guess, else application/octet-stream (text/plain before 0.4x)

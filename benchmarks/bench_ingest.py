@@ -86,6 +86,7 @@ from pathlib import Path  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
 from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
+
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
@@ -219,7 +220,7 @@ async def upload(base: str, trips: list[Trip], tokens: dict, *, encoding: str, c
             headers = {"Authorization": f"Bearer {tokens[tr.car]}", "Content-Type": "application/json"}
             if encoding == "gzip":
                 headers["Content-Encoding"] = "gzip"
-            for body, n in zip(tr.bodies, tr.samples):
+            for body, n in zip(tr.bodies, tr.samples, strict=False):
                 if time.time() > deadline:
                     return
                 t0 = time.time()
@@ -254,7 +255,7 @@ def wait_done(db_path: Path, trip_ids: list[str], n_batches: int, deadline: floa
         con.close()
     t_last = None
     if last:
-        t_last = _dt.datetime.fromisoformat(str(last)).replace(tzinfo=_dt.timezone.utc).timestamp()
+        t_last = _dt.datetime.fromisoformat(str(last)).replace(tzinfo=_dt.UTC).timestamp()
     return {"status": rows, "t_last_done": t_last, "busy_s": busy or 0.0, "runs": commits or 0}
 
 
@@ -335,7 +336,7 @@ def baseline_store_encode(trips: list[Trip]) -> dict:
     samples = sum(n for tr in trips for n in tr.samples)
     t_pack = t_sha = t_gz = 0.0
     for tr in trips:
-        for doc, body in zip(tr.docs, tr.plain):
+        for doc, body in zip(tr.docs, tr.plain, strict=False):
             parsed = validate_batch(doc)
             t0 = time.perf_counter()
             pack(parsed)
@@ -395,10 +396,11 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
     db_all = _edge_ct(st, _in_sqlalchemy, _in_app)
     parts = [("stored body: unpack the packed arrays", unpack),
              ("estimator: TripProcessor.feed + flush_windows", feed),
-             ("estimator: TripProcessor() construction", build), ("trip state: pickle or record, load + dump", pickling),
+             ("estimator: TripProcessor() construction", build),
+             ("trip state: pickle or record, load + dump", pickling),
              ("pooling (pool_windows without its DB calls)", pool_total - pool_db),
-             ("DB + ORM: of it inside pool_windows", pool_db), ("DB + ORM: the rest (claim, order, commit, ...)",
-                                                               db_all - pool_db)]
+             ("DB + ORM: of it inside pool_windows", pool_db),
+             ("DB + ORM: the rest (claim, order, commit, ...)", db_all - pool_db)]
     parts.append(("other (model load, GPS interpolation, ...)", total - sum(v for _, v in parts)))
     return total, parts
 
@@ -415,8 +417,8 @@ def accept_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, float]
     sha = _edge_ct(st, lambda k: k[0] == "~" and "sha256" in k[2], from_store)
     packing = _edge_ct(st, lambda k: _is(k, "app/batches/arrays.py", "pack"), from_store)
     db = _edge_ct(st, _in_sqlalchemy, _in_app)
-    parts = [("gunzip (gzip bodies)", gunzip), ("JSON decode: decode_json (orjson)", loads), ("validation (validate_batch)",
-                                                                                    validation),
+    parts = [("gunzip (gzip bodies)", gunzip), ("JSON decode: decode_json (orjson)", loads),
+             ("validation (validate_batch)", validation),
              ("sha256", sha), ("pack arrays (the store form)", packing),
              ("DB + ORM (insert, commit)", db)]
     parts.append(("other", total - sum(v for _, v in parts)))
@@ -481,15 +483,14 @@ class _Shim:
 
 def _instrument(att: Attribution):
     """Wrap the pieces of the accept and processing paths (undone by ``att.restore()``)."""
+    import pickle
+
     from sqlalchemy.orm import Session
 
+    import app.batches.arrays as arrays
     import app.batches.processing as proc
     import app.batches.service as svc
     from estimator.pipeline import TripProcessor
-
-    import pickle
-
-    import app.batches.arrays as arrays
 
     att.replace(svc, "hashlib", _Shim(hashlib, sha256=att.wrap("sha256", hashlib.sha256)))
     att.patch(arrays, "pack", "pack")
@@ -567,7 +568,7 @@ def runs_in_process(trips: list[Trip], tmp: Path, name: str, repeats: int = 3) -
     from sqlalchemy import select
 
     from app.batches.models import Batch
-    from app.batches.processing import RUN_MAX_CHUNKS, PROCESSORS, process_batch
+    from app.batches.processing import PROCESSORS, RUN_MAX_CHUNKS, process_batch
     from app.settings import Settings
 
     samples = sum(n for tr in trips for n in tr.samples)
@@ -738,8 +739,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
             worker_cpu_acc = sum(cpu_acc_end.get(t, 0) - cpu0.get(t, 0) for t in worker_tids | sweep_tids)
             accept_cpu = (proc_acc_end - proc0) - worker_cpu_acc  # event loop + sync-dependency threads
             lat = sorted(x[1] - x[0] for x in ok)
-            row = {"corners": corners, "encoding": enc, "dispatch_delay_s": delay, "batches": n_batches, "samples": samples,
-                   "body_mb": nbytes / 1e6, "status_codes": sorted({x[2] for x in log}),
+            row = {"corners": corners, "encoding": enc, "dispatch_delay_s": delay, "batches": n_batches,
+                   "samples": samples, "body_mb": nbytes / 1e6, "status_codes": sorted({x[2] for x in log}),
                    "batch_status": done["status"], "accept_wall_s": t_acc, "processed_wall_s": t_proc,
                    "accepted_msps": msps(acc_samples, t_acc), "processed_msps": msps(samples, t_proc),
                    "post_p50_ms": 1e3 * lat[len(lat) // 2] if lat else None,
@@ -749,7 +750,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
                    "accept_msps_per_cpu_s": msps(acc_samples, accept_cpu),
                    "processed_msps_per_cpu_s": msps(samples, worker_cpu)}
             rows.append(row)
-            print(f"  {corners} corner(s) {enc:5s}, dispatch delay {delay:g} s: {n_batches} batches, {samples / 1e6:.2f} M samples, "
+            print(f"  {corners} corner(s) {enc:5s}, dispatch delay {delay:g} s: {n_batches} batches, "
+                  f"{samples / 1e6:.2f} M samples, "
                   f"{nbytes / 1e6:.1f} MB sent; accepted in {t_acc:.2f} s, all processed in {t_proc:.2f} s "
                   f"{done['status']}")
     finally:
@@ -786,7 +788,7 @@ def main() -> int:
 
     from app.fleet import simulate_fleet
 
-    print(f"bench_ingest: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
+    print(f"bench_ingest: {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
           f"nproc {os.cpu_count()}, Python {platform.python_version()}, numpy {np.__version__}")
     t0 = time.perf_counter()
     fleet, _joins = simulate_fleet(passes_per_car=args.passes, seed=1)
@@ -807,7 +809,7 @@ def main() -> int:
         tr.docs, tr.bodies, tr.plain, tr.samples = tr.docs[:2], tr.bodies[:2], tr.plain[:2], tr.samples[:2]
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-ingest-"))
-    results: dict = {"date_utc": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
+    results: dict = {"date_utc": f"{_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
                      "nproc": os.cpu_count(), "python": platform.python_version(), "cases": []}
     from app.settings import Settings
 
@@ -883,7 +885,8 @@ def main() -> int:
         e, p, g, s = b["estimator"], b["decode_plain"], b["decode_gzip"], b["store_encode"]
         t.add(b["corners"], f"{msps(e['samples'], e['feed_s']):.2f}", f"{msps(p['samples'], p['loads_s']):.2f}",
               f"{msps(p['samples'], p['decode_s']):.2f}",
-              f"{msps(p['samples'], p['validate_s']):.1f}", f"{msps(p['samples'], p['decode_s'] + p['validate_s']):.2f}",
+              f"{msps(p['samples'], p['validate_s']):.1f}",
+              f"{msps(p['samples'], p['decode_s'] + p['validate_s']):.2f}",
               f"{msps(g['samples'], g['gunzip_s'] + g['decode_s'] + g['validate_s']):.2f}",
               f"{msps(s['samples'], s['pack_s']):.1f}", f"{msps(s['samples'], s['sha_s']):.1f}",
               f"{msps(s['samples'], s['gzip_s']):.2f}", e["windows"])
@@ -903,7 +906,7 @@ def main() -> int:
                       f"{pr['samples'] / 1e6:.2f} M samples: {tt:.2f} s timed = {msps(pr['samples'], tt):.2f} "
                       f"M samples/s ({tc:.2f} s under cProfile)",
                       ["part", "timed s", "timed share", "cProfile s", "cProfile share"])
-            for (name, v), (_n2, vc) in zip(pr["timed"][key], pr["cprofile"][key]):
+            for (name, v), (_n2, vc) in zip(pr["timed"][key], pr["cprofile"][key], strict=False):
                 t.add(name, f"{v:.3f}", f"{100 * v / tt:5.1f} %" if tt else "-", f"{vc:.3f}",
                       f"{100 * vc / tc:5.1f} %" if tc else "-")
             t.show()

@@ -25,7 +25,7 @@ def weights_table(wt: ObserverWeights) -> None:
     w_e = (s / wt.performance_high_frequency_peak + wb) / (s + wb / wt.performance_low_frequency_gain)
     print("| f Hz | |W_zr| m/unit | |W_Fd|/F_ref | |W_e| shape |")
     print("|---|---|---|---|")
-    for f, a, b, c in zip(F_HZ, np.abs(w_zr), np.abs(w_fd), np.abs(w_e)):
+    for f, a, b, c in zip(F_HZ, np.abs(w_zr), np.abs(w_fd), np.abs(w_e), strict=False):
         print(f"| {f:g} | {a:.3g} | {b:.2f} | {c:.3f} |")
 
 
@@ -41,7 +41,8 @@ def main() -> None:
             ch = chain_for(car, 500.0, kind=kind)
             h = np.abs(ch.road_gain(F_HZ))
             g = ch.design.gamma
-            print(f"| {name} | {kind} | {'-' if g is None else f'{g:.4f}'} | " + " | ".join(f"{x:.2f}" for x in h) + " |")
+            print(f"| {name} | {kind} | {'-' if g is None else f'{g:.4f}'} | "
+                  + " | ".join(f"{x:.2f}" for x in h) + " |")
     ch = chain_for(VALIDATION_CARS["thesis-sedan"], 500.0)
     print(f"\nH-infinity observer order {ch.design.system.nstates} (with known-input superposition), "
           f"second-order sections per input: {[s.shape[0] for s in ch.input_sos]}")

@@ -40,8 +40,9 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -95,6 +96,10 @@ class RideCurve(NamedTuple):
     n_cycles_per_m: np.ndarray
     log_n: np.ndarray  # ln of n_cycles_per_m
     log_gd_m3: np.ndarray  # ln of Gd(n)
+
+
+#: what ride_hints takes as a road's measured spectrum: a RideCurve or any (n, log n, log Gd) triple
+CurveLike = RideCurve | tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def ride_curve(n_cycles_per_m, gd_m3) -> RideCurve:
@@ -160,7 +165,7 @@ def _velocity_powers(v: float, gd_n0_m3: np.ndarray, waviness: np.ndarray, curve
 def _rule(gd_n0_m3: list, e_p: list, e_s: list) -> list[tuple[str, str, float]]:
     """(band, hint, ratio to ISO) of each road from its Gd(n0) and band velocity powers (the module's rule)."""
     out = []
-    for g0, ep, es in zip(gd_n0_m3, e_p, e_s):
+    for g0, ep, es in zip(gd_n0_m3, e_p, e_s, strict=False):
         r = (es / ep) / _ISO_RATIO if ep > 0 else float("inf")
         band = "secondary" if r > SECONDARY_RATIO else "primary" if r < PRIMARY_RATIO else "broadband"
         out.append((band, "normal" if g0 < SMOOTH_GD_N0_M3 else _HINT[band], r))
@@ -200,7 +205,7 @@ def ride_hint(*, speed_mps: float, gd_n0_m3: float, waviness: float = 2.0,
 
 
 def ride_hints(speed_mps: float, gd_n0_m3: Sequence[float], waviness: Sequence[float | None],
-               curves: Sequence[RideCurve | None]) -> list[tuple[str, str]]:
+               curves: Sequence[CurveLike | None]) -> list[tuple[str, str]]:
     """``(ride_band, damper_hint)`` of :func:`ride_hint` for many roads at one speed, in one pass.
 
     Parameters

@@ -80,9 +80,10 @@ from __future__ import annotations
 
 import math
 import uuid
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from datetime import datetime, timedelta, timezone
-from typing import Any, Sequence
+from datetime import UTC, datetime, timedelta
+from typing import Any, TypedDict
 
 import numpy as np
 from numba import njit
@@ -126,10 +127,21 @@ ISO8608_CLASS_GD_N0_M3 = {c.letter: c.mean_gd_n0_m3 for c in ISO8608_CLASSES}
 WGS84_SEMI_MAJOR_AXIS_M = 6378137.0
 WGS84_FLATTENING = 1.0 / 298.257223563
 
+
+class _EventDefaults(TypedDict):
+    """The shape of :data:`EVENT_DEFAULTS`."""
+
+    bump_fraction: float
+    bump_height_m: tuple[float, float]
+    bump_length_m: tuple[float, float]
+    pothole_depth_m: tuple[float, float]
+    pothole_length_m: tuple[float, float]
+
+
 #: Random discrete events (ours, not from a standard): raised-cosine shapes.
 #: Bumps like patches and joints, potholes as a tyre sees them (a tyre
 #: bridges sharp edges, so the cosine is already the enveloped shape).
-EVENT_DEFAULTS = {
+EVENT_DEFAULTS: _EventDefaults = {
     "bump_fraction": 0.5,             # share of events that are bumps [-]
     "bump_height_m": (0.01, 0.04),    # uniform range of bump heights [m]
     "bump_length_m": (0.5, 2.5),      # uniform range of bump lengths [m]
@@ -238,7 +250,7 @@ class Road:
         object.__setattr__(self, "event_positions_m", np.asarray(self.event_positions_m, dtype=float))
 
     @classmethod
-    def from_profile(cls, distance_m: Any, elevation_m: Any) -> "Road":
+    def from_profile(cls, distance_m: Any, elevation_m: Any) -> Road:
         """A road from a measured or hand-made profile on a uniform grid."""
         return cls(np.asarray(distance_m, dtype=float), np.asarray(elevation_m, dtype=float))
 
@@ -274,12 +286,14 @@ class Road:
         n = np.asarray(n_cycles_per_m, dtype=float)
         n0 = ISO8608_N0_CYCLES_PER_M
         if self.generator == "iso8608":
+            assert self.n_band_cycles_per_m is not None  # an iso8608 road has its band
             lo, hi = self.n_band_cycles_per_m
             with np.errstate(divide="ignore"):
                 g = self.gd_n0_m3 * (np.abs(n) / n0) ** (-self.waviness)
             return np.where((n >= lo) & (n <= hi), g, 0.0)
         if self.generator == "shaped_noise":
             nc = self.cutoff_cycles_per_m
+            assert nc is not None  # a shaped_noise road has its cut-off
             return self.gd_n0_m3 * n0 ** 2 / (n ** 2 + nc ** 2)
         raise ValueError(f"a {self.generator!r} road has no model PSD")
 
@@ -424,7 +438,7 @@ def add_events(road: Road, *, positions_m: Any, heights_m: Any, lengths_m: Any) 
         raise ValueError(f"lengths_m must be positive, {L.tolist()} was given")
     z = road.elevation_m.copy()
     x = road.distance_m
-    for xe, he, le in zip(x0, h, L):
+    for xe, he, le in zip(x0, h, L, strict=False):
         i0, i1 = np.searchsorted(x, [xe, xe + le])
         u = (x[i0:i1] - xe) / le
         z[i0:i1] += he * 0.5 * (1.0 - np.cos(2.0 * np.pi * u))
@@ -637,9 +651,10 @@ class SensorSpec:
             raise ValueError(f"antialias_cutoff_ratio must be in (0, 0.5), {self.antialias_cutoff_ratio!r} was given")
 
     @classmethod
-    def noiseless(cls, **overrides) -> "SensorSpec":
+    def noiseless(cls, **overrides) -> SensorSpec:
         """No noise, bias, offset or quantisation; the anti-alias front end kept."""
-        zero = dict(accel_noise_std_mps2=0.0, accel_bias_mps2=0.0, accel_bias_random_walk_mps2_per_sqrt_s=0.0,
+        zero: dict[str, Any] = dict(
+                    accel_noise_std_mps2=0.0, accel_bias_mps2=0.0, accel_bias_random_walk_mps2_per_sqrt_s=0.0,
                     accel_quantum_mps2=0.0, deflection_noise_std_m=0.0, deflection_quantum_m=0.0,
                     deflection_offset_m=0.0, current_noise_std_a=0.0, force_noise_std_n=0.0,
                     speed_noise_std_mps=0.0, speed_scale_error=0.0)
@@ -647,7 +662,7 @@ class SensorSpec:
         return cls(**zero)
 
     @classmethod
-    def ideal(cls) -> "SensorSpec":
+    def ideal(cls) -> SensorSpec:
         """Noiseless point samples of the truth (no anti-alias filter)."""
         return cls.noiseless(antialias="none")
 
@@ -701,11 +716,11 @@ class ControlLaw:
         _non_negative("current_time_constant_s", self.current_time_constant_s)
 
     @classmethod
-    def constant(cls, current_a: float, **kwargs) -> "ControlLaw":
+    def constant(cls, current_a: float, **kwargs) -> ControlLaw:
         return cls(kind="constant", current_a=float(current_a), **kwargs)
 
     @classmethod
-    def skyhook(cls, **kwargs) -> "ControlLaw":
+    def skyhook(cls, **kwargs) -> ControlLaw:
         return cls(kind="skyhook", **kwargs)
 
 
@@ -719,7 +734,7 @@ class ControlLaw:
 # need not match numpy bit for bit.
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _current_bracket(c, cgrid):  # pragma: no cover - compiled
     """(k, t): the current clamped to the grid, its bracket and blend weight.
 
@@ -739,7 +754,7 @@ def _current_bracket(c, cgrid):  # pragma: no cover - compiled
     return k, (cc - cgrid[k]) / (cgrid[k + 1] - cgrid[k])
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _damper_force_kt(v, k, t, vel, vel_scale, table, slopes):  # pragma: no cover - compiled
     """Map force at velocity v between current rows k and k + 1 (weight t).
 
@@ -774,7 +789,7 @@ def _damper_force_kt(v, k, t, vel, vel_scale, table, slopes):  # pragma: no cove
     return lo_f + t * (hi_f - lo_f)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _damper_force(v, c, vel, cgrid, table, slopes):  # pragma: no cover - compiled
     """``DamperMap.force_n`` for one (velocity, current), same arithmetic. [N]"""
     k, t = _current_bracket(c, cgrid)
@@ -796,7 +811,7 @@ def _damper_force_many(v, c, vel, cgrid, table, slopes):  # pragma: no cover - c
     return out
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _road_height(x, x0, inv_dx, z):  # pragma: no cover - compiled
     """Road height and slope at distance x, linear on the grid, held beyond it."""
     n = z.shape[0]
@@ -810,7 +825,7 @@ def _road_height(x, x0, inv_dx, z):  # pragma: no cover - compiled
     return z[i] + (u - i) * dz, dz * inv_dx
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _motion(t, dt, v, xn):  # pragma: no cover - compiled
     """Distance and speed at time t from a piecewise-linear speed on a uniform grid."""
     n = v.shape[0]
@@ -822,7 +837,7 @@ def _motion(t, dt, v, xn):  # pragma: no cover - compiled
     return xn[i] + (v[i] + 0.5 * acc * tau) * tau, v[i] + acc * tau
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # _nrt: numba's private flag
 def _rhs(zs, vs, zus, vus, zr, zrd, k, t, p, vel, vel_scale, table, slopes):  # pragma: no cover - compiled
     """Accelerations of both masses, damper force and tyre load.
 
@@ -1108,7 +1123,8 @@ class Drive:
         ``include_truth`` also ``time_s`` and ``true_*`` arrays.
         """
         lat, lon, hd = self.gps.at(self.time_s)
-        data = dict(sample_rate_hz=np.float64(self.sample_rate_hz), sprung_accel_mps2=self.sprung_accel_mps2,
+        data: dict[str, Any] = dict(
+                    sample_rate_hz=np.float64(self.sample_rate_hz), sprung_accel_mps2=self.sprung_accel_mps2,
                     deflection_m=self.deflection_m, damper_current_a=self.damper_current_a,
                     speed_mps=self.measured_speed_mps, lat=lat, lon=lon, heading_deg=hd)
         if include_truth:
@@ -1166,7 +1182,7 @@ class Drive:
             t_start = start_time
         if t_start.tzinfo is None:
             raise ValueError(f"start_time must carry a time zone, {start_time!r} was given")
-        t_start = t_start.astimezone(timezone.utc)
+        t_start = t_start.astimezone(UTC)
         values = {"sprung_accel_mps2": self.sprung_accel_mps2, "deflection_m": self.deflection_m}
         if damper_channel == "current":
             values["damper_current_a"] = self.damper_current_a
@@ -1175,7 +1191,7 @@ class Drive:
         g = self.gps
         fix_pos = g.t_s * fs  # fix times in samples, to compare with the integer chunk bounds
         batches = []
-        for seq, (i0, i1) in enumerate(zip(bounds[:-1], bounds[1:])):
+        for seq, (i0, i1) in enumerate(zip(bounds[:-1], bounds[1:], strict=False)):
             last = i1 == n
             sel = (fix_pos >= i0 - 1e-6) & ((fix_pos < i1 - 1e-6) | last)
             t0 = i0 / fs
@@ -1238,7 +1254,8 @@ def _gps_track(t: np.ndarray, path_m: np.ndarray, speed: np.ndarray, *, start_la
     """GPS fixes along a straight or constant-curvature path (flat earth, WGS84 radii)."""
     lat0, lon0 = (float(start_lat_lon[0]), float(start_lat_lon[1]))
     if not (-89.0 <= lat0 <= 89.0 and -180.0 <= lon0 <= 180.0):
-        raise ValueError(f"start_lat_lon must be (lat, lon) in degrees away from the poles, {start_lat_lon!r} was given")
+        raise ValueError(f"start_lat_lon must be (lat, lon) in degrees away from the poles, "
+                         f"{start_lat_lon!r} was given")
     heading = np.deg2rad(float(heading_deg)) + (path_m / curve_radius_m if curve_radius_m else 0.0 * path_m)
     ds = np.diff(path_m)
     east = np.concatenate([[0.0], np.cumsum(0.5 * (np.sin(heading[1:]) + np.sin(heading[:-1])) * ds)])
@@ -1475,7 +1492,8 @@ def sectioned_road(sections: Sequence[tuple[str | float, float]], *, rng: np.ran
     Returns the road and the section boundaries (distances from the start, [m]).
     """
     gen = _rng(rng)
-    parts, joins, z_end, x0 = [], [0.0], 0.0, 0.0
+    parts: list[tuple[np.ndarray, np.ndarray]] = []
+    joins, z_end, x0 = [0.0], 0.0, 0.0
     for cls, length in sections:
         r = iso8608_road(cls, length_m=float(length), spacing_m=spacing_m, waviness=waviness, rng=gen)
         z = r.elevation_m - r.elevation_m[0] + z_end

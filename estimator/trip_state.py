@@ -208,10 +208,10 @@ def _car(scalars: dict, arrays: dict, expected: QuarterCar | None) -> QuarterCar
     """The record's quarter car: ``expected`` when it is that car, else built (and validated) from the record."""
     table = [_array(arrays, f"car.damper.{k}", n) for k, n in (("velocity_mps", 1), ("current_a", 1), ("force_n", 2))]
     if expected is None:
-        return QuarterCar(*(scalars[k] for k in _CAR_SCALARS), DamperMap(*table))
+        return QuarterCar(**{k: scalars[k] for k in _CAR_SCALARS}, damper=DamperMap(*table))
     d = expected.damper
     if any(float(scalars[k]) != getattr(expected, k) for k in _CAR_SCALARS) or not all(
-            np.array_equal(a, b) for a, b in zip(table, (d.velocity_mps, d.current_a, d.force_table_n))):
+            np.array_equal(a, b) for a, b in zip(table, (d.velocity_mps, d.current_a, d.force_table_n), strict=False)):
         raise TripStateError("the state is of another car (the vehicle's model is not the one it ran on)")
     return expected
 
@@ -228,8 +228,8 @@ def _chain_state(chain: RoadChain, header: dict, arrays: dict) -> ChainState:
                     samples_seen=_int(header, "chain_samples_seen"))
     for name, got, want in [("chain.velocity_zi", st.velocity_zi, fresh.velocity_zi),
                             ("chain.output_zi", st.output_zi, fresh.output_zi),
-                            *((f"chain.input_zi.{j}", g, w) for j, (g, w) in enumerate(zip(st.input_zi,
-                                                                                         fresh.input_zi)))]:
+                            *((f"chain.input_zi.{j}", g, w)
+                              for j, (g, w) in enumerate(zip(st.input_zi, fresh.input_zi, strict=False)))]:
         if got.shape != want.shape:
             raise TripStateError(f"{name} has shape {got.shape}, the chain's sections need {want.shape}")
     return st

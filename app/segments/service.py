@@ -31,9 +31,10 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from datetime import datetime, timedelta, timezone
-from typing import TYPE_CHECKING
+from datetime import UTC, datetime, timedelta
+from typing import TYPE_CHECKING, Any
 
 import h3
 import numpy as np
@@ -55,7 +56,7 @@ if TYPE_CHECKING:  # the processing chain (numba, scipy) stays off the service's
 #: Road ahead matches a car to a segment whose mean heading is within this of its own. [deg]
 HEADING_MATCH_DEG = 60.0
 POOL_N = np.sqrt(POOL_GRID_EDGES[:-1] * POOL_GRID_EDGES[1:])  # geometric bin centres [cycles/m]
-_T0 = datetime(2026, 1, 1, tzinfo=timezone.utc)
+_T0 = datetime(2026, 1, 1, tzinfo=UTC)
 _ISO_OCTAVES = math.log2(iso8608.ISO8608_BAND_CYCLES_PER_M[1] / iso8608.ISO8608_BAND_CYCLES_PER_M[0])
 # (defined with the layout, which measures offsets between atoms; road ahead imports them from here)
 EARTH_RADIUS_M = layout.EARTH_RADIUS_M
@@ -69,17 +70,48 @@ class PooledSegment:
     instrumentation and flush bookkeeping to every read and change of them.)
     """
 
-    __slots__ = ("atom_id", "parent_id", "segment_id", "trips_bitmap", "cell", "heading_deg", "heading_x", "heading_y", "lat", "lon", "lat_sum", "lon_sum",
-                 "n_windows", "length_m", "psd_wsum", "psd_w", "iri_wsum", "iri_w", "log_gd_sum", "log_gd_sq_sum",
-                 "passes", "vehicles", "iso_class", "gd_n0_m3", "waviness", "iri_m_per_km", "n_min_cycles_per_m",
-                 "n_max_cycles_per_m", "confidence", "updated_at")
+    __slots__ = ("atom_id", "parent_id", "segment_id", "trips_bitmap", "cell", "heading_deg", "heading_x",
+                 "heading_y", "lat", "lon", "lat_sum", "lon_sum", "n_windows", "length_m", "psd_wsum", "psd_w",
+                 "iri_wsum", "iri_w", "log_gd_sum", "log_gd_sq_sum", "passes", "vehicles", "iso_class", "gd_n0_m3",
+                 "waviness", "iri_m_per_km", "n_min_cycles_per_m", "n_max_cycles_per_m", "confidence", "updated_at")
+    # the columns' types (app.segments.models.SegmentAtom); declarations only, the slots hold the values
+    atom_id: str
+    parent_id: str | None
+    segment_id: str
+    trips_bitmap: bytes | None
+    cell: str
+    heading_deg: float
+    heading_x: float
+    heading_y: float
+    lat: float
+    lon: float
+    lat_sum: float
+    lon_sum: float
+    n_windows: int
+    length_m: float
+    psd_wsum: list[float]
+    psd_w: list[float]
+    iri_wsum: float
+    iri_w: float
+    log_gd_sum: float
+    log_gd_sq_sum: float
+    passes: int
+    vehicles: int
+    iso_class: str | None
+    gd_n0_m3: float | None
+    waviness: float | None
+    iri_m_per_km: float | None
+    n_min_cycles_per_m: float | None
+    n_max_cycles_per_m: float | None
+    confidence: float
+    updated_at: datetime
 
-    def __init__(self, **columns):
+    def __init__(self, **columns: Any) -> None:
         for name in self.__slots__:
             setattr(self, name, columns.get(name))
 
     @classmethod
-    def from_row(cls, row) -> "PooledSegment":
+    def from_row(cls, row) -> PooledSegment:
         return cls(**row._mapping)
 
 
@@ -108,8 +140,9 @@ def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: 
         ctx.prefetch([cell])
     nbins = POOL_N.size
     lat, lon = h3.cell_to_latlng(cell)
-    seg = PooledSegment(atom_id=seg_id, parent_id=None, segment_id=seg_id, trips_bitmap=None, cell=cell, heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0,
-                        lat=lat, lon=lon, lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
+    seg = PooledSegment(atom_id=seg_id, parent_id=None, segment_id=seg_id, trips_bitmap=None, cell=cell,
+                        heading_deg=heading_deg % 360.0, heading_x=0.0, heading_y=0.0, lat=lat, lon=lon,
+                        lat_sum=0.0, lon_sum=0.0, n_windows=0, length_m=0.0,
                         psd_wsum=[0.0] * nbins, psd_w=[0.0] * nbins, iri_wsum=0.0, iri_w=0.0, log_gd_sum=0.0,
                         log_gd_sq_sum=0.0, passes=0, vehicles=0, confidence=0.0, updated_at=updated_at)
     ctx.created.add(seg_id)
@@ -150,13 +183,14 @@ class SegmentSums:
                     iri_m_per_km: float | None, heading_rad: float, lat_deg: float, lon_deg: float) -> SegmentSums:
         """These sums and one window: ``bin_weight`` (dof x recency) per bin of its ``gd_m3`` [m^3], its
         ``recency`` weight, IRI [m/km] (None or not finite: not counted), heading [rad] and centre [deg]."""
-        iri_ok = iri_m_per_km is not None and math.isfinite(iri_m_per_km)
+        if iri_m_per_km is not None and math.isfinite(iri_m_per_km):
+            iri_sum, iri_weight = self.iri_weighted_sum_m_per_km + recency * iri_m_per_km, self.iri_weight + recency
+        else:
+            iri_sum, iri_weight = self.iri_weighted_sum_m_per_km, self.iri_weight
         return SegmentSums(
             PsdSums(self.psd.weighted_gd_m3 + bin_weight * gd_m3, self.psd.weight + bin_weight),
             self.heading_sin_sum + math.sin(heading_rad), self.heading_cos_sum + math.cos(heading_rad),
-            self.lat_sum_deg + lat_deg, self.lon_sum_deg + lon_deg,
-            self.iri_weighted_sum_m_per_km + recency * iri_m_per_km if iri_ok else self.iri_weighted_sum_m_per_km,
-            self.iri_weight + recency if iri_ok else self.iri_weight, self.corner_psds)
+            self.lat_sum_deg + lat_deg, self.lon_sum_deg + lon_deg, iri_sum, iri_weight, self.corner_psds)
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,7 +230,7 @@ class PoolContext:
         # the newest pass of each (segment, vehicle, corner) this context wrote or extended: a pending row
         # (a dict of self.passes) or one read from the database (a _PassRow, written back by finish()); a
         # later chunk of the same trip pooled in this context extends it there, not the stale stored row
-        self.last_pass: dict[tuple[str, str, str], "dict | _PassRow"] = {}
+        self.last_pass: dict[tuple[str, str, str], dict | _PassRow] = {}
         self.vehicle_rows: list[dict] = []
 
     def prefetch(self, cells) -> None:
@@ -249,7 +283,8 @@ class PoolContext:
                     seg.gd_n0_m3, seg.iso_class, seg.waviness = fit
                     break
         # The touched atoms written in one statement each way, before the rows that refer to them.
-        old, new = [], []
+        old: list[dict[str, Any]] = []
+        new: list[dict[str, Any]] = []
         touched = list(self.touched.values())
         for seg in touched:
             row = {"k_" + c: getattr(seg, c) for c in _SEG_COLUMNS}
@@ -338,12 +373,12 @@ def _fit_pooled(w, ws):
     return g0, iso8608.iso_class(g0), (wav if math.isfinite(wav) else None)
 
 
-def refit(seg: "Segment | PooledSegment") -> None:
+def refit(seg: Segment | PooledSegment) -> None:
     """Class, Gd(n0), waviness, band and confidence from the pooled sums."""
     _refit_fit_failed(seg)
 
 
-def _refit_fit_failed(seg: "Segment | PooledSegment") -> bool:
+def _refit_fit_failed(seg: Segment | PooledSegment) -> bool:
     """:func:`refit`; True when there were >= 3 bins but the Gd(n0) fit failed (the class was kept).
 
     The fits are those of ``estimator.iso8608`` (``fit_gd_n0``, ``fit_free_waviness``, each bin weighted
@@ -371,7 +406,8 @@ def _refit_fit_failed(seg: "Segment | PooledSegment") -> bool:
     return status == pooled_fit.FIT_FAILED
 
 
-def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str, windows: list[Window],
+def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str,
+                 windows: Sequence[Window],
                  window_time, tau_days: float, h3_resolution: int, count_passes: bool,
                  previous_segment_id: str | None, speed_by_window=None,
                  ctx: PoolContext | None = None, now: datetime | None = None) -> tuple[list[str], str | None]:
@@ -391,7 +427,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     """
     now = now or utcnow()
     own_ctx = ctx is None
-    if own_ctx:
+    if ctx is None:
         ctx = PoolContext(session)
     visited: list[str] = []
     per_segment: dict[str, list[Window]] = defaultdict(list)
@@ -401,7 +437,8 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     cells = [h3.latlng_to_cell(w.lat, w.lon, h3_resolution) for w in usable]
     ctx.prefetch(set(cells))
     trip_bit = layout.trip_bitmap(vehicle_id, trip_id) if count_passes else None
-    for w, cell in zip(usable, cells):
+    for w, cell in zip(usable, cells, strict=False):
+        assert w.heading_deg is not None and w.lat is not None and w.lon is not None  # usable: filtered above
         t = pooling_time(window_time(w), now)  # a new atom's updated_at is its first pass's time
         seg = segment_for(cell=cell, heading_deg=w.heading_deg, ctx=ctx, updated_at=t)
         if trip_bit is not None:
@@ -460,7 +497,7 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
     # successor links along the traversal, including across the chunk boundary
     if count_passes:
         chain = ([previous_segment_id] if previous_segment_id else []) + visited
-        for pair in zip(chain, chain[1:]):
+        for pair in zip(chain, chain[1:], strict=False):
             if pair[0] != pair[1]:
                 ctx.links[pair] = ctx.links.get(pair, 0) + 1
     if own_ctx:
@@ -471,8 +508,16 @@ def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: s
 class _PassRow:
     """The fields of a stored ``segment_passes`` row that :func:`_extend_pass` reads and changes."""
 
-    def __init__(self, row):
-        self.id = row.id
+    # _PASS_FIELDS, set by name below (app.segments.models.SegmentPass's types)
+    windows: int
+    iso_class: str | None
+    gd_n0_m3: float | None
+    waviness: float | None
+    iri_m_per_km: float | None
+    speed_mps: float | None
+
+    def __init__(self, row: Any) -> None:
+        self.id: int = row.id
         for c in _PASS_FIELDS:
             setattr(self, c, getattr(row, c))
 
@@ -538,7 +583,7 @@ def _mean(xs):
 
 
 def _aware(t: datetime) -> datetime:
-    return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
+    return t if t.tzinfo else t.replace(tzinfo=UTC)
 
 
 def offset_point(lat: float, lon: float, heading_deg: float, distance_m: float) -> tuple[float, float]:
@@ -561,10 +606,11 @@ def feature(seg: Segment, *, detail: bool = False, session: Session | None = Non
         "confidence": round(seg.confidence, 3), "n_min_cycles_per_m": seg.n_min_cycles_per_m,
         "n_max_cycles_per_m": seg.n_max_cycles_per_m, "updated_at": iso_utc(seg.updated_at),
     }
-    feat = {"type": "Feature", "id": seg.segment_id,
+    feat: dict[str, Any] = {"type": "Feature", "id": seg.segment_id,
             "geometry": {"type": "LineString", "coordinates": [[a[1], a[0]], [b[1], b[0]]]},
             "properties": props}
     if detail:
+        assert session is not None, "detail=True reads the history: pass the session"
         w, ws = np.asarray(seg.psd_w), np.asarray(seg.psd_wsum)
         ok = w > 0
         n, g = POOL_N[ok], ws[ok] / w[ok]
@@ -572,7 +618,8 @@ def feature(seg: Segment, *, detail: bool = False, session: Session | None = Non
         bands = iso8608.octave_bands(n, g, band=(float(n.min()), float(n.max()))) if n.size >= 2 else []
         feat["octave_bands"] = [{"n_c_cycles_per_m": b_.n_c_cycles_per_m, "gd_m3": b_.gd_m3, "iso_class": b_.iso_class}
                                 for b_ in bands if b_.n_bins > 0]
-        rows = session.scalars(select(SegmentPass).where(SegmentPass.segment_id.in_(layout.members(session, seg.segment_id)))
+        rows = session.scalars(select(SegmentPass)
+                               .where(SegmentPass.segment_id.in_(layout.members(session, seg.segment_id)))
                                .order_by(SegmentPass.passed_at.desc(), SegmentPass.id.desc())
                                .offset(history_offset).limit(history_limit)).all()
         feat["history"] = [{"passed_at": iso_utc(r.passed_at), "batch_id": r.batch_id,
