@@ -109,7 +109,7 @@ def test_waviness_root_is_the_scores_root():
 
     rng = np.random.default_rng(8608)
     seen = {True: 0, False: 0}
-    for i in range(300):
+    for _i in range(300):
         m = int(rng.integers(3, 60))
         x = np.sort(rng.uniform(-3.0, 3.0, m))
         xc = x - x.mean()
