@@ -158,11 +158,10 @@ _freeze_registered = False
 def _freeze_at_exit() -> None:
     """At interpreter exit, move every object to gc's permanent generation before the final collections.
 
-    Why: after processing, the interpreter's shutdown collections walk every object numba's compiler
-    and typing registries made (hundreds of thousands): measured 0.14-0.17 s of a ``roadahead process``
-    run, after its output. :func:`gc.freeze` at exit (an atexit handler, so it runs only when the
-    process ends, never inside a test run that invokes the command) leaves them to be freed with the
-    process. Registered once.
+    Why: after processing, the interpreter's shutdown collections walk every object the imports made
+    (typer's and pydantic's, numpy's); :func:`gc.freeze` at exit (an atexit handler, so it runs only
+    when the process ends, never inside a test run that invokes the command) leaves them to be freed
+    with the process. Registered once.
     """
     global _freeze_registered
     if not _freeze_registered:

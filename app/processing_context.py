@@ -27,7 +27,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:  # the estimator (numba, scipy): not at the server's start
+if TYPE_CHECKING:  # the estimator (numpy, its compiled kernels): not at the server's start
     from estimator.observer import ObserverDesign
     from estimator.pipeline import TripProcessor
     from estimator.vehicle import VehicleModel

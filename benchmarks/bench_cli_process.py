@@ -19,7 +19,9 @@ What is measured, in one run (each figure per round, rounds alternate the checko
    cache synthesises in every run).
 3. Library: ``bench_chain.whole_chain`` on the same drive's four sample arrays in this process, a
    ``TripProcessor`` with the chain already built (the synthesis is not in it), 60 s chunks.
-   Target (issue 9): CLI <= 1.5 x (library + interpreter start).
+   Target (issue 9): CLI <= 1.5 x (library + interpreter start). Also, apart: the same chain fed the
+   drive's GPS arrays too (``lat``, ``lon``, ``heading_deg``), as the CLI processes them: the ratio to
+   it is the CLI's own overhead for the same work.
 4. Serve: ``roadahead serve --no-migrate`` on a migrated SQLite database, from start to the first
    200 from ``/healthz``; and ``python -c 'import fastapi, sqlalchemy, uvicorn'``.
    Target: serve <= that import + 1.5 s.
@@ -104,6 +106,19 @@ def library_once(arrays: dict, fs: float, car, chain) -> float:
     return wall
 
 
+def library_gps_once(arrays: dict, fs: float, car, chain) -> float:
+    """The library's chain as ``library_once``, fed the GPS arrays too (as the CLI is): the same work."""
+    from estimator.pipeline import TripProcessor
+
+    n, step = arrays["deflection_m"].size, round(60.0 * fs)
+    t0 = time.perf_counter()
+    tp = TripProcessor(car, fs, chain=chain)
+    for i in range(0, n, step):
+        tp.feed(**{k: v[i:i + step] for k, v in arrays.items()})
+    tp.finish()
+    return time.perf_counter() - t0
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -162,6 +177,7 @@ def main(argv=None) -> int:
     with np.load(drive) as z:
         fs = float(z["sample_rate_hz"])
         arrays = {k: z[k] for k in ("sprung_accel_mps2", "deflection_m", "damper_current_a", "speed_mps")}
+        gps = {k: z[k] for k in ("lat", "lon", "heading_deg") if k in z.files}
     for attempt in range(3):  # the synthesis has a 30 s bound, which a loaded machine can exceed
         try:
             chain = chain_for(car, fs)
@@ -177,18 +193,21 @@ def main(argv=None) -> int:
     design_tmp = tempfile.TemporaryDirectory(prefix="roadahead-designs-")
     design_dirs = {name: Path(design_tmp.name) / name for name in codes}
     print("round  checkout  load 1 min  CLI wall s  design s  filter s  spectrum s  CLI - design s  library s  "
-          "CLI / (library + start)  design from")
+          "CLI / (library + start)  library with GPS s  CLI / (that + start)  design from")
     for r in ["cold", *range(args.repeats)]:
         for name, code in codes.items():
             c = cli_once(code, drive, model, design_dirs[name])
             lib = library_once(arrays, fs, car, chain)
+            lib_gps = library_gps_once(arrays | gps, fs, car, chain) if gps else None
             st = c.get("stages_s", {})
             syn = st.get("observer_design")
             rest = None if syn is None else c["wall_s"] - syn
-            rounds.append({"round": r, "checkout": name, "cli": c, "library_s": lib})
+            rounds.append({"round": r, "checkout": name, "cli": c, "library_s": lib, "library_gps_s": lib_gps})
             print(f"{r!s:>5}  {name:8s}  {c['load_1min']:10.1f}  {fmt(c['wall_s'])}     {fmt(syn)}  "
                   f"{fmt(st.get('filter'))}   {fmt(st.get('spectrum'))}         {fmt(rest)}    {fmt(lib)}  "
-                  f"{c['wall_s'] / (lib + start):23.2f}  {c.get('observer_design', '-')}"
+                  f"{c['wall_s'] / (lib + start):23.2f}  {fmt(lib_gps):>18}  "
+                  f"{'-' if lib_gps is None else format(c['wall_s'] / (lib_gps + start), '.2f'):>20}  "
+                  f"{c.get('observer_design', '-')}"
                   + (f"   ERROR {c['error']}" if "error" in c else ""), flush=True)
     design_tmp.cleanup()
     rounds_warm = [x for x in rounds if x["round"] != "cold"]

@@ -72,7 +72,7 @@ from app.segments.service import PoolContext, pass_time, pool_windows
 from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
 
-if TYPE_CHECKING:  # the estimator (numba, scipy) is imported by the first batch, not at the server's start
+if TYPE_CHECKING:  # the estimator (numpy, its kernels) is imported by the first batch, not at the server's start
     from estimator.pipeline import TripProcessor, Window
     from estimator.vehicle import VehicleModel
 

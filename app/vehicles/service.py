@@ -24,7 +24,7 @@ def register_model(*, session: Session, body: dict[str, Any]) -> VehicleModelRow
     Raises :class:`~app.errors.Invalid` (a bad field, an axle without an observer) or
     :class:`~app.errors.Unavailable` (the synthesis ran out of time: retry the same body later).
     """
-    # the estimator (numba, scipy) on first use, off the server's start path
+    # the estimator (numpy, its kernels; scipy and slycot for a synthesis) on first use, off the start path
     from app.vehicles import designs
     from estimator.observer import SynthesisError, SynthesisTimeout
     from estimator.vehicle import VehicleModel, VehicleModelError
