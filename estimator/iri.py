@@ -59,7 +59,6 @@ from . import _c_filters
 from .dsp import expm
 from .profile_io import ProfileError
 
-
 __all__ = [
     "ProfileError",
     "GoldenCar",

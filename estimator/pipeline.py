@@ -51,9 +51,8 @@ from typing import Any
 
 import numpy as np
 
-from . import _c_windows
+from . import _c_windows, iso8608, spectrum
 from . import iri as iri_mod
-from . import iso8608, spectrum
 from .chain import RoadChain, chain_for
 from .pool_grid import POOL_GRID_EDGES
 from .spatial import TEMPORAL_BAND_HZ, SpatialResampler, moving_average_gain, seen_band_cycles_per_m
@@ -388,7 +387,7 @@ class _WindowPlan:
     slope_h2: np.ndarray
 
     @classmethod
-    def build(cls, tp: "TripProcessor") -> "_WindowPlan | None":
+    def build(cls, tp: TripProcessor) -> _WindowPlan | None:
         cfg = tp.config
         try:
             probe = np.zeros((1, tp._len_pts))
@@ -1038,7 +1037,7 @@ def process_drive(car: QuarterCar, sample_rate_hz: float, *, sprung_accel_mps2, 
     for i in range(0, n, step):
         sl = slice(i, min(i + step, n))
 
-        def pick(x):
+        def pick(x, sl=sl):  # sl bound now (the function is used within this iteration only)
             return None if x is None else np.asarray(x)[sl]
         tp.feed(sprung_accel_mps2=pick(sprung_accel_mps2), deflection_m=pick(deflection_m),
                 speed_mps=pick(speed_mps), damper_current_a=pick(damper_current_a),

@@ -21,8 +21,9 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -111,7 +112,7 @@ class DamperMap:
         object.__setattr__(self, "force_table_n", f)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "DamperMap":
+    def from_dict(cls, data: Mapping[str, Any]) -> DamperMap:
         try:
             return cls(data["velocity_mps"], data["current_a"], data["force_n"])
         except KeyError as exc:
@@ -197,7 +198,7 @@ class DamperMap:
         b0 = float(np.sum(v * self.force_table_n[:, near]) / np.sum(v * v))
         return max(b0, 1.0)  # a zero map (all forces 0) still needs some damping in A
 
-    def scaled(self, factor: float) -> "DamperMap":
+    def scaled(self, factor: float) -> DamperMap:
         """The same map with every force multiplied by ``factor`` (for model-error studies)."""
         return DamperMap(self.velocity_mps, self.current_a, self.force_table_n * factor)
 
@@ -249,7 +250,7 @@ class QuarterCar:
             raise VehicleModelError("damper must be a DamperMap")
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, where: str = "axle") -> "QuarterCar":
+    def from_dict(cls, data: Mapping[str, Any], *, where: str = "axle") -> QuarterCar:
         if not isinstance(data, Mapping):
             raise VehicleModelError(f"{where} must be an object")
         missing = [k for k in ("sprung_mass_kg", "unsprung_mass_kg", "spring_stiffness_n_per_m",
@@ -274,7 +275,7 @@ class QuarterCar:
         }
 
     def perturbed(self, *, mass_factor: float = 1.0, stiffness_factor: float = 1.0,
-                  damper_factor: float = 1.0) -> "QuarterCar":
+                  damper_factor: float = 1.0) -> QuarterCar:
         """A car differing from this one by the given factors (for model-error studies)."""
         return replace(
             self,
@@ -310,7 +311,7 @@ class VehicleModel:
     rear: QuarterCar
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "VehicleModel":
+    def from_dict(cls, data: Mapping[str, Any]) -> VehicleModel:
         if not isinstance(data, Mapping):
             raise VehicleModelError("a vehicle model must be a JSON object")
         name = data.get("name")

@@ -126,7 +126,7 @@ def test_pair8_is_two_sosfilts_bit_for_bit(na):
                 got = [out.copy(), za.copy(), zb.copy(), zo.copy()]
                 chain._pair8(xa, sa, got[1], ua, xb, sb, got[2], ub, got[0], accumulate, so, got[3], uo, lowpass)
                 case = (na, nb, ua, ub, uo, accumulate, lowpass, no, n)
-                assert all(_same_values(g, r) for g, r in zip(got, ref)), case
+                assert all(_same_values(g, r) for g, r in zip(got, ref, strict=False)), case
 
 
 def test_road_is_the_scipy_path_bit_for_bit(monkeypatch):
@@ -147,7 +147,7 @@ def test_road_is_the_scipy_path_bit_for_bit(monkeypatch):
             results[compiled] = (np.concatenate(parts), st)
         (y1, s1), (y0, s0) = results[True], results[False]
         assert _same_values(y1, y0), [s.shape[0] for s in ch.input_sos]
-        assert all(_same_values(a, b) for a, b in zip(s1.input_zi, s0.input_zi))
+        assert all(_same_values(a, b) for a, b in zip(s1.input_zi, s0.input_zi, strict=False))
         assert _same_values(s1.output_zi, s0.output_zi)
 
 

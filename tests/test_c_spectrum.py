@@ -11,6 +11,7 @@ import json
 import os
 import subprocess
 import sys
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -109,7 +110,7 @@ def test_waviness_root_is_the_scores_root():
 
     rng = np.random.default_rng(8608)
     seen = {True: 0, False: 0}
-    for i in range(300):
+    for _i in range(300):
         m = int(rng.integers(3, 60))
         x = np.sort(rng.uniform(-3.0, 3.0, m))
         xc = x - x.mean()
@@ -119,7 +120,7 @@ def test_waviness_root_is_the_scores_root():
         has_root = _score(nu_p, xc, 0.0) < 0.0 < _score(nu_p, xc, 6.0)
         seen[has_root] += 1
         if has_root:
-            assert w == pytest.approx(brentq(lambda v: _score(nu_p, xc, v), 0.0, 6.0, xtol=1e-13), abs=1e-10)
+            assert w == pytest.approx(brentq(partial(_score, nu_p, xc), 0.0, 6.0, xtol=1e-13), abs=1e-10)
         else:
             assert np.isnan(w)
     assert seen[True] and seen[False]

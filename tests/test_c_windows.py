@@ -144,7 +144,7 @@ def test_slope_moments_are_numpy_means(seed):
 
 def _whittle_row_reference(n, row, n0, w_lo, w_hi, w_fixed):
     """_whittle_fits on one row in plain Python: the kernel's arithmetic in its order."""
-    keep = [(p, nk / n0) for p, nk in zip(row.tolist(), n.tolist()) if p == p]
+    keep = [(p, nk / n0) for p, nk in zip(row.tolist(), n.tolist(), strict=False) if p == p]
     p, nr = [k[0] for k in keep], [k[1] for k in keep]
     cnt = len(p)
     if cnt < 3:
@@ -159,7 +159,7 @@ def _whittle_row_reference(n, row, n0, w_lo, w_hi, w_fixed):
 
     def score(w):
         se = sx = sxx = 0.0
-        for pi, xi in zip(p, xc):
+        for pi, xi in zip(p, xc, strict=False):
             e = pi * math.exp(w * xi)
             se += e
             sx += e * xi

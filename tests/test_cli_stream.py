@@ -45,7 +45,7 @@ def _close(got, want, path=""):
             _close(got[k], want[k], f"{path}.{k}")
     elif isinstance(want, list):
         assert len(got) == len(want), path
-        for i, (g, w) in enumerate(zip(got, want)):
+        for i, (g, w) in enumerate(zip(got, want, strict=False)):
             _close(g, w, f"{path}[{i}]")
     elif isinstance(want, float) and isinstance(got, float):
         assert got == pytest.approx(want, rel=REL, abs=1e-300), path

@@ -19,7 +19,7 @@ import scipy.fft
 from scipy import linalg, optimize, signal
 
 from estimator import dsp, iri
-from estimator.chain import chain_from_design, chain_for
+from estimator.chain import chain_for, chain_from_design
 from estimator.vehicle import THESIS_QUARTER_CAR, QuarterCar
 
 RNG_SEED = 20260917
@@ -88,7 +88,7 @@ def test_tf2ss_is_scipys_bit_for_bit():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", signal.BadCoefficients)  # the leading zeros: scipy warns
             mine, ref = dsp.tf2ss(num, den), signal.tf2ss(num, den)
-        for x, y in zip(mine, ref):
+        for x, y in zip(mine, ref, strict=False):
             assert x.shape == y.shape and np.array_equal(x, y), (num, den)
 
 
@@ -100,7 +100,7 @@ def test_tustin_is_cont2discrete_bilinear_bit_for_bit():
         for fs in (50.0, 500.0, 5000.0):
             mine = dsp.tustin((a, b, c, d), 1.0 / fs)
             ref = signal.cont2discrete((a, b, c, d), 1.0 / fs, method="bilinear")[:4]
-            assert all(np.array_equal(x, y) for x, y in zip(mine, ref)), (n, m, fs)
+            assert all(np.array_equal(x, y) for x, y in zip(mine, ref, strict=False)), (n, m, fs)
 
 
 # --------------------------------------------------------------------------- second-order sections
@@ -135,15 +135,18 @@ def test_chain_sections_are_the_scipy_built_ones(monkeypatch):
     """The whole discretisation through estimator.dsp against the same steps through scipy.signal."""
     cars = [THESIS_QUARTER_CAR, QuarterCar(850.0, 75.0, 70_000.0, 380_000.0, THESIS_QUARTER_CAR.damper.scaled(1.5))]
     designs = [chain_for(car, 500.0).design for car in cars]
-    mine = [chain_from_design(car, fs, d) for car, d in zip(cars, designs) for fs in (50.0, 200.0, 1000.0, 5000.0)]
+    mine = [chain_from_design(car, fs, d) for car, d in zip(cars, designs, strict=False)
+            for fs in (50.0, 200.0, 1000.0, 5000.0)]
     monkeypatch.setattr(dsp, "tf2ss", signal.tf2ss)
     monkeypatch.setattr(dsp, "tustin", lambda abcd, dt: signal.cont2discrete(abcd, dt, method="bilinear")[:4])
     monkeypatch.setattr(dsp, "zpk2sos", signal.zpk2sos)
     monkeypatch.setattr(dsp, "butter_lowpass", lambda n, fc, fs: signal.butter(n, fc, fs=fs, output="sos"))
-    ref = [chain_from_design(car, fs, d) for car, d in zip(cars, designs) for fs in (50.0, 200.0, 1000.0, 5000.0)]
+    ref = [chain_from_design(car, fs, d) for car, d in zip(cars, designs, strict=False)
+           for fs in (50.0, 200.0, 1000.0, 5000.0)]
     f = np.geomspace(0.01, 25.0, 200)
-    for a, b in zip(mine, ref):
-        for x, y in zip((a.velocity_sos, a.output_sos, *a.input_sos), (b.velocity_sos, b.output_sos, *b.input_sos)):
+    for a, b in zip(mine, ref, strict=False):
+        for x, y in zip((a.velocity_sos, a.output_sos, *a.input_sos), (b.velocity_sos, b.output_sos, *b.input_sos),
+                        strict=False):
             assert np.array_equal(x, y)
         assert np.array_equal(a.road_gain(f), b.road_gain(f))
 
@@ -155,7 +158,9 @@ def test_brentq_is_scipys_bit_for_bit():
     for _ in range(600):
         c = rng.normal(size=int(rng.integers(2, 7)))
         lo, hi = sorted(rng.uniform(-4.0, 4.0, 2))
-        f = (lambda c: lambda x: float(np.polyval(c, x)))(c)
+
+        def f(x, c=c):
+            return float(np.polyval(c, x))
         if not f(lo) * f(hi) < 0:
             continue
         for xtol in (1e-10, 2e-12, 1e-3):
@@ -225,7 +230,7 @@ def test_modal_chunk_is_lfilter_with_zi_across_chunks():
     """``_modal_chunk`` against ``scipy.signal.lfilter([g], [1, -lam], u, zi=[lam * s])`` per mode,
     the state carried from chunk to chunk as ``_rectified_slope`` carries it."""
     rng = _rng(8)
-    for trial in range(20):
+    for _trial in range(20):
         modes = int(rng.integers(1, 4))
         lam = rng.uniform(0.5, 0.999, modes) * np.exp(1j * rng.uniform(0.0, np.pi, modes))
         g = rng.normal(size=modes) + 1j * rng.normal(size=modes)
@@ -234,7 +239,7 @@ def test_modal_chunk_is_lfilter_with_zi_across_chunks():
         state = rng.normal(size=modes) + 1j * rng.normal(size=modes)
         ref_state = state.copy()
         cuts = np.unique(np.concatenate(([0, u.size], rng.integers(0, u.size, 3))))
-        for lo, hi in zip(cuts[:-1], cuts[1:]):
+        for lo, hi in zip(cuts[:-1], cuts[1:], strict=False):
             uc = u[lo:hi]
             out = np.zeros(uc.size)
             iri._modal_chunk(np.ascontiguousarray(uc), lam, g, w, state, out)

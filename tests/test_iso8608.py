@@ -46,11 +46,11 @@ def test_class_table_matches_method_md():
     mean = [16, 64, 256, 1024, 4096, 16384, 65536, 262144]
     upper = [32, 128, 512, 2048, 8192, 32768, 131072, None]
     assert [c.letter for c in ISO8608_CLASSES] == list("ABCDEFGH")
-    for c, lo, m, hi in zip(ISO8608_CLASSES, lower, mean, upper):
+    for c, lo, m, hi in zip(ISO8608_CLASSES, lower, mean, upper, strict=False):
         assert c.mean_gd_n0_m3 == pytest.approx(m * 1e-6, rel=1e-12)
         assert c.lower_gd_n0_m3 == (0.0 if lo is None else pytest.approx(lo * 1e-6, rel=1e-12))
         assert c.upper_gd_n0_m3 == (np.inf if hi is None else pytest.approx(hi * 1e-6, rel=1e-12))
-    for a, b in zip(ISO8608_CLASSES[:-1], ISO8608_CLASSES[1:]):
+    for a, b in zip(ISO8608_CLASSES[:-1], ISO8608_CLASSES[1:], strict=False):
         assert a.upper_gd_n0_m3 == b.lower_gd_n0_m3          # contiguous
         assert b.mean_gd_n0_m3 == pytest.approx(4 * a.mean_gd_n0_m3)
     assert N0_CYCLES_PER_M == 0.1 and ISO8608_BAND_CYCLES_PER_M == (0.011, 2.83)

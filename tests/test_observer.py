@@ -153,11 +153,12 @@ def test_chain_from_stored_design_equals_the_synthesised_one_bit_for_bit():
     for name in ("a", "b", "c", "d"):
         assert np.array_equal(getattr(stored, name), getattr(design, name))
     live, from_store = chain_from_design(CAR, 500.0, design), chain_from_design(CAR, 500.0, stored)
-    for s1, s2 in zip(live.input_sos + (live.velocity_sos,), from_store.input_sos + (from_store.velocity_sos,)):
+    for s1, s2 in zip(live.input_sos + (live.velocity_sos,), from_store.input_sos + (from_store.velocity_sos,),
+                      strict=False):
         assert np.array_equal(s1, s2)
     r1, r2 = _drive_windows(live), _drive_windows(from_store)
     assert len(r1.windows) == len(r2.windows) > 5
-    for w1, w2 in zip(r1.windows, r2.windows):
+    for w1, w2 in zip(r1.windows, r2.windows, strict=False):
         assert w1.gd_n0_m3 == w2.gd_n0_m3 and w1.iri_m_per_km == w2.iri_m_per_km
         assert np.array_equal(w1.psd_gd_m3, w2.psd_gd_m3, equal_nan=True)
     assert r1.fit == r2.fit
@@ -212,7 +213,7 @@ def test_chain_without_control_matches_the_old_control_path():
     old = dataclasses.replace(new, input_sos=sos, velocity_sos=vel)
     r_new, r_old = _drive_windows(new), _drive_windows(old)
     assert len(r_new.windows) == len(r_old.windows) > 5
-    for w_new, w_old in zip(r_new.windows, r_old.windows):
+    for w_new, w_old in zip(r_new.windows, r_old.windows, strict=False):
         assert w_new.gd_n0_m3 == pytest.approx(w_old.gd_n0_m3, rel=1e-8)
         assert w_new.iri_m_per_km == pytest.approx(w_old.iri_m_per_km, rel=1e-8)
         ok = np.isfinite(w_old.psd_gd_m3)
@@ -233,7 +234,7 @@ def test_kalman_design_round_trips():
     ch = chain_for(CAR, 500.0, kind="kalman")
     again = chain_from_design(CAR, 500.0, ObserverDesign.from_dict(json.loads(json.dumps(ch.design.to_dict()))))
     assert ch.design.gamma is None and again.design.kind == "kalman"
-    assert all(np.array_equal(a, b) for a, b in zip(ch.input_sos, again.input_sos))
+    assert all(np.array_equal(a, b) for a, b in zip(ch.input_sos, again.input_sos, strict=False))
 
 
 def test_processing_path_imports_neither_control_nor_matplotlib():

@@ -31,7 +31,7 @@ def test_chunked_equals_whole_within_one_percent(drive):
     for chunk in (5000, 1237):  # 10 s chunks, and an odd size that cuts everywhere
         part = _feed(drive, chunk)
         assert [w.index for w in part.windows] == [w.index for w in whole.windows]
-        for a, b in zip(whole.windows, part.windows):
+        for a, b in zip(whole.windows, part.windows, strict=False):
             assert a.iso_class == b.iso_class
             assert b.gd_n0_m3 == pytest.approx(a.gd_n0_m3, rel=0.01)
             assert b.iri_m_per_km == pytest.approx(a.iri_m_per_km, rel=0.01)
@@ -91,7 +91,10 @@ def _inputs(drive, sl=slice(None)) -> dict:
 def test_deferred_windows_are_the_windows_of_chunk_by_chunk(drive):
     """feed(defer_windows=True) over several chunks, then flush_windows(): the same windows, bit for bit."""
     step = 2500  # 5 s chunks at 500 Hz: windows complete in some chunks and not in others
-    kw = lambda i: _inputs(drive, slice(i, i + step))
+
+    def kw(i):
+        return _inputs(drive, slice(i, i + step))
+
     a, b = TripProcessor(CAR, drive.sample_rate_hz), TripProcessor(CAR, drive.sample_rate_hz)
     wa, wb, owner = [], [], {}
     starts = list(range(0, drive.n_samples, step))
@@ -105,7 +108,7 @@ def test_deferred_windows_are_the_windows_of_chunk_by_chunk(drive):
             wb += b.flush_windows()
     wb += [w for w in b.windows if w not in wb]
     assert len(wa) == len(wb) > 5
-    for (j, x), y in zip(wa, sorted(wb, key=lambda w: w.index)):
+    for (j, x), y in zip(wa, sorted(wb, key=lambda w: w.index), strict=False):
         assert owner[y.index] == j  # windows_completed tells which chunk completed a window
         for f in ("index", "center_time_s", "gd_n0_m3", "waviness", "iri_m_per_km", "iso_class", "mean_speed_mps"):
             assert getattr(x, f) == getattr(y, f), f

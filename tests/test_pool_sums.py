@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from sqlalchemy import create_engine, func, select
 from sqlalchemy.orm import Session
+from test_segment_layout import _pass
 
 from app import migrate
 from app.batches.models import BatchSegment
@@ -26,14 +27,13 @@ from app.segments.service import (
     SegmentSums,
     pool_windows,
 )
-from test_segment_layout import _pass
 
 
 def _reference_acc(seg: PooledSegment, windows, weights) -> list:
     """The slots pooling kept per atom before SegmentSums, updated as it updated them."""
     acc = [seg, np.asarray(seg.psd_wsum), np.asarray(seg.psd_w), [], seg.heading_x, seg.heading_y, seg.lat_sum,
            seg.lon_sum, seg.iri_wsum, seg.iri_w]
-    for w, rw in zip(windows, weights):
+    for w, rw in zip(windows, weights, strict=False):
         dof = np.nan_to_num(np.asarray(w.pool_dof, dtype=float))
         val = np.nan_to_num(np.asarray(w.pool_gd_m3, dtype=float))
         wt = dof * rw
@@ -58,10 +58,11 @@ def test_segment_sums_add_a_window_as_the_slots_did():
     windows[4].iri_m_per_km = None
     weights = gen.uniform(0.5, 2e3, len(windows))
     seg = PooledSegment(psd_wsum=gen.uniform(0, 1e-3, POOL_N.size).tolist(),
-                        psd_w=gen.uniform(0, 9, POOL_N.size).tolist(), heading_x=0.3, heading_y=-1.2, lat_sum=57.1, lon_sum=11.9, iri_wsum=17.0, iri_w=3.0)
+                        psd_w=gen.uniform(0, 9, POOL_N.size).tolist(), heading_x=0.3, heading_y=-1.2, lat_sum=57.1,
+                        lon_sum=11.9, iri_wsum=17.0, iri_w=3.0)
     ref = _reference_acc(seg, windows, weights)
     sums = SegmentSums.of(seg)
-    for w, rw in zip(windows, weights):
+    for w, rw in zip(windows, weights, strict=False):
         sums = sums.plus_window(bin_weight=np.nan_to_num(np.asarray(w.pool_dof, dtype=float)) * rw,
                                 gd_m3=np.nan_to_num(np.asarray(w.pool_gd_m3, dtype=float)), recency=rw,
                                 iri_m_per_km=w.iri_m_per_km, heading_rad=math.radians(w.heading_deg),

@@ -104,7 +104,7 @@ def processed(tmp_path_factory):
         db, settings, ids = _database(tmp, name, first)
         outcomes = [process_batch(db=db, settings=settings, batch_id=b, run_max_chunks=run_max) for b in ids]
         with db.session() as s:  # the held-back chunk arrives late
-            for car, doc in late:
+            for _car, doc in late:
                 vid = s.scalar(select(Batch.vehicle_id).where(Batch.trip_id == doc["trip_id"]).limit(1))
                 store_batch(session=s, vehicle_id=vid, raw=json.dumps(doc).encode(), parsed=validate_batch(doc))
         outcomes.append(process_batch(db=db, settings=settings, batch_id=late[0][1]["batch_id"],
@@ -131,7 +131,7 @@ def test_runs_write_the_rows_of_one_by_one(processed, table):
     a = _rows(processed["one_by_one"][0], table, TABLES[table])
     b = _rows(processed["runs"][0], table, TABLES[table])
     assert len(a) == len(b) and a, (table, len(a), len(b))
-    for ra, rb in zip(a, b):
+    for ra, rb in zip(a, b, strict=False):
         assert ra == rb, (table, {k: (ra[k], rb.get(k)) for k in ra if ra[k] != rb.get(k)})
 
 

@@ -93,7 +93,7 @@ def test_linear_car_matches_analytic_frequency_response(sensor):
     amp = 0.002
     x = np.arange(0.0, 320.0, 0.001)
     phases = np.linspace(0.0, 2.0, f_hz.size)
-    z = sum(amp * np.sin(2 * np.pi * (f / v) * x + p) for f, p in zip(f_hz, phases))
+    z = sum(amp * np.sin(2 * np.pi * (f / v) * x + p) for f, p in zip(f_hz, phases, strict=False))
     road = Road.from_profile(x, z)
     drive = simulate_drive(car, road, speed_mps=v, sample_rate_hz=500.0, duration_s=30.0, rng=0,
                            sensor=sensor, control=ControlLaw.constant(1.0))
@@ -296,7 +296,7 @@ def test_batches_follow_the_contract_and_reassemble_the_drive(duration_s, expect
                        ("damper_current_a", drive.damper_current_a)):
         np.testing.assert_array_equal(np.concatenate([b["corners"]["FR"][key] for b in batches]), whole)
     starts = np.cumsum([0] + [len(b["corners"]["FR"]["deflection_m"]) for b in batches[:-1]]) / 500.0
-    t_gps = np.concatenate([np.array(b["gps"]["t_s"]) + s for b, s in zip(batches, starts)])
+    t_gps = np.concatenate([np.array(b["gps"]["t_s"]) + s for b, s in zip(batches, starts, strict=False)])
     np.testing.assert_allclose(t_gps, drive.gps.t_s, atol=1e-9)
     np.testing.assert_array_equal(np.concatenate([b["gps"]["lat"] for b in batches]), drive.gps.lat)
 

@@ -147,12 +147,12 @@ def test_log_grid_mean_and_dof():
         values.append(grid.gd_m3)
     values = np.array(values)
     n = psd.n_cycles_per_m
-    expected = np.array([truth(n[(n >= a) & (n < b)]).mean() for a, b in zip(edges[:-1], edges[1:])])
+    expected = np.array([truth(n[(n >= a) & (n < b)]).mean() for a, b in zip(edges[:-1], edges[1:], strict=False)])
     rel = values / expected
     assert np.all(np.abs(rel.mean(axis=0) - 1.0) < 0.06)
     assert np.mean(rel.var(axis=0, ddof=1) * grid.dof / 2.0) == pytest.approx(1.0, abs=0.08)
     assert grid.n_bins.sum() == np.count_nonzero((n >= edges[0]) & (n < edges[-1]))
-    naive = np.array([psd.dof[(n >= a) & (n < b)].sum() for a, b in zip(edges[:-1], edges[1:])])
+    naive = np.array([psd.dof[(n >= a) & (n < b)].sum() for a, b in zip(edges[:-1], edges[1:], strict=False)])
     assert np.all(grid.dof[grid.n_bins >= 4] < 0.7 * naive[grid.n_bins >= 4])
 
 

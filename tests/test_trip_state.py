@@ -46,9 +46,10 @@ def _chunk(d, sl: slice, *, force: bool = False) -> dict:
 
 def assert_same_windows(got, want):
     assert [w.index for w in got] == [w.index for w in want]
-    for a, b in zip(got, want):
+    for a, b in zip(got, want, strict=False):
         for f in FIELDS:
-            assert getattr(a, f) == getattr(b, f) or (getattr(a, f) != getattr(a, f) and getattr(b, f) != getattr(b, f)), f
+            assert getattr(a, f) == getattr(b, f) or (
+                getattr(a, f) != getattr(a, f) and getattr(b, f) != getattr(b, f)), f
         for f in ARRAYS:
             assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f
 

@@ -34,7 +34,7 @@ def test_vectorised_matches_scalar():
     v = rng.uniform(-2, 2, 200)
     c = rng.uniform(0, 2, 200)
     vec = m.force_n(v, c)
-    assert np.allclose(vec, [float(m.force_n(a, b)) for a, b in zip(v, c)])
+    assert np.allclose(vec, [float(m.force_n(a, b)) for a, b in zip(v, c, strict=False)])
 
 
 @pytest.mark.parametrize("kwargs, message", [
