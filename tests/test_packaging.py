@@ -103,6 +103,7 @@ def test_the_wheel_ships_the_migrations_and_the_map_files_and_no_ini(installed):
     # the compiled kernels, built from estimator/_c by the wheel's build (the copy held no .so)
     for kernel in ("_c_filters", "_c_spectrum", "_c_windows"):
         assert any(n.startswith(f"estimator/{kernel}.") and n.endswith(".so") for n in names), kernel
+        assert f"estimator/{kernel}.pyi" in names, kernel  # its type stub
     (metadata,) = [n for n in names if n.endswith(".dist-info/METADATA")]
     headers = HeaderParser().parsestr(zipfile.ZipFile(installed.wheel).read(metadata).decode())
     assert headers["License-Expression"] == "Apache-2.0"  # an SPDX expression, not the deprecated table
