@@ -292,7 +292,7 @@ class RoadChain:
     input_sos: tuple[np.ndarray, ...] = field(repr=False)
     velocity_sos: np.ndarray = field(repr=False)
     velocity_continuous_abcd: Abcd = field(repr=False)
-    output_sos: np.ndarray = field(repr=False, default=None)
+    output_sos: np.ndarray = field(repr=False)
     build_seconds: float = 0.0
 
     @property
@@ -345,10 +345,10 @@ class RoadChain:
             _pair8(xs[2], sos[2], zs[2], unit[2], xs[3], sos[3], zs[3], unit[3], out, True, so, zo, unit[4], True)
             state.input_zi, state.output_zi = zs, zo
         else:
-            acc = None
-            for j, x in enumerate(xs):
-                acc, state.input_zi[j] = _sosfilt(self.input_sos[j], x, state.input_zi[j], out=acc,
-                                                  accumulate=acc is not None)
+            acc, state.input_zi[0] = _sosfilt(self.input_sos[0], xs[0], state.input_zi[0])
+            for j in range(1, len(xs)):
+                acc, state.input_zi[j] = _sosfilt(self.input_sos[j], xs[j], state.input_zi[j], out=acc,
+                                                  accumulate=True)
             out, state.output_zi = _sosfilt(self.output_sos, acc, state.output_zi, out=acc)
         state.samples_seen += len(deflection_m)
         return out

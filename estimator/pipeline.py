@@ -239,7 +239,8 @@ def _resample(res: SpatialResampler, s0: int, fs: float, v: np.ndarray, road: np
     vc, yc = np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(road, dtype=float)
     m = vc.size
     has_last = res._last_t is not None
-    last_t, last_v, last_y = (float(res._last_t) if has_last else 0.0), float(res._last_v), float(res._last_y)
+    last_t = float(res._last_t) if res._last_t is not None else 0.0
+    last_v, last_y = float(res._last_v), float(res._last_y)
     s0i, fsf, spacing = int(s0), float(fs), float(res.spacing_m)
     x = np.empty(m + has_last)
     dist = _c_windows.resample_distance(vc, m, has_last, last_t, last_v, s0i, fsf, float(res.distance_m), x)
@@ -586,12 +587,13 @@ class TripProcessor:
             dt = (ends[1] - ends[0]) / (n - 1) if n > 1 else 0.0
         else:
             dt = (t_s[-1] - t_s[0]) / (t_s.size - 1) if t_s.size > 1 else 0.0
-        pick = slice(None)
+        pick: slice | np.ndarray = slice(None)
         if dt > 0:
             step = max(1, int(round(1.0 / (GPS_KEEP_HZ * dt))))
-            pick = np.arange(0, n, step)
-            if pick[-1] != n - 1:
-                pick = np.append(pick, n - 1)
+            kept = np.arange(0, n, step)
+            if kept[-1] != n - 1:
+                kept = np.append(kept, n - 1)
+            pick = kept
         t_keep = (self.samples + np.arange(n)[pick]) / self.fs if t_s is None else t_s[pick]
         fix = np.vstack([t_keep, lat[pick], lon[pick], np.full(t_keep.size, np.nan) if hd is None else hd[pick]])
         self._gps = np.hstack([self._gps, fix])
@@ -619,10 +621,10 @@ class TripProcessor:
         return self._emit_windows()
 
     def _emit_windows(self, defer: bool = False) -> list[Window]:
-        out = []
+        out: list[Window] = []
         buf_end = self._buf_start + self._buf_z.size
         pending = self._pending_k
-        new = []
+        new: list[int] = []
         while (self._next_window + len(new)) * self._step_pts + self._len_pts <= buf_end:
             new.append(self._next_window + len(new))
         if defer:  # left for flush_windows (or the next feed): the buffers stay as they are
@@ -798,13 +800,12 @@ class TripProcessor:
                 lat, lon = lat_list[i], lon_list[i]
                 if gps_heading:
                     hdg = float(np.rad2deg(np.arctan2(hd_sin[i], hd_cos[i])) % 360.0)  # as _circular_interp
+            g0 = wv = gf = cls = iri_i = None  # unless fitted (as lat, lon and hdg above)
             if fitted_list[i]:
                 _, g0, wv, gf, _ = fit_list[i]
                 cls = str(classes[fi])
                 fi += 1
                 iri_i = iri_list[i] if np.isfinite(iri_list[i]) else None
-            else:
-                g0 = wv = gf = cls = iri_i = None
             any_band = count_list[i] > 0
             out.append(Window(
                 index=k, start_m=start_m, end_m=start_m + cfg.window_length_m, center_time_s=center_t,
@@ -893,16 +894,14 @@ class TripProcessor:
         cfg, c = self.config, self._noise_parts
         if self.force_measured:
             m1 = m2 = 0.0
-        else:
-            m1 = m2 = None
+        else:  # the slopes' moments over the span, else the design's damping (no slope seen there)
+            m1 = self.chain.design.b0_n_s_per_m
+            m2 = m1 * m1
             if self._slope_t:
                 ts, ss = np.concatenate(self._slope_t), np.concatenate(self._slope_s)
                 sel = ss[(ts >= t_from) & (ts <= t_to)]
                 if sel.size:
                     m1, m2 = float(sel.mean()), float(np.mean(sel * sel))
-            if m1 is None:
-                m1 = self.chain.design.b0_n_s_per_m
-                m2 = m1 * m1
         sigma_f = cfg.sensor_noise_force_n if self.force_measured else 0.0
         d_gain = c["a"] + c["b"] * m1 + c["c"] * m2
         return (d_gain * cfg.sensor_noise_deflection_m**2 + c["accel"] * cfg.sensor_noise_accel_mps2**2

@@ -22,6 +22,7 @@ pooled spectra, failures included).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from estimator import _c_spectrum
 from estimator.iso8608 import ISO8608_WAVINESS, N0_CYCLES_PER_M
@@ -55,7 +56,7 @@ def waviness_root(nu_p: np.ndarray, xc: np.ndarray, w_lo: float, w_hi: float, w_
     return _c_spectrum.waviness_root(nu_p, xc, nu_p.shape[0], float(w_lo), float(w_hi), float(w_start))
 
 
-def fit_pooled(n_cycles_per_m: np.ndarray, weight: np.ndarray, weighted_sum_m3: np.ndarray
+def fit_pooled(n_cycles_per_m: ArrayLike, weight: ArrayLike, weighted_sum_m3: ArrayLike
                ) -> tuple[int, float, float, float, float]:
     """``(status, Gd(n0) at w = 2 [m^3], free waviness [-], n_min, n_max [cycles/m])`` of pooled sums.
 

@@ -150,7 +150,7 @@ class DamperMap:
             return out if out.ndim else out[()]
         return self._force_n_numpy(velocity_mps, current_a)
 
-    def _lookup_tables(self) -> tuple:
+    def _lookup_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, bool]:
         """Arrays for the compiled lookup, made once per map: grids, table, numpy's row slopes, bracket seed."""
         tabs = self.__dict__.get("_tables")
         if tabs is None:

@@ -68,6 +68,8 @@ def unpack(blob: bytes) -> ParsedBatch:
         raise ValueError(f"packed batch of {len(blob)} bytes, columns end at {offset}")
     corners = {}
     for name in dict.fromkeys(c.split(".", 1)[0] for c in cols if not c.startswith("gps.")):
-        corners[name] = Corner(name, *(cols.get(f"{name}.{k}") for k in CORNER_KEYS))
+        # pack() writes both required columns of a corner; a damaged blob lacking one still unpacks, with None
+        # there, as it always did (cols[...] would make that a KeyError here)
+        corners[name] = Corner(name, *(cols.get(f"{name}.{k}") for k in CORNER_KEYS))  # type: ignore[arg-type]
     return ParsedBatch(head["batch_id"], head["trip_id"], head["seq"], parse_rfc3339(head["start_time"]),
                        head["sample_rate_hz"], corners, *(cols[f"gps.{k}"] for k in GPS_KEYS))
