@@ -135,15 +135,18 @@ def test_chain_sections_are_the_scipy_built_ones(monkeypatch):
     """The whole discretisation through estimator.dsp against the same steps through scipy.signal."""
     cars = [THESIS_QUARTER_CAR, QuarterCar(850.0, 75.0, 70_000.0, 380_000.0, THESIS_QUARTER_CAR.damper.scaled(1.5))]
     designs = [chain_for(car, 500.0).design for car in cars]
-    mine = [chain_from_design(car, fs, d) for car, d in zip(cars, designs, strict=False) for fs in (50.0, 200.0, 1000.0, 5000.0)]
+    mine = [chain_from_design(car, fs, d) for car, d in zip(cars, designs, strict=False)
+            for fs in (50.0, 200.0, 1000.0, 5000.0)]
     monkeypatch.setattr(dsp, "tf2ss", signal.tf2ss)
     monkeypatch.setattr(dsp, "tustin", lambda abcd, dt: signal.cont2discrete(abcd, dt, method="bilinear")[:4])
     monkeypatch.setattr(dsp, "zpk2sos", signal.zpk2sos)
     monkeypatch.setattr(dsp, "butter_lowpass", lambda n, fc, fs: signal.butter(n, fc, fs=fs, output="sos"))
-    ref = [chain_from_design(car, fs, d) for car, d in zip(cars, designs, strict=False) for fs in (50.0, 200.0, 1000.0, 5000.0)]
+    ref = [chain_from_design(car, fs, d) for car, d in zip(cars, designs, strict=False)
+           for fs in (50.0, 200.0, 1000.0, 5000.0)]
     f = np.geomspace(0.01, 25.0, 200)
     for a, b in zip(mine, ref, strict=False):
-        for x, y in zip((a.velocity_sos, a.output_sos, *a.input_sos), (b.velocity_sos, b.output_sos, *b.input_sos), strict=False):
+        for x, y in zip((a.velocity_sos, a.output_sos, *a.input_sos), (b.velocity_sos, b.output_sos, *b.input_sos),
+                        strict=False):
             assert np.array_equal(x, y)
         assert np.array_equal(a.road_gain(f), b.road_gain(f))
 
@@ -155,7 +158,9 @@ def test_brentq_is_scipys_bit_for_bit():
     for _ in range(600):
         c = rng.normal(size=int(rng.integers(2, 7)))
         lo, hi = sorted(rng.uniform(-4.0, 4.0, 2))
-        f = (lambda c: lambda x: float(np.polyval(c, x)))(c)
+
+        def f(x, c=c):
+            return float(np.polyval(c, x))
         if not f(lo) * f(hi) < 0:
             continue
         for xtol in (1e-10, 2e-12, 1e-3):

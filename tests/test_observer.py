@@ -153,7 +153,8 @@ def test_chain_from_stored_design_equals_the_synthesised_one_bit_for_bit():
     for name in ("a", "b", "c", "d"):
         assert np.array_equal(getattr(stored, name), getattr(design, name))
     live, from_store = chain_from_design(CAR, 500.0, design), chain_from_design(CAR, 500.0, stored)
-    for s1, s2 in zip(live.input_sos + (live.velocity_sos,), from_store.input_sos + (from_store.velocity_sos,), strict=False):
+    for s1, s2 in zip(live.input_sos + (live.velocity_sos,), from_store.input_sos + (from_store.velocity_sos,),
+                      strict=False):
         assert np.array_equal(s1, s2)
     r1, r2 = _drive_windows(live), _drive_windows(from_store)
     assert len(r1.windows) == len(r2.windows) > 5

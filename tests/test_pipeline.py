@@ -91,8 +91,10 @@ def _inputs(drive, sl=slice(None)) -> dict:
 def test_deferred_windows_are_the_windows_of_chunk_by_chunk(drive):
     """feed(defer_windows=True) over several chunks, then flush_windows(): the same windows, bit for bit."""
     step = 2500  # 5 s chunks at 500 Hz: windows complete in some chunks and not in others
+
     def kw(i):
         return _inputs(drive, slice(i, i + step))
+
     a, b = TripProcessor(CAR, drive.sample_rate_hz), TripProcessor(CAR, drive.sample_rate_hz)
     wa, wb, owner = [], [], {}
     starts = list(range(0, drive.n_samples, step))

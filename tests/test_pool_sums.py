@@ -58,7 +58,8 @@ def test_segment_sums_add_a_window_as_the_slots_did():
     windows[4].iri_m_per_km = None
     weights = gen.uniform(0.5, 2e3, len(windows))
     seg = PooledSegment(psd_wsum=gen.uniform(0, 1e-3, POOL_N.size).tolist(),
-                        psd_w=gen.uniform(0, 9, POOL_N.size).tolist(), heading_x=0.3, heading_y=-1.2, lat_sum=57.1, lon_sum=11.9, iri_wsum=17.0, iri_w=3.0)
+                        psd_w=gen.uniform(0, 9, POOL_N.size).tolist(), heading_x=0.3, heading_y=-1.2, lat_sum=57.1,
+                        lon_sum=11.9, iri_wsum=17.0, iri_w=3.0)
     ref = _reference_acc(seg, windows, weights)
     sums = SegmentSums.of(seg)
     for w, rw in zip(windows, weights, strict=False):

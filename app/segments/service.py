@@ -50,7 +50,7 @@ from app.segments.models import AtomLink, Segment, SegmentAtom, SegmentPass, Seg
 from estimator import iso8608
 from estimator.pool_grid import POOL_GRID_EDGES
 
-if TYPE_CHECKING:  # the processing chain (numba, scipy) stays off the service's start path
+if TYPE_CHECKING:  # the processing chain (numpy, its kernels) stays off the service's start path
     from estimator.pipeline import Window
 
 #: Road ahead matches a car to a segment whose mean heading is within this of its own. [deg]
@@ -364,7 +364,7 @@ def recency_weight(t: datetime, tau_days: float) -> float:
 
 def _fit_pooled(w, ws):
     """(gd_n0_m3, iso_class, waviness) fitted from pooled sums, None if the fit fails or has < 3 bins."""
-    # compiled (numba): imported on first use, not at the server's start
+    # compiled (estimator/_c): imported on first use, not at the server's start
     from estimator import pooled_fit
 
     status, g0, wav, _lo, _hi = pooled_fit.fit_pooled(POOL_N, w, ws)
@@ -385,7 +385,7 @@ def _refit_fit_failed(seg: Segment | PooledSegment) -> bool:
     by its share of the largest weight, over the band of the bins with weight), compiled
     (``estimator.pooled_fit``).
     """
-    # compiled (numba): imported on first use, not at the server's start
+    # compiled (estimator/_c): imported on first use, not at the server's start
     from estimator import pooled_fit
 
     status, g0, wav, lo, hi = pooled_fit.fit_pooled(POOL_N, seg.psd_w, seg.psd_wsum)
