@@ -367,6 +367,13 @@ def _whittle_fits(n, gd, n0, w_lo, w_hi, w_fixed, out):
                             _f64_out(out, "out"))
 
 
+def _sorted_distinct(x: np.ndarray) -> np.ndarray:
+    """``np.unique(x)`` for finite floats, the same sort and the same values (np.unique imports numpy.ma,
+    ~12 ms of a CLI run's start)."""
+    s = np.sort(x)
+    return s[np.concatenate(([True], s[1:] != s[:-1]))] if s.size else s
+
+
 @dataclass(frozen=True, eq=False)
 class _WindowPlan:
     """What the batched windows need, made once per chain, rate, input kind and configuration (not stored).
@@ -399,7 +406,7 @@ class _WindowPlan:
         except spectrum.SpectrumError:
             return None  # the per-window path raises the same error
         n_i = np.fft.rfftfreq(tp._len_pts, cfg.spacing_m)
-        n = np.unique(np.concatenate((n_w, n_h, n_i)))
+        n = _sorted_distinct(np.concatenate((n_w, n_h, n_i)))
         log_f, log_h2 = np.log(tp._f_tab), np.log(tp._h2_tab)
         dlog_f = log_f[1:] - log_f[:-1]
         return cls(n=n, ma=moving_average_gain(np.maximum(n, 1e-9), cfg.moving_average_taps, cfg.spacing_m),

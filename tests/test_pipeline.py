@@ -176,3 +176,12 @@ def test_gps_of_another_length_is_refused():
     with pytest.raises(ValueError, match="GPS arrays"):
         tp.feed(sprung_accel_mps2=z, deflection_m=z, speed_mps=z + 10.0, damper_current_a=z,
                 lat=np.zeros(999), lon=np.zeros(1000))
+
+
+def test_sorted_distinct_is_np_unique():
+    from estimator.pipeline import _sorted_distinct
+
+    rng = np.random.default_rng(8)
+    for x in (np.empty(0), np.array([3.0]), np.repeat(rng.uniform(0, 5, 40), 3), np.fft.rfftfreq(2000, 0.05),
+              np.concatenate((np.fft.rfftfreq(1000, 0.05), np.fft.rfftfreq(2000, 0.05), [-0.0, 0.0]))):
+        assert np.array_equal(_sorted_distinct(x), np.unique(x))
