@@ -132,6 +132,17 @@ def test_cli_process_imports_no_jit_and_no_scipy_signal(short_drive, tmp_path):
     assert not _forbidden(loaded), _forbidden(loaded)
 
 
+def test_cli_process_imports_no_pydantic(short_drive, tmp_path):
+    """The offline tool needs no validation library: typer 0.29 would coerce every option through pydantic
+    (pyproject.toml pins typer below it), which cost each run ~0.1 s."""
+    run = ("import sys\nfrom app.cli import app\nsys.argv = ['roadahead', 'process', '--json', '--model', "
+           f"{str(short_drive / 'model.json')!r}, {str(short_drive / 'drive.npz')!r}]\n"
+           "try:\n    app()\nexcept SystemExit as exc:\n    assert not exc.code, exc.code\n")
+    loaded = _all_modules_after(run, ROADAHEAD_CACHE_DIR=str(tmp_path / "cache"))
+    assert "estimator.pipeline" in loaded  # it processed
+    assert not any(m == "pydantic" or m.startswith("pydantic.") for m in loaded)
+
+
 def test_processing_a_stored_design_imports_no_jit_and_no_scipy_signal(short_drive):
     """The worker's path: a stored design discretised (estimator.chain.chain_from_design) and a drive
     processed with it."""
