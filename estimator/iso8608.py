@@ -358,6 +358,12 @@ def fit_gd_n0(n_cycles_per_m: Any, gd_m3: Any, *, dof: Any = None,
     return _result(g0, w, n, "whittle")
 
 
+def _two_distinct(n: np.ndarray) -> bool:
+    """At least two distinct values in ``n`` (``np.unique(n).size >= 2`` for finite values, without
+    np.unique, which imports numpy.ma on first use)."""
+    return bool(n.size) and bool(np.any(n != n[0]))
+
+
 def fit_free_waviness(n_cycles_per_m: Any, gd_m3: Any, *, dof: Any = None,
                       band: tuple[float, float] = ISO8608_BAND_CYCLES_PER_M,
                       waviness_bounds: tuple[float, float] = (0.0, 6.0)) -> GdFit:
@@ -397,8 +403,8 @@ def fit_free_waviness(n_cycles_per_m: Any, gd_m3: Any, *, dof: Any = None,
     3.0e-04 2.70
     """
     n, p, nu = _band_bins(n_cycles_per_m, gd_m3, dof, band)
-    if np.unique(n).size < 2:
-        raise Iso8608Error(f"band={tuple(band)} holds {np.unique(n).size} distinct frequency; "
+    if not _two_distinct(n):
+        raise Iso8608Error(f"band={tuple(band)} holds {min(n.size, 1)} distinct frequency; "
                            "a free-waviness fit needs at least 2")
     x = np.log(n / N0_CYCLES_PER_M)
     x_mean = np.sum(nu * x) / np.sum(nu)
@@ -467,7 +473,7 @@ def fit_log_least_squares(n_cycles_per_m: Any, gd_m3: Any, *, dof: Any = None,
             raise Iso8608Error(f"waviness must be finite or None, {waviness!r} was given")
         ln_g0 = np.mean(y + w * x)
     else:
-        if np.unique(n).size < 2:
+        if not _two_distinct(n):
             raise Iso8608Error(f"band={tuple(band)} holds fewer than 2 distinct frequencies; "
                                "a free-waviness fit needs at least 2")
         slope, ln_g0 = np.polyfit(x, y, 1)
