@@ -257,7 +257,7 @@ class Database:
                 conn.exec_driver_sql("INSERT INTO roadahead_write_probe VALUES (zeroblob(8192))" if self.is_sqlite
                                      else "INSERT INTO roadahead_write_probe "
                                           "VALUES (decode(repeat('00', 8192), 'hex'))")
-            except Exception as exc:  # noqa: BLE001 - the probe's answer
+            except Exception as exc:  # the probe's answer
                 reason = storage_fault(exc)
                 if reason is not None:
                     return reason
@@ -295,7 +295,7 @@ class Database:
         if conn is not None:
             try:
                 conn.invalidate()
-            except Exception:  # noqa: BLE001 - it is being thrown away
+            except Exception:  # it is being thrown away
                 pass
 
     def dispose(self) -> None:

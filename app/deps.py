@@ -41,7 +41,7 @@ async def principal_from_header(state, authorization: str) -> Principal:
     if db.is_sqlite:
         try:
             p = authenticate_dbapi(db.loop_connection(), raw=raw.strip(), admin_token=admin_raw)
-        except Exception:  # noqa: BLE001 - a broken kept connection: a fresh one, once
+        except Exception:  # a broken kept connection: a fresh one, once
             db.drop_loop_connection()
             p = authenticate_dbapi(db.loop_connection(), raw=raw.strip(), admin_token=admin_raw)
     else:

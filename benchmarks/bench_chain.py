@@ -44,21 +44,21 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
              "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ[_var] = "1"
 
-import argparse  # noqa: E402
-import cProfile  # noqa: E402
-import datetime as _dt  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import pstats  # noqa: E402
-import statistics  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import cProfile
+import datetime as _dt
+import json
+import platform
+import pstats
+import statistics
+import sys
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
-from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
+from _report import Table, cpu_model, verdict  # benchmarks/_report.py
 
 TARGET_SAMPLES_PER_S = 10e6
 TARGET_RATIO = 30.0

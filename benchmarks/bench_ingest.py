@@ -62,30 +62,30 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
              "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ[_var] = "1"
 
-import argparse  # noqa: E402
-import asyncio  # noqa: E402
-import cProfile  # noqa: E402
-import datetime as _dt  # noqa: E402
-import gzip  # noqa: E402
-import hashlib  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import pstats  # noqa: E402
-import secrets  # noqa: E402
-import shutil  # noqa: E402
-import socket  # noqa: E402
-import sqlite3  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-import uuid  # noqa: E402
-from dataclasses import dataclass, field  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import asyncio
+import cProfile
+import datetime as _dt
+import gzip
+import hashlib
+import json
+import platform
+import pstats
+import secrets
+import shutil
+import socket
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
-from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
+from _report import Table, cpu_model, verdict  # benchmarks/_report.py
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -379,7 +379,7 @@ def _cum(stats, pred) -> float:
 def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, float]]]:
     st = pstats.Stats(prof).stats
     total = _cum(st, lambda k: _is(k, "app/batches/processing.py", "process_batch"))
-    from_run = lambda k: k[0].replace("\\", "/").endswith("app/batches/processing.py")  # noqa: E731
+    from_run = lambda k: k[0].replace("\\", "/").endswith("app/batches/processing.py")  # noqa: E731 - a key filter
     unpack = _edge_ct(st, lambda k: _is(k, "app/batches/service.py", "load_parsed"), from_run)
     feed = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "feed")
                     or _is(k, "estimator/pipeline.py", "flush_windows"), from_run)
@@ -389,7 +389,7 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
                         or _is(k, "app/batches/trip_state.py", "load_processor"), from_run)
     pool_total = _cum(st, lambda k: _is(k, "app/segments/service.py", "pool_windows"))
     # a PoolContext shared by the corners: its prefetch and finish run from _commit, outside pool_windows
-    from_commit = lambda k: _is(k, "app/batches/processing.py", "_commit")  # noqa: E731
+    from_commit = lambda k: _is(k, "app/batches/processing.py", "_commit")  # noqa: E731 - a key filter
     pool_total += _edge_ct(st, lambda k: _is(k, "app/segments/service.py", "prefetch")
                            or _is(k, "app/segments/service.py", "finish"), from_commit)
     pool_db = _edge_ct(st, _in_sqlalchemy, lambda k: "/app/segments/" in k[0].replace("\\", "/"))
@@ -408,8 +408,8 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
 def accept_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, float]]]:
     st = pstats.Stats(prof).stats
     total = _cum(st, lambda k: k[2] == "_accept_one")
-    from_acc = lambda k: k[2] == "_accept_one"  # noqa: E731
-    from_store = lambda k: _is(k, "app/batches/service.py", "store_batch")  # noqa: E731
+    from_acc = lambda k: k[2] == "_accept_one"  # noqa: E731 - a key filter
+    from_store = lambda k: _is(k, "app/batches/service.py", "store_batch")  # noqa: E731 - a key filter
     gunzip = _edge_ct(st, lambda k: _is(k, "gzip.py", "decompress"), from_acc)
     loads = _edge_ct(st, lambda k: _is(k, "app/batches/service.py", "decode_json")
                      or (k[0] == "~" and "orjson.loads" in k[2]), from_acc)

@@ -49,7 +49,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import Table, cpu_model  # noqa: E402  (benchmarks/_report.py)
+from _report import Table, cpu_model  # benchmarks/_report.py
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))

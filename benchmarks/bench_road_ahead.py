@@ -53,28 +53,28 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
              "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ[_var] = "1"
 
-import argparse  # noqa: E402
-import asyncio  # noqa: E402
-import cProfile  # noqa: E402
-import datetime as _dt  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import platform  # noqa: E402
-import pstats  # noqa: E402
-import random  # noqa: E402
-import re  # noqa: E402
-import secrets  # noqa: E402
-import shutil  # noqa: E402
-import socket  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import asyncio
+import cProfile
+import datetime as _dt
+import json
+import math
+import platform
+import pstats
+import random
+import re
+import secrets
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
-from _report import Table, cpu_model, verdict  # noqa: E402  (benchmarks/_report.py)
+from _report import Table, cpu_model, verdict  # benchmarks/_report.py
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -513,7 +513,7 @@ def in_process(url: str, queries: list[dict], resolution: int) -> dict:
     def cum(suffix, name) -> float:
         return sum(v[3] for k, v in st.items() if is_(k, suffix, name))
 
-    from_ra = lambda k: is_(k, "app/roadahead/service.py", "road_ahead")  # noqa: E731
+    from_ra = lambda k: is_(k, "app/roadahead/service.py", "road_ahead")  # noqa: E731 - a key filter
     total = sum(v[3] for k, v in st.items() if from_ra(k))
     view = cum("app/roadahead/walk.py", "segment_view")
     ride = cum("estimator/ride.py", "ride_hints")

@@ -370,7 +370,7 @@ def _hinfsyn_child(p, nmeas, ncon) -> tuple:
         # StateSpace objects do not pickle; send the matrices.
         return ("ok", (np.asarray(k.A), np.asarray(k.B), np.asarray(k.C), np.asarray(k.D),
                        float(gamma), list(rcond)))
-    except Exception as exc:  # noqa: BLE001 - reported to the parent with its reason
+    except Exception as exc:  # reported to the parent with its reason
         return ("error", f"{type(exc).__name__}: {exc}")
 
 

@@ -74,7 +74,7 @@ def _reachable(name: str, url: str) -> str | None:
             parts = urlsplit(url)
             with socket.create_connection((parts.hostname or "127.0.0.1", parts.port or 80), timeout=3):
                 pass
-    except Exception as exc:  # noqa: BLE001 - any failure means "not reachable"
+    except Exception as exc:  # any failure means "not reachable"
         return f"{type(exc).__name__}: {exc}"
     return None
 

@@ -33,7 +33,7 @@ class TestClock:
 
     def advance(self, seconds: float, *, wake: bool = True) -> None:
         self.now += seconds
-        later = self.dispatcher._later if self.dispatcher is not None else None  # noqa: SLF001
+        later = self.dispatcher._later if self.dispatcher is not None else None
         if wake and later is not None:
             later.poke()
 
@@ -74,7 +74,7 @@ def wait_for(pred) -> None:
 
 def settled(d: dispatch_mod.EmbeddedDispatcher) -> bool:
     """Nothing waits out a delay and nothing is in flight."""
-    return (d._later is None or not d._later._heap) and d.queue_depth() == 0  # noqa: SLF001
+    return (d._later is None or not d._later._heap) and d.queue_depth() == 0
 
 
 def names(calls) -> list[str]:
@@ -139,7 +139,7 @@ def test_a_shorter_delay_dispatched_later_is_not_held_behind_a_longer_one(calls,
     d = make(60.0, clock)
     try:
         d.dispatch("slow")
-        wait_for(lambda: d._later is not None and d._later.is_alive())  # noqa: SLF001
+        wait_for(lambda: d._later is not None and d._later.is_alive())
         d.dispatch("quick", delay_s=0.1)
         clock.advance(0.1, wake=False)
         wait_for(lambda: names(calls) == ["quick"])

@@ -161,7 +161,7 @@ def test_octave_bands_on_synthetic_class_c_road_are_mostly_c():
     # Welch estimate: 5 roads x 7 resolved octaves; a band mean of >= 2 Welch
     # bins is within +-40 % of the truth with overwhelming probability
     # (relative SD 24 % per bin), so nearly all must be C.
-    truth = lambda n: displacement_psd_m3(n, 256e-6)  # noqa: E731
+    truth = lambda n: displacement_psd_m3(n, 256e-6)  # noqa: E731 - a PSD, one expression
     classes = []
     for i in range(5):
         psd = welch_displacement_psd(synthesize_profile(truth, 2000.0, DX_M, rng=300 + i), DX_M,
@@ -177,7 +177,7 @@ def test_octave_bands_on_synthetic_class_c_road_are_mostly_c():
 
 def _welch_fits(gd_n0_m3, waviness, road_m, segment_m, seed):
     """Fit ratios (estimate / truth) and waviness over N_ROADS synthetic roads."""
-    truth = lambda n: displacement_psd_m3(n, gd_n0_m3, waviness)  # noqa: E731
+    truth = lambda n: displacement_psd_m3(n, gd_n0_m3, waviness)  # noqa: E731 - a PSD, one expression
     out = {k: [] for k in ("log_ls", "log_ls_corrected", "whittle", "free", "free_w", "log_ls_free")}
     for i in range(N_ROADS):
         psd = welch_displacement_psd(synthesize_profile(truth, road_m, DX_M, rng=seed + i), DX_M,

@@ -231,7 +231,7 @@ def release(route) -> None:
     """Let a held request go on; the page may have aborted it meanwhile (which is the point)."""
     try:
         route.continue_()
-    except Exception:  # noqa: BLE001 - the request was cancelled by the page
+    except Exception:  # the request was cancelled by the page
         pass
 
 

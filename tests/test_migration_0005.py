@@ -58,5 +58,5 @@ def test_0005_with_data_on_sqlite(tmp_path):
     _check(f"sqlite:///{tmp_path / 'm5.db'}")
 
 
-def test_0005_with_data_on_postgresql(pg_database):  # noqa: F811
+def test_0005_with_data_on_postgresql(pg_database):  # noqa: F811 - the fixture
     _check(pg_database)

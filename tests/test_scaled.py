@@ -77,7 +77,7 @@ def pg_url():
 
     try:
         admin = psycopg.connect(_libpq(PG_URL), autocommit=True, connect_timeout=3)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         _unavailable(f"PostgreSQL at {PG_URL}", exc)
     name = f"roadahead_test_{secrets.token_hex(6)}"
     try:
@@ -101,7 +101,7 @@ def redis_url():
     base = REDIS_URL.rsplit("/", 1)[0] if REDIS_URL.count("/") > 2 else REDIS_URL.rstrip("/")
     try:
         redis.Redis.from_url(REDIS_URL, socket_timeout=2, socket_connect_timeout=2).ping()
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         _unavailable(f"Redis at {REDIS_URL}", exc)
     order = list(range(1, 16))
     np.random.default_rng().shuffle(order)
@@ -125,7 +125,7 @@ def amqp_url():
     try:
         with Connection(AMQP_URL, connect_timeout=3) as conn:
             conn.ensure_connection(max_retries=1, timeout=3)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         _unavailable(f"RabbitMQ at {AMQP_URL}", exc)
     return AMQP_URL
 
@@ -136,7 +136,7 @@ def _delete_amqp_queue(url: str, queue: str) -> None:
     try:
         with Connection(url, connect_timeout=3) as conn:
             conn.default_channel.queue_delete(queue)
-    except Exception:  # noqa: BLE001 - best effort cleanup
+    except Exception:  # best effort cleanup
         pass
 
 
@@ -468,7 +468,7 @@ def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, 
     # Pooling into an existing segment is commutative; which segment a window that GPS noise puts in a
     # cell the road only grazes joins depends on what exists first (app/segments/service.py), so the
     # order of processing may move a few windows between neighbouring cells. Everything else agrees.
-    total = lambda cells: sum(c["windows"] for c in cells.values())  # noqa: E731
+    total = lambda cells: sum(c["windows"] for c in cells.values())  # noqa: E731 - a one-line sum
     assert total(snap["cells"]) == total(ref["cells"]), "windows pooled differ from the embedded run"
     common = [c for c in ref["cells"] if c in snap["cells"]
               and (snap["cells"][c]["windows"], snap["cells"][c]["passes"]) ==
@@ -477,7 +477,7 @@ def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, 
     # chunk; with trips' queued chunks processed as runs, whole trips go first: 2-5 of 17 in three runs here,
     # 11 once on a loaded machine)
     assert len(common) >= 0.25 * len(ref["cells"]), (len(common), len(ref["cells"]))
-    passes = lambda cells: sum(c["passes"] for c in cells.values())  # noqa: E731
+    passes = lambda cells: sum(c["passes"] for c in cells.values())  # noqa: E731 - a one-line sum
     assert abs(passes(snap["cells"]) - passes(ref["cells"])) <= 0.1 * passes(ref["cells"])
     assert n_features == len(snap["cells"])
     worst = 0.0

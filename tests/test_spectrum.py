@@ -31,7 +31,7 @@ SEGMENT_M = 100.0      # resolution 0.01 cycles/m, 19 segments -> nu = 34
 
 def _welch_ratios(gd_n0_m3, waviness, n_roads, seed, *, prewhiten=True):
     """Welch estimate over true PSD, one row per road, and the PSD object of the last road."""
-    truth = lambda n: displacement_psd_m3(n, gd_n0_m3, waviness)  # noqa: E731
+    truth = lambda n: displacement_psd_m3(n, gd_n0_m3, waviness)  # noqa: E731 - a PSD, one expression
     rows = []
     for i in range(n_roads):
         z = synthesize_profile(truth, ROAD_M, DX_M, rng=seed + i)
@@ -96,7 +96,7 @@ def test_absolute_units_band_limited_road():
     # integral = 1e-5 * 0.1^2 * (1/0.1 - 1/2) = 9.5e-7 m^2. Variance of the
     # synthesised profile and integral of its Welch PSD (prewhitened) agree
     # with it; 10 roads average the realisation spread (4 % each) to ~1.5 %.
-    band = lambda n: np.where((n >= 0.1) & (n <= 2.0), 1e-5 * (n / 0.1) ** -2, 0.0)  # noqa: E731
+    band = lambda n: np.where((n >= 0.1) & (n <= 2.0), 1e-5 * (n / 0.1) ** -2, 0.0)  # noqa: E731 - a PSD, one expression
     expected = 1e-5 * 0.1**2 * (1 / 0.1 - 1 / 2.0)
     var, integral = [], []
     for i in range(10):
@@ -112,7 +112,7 @@ def test_absolute_units_band_limited_road():
 def test_synthesis_has_random_amplitudes():
     # A raw periodogram of a Gaussian process is exponential: mean S, variance S^2.
     # Deterministic amplitudes (random phase only) would give variance 0.
-    truth = lambda n: np.full_like(n, 2e-6)  # noqa: E731
+    truth = lambda n: np.full_like(n, 2e-6)  # noqa: E731 - a PSD, one expression
     z = synthesize_profile(truth, 200.0, DX_M, rng=5)
     n_samples = z.size
     periodogram = np.abs(np.fft.rfft(z)[1:-1]) ** 2 * 2 * DX_M / n_samples
@@ -137,7 +137,7 @@ def test_log_grid_mean_and_dof():
     # accounts for the 0.39 correlation of neighbouring Hamming bins (plain
     # summing of dof would claim 1.8 x too many). 150 roads: the variance is
     # known to ~12 % per bin, ~3 % pooled over the bins.
-    truth = lambda n: displacement_psd_m3(n, 256e-6)  # noqa: E731
+    truth = lambda n: displacement_psd_m3(n, 256e-6)  # noqa: E731 - a PSD, one expression
     edges = log_grid_edges(0.03, 2.83, 3)
     values = []
     for i in range(150):

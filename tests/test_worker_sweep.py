@@ -33,7 +33,7 @@ def redis7():
     client = redis.Redis.from_url(REDIS_DB7, socket_timeout=2, socket_connect_timeout=2)
     try:
         client.ping()
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         pytest.skip(f"Redis at {REDIS_DB7} unreachable: {exc}")
     try:
         yield REDIS_DB7
@@ -47,7 +47,7 @@ def _closed_port() -> int:
         return s.getsockname()[1]
 
 
-def test_a_worker_sweeps_batches_the_api_could_not_publish(tmp_path, pg_url, redis7):  # noqa: F811
+def test_a_worker_sweeps_batches_the_api_could_not_publish(tmp_path, pg_url, redis7):  # noqa: F811 - the fixture
     from app.main import create_app
 
     admin = secrets.token_hex(16)
@@ -92,7 +92,7 @@ def test_a_worker_sweeps_batches_the_api_could_not_publish(tmp_path, pg_url, red
         client.close()
 
 
-def test_one_sweeper_at_a_time_on_postgresql(pg_url):  # noqa: F811
+def test_one_sweeper_at_a_time_on_postgresql(pg_url):  # noqa: F811 - the fixture
     import psycopg
 
     from app.db import Database
@@ -120,7 +120,7 @@ def test_one_sweeper_at_a_time_on_postgresql(pg_url):  # noqa: F811
         db.dispose()
 
 
-def test_the_sweeper_keeps_the_lock_and_another_takes_over_when_it_goes(pg_url):  # noqa: F811
+def test_the_sweeper_keeps_the_lock_and_another_takes_over_when_it_goes(pg_url):  # noqa: F811 - the fixture
     from app.db import Database
     from app.worker.dispatch import SweepLeadership, sweep_once
 

@@ -289,7 +289,7 @@ def _fail(db: Database, settings: Settings, batch_id: str, token: str, exc: Base
             s.execute(_outcome_update(out, message, utcnow()).where(Batch.batch_id == batch_id,
                                                                      Batch.claim_token == token))
             s.commit()
-    except Exception as write_exc:  # noqa: BLE001 - the failure stays unwritten: give the claim back at least
+    except Exception as write_exc:  # the failure stays unwritten: give the claim back at least
         log.error("batch %s: its failure could not be recorded (%s); released", batch_id, write_exc)
         write_fault = storage_fault(write_exc)
         if write_fault is not None:
@@ -298,7 +298,7 @@ def _fail(db: Database, settings: Settings, batch_id: str, token: str, exc: Base
             with db.session() as s:
                 s.execute(_RELEASE_TRIED, {"b_id": batch_id, "b_token": token})
                 s.commit()
-        except Exception:  # noqa: BLE001 - nothing can be written: the sweep's takeover will
+        except Exception:  # nothing can be written: the sweep's takeover will
             log.exception("batch %s: its claim could not be released either", batch_id)
         return Outcome("retry", f"failure not recorded, released: {message}", retry_in_s=settings.retry_base_s)
     return out
@@ -325,7 +325,7 @@ def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_ch
         batch = s.execute(_LOAD, {"b_id": batch_id}).one()
         try:
             decision = _order_decision(s, batch, settings)
-        except Exception as exc:  # noqa: BLE001 - any failure is recorded on the batch
+        except Exception as exc:  # any failure is recorded on the batch
             s.rollback()
             return _fail(db, settings, batch_id, token, exc, attempts=batch.attempts)
         if decision.action == "wait":
@@ -337,12 +337,12 @@ def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_ch
             # the compute reads the batches and the trip states the order decision just read (same session)
             return _run(db=db, settings=settings, run=run, token=token, continue_state=decision.action == "continue",
                         t0=t0, session=s, states=decision.states, context=context)
-        except Exception as exc:  # noqa: BLE001 - one bad batch never stops the others
+        except Exception as exc:  # one bad batch never stops the others
             s.rollback()
             out = _fail(db, settings, batch_id, token, exc, attempts=batch.attempts)
             try:
                 _release_all(db, [b.batch_id for b in run[1:]], token)
-            except Exception:  # noqa: BLE001 - unreleased, they are taken over when stuck
+            except Exception:  # unreleased, they are taken over when stuck
                 log.exception("batch %s: the run's other chunks could not be released", batch_id)
             if out.status == "failed" and len(run) > 1:  # a retry goes on with the trip in order, later
                 out = replace(out, next_batch_id=run[1].batch_id)
@@ -563,7 +563,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     for i, batch in enumerate(run):
         try:
             chunks.append(compute(batch, defer))
-        except Exception as exc:  # noqa: BLE001 - the first chunk's failure is the caller's; a later one ends the run
+        except Exception as exc:  # the first chunk's failure is the caller's; a later one ends the run
             if i == 0:
                 raise
             failed, failure = batch, exc
@@ -577,7 +577,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     if defer:
         try:
             chunks = _flush_windows(chunks)
-        except Exception:  # noqa: BLE001 - the run's windows failed together: the first chunk alone, as if no run
+        except Exception:  # the run's windows failed together: the first chunk alone, as if no run
             log.exception("batch %s: the run's windows failed; its first chunk is processed alone", run[0].batch_id)
             tps.clear()
             chunks, failed, failure = [compute(run[0], False)], None, None

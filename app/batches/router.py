@@ -105,7 +105,7 @@ def _dispatch_after_commit(request: Request, batch_id: str) -> None:
     not the caller's error; the batch is stored and queued, and the sweep dispatches it later."""
     try:
         request.app.state.dispatcher.dispatch(batch_id)
-    except Exception as exc:  # noqa: BLE001 - DispatchFailed, or whatever a dispatcher raises: never a 500 here
+    except Exception as exc:  # DispatchFailed, or whatever a dispatcher raises: never a 500 here
         log.warning("batch %s stored, its dispatch failed (the sweep retries): %s", batch_id, exc)
         request.app.state.metrics.dispatch_failures.inc()
 

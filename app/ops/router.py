@@ -38,7 +38,7 @@ def readyz(request: Request):
         checks["migrations"] = "ok" if cur == head else f"at {cur}, head is {head}"
         storage = state.db.storage_problem()  # a full or read-only database: not ready while it lasts
         checks["storage"] = "ok" if storage is None else storage
-    except Exception as exc:  # noqa: BLE001 - reported, not raised
+    except Exception as exc:  # reported, not raised
         checks["database"] = f"unreachable: {type(exc).__name__}"
     checks["worker"] = "ok" if state.dispatcher.alive() else f"{state.dispatcher.kind} unreachable"
     ok = all(v == "ok" for v in checks.values())

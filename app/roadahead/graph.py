@@ -197,7 +197,7 @@ class RoadModel:
     def start(self) -> None:
         try:
             self.refresh()
-        except Exception:  # noqa: BLE001 - e.g. not migrated yet: the database path answers meanwhile
+        except Exception:  # e.g. not migrated yet: the database path answers meanwhile
             log.exception("road-ahead read model: first load failed, retrying in the background")
         self._thread = threading.Thread(target=self._loop, name="roadahead-model", daemon=True)
         self._thread.start()
@@ -206,7 +206,7 @@ class RoadModel:
         while not self._stop.wait(self.refresh_s):
             try:
                 self.refresh()
-            except Exception:  # noqa: BLE001 - the next round tries again
+            except Exception:  # the next round tries again
                 log.exception("road-ahead read model: refresh failed")
 
     def stop(self) -> None:

@@ -127,7 +127,7 @@ async def get_road_ahead(request: Request):
         if model.stale():
             try:
                 await run_in_threadpool(model.refresh)
-            except Exception:  # noqa: BLE001 - the database walk answers instead
+            except Exception:  # the database walk answers instead
                 model = None
         if model is not None and model.ready:
             # the model encodes exactly RoadAheadOut's JSON (tests/test_road_ahead_model.py): not validated again

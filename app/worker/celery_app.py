@@ -97,7 +97,7 @@ class _AppPublisher:
         try:
             self.celery.send_task(TASK, args=[batch_id], countdown=delay_s or None, retry=True,
                                   retry_policy=PUBLISH_RETRY)
-        except Exception as exc:  # noqa: BLE001 - the transport's errors: the next sweep tries again
+        except Exception as exc:  # the transport's errors: the next sweep tries again
             raise DispatchFailed(f"publishing batch {batch_id} failed: {type(exc).__name__}: {exc}") from exc
 
 

@@ -132,7 +132,7 @@ class EmbeddedDispatcher:
             out = process_batch(db=self.db, settings=self.settings, batch_id=batch_id, **self._process_kwargs)
             if self.metrics is not None:
                 self.metrics.observe_outcome(out)
-        except Exception:  # noqa: BLE001 - a worker thread never dies of one batch
+        except Exception:  # a worker thread never dies of one batch
             log.exception("batch %s: worker error", batch_id)
             out = None
         finally:
@@ -149,7 +149,7 @@ class EmbeddedDispatcher:
             self.dispatch(batch_id, delay_s=out.retry_in_s)  # the sweep would too, once due
 
     def alive(self) -> bool:
-        return not self.pool._shutdown  # noqa: SLF001
+        return not self.pool._shutdown
 
     def queue_depth(self) -> int:
         return len(self._inflight)
@@ -189,7 +189,7 @@ class CeleryDispatcher:
         try:
             self.celery.send_task("roadahead.process_batch", args=[batch_id], countdown=delay if delay > 0 else None,
                                   retry=True, retry_policy=PUBLISH_RETRY)
-        except Exception as exc:  # noqa: BLE001 - kombu's and the transport's errors alike
+        except Exception as exc:  # kombu's and the transport's errors alike
             raise DispatchFailed(f"publishing batch {batch_id} failed: {type(exc).__name__}: {exc}") from exc
 
     def alive(self) -> bool:
@@ -197,7 +197,7 @@ class CeleryDispatcher:
             with self.celery.connection_for_write() as conn:
                 conn.ensure_connection(max_retries=1, timeout=2)
             return True
-        except Exception:  # noqa: BLE001 - readiness reports it
+        except Exception:  # readiness reports it
             return False
 
     def queue_depth(self) -> int:
@@ -226,7 +226,7 @@ class SweepLeadership:
                 self._conn.exec_driver_sql("SELECT 1")
                 self._conn.rollback()
                 return True
-            except Exception:  # noqa: BLE001 - the lock went with the connection
+            except Exception:  # the lock went with the connection
                 log.warning("sweep: the sweeper's connection broke; trying for the lock again")
                 self.release()
         conn = self.db.engine.connect()
@@ -302,7 +302,7 @@ class Sweeper(threading.Thread):
             while not self.stop_event.wait(self.settings.sweep_interval_s):
                 try:
                     sweep_once(db=self.db, settings=self.settings, dispatcher=self.dispatcher, leadership=leadership)
-                except Exception:  # noqa: BLE001 - the sweep keeps going
+                except Exception:  # the sweep keeps going
                     log.exception("sweep failed")
         finally:
             if leadership is not None:

@@ -95,7 +95,7 @@ def restricted_loads(blob: bytes):
         return _RestrictedUnpickler(io.BytesIO(blob)).load()
     except StateRefused:
         raise
-    except Exception as exc:  # noqa: BLE001 - a damaged pickle: any error of the reader
+    except Exception as exc:  # a damaged pickle: any error of the reader
         raise StateRefused(f"unreadable pickle: {type(exc).__name__}: {exc}") from None
 
 
