@@ -55,7 +55,7 @@ def normalize_url(url: str) -> str:
 
 
 def json_dumps(value) -> str:
-    """JSON columns written with orjson (~10x the standard encoder on the pooled spectra's number lists).
+    """JSON columns written with orjson (much faster than the standard encoder on the pooled spectra's number lists).
 
     orjson writes NaN and infinities as ``null``; a value whose output holds a ``null`` is written by
     the standard library instead, so a stored value reads back as it was given.

@@ -29,7 +29,7 @@ async def principal_from_header(state, authorization: str) -> Principal:
     """The caller of an ``Authorization`` header, from one indexed token lookup on its own pooled connection.
 
     ``state`` is the app's state (settings, db). 401 without a bearer token or with an unknown one.
-    SQLite: on the event loop (an indexed read in WAL mode, tens of microseconds: cheaper than a thread hop);
+    SQLite: on the event loop (an indexed read in WAL mode is cheaper than a thread hop);
     otherwise in the threadpool.
     """
     scheme, _, raw = authorization.partition(" ")

@@ -2,8 +2,8 @@
 
 Plain ASGI (as ``app.ops.metrics.MetricsMiddleware``, for the same reason). FastAPI reads and
 parses a route's JSON body before it resolves the route's dependencies, so a token checked by a
-dependency alone comes after the whole body: an unauthenticated 60 MiB post was read, parsed and
-held before its 401 (issue 9). Here, for every request that may carry a body:
+dependency alone comes after the whole body: an unauthenticated large post would be read, parsed and
+held before its 401 (issue 9, ``benchmarks/bench_unauth_body.py``). Here, for every request that may carry a body:
 
 1. the route is matched and, if it needs a token (``/v1`` and any route depending on
    ``app.deps.current_principal``), the ``Authorization`` header is checked: 401, and 403 if

@@ -65,7 +65,7 @@ _TOKEN_SQL = "SELECT id, role, vehicle_id, revoked_at, token_hash FROM tokens WH
 
 
 def authenticate_dbapi(dbapi_conn, *, raw: str, admin_token: str | None) -> Principal | None:
-    """``authenticate`` on a SQLite DB-API connection: one prepared indexed lookup (a few microseconds)."""
+    """``authenticate`` on a SQLite DB-API connection: one prepared indexed lookup (cheap enough for the event loop)."""
     digest = hash_token(raw)
     if admin_token is not None and hmac.compare_digest(digest, hash_token(admin_token)):
         return Principal("admin")

@@ -1,9 +1,9 @@
 """A validated batch as stored: its arrays as little-endian float64 columns behind a small JSON header.
 
 Why not the received JSON: the worker would decode it again (gunzip,
-``json.loads``, validation: 17 % of processing a 10 s one-corner batch,
-measured by ``benchmarks/bench_ingest.py``), and a plain body would be
-gzipped at accept time (40 % of accepting one). Read back here with
+``json.loads``, validation), and a plain body would be gzipped at accept
+time, both large parts of their paths (``benchmarks/bench_ingest.py``,
+benchmarks/README.md "Ingest: packed arrays"). Read back here with
 ``np.frombuffer`` (no copy, no parsing), the columns are the very float64
 values the validation produced from the JSON numbers, so nothing the
 estimator uses is lost; the SHA-256 of the body as received stays on the
@@ -69,7 +69,7 @@ def unpack(blob: bytes) -> ParsedBatch:
     corners = {}
     for name in dict.fromkeys(c.split(".", 1)[0] for c in cols if not c.startswith("gps.")):
         # pack() writes both required columns of a corner; a damaged blob lacking one still unpacks, with None
-        # there, as it always did (cols[...] would make that a KeyError here)
+        # there (cols[...] would make that a KeyError here)
         corners[name] = Corner(name, *(cols.get(f"{name}.{k}") for k in CORNER_KEYS))  # type: ignore[arg-type]
     return ParsedBatch(head["batch_id"], head["trip_id"], head["seq"], parse_rfc3339(head["start_time"]),
                        head["sample_rate_hz"], corners, *(cols[f"gps.{k}"] for k in GPS_KEYS))

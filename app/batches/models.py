@@ -44,8 +44,8 @@ class BatchBody(Base):
     ``app.batches.service.load_parsed`` reads both.
 
     Apart, because the status row is updated several times per batch and SQLite rewrites a whole
-    record on update: with the body inside it, each status change rewrote the body too (measured:
-    the claim and the two commits were 26 % of processing a batch).
+    record on update: with the body inside it, each status change would rewrite the body too
+    (benchmarks/README.md, "Ingest processing: applied").
     """
 
     __tablename__ = "batch_bodies"

@@ -6,8 +6,8 @@ import functools
 import logging
 from typing import TYPE_CHECKING, Annotated, Literal
 
-# Inflating gzip bodies: ISA-L's igzip through python-isal (zlib's API), 2.8x zlib's inflate on a 10 s batch
-# (0.29 ms against 0.80, benchmarks/README.md); zlib where its wheel is missing.
+# Inflating gzip bodies: ISA-L's igzip through python-isal (zlib's API), faster than zlib's inflate
+# (benchmarks/README.md); zlib where its wheel is missing.
 if TYPE_CHECKING:  # the same API, checked against the standard library's types
     import zlib
 else:

@@ -50,8 +50,8 @@ def store_batch(*, session: Session, vehicle_id: str, raw: bytes, parsed: Parsed
     Stored: the validated arrays, packed (``app.batches.arrays``: no recompression, no decoding
     again in the worker), and the SHA-256 of the body as received (``raw``, inflated). A repeat
     whose bytes differ (other whitespace, other number spelling) is compared by its packed arrays
-    before it is called a conflict. Two Core inserts and a commit (no lookup first, no unit of work:
-    0.9 ms against the ORM's 1.5 ms a 10 s batch); a repeat is told by the primary key. A new batch
+    before it is called a conflict. Two Core inserts and a commit (no lookup first, no unit of work: cheaper
+    than the ORM's, benchmarks/README.md); a repeat is told by the primary key. A new batch
     comes back as a transient ``Batch`` (not in the session).
     """
     digest = hashlib.sha256(raw).hexdigest()

@@ -2,8 +2,8 @@
 
 The record (header and plain arrays) is the estimator's (:mod:`estimator.trip_state`); this module
 only lays it out as bytes and reads it back. Reading parses JSON and copies numbers: no code runs,
-whatever the bytes (a pickle's would). Why not ``np.savez``: the zip archive took 8-20x the time of
-this layout to write and read the same mid-trip state, and 12 % more bytes (``benchmarks/bench_trip_state.py``).
+whatever the bytes (a pickle's would). Why not ``np.savez``: the zip archive is several times slower
+to write and read than this layout, and larger (``benchmarks/bench_trip_state.py``).
 
 Layout (packing version 1)::
 

@@ -120,8 +120,7 @@ def _array(errors, path, value, *, min_len=1):
     numpy infers the type in the conversion: floats and integers give a numeric array, anything else
     (strings, null, huge integers, nesting) does not and takes the long way. Only true and false hide in a
     numeric array, as 1 and 0, so only elements equal to those have their types looked at: a scan of every
-    element's type cost as much again as the conversion (validate_batch of a 10 s, four-corner batch
-    at 500 Hz: 4.2 ms with the scan, 3.0 ms so, 2.1 ms before either check).
+    element's type would cost about as much again as the conversion.
     """
     if not isinstance(value, list):
         errors.append({"path": path, "message": "must be an array of numbers"})

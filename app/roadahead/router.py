@@ -80,8 +80,8 @@ def parse_road_ahead_query(params) -> dict:
     """The five numbers of the query, checked as the OpenAPI document states; 422 naming each bad one.
 
     By hand rather than as FastAPI parameters: their per-parameter validation and the dependency
-    resolution were a third of this endpoint's time in the server, the hottest path of the service
-    (``benchmarks/bench_road_ahead.py``).
+    resolution are a large part of this endpoint's time in the server, the hottest path of the service
+    (``benchmarks/bench_road_ahead.py``, benchmarks/README.md).
     """
     values, errors = {}, []
     for name, lo, lo_in, hi, hi_in, default in ROAD_AHEAD_QUERY:

@@ -57,13 +57,13 @@ Requirements (``docs/architecture.md``, "Segments") and what the buckets give
   that GPS error of a few metres moves a window into where the road runs
   along a cell edge: such a segment pools part of the passes
   (``benchmarks/bench_segment_layout.py`` counts them). Keeping them out
-  needs a rule that reads the pooled data (the former matching did while
-  pooling, and so depended on arrival order): ``app.segments.layout`` reads
+  needs a rule that reads the pooled data (read while pooling, it would
+  make the layout depend on arrival order): ``app.segments.layout`` reads
   the atoms after pooling and joins such an atom to its stretch's.
-* Not separated any more: two roads in one cell in the same direction
-  bucket (a frontage road beside a main road) share a segment; separating
-  them needs a learned road axis, which is what made the layout depend on
-  arrival order.
+* Not separated: two roads in one cell in the same direction bucket (a
+  frontage road beside a main road) share a segment; separating them needs
+  a learned road axis, which would make the layout depend on arrival
+  order.
 * Stable and shardable: an id never changes and carries its cell.
 
 Segments stored under the former ids (``<cell>-<sector>``, matched by mean

@@ -6,12 +6,12 @@ Pooling adds each window to the atom of its centre's cell and direction
 bucket (``app.segments.key``): sums, so the atoms are the same for every
 order of the uploads. But a fixed partition cuts roads: a cell the road only
 grazes, or one that a few metres of GPS error move some passes' windows into,
-gets an atom with part of the passes (41 of 184 segments in
-``benchmarks/bench_segment_layout.py``, against the contract's "passes a few
-metres apart land in one segment"). Telling such an atom from a stretch of
-its own needs the pooled data; the former matching read it while pooling, so
-the layout depended on what had arrived first. Here the rule reads only the
-atoms, after pooling, so it gives the same layout for every order.
+gets an atom with part of the passes (``benchmarks/bench_segment_layout.py``
+counts them), against the contract's "passes a few metres apart land in one
+segment". Telling such an atom from a stretch of its own needs the pooled
+data; read while pooling, it would make the layout depend on what arrived
+first. Here the rule reads only the atoms, after pooling, so it gives the
+same layout for every order.
 
 The rule
 --------

@@ -21,8 +21,8 @@ from app.segments.service import feature
 
 router = APIRouter(prefix="/v1", tags=["segments"])
 
-#: A listing from this size on goes gzipped to a client that accepts it (a map view of 10,000 segments is
-#: 5.4 MB of JSON, 1.1 MB gzipped at level 5). Here, not as a middleware: every other answer is small, and
+#: A listing from this size on goes gzipped to a client that accepts it (a map view's listing is megabytes
+#: of JSON, a fraction of that gzipped). Here, not as a middleware: every other answer is small, and
 #: a middleware costs every request. [bytes]
 GZIP_MIN_BYTES = 16 * 1024
 
@@ -73,7 +73,7 @@ def list_segments(request: Request, session: SessionDep, _p: ReaderDep, bbox: st
     rows = session.scalars(q.order_by(Segment.segment_id).limit(limit + 1)).all()
     more = len(rows) > limit
     rows = rows[:limit]
-    # orjson straight to bytes: FastAPI's jsonable_encoder and json.dumps took most of a 10,000-feature page
+    # orjson straight to bytes: FastAPI's jsonable_encoder and json.dumps would be most of a large page's time
     body = orjson.dumps({"type": "FeatureCollection", "features": [feature(r) for r in rows],
                          "next_cursor": rows[-1].segment_id if more else None})
     return _json_maybe_gzip(request, body)

@@ -9,8 +9,8 @@ Dispatch delay. A received batch (and the next chunk a run leaves queued) is
 worked on ``dispatch_delay_s`` after it is dispatched, not at once: a car
 uploading a backlog (after a tunnel, or on the depot's Wi-Fi) sends its chunks
 back to back, and the ones that arrive meanwhile are claimed with it and
-processed as one run (``app.batches.processing``), at about half the cost a
-chunk of processing them one by one (``benchmarks/bench_ingest.py``). A car
+processed as one run (``app.batches.processing``), at less cost a chunk than
+processing them one by one (``benchmarks/bench_ingest.py``). A car
 uploading as it drives (one chunk every 10 s) only sees its chunk pooled that
 much later. The sweep dispatches at once.
 """
