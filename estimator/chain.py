@@ -34,8 +34,8 @@ called for them (TB01PD, AB08ND, through slycot), the sections as
 design has to be synthesised (:func:`chain_for` on a cache miss,
 :func:`build_chain`).
 
-No scipy.signal either: its package import alone took 0.66 s of every
-``roadahead process`` run (a fresh process per drive). The few functions
+No scipy.signal either: its package import alone is a large share of every
+``roadahead process`` run (a fresh process per drive; :mod:`estimator.dsp`). The few functions
 the chain uses (``tf2ss``, ``cont2discrete``, ``zpk2sos``, ``butter``,
 ``sosfreqz``) are :mod:`estimator.dsp`'s numpy equivalents, equal to scipy's
 bit for bit; scipy.linalg and slycot are imported only to discretise
@@ -83,9 +83,8 @@ _DERIVATIVE_CUTOFF_HZ = 60.0
 _DERIVATIVE_CUTOFF_MAX_FRACTION_OF_FS = 0.3
 #: Anti-alias low-pass on the rebuilt road before it is resampled in space: a 4th-order
 #: Butterworth at 40 Hz, above the 30 Hz road band. Without it the chain's high-frequency
-#: noise (it differentiates the deflection) folds into the ISO band on the 5 cm grid:
-#: measured here, 0.1 mm of deflection noise read a class A road at 8 m/s 1.3-1.4 times
-#: too rough although its in-band share was under 1 %.
+#: noise (it differentiates the deflection) folds into the ISO band on the 5 cm grid and
+#: makes a smooth road read rougher than it is, although that noise's in-band share is small.
 OUTPUT_LOWPASS_HZ = 40.0
 OUTPUT_LOWPASS_ORDER = 4
 
@@ -136,8 +135,8 @@ def _minimal_siso(sys_d: Abcd, tol: float = _MINREAL_TOL) -> Abcd:
 
     What ``control.minreal`` calls, without importing python-control. Why not numpy alone: the chain's
     paths have near-cancellations (the known-input superposition cancels to about 1e-7, a weak accelerometer
-    direction sits at 1e-10 to 1e-7 of its neighbours); a Krylov staircase written here kept 5 states more
-    than TB01PD, or 4 fewer, on 11 of 30 car/observer/rate cases (measured), so the sections changed.
+    direction sits at 1e-10 to 1e-7 of its neighbours); a Krylov staircase written in numpy keeps other
+    states than TB01PD on some car/observer/rate cases, so the sections would change.
     """
     from slycot import tb01pd
 
@@ -189,8 +188,8 @@ def _frequency_response(sys_c: Abcd, omega_rad_s: np.ndarray) -> np.ndarray:
     """``C (j w I - A)^-1 B + D`` of a continuous system, shape (outputs, inputs, len(w)).
 
     One stacked solve over the frequencies: numpy runs LAPACK's gesv on each matrix of the stack as it
-    does for one, so the numbers are those of a loop of solves (tests/test_observer.py), ~17x faster for
-    the 1200 frequencies of a processor's tables (20 -> 1.2 ms; a fresh ``roadahead process`` pays it).
+    does for one, so the numbers are those of a loop of solves (tests/test_observer.py), without a Python
+    loop over the frequencies of a processor's tables (a fresh ``roadahead process`` pays it; benchmarks/README.md).
     """
     a, b, c, d = sys_c
     w = np.asarray(omega_rad_s, dtype=float).reshape(-1)
@@ -331,7 +330,7 @@ class RoadChain:
     def road(self, deflection_m, sprung_accel_mps2, velocity_mps, force_n, state: ChainState) -> np.ndarray:
         """Rebuilt road elevation under the tyre, per sample [m]; updates ``state``."""
         # The four paths summed in this order, ((d + a_s) + v) + F, then the output low-pass, as
-        # before; compiled, two paths per loop (``_pair8``, the low-pass in the second loop) or
+        # the sosfilt path below does; compiled, two paths per loop (``_pair8``, the low-pass in the second loop) or
         # one path per loop accumulating in place: equal to the last bit either way.
         xs = [np.ascontiguousarray(x, dtype=float) for x in (deflection_m, sprung_accel_mps2, velocity_mps, force_n)]
         if _COMPILED and max(s.shape[0] for s in self.input_sos) <= 8 and self.output_sos.shape[0] <= 2:

@@ -2,12 +2,12 @@
 ``roadahead process``) synthesises once and discretises once per rate.
 
 The H-infinity synthesis imports python-control, slycot's SB10AD and matplotlib (through control) and
-runs in a forked, time-bounded child: seconds per process. A design is continuous-time plain data
+runs in a forked, time-bounded child: the costliest step of a fresh process. A design is continuous-time plain data
 (:class:`estimator.observer.ObserverDesign`, exact through JSON), so a later process reads it back and
 builds the same chain, bit for bit, with numpy, scipy.linalg and slycot (:func:`estimator.chain.chain_from_design`).
 
-Discretising it needs scipy.linalg (generalised eigenvalues) and slycot (minimal realisation), 0.2 s of
-imports per process; so the chain's sections at a rate are kept too (:func:`cached_chain`), and a later
+Discretising it needs scipy.linalg (generalised eigenvalues) and slycot (minimal realisation), imports
+every process would pay; so the chain's sections at a rate are kept too (:func:`cached_chain`), and a later
 process rebuilds the chain from them with numpy alone (:func:`estimator.chain.chain_from_sections`),
 bit for bit. A sections record is named by a SHA-256 of the design's matrices (its content, not how it
 was asked for), the car, the rate, :data:`estimator.chain.SECTIONS_FORMAT_VERSION` and the discretisation

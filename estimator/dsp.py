@@ -1,10 +1,10 @@
 """Small numpy stand-ins for the scipy functions the processing path calls.
 
-Why: ``roadahead process`` is a fresh process per drive, and importing scipy costs it more than a
-third of the library's whole run: any ``scipy.signal`` submodule runs the package's ``__init__``
-(0.66 s measured here, most of it parsing docstrings in
+Why: ``roadahead process`` is a fresh process per drive, and importing scipy is a large share of
+the library's whole run (benchmarks/README.md, "No scipy on the processing path"): any ``scipy.signal``
+submodule runs the package's ``__init__`` (most of it parsing docstrings in
 ``scipy.signal._support_alternative_backends`` and importing ``scipy.stats`` for the peak finders),
-and ``scipy.fft``, ``scipy.linalg`` and ``scipy.optimize`` add ~0.2 s more through scipy's array-API
+and ``scipy.fft``, ``scipy.linalg`` and ``scipy.optimize`` add more through scipy's array-API
 layer. The processing path needs only a handful of small, well-defined functions; they are here,
 on numpy alone, each equal to the scipy function it names:
 

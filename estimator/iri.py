@@ -29,10 +29,10 @@ error, for any spacing.
 Speed: the recursion is linear, so it is run in the modal coordinates of
 ``S`` (two complex first-order recursions, one per conjugate pole pair),
 compiled (``_modal_chunk``, C, the arithmetic of ``scipy.signal.lfilter`` with the
-modal initial state as ``zi``, which it replaced; ``tests/test_dsp.py`` compares the
+modal initial state as ``zi``; ``tests/test_dsp.py`` compares the
 two). ``S = expm(A dt)`` is :func:`estimator.dsp.expm`: no scipy is
 imported by this module (``roadahead process`` is a fresh process per drive,
-and scipy.signal alone took 0.66 s to import).
+and importing scipy.signal is a large share of its run: :mod:`estimator.dsp`).
 
 References
 ----------
@@ -350,9 +350,10 @@ def iri_m_per_km_batch(elevations_m: Any, spacing_m: float, *,
 
     The same steps and arithmetic as :func:`iri_m_per_km` (initial slope,
     250 mm slope, the Golden Car's two modal recursions as ``lfilter`` runs
-    them), compiled over all rows: equal to it to rounding (measured: 4e-16
-    relative). Why: the pipeline takes the IRI of every 100 m window; one
-    ``iri_m_per_km`` call cost ~70 us, this ~6 us a row in batches of ~20.
+    them), compiled over all rows: equal to it to rounding
+    (``tests/test_c_filters.py``). Why: the pipeline takes the IRI of every
+    100 m window, and one ``iri_m_per_km`` call per window costs many times
+    a row of a batch.
 
     Raises
     ------

@@ -154,9 +154,9 @@ class ObserverWeights:
         errors weigh most: road *velocity* is flat over the band, so a
         velocity-error norm weighs every frequency of the band alike, while a
         position-error norm is dominated by the lowest frequencies, where
-        absolute height is unobservable (measured here: position weights
-        left the rebuilt road at 0.2-2 % of the truth below 2 Hz; see
-        ``docs/observer.md``). ``zdot_us`` feeds the rebuild (eq. 2.8).
+        absolute height is unobservable (position weights leave the rebuilt
+        road far below the truth below 2 Hz: ``docs/observer.md``).
+        ``zdot_us`` feeds the rebuild (eq. 2.8).
     state_scale : (0.01, 0.1, 0.01, 0.1)
         Typical size of each state [m, m/s, m, m/s].
     performance_crossover_hz, performance_low_frequency_gain, performance_high_frequency_peak : 0.3, 0.02, 2.0
@@ -391,8 +391,8 @@ def _child_setup(parent_pid: int, keep_fd: int) -> None:  # pragma: no cover - r
     * Every descriptor but the result pipe closed, stdio onto /dev/null: a forked child otherwise holds the
       parent's listening socket (a restarted server cannot bind its port) and its database connections.
     * One BLAS thread per OpenBLAS library loaded (numpy's, scipy's and slycot's each bring one):
-      ``OPENBLAS_NUM_THREADS`` is read when a library loads, so after fork it changes nothing (measured:
-      the child still ran a second BLAS thread); threadpoolctl calls each library's
+      ``OPENBLAS_NUM_THREADS`` is read when a library loads, so after fork it changes nothing (the
+      child would still run a second BLAS thread); threadpoolctl calls each library's
       ``openblas_set_num_threads``, which does. Under a loaded machine two threads on two shared cores
       spin in ``exec_blas`` against each other.
     """
@@ -425,7 +425,7 @@ def _hinfsyn_bounded(p, nmeas: int, ncon: int, timeout_s: float):
     can (method.md: on a discrete plant it hung for over a minute). A plain
     ``os.fork`` rather than ``multiprocessing``: the latter refuses to start
     children from a daemonic process, which is what a Celery prefork worker
-    is (measured: every batch failed there). The child is set up by
+    is (every batch would fail there). The child is set up by
     :func:`_child_setup` (dies with its parent, no inherited sockets, one BLAS thread).
     """
     _SYNTHESES[0] += 1

@@ -8,9 +8,9 @@ adds to them: the Whittle fits of :mod:`estimator.iso8608`
 (:func:`~estimator.iso8608.fit_gd_n0` with ``w = 2`` and
 :func:`~estimator.iso8608.fit_free_waviness`) on the bins with weight, each
 bin weighted by its share of the largest weight. Through numpy and
-``scipy.optimize.brentq`` the two fits took ~0.6 ms a segment, most of it
-call overhead on ~40 bins; compiled (C, ``estimator._c_spectrum``) they take
-a few microseconds.
+``scipy.optimize.brentq`` the two fits are mostly call overhead on the grid's
+few dozen bins; compiled (C, ``estimator._c_spectrum``) that overhead is gone
+(benchmarks/README.md).
 
 Same estimates as those functions: ``Gd(n0) = sum nu P (n/n0)^w / sum nu``;
 the free ``w`` the root of the profile-likelihood score in ``[0, 6]``, by

@@ -66,7 +66,7 @@ BAND_POINTS = 64
 _HINT = {"primary": "firm", "secondary": "soft", "broadband": "normal"}
 #: The velocity-power ratio of a w = 2 road: the bands' width ratio (22 / 5.5 = 4). [-]
 _ISO_RATIO = (SECONDARY_BAND_HZ[1] - SECONDARY_BAND_HZ[0]) / (PRIMARY_BAND_HZ[1] - PRIMARY_BAND_HZ[0])
-# both bands' grids end to end, made once (np.geomspace was most of a call's time); read-only
+# both bands' grids end to end, made once rather than per call (np.geomspace is a large part of a call); read-only
 _F_PRIMARY_HZ = np.geomspace(*PRIMARY_BAND_HZ, BAND_POINTS)
 _F_SECONDARY_HZ = np.geomspace(*SECONDARY_BAND_HZ, BAND_POINTS)
 _F_HZ = np.concatenate([_F_PRIMARY_HZ, _F_SECONDARY_HZ])

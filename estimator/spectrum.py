@@ -421,11 +421,11 @@ def welch_displacement_psd_batch(elevations_m: Any, spacing_m: float, *, segment
     difference: below 1e-13 relative.
 
     Why: the pipeline estimates two PSDs of every 100 m window; one call per
-    window cost ~0.3 ms (``scipy.signal.welch`` set-up, the window and the dof
-    rebuilt each call), this 6-8 us per window in batches of ~20 (slope,
-    detrend and power in C, ``estimator._c_spectrum``, around one rfft). The rfft
+    window rebuilds ``scipy.signal.welch``'s set-up, the window and the dof each
+    time, where a batch makes them once and runs slope, detrend and power in C
+    (``estimator._c_spectrum``) around one rfft. The rfft
     is numpy's, not ``scipy.fft``'s: the same pocketfft, equal to it bit for
-    bit on these lengths (``tests/test_dsp.py``), without scipy's ~0.2 s import.
+    bit on these lengths (``tests/test_dsp.py``), without importing scipy.
     """
     dx = _positive_float("spacing_m", spacing_m)
     seg = _positive_float("segment_length_m", segment_length_m)

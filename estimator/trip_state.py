@@ -104,7 +104,7 @@ def processor_state(tp: TripProcessor) -> tuple[dict, dict[str, np.ndarray]]:
 def _jsonable(obj) -> dict:
     """A flat dataclass's fields, tuples as lists (JSON has no tuple; :func:`_dataclass_of` turns them back).
 
-    (Not ``dataclasses.asdict``: its deep copy was a third of writing a record.)
+    (Not ``dataclasses.asdict``: its deep copy is a large part of writing a record.)
     """
     out = {}
     for k in obj.__dataclass_fields__:

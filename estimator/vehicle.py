@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _c_filters  # the numpy path below stays as the reference (``_COMPILED = False``)
+from . import _c_filters  # the numpy path below is the reference (``_COMPILED = False``)
 
 __all__ = [
     "VehicleModelError",
@@ -136,8 +136,8 @@ class DamperMap:
         Speed: arrays go through a compiled loop (``_force_compiled``) doing the
         numpy path's arithmetic operation for operation (equal to the last bit,
         NaN and clamping included; ``tests/test_c_filters.py``); the numpy path
-        (``_force_n_numpy``) is the reference. Measured on the
-        benchmark's drive (60 s chunks, 1 kHz): 30 M lookups/s -> about 200 M/s.
+        (``_force_n_numpy``) is the reference. The compiled loop is several
+        times faster on the benchmark's drive (benchmarks/README.md).
         """
         if _COMPILED:
             v = np.asarray(velocity_mps, dtype=float)
