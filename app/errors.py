@@ -2,7 +2,7 @@
 
 The services (``app.*.service``) raise these; the HTTP edge maps them to problem documents in one
 place (``app.problems.domain_problem``, registered by ``app.main``) and the CLI prints their
-``detail`` (``app.cli_service``). ``detail`` is the sentence both show.
+``detail`` (``app.cli.service_commands``). ``detail`` is the sentence both show.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The ``roadahead`` command line (app/cli.py), end to end through typer's CliRunner.
+"""The ``roadahead`` command line (app/cli/), end to end through typer's CliRunner.
 
 A short simulated drive (630 m of class C road at 20 m/s, 500 Hz) is made
 once with ``roadahead simulate`` and processed as ``.npz`` and as batch JSON

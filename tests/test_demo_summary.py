@@ -7,7 +7,7 @@ import socket
 from typer.testing import CliRunner
 
 from app.cli import app
-from app.cli_service import summarize_batches
+from app.cli.service_commands import summarize_batches
 
 
 def test_the_summary_counts_and_gives_the_reasons():

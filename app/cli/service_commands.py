@@ -1,6 +1,6 @@
 """The service's commands of ``roadahead``: serve, worker, db, admin, reprocess, demo.
 
-Registered on the same Typer app as the offline commands (``app.cli``).
+Registered on the same Typer app as the estimator's commands (``app.cli``, :func:`register`).
 """
 
 from __future__ import annotations
@@ -16,14 +16,24 @@ from pathlib import Path
 
 import typer
 
-from app.cli import CliError, _guard, app
+from app.cli.common import CliError, guard
+
+__all__ = ["BatchSummary", "register", "summarize_batches"]
 
 db_app = typer.Typer(help="Database schema (Alembic migrations).", no_args_is_help=True,
                      pretty_exceptions_enable=False)
 admin_app = typer.Typer(help="Register vehicle models, vehicles and viewer tokens (directly in the database).",
                         no_args_is_help=True, pretty_exceptions_enable=False)
-app.add_typer(db_app, name="db")
-app.add_typer(admin_app, name="admin")
+
+
+def register(app: typer.Typer) -> None:
+    """Add these commands to ``app`` (the order of ``--help``: commands, then the ``db`` and ``admin`` groups)."""
+    app.command()(serve)
+    app.command()(worker)
+    app.command()(reprocess)
+    app.command()(demo)
+    app.add_typer(db_app, name="db")
+    app.add_typer(admin_app, name="admin")
 
 
 def _settings():
@@ -40,8 +50,7 @@ def _settings():
 # --------------------------------------------------------------------------- serve / worker / db
 
 
-@app.command()
-@_guard
+@guard
 def serve(host: str = typer.Option("127.0.0.1", help="Address to listen on."),
           port: int = typer.Option(8000, help="Port."),
           migrate: bool = typer.Option(True, "--migrate/--no-migrate", help="Apply pending migrations first."),
@@ -61,8 +70,7 @@ def serve(host: str = typer.Option("127.0.0.1", help="Address to listen on."),
     uvicorn.run("app.main:create_app", factory=True, host=host, port=port, workers=workers, log_level="info")
 
 
-@app.command()
-@_guard
+@guard
 def worker(concurrency: int = typer.Option(2, help="Worker processes."),
            loglevel: str = typer.Option("info")) -> None:
     """Run a Celery worker on ROADAHEAD_BROKER_URL (the scaled deployment)."""
@@ -76,7 +84,7 @@ def worker(concurrency: int = typer.Option(2, help="Worker processes."),
 
 
 @db_app.command("upgrade")
-@_guard
+@guard
 def db_upgrade(revision: str = typer.Argument("head")) -> None:
     """Apply migrations up to REVISION (default head)."""
     from app import migrate as mig
@@ -87,7 +95,7 @@ def db_upgrade(revision: str = typer.Argument("head")) -> None:
 
 
 @db_app.command("downgrade")
-@_guard
+@guard
 def db_downgrade(revision: str = typer.Argument(..., help="Target revision, e.g. base.")) -> None:
     from app import migrate as mig
 
@@ -96,7 +104,7 @@ def db_downgrade(revision: str = typer.Argument(..., help="Target revision, e.g.
 
 
 @db_app.command("current")
-@_guard
+@guard
 def db_current() -> None:
     from app import migrate as mig
     from app.db import Database
@@ -115,7 +123,7 @@ def _db():
 
 
 @admin_app.command("add-model")
-@_guard
+@guard
 def admin_add_model(model: Path = typer.Argument(..., help="A v1 vehicle-model body (JSON).")) -> None:
     """Register a vehicle model; prints its id."""
     from app.errors import DomainError
@@ -134,7 +142,7 @@ def admin_add_model(model: Path = typer.Argument(..., help="A v1 vehicle-model b
 
 
 @admin_app.command("add-vehicle")
-@_guard
+@guard
 def admin_add_vehicle(model_id: str = typer.Option(..., "--model-id"), label: str = typer.Option("")) -> None:
     """Register a vehicle; prints its id and its token (shown once)."""
     from app.errors import DomainError
@@ -149,7 +157,7 @@ def admin_add_vehicle(model_id: str = typer.Option(..., "--model-id"), label: st
 
 
 @admin_app.command("add-viewer-token")
-@_guard
+@guard
 def admin_add_viewer(label: str = typer.Option("")) -> None:
     """Make a viewer token; prints its id and the token (shown once)."""
     from app.vehicles.service import create_viewer_token
@@ -172,7 +180,7 @@ def _revoke(revoke, **ids: str) -> None:
 
 
 @admin_app.command("revoke-token")
-@_guard
+@guard
 def admin_revoke_token(token_id: str) -> None:
     from app.vehicles.service import revoke_token
 
@@ -180,7 +188,7 @@ def admin_revoke_token(token_id: str) -> None:
 
 
 @admin_app.command("revoke-vehicle")
-@_guard
+@guard
 def admin_revoke_vehicle(vehicle_id: str) -> None:
     from app.vehicles.service import revoke_vehicle
 
@@ -190,8 +198,7 @@ def admin_revoke_vehicle(vehicle_id: str) -> None:
 # --------------------------------------------------------------------------- reprocess
 
 
-@app.command()
-@_guard
+@guard
 def reprocess(status: str = typer.Option("failed", help="Which stored batches: failed, queued or stuck."),
               batch_id: list[str] | None = typer.Option(None, "--batch-id", help="Only these batches.")) -> None:
     """Re-run stored batches here, with progress (failed ones after a fix; queued or stuck ones now).
@@ -283,8 +290,7 @@ def _wait_http(url: str, timeout_s: float) -> None:
     raise CliError(f"the server did not answer at {url} within {timeout_s:g} s")
 
 
-@app.command()
-@_guard
+@guard
 def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
          passes: int = typer.Option(2, help="Passes per car over the route."),
          database: Path = typer.Option(Path("out/demo.db"), help="SQLite file of the demo (made anew)."),

@@ -1,61 +1,35 @@
-"""The ``roadahead`` command line: process drives and profiles, simulate drives.
+"""The estimator's commands of ``roadahead``: process, profile analyze, simulate, example-model.
 
-Commands
---------
-``roadahead process --model MODEL.json INPUT...``
-    One corner of one drive (an ``.npz`` file, or batch JSON files of the v1
-    contract) through :class:`estimator.pipeline.TripProcessor`: ISO 8608
-    class, Gd(n0), free waviness, IRI, octave bands and the ~100 m windows.
-``roadahead profile analyze PATH``
-    A measured longitudinal profile (distance, elevation): IRI (ASTM E1926)
-    and ISO 8608 (w = 2 fit, free-waviness fit, octave bands).
-``roadahead simulate OUT.npz``
-    A simulated drive of the thesis car over an ISO 8608 road (and, with
-    ``--batches-dir``, the same drive as batch JSON files).
-``roadahead example-model OUT.json``
-    The thesis car as a vehicle-model JSON (the body of POST /v1/vehicle-models).
-
-Bad input (missing file, bad JSON, invalid model, missing or bad arrays,
-rates out of range, too short a profile, unknown unit) exits with code 2 and
-one line on stderr, never a traceback. ``--json`` keeps stdout pure JSON;
-progress and warnings go to stderr.
-
-The numeric core is imported lazily, inside the commands, so ``--help`` is fast.
+Thin: the inputs are read and checked by :mod:`estimator.io` (its ``InputError`` becomes this
+tool's one error line, exit code 2), the work is the estimator's. The numeric core is imported
+lazily, inside the commands, so ``--help`` is fast.
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 import os
 import sys
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from datetime import datetime
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import typer
 
-__all__ = ["app", "CliError"]
+from app.cli.common import CliError, clean, dump_json, guard, warn
 
-app = typer.Typer(
-    name="roadahead",
-    help="Road roughness (ISO 8608, IRI) from a car's suspension sensors or a measured profile.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
+if TYPE_CHECKING:
+    from estimator.io import DriveInput
+
+__all__ = ["register"]
+
 profile_app = typer.Typer(help="Measured longitudinal road profiles.", no_args_is_help=True,
                           pretty_exceptions_enable=False)
-app.add_typer(profile_app, name="profile")
 
-#: The v1 contract's limits (docs/api.md, "Uploading measurement batches").
-SAMPLE_RATE_RANGE_HZ = (50.0, 5000.0)
-CORNERS = ("FL", "FR", "RL", "RR")
 OBSERVERS = ("hinf", "kalman")
 AXLES = ("front", "rear")
 CLASSES = tuple("ABCDEFGH")
@@ -63,68 +37,23 @@ CLASSES = tuple("ABCDEFGH")
 PROGRESS_MIN_S = 60.0
 
 
-class CliError(Exception):
-    """A user error: reported as one line on stderr, exit code 2."""
+def register(app: typer.Typer) -> None:
+    """Add these commands to ``app`` (the order of ``--help``: commands, then the ``profile`` group)."""
+    app.command()(process)
+    app.command()(simulate)
+    app.command("example-model")(example_model)
+    app.add_typer(profile_app, name="profile")
 
 
-def _warn(msg: str) -> None:
-    typer.echo(f"roadahead: warning: {msg}", err=True)
+@contextmanager
+def _input_errors() -> Iterator[None]:
+    """:class:`estimator.io.InputError` (a file that cannot be used) as a :class:`CliError`, its message kept."""
+    from estimator.io import InputError
 
-
-def _guard(func: Callable) -> Callable:
-    """Turn user errors into one line on stderr and exit code 2 (1 for internal errors)."""
-
-    @functools.wraps(func)
-    def wrapper(*args, **kwargs):
-        try:
-            return func(*args, **kwargs)
-        except CliError as exc:
-            typer.echo(f"roadahead: error: {_one_line(str(exc))}", err=True)
-            raise typer.Exit(2) from None
-        except KeyboardInterrupt:
-            typer.echo("roadahead: interrupted", err=True)
-            raise typer.Exit(130) from None
-        except typer.Exit:
-            raise
-        except Exception as exc:  # a bug, not the user's fault: still no traceback unless asked
-            if os.environ.get("ROADAHEAD_DEBUG"):
-                raise
-            typer.echo(f"roadahead: internal error: {type(exc).__name__}: {_one_line(str(exc))} "
-                       "(set ROADAHEAD_DEBUG=1 for the traceback)", err=True)
-            raise typer.Exit(1) from None
-
-    return wrapper
-
-
-def _one_line(text: str) -> str:
-    return " ".join(text.split())
-
-
-def _clean(obj: Any) -> Any:
-    """JSON-safe copy: numpy types to Python, non-finite floats to None."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _clean(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def _dump_json(obj: Any) -> None:
-    """``obj`` as indented JSON on stdout: numpy values as numbers, non-finite floats as null (as :func:`_clean`).
-
-    orjson: it encodes numpy arrays and scalars itself, so the result of a long drive is not walked
-    twice in Python (once by ``_clean``, once by ``json``).
-    """
-    import orjson
-
-    text = orjson.dumps(obj, option=orjson.OPT_INDENT_2 | orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS)
-    typer.echo(text.decode())
+    try:
+        yield
+    except InputError as exc:
+        raise CliError(str(exc)) from None
 
 
 #: Free memory glibc's malloc keeps at the top of its heap for ``process`` (``M_TOP_PAD``). [bytes]
@@ -179,28 +108,6 @@ def _choice(name: str, value: str, choices: tuple[str, ...], *, upper: bool = Fa
     return v
 
 
-def _existing_file(path: Path, what: str) -> Path:
-    if not path.exists():
-        raise CliError(f"{what} {path} does not exist")
-    if path.is_dir():
-        raise CliError(f"{what} {path} is a directory, a file was expected")
-    return path
-
-
-def _read_json(path: Path, what: str) -> Any:
-    _existing_file(path, what)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise CliError(f"{what} {path} is not a UTF-8 text file") from None
-    except OSError as exc:
-        raise CliError(f"{what} {path} cannot be read: {exc.strerror}") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise CliError(f"{what} {path} is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
-
-
 def _fmt_e6(x: float | None) -> str:
     return "-" if x is None else f"{x * 1e6:.1f}e-6"
 
@@ -212,322 +119,12 @@ def _fmt(x: float | None, spec: str = ".2f") -> str:
 # =========================================================================== process
 
 
-@dataclass
-class DriveInput:
-    """One corner of one drive, per-sample arrays, validated."""
-
-    source: str
-    fmt: str  # "npz" or "batch"
-    sample_rate_hz: float
-    sprung_accel_mps2: np.ndarray
-    deflection_m: np.ndarray
-    speed_mps: np.ndarray
-    damper_current_a: np.ndarray | None = None
-    damper_force_n: np.ndarray | None = None
-    lat: np.ndarray | None = None
-    lon: np.ndarray | None = None
-    heading_deg: np.ndarray | None = None
-    corner: str | None = None
-    trip_id: str | None = None
-    batches: int = 0
-    warnings: list = field(default_factory=list)
-    #: False for an .npz: its values are checked chunk by chunk as they are processed (_run_processor).
-    values_checked: bool = True
-
-    @property
-    def n_samples(self) -> int:
-        return int(self.sprung_accel_mps2.size)
-
-    @property
-    def duration_s(self) -> float:
-        return self.n_samples / self.sample_rate_hz
-
-
-def _as_1d(name: str, value: Any, where: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise CliError(f"{where}: {name} must be an array of numbers") from None
-    if arr.ndim != 1:
-        raise CliError(f"{where}: {name} must be one value per sample (1-D), shape {arr.shape} was given")
-    bad = np.flatnonzero(~np.isfinite(arr))
-    if bad.size:
-        raise CliError(f"{where}: {name} must be finite, {name}[{bad[0]}] = {float(arr[bad[0]])!r} "
-                       f"({bad.size} non-finite values)")
-    return arr
-
-
-def _equal_lengths(arrays: dict[str, np.ndarray], where: str) -> int:
-    sizes = {k: int(v.size) for k, v in arrays.items() if v is not None}
-    lengths = list(sizes.values())
-    if len(set(lengths)) > 1:
-        common = max(set(lengths), key=lengths.count)
-        odd = ", ".join(f"{k} has {n}" for k, n in sizes.items() if n != common)
-        raise CliError(f"{where}: arrays of unequal length (one value per sample is needed): {odd}, "
-                       f"the others {common}")
-    return lengths[0]
-
-
-def _check_rate(value: Any, where: str) -> float:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise CliError(f"{where}: sample_rate_hz must be a number, {value!r} was given") from None
-    if arr.size != 1 or isinstance(value, bool):
-        raise CliError(f"{where}: sample_rate_hz must be a single number")
-    fs = float(arr.reshape(-1)[0])
-    if not (math.isfinite(fs) and SAMPLE_RATE_RANGE_HZ[0] <= fs <= SAMPLE_RATE_RANGE_HZ[1]):
-        raise CliError(f"{where}: sample_rate_hz must be 50 to 5000 Hz, {fs:g} was given")
-    return fs
-
-
-def _check_gps_ranges(lat, lon, where: str) -> None:
-    """``lat`` within +-90 and ``lon`` within +-180 degrees (by their extremes: no temporary arrays)."""
-    if lat is not None and lat.size and not (-90.0 <= lat.min() and lat.max() <= 90.0):
-        raise CliError(f"{where}: lat must be -90 to 90 degrees")
-    if lon is not None and lon.size and not (-180.0 <= lon.min() and lon.max() <= 180.0):
-        raise CliError(f"{where}: lon must be -180 to 180 degrees")
-
-
-#: The .npz keys ``process`` reads (others, e.g. the ``true_*`` arrays of ``simulate --truth``, are not touched).
-NPZ_KEYS = ("sample_rate_hz", "sprung_accel_mps2", "deflection_m", "speed_mps", "damper_current_a",
-            "damper_force_n", "lat", "lon", "heading_deg")
-
-
-def _as_1d_samples(name: str, value: np.ndarray, where: str) -> np.ndarray:
-    """:func:`_as_1d` for a (memory-mapped) .npz member: its shape checked where it lies, not copied to float.
-
-    Real numbers stay in their dtype (``TripProcessor.feed`` converts each chunk); other dtypes go
-    through :func:`_as_1d`. The values of a real array are checked chunk by chunk as they are processed
-    (:func:`_check_chunk_values`), so the file is read once.
-    """
-    if value.dtype.kind not in "fiu":
-        return _as_1d(name, value, where)
-    if value.ndim != 1:
-        raise CliError(f"{where}: {name} must be one value per sample (1-D), shape {value.shape} was given")
-    return value
-
-
-def _check_chunk_values(name: str, chunk: np.ndarray, first_index: int, where: str) -> None:
-    """A chunk of a drive's array: finite samples, and ``lat``/``lon`` within +-90/+-180 degrees.
-
-    Finite by its sum first (no temporary array: a NaN or an infinity makes the sum non-finite, so a
-    finite sum means finite values; a sum that overflows is checked value by value). ``first_index``:
-    the chunk's first sample in the drive, for the message.
-    """
-    if chunk.dtype.kind == "f" and not np.isfinite(np.sum(chunk)):
-        finite = np.isfinite(chunk)
-        if not finite.all():
-            bad = np.flatnonzero(~finite)
-            raise CliError(f"{where}: {name} must be finite, {name}[{first_index + int(bad[0])}] = "
-                           f"{float(chunk[bad[0]])!r}")
-    if name == "lat" and chunk.size and not (-90.0 <= chunk.min() and chunk.max() <= 90.0):
-        raise CliError(f"{where}: lat must be -90 to 90 degrees")
-    if name == "lon" and chunk.size and not (-180.0 <= chunk.min() and chunk.max() <= 180.0):
-        raise CliError(f"{where}: lon must be -180 to 180 degrees")
-
-
-def _load_npz(path: Path) -> DriveInput:
-    """One drive from an ``.npz``: its stored arrays memory-mapped (estimator.npz_io), not read whole."""
-    from estimator.npz_io import NpzError, npz_keys, read_npz_arrays
-
-    _existing_file(path, "input")
-    where = str(path)
-    try:
-        raw = read_npz_arrays(path, keys=NPZ_KEYS)
-    except (NpzError, OSError, EOFError) as exc:
-        raise CliError(f"{where} is not a readable .npz file ({_one_line(str(exc))[:80]})") from None
-    keys = set(raw)
-    for key in ("sample_rate_hz", "sprung_accel_mps2", "deflection_m", "speed_mps"):
-        if key not in keys:
-            present = ", ".join(sorted(npz_keys(path))) or "none"
-            raise CliError(f"{where}: the key {key!r} is missing (has: {present})")
-    if "damper_current_a" not in keys and "damper_force_n" not in keys:
-        raise CliError(f"{where}: neither damper_current_a nor damper_force_n is present; one is needed")
-    fs = _check_rate(raw["sample_rate_hz"], where)
-    arrays = {k: _as_1d_samples(k, v, where) for k, v in raw.items() if k != "sample_rate_hz"}
-    if "damper_current_a" in arrays and "damper_force_n" in arrays:
-        arrays.pop("damper_current_a")
-        warnings = ["both damper_current_a and damper_force_n are present; using the measured damper_force_n"]
-    else:
-        warnings = []
-    if ("lat" in arrays) != ("lon" in arrays):
-        raise CliError(f"{where}: lat and lon must come together")
-    _equal_lengths(arrays, where)
-    return DriveInput(source=where, fmt="npz", sample_rate_hz=fs, values_checked=False,
-                      sprung_accel_mps2=arrays["sprung_accel_mps2"], deflection_m=arrays["deflection_m"],
-                      speed_mps=arrays["speed_mps"], damper_current_a=arrays.get("damper_current_a"),
-                      damper_force_n=arrays.get("damper_force_n"), lat=arrays.get("lat"),
-                      lon=arrays.get("lon"), heading_deg=arrays.get("heading_deg"), warnings=warnings)
-
-
-def _parse_time(value: Any, where: str) -> datetime:
-    if not isinstance(value, str):
-        raise CliError(f"{where}: start_time must be an RFC 3339 string, {value!r} was given")
-    try:
-        t = datetime.fromisoformat(value.replace("Z", "+00:00").replace("z", "+00:00"))
-    except ValueError:
-        raise CliError(f"{where}: start_time must be an RFC 3339 time, {value!r} was given") from None
-    if t.tzinfo is None:
-        raise CliError(f"{where}: start_time must carry a time zone (e.g. Z), {value!r} was given")
-    return t
-
-
-def _batch_files(paths: list[Path]) -> list[Path]:
-    files: list[Path] = []
-    for p in paths:
-        if p.is_dir():
-            found = sorted(q for q in p.iterdir() if q.suffix.lower() == ".json" and q.is_file())
-            if not found:
-                raise CliError(f"input directory {p} holds no .json batch files")
-            files.extend(found)
-        else:
-            files.append(_existing_file(p, "input"))
-    return files
-
-
-def _load_batches(paths: list[Path], corner: str | None) -> DriveInput:
-    files = _batch_files(paths)
-    batches: list[tuple[str, dict]] = []
-    for f in files:
-        data = _read_json(f, "input")
-        items = data if isinstance(data, list) else [data]
-        if not items:
-            raise CliError(f"{f}: the list of batches is empty")
-        for i, b in enumerate(items):
-            where = f"{f} batch {i}" if isinstance(data, list) else str(f)
-            if not isinstance(b, dict):
-                raise CliError(f"{where}: a batch must be a JSON object")
-            batches.append((where, b))
-    # -- the trip: one trip_id, seq 0, 1, 2 ... without gaps, one sample rate
-    for where, b in batches:
-        for key in ("sample_rate_hz", "corners", "gps"):
-            if key not in b:
-                raise CliError(f"{where}: {key} is missing")
-        seq = b.get("seq", 0 if len(batches) == 1 else None)
-        if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
-            raise CliError(f"{where}: seq must be a whole number >= 0, {b.get('seq')!r} was given")
-    trips = {b.get("trip_id") for _, b in batches}
-    if len(trips) > 1:
-        raise CliError(f"the batches belong to more than one trip: {sorted(map(str, trips))}; "
-                       "process one trip at a time")
-    batches.sort(key=lambda wb: wb[1].get("seq", 0))
-    seqs = [b.get("seq", 0) for _, b in batches]
-    dup = sorted({s for s in seqs if seqs.count(s) > 1})
-    if dup:
-        raise CliError(f"seq {dup[0]} appears more than once in the batches")
-    missing = sorted(set(range(seqs[0], seqs[-1] + 1)) - set(seqs))
-    if missing:
-        raise CliError(f"the trip has a gap: seq {missing[0]} is missing (seqs {seqs[0]}-{seqs[-1]} given)")
-    warnings = []
-    if seqs[0] != 0:
-        warnings.append(f"the trip starts at seq {seqs[0]}, not 0: earlier batches are missing")
-    rates = []
-    for where, b in batches:
-        rates.append(_check_rate(b["sample_rate_hz"], where))
-    if len(set(rates)) > 1:
-        raise CliError(f"the batches of one trip must share one sample_rate_hz, {sorted(set(rates))} were given")
-    fs = rates[0]
-    # -- the corner
-    for where, b in batches:
-        if not isinstance(b["corners"], dict) or not b["corners"]:
-            raise CliError(f"{where}: corners must be an object with at least one of {', '.join(CORNERS)}")
-        unknown = sorted(set(b["corners"]) - set(CORNERS))
-        if unknown:
-            raise CliError(f"{where}: unknown corner {unknown[0]!r}; corners are {', '.join(CORNERS)}")
-    if corner is None:
-        first = batches[0][1]["corners"]
-        corner = next(c for c in CORNERS if c in first)
-    for where, b in batches:
-        if corner not in b["corners"]:
-            raise CliError(f"{where}: corner {corner} is missing (has {', '.join(sorted(b['corners']))})")
-    # -- per batch arrays
-    parts: dict[str, list] = {k: [] for k in ("a", "d", "i", "f")}
-    gps_parts: dict[str, list] = {k: [] for k in ("t", "lat", "lon", "v", "hd")}
-    channel = None
-    n_before = 0
-    t0 = None
-    for where, b in batches:
-        c = b["corners"][corner]
-        cw = f"{where} corners.{corner}"
-        if not isinstance(c, dict):
-            raise CliError(f"{cw} must be an object")
-        for key in ("sprung_accel_mps2", "deflection_m"):
-            if key not in c:
-                raise CliError(f"{cw}: {key} is missing")
-        has_i, has_f = "damper_current_a" in c, "damper_force_n" in c
-        if not (has_i or has_f):
-            raise CliError(f"{cw}: neither damper_current_a nor damper_force_n is present; one is needed")
-        this = "force" if has_f else "current"
-        if channel is not None and this != channel:
-            raise CliError(f"{cw}: the trip mixes damper_current_a and damper_force_n between batches")
-        channel = this
-        arrays = {k: _as_1d(k, c[k], cw) for k in ("sprung_accel_mps2", "deflection_m",
-                                                    "damper_force_n" if has_f else "damper_current_a")}
-        n = _equal_lengths(arrays, cw)
-        if n < fs:
-            raise CliError(f"{cw}: under one second of samples ({n} at {fs:g} Hz)")
-        parts["a"].append(arrays["sprung_accel_mps2"])
-        parts["d"].append(arrays["deflection_m"])
-        parts["f" if has_f else "i"].append(arrays["damper_force_n" if has_f else "damper_current_a"])
-        # GPS: times relative to this batch's start; on the trip's sample clock
-        g = b["gps"]
-        gw = f"{where} gps"
-        if not isinstance(g, dict):
-            raise CliError(f"{gw} must be an object")
-        for key in ("t_s", "lat", "lon", "speed_mps"):
-            if key not in g:
-                raise CliError(f"{gw}: {key} is missing")
-        garr = {k: _as_1d(k, g[k], gw) for k in ("t_s", "lat", "lon", "speed_mps", "heading_deg") if k in g}
-        m = _equal_lengths(garr, gw)
-        if m < 2:
-            raise CliError(f"{gw}: fewer than two GPS fixes ({m})")
-        if np.any(np.diff(garr["t_s"]) <= 0.0):
-            k = int(np.flatnonzero(np.diff(garr["t_s"]) <= 0.0)[0])
-            raise CliError(f"{gw}: t_s must increase, t_s[{k}] = {garr['t_s'][k]!r} is followed by "
-                           f"t_s[{k + 1}] = {garr['t_s'][k + 1]!r}")
-        if np.any(garr["speed_mps"] < 0.0):
-            raise CliError(f"{gw}: speed_mps must be >= 0")
-        _check_gps_ranges(garr["lat"], garr["lon"], gw)
-        offset = n_before / fs
-        start = _parse_time(b.get("start_time"), where) if "start_time" in b else None
-        if start is not None:
-            if t0 is None:
-                t0 = start
-            elif abs((start - t0).total_seconds() - offset) > 1.0:
-                warnings.append(f"{where}: start_time is {(start - t0).total_seconds() - offset:+.1f} s off the "
-                                f"sample count; times are taken from the sample count")
-        gps_parts["t"].append(garr["t_s"] + offset)
-        gps_parts["lat"].append(garr["lat"])
-        gps_parts["lon"].append(garr["lon"])
-        gps_parts["v"].append(garr["speed_mps"])
-        gps_parts["hd"].append(garr.get("heading_deg"))
-        n_before += n
-    tg = np.concatenate(gps_parts["t"])
-    if np.any(np.diff(tg) <= 0.0):
-        raise CliError("GPS times of consecutive batches overlap (t_s beyond the batch's own samples)")
-    t = np.arange(n_before) / fs
-    speed = np.interp(t, tg, np.concatenate(gps_parts["v"]))
-    lat = np.interp(t, tg, np.concatenate(gps_parts["lat"]))
-    lon = np.interp(t, tg, np.concatenate(gps_parts["lon"]))
-    heading = None
-    if all(h is not None for h in gps_parts["hd"]):
-        hd = np.rad2deg(np.unwrap(np.deg2rad(np.concatenate(gps_parts["hd"]))))
-        heading = np.mod(np.interp(t, tg, hd), 360.0)
-    return DriveInput(
-        source=", ".join(str(f) for f in files) if len(files) <= 3 else f"{files[0]} ... ({len(files)} files)",
-        fmt="batch", sample_rate_hz=fs, sprung_accel_mps2=np.concatenate(parts["a"]),
-        deflection_m=np.concatenate(parts["d"]), speed_mps=speed,
-        damper_current_a=np.concatenate(parts["i"]) if parts["i"] else None,
-        damper_force_n=np.concatenate(parts["f"]) if parts["f"] else None,
-        lat=lat, lon=lon, heading_deg=heading, corner=corner, trip_id=next(iter(trips)),
-        batches=len(batches), warnings=warnings)
-
-
 def _load_model(path: Path):
+    from estimator.io import read_json
     from estimator.vehicle import VehicleModel, VehicleModelError
 
-    data = _read_json(path, "model")
+    with _input_errors():
+        data = read_json(path, "model")
     try:
         return VehicleModel.from_dict(data)
     except VehicleModelError as exc:
@@ -558,7 +155,7 @@ def _chain(car, sample_rate_hz: float, observer: str, design_cache: bool):
         return chain_for(car, sample_rate_hz, kind=observer), "synthesis, not cached", time.perf_counter() - t0
     from estimator.design_cache import cached_chain
 
-    chain, hit, _ = cached_chain(car, sample_rate_hz, observer, warn=_warn)
+    chain, hit, _ = cached_chain(car, sample_rate_hz, observer, warn=warn)
     return chain, "cache" if hit else "synthesis", time.perf_counter() - t0
 
 
@@ -570,22 +167,7 @@ def _run_processor(drive: DriveInput, car, *, observer: str, chunk_s: float, pro
     tp = TripProcessor(car, drive.sample_rate_hz, observer=observer, chain=chain,
                        force_measured=drive.damper_force_n is not None)
     tp.seconds["observer_design"] = design_s  # the processor was given the chain: count its making here
-    n = drive.n_samples
     step = max(1, int(round(chunk_s * drive.sample_rate_hz)))
-
-    names = ("sprung_accel_mps2", "deflection_m", "speed_mps", "damper_current_a", "damper_force_n", "lat", "lon",
-             "heading_deg")
-
-    def feed(sl):
-        chunks = {}
-        for name in names:
-            x = getattr(drive, name)
-            if x is not None:
-                chunks[name] = np.asarray(x[sl])  # a plain view of the chunk (the input may be a memmap): no copy
-                if not drive.values_checked:
-                    _check_chunk_values(name, chunks[name], sl.start, drive.source)
-        tp.feed(**chunks)
-
     if progress:
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -595,13 +177,12 @@ def _run_processor(drive: DriveInput, car, *, observer: str, chunk_s: float, pro
                       TextColumn("{task.completed:.0f}/{task.total:.0f} s of drive"),
                       TimeRemainingColumn(), console=console, transient=True) as bar:
             task = bar.add_task("process", total=drive.duration_s)
-            for i in range(0, n, step):
-                sl = slice(i, min(i + step, n))
-                feed(sl)
+            for sl, chunk in drive.chunks(step):
+                tp.feed(**chunk)
                 bar.update(task, completed=sl.stop / drive.sample_rate_hz)
     else:
-        for i in range(0, n, step):
-            feed(slice(i, min(i + step, n)))
+        for _sl, chunk in drive.chunks(step):
+            tp.feed(**chunk)
     return tp.finish(), source
 
 
@@ -647,8 +228,7 @@ def _summary(result: dict, info: dict) -> str:
     return "\n".join(lines)
 
 
-@app.command()
-@_guard
+@guard
 def process(
     inputs: list[Path] = typer.Argument(..., metavar="INPUT...",
                                          help="An .npz drive, or batch JSON file(s) of one trip "
@@ -670,6 +250,8 @@ def process(
                                            "first run for a car synthesises."),
 ) -> None:
     """Process one corner of a drive: ISO 8608 class, Gd(n0), waviness, IRI, windows."""
+    from estimator.io import CORNERS, read_batch_trip, read_npz_drive
+
     observer = _choice("--observer", observer, OBSERVERS)
     axle = None if axle is None else _choice("--axle", axle, AXLES)
     corner = None if corner is None else _choice("--corner", corner, CORNERS, upper=True)
@@ -682,24 +264,27 @@ def process(
         if len(inputs) > 1:
             raise CliError("give one .npz file, or batch JSON files, not both or several .npz")
         if corner is not None:
-            _warn("--corner applies to batch input only; ignored for .npz")
-        drive = _load_npz(npz[0])
+            warn("--corner applies to batch input only; ignored for .npz")
+        with _input_errors():
+            drive = read_npz_drive(npz[0])
     else:
-        drive = _load_batches(inputs, corner)
+        with _input_errors():
+            drive = read_batch_trip(inputs, corner)
     if drive.n_samples < drive.sample_rate_hz:
         raise CliError(f"{drive.source}: under one second of samples ({drive.n_samples} at "
                        f"{drive.sample_rate_hz:g} Hz)")
     if axle is None:
         axle = "rear" if (drive.corner or "F").startswith("R") else "front"
     for w in drive.warnings:
-        _warn(w)
+        warn(w)
     t0 = time.perf_counter()
-    result, design_source = _run_processor(drive, vehicle.axle(axle), observer=observer, chunk_s=chunk_s,
-                                           progress=_show_progress(progress, drive.duration_s),
-                                           design_cache=design_cache)
+    with _input_errors():  # an .npz's values are checked chunk by chunk as they are processed
+        result, design_source = _run_processor(drive, vehicle.axle(axle), observer=observer, chunk_s=chunk_s,
+                                               progress=_show_progress(progress, drive.duration_s),
+                                               design_cache=design_cache)
     out = result.to_dict()
-    if not as_json:  # _dump_json writes numpy values and non-finite floats itself, as _clean would
-        out = _clean(out)
+    if not as_json:  # dump_json writes numpy values and non-finite floats itself, as clean would
+        out = clean(out)
     out["seconds"]["wall"] = time.perf_counter() - t0
     info = {"source": drive.source, "format": drive.fmt, "model": vehicle.name, "axle": axle,
             "corner": drive.corner, "trip_id": drive.trip_id, "batches": drive.batches or None,
@@ -710,12 +295,12 @@ def process(
     if not result.windows:
         msg = (f"no complete 100 m window above 3 m/s in {drive.duration_s:.1f} s of drive: "
                "no ISO 8608 class or IRI")
-        _warn(msg)
+        warn(msg)
         out["warnings"] = drive.warnings + [msg]
     else:
         out["warnings"] = drive.warnings
     if as_json:
-        _dump_json(out)
+        dump_json(out)
     else:
         typer.echo(_summary(out, info))
     _freeze_at_exit()
@@ -740,6 +325,7 @@ def _analyze_profile(path: Path, elevation_unit: str, segment_m: float | None,
                      spacing_m: float | None) -> dict:
     from estimator import iri as iri_mod
     from estimator import iso8608, spectrum
+    from estimator.io import existing_file
     from estimator.profile_io import ELEVATION_UNITS_M, ProfileError, load_profile, resample_uniform
 
     if elevation_unit not in ELEVATION_UNITS_M:
@@ -747,7 +333,8 @@ def _analyze_profile(path: Path, elevation_unit: str, segment_m: float | None,
                        f"{elevation_unit!r} was given")
     if segment_m is not None and not (math.isfinite(segment_m) and segment_m > 0):
         raise CliError(f"--segment-m must be positive, {segment_m!r} was given")
-    _existing_file(path, "profile")
+    with _input_errors():
+        existing_file(path, "profile")
     try:
         x, y = load_profile(path, elevation_unit)
         xu, yu = resample_uniform(x, y, spacing_m)
@@ -831,7 +418,7 @@ def _profile_summary(r: dict) -> str:
 
 
 @profile_app.command("analyze")
-@_guard
+@guard
 def profile_analyze(
     path: Path = typer.Argument(..., help="Two columns: distance [m] and elevation (comma or whitespace)."),
     elevation_unit: str = typer.Option("m", "--elevation-unit", help="Unit of the elevation column: m or mm."),
@@ -846,9 +433,9 @@ def profile_analyze(
     """IRI and ISO 8608 (w = 2 and free-waviness fits, octave bands) of a measured profile."""
     r = _analyze_profile(path, elevation_unit, segment_m, spacing_m)
     for w in r["warnings"]:
-        _warn(w)
+        warn(w)
     if as_json:
-        _dump_json(r)
+        dump_json(r)
     else:
         typer.echo(_profile_summary(r))
 
@@ -879,8 +466,7 @@ def _start_time(text: str | None) -> str:
     return t.isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
-@app.command()
-@_guard
+@guard
 def simulate(
     out: Path = typer.Argument(..., metavar="OUT.npz", help="Where to write the drive (numpy .npz)."),
     road_class: str = typer.Option("C", "--class", help="ISO 8608 road class A-H (its geometric-mean Gd(n0))."),
@@ -901,6 +487,8 @@ def simulate(
                                    "refuses batches far in the past or future)."),
 ) -> None:
     """Simulate the thesis car (THESIS_QUARTER_CAR) over an ISO 8608 road."""
+    from estimator.io import CORNERS, SAMPLE_RATE_RANGE_HZ
+
     road_class = _choice("--class", road_class, CLASSES, upper=True)
     corner = _choice("--corner", corner, CORNERS, upper=True)
     damper_channel = _choice("--damper-channel", damper_channel, ("current", "force"))
@@ -949,8 +537,7 @@ def simulate(
         typer.echo(f"wrote {len(batches)} batches of {chunk_s:g} s (trip {trip}, corner {corner}) to {batches_dir}")
 
 
-@app.command("example-model")
-@_guard
+@guard
 def example_model(
     out: Path = typer.Argument(..., metavar="OUT.json", help="Where to write the model JSON ('-' for stdout)."),
 ) -> None:
@@ -965,25 +552,3 @@ def example_model(
         raise CliError(f"the directory of {out} does not exist")
     out.write_text(text + "\n", encoding="utf-8")
     typer.echo(f"wrote {out}: vehicle model thesis-quarter-car (front = rear = THESIS_QUARTER_CAR)")
-
-
-def _version(value: bool) -> None:
-    if value:
-        from importlib.metadata import PackageNotFoundError, version
-
-        try:
-            typer.echo(f"roadahead {version('roadahead')}")
-        except PackageNotFoundError:
-            typer.echo("roadahead (not installed)")
-        raise typer.Exit()
-
-
-@app.callback()
-def main(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Show the version."),
-) -> None:
-    """Road roughness (ISO 8608, IRI) from a car's suspension sensors or a measured profile."""
-
-
-# The service's commands (serve, worker, db, admin, reprocess, demo) register themselves on ``app``.
-from app import cli_service  # noqa: E402,F401  (after ``app`` and the helpers exist)
