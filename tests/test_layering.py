@@ -1,7 +1,12 @@
 """The estimator is usable on its own: it imports nothing from app (architecture.md)."""
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 ESTIMATOR = Path(__file__).resolve().parents[1] / "estimator"
 
@@ -18,3 +23,72 @@ def test_estimator_imports_nothing_from_app():
             offenders += [f"{path.name}: {n}" for n in names if n == "app" or n.startswith("app.")]
     assert not offenders
     assert len(list(ESTIMATOR.glob("*.py"))) >= 10
+
+
+def test_estimator_imports_no_command_line_library():
+    """The offline readers (estimator/io.py) raise their own error; the CLI turns it into its message."""
+    offenders = []
+    for path in ESTIMATOR.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module or ""]
+            offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] in ("typer", "click", "rich")]
+    assert not offenders
+
+
+# --------------------------------------------------------------------------- the CLI package
+CLI = ESTIMATOR.parent / "app" / "cli"
+
+
+def _cli_modules() -> dict[str, Path]:
+    return {("app.cli" if p.stem == "__init__" else f"app.cli.{p.stem}"): p for p in sorted(CLI.glob("*.py"))}
+
+
+def _cli_import_graph() -> dict[str, set[str]]:
+    """Which app.cli module imports which (any import statement, at module level or inside a function)."""
+    modules = _cli_modules()
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for name, path in modules.items():
+        package = name if path.stem == "__init__" else name.rsplit(".", 1)[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                graph[name] |= {a.name for a in node.names if a.name in modules}
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:  # relative: from the module's package, one level up per extra dot
+                    parts = package.split(".")
+                    base = ".".join(parts[:len(parts) - node.level + 1] + ([base] if base else []))
+                for a in node.names:
+                    target = f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base
+                    if target in modules:
+                        graph[name].add(target)
+    return graph
+
+
+def test_cli_modules_import_each_other_without_a_cycle():
+    graph = _cli_import_graph()
+    # the composition this test guards (not vacuous): the app is made of the two sets of commands
+    assert {"app.cli.estimator_commands", "app.cli.service_commands"} <= graph["app.cli"]
+    cycles = []
+
+    def visit(node: str, path: list[str]) -> None:
+        for nxt in sorted(graph[node]):
+            if nxt in path:
+                cycles.append(" -> ".join(path[path.index(nxt):] + [nxt]))
+            else:
+                visit(nxt, path + [nxt])
+
+    for start in graph:
+        visit(start, [start])
+    assert not cycles, cycles
+
+
+@pytest.mark.parametrize("module", sorted(_cli_modules()))
+def test_each_cli_module_imports_in_a_fresh_interpreter(module):
+    root = ESTIMATOR.parent
+    out = subprocess.run([sys.executable, "-c", f"import {module}"], cwd=root, capture_output=True, text=True,
+                         env=dict(os.environ, PYTHONPATH=str(root)), timeout=120, check=False)
+    assert out.returncode == 0, out.stderr
