@@ -88,7 +88,7 @@ def _freeze_at_exit() -> None:
     """At interpreter exit, move every object to gc's permanent generation before the final collections.
 
     Why: after processing, the interpreter's shutdown collections walk every object the imports made
-    (typer's and pydantic's, numpy's); :func:`gc.freeze` at exit (an atexit handler, so it runs only
+    (typer's and numpy's, the CLI's own); :func:`gc.freeze` at exit (an atexit handler, so it runs only
     when the process ends, never inside a test run that invokes the command) leaves them to be freed
     with the process. Registered once.
     """
