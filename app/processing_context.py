@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the estimator (numpy, its compiled kernels): not at the server's start
     from estimator.observer import ObserverDesign
-    from estimator.pipeline import TripProcessor
+    from estimator.trip import TripProcessor
     from estimator.vehicle import VehicleModel
 
 #: (database URL, vehicle id, trip id, corner)

@@ -143,7 +143,7 @@ def chunks(n: int, step: int):
 
 # ----------------------------------------------------------------------------- measurements
 def whole_chain(car, fs, chain, x, chunk, repeats):
-    from estimator.pipeline import TripProcessor
+    from estimator.trip import TripProcessor
 
     n = x["deflection_m"].size
     runs = []
@@ -317,24 +317,24 @@ _BUCKETS = [  # (label, file suffix, function name); cumulative times, nested en
     ("  deflection velocity: RoadChain.deflection_velocity", "chain.py", "deflection_velocity"),
     ("  damper map: DamperMap.force_n", "vehicle.py", "force_n"),
     ("  observer + rebuild: RoadChain.road", "chain.py", "road"),
-    ("spatial: pipeline._resample", "pipeline.py", "_resample"),
-    ("spatial: TripProcessor._moving_average", "pipeline.py", "_moving_average"),
-    ("windows: TripProcessor._windows_batch (all)", "pipeline.py", "_windows_batch"),
+    ("spatial: trip._resample", "trip.py", "_resample"),
+    ("spatial: TripProcessor._moving_average", "trip.py", "_moving_average"),
+    ("windows: TripProcessor._windows (all)", "trip.py", "_windows"),
     ("  Welch: spectrum.welch_displacement_psd_batch", "spectrum.py", "welch_displacement_psd_batch"),
-    ("  speed quantiles: pipeline._row_quantiles", "pipeline.py", "_row_quantiles"),
-    ("  noise tables: TripProcessor._noise_tables", "pipeline.py", "_noise_tables"),
-    ("  gains: pipeline._interp_two (compiled)", "pipeline.py", "_interp_two"),
-    ("  correction: TripProcessor._corrected_batch", "pipeline.py", "_corrected_batch"),
-    ("  ISO fits: pipeline._whittle_fits (compiled)", "pipeline.py", "_whittle_fits"),
+    ("  speed quantiles: windows._row_quantiles", "windows.py", "_row_quantiles"),
+    ("  noise tables: windows._noise_tables", "windows.py", "_noise_tables"),
+    ("  gains: windows._interp_two (compiled)", "windows.py", "_interp_two"),
+    ("  correction: windows._corrected_batch", "windows.py", "_corrected_batch"),
+    ("  ISO fits: windows._whittle_fits (compiled)", "windows.py", "_whittle_fits"),
     ("  pooling: spectrum.to_log_grid_batch", "spectrum.py", "to_log_grid_batch"),
-    ("  IRI: TripProcessor._iri_batch", "pipeline.py", "_iri_batch"),
+    ("  IRI: windows._iri_batch", "windows.py", "_iri_batch"),
     ("    of it iri.iri_m_per_km_batch", "iri.py", "iri_m_per_km_batch"),
-    ("drive result: TripProcessor.finish", "pipeline.py", "finish"),
+    ("drive result: TripProcessor.finish", "trip.py", "finish"),
 ]
 
 
 def profile_whole_chain(car, fs, chain, x, chunk, n_prof, top):
-    from estimator.pipeline import TripProcessor
+    from estimator.trip import TripProcessor
 
     sub = {k: v[:n_prof] for k, v in x.items()}
 

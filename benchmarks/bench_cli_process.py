@@ -108,7 +108,7 @@ def library_once(arrays: dict, fs: float, car, chain) -> float:
 
 def library_gps_once(arrays: dict, fs: float, car, chain) -> float:
     """The library's chain as ``library_once``, fed the GPS arrays too (as the CLI is): the same work."""
-    from estimator.pipeline import TripProcessor
+    from estimator.trip import TripProcessor
 
     n, step = arrays["deflection_m"].size, round(60.0 * fs)
     t0 = time.perf_counter()

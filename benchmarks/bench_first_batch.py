@@ -38,7 +38,7 @@ t0 = time.perf_counter()
 import numpy as np
 from estimator.chain import chain_from_design
 from estimator.observer import ObserverDesign
-from estimator.pipeline import TripProcessor
+from estimator.trip import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR as car
 t_import = time.perf_counter()
 design = ObserverDesign.from_dict(json.load(open(sys.argv[1])))

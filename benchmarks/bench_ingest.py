@@ -275,7 +275,7 @@ def prep_inputs(parsed):
 
 def baseline_estimator(trips: list[Trip]) -> dict:
     from app.batches.validation import validate_batch
-    from estimator.pipeline import TripProcessor
+    from estimator.trip import TripProcessor
     from estimator.validation import VALIDATION_CARS
 
     feed_s, build_s, samples, windows = 0.0, 0.0, 0, 0
@@ -381,9 +381,9 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
     total = _cum(st, lambda k: _is(k, "app/batches/processing.py", "process_batch"))
     from_run = lambda k: k[0].replace("\\", "/").endswith("app/batches/processing.py")  # noqa: E731
     unpack = _edge_ct(st, lambda k: _is(k, "app/batches/service.py", "load_parsed"), from_run)
-    feed = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "feed")
-                    or _is(k, "estimator/pipeline.py", "flush_windows"), from_run)
-    build = _edge_ct(st, lambda k: _is(k, "estimator/pipeline.py", "__init__"), from_run)
+    feed = _edge_ct(st, lambda k: _is(k, "estimator/trip.py", "feed")
+                    or _is(k, "estimator/trip.py", "flush_windows"), from_run)
+    build = _edge_ct(st, lambda k: _is(k, "estimator/trip.py", "__init__"), from_run)
     pickling = _edge_ct(st, lambda k: (k[0] == "~" and ("pickle.loads" in k[2] or "pickle.dumps" in k[2]))
                         or _is(k, "app/batches/trip_state.py", "dump_processor")
                         or _is(k, "app/batches/trip_state.py", "load_processor"), from_run)
@@ -490,7 +490,7 @@ def _instrument(att: Attribution):
     import app.batches.arrays as arrays
     import app.batches.processing as proc
     import app.batches.service as svc
-    from estimator.pipeline import TripProcessor
+    from estimator.trip import TripProcessor
 
     att.replace(svc, "hashlib", _Shim(hashlib, sha256=att.wrap("sha256", hashlib.sha256)))
     att.patch(arrays, "pack", "pack")

@@ -37,7 +37,7 @@ from app import migrate
 from app.batches.models import Batch
 from app.segments.models import Segment, SegmentLink
 from app.segments.service import POOL_N, PoolContext, pool_windows
-from estimator.pipeline import Window
+from estimator.windows import Window
 
 RES = 10
 STEP_M, WINDOW_M, LANE_M = 50.0, 100.0, 1.75

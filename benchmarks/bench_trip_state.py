@@ -29,7 +29,7 @@ import numpy as np
 from app.batches.trip_state import dump_processor, load_processor
 from estimator import simulate as sim
 from estimator.chain import chain_for
-from estimator.pipeline import TripProcessor
+from estimator.trip import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 
 FS_HZ, CHUNK, REPEAT, NUMBER = 500.0, 5000, 7, 200

@@ -8,8 +8,9 @@ of ``docs/method.md``:
 Kalman baseline) -> ``chain`` (the linear filter from sensors to the rebuilt
 road, run as second-order sections) -> ``spatial`` (distance, resampling) ->
 ``spectrum`` (Welch PSD) -> ``iso8608`` (classes, fits, octave bands) and
-``iri`` (ASTM E1926) -> ``pipeline`` (windows, streaming) ; ``simulate``
-makes roads, cars and sensors for tests, benchmarks and the demo.
+``iri`` (ASTM E1926) -> ``windows`` (100 m windows, corrected and classed) ->
+``trip`` (the streaming processor), composed for a whole drive by ``pipeline`` ;
+``simulate`` makes roads, cars and sensors for tests, benchmarks and the demo.
 """
 
 __version__ = "0.1.0"

@@ -1,4 +1,4 @@
-"""Types of estimator._c_windows (estimator/_c/windows.c): estimator.pipeline's resampling and window kernels."""
+"""Types of estimator._c_windows (estimator/_c/windows.c): estimator.trip's resampling, estimator.windows' kernels."""
 
 from typing import Any, TypeAlias
 

@@ -22,7 +22,7 @@ The deflection velocity ``v`` is the deflection through a band-limited
 differentiator (Butterworth low-pass times ``s``), also run as sections.
 
 Because the chain is known exactly, so is its frequency response from the
-true road to the estimate; ``estimator.pipeline`` divides the spectrum by it
+true road to the estimate; ``estimator.windows`` divides the spectrum by it
 (method.md section 3).
 
 Building a chain from a design (:func:`chain_from_design`) needs no

@@ -2,7 +2,7 @@
 
 A module of its own (numpy only) so that the service, which pools windows into
 segments and publishes the grid (``GET /v1/estimator``), reads it without
-importing the processing chain (:mod:`estimator.pipeline`, which re-exports it).
+importing the processing chain (:mod:`estimator.windows`, which pools on it).
 
 ``POOL_GRID_EDGES`` spans ISO 8608's band 0.011-2.83 cycles/m
 (``estimator.iso8608.ISO8608_BAND_CYCLES_PER_M``) in sixth-octave bins. [cycles/m]

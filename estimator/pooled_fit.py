@@ -1,7 +1,7 @@
 """The ISO 8608 fits of a pooled spectrum, compiled: what a segment's refit runs after every chunk.
 
 A segment pools its passes as two sums on the fixed grid
-``estimator.pipeline.POOL_GRID_EDGES`` (``sum weight * Gd`` and
+``estimator.pool_grid.POOL_GRID_EDGES`` (``sum weight * Gd`` and
 ``sum weight``, the weights being degrees of freedom times recency). Its
 class, ``Gd(n0)`` and waviness are refitted from them each time a chunk
 adds to them: the Whittle fits of :mod:`estimator.iso8608`
@@ -48,7 +48,7 @@ def waviness_root(nu_p: np.ndarray, xc: np.ndarray, w_lo: float, w_hi: float, w_
     """fit_free_waviness's ``w``: the score's root in ``[w_lo, w_hi]``, NaN when the score does not change
     sign there (fit_free_waviness raises). Newton steps from ``w_start`` kept inside the bracket (bisection
     otherwise), to 1e-13; brentq stops at 1e-10. common.h's ``ra_waviness_root``, which :func:`fit_pooled`
-    and ``estimator.pipeline``'s window fits run (``nu_p``: weight x PSD, ``xc``: centred log n)."""
+    and ``estimator.windows``' window fits run (``nu_p``: weight x PSD, ``xc``: centred log n)."""
     nu_p = np.ascontiguousarray(nu_p, dtype=float)
     xc = np.ascontiguousarray(xc, dtype=float)
     if nu_p.shape != xc.shape or nu_p.ndim != 1:

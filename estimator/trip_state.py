@@ -1,6 +1,6 @@
 """A trip's state between chunks as an explicit, versioned record: a small header and plain arrays.
 
-:meth:`TripProcessor.to_state <estimator.pipeline.TripProcessor.to_state>` gives ``(header, arrays)``:
+:meth:`TripProcessor.to_state <estimator.trip.TripProcessor.to_state>` gives ``(header, arrays)``:
 ``header`` a JSON-able dict (numbers, strings, booleans, lists), ``arrays`` numeric numpy arrays
 (float64, or int64 for indices). :meth:`TripProcessor.from_state` rebuilds the processor from them;
 the chain (observer, filters) and its cached tables are rebuilt from the car, the rate, the observer
@@ -13,7 +13,7 @@ header
     ``format`` (``"roadahead.trip_state"``), ``version``; what decides how the trip continues:
     ``sample_rate_hz``, ``force_measured``, ``observer`` (``kind`` and its ``weights``), ``car`` (the
     quarter car's masses and stiffnesses; its damper map in the arrays), ``config`` (the
-    :class:`~estimator.pipeline.ProcessingConfig` fields); the counters: ``samples`` (fed so far),
+    :class:`~estimator.trip.ProcessingConfig` fields); the counters: ``samples`` (fed so far),
     ``chain_samples_seen``, ``buf_start`` (grid index of the buffer's first point), ``next_window``
     (windows completed), ``resampler_next_index``, ``resampler_has_last``; ``seconds`` (time spent
     per stage, carried for the trip's totals).
@@ -47,8 +47,8 @@ from .observer import ObserverWeights
 from .spatial import SpatialResampler
 from .vehicle import DamperMap, QuarterCar, VehicleModelError
 
-if TYPE_CHECKING:  # pipeline imports this module lazily
-    from .pipeline import TripProcessor
+if TYPE_CHECKING:  # trip imports this module lazily
+    from .trip import TripProcessor
 
 __all__ = ["STATE_FORMAT", "STATE_VERSION", "TripStateError", "processor_from_state", "processor_state"]
 
@@ -146,7 +146,7 @@ def _int(header: dict, name: str) -> int:
 
 def processor_from_state(cls, header: dict, arrays: dict, *, car: QuarterCar | None = None,
                          chain: RoadChain | None = None) -> TripProcessor:
-    """The processor a record describes (``cls``: :class:`~estimator.pipeline.TripProcessor`).
+    """The processor a record describes (``cls``: :class:`~estimator.trip.TripProcessor`).
 
     ``car``: the car the caller expects the trip to continue on; the record's must be that one
     (then it is used, not rebuilt). ``chain``: the chain to continue on (else ``chain_for`` the
@@ -168,9 +168,7 @@ def processor_from_state(cls, header: dict, arrays: dict, *, car: QuarterCar | N
         raise TripStateError(f"header: {type(exc).__name__}: {exc}") from None
     if not isinstance(force_measured, bool):
         raise TripStateError(f"force_measured must be true or false, {force_measured!r} was given")
-    from .pipeline import (
-        ProcessingConfig,  # pipeline imports this module: here, not at the top
-    )
+    from .trip import ProcessingConfig  # trip imports this module: here, not at the top
 
     weights = _dataclass_of(ObserverWeights, observer.get("weights"), "observer.weights")
     config = _dataclass_of(ProcessingConfig, header.get("config"), "config")

@@ -26,7 +26,8 @@ import numpy as np
 from . import iri as iri_mod
 from . import simulate as sim
 from .iso8608 import class_index
-from .pipeline import ProcessingConfig, process_drive
+from .pipeline import process_drive
+from .trip import ProcessingConfig
 from .vehicle import THESIS_QUARTER_CAR, DamperMap, QuarterCar
 
 __all__ = ["VALIDATION_CARS", "Case", "run_case", "accuracy_cases", "summarize"]

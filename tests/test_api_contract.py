@@ -473,7 +473,7 @@ SENTINEL_DEFLECTION_M = 0.0123456789
 
 def test_a_batch_failing_in_processing_ends_failed_readably_others_go_on_and_a_rerun_after_the_fix_is_done(
         client, world, monkeypatch):
-    from estimator.pipeline import TripProcessor
+    from estimator.trip import TripProcessor
 
     real_feed = TripProcessor.feed
 

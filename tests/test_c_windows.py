@@ -1,8 +1,9 @@
-"""estimator._c_windows, the compiled kernels of estimator.pipeline, against their numpy references.
+"""estimator._c_windows, the compiled kernels of estimator.trip and estimator.windows, against numpy.
 
-Each wrapper in estimator.pipeline claims numpy's arithmetic: ``_resample`` is ``SpatialResampler.feed``
-and ``np.interp``, ``_chord_removed`` is ``z - np.linspace(...)``, ``_interp_two`` is ``np.interp``,
-``_slope_moments`` is ``mean`` (numpy's pairwise sum); checked here bit for bit on random inputs.
+Each wrapper (``trip._resample``, the others in ``windows``) claims numpy's arithmetic: ``_resample`` is
+``SpatialResampler.feed`` and ``np.interp``, ``_chord_removed`` is ``z - np.linspace(...)``, ``_interp_two``
+is ``np.interp``, ``_slope_moments`` is ``mean`` (numpy's pairwise sum); checked here bit for bit on random
+inputs.
 ``_whittle_fits`` is held bit for bit to a plain-Python transcription (libm's log, exp and pow, as the
 kernel) and to iso8608's fits within their root tolerance. A buffer shorter than the sizes given must
 raise ValueError, never touch memory.
@@ -16,7 +17,7 @@ import math
 import numpy as np
 import pytest
 
-from estimator import _c_windows, iso8608, pipeline
+from estimator import _c_windows, iso8608, trip, windows
 from estimator.spatial import SpatialResampler
 
 
@@ -43,7 +44,7 @@ def test_resample_is_feed_and_interp(kind, chunk):
     res, ref = SpatialResampler(0.05, 2.0), SpatialResampler(0.05, 2.0)
     for s0 in range(0, total, chunk):
         vv, yy = v[s0:s0 + chunk], road[s0:s0 + chunk]
-        z, tg, vg = pipeline._resample(res, s0, fs, vv, yy)
+        z, tg, vg = trip._resample(res, s0, fs, vv, yy)
         t = (s0 + np.arange(vv.size)) / fs
         g, z_ref, tg_ref = ref.feed(t, vv, yy)
         vg_ref = np.interp(tg_ref, t, vv) if g.size else np.empty(0)
@@ -54,14 +55,14 @@ def test_resample_is_feed_and_interp(kind, chunk):
 def test_resample_non_finite_speed_goes_through_feed():
     res, ref = SpatialResampler(0.05, 2.0), SpatialResampler(0.05, 2.0)
     v = np.full(100, 20.0)
-    pipeline._resample(res, 0, 100.0, v, np.zeros(100))
+    trip._resample(res, 0, 100.0, v, np.zeros(100))
     ref.feed(np.arange(100) / 100.0, v, np.zeros(100))
     v[50] = np.nan
     t = (100 + np.arange(100)) / 100.0
     with pytest.raises(ValueError) as want:
         copy.deepcopy(ref).feed(t, v, np.zeros(100))
     with pytest.raises(ValueError) as got:
-        pipeline._resample(res, 100, 100.0, v, np.zeros(100))
+        trip._resample(res, 100, 100.0, v, np.zeros(100))
     assert str(got.value) == str(want.value)
 
 
@@ -75,7 +76,7 @@ def test_chord_removed_is_z_minus_linspace(shape, variant):
     if variant == "denormal":
         z *= 1e-310
     out = np.empty(shape)
-    pipeline._chord_removed(z, out)
+    windows._chord_removed(z, out)
     assert _same(out, z - np.linspace(z[:, 0], z[:, -1], shape[1], axis=1))
 
 
@@ -98,7 +99,7 @@ def test_interp_two_is_np_interp(seed):
     fps = table[:, j0:j1].copy()
     sps = (fps[:, 1:] - fps[:, :-1]) / (xp[1:] - xp[:-1])[j0:j1 - 1]
     out, outs = np.empty(lf.shape), np.empty(lf.shape)
-    pipeline._interp_two(lf, xp, fp, (fp[1:] - fp[:-1]) / (xp[1:] - xp[:-1]), fps, sps, j0, out, outs)
+    windows._interp_two(lf, xp, fp, (fp[1:] - fp[:-1]) / (xp[1:] - xp[:-1]), fps, sps, j0, out, outs)
     for w in range(nw):
         assert _same(out[w], np.interp(lf[w], xp, fp))
         assert _same(outs[w], np.interp(lf[w], xp, table[w]))
@@ -112,7 +113,7 @@ def test_interp_two_edge_columns_only():
     for lf, j_off, cols in ((np.array([[[1.0, 1.5, 3.0]]]), 10, slice(10, 11)),
                             (np.array([[[-2.0, -1.0, 0.0]]]), 0, slice(0, 1))):
         out, outs = np.empty(lf.shape), np.empty(lf.shape)
-        pipeline._interp_two(lf, xp, fp, sp, row[None, cols], np.empty((1, 0)), j_off, out, outs)
+        windows._interp_two(lf, xp, fp, sp, row[None, cols], np.empty((1, 0)), j_off, out, outs)
         assert _same(out[0], np.interp(lf[0], xp, fp)) and _same(outs[0], np.interp(lf[0], xp, row))
 
 
@@ -122,7 +123,7 @@ def test_interp_two_column_outside_the_table_raises():
     fps = np.zeros((1, 4))
     lf = np.full((1, 1, 1), 0.95)  # needs column 9, the table holds 0..3
     with pytest.raises(ValueError, match="column"):
-        pipeline._interp_two(lf, xp, fp, np.diff(fp) / np.diff(xp), fps, np.zeros((1, 3)), 0,
+        windows._interp_two(lf, xp, fp, np.diff(fp) / np.diff(xp), fps, np.zeros((1, 3)), 0,
                              np.empty(lf.shape), np.empty(lf.shape))
 
 
@@ -133,7 +134,7 @@ def test_slope_moments_are_numpy_means(seed):
     i0 = rng.integers(0, ss.size + 1, 30)
     i1 = np.clip(i0 + rng.integers(-5, 1200, 30), 0, ss.size)
     m1, m2 = np.full(30, 7.0), np.full(30, 9.0)
-    pipeline._slope_moments(ss, i0, i1, m1, m2)
+    windows._slope_moments(ss, i0, i1, m1, m2)
     for i in range(30):
         sel = ss[i0[i]:i1[i]]
         if sel.size:
@@ -204,7 +205,7 @@ def test_whittle_fits(seed):
     gd[0, 2:] = np.nan  # too few bins
     out = np.empty((rows, 5))
     n0, w_fixed = iso8608.N0_CYCLES_PER_M, iso8608.ISO8608_WAVINESS
-    pipeline._whittle_fits(n, gd, n0, 0.0, 6.0, w_fixed, out)
+    windows._whittle_fits(n, gd, n0, 0.0, 6.0, w_fixed, out)
     for r in range(rows):
         ref = _whittle_row_reference(n, gd[r], n0, 0.0, 6.0, w_fixed)
         assert _same(out[r], np.array(ref)), r
@@ -255,10 +256,10 @@ def test_short_buffers_raise_value_error():
 def test_wrappers_refuse_outputs_they_cannot_write():
     z = np.zeros((3, 4))
     with pytest.raises(TypeError):
-        pipeline._chord_removed(z, np.zeros((3, 4), dtype=np.float32))
+        windows._chord_removed(z, np.zeros((3, 4), dtype=np.float32))
     with pytest.raises(TypeError):
-        pipeline._chord_removed(z, np.zeros((4, 3)).T)
+        windows._chord_removed(z, np.zeros((4, 3)).T)
     with pytest.raises(ValueError):
-        pipeline._chord_removed(z, np.zeros((3, 5)))
+        windows._chord_removed(z, np.zeros((3, 5)))
     with pytest.raises(TypeError):
-        pipeline._whittle_fits(np.ones(4), np.ones((2, 4)), 0.1, 0.0, 6.0, 2.0, np.zeros((2, 5), dtype=np.float32))
+        windows._whittle_fits(np.ones(4), np.ones((2, 4)), 0.1, 0.0, 6.0, 2.0, np.zeros((2, 5), dtype=np.float32))

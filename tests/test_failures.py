@@ -28,7 +28,7 @@ from app.db import storage_fault, transient_cause, utcnow
 from app.settings import Settings
 from estimator import simulate as sim
 from estimator.observer import SynthesisError
-from estimator.pipeline import TripProcessor
+from estimator.trip import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR
 
 TIMEOUT_MESSAGE = "H-infinity synthesis did not finish within 30 s"  # estimator.observer's own wording

@@ -19,7 +19,7 @@ from estimator.observer import (
     quarter_car_plant,
     synthesis_count,
 )
-from estimator.pipeline import TripProcessor
+from estimator.trip import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from estimator import simulate as sim
-from estimator.pipeline import ProcessingConfig, TripProcessor, process_drive
+from estimator.pipeline import process_drive
+from estimator.trip import ProcessingConfig, TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 
 
@@ -144,7 +145,7 @@ def _thinned_fixes(t, lat, lon, hd):
 def test_window_positions_are_the_per_window_interpolation_bit_for_bit(drive, chunk, heading, gps_clock):
     """The fixes kept (read thinned, not copied whole) and every window's position interpolated for all
     windows at once equal what thinning all the fixes and interpolating window by window gave."""
-    from estimator.pipeline import _circular_interp
+    from reference_windows import _circular_interp
 
     fs, n = drive.sample_rate_hz, drive.n_samples
     lat, lon, hd = drive.gps.at(drive.time_s)
@@ -179,7 +180,7 @@ def test_gps_of_another_length_is_refused():
 
 
 def test_sorted_distinct_is_np_unique():
-    from estimator.pipeline import _sorted_distinct
+    from estimator.windows import _sorted_distinct
 
     rng = np.random.default_rng(8)
     for x in (np.empty(0), np.array([3.0]), np.repeat(rng.uniform(0, 5, 40), 3), np.fft.rfftfreq(2000, 0.05),

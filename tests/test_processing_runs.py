@@ -138,7 +138,7 @@ def test_runs_write_the_rows_of_one_by_one(processed, table):
 def test_a_run_whose_windows_fail_processes_its_first_chunk_alone(tmp_path, monkeypatch):
     """The run's windows are computed together at its end; if that fails, the first chunk is processed
     alone from the stored state and the rest go back to the queue (then processed as usual)."""
-    from estimator.pipeline import TripProcessor
+    from estimator.trip import TripProcessor
 
     passes, _joins = simulate_fleet(sections=SECTIONS, passes_per_car=1, seed=3)
     uploads = [(passes[0].car_name, b) for b in passes[0].batches]

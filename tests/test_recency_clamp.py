@@ -17,7 +17,7 @@ from app.db import Database
 from app.segments.models import Segment, SegmentPass
 from app.segments.service import POOL_N, pool_windows
 from app.vehicles.models import Vehicle, VehicleModelRow
-from estimator.pipeline import Window
+from estimator.windows import Window
 
 LAT, LON, HEADING_DEG = 57.7, 11.97, 45.0
 

@@ -27,7 +27,7 @@ from app.batches.validation import validate_batch
 from app.db import Database, utcnow
 from app.settings import Settings
 from estimator import simulate as sim
-from estimator.pipeline import TripProcessor
+from estimator.trip import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR
 
 CORNERS = ("FL", "RR")

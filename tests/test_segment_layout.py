@@ -24,13 +24,13 @@ from app.batches.models import Batch
 from app.segments import key
 from app.segments.models import Segment, SegmentAtom, SegmentLink, SegmentPass
 from app.segments.service import POOL_N, PoolContext, pool_windows
-from estimator.pipeline import Window
+from estimator.windows import Window
 
 RES = 10
 LAT0, LON0 = 57.70, 11.97
 ROAD_LENGTH_M = 1500.0
 ROAD_RADIUS_M = 1500.0  # a gentle curve: the heading turns 57 deg along the road
-STEP_M = 50.0  # window step (estimator.pipeline.PipelineConfig)
+STEP_M = 50.0  # window step (estimator.trip.ProcessingConfig)
 WINDOW_M = 100.0
 LANE_M = 1.75  # half a lane: each direction keeps right of the centre line
 M_PER_DEG_LAT = 111_320.0

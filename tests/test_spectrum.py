@@ -217,7 +217,7 @@ def test_grid_and_synthesis_reject_bad_arguments():
 def test_to_log_grid_batch_is_to_log_grid_row_by_row_bit_for_bit():
     """Each row of the batch equals to_log_grid of that row's used bins, and does not depend on its batch."""
     from estimator import spectrum
-    from estimator.pipeline import POOL_GRID_EDGES
+    from estimator.pool_grid import POOL_GRID_EDGES
 
     rng = np.random.default_rng(0)
     z = rng.normal(0, 0.01, (6, 2000))

@@ -128,7 +128,7 @@ def test_cli_process_imports_no_jit_and_no_scipy_signal(short_drive, tmp_path):
     cache = {"ROADAHEAD_CACHE_DIR": str(tmp_path / "cache")}
     _all_modules_after(run, **cache)
     loaded = _all_modules_after(run, **cache)
-    assert "estimator.pipeline" in loaded and set(KERNELS) <= loaded  # it processed
+    assert "estimator.trip" in loaded and set(KERNELS) <= loaded  # it processed
     assert not _forbidden(loaded), _forbidden(loaded)
 
 
@@ -139,7 +139,7 @@ def test_cli_process_imports_no_pydantic(short_drive, tmp_path):
            f"{str(short_drive / 'model.json')!r}, {str(short_drive / 'drive.npz')!r}]\n"
            "try:\n    app()\nexcept SystemExit as exc:\n    assert not exc.code, exc.code\n")
     loaded = _all_modules_after(run, ROADAHEAD_CACHE_DIR=str(tmp_path / "cache"))
-    assert "estimator.pipeline" in loaded  # it processed
+    assert "estimator.trip" in loaded  # it processed
     assert not any(m == "pydantic" or m.startswith("pydantic.") for m in loaded)
 
 
@@ -151,7 +151,7 @@ import json
 import numpy as np
 from estimator.chain import chain_from_design
 from estimator.observer import ObserverDesign
-from estimator.pipeline import TripProcessor
+from estimator.trip import TripProcessor
 from estimator.vehicle import VehicleModel
 car = VehicleModel.from_dict(json.load(open({str(short_drive / 'model.json')!r}))).axle("front")
 design = ObserverDesign.from_dict(json.load(open({str(short_drive / 'design.json')!r})))

@@ -8,7 +8,7 @@ import pytest
 
 from estimator import simulate as sim
 from estimator.chain import chain_for
-from estimator.pipeline import TripProcessor
+from estimator.trip import TripProcessor
 from estimator.trip_state import STATE_VERSION, TripStateError
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 

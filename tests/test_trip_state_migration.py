@@ -155,15 +155,11 @@ def test_the_migrations_unpickler_refuses_any_other_callable_before_calling_it(t
 
 def test_the_stand_ins_run_no_estimator_code():
     """The allowed estimator names load as inert stand-ins, so a crafted one calls nothing of the project."""
-    import estimator.pipeline as pl
-
     m = _migration()
-
-    class Crafted:
-        def __reduce__(self):
-            return pl.TripProcessor, ("not a car", "not a rate")
-
-    obj = m.restricted_loads(pickle.dumps(Crafted()))
+    # estimator.pipeline.TripProcessor("not a car", "not a rate"), by the name the stored pickles hold
+    # (written by hand, protocol 0: pickling the class itself would name estimator.trip)
+    crafted = b"cestimator.pipeline\nTripProcessor\n(Vnot a car\nVnot a rate\ntR."
+    obj = m.restricted_loads(crafted)
     assert isinstance(obj, m._Stand) and obj.args == ("not a car", "not a rate")
     with pytest.raises(m.StateRefused, match="not the state of a TripProcessor|expected a"):
-        m.record_of_pickle(pickle.dumps(Crafted()))
+        m.record_of_pickle(crafted)

@@ -73,8 +73,9 @@ from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
 
 if TYPE_CHECKING:  # the estimator (numpy, its kernels) is imported by the first batch, not at the server's start
-    from estimator.pipeline import TripProcessor, Window
+    from estimator.trip import TripProcessor
     from estimator.vehicle import VehicleModel
+    from estimator.windows import Window
 
 log = logging.getLogger("roadahead.worker")
 
@@ -481,7 +482,7 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
         if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
             tp = None
         if tp is None:
-            from estimator.pipeline import TripProcessor
+            from estimator.trip import TripProcessor
 
             tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None, chain=chain)
         t_before = tp.samples / fs
@@ -554,7 +555,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     tps: dict[str, TripProcessor] = {}
     chunks: list[ChunkResult] = []
     failed, failure = None, None  # the chunk that ended the run, and why
-    defer = len(run) > 1  # a run's windows computed together at its end (estimator.pipeline: feed, defer_windows)
+    defer = len(run) > 1  # a run's windows computed together at its end (estimator.trip: feed, defer_windows)
 
     def compute(batch, defer_windows: bool) -> ChunkResult:
         return _compute(s=s, model=model, batch=batch, tps=tps, continue_state=continue_state, states=states,

@@ -23,7 +23,7 @@ import numpy as np
 import orjson
 
 from estimator.chain import RoadChain
-from estimator.pipeline import TripProcessor
+from estimator.trip import TripProcessor
 from estimator.trip_state import TripStateError
 from estimator.vehicle import QuarterCar
 

@@ -34,7 +34,7 @@ class _Pooled:
     lon_sum: Mapped[float] = mapped_column(Float, default=0.0)
     n_windows: Mapped[int] = mapped_column(Integer, default=0)
     length_m: Mapped[float] = mapped_column(Float, default=0.0)
-    # pooled PSD on estimator.pipeline.POOL_GRID_EDGES: sum of weight * value, and sum of weights
+    # pooled PSD on estimator.pool_grid.POOL_GRID_EDGES: sum of weight * value, and sum of weights
     psd_wsum: Mapped[list] = mapped_column(JSON)
     psd_w: Mapped[list] = mapped_column(JSON)
     iri_wsum: Mapped[float] = mapped_column(Float, default=0.0)

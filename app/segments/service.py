@@ -15,7 +15,7 @@ nothing of the batches tables.
 Atom ids are stable (an id never changes) and shard by cell.
 
 Pooling. Each window adds its PSD, on the fixed log grid
-``estimator.pipeline.POOL_GRID_EDGES``, with weight ``dof * exp((t - t0)/tau)``
+``estimator.pool_grid.POOL_GRID_EDGES``, with weight ``dof * exp((t - t0)/tau)``
 (``tau`` = ``ROADAHEAD_RECENCY_TAU_DAYS``): a sum, so pooling is commutative
 and segments merge by adding; recent passes weigh more. The class, Gd(n0) and
 waviness are refitted from the pooled spectrum (Whittle fits of
@@ -51,7 +51,7 @@ from estimator import iso8608
 from estimator.pool_grid import POOL_GRID_EDGES
 
 if TYPE_CHECKING:  # the processing chain (numpy, its kernels) stays off the service's start path
-    from estimator.pipeline import Window
+    from estimator.windows import Window
 
 #: Road ahead matches a car to a segment whose mean heading is within this of its own. [deg]
 HEADING_MATCH_DEG = 60.0
