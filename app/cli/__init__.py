@@ -4,7 +4,7 @@ Commands
 --------
 ``roadahead process --model MODEL.json INPUT...``
     One corner of one drive (an ``.npz`` file, or batch JSON files of the v1
-    contract) through :class:`estimator.pipeline.TripProcessor`: ISO 8608
+    contract) through :class:`estimator.trip.TripProcessor`: ISO 8608
     class, Gd(n0), free waviness, IRI, octave bands and the ~100 m windows.
 ``roadahead profile analyze PATH``
     A measured longitudinal profile (distance, elevation): IRI (ASTM E1926)

@@ -161,7 +161,7 @@ def _chain(car, sample_rate_hz: float, observer: str, design_cache: bool):
 
 def _run_processor(drive: DriveInput, car, *, observer: str, chunk_s: float, progress: bool,
                    design_cache: bool = True):
-    from estimator.pipeline import TripProcessor
+    from estimator.trip import TripProcessor
 
     chain, source, design_s = _chain(car, drive.sample_rate_hz, observer, design_cache)
     tp = TripProcessor(car, drive.sample_rate_hz, observer=observer, chain=chain,

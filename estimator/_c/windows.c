@@ -1,9 +1,10 @@
 /* estimator._c_windows: RoadAhead's compiled windows kernels (see common.h for the conventions).
  *
- * The kernels of estimator.pipeline: the spatial resampling (two passes: the distances, then the grid
- * points, so that the caller allocates the outputs once their number is known), the chord removal,
+ * The kernels of estimator.trip and estimator.windows: the spatial resampling (two passes: the
+ * distances, then the grid points, so that the caller allocates the outputs once their number is
+ * known), the chord removal,
  * the two interpolations of the batched windows, the slope moments and the Whittle fits, each with
- * the arithmetic, in the same order, that its wrapper in estimator.pipeline documents.
+ * the arithmetic, in the same order, that its wrapper in estimator.trip or estimator.windows documents.
  */
 #include "common.h"
 
@@ -455,7 +456,7 @@ done:
 }
 
 /* whittle_fits(n, m, gd, nr, n0, w_lo, w_hi, w_fixed, out): per row of gd (nr, m), on its finite bins,
- * out[r] = (bins, Gd(n0) at w_fixed, free w, free Gd(n0), status) as estimator.pipeline._whittle_fits. */
+ * out[r] = (bins, Gd(n0) at w_fixed, free w, free Gd(n0), status) as estimator.windows._whittle_fits. */
 static PyObject *whittle_fits(PyObject *self, PyObject *args)
 {
     Py_buffer bn = {0}, bgd = {0}, bo = {0};
