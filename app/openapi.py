@@ -163,7 +163,7 @@ def static_operations(app: FastAPI) -> dict:
 
 def build_openapi(app: FastAPI) -> dict:
     """The whole document: FastAPI's, the batch body (``BatchIn``), the static files, then :func:`make_true`."""
-    from app.batches.schemas import BatchIn
+    from app.contract.schemas import BatchIn
 
     schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
     comps = schema.setdefault("components", {}).setdefault("schemas", {})

@@ -274,7 +274,7 @@ def prep_inputs(parsed):
 
 
 def baseline_estimator(trips: list[Trip]) -> dict:
-    from app.batches.validation import validate_batch
+    from app.contract.validation import validate_batch
     from estimator.trip import TripProcessor
     from estimator.validation import VALIDATION_CARS
 
@@ -300,7 +300,7 @@ def baseline_estimator(trips: list[Trip]) -> dict:
 
 
 def baseline_decode(trips: list[Trip], *, gz: bool, repeats: int = 3) -> dict:
-    from app.batches.validation import validate_batch
+    from app.contract.validation import validate_batch
 
     bodies = [gzip.compress(b, compresslevel=6) if gz else b for tr in trips for b in tr.plain]
     samples = sum(n for tr in trips for n in tr.samples)
@@ -331,7 +331,7 @@ def baseline_store_encode(trips: list[Trip]) -> dict:
     """What storing costs besides the database: sha256 of the body and packing the arrays; and, for
     comparison, gzip.compress(level 1) of the plain body (the store form before packed arrays)."""
     from app.batches.arrays import pack
-    from app.batches.validation import validate_batch
+    from app.contract.validation import validate_batch
 
     samples = sum(n for tr in trips for n in tr.samples)
     t_pack = t_sha = t_gz = 0.0
@@ -413,7 +413,7 @@ def accept_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, float]
     gunzip = _edge_ct(st, lambda k: _is(k, "gzip.py", "decompress"), from_acc)
     loads = _edge_ct(st, lambda k: _is(k, "app/batches/service.py", "decode_json")
                      or (k[0] == "~" and "orjson.loads" in k[2]), from_acc)
-    validation = _edge_ct(st, lambda k: _is(k, "app/batches/validation.py", "validate_batch"), from_acc)
+    validation = _edge_ct(st, lambda k: _is(k, "app/contract/validation.py", "validate_batch"), from_acc)
     sha = _edge_ct(st, lambda k: k[0] == "~" and "sha256" in k[2], from_store)
     packing = _edge_ct(st, lambda k: _is(k, "app/batches/arrays.py", "pack"), from_store)
     db = _edge_ct(st, _in_sqlalchemy, _in_app)
@@ -519,7 +519,7 @@ def _instrument(att: Attribution):
 def _accept_one(session, vehicle_id, body, gz, att: Attribution | None = None):
     """What ``POST /v1/batches`` does after reading the body (mirrors app.batches.router.post_batch)."""
     import app.batches.service as svc
-    from app.batches.validation import validate_batch
+    from app.contract.validation import validate_batch
 
     w = (lambda c, f: att.wrap(c, f)) if att else (lambda c, f: f)
     raw = w("gunzip", gzip.decompress)(body) if gz else body

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from app.batches.arrays import is_packed, pack, unpack
-from app.batches.validation import validate_batch
+from app.contract.validation import validate_batch
 from estimator.simulate import iso8608_road, simulate_drive
 from estimator.vehicle import THESIS_QUARTER_CAR
 

@@ -8,8 +8,8 @@ from typer.testing import CliRunner
 
 from app.batches.models import Batch
 from app.batches.service import store_batch
-from app.batches.validation import validate_batch
 from app.cli import app
+from app.contract.validation import validate_batch
 from app.db import Database
 from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR

@@ -23,7 +23,7 @@ from app.batches.models import Batch
 from app.batches.processing import process_batch
 from app.batches.retry import retry_delay_s
 from app.batches.service import store_batch
-from app.batches.validation import validate_batch
+from app.contract.validation import validate_batch
 from app.db import storage_fault, transient_cause, utcnow
 from app.settings import Settings
 from estimator import simulate as sim

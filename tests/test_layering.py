@@ -92,3 +92,27 @@ def test_each_cli_module_imports_in_a_fresh_interpreter(module):
     out = subprocess.run([sys.executable, "-c", f"import {module}"], cwd=root, capture_output=True, text=True,
                          env=dict(os.environ, PYTHONPATH=str(root)), timeout=120, check=False)
     assert out.returncode == 0, out.stderr
+
+
+# --------------------------------------------------------------------------- the v1 contract
+CONTRACT = ESTIMATOR.parent / "app" / "contract"
+#: What app/contract may import from the project: itself and the storable-input helpers (no domain, no database).
+CONTRACT_MAY_IMPORT = ("app.contract", "app.inputs")
+
+
+def test_contract_imports_no_domain_nor_the_database():
+    offenders = []
+    for path in sorted(CONTRACT.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                # relative imports stay inside app.contract; absolute ones are checked by name
+                names = [] if node.level else [node.module or ""]
+            top = ("app", "estimator", "sqlalchemy", "alembic", "fastapi", "celery")
+            offenders += [f"{path.name}: {n}" for n in names
+                          if n.split(".")[0] in top and not any(n == m or n.startswith(m + ".")
+                                                                for m in CONTRACT_MAY_IMPORT)]
+    assert len(list(CONTRACT.glob("*.py"))) >= 3  # not vacuous: the package is there
+    assert not offenders, offenders

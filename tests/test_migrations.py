@@ -88,7 +88,7 @@ def test_0003_keeps_gzip_bodies_readable_and_downgrades_packed_ones_to_gzip_json
 
     from app.batches.arrays import pack
     from app.batches.service import load_parsed
-    from app.batches.validation import parse_rfc3339, validate_batch
+    from app.contract.validation import parse_rfc3339, validate_batch
     from estimator.simulate import iso8608_road, simulate_drive
     from estimator.vehicle import THESIS_QUARTER_CAR
 

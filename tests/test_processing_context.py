@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from app.batches import processing
 from app.batches.processing import process_batch
 from app.batches.service import store_batch
-from app.batches.validation import validate_batch
+from app.contract.validation import validate_batch
 from app.processing_context import (
     DesignMemo,
     ProcessingContext,

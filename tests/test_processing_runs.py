@@ -25,7 +25,7 @@ from app import migrate
 from app.batches.models import Batch
 from app.batches.processing import process_batch
 from app.batches.service import store_batch
-from app.batches.validation import validate_batch
+from app.contract.validation import validate_batch
 from app.db import Database
 from app.fleet import car_models, simulate_fleet
 from app.settings import Settings

@@ -23,7 +23,7 @@ from app.batches.models import Batch
 from app.batches.processing import process_batch
 from app.batches.service import store_batch
 from app.batches.trip_state import load_processor
-from app.batches.validation import validate_batch
+from app.contract.validation import validate_batch
 from app.db import Database, utcnow
 from app.settings import Settings
 from estimator import simulate as sim

@@ -27,7 +27,7 @@ from app.batches.models import Batch
 from app.batches.processing import process_batch
 from app.batches.service import store_batch
 from app.batches.trip_state import MAGIC, load_processor, unpack
-from app.batches.validation import validate_batch
+from app.contract.validation import validate_batch
 from app.db import Database
 from app.settings import Settings
 from app.vehicles.models import Vehicle

@@ -1,11 +1,11 @@
-"""The sample-array check of app/batches/validation.py: JSON numbers only, named by index when not."""
+"""The sample-array check of app/contract/validation.py: JSON numbers only, named by index when not."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from app.batches.validation import _array
+from app.contract.validation import _array
 
 
 def check(value):

@@ -22,7 +22,7 @@ from app import migrate
 from app.batches.models import Batch
 from app.batches.processing import PROCESSORS, process_batch
 from app.batches.service import store_batch
-from app.batches.validation import validate_batch
+from app.contract.validation import validate_batch
 from app.db import Database, make_engine
 from app.fleet import simulate_fleet
 from app.settings import Settings

@@ -25,13 +25,12 @@ import struct
 import numpy as np
 import orjson
 
-from app.batches.validation import Corner, ParsedBatch, parse_rfc3339
+from app.contract.constants import CORNER_KEYS, GPS_KEYS
+from app.contract.validation import Corner, ParsedBatch, parse_rfc3339
 
 MAGIC = b"RAB1"
 _LEN = struct.Struct("<I")
 _F8 = np.dtype("<f8")
-GPS_KEYS = ("t_s", "lat", "lon", "speed_mps", "heading_deg")
-CORNER_KEYS = ("sprung_accel_mps2", "deflection_m", "damper_current_a", "damper_force_n")
 
 
 def is_packed(blob: bytes) -> bool:

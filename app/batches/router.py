@@ -24,7 +24,7 @@ from fastapi.responses import JSONResponse
 from app.batches import service
 from app.batches.schemas import BatchAccepted, BatchList, BatchOut
 from app.batches.service import decode_json
-from app.batches.validation import BatchInvalid, ClockBounds, validate_batch
+from app.contract.validation import BatchInvalid, ClockBounds, validate_batch
 from app.db import utcnow
 from app.deps import AdminDep, PrincipalDep, SessionDep, VehicleDep
 from app.inputs import StoredText

@@ -1,40 +1,10 @@
-"""The batch body as the OpenAPI document shows it (validated by ``validation.py``) and the answers."""
+"""The answers of the batch routes as the OpenAPI document shows them (the body: ``app.contract.schemas``)."""
 
 from __future__ import annotations
 
 from typing import Literal
 
 from pydantic import BaseModel, Field
-
-from app.batches.validation import MAX_SEQ
-
-
-class CornerIn(BaseModel):
-    sprung_accel_mps2: list[float] = Field(
-        description="Vertical body acceleration, up positive, gravity removed [m/s^2]")
-    deflection_m: list[float] = Field(description="Sprung minus unsprung position, extension positive [m]")
-    damper_current_a: list[float] | None = Field(None, description="Coil current [A] (or damper_force_n)")
-    damper_force_n: list[float] | None = Field(None, description="Measured resisting force [N] (or damper_current_a)")
-
-
-class GpsIn(BaseModel):
-    t_s: list[float] = Field(description="Seconds from start_time, increasing, at least 1 Hz; at least one fix "
-                                         "within the samples' time span (+- 1 s)")
-    lat: list[float]
-    lon: list[float]
-    speed_mps: list[float]
-    heading_deg: list[float] = Field(description="Clockwise from north [deg]")
-
-
-class BatchIn(BaseModel):
-    batch_id: str = Field(description="Client UUID, the idempotency key")
-    trip_id: str = Field(min_length=1, max_length=200, description="No NUL character")
-    seq: int = Field(ge=0, le=MAX_SEQ)
-    start_time: str = Field(description="RFC 3339 UTC; at most ROADAHEAD_MAX_CLOCK_AHEAD_S (300 s) after the "
-                                        "server's clock and ROADAHEAD_MAX_BATCH_AGE_DAYS (365) before it")
-    sample_rate_hz: float = Field(ge=50, le=5000)
-    corners: dict[Literal["FL", "FR", "RL", "RR"], CornerIn]
-    gps: GpsIn
 
 
 class BatchAccepted(BaseModel):

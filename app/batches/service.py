@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session
 
 from app.batches import arrays
 from app.batches.models import Batch, BatchBody, BatchSegment
-from app.batches.validation import ParsedBatch, parse_rfc3339, validate_batch
+from app.contract.validation import ParsedBatch, parse_rfc3339, validate_batch
 from app.db import iso_utc, utcnow
 from app.errors import Conflict, Invalid, NotFound
 from app.inputs import unstorable_text
@@ -32,7 +32,7 @@ def decode_json(raw: bytes) -> Any:
     """Decode a JSON body: orjson (several times faster on number arrays), else the standard library.
 
     orjson refuses the non-standard ``NaN``/``Infinity`` tokens; the standard decoder accepts them, so
-    such a body still gets its 422 naming the non-finite field (``validation.py``).
+    such a body still gets its 422 naming the non-finite field (``app.contract.validation``).
     """
     try:
         return orjson.loads(raw)

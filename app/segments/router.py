@@ -11,7 +11,7 @@ from fastapi import APIRouter, Query, Request, Response
 from sqlalchemy import select
 from sqlalchemy.orm import defer
 
-from app.batches.validation import parse_rfc3339
+from app.contract.validation import parse_rfc3339
 from app.deps import ReaderDep, SessionDep
 from app.inputs import INT32_MAX, INT64_MAX, StoredText
 from app.problems import Problem

@@ -1,7 +1,9 @@
-"""Decoding and validating a measurement batch (v1 contract), every problem named by its JSON path.
+"""Validating a measurement batch (v1 contract), every problem named by its JSON path.
 
 Validation is done on numpy arrays (fast for large batches); the pydantic
 schema in ``schemas.py`` documents the same body in the OpenAPI document.
+The server (``app.batches``) and the CLI (``app.cli.batch_input``) both read
+a batch through :func:`validate_batch`.
 """
 
 from __future__ import annotations
@@ -11,23 +13,34 @@ import math
 import uuid
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
-from app.inputs import INT32_MAX, unstorable_text
+from app.contract.constants import (
+    BATCH_FIELDS,
+    CORNER_KEYS,
+    CORNERS,
+    GPS_KEYS,
+    GPS_OVERLAP_MARGIN_S,
+    GPS_RANGES,
+    MAX_GPS_GAP_S,
+    MAX_SEQ,
+    SAMPLE_RATE_RANGE_HZ,
+    TRIP_ID_MAX_CHARS,
+)
+from app.inputs import unstorable_text
 
-CORNERS = ("FL", "FR", "RL", "RR")
-SAMPLE_RATE_RANGE_HZ = (50.0, 5000.0)
-#: GPS at least 1 Hz: no gap between fixes longer than this. [s]
-MAX_GPS_GAP_S = 1.0 + 1e-6
-#: A batch's GPS overlaps its samples when a fix lies within their time span widened by this on each
-#: side: at 1 Hz the fix nearest an edge of the span may lie up to one interval outside it. [s]
-GPS_OVERLAP_MARGIN_S = MAX_GPS_GAP_S
+#: A validated sample array. [unit of its field]
+FloatArray = npt.NDArray[np.float64]
+#: A problem found: ``{"path": JSON path, "message": what is wrong}``.
+Error = dict[str, str]
 #: What a sample array may hold: JSON numbers. ``bool`` is a subclass of ``int`` that numpy would read
 #: as 1.0/0.0, and numpy reads a numeric string ("1.5") as its number: both are refused.
-_NUMBER_TYPES = frozenset({float, int})
-#: The largest ``seq``: the worker stores ``seq + 1`` (the trip's next chunk) in an INTEGER column too.
-MAX_SEQ = INT32_MAX - 1
+_NUMBER_TYPES: frozenset[type] = frozenset({float, int})
+_CORNER_LIST = f"{', '.join(CORNERS[:-1])} or {CORNERS[-1]}"
+_RATE_LO, _RATE_HI = SAMPLE_RATE_RANGE_HZ
 
 
 @dataclass(frozen=True)
@@ -55,10 +68,10 @@ class ClockBounds:
 @dataclass
 class Corner:
     name: str
-    sprung_accel_mps2: np.ndarray
-    deflection_m: np.ndarray
-    damper_current_a: np.ndarray | None
-    damper_force_n: np.ndarray | None
+    sprung_accel_mps2: FloatArray
+    deflection_m: FloatArray
+    damper_current_a: FloatArray | None
+    damper_force_n: FloatArray | None
 
 
 @dataclass
@@ -69,11 +82,11 @@ class ParsedBatch:
     start_time: datetime
     sample_rate_hz: float
     corners: dict[str, Corner]
-    gps_t_s: np.ndarray
-    gps_lat: np.ndarray
-    gps_lon: np.ndarray
-    gps_speed_mps: np.ndarray
-    gps_heading_deg: np.ndarray
+    gps_t_s: FloatArray
+    gps_lat: FloatArray
+    gps_lon: FloatArray
+    gps_speed_mps: FloatArray
+    gps_heading_deg: FloatArray
 
     @property
     def n_samples(self) -> int:
@@ -81,7 +94,7 @@ class ParsedBatch:
 
 
 class BatchInvalid(ValueError):
-    def __init__(self, errors: list[dict]):
+    def __init__(self, errors: list[Error]):
         super().__init__(f"{len(errors)} invalid field(s)")
         self.errors = errors
 
@@ -113,7 +126,7 @@ def _past_float64(x: int) -> bool:
     return False
 
 
-def _array(errors, path, value, *, min_len=1):
+def _array(errors: list[Error], path: str, value: Any, *, min_len: int = 1) -> FloatArray | None:
     """A flat array of finite numbers (JSON numbers only: not true, false, strings or null), or None with
     the error appended.
 
@@ -139,7 +152,7 @@ def _array(errors, path, value, *, min_len=1):
     return _sized_and_finite(errors, path, arr, min_len)
 
 
-def _array_checked(errors, path, value, *, min_len=1):
+def _array_checked(errors: list[Error], path: str, value: list[Any], *, min_len: int = 1) -> FloatArray | None:
     """``_array`` the long way: every element's type looked at, so that the error names the first bad one."""
     kinds = set(map(type, value))  # one pass in C, about as long as the conversion below
     if not kinds <= _NUMBER_TYPES and list not in kinds:
@@ -163,7 +176,7 @@ def _array_checked(errors, path, value, *, min_len=1):
     return _sized_and_finite(errors, path, arr, min_len)
 
 
-def _sized_and_finite(errors, path, arr, min_len):
+def _sized_and_finite(errors: list[Error], path: str, arr: FloatArray, min_len: int) -> FloatArray | None:
     if arr.size < min_len:
         errors.append({"path": path, "message": f"must have at least {min_len} values"})
         return None
@@ -175,15 +188,15 @@ def _sized_and_finite(errors, path, arr, min_len):
     return arr
 
 
-def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
+def validate_batch(doc: Any, *, clock: ClockBounds | None = None) -> ParsedBatch:
     """Validate a decoded JSON batch; raises :class:`BatchInvalid` with every problem found.
 
     ``clock``: the start times a new batch may have; None (a stored batch read again) checks none.
     """
-    errors: list[dict] = []
+    errors: list[Error] = []
     if not isinstance(doc, dict):
         raise BatchInvalid([{"path": "$", "message": "the body must be a JSON object"}])
-    for key in ("batch_id", "trip_id", "seq", "start_time", "sample_rate_hz", "corners", "gps"):
+    for key in BATCH_FIELDS:
         if key not in doc:
             errors.append({"path": f"$.{key}", "message": "is required"})
     batch_id = doc.get("batch_id")
@@ -194,8 +207,9 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
             errors.append({"path": "$.batch_id", "message": "must be a UUID"})
     trip_id = doc.get("trip_id")
     if "trip_id" in doc:
-        if not isinstance(trip_id, str) or not trip_id or len(trip_id) > 200:
-            errors.append({"path": "$.trip_id", "message": "must be a non-empty string of at most 200 characters"})
+        if not isinstance(trip_id, str) or not trip_id or len(trip_id) > TRIP_ID_MAX_CHARS:
+            errors.append({"path": "$.trip_id",
+                           "message": f"must be a non-empty string of at most {TRIP_ID_MAX_CHARS} characters"})
         elif (why := unstorable_text(trip_id)) is not None:
             errors.append({"path": "$.trip_id", "message": why})
     seq = doc.get("seq")
@@ -219,8 +233,9 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
     if "sample_rate_hz" in doc:
         # the range test first: math.isfinite of an integer past float64's range raises OverflowError
         if not isinstance(fs, (int, float)) or isinstance(fs, bool) \
-                or not SAMPLE_RATE_RANGE_HZ[0] <= fs <= SAMPLE_RATE_RANGE_HZ[1] or not math.isfinite(fs):
-            errors.append({"path": "$.sample_rate_hz", "message": "must be a number from 50 to 5000"})
+                or not _RATE_LO <= fs <= _RATE_HI or not math.isfinite(fs):
+            errors.append({"path": "$.sample_rate_hz",
+                           "message": f"must be a number from {_RATE_LO:g} to {_RATE_HI:g}"})
             fs = None
         else:
             fs = float(fs)
@@ -229,21 +244,22 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
     raw_corners = doc.get("corners")
     if "corners" in doc:
         if not isinstance(raw_corners, dict) or not raw_corners:
-            errors.append({"path": "$.corners", "message": "must be an object with at least one of FL, FR, RL, RR"})
+            errors.append({"path": "$.corners",
+                           "message": f"must be an object with at least one of {', '.join(CORNERS)}"})
         else:
             for name, c in raw_corners.items():
                 base = f"$.corners.{_path_key(name)}"
                 if name not in CORNERS:
-                    errors.append({"path": base, "message": "unknown corner: use FL, FR, RL or RR"})
+                    errors.append({"path": base, "message": f"unknown corner: use {_CORNER_LIST}"})
                     continue
                 if not isinstance(c, dict):
                     errors.append({"path": base, "message": "must be an object"})
                     continue
-                unknown = set(c) - {"sprung_accel_mps2", "deflection_m", "damper_current_a", "damper_force_n"}
+                unknown = set(c) - set(CORNER_KEYS)
                 for u in sorted(unknown):
                     errors.append({"path": f"{base}.{_path_key(u)}", "message": "unknown field"})
-                arrs = {}
-                for key in ("sprung_accel_mps2", "deflection_m"):
+                arrs: dict[str, FloatArray | None] = {}
+                for key in CORNER_KEYS[:2]:
                     if key not in c:
                         errors.append({"path": f"{base}.{key}", "message": "is required"})
                     else:
@@ -252,7 +268,7 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
                 if has_i == has_f:
                     errors.append({"path": f"{base}.damper_current_a",
                                    "message": "give exactly one of damper_current_a and damper_force_n"})
-                for key in ("damper_current_a", "damper_force_n"):
+                for key in CORNER_KEYS[2:]:
                     if key in c:
                         arrs[key] = _array(errors, f"{base}.{key}", c[key])
                 for key, arr in arrs.items():
@@ -263,18 +279,19 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
                     elif arr.size != length:
                         errors.append({"path": f"{base}.{key}",
                                        "message": f"has {arr.size} values; every corner array must have {length}"})
-                if all(arrs.get(k) is not None for k in ("sprung_accel_mps2", "deflection_m")) and has_i != has_f:
-                    corners[name] = Corner(name, arrs["sprung_accel_mps2"], arrs["deflection_m"],
-                                           arrs.get("damper_current_a"), arrs.get("damper_force_n"))
+                accel, deflection = arrs.get("sprung_accel_mps2"), arrs.get("deflection_m")
+                if accel is not None and deflection is not None and has_i != has_f:
+                    corners[name] = Corner(name, accel, deflection, arrs.get("damper_current_a"),
+                                           arrs.get("damper_force_n"))
             if length is not None and fs is not None and length < fs:
                 errors.append({"path": "$.corners", "message": f"under one second of samples ({length} at {fs:g} Hz)"})
     gps = doc.get("gps")
-    g = {}
+    g: dict[str, FloatArray | None] = {}
     if "gps" in doc:
         if not isinstance(gps, dict):
             errors.append({"path": "$.gps", "message": "must be an object"})
         else:
-            for key in ("t_s", "lat", "lon", "speed_mps", "heading_deg"):
+            for key in GPS_KEYS:
                 if key not in gps:
                     errors.append({"path": f"$.gps.{key}", "message": "is required"})
                 else:
@@ -303,7 +320,7 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
                                        "message": f"no GPS fix within the samples' time span, 0 to {span_s:g} s "
                                                   f"(+- {GPS_OVERLAP_MARGIN_S:g} s); fixes span {t[0]:g} to "
                                                   f"{t[-1]:g} s"})
-            for key, lo, hi in (("lat", -90, 90), ("lon", -180, 180), ("speed_mps", 0, 150), ("heading_deg", 0, 360)):
+            for key, lo, hi in GPS_RANGES:
                 a = g.get(key)
                 if a is not None:
                     bad = (a < lo) | (a > hi) if key != "heading_deg" else (a < lo) | (a >= hi)
@@ -314,5 +331,6 @@ def validate_batch(doc, *, clock: ClockBounds | None = None) -> ParsedBatch:
         raise BatchInvalid(errors)
     # (no error: each of them was present and valid)
     assert batch_id is not None and trip_id is not None and seq is not None and start is not None and fs is not None
-    return ParsedBatch(batch_id, trip_id, seq, start, fs, corners, g["t_s"], g["lat"], g["lon"],
-                       g["speed_mps"], g["heading_deg"])
+    t_s, lat, lon, speed, heading = (g[k] for k in GPS_KEYS)
+    assert t_s is not None and lat is not None and lon is not None and speed is not None and heading is not None
+    return ParsedBatch(batch_id, trip_id, seq, start, fs, corners, t_s, lat, lon, speed, heading)
