@@ -1,4 +1,4 @@
-"""Reading a recorded drive from files: an ``.npz`` of arrays, or the batch JSON files of one trip.
+"""Reading a recorded drive from an ``.npz`` of arrays, and the JSON files the CLI reads (a model, a batch).
 
 One corner of one drive comes back as a :class:`DriveInput` of per-sample arrays, checked: one
 value per sample, equal lengths, a sample rate within the v1 contract's limits (``docs/api.md``,
@@ -11,10 +11,11 @@ is wrong, in one sentence: ``roadahead process`` prints it as its error line.
   ``lat``, ``lon``, ``heading_deg``), as ``roadahead simulate`` writes it. Its arrays
   are memory-mapped (:mod:`estimator.npz_io`) and their values are checked chunk by chunk as the
   drive is walked (:meth:`DriveInput.chunks`), so the file is read once.
-- :func:`read_batch_trip`: v1 batch bodies (one per file, or a list per file) of one trip, joined in
-  ``seq`` order; the GPS fixes interpolated onto the trip's sample clock.
+- :func:`read_json`, :func:`existing_file`: a JSON file, an input file, refused by name.
 
-No command line here: the CLI (``app.cli``) maps :class:`InputError` to its own error.
+The batch JSON files of one trip are read by ``app.cli.batch_input`` through the service's v1
+contract (``app.contract``), which this package does not import. No command line here: the CLI
+(``app.cli``) maps :class:`InputError` to its own error.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ import json
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -31,12 +31,12 @@ import numpy as np
 
 from estimator.npz_io import NpzError, npz_keys, read_npz_arrays
 
-__all__ = ["CORNERS", "NPZ_KEYS", "SAMPLE_ARRAYS", "SAMPLE_RATE_RANGE_HZ", "DriveInput", "InputError",
-           "existing_file", "read_batch_trip", "read_json", "read_npz_drive"]
+__all__ = ["NPZ_KEYS", "SAMPLE_ARRAYS", "SAMPLE_RATE_RANGE_HZ", "DriveInput", "InputError", "existing_file",
+           "read_json", "read_npz_drive"]
 
-#: The v1 contract's limits (docs/api.md, "Uploading measurement batches").
+#: The sample rates an .npz drive may have: the v1 contract's (``app.contract.constants``, which
+#: ``tests/test_cli_batch_input.py`` holds equal; the estimator does not import app). [Hz]
 SAMPLE_RATE_RANGE_HZ = (50.0, 5000.0)
-CORNERS = ("FL", "FR", "RL", "RR")
 #: A drive's per-sample arrays, in the order :meth:`DriveInput.chunks` hands them out
 #: (the keywords of ``estimator.pipeline.TripProcessor.feed``).
 SAMPLE_ARRAYS = ("sprung_accel_mps2", "deflection_m", "speed_mps", "damper_current_a", "damper_force_n", "lat",
@@ -170,14 +170,6 @@ def _check_rate(value: Any, where: str) -> float:
     return fs
 
 
-def _check_gps_ranges(lat, lon, where: str) -> None:
-    """``lat`` within +-90 and ``lon`` within +-180 degrees (by their extremes: no temporary arrays)."""
-    if lat is not None and lat.size and not (-90.0 <= lat.min() and lat.max() <= 90.0):
-        raise InputError(f"{where}: lat must be -90 to 90 degrees")
-    if lon is not None and lon.size and not (-180.0 <= lon.min() and lon.max() <= 180.0):
-        raise InputError(f"{where}: lon must be -180 to 180 degrees")
-
-
 def _as_1d_samples(name: str, value: np.ndarray, where: str) -> np.ndarray:
     """:func:`_as_1d` for a (memory-mapped) .npz member: its shape checked where it lies, not copied to float.
 
@@ -209,18 +201,6 @@ def _check_chunk_values(name: str, chunk: np.ndarray, first_index: int, where: s
         raise InputError(f"{where}: lat must be -90 to 90 degrees")
     if name == "lon" and chunk.size and not (-180.0 <= chunk.min() and chunk.max() <= 180.0):
         raise InputError(f"{where}: lon must be -180 to 180 degrees")
-
-
-def _parse_time(value: Any, where: str) -> datetime:
-    if not isinstance(value, str):
-        raise InputError(f"{where}: start_time must be an RFC 3339 string, {value!r} was given")
-    try:
-        t = datetime.fromisoformat(value.replace("Z", "+00:00").replace("z", "+00:00"))
-    except ValueError:
-        raise InputError(f"{where}: start_time must be an RFC 3339 time, {value!r} was given") from None
-    if t.tzinfo is None:
-        raise InputError(f"{where}: start_time must carry a time zone (e.g. Z), {value!r} was given")
-    return t
 
 
 # --------------------------------------------------------------------------- .npz
@@ -260,164 +240,3 @@ def read_npz_drive(path: Path) -> DriveInput:
                       speed_mps=arrays["speed_mps"], damper_current_a=arrays.get("damper_current_a"),
                       damper_force_n=arrays.get("damper_force_n"), lat=arrays.get("lat"),
                       lon=arrays.get("lon"), heading_deg=arrays.get("heading_deg"), warnings=warnings)
-
-
-# --------------------------------------------------------------------------- batch JSON
-
-
-def _batch_files(paths: list[Path]) -> list[Path]:
-    files: list[Path] = []
-    for p in paths:
-        if p.is_dir():
-            found = sorted(q for q in p.iterdir() if q.suffix.lower() == ".json" and q.is_file())
-            if not found:
-                raise InputError(f"input directory {p} holds no .json batch files")
-            files.extend(found)
-        else:
-            files.append(existing_file(p, "input"))
-    return files
-
-
-def read_batch_trip(paths: list[Path], corner: str | None = None) -> DriveInput:
-    """One corner of one trip from v1 batch JSON files (or directories of them), joined in ``seq`` order.
-
-    ``corner``: FL, FR, RL or RR (default: the first present in the first batch). The batches must
-    share one ``trip_id`` and one sample rate, with ``seq`` without gaps; the GPS fixes (times
-    relative to each batch's first sample) are interpolated onto the trip's sample clock. Raises
-    :class:`InputError`.
-    """
-    files = _batch_files(paths)
-    batches: list[tuple[str, dict]] = []
-    for f in files:
-        data = read_json(f, "input")
-        items = data if isinstance(data, list) else [data]
-        if not items:
-            raise InputError(f"{f}: the list of batches is empty")
-        for i, b in enumerate(items):
-            where = f"{f} batch {i}" if isinstance(data, list) else str(f)
-            if not isinstance(b, dict):
-                raise InputError(f"{where}: a batch must be a JSON object")
-            batches.append((where, b))
-    # -- the trip: one trip_id, seq 0, 1, 2 ... without gaps, one sample rate
-    for where, b in batches:
-        for key in ("sample_rate_hz", "corners", "gps"):
-            if key not in b:
-                raise InputError(f"{where}: {key} is missing")
-        seq = b.get("seq", 0 if len(batches) == 1 else None)
-        if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
-            raise InputError(f"{where}: seq must be a whole number >= 0, {b.get('seq')!r} was given")
-    trips = {b.get("trip_id") for _, b in batches}
-    if len(trips) > 1:
-        raise InputError(f"the batches belong to more than one trip: {sorted(map(str, trips))}; "
-                         "process one trip at a time")
-    batches.sort(key=lambda wb: wb[1].get("seq", 0))
-    seqs = [b.get("seq", 0) for _, b in batches]
-    dup = sorted({s for s in seqs if seqs.count(s) > 1})
-    if dup:
-        raise InputError(f"seq {dup[0]} appears more than once in the batches")
-    missing = sorted(set(range(seqs[0], seqs[-1] + 1)) - set(seqs))
-    if missing:
-        raise InputError(f"the trip has a gap: seq {missing[0]} is missing (seqs {seqs[0]}-{seqs[-1]} given)")
-    warnings = []
-    if seqs[0] != 0:
-        warnings.append(f"the trip starts at seq {seqs[0]}, not 0: earlier batches are missing")
-    rates = []
-    for where, b in batches:
-        rates.append(_check_rate(b["sample_rate_hz"], where))
-    if len(set(rates)) > 1:
-        raise InputError(f"the batches of one trip must share one sample_rate_hz, {sorted(set(rates))} were given")
-    fs = rates[0]
-    # -- the corner
-    for where, b in batches:
-        if not isinstance(b["corners"], dict) or not b["corners"]:
-            raise InputError(f"{where}: corners must be an object with at least one of {', '.join(CORNERS)}")
-        unknown = sorted(set(b["corners"]) - set(CORNERS))
-        if unknown:
-            raise InputError(f"{where}: unknown corner {unknown[0]!r}; corners are {', '.join(CORNERS)}")
-    if corner is None:
-        first = batches[0][1]["corners"]
-        corner = next(c for c in CORNERS if c in first)
-    for where, b in batches:
-        if corner not in b["corners"]:
-            raise InputError(f"{where}: corner {corner} is missing (has {', '.join(sorted(b['corners']))})")
-    # -- per batch arrays
-    parts: dict[str, list] = {k: [] for k in ("a", "d", "i", "f")}
-    gps_parts: dict[str, list] = {k: [] for k in ("t", "lat", "lon", "v", "hd")}
-    channel = None
-    n_before = 0
-    t0 = None
-    for where, b in batches:
-        c = b["corners"][corner]
-        cw = f"{where} corners.{corner}"
-        if not isinstance(c, dict):
-            raise InputError(f"{cw} must be an object")
-        for key in ("sprung_accel_mps2", "deflection_m"):
-            if key not in c:
-                raise InputError(f"{cw}: {key} is missing")
-        has_i, has_f = "damper_current_a" in c, "damper_force_n" in c
-        if not (has_i or has_f):
-            raise InputError(f"{cw}: neither damper_current_a nor damper_force_n is present; one is needed")
-        this = "force" if has_f else "current"
-        if channel is not None and this != channel:
-            raise InputError(f"{cw}: the trip mixes damper_current_a and damper_force_n between batches")
-        channel = this
-        arrays = {k: _as_1d(k, c[k], cw) for k in ("sprung_accel_mps2", "deflection_m",
-                                                    "damper_force_n" if has_f else "damper_current_a")}
-        n = _equal_lengths(arrays, cw)
-        if n < fs:
-            raise InputError(f"{cw}: under one second of samples ({n} at {fs:g} Hz)")
-        parts["a"].append(arrays["sprung_accel_mps2"])
-        parts["d"].append(arrays["deflection_m"])
-        parts["f" if has_f else "i"].append(arrays["damper_force_n" if has_f else "damper_current_a"])
-        # GPS: times relative to this batch's start; on the trip's sample clock
-        g = b["gps"]
-        gw = f"{where} gps"
-        if not isinstance(g, dict):
-            raise InputError(f"{gw} must be an object")
-        for key in ("t_s", "lat", "lon", "speed_mps"):
-            if key not in g:
-                raise InputError(f"{gw}: {key} is missing")
-        garr = {k: _as_1d(k, g[k], gw) for k in ("t_s", "lat", "lon", "speed_mps", "heading_deg") if k in g}
-        m = _equal_lengths(garr, gw)
-        if m < 2:
-            raise InputError(f"{gw}: fewer than two GPS fixes ({m})")
-        if np.any(np.diff(garr["t_s"]) <= 0.0):
-            k = int(np.flatnonzero(np.diff(garr["t_s"]) <= 0.0)[0])
-            raise InputError(f"{gw}: t_s must increase, t_s[{k}] = {garr['t_s'][k]!r} is followed by "
-                             f"t_s[{k + 1}] = {garr['t_s'][k + 1]!r}")
-        if np.any(garr["speed_mps"] < 0.0):
-            raise InputError(f"{gw}: speed_mps must be >= 0")
-        _check_gps_ranges(garr["lat"], garr["lon"], gw)
-        offset = n_before / fs
-        start = _parse_time(b.get("start_time"), where) if "start_time" in b else None
-        if start is not None:
-            if t0 is None:
-                t0 = start
-            elif abs((start - t0).total_seconds() - offset) > 1.0:
-                warnings.append(f"{where}: start_time is {(start - t0).total_seconds() - offset:+.1f} s off the "
-                                f"sample count; times are taken from the sample count")
-        gps_parts["t"].append(garr["t_s"] + offset)
-        gps_parts["lat"].append(garr["lat"])
-        gps_parts["lon"].append(garr["lon"])
-        gps_parts["v"].append(garr["speed_mps"])
-        gps_parts["hd"].append(garr.get("heading_deg"))
-        n_before += n
-    tg = np.concatenate(gps_parts["t"])
-    if np.any(np.diff(tg) <= 0.0):
-        raise InputError("GPS times of consecutive batches overlap (t_s beyond the batch's own samples)")
-    t = np.arange(n_before) / fs
-    speed = np.interp(t, tg, np.concatenate(gps_parts["v"]))
-    lat = np.interp(t, tg, np.concatenate(gps_parts["lat"]))
-    lon = np.interp(t, tg, np.concatenate(gps_parts["lon"]))
-    heading = None
-    if all(h is not None for h in gps_parts["hd"]):
-        hd = np.rad2deg(np.unwrap(np.deg2rad(np.concatenate(gps_parts["hd"]))))
-        heading = np.mod(np.interp(t, tg, hd), 360.0)
-    return DriveInput(
-        source=", ".join(str(f) for f in files) if len(files) <= 3 else f"{files[0]} ... ({len(files)} files)",
-        fmt="batch", sample_rate_hz=fs, sprung_accel_mps2=np.concatenate(parts["a"]),
-        deflection_m=np.concatenate(parts["d"]), speed_mps=speed,
-        damper_current_a=np.concatenate(parts["i"]) if parts["i"] else None,
-        damper_force_n=np.concatenate(parts["f"]) if parts["f"] else None,
-        lat=lat, lon=lon, heading_deg=heading, corner=corner, trip_id=next(iter(trips)),
-        batches=len(batches), warnings=warnings)

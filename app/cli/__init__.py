@@ -23,7 +23,8 @@ one line on stderr, never a traceback. ``--json`` keeps stdout pure JSON;
 progress and warnings go to stderr.
 
 The app is composed here from :mod:`app.cli.estimator_commands` (thin, on
-:mod:`estimator.io`) and :mod:`app.cli.service_commands`; what both use is in
+:mod:`estimator.io` and, for batch files, :mod:`app.cli.batch_input` on the v1
+contract) and :mod:`app.cli.service_commands`; what both use is in
 :mod:`app.cli.common`. The numeric core is imported lazily, inside the
 commands, so ``--help`` is fast.
 """

@@ -1,7 +1,8 @@
 """The estimator's commands of ``roadahead``: process, profile analyze, simulate, example-model.
 
-Thin: the inputs are read and checked by :mod:`estimator.io` (its ``InputError`` becomes this
-tool's one error line, exit code 2), the work is the estimator's. The numeric core is imported
+Thin: the inputs are read and checked by :mod:`estimator.io` (an ``.npz``, a model, a profile) and
+:mod:`app.cli.batch_input` (batch JSON files, through the server's validator); their ``InputError``
+becomes this tool's one error line, exit code 2. The work is the estimator's. The numeric core is imported
 lazily, inside the commands, so ``--help`` is fast.
 """
 
@@ -250,7 +251,9 @@ def process(
                                            "first run for a car synthesises."),
 ) -> None:
     """Process one corner of a drive: ISO 8608 class, Gd(n0), waviness, IRI, windows."""
-    from estimator.io import CORNERS, read_batch_trip, read_npz_drive
+    from app.cli.batch_input import read_batch_trip
+    from app.contract.constants import CORNERS
+    from estimator.io import read_npz_drive
 
     observer = _choice("--observer", observer, OBSERVERS)
     axle = None if axle is None else _choice("--axle", axle, AXLES)
@@ -487,14 +490,15 @@ def simulate(
                                    "refuses batches far in the past or future)."),
 ) -> None:
     """Simulate the thesis car (THESIS_QUARTER_CAR) over an ISO 8608 road."""
-    from estimator.io import CORNERS, SAMPLE_RATE_RANGE_HZ
+    from app.contract.constants import CORNERS, SAMPLE_RATE_RANGE_HZ
 
     road_class = _choice("--class", road_class, CLASSES, upper=True)
     corner = _choice("--corner", corner, CORNERS, upper=True)
     damper_channel = _choice("--damper-channel", damper_channel, ("current", "force"))
     t0 = _start_time(start_time)
     if not (SAMPLE_RATE_RANGE_HZ[0] <= sample_rate_hz <= SAMPLE_RATE_RANGE_HZ[1]):
-        raise CliError(f"--sample-rate-hz must be 50 to 5000, {sample_rate_hz!r} was given")
+        raise CliError(f"--sample-rate-hz must be {SAMPLE_RATE_RANGE_HZ[0]:g} to {SAMPLE_RATE_RANGE_HZ[1]:g}, "
+                       f"{sample_rate_hz!r} was given")
     if not (math.isfinite(speed_mps) and 0.0 < speed_mps <= 70.0):
         raise CliError(f"--speed-mps must be above 0 and at most 70, {speed_mps!r} was given")
     if not (math.isfinite(length_m) and length_m > 0.0):
