@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import copy
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +20,7 @@ import pytest
 from app.cli.batch_input import read_batch_trip
 from app.contract.constants import CORNERS, MAX_SEQ, SAMPLE_RATE_RANGE_HZ
 from app.contract.validation import BatchInvalid, validate_batch
+from app.inputs import INT32_MAX
 from estimator import io as estimator_io
 from estimator.io import InputError
 
@@ -151,3 +155,15 @@ def test_trip_rules_stay_the_clis(tmp_path):
 def test_the_estimators_npz_rate_range_is_the_contracts():
     assert estimator_io.SAMPLE_RATE_RANGE_HZ == SAMPLE_RATE_RANGE_HZ
     assert CORNERS == ("FL", "FR", "RL", "RR")
+
+
+def test_the_contracts_limits_are_the_storages():
+    assert MAX_SEQ == INT32_MAX - 1
+
+
+def test_the_contracts_constants_import_no_validation_library():
+    root = Path(__file__).resolve().parents[1]
+    code = "import sys, app.contract.constants; print(sorted(m for m in sys.modules if m.split('.')[0] == 'pydantic'))"
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120,
+                         env=dict(os.environ, PYTHONPATH=str(root)), check=True)
+    assert out.stdout.strip() == "[]"

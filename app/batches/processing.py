@@ -65,6 +65,7 @@ from sqlalchemy.orm import Session
 from app.batches.models import Batch, BatchBody, TripState
 from app.batches.retry import gave_up_message, retry_delay_s
 from app.batches.service import load_parsed, record_contributions
+from app.contract.constants import CORNERS
 from app.db import Database, storage_fault, transient_cause, utcnow
 from app.inputs import INT32_MAX
 from app.processing_context import ProcessingContext, VehicleModelMemo, default_context
@@ -79,7 +80,8 @@ if TYPE_CHECKING:  # the estimator (numpy, its kernels) is imported by the first
 
 log = logging.getLogger("roadahead.worker")
 
-AXLE_OF_CORNER = {"FL": "front", "FR": "front", "RL": "rear", "RR": "rear"}
+#: The axle of each corner: F* front, R* rear.
+AXLE_OF_CORNER: dict[str, str] = {c: "front" if c.startswith("F") else "rear" for c in CORNERS}
 
 
 @dataclass(frozen=True)

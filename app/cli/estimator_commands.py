@@ -251,7 +251,6 @@ def process(
                                            "first run for a car synthesises."),
 ) -> None:
     """Process one corner of a drive: ISO 8608 class, Gd(n0), waviness, IRI, windows."""
-    from app.cli.batch_input import read_batch_trip
     from app.contract.constants import CORNERS
     from estimator.io import read_npz_drive
 
@@ -271,6 +270,8 @@ def process(
         with _input_errors():
             drive = read_npz_drive(npz[0])
     else:
+        from app.cli.batch_input import read_batch_trip  # the validator: not imported for an .npz
+
         with _input_errors():
             drive = read_batch_trip(inputs, corner)
     if drive.n_samples < drive.sample_rate_hz:

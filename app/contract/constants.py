@@ -1,13 +1,13 @@
 """The v1 batch contract's constants (docs/api.md, "Uploading measurement batches"), one table.
 
 Every module that needs a rate limit, a corner name or a limit of the batch body takes it from here.
+It imports nothing (no pydantic): the CLI's ``process`` and ``simulate`` read it without a validation
+library (``tests/test_start_imports.py``).
 """
 
 from __future__ import annotations
 
 from typing import Final, Literal, get_args
-
-from app.inputs import INT32_MAX
 
 #: A corner of the car, as a key of ``corners``.
 CornerName = Literal["FL", "FR", "RL", "RR"]
@@ -22,8 +22,9 @@ BATCH_FIELDS: Final = ("batch_id", "trip_id", "seq", "start_time", "sample_rate_
 SAMPLE_RATE_RANGE_HZ: Final = (50.0, 5000.0)
 #: The longest ``trip_id``. [characters]
 TRIP_ID_MAX_CHARS: Final = 200
-#: The largest ``seq``: the worker stores ``seq + 1`` (the trip's next chunk) in an INTEGER column too.
-MAX_SEQ: Final = INT32_MAX - 1
+#: The largest ``seq``: ``app.inputs.INT32_MAX - 1``, as the worker stores ``seq + 1`` (the trip's next
+#: chunk) in an INTEGER column too (``tests/test_cli_batch_input.py`` holds them equal).
+MAX_SEQ: Final = 2**31 - 2
 #: GPS at least 1 Hz: no gap between fixes longer than this. [s]
 MAX_GPS_GAP_S: Final = 1.0 + 1e-6
 #: A batch's GPS overlaps its samples when a fix lies within their time span widened by this on each
