@@ -18,17 +18,22 @@ RUN apt-get update && apt-get install -y --no-install-recommends build-essential
 WORKDIR /build
 COPY pyproject.toml README.md ./
 COPY estimator ./estimator
+COPY roadahead_sim ./roadahead_sim
 COPY app ./app
 COPY migrations ./migrations
 RUN pip wheel --no-deps --wheel-dir /wheels .
 
 FROM python:${PYTHON_VERSION}-slim
 
+# The API and the worker never simulate: the simulator's extra [sim] (numba, for `roadahead demo` and
+# `roadahead simulate`, which otherwise exit 2 naming it) is left out unless built with --build-arg EXTRAS=sim.
+ARG EXTRAS=""
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
 RUN apt-get update && apt-get install -y --no-install-recommends build-essential \
     && rm -rf /var/lib/apt/lists/*
 COPY --from=wheel /wheels /tmp/wheels
-RUN pip install /tmp/wheels/roadahead-*.whl && rm -rf /tmp/wheels && useradd --system --uid 10001 roadahead
+RUN wheel=$(ls /tmp/wheels/roadahead-*.whl) && pip install "${wheel}${EXTRAS:+[$EXTRAS]}" \
+    && rm -rf /tmp/wheels && useradd --system --uid 10001 roadahead
 COPY --from=map-libraries /build/node_modules /opt/roadahead/node_modules
 ENV ROADAHEAD_NODE_MODULES_DIR=/opt/roadahead/node_modules
 # The working directory holds only data: the default SQLite file (./roadahead.db) when no PostgreSQL is set.

@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	  { echo "make: $(PYTHON) not found or older than 3.11 (Python 3.11 or newer is required)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet -e ".[test,sim]"
 	@touch $(STAMP)
 
 # The map page's browser libraries (Leaflet), from the npm registry as package-lock.json pins them;
@@ -33,7 +33,7 @@ $(NODE_STAMP): package.json package-lock.json
 	npm ci --ignore-scripts --no-audit --no-fund
 	@touch $(NODE_STAMP)
 
-# The Python under ruff (pyproject.toml [tool.ruff]) and mypy ([tool.mypy]: app and estimator), from the venv.
+# The Python under ruff (pyproject.toml [tool.ruff]) and mypy ([tool.mypy]: app, estimator, roadahead_sim), from the venv.
 lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/mypy

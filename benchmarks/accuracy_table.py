@@ -14,7 +14,7 @@ import argparse
 import dataclasses
 import time
 
-from estimator.validation import accuracy_cases, run_case, summarize
+from roadahead_sim.validation import accuracy_cases, run_case, summarize
 
 
 def _table(title, results):

@@ -10,7 +10,7 @@ Run from the repository root::
 What is measured (one process, one thread: the BLAS/OpenMP thread counts are
 set to 1 before numpy is imported):
 
-1. Input: a drive simulated with ``estimator.simulate.simulate_drive`` (the
+1. Input: a drive simulated with ``roadahead_sim.drive.simulate_drive`` (the
    nonlinear quarter car) over an ISO 8608 class C road, speed 20 +- 4 m/s
    with a stop every 30 min. The simulation time is reported. With
    ``--sim-minutes`` a shorter drive is simulated and tiled to the requested
@@ -107,7 +107,9 @@ def fmt_s(seconds: float) -> str:
 # ----------------------------------------------------------------------------- input
 def make_input(args, car):
     """Raw arrays of a simulated drive of ``args.hours`` at ``args.rate`` (tiled if --sim-minutes)."""
-    from estimator.simulate import iso8608_road, simulate_drive, speed_profile
+    from roadahead_sim.drive import simulate_drive
+    from roadahead_sim.roads import iso8608_road
+    from roadahead_sim.speed import speed_profile
 
     fs = float(args.rate)
     n_total = int(round(args.hours * 3600.0 * fs))

@@ -76,19 +76,21 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from estimator import simulate
     from estimator.chain import chain_for
     from estimator.vehicle import THESIS_QUARTER_CAR as car
+    from roadahead_sim.drive import simulate_drive
+    from roadahead_sim.roads import iso8608_road
+    from roadahead_sim.writer import to_npz
 
     codes = {"this": ROOT} | ({"old": args.old.resolve()} if args.old else {})
     with tempfile.TemporaryDirectory(prefix="roadahead-first-batch-") as tmp:
         design, drive = Path(tmp, "design.json"), Path(tmp, "drive.npz")
         design.write_text(json.dumps(chain_for(car, 500.0).design.to_dict()))
-        road = simulate.iso8608_road("C", length_m=400.0, rng=np.random.default_rng(1))
-        d = simulate.simulate_drive(car, road, speed_mps=20.0, sample_rate_hz=500.0, duration_s=10.0,
-                                    rng=np.random.default_rng(2))
+        road = iso8608_road("C", length_m=400.0, rng=np.random.default_rng(1))
+        d = simulate_drive(car, road, speed_mps=20.0, sample_rate_hz=500.0, duration_s=10.0,
+                           rng=np.random.default_rng(2))
         with open(drive, "wb") as f:
-            d.to_npz(f)
+            to_npz(d, f)
         for code in codes.values():  # a JIT checkout's disk cache warmed (not reported)
             run_child(code, design, drive)
         rows: dict[str, list[dict]] = {name: [] for name in codes}

@@ -21,7 +21,7 @@ What is measured, all in one run:
    and, for ``--baseline-cases``, with 0 (every chunk processed as it
    arrives, the baseline: a backlog then mostly goes one chunk at a time,
    as a car uploading while it drives always does).
-2. Input: ``app.fleet.simulate_fleet`` (three cars over the demo route,
+2. Input: ``roadahead_sim.fleet.simulate_fleet`` (three cars over the demo route,
    500 Hz, cut into 10 s batches). For the 4-corner cases FR, RL and RR are
    FL's channels with independent accelerometer noise added (the cost does
    not depend on the content). Each case gets its own trip ids.
@@ -276,7 +276,7 @@ def prep_inputs(parsed):
 def baseline_estimator(trips: list[Trip]) -> dict:
     from app.batches.validation import validate_batch
     from estimator.pipeline import TripProcessor
-    from estimator.validation import VALIDATION_CARS
+    from roadahead_sim.validation import VALIDATION_CARS
 
     feed_s, build_s, samples, windows = 0.0, 0.0, 0, 0
     for tr in trips:
@@ -545,8 +545,8 @@ ACCEPT_PARTS = [("gunzip", "gunzip (gzip bodies)"), ("json_loads", "JSON decode:
 def _fresh_db(tmp: Path, name: str):
     from app import migrate
     from app.db import Database
-    from app.fleet import car_models
     from app.vehicles.service import register_model, register_vehicle
+    from roadahead_sim.fleet import car_models
 
     url = f"sqlite:///{tmp / (name + '.db')}"
     migrate.upgrade(url)
@@ -668,7 +668,7 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
     import httpx
 
     from app import migrate
-    from app.fleet import car_models
+    from roadahead_sim.fleet import car_models
 
     tag = "default" if dispatch_delay_s is None else f"delay{dispatch_delay_s:g}"
     db_path = tmp / f"server-{tag}.db"
@@ -786,7 +786,7 @@ def main() -> int:
     deadline = t_start + args.time_limit
     import numpy as np
 
-    from app.fleet import simulate_fleet
+    from roadahead_sim.fleet import simulate_fleet
 
     print(f"bench_ingest: {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
           f"nproc {os.cpu_count()}, Python {platform.python_version()}, numpy {np.__version__}")

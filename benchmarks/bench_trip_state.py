@@ -27,10 +27,11 @@ import timeit
 import numpy as np
 
 from app.batches.trip_state import dump_processor, load_processor
-from estimator import simulate as sim
 from estimator.chain import chain_for
 from estimator.pipeline import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
 
 FS_HZ, CHUNK, REPEAT, NUMBER = 500.0, 5000, 7, 200
 
@@ -38,8 +39,8 @@ FS_HZ, CHUNK, REPEAT, NUMBER = 500.0, 5000, 7, 200
 def processor() -> TripProcessor:
     chain_for(CAR, FS_HZ, timeout_s=600.0)  # the synthesis is not measured: a generous bound on a loaded machine
     rng = np.random.default_rng(3)
-    road = sim.iso8608_road("C", length_m=2000.0, rng=rng)
-    d = sim.simulate_drive(CAR, road, speed_mps=18.0, sample_rate_hz=FS_HZ, rng=rng, duration_s=95.0)
+    road = iso8608_road("C", length_m=2000.0, rng=rng)
+    d = simulate_drive(CAR, road, speed_mps=18.0, sample_rate_hz=FS_HZ, rng=rng, duration_s=95.0)
     tp = TripProcessor(CAR, FS_HZ)
     for i in range(0, d.n_samples, CHUNK):
         sl = slice(i, i + CHUNK)

@@ -9,7 +9,7 @@ import numpy as np
 
 from estimator.chain import chain_for
 from estimator.observer import ObserverWeights
-from estimator.validation import VALIDATION_CARS
+from roadahead_sim.validation import VALIDATION_CARS
 
 F_HZ = np.array([0.1, 0.3, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 10.0, 12.0, 15.0, 20.0, 30.0, 50.0])
 

@@ -8,8 +8,9 @@ of ``docs/method.md``:
 Kalman baseline) -> ``chain`` (the linear filter from sensors to the rebuilt
 road, run as second-order sections) -> ``spatial`` (distance, resampling) ->
 ``spectrum`` (Welch PSD) -> ``iso8608`` (classes, fits, octave bands) and
-``iri`` (ASTM E1926) -> ``pipeline`` (windows, streaming) ; ``simulate``
-makes roads, cars and sensors for tests, benchmarks and the demo.
+``iri`` (ASTM E1926) -> ``pipeline`` (windows, streaming). The simulator of
+roads, cars and sensors for tests, benchmarks and the demo is apart, in
+``roadahead_sim`` (the optional extra ``[sim]``), and this package never imports it.
 """
 
 __version__ = "0.1.0"

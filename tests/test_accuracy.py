@@ -2,7 +2,7 @@
 
 72 drives: classes A-F x speeds 8, 15, 25, 35 m/s x 200, 500, 2000 Hz, noisy
 sensors, skyhook current, tyre lift-off, three cars and two road generators
-(``estimator.validation``). The thresholds are the issue's; the figures are
+(``roadahead_sim.validation``). The thresholds are the issue's; the figures are
 printed by ``benchmarks/accuracy_table.py``.
 """
 
@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from estimator.validation import accuracy_cases, run_case, summarize
+from roadahead_sim.validation import accuracy_cases, run_case, summarize
 
 MODEL_ERRORS = [dict(mass_factor=1.15, stiffness_factor=0.85, damper_factor=1.2),
                 dict(mass_factor=0.85, stiffness_factor=1.15, damper_factor=0.8)]

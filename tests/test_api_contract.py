@@ -3,7 +3,7 @@ in process.
 
 The app runs whole (Alembic-migrated SQLite, embedded worker threads, the
 sweep) behind starlette's TestClient. The data are simulated drives
-(``estimator.simulate``) of the thesis quarter car at 20 m/s, 500 Hz:
+(``roadahead_sim``) of the thesis quarter car at 20 m/s, 500 Hz:
 
 * vehicle A drives 600 m of an ISO 8608 class C road twice (two trips),
 * vehicle B drives 600 m of a class E road two days later, uploading gzip,
@@ -31,8 +31,10 @@ from conftest import bearer, make_settings, post_batch, register_model, register
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, func, select
 
-from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_batches
 
 MAX_BODY_BYTES = 200_000
 CHUNK_S = 5.0
@@ -72,11 +74,11 @@ def assert_problem(r, status: int, *paths: str) -> dict:
 def drive_batches(*, iso_class: str, seed: int, start, heading: float, trip_id: str, start_time: str,
                   duration_s: float = 30.0, chunk_s: float = CHUNK_S, noise_seed: int | None = None) -> list[dict]:
     """Batches of a 20 m/s drive over an ISO 8608 road (``seed``), sensor and GPS noise from ``noise_seed``."""
-    road = sim.iso8608_road(iso_class, length_m=20.0 * duration_s + 100.0, rng=seed)
+    road = iso8608_road(iso_class, length_m=20.0 * duration_s + 100.0, rng=seed)
     noise = seed + 1000 if noise_seed is None else noise_seed
-    drive = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=500.0, rng=noise,
-                               duration_s=duration_s, start_lat_lon=start, heading_deg=heading)
-    return drive.to_batches(chunk_s, trip_id, start_time=start_time)
+    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=500.0, rng=noise,
+                           duration_s=duration_s, start_lat_lon=start, heading_deg=heading)
+    return to_batches(drive, chunk_s, trip_id, start_time=start_time)
 
 
 def features(client, token: str, **params) -> list[dict]:

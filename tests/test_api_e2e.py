@@ -33,8 +33,10 @@ import numpy as np
 import pytest
 from conftest import bearer, wait_done
 
-from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import Road, iso8608_road
+from roadahead_sim.writer import to_batches
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -87,18 +89,18 @@ def section_class(distance_m: float) -> str | None:
     return SECTIONS[k][0] if 0 <= k < len(SECTIONS) else None
 
 
-def route_road(seed: int) -> sim.Road:
+def route_road(seed: int) -> Road:
     """The three sections' profiles end to end, each shifted to start where the previous one ends."""
     gen = np.random.default_rng(seed)
     parts: list[np.ndarray] = []
     for cls, length in SECTIONS:
-        z = sim.iso8608_road(cls, length_m=length, rng=gen).elevation_m
+        z = iso8608_road(cls, length_m=length, rng=gen).elevation_m
         if parts:
             z = (z - z[0] + parts[-1][-1])[1:]  # the first point is the previous section's last
         parts.append(z)
     z = np.concatenate(parts)
     spacing = SECTIONS[0][1] / (parts[0].size - 1)
-    return sim.Road.from_profile(np.arange(z.size) * spacing, z)
+    return Road.from_profile(np.arange(z.size) * spacing, z)
 
 
 # --------------------------------------------------------------------------- the fleet
@@ -150,10 +152,10 @@ def fleet(live_server, road):
     for k, (label, car, speeds, use_gzip) in enumerate(CARS):
         token = register(f.http, admin, label, car)
         for j, speed in enumerate(speeds):
-            drive = sim.simulate_drive(car, road, speed_mps=speed, sample_rate_hz=FS_HZ, rng=100 * k + j,
-                                       start_lat_lon=START, heading_deg=HEADING_DEG)
+            drive = simulate_drive(car, road, speed_mps=speed, sample_rate_hz=FS_HZ, rng=100 * k + j,
+                                   start_lat_lon=START, heading_deg=HEADING_DEG)
             trip = f"{label}-{j}"
-            batches = drive.to_batches(CHUNK_S, trip, start_time=f"2026-12-{10 + j:02d}T{8 + k:02d}:00:00.000Z")
+            batches = to_batches(drive, CHUNK_S, trip, start_time=f"2026-12-{10 + j:02d}T{8 + k:02d}:00:00.000Z")
             f.drives.append((label, trip, token, [b["batch_id"] for b in batches]))
             uploads.append([(token, b, use_gzip) for b in batches])
     # the cars upload side by side: one chunk of each drive in turn
@@ -324,10 +326,10 @@ def test_the_server_reports_the_fleets_batches(fleet):
 
 
 def test_one_batch_or_shuffled_chunks_give_the_same_segments(live_server_factory, road):
-    drive = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=FS_HZ, rng=7,
-                               start_lat_lon=START, heading_deg=HEADING_DEG, duration_s=85.0)
-    whole = drive.to_batches(1000.0, "whole", start_time="2026-12-12T09:00:00.000Z")
-    chunks = drive.to_batches(CHUNK_S, "chunked", start_time="2026-12-12T09:00:00.000Z")
+    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=FS_HZ, rng=7,
+                           start_lat_lon=START, heading_deg=HEADING_DEG, duration_s=85.0)
+    whole = to_batches(drive, 1000.0, "whole", start_time="2026-12-12T09:00:00.000Z")
+    chunks = to_batches(drive, CHUNK_S, "chunked", start_time="2026-12-12T09:00:00.000Z")
     assert len(whole) == 1 and len(chunks) >= 8
     order = list(chunks)
     random.Random(3).shuffle(order)

@@ -5,15 +5,17 @@ import pytest
 
 from app.batches.arrays import is_packed, pack, unpack
 from app.batches.validation import validate_batch
-from estimator.simulate import iso8608_road, simulate_drive
 from estimator.vehicle import THESIS_QUARTER_CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_batches
 
 
 def _doc(channel: str) -> dict:
     road = iso8608_road("D", length_m=200.0, rng=np.random.default_rng(3))
     drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=12.0, sample_rate_hz=250.0,
                            rng=np.random.default_rng(4), duration_s=2.5)
-    doc = drive.to_batches(2.0, "trip", damper_channel=channel)[0]
+    doc = to_batches(drive, 2.0, "trip", damper_channel=channel)[0]
     fl = doc["corners"]["FL"]
     doc["corners"]["RR"] = {k: [v * 1.5 for v in vals] for k, vals in fl.items()}
     return doc

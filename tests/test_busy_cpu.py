@@ -23,8 +23,10 @@ from conftest import (
 )
 from fastapi.testclient import TestClient
 
-from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_batches
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(2400)]
 
@@ -36,10 +38,10 @@ BUSY_PER_CORE = 4
 
 
 def _trip(seed: int, trip_id: str) -> list[dict]:
-    road = sim.iso8608_road("C", length_m=20.0 * 20.0 + 60.0, rng=seed)
-    drive = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=500.0, rng=seed + 1,
-                               duration_s=20.0, start_lat_lon=(57.71 + 0.01 * seed, 11.97), heading_deg=90.0)
-    return drive.to_batches(10.0, trip_id)
+    road = iso8608_road("C", length_m=20.0 * 20.0 + 60.0, rng=seed)
+    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=500.0, rng=seed + 1,
+                           duration_s=20.0, start_lat_lon=(57.71 + 0.01 * seed, 11.97), heading_deg=90.0)
+    return to_batches(drive, 10.0, trip_id)
 
 
 def test_every_batch_ends_done_while_every_core_is_busy(tmp_path):

@@ -11,8 +11,10 @@ from app.batches.service import store_batch
 from app.batches.validation import validate_batch
 from app.cli import app
 from app.db import Database
-from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_batches
 
 runner = CliRunner()
 
@@ -57,12 +59,12 @@ def test_reprocess_runs_failed_batches_to_done(env):
     model_id = runner.invoke(app, ["admin", "add-model", str(model)]).output.strip()
     vehicle = json.loads(runner.invoke(app, ["admin", "add-vehicle", "--model-id", model_id]).output)
     rng = np.random.default_rng(2)
-    road = sim.iso8608_road("C", length_m=500, rng=rng)
-    drive = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20, sample_rate_hz=200, rng=rng, duration_s=20)
+    road = iso8608_road("C", length_m=500, rng=rng)
+    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20, sample_rate_hz=200, rng=rng, duration_s=20)
     db = Database(url)
     ids = []
     with db.session() as s:
-        for b in drive.to_batches(10, "trip-r"):
+        for b in to_batches(drive, 10, "trip-r"):
             raw = json.dumps(b).encode()
             row, created = store_batch(session=s, vehicle_id=vehicle["id"], raw=raw,
                                        parsed=validate_batch(b))

@@ -17,9 +17,11 @@ import pytest
 from typer.testing import CliRunner
 
 from app.cli import app
-from estimator import simulate
 from estimator.pipeline import process_drive
 from estimator.vehicle import THESIS_QUARTER_CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_npz
 
 REL = 1e-5
 FS_HZ = 500.0
@@ -28,11 +30,11 @@ FS_HZ = 500.0
 @pytest.fixture(scope="module")
 def drive_npz(tmp_path_factory):
     d = tmp_path_factory.mktemp("stream")
-    road = simulate.iso8608_road("C", length_m=3200.0, rng=np.random.default_rng(3))
-    drv = simulate.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=FS_HZ,
-                                  rng=np.random.default_rng(4))
+    road = iso8608_road("C", length_m=3200.0, rng=np.random.default_rng(3))
+    drv = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=FS_HZ,
+                         rng=np.random.default_rng(4))
     with open(d / "drive.npz", "wb") as f:
-        drv.to_npz(f)
+        to_npz(drv, f)
     r = CliRunner().invoke(app, ["example-model", str(d / "model.json")])
     assert r.exit_code == 0, r.stderr
     return d

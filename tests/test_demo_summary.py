@@ -31,8 +31,8 @@ def _free_port() -> int:
 
 
 def test_a_demo_whose_batches_fail_says_why_and_exits_non_zero(tmp_path, monkeypatch):
-    from app import fleet
     from estimator.pipeline import TripProcessor
+    from roadahead_sim import fleet
 
     real_fleet = fleet.simulate_fleet
     monkeypatch.setattr(fleet, "simulate_fleet", lambda **kw: real_fleet(sections=(("C", 250.0),), **kw))

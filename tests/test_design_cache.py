@@ -25,10 +25,13 @@ from typer.testing import CliRunner
 
 from app.cli import app
 from estimator import chain as chain_mod
-from estimator import design_cache, simulate
+from estimator import design_cache
 from estimator.chain import chain_from_design, chain_sections, clear_chain_cache
 from estimator.observer import DESIGN_FORMAT_VERSION, ObserverWeights, design_observer
 from estimator.vehicle import THESIS_QUARTER_CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_npz
 
 ROOT = Path(__file__).resolve().parents[1]
 FS_HZ = 500.0
@@ -60,10 +63,10 @@ def design():
 @pytest.fixture(scope="module")
 def drive(tmp_path_factory):
     d = tmp_path_factory.mktemp("design_cache")
-    road = simulate.iso8608_road("C", length_m=800.0, rng=np.random.default_rng(5))
-    drv = simulate.simulate_drive(car, road, speed_mps=20.0, sample_rate_hz=FS_HZ, rng=np.random.default_rng(6))
+    road = iso8608_road("C", length_m=800.0, rng=np.random.default_rng(5))
+    drv = simulate_drive(car, road, speed_mps=20.0, sample_rate_hz=FS_HZ, rng=np.random.default_rng(6))
     with open(d / "drive.npz", "wb") as f:
-        drv.to_npz(f)
+        to_npz(drv, f)
     r = CliRunner().invoke(app, ["example-model", str(d / "model.json")])
     assert r.exit_code == 0, r.stderr
     return d

@@ -26,10 +26,12 @@ from app.batches.service import store_batch
 from app.batches.validation import validate_batch
 from app.db import storage_fault, transient_cause, utcnow
 from app.settings import Settings
-from estimator import simulate as sim
 from estimator.observer import SynthesisError
 from estimator.pipeline import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_batches
 
 TIMEOUT_MESSAGE = "H-infinity synthesis did not finish within 30 s"  # estimator.observer's own wording
 
@@ -39,10 +41,10 @@ class SynthesisTimeout(SynthesisError):
 
 
 def _drive(trip_id: str, duration_s: float = 4.0) -> list[dict]:
-    road = sim.iso8608_road("C", length_m=20.0 * duration_s + 60.0, rng=3)
-    drive = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=200.0, rng=4,
-                               duration_s=duration_s, start_lat_lon=(57.7, 11.97), heading_deg=30.0)
-    return drive.to_batches(2.0, trip_id)
+    road = iso8608_road("C", length_m=20.0 * duration_s + 60.0, rng=3)
+    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=200.0, rng=4,
+                           duration_s=duration_s, start_lat_lon=(57.7, 11.97), heading_deg=30.0)
+    return to_batches(drive, 2.0, trip_id)
 
 
 @pytest.fixture

@@ -51,7 +51,7 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 SHOTS = ROOT / "out" / "screenshots"
-#: The test road: 1.2 km, three ISO 8608 sections (app.fleet's simulator), driven once by each car.
+#: The test road: 1.2 km, three ISO 8608 sections (roadahead_sim.fleet's simulator), driven once by each car.
 SECTIONS = (("B", 400.0), ("D", 400.0), ("C", 400.0))
 READY_MS = 30_000
 #: The page as the tests open it: instrumented (window.roadaheadMap, app/map/static/instrument.js).
@@ -78,8 +78,8 @@ class Fleet:
 @pytest.fixture(scope="module")
 def fleet(live_server_factory):
     _need_chromium()
-    from app.fleet import simulate_fleet
-    from estimator.validation import VALIDATION_CARS
+    from roadahead_sim.fleet import simulate_fleet
+    from roadahead_sim.validation import VALIDATION_CARS
 
     server = live_server_factory()
     f = Fleet()
@@ -775,16 +775,18 @@ def _failed_batch(fleet, label: str = "ops-car") -> tuple[str, str, str]:
     """A batch of a new car, processed, then marked failed: (batch_id, error, the car's token)."""
     import numpy as np
 
-    from estimator import simulate as sim
     from estimator.vehicle import THESIS_QUARTER_CAR
+    from roadahead_sim.drive import simulate_drive
+    from roadahead_sim.roads import iso8608_road
+    from roadahead_sim.writer import to_batches
 
     v = register_vehicle(fleet.http, fleet.admin, label=label)
     rng = np.random.default_rng(5)
-    road = sim.iso8608_road("C", length_m=500, rng=rng)
-    drive = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20, sample_rate_hz=200, rng=rng, duration_s=15,
-                               start_lat_lon=(10.0, 10.0), heading_deg=0.0)
+    road = iso8608_road("C", length_m=500, rng=rng)
+    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20, sample_rate_hz=200, rng=rng, duration_s=15,
+                           start_lat_lon=(10.0, 10.0), heading_deg=0.0)
     trip = "ops-trip" if label == "ops-car" else f"{label}-trip"  # the batch id follows from the trip
-    (batch,) = drive.to_batches(60.0, trip, start_time="2026-12-01T08:00:00.000Z")
+    (batch,) = to_batches(drive, 60.0, trip, start_time="2026-12-01T08:00:00.000Z")
     r = fleet.http.post("/v1/batches", content=json.dumps(batch).encode(),
                         headers={**bearer(v.token), "Content-Type": "application/json"})
     assert r.status_code == 202, r.text

@@ -89,13 +89,15 @@ def test_0003_keeps_gzip_bodies_readable_and_downgrades_packed_ones_to_gzip_json
     from app.batches.arrays import pack
     from app.batches.service import load_parsed
     from app.batches.validation import parse_rfc3339, validate_batch
-    from estimator.simulate import iso8608_road, simulate_drive
     from estimator.vehicle import THESIS_QUARTER_CAR
+    from roadahead_sim.drive import simulate_drive
+    from roadahead_sim.roads import iso8608_road
+    from roadahead_sim.writer import to_batches
 
     road = iso8608_road("C", length_m=300.0, rng=np.random.default_rng(1))
     drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=15.0,
                            sample_rate_hz=200.0, rng=np.random.default_rng(2), duration_s=3.0)
-    old_doc, new_doc = drive.to_batches(1.5, "t-old")[0], drive.to_batches(1.5, "t-new")[1]
+    old_doc, new_doc = to_batches(drive, 1.5, "t-old")[0], to_batches(drive, 1.5, "t-new")[1]
     url = f"sqlite:///{tmp_path / 'data.db'}"
     migrate.upgrade(url, "0002")
     engine = make_engine(url)

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from estimator import simulate as sim
 from estimator.chain import build_chain, chain_for, chain_from_design, clear_chain_cache
 from estimator.observer import (
     ObserverDesign,
@@ -21,6 +20,8 @@ from estimator.observer import (
 )
 from estimator.pipeline import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
 
 
 def test_hinf_synthesis_reports_gamma_and_is_stable():
@@ -93,8 +94,8 @@ def test_chain_rebuilds_the_simulated_road_spectrum():
     """Nonlinear, noisy simulation: the rebuilt road's PSD over the true one equals the predicted |H|^2."""
     fs = 500.0
     rng = np.random.default_rng(3)
-    road = sim.iso8608_road("C", length_m=1400, rng=rng)
-    drive = sim.simulate_drive(CAR, road, speed_mps=20.0, sample_rate_hz=fs, rng=rng, duration_s=60.0)
+    road = iso8608_road("C", length_m=1400, rng=rng)
+    drive = simulate_drive(CAR, road, speed_mps=20.0, sample_rate_hz=fs, rng=rng, duration_s=60.0)
     ch = chain_for(CAR, fs)
     z, _, _, _ = ch.run(deflection_m=drive.deflection_m, sprung_accel_mps2=drive.sprung_accel_mps2,
                         damper_current_a=drive.damper_current_a)
@@ -135,9 +136,9 @@ def test_given_design_is_used_and_remembered():
 
 def _drive_windows(chain):
     rng = np.random.default_rng(5)
-    road = sim.iso8608_road("C", length_m=700.0, rng=rng)
-    d = sim.simulate_drive(CAR, road, speed_mps=20.0, sample_rate_hz=chain.sample_rate_hz, rng=rng,
-                           duration_s=30.0)
+    road = iso8608_road("C", length_m=700.0, rng=rng)
+    d = simulate_drive(CAR, road, speed_mps=20.0, sample_rate_hz=chain.sample_rate_hz, rng=rng,
+                       duration_s=30.0)
     tp = TripProcessor(CAR, chain.sample_rate_hz, chain=chain)
     step = int(10 * chain.sample_rate_hz)
     for i in range(0, d.n_samples, step):

@@ -3,17 +3,19 @@
 import numpy as np
 import pytest
 
-from estimator import simulate as sim
 from estimator.pipeline import ProcessingConfig, TripProcessor, process_drive
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.speed import speed_profile
 
 
 @pytest.fixture(scope="module")
 def drive():
     rng = np.random.default_rng(11)
-    road = sim.iso8608_road("D", length_m=1500, rng=rng)
-    speed = sim.speed_profile(18.0, duration_s=70.0, stops_s=(35.0,), swing_mps=3.0)
-    return sim.simulate_drive(CAR, road, speed_mps=speed, sample_rate_hz=500.0, rng=rng)
+    road = iso8608_road("D", length_m=1500, rng=rng)
+    speed = speed_profile(18.0, duration_s=70.0, stops_s=(35.0,), swing_mps=3.0)
+    return simulate_drive(CAR, road, speed_mps=speed, sample_rate_hz=500.0, rng=rng)
 
 
 def _feed(d, chunk):

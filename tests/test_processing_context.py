@@ -27,8 +27,10 @@ from app.processing_context import (
 )
 from app.settings import Settings
 from app.vehicles import designs
-from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_batches
 
 # --------------------------------------------------------------------------- each part alone
 
@@ -94,10 +96,10 @@ def test_the_default_context_is_the_one_of_the_module_names():
 
 
 def _trip(trip_id: str) -> list[dict]:
-    road = sim.iso8608_road("C", length_m=200.0, rng=3)
-    drive = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=200.0, rng=4,
-                               duration_s=6.0, start_lat_lon=(57.7, 11.97), heading_deg=30.0)
-    return drive.to_batches(2.0, trip_id)
+    road = iso8608_road("C", length_m=200.0, rng=3)
+    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=200.0, rng=4,
+                           duration_s=6.0, start_lat_lon=(57.7, 11.97), heading_deg=30.0)
+    return to_batches(drive, 2.0, trip_id)
 
 
 @pytest.fixture

@@ -27,10 +27,10 @@ from app.batches.processing import process_batch
 from app.batches.service import store_batch
 from app.batches.validation import validate_batch
 from app.db import Database
-from app.fleet import car_models, simulate_fleet
 from app.settings import Settings
 from app.vehicles.models import Vehicle
 from app.vehicles.service import register_model
+from roadahead_sim.fleet import car_models, simulate_fleet
 
 SECTIONS = (("B", 300.0), ("D", 300.0), ("C", 300.0))
 

@@ -26,19 +26,21 @@ from app.batches.trip_state import load_processor
 from app.batches.validation import validate_batch
 from app.db import Database, utcnow
 from app.settings import Settings
-from estimator import simulate as sim
 from estimator.pipeline import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_batches
 
 CORNERS = ("FL", "RR")
 
 
 def _two_corner_trip(trip_id: str) -> list[dict]:
     """Three chunks of 2 s at 200 Hz, each with FL and RR (RR: FL with noise)."""
-    road = sim.iso8608_road("C", length_m=200.0, rng=3)
-    drive = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=200.0, rng=4,
-                               duration_s=6.0, start_lat_lon=(57.7, 11.97), heading_deg=30.0)
-    docs = drive.to_batches(2.0, trip_id)
+    road = iso8608_road("C", length_m=200.0, rng=3)
+    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=200.0, rng=4,
+                           duration_s=6.0, start_lat_lon=(57.7, 11.97), heading_deg=30.0)
+    docs = to_batches(drive, 2.0, trip_id)
     rng = np.random.default_rng(5)
     for d in docs:
         fl = d["corners"]["FL"]

@@ -259,19 +259,21 @@ def scaled_stack(tmp_path: Path):
 
 def _fleet(cars: int, trips: int, duration_s: float, seed: int = 7) -> dict[str, list[list[dict]]]:
     """Per car, per trip, the batch bodies; every trip drives the same road (so segments are shared)."""
-    from estimator import simulate as sim
     from estimator.vehicle import THESIS_QUARTER_CAR
+    from roadahead_sim.drive import simulate_drive
+    from roadahead_sim.roads import iso8608_road
+    from roadahead_sim.writer import to_batches
 
     rng = np.random.default_rng(seed)
-    road = sim.iso8608_road("C", length_m=20.0 * duration_s + 400.0, rng=rng)
+    road = iso8608_road("C", length_m=20.0 * duration_s + 400.0, rng=rng)
     fleet = {}
     for c in range(cars):
         fleet[f"car{c}"] = []
         for t in range(trips):
-            d = sim.simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=500, rng=rng,
-                                   duration_s=duration_s, start_m=50.0 + 3.0 * c)
+            d = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=500, rng=rng,
+                               duration_s=duration_s, start_m=50.0 + 3.0 * c)
             start = f"2026-12-13T{10 + t:02d}:{10 * c:02d}:00.000Z"
-            fleet[f"car{c}"].append(d.to_batches(10.0, f"scaled-{seed}-car{c}-trip{t}", start_time=start))
+            fleet[f"car{c}"].append(to_batches(d, 10.0, f"scaled-{seed}-car{c}-trip{t}", start_time=start))
     return fleet
 
 

@@ -1,4 +1,4 @@
-"""Tests of the simulator (``estimator.simulate``).
+"""Tests of the simulator (``roadahead_sim``).
 
 The simulator is the yardstick for the whole estimator, so it is pinned to
 outside authorities where there are any: the analytic frequency response of
@@ -16,22 +16,13 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from estimator.simulate import (
-    ISO8608_CLASS_GD_N0_M3,
-    STANDARD_GRAVITY_MPS2,
-    ControlLaw,
-    Road,
-    SensorSpec,
-    add_events,
-    damper_force_compiled,
-    iso8608_road,
-    sensor_frontend_response,
-    shaped_noise_road,
-    simulate_drive,
-    simulate_model_error,
-    speed_profile,
-)
 from estimator.vehicle import THESIS_QUARTER_CAR, DamperMap, QuarterCar
+from roadahead_sim.drive import simulate_drive, simulate_model_error
+from roadahead_sim.dynamics import STANDARD_GRAVITY_MPS2, damper_force_compiled
+from roadahead_sim.roads import ISO8608_CLASS_GD_N0_M3, Road, add_events, iso8608_road, shaped_noise_road
+from roadahead_sim.sensors import ControlLaw, SensorSpec, sensor_frontend_response
+from roadahead_sim.speed import speed_profile
+from roadahead_sim.writer import to_batches, to_npz
 
 CAR = THESIS_QUARTER_CAR
 
@@ -270,7 +261,7 @@ def test_bump_stop_limits_travel_on_a_rough_road():
 def test_batches_follow_the_contract_and_reassemble_the_drive(duration_s, expected_lengths_s):
     road = iso8608_road("C", length_m=800.0, rng=2)
     drive = simulate_drive(CAR, road, speed_mps=20.0, sample_rate_hz=500.0, duration_s=duration_s, rng=3)
-    batches = drive.to_batches(10.0, "trip-1", corner="FR", start_time="2026-12-13T10:00:00.000Z")
+    batches = to_batches(drive, 10.0, "trip-1", corner="FR", start_time="2026-12-13T10:00:00.000Z")
     json.dumps(batches)  # JSON-serialisable as is
     assert [b["seq"] for b in batches] == list(range(len(batches)))
     assert len({b["batch_id"] for b in batches}) == len(batches)
@@ -304,11 +295,11 @@ def test_batches_follow_the_contract_and_reassemble_the_drive(duration_s, expect
 def test_batches_can_carry_force_and_npz_has_the_cli_keys(tmp_path):
     road = iso8608_road("C", length_m=400.0, rng=2)
     drive = simulate_drive(CAR, road, speed_mps=15.0, sample_rate_hz=200.0, duration_s=12.0, rng=3)
-    b = drive.to_batches(5.0, "trip-2", damper_channel="force")
+    b = to_batches(drive, 5.0, "trip-2", damper_channel="force")
     assert set(b[0]["corners"]["FL"]) == {"sprung_accel_mps2", "deflection_m", "damper_force_n"}
     with pytest.raises(ValueError, match="chunk_s"):
-        drive.to_batches(0.5, "trip-2")
-    drive.to_npz(tmp_path / "drive.npz")
+        to_batches(drive, 0.5, "trip-2")
+    to_npz(drive, tmp_path / "drive.npz")
     data = np.load(tmp_path / "drive.npz")
     assert set(data.files) == {"sample_rate_hz", "sprung_accel_mps2", "deflection_m", "damper_current_a",
                                "speed_mps", "lat", "lon", "heading_deg"}

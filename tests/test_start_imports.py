@@ -102,19 +102,21 @@ def short_drive(tmp_path_factory):
     from typer.testing import CliRunner
 
     from app.cli import app
-    from estimator import simulate
     from estimator.chain import chain_for
     from estimator.vehicle import VehicleModel
+    from roadahead_sim.drive import simulate_drive
+    from roadahead_sim.roads import iso8608_road
+    from roadahead_sim.writer import to_npz
 
     d = tmp_path_factory.mktemp("process_path")
     r = CliRunner().invoke(app, ["example-model", str(d / "model.json")])
     assert r.exit_code == 0, r.stderr
     car = VehicleModel.from_dict(json.loads((d / "model.json").read_text())).axle("front")
-    road = simulate.iso8608_road("C", length_m=1400.0, rng=np.random.default_rng(11))
-    drv = simulate.simulate_drive(car, road, speed_mps=20.0, sample_rate_hz=500.0, duration_s=60.0,
-                                  rng=np.random.default_rng(12))
+    road = iso8608_road("C", length_m=1400.0, rng=np.random.default_rng(11))
+    drv = simulate_drive(car, road, speed_mps=20.0, sample_rate_hz=500.0, duration_s=60.0,
+                         rng=np.random.default_rng(12))
     with open(d / "drive.npz", "wb") as f:
-        drv.to_npz(f)
+        to_npz(drv, f)
     (d / "design.json").write_text(json.dumps(chain_for(car, 500.0).design.to_dict()))
     return d
 

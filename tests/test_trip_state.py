@@ -6,11 +6,13 @@ import pickle
 import numpy as np
 import pytest
 
-from estimator import simulate as sim
 from estimator.chain import chain_for
 from estimator.pipeline import TripProcessor
 from estimator.trip_state import STATE_VERSION, TripStateError
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.speed import speed_profile
 
 FS_HZ = 200.0
 #: Every field of a window, compared exactly (None as None).
@@ -24,9 +26,9 @@ ARRAYS = ("psd_n_cycles_per_m", "psd_gd_m3", "pool_gd_m3", "pool_dof", "periodog
 def drive():
     """55 s at 200 Hz with a stop (the tails then hold NaN) and GPS fixes at 10 Hz."""
     rng = np.random.default_rng(5)
-    road = sim.iso8608_road("C", length_m=800, rng=rng)
-    speed = sim.speed_profile(15.0, duration_s=55.0, stops_s=(20.0,), swing_mps=2.0)
-    return sim.simulate_drive(CAR, road, speed_mps=speed, sample_rate_hz=FS_HZ, rng=rng)
+    road = iso8608_road("C", length_m=800, rng=rng)
+    speed = speed_profile(15.0, duration_s=55.0, stops_s=(20.0,), swing_mps=2.0)
+    return simulate_drive(CAR, road, speed_mps=speed, sample_rate_hz=FS_HZ, rng=rng)
 
 
 def _chunk(d, sl: slice, *, force: bool = False) -> dict:

@@ -32,9 +32,11 @@ from app.db import Database
 from app.settings import Settings
 from app.vehicles.models import Vehicle
 from app.vehicles.service import register_model
-from estimator import simulate as sim
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 from estimator.vehicle import VehicleModel
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.writer import to_batches
 
 FS_HZ, CHUNK_S = 200.0, 12.0
 
@@ -42,10 +44,10 @@ FS_HZ, CHUNK_S = 200.0, 12.0
 @pytest.fixture(scope="module")
 def uploads():
     rng = np.random.default_rng(21)
-    road = sim.iso8608_road("C", length_m=800.0, rng=rng)
-    d = sim.simulate_drive(CAR, road, speed_mps=15.0, sample_rate_hz=FS_HZ, rng=rng, duration_s=36.0)
+    road = iso8608_road("C", length_m=800.0, rng=rng)
+    d = simulate_drive(CAR, road, speed_mps=15.0, sample_rate_hz=FS_HZ, rng=rng, duration_s=36.0)
     start = (datetime.now(UTC) - timedelta(hours=1)).isoformat().replace("+00:00", "Z")
-    return d.to_batches(CHUNK_S, "trip-state", start_time=start)
+    return to_batches(d, CHUNK_S, "trip-state", start_time=start)
 
 
 def _database(tmp_path, name: str, docs) -> tuple[Database, Settings, list[str]]:

@@ -24,7 +24,6 @@ from app.batches.processing import PROCESSORS, process_batch
 from app.batches.service import store_batch
 from app.batches.validation import validate_batch
 from app.db import Database, make_engine
-from app.fleet import simulate_fleet
 from app.settings import Settings
 from app.vehicles import designs
 from app.vehicles.models import ObserverDesignRow, Vehicle
@@ -33,6 +32,7 @@ from estimator.chain import clear_chain_cache
 from estimator.observer import ObserverDesign, SynthesisTimeout, synthesis_count
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 from estimator.vehicle import VehicleModel
+from roadahead_sim.fleet import simulate_fleet
 from tests.conftest import bearer
 
 REAR = CAR.perturbed(mass_factor=0.8, stiffness_factor=1.1)

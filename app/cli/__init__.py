@@ -11,7 +11,8 @@ Commands
     and ISO 8608 (w = 2 fit, free-waviness fit, octave bands).
 ``roadahead simulate OUT.npz``
     A simulated drive of the thesis car over an ISO 8608 road (and, with
-    ``--batches-dir``, the same drive as batch JSON files).
+    ``--batches-dir``, the same drive as batch JSON files). ``simulate`` and
+    ``demo`` need the simulator's optional extra: ``pip install 'roadahead[sim]'``.
 ``roadahead example-model OUT.json``
     The thesis car as a vehicle-model JSON (the body of POST /v1/vehicle-models).
 ``roadahead serve``, ``worker``, ``db``, ``admin``, ``reprocess``, ``demo``

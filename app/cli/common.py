@@ -5,13 +5,14 @@ from __future__ import annotations
 import functools
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 import typer
 
-__all__ = ["CliError", "clean", "dump_json", "guard", "one_line", "warn"]
+__all__ = ["CliError", "clean", "dump_json", "guard", "needs_simulator", "one_line", "warn"]
 
 
 class CliError(Exception):
@@ -45,6 +46,20 @@ def guard(func: Callable) -> Callable:
             raise typer.Exit(1) from None
 
     return wrapper
+
+
+@contextmanager
+def needs_simulator(command: str) -> Iterator[None]:
+    """Around the imports of the simulator (``roadahead_sim``): without its optional extra ``[sim]`` (numba,
+    imported by ``roadahead_sim.dynamics`` only) a :class:`CliError` that names the extra, not a traceback."""
+    try:
+        yield
+    except ImportError as exc:
+        if exc.name != "numba":
+            raise
+        cause = exc.__cause__ or exc
+        raise CliError(f"{command} needs the simulator's optional extra [sim]: pip install 'roadahead[sim]' "
+                       f"(numba: {cause})") from None
 
 
 def one_line(text: str) -> str:

@@ -2,7 +2,8 @@
 
 Thin: the inputs are read and checked by :mod:`estimator.io` (its ``InputError`` becomes this
 tool's one error line, exit code 2), the work is the estimator's. The numeric core is imported
-lazily, inside the commands, so ``--help`` is fast.
+lazily, inside the commands, so ``--help`` is fast. ``simulate`` runs the simulator (``roadahead_sim``,
+the optional extra ``[sim]``): without it, it exits 2 with a line that names the extra.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import typer
 
-from app.cli.common import CliError, clean, dump_json, guard, warn
+from app.cli.common import CliError, clean, dump_json, guard, needs_simulator, warn
 
 if TYPE_CHECKING:
     from estimator.io import DriveInput
@@ -511,7 +512,10 @@ def simulate(
         raise CliError(f"OUT {out} is a directory, a file name was expected")
     if not out.parent.exists():
         raise CliError(f"the directory of {out} does not exist")
-    from estimator.simulate import iso8608_road, simulate_drive
+    with needs_simulator("simulate"):
+        from roadahead_sim.drive import simulate_drive
+        from roadahead_sim.roads import iso8608_road
+        from roadahead_sim.writer import to_batches, to_npz
     from estimator.vehicle import THESIS_QUARTER_CAR
 
     road_seed, drive_seed = np.random.SeedSequence(seed).spawn(2)
@@ -519,14 +523,14 @@ def simulate(
     drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=speed_mps, sample_rate_hz=sample_rate_hz,
                            rng=np.random.default_rng(drive_seed))
     with open(out, "wb") as f:  # a file object: numpy then does not append ".npz" to the name
-        drive.to_npz(f, include_truth=truth)
+        to_npz(drive, f, include_truth=truth)
     msg = (f"wrote {out}: {drive.duration_s:.1f} s, {drive.n_samples} samples at {sample_rate_hz:g} Hz, "
            f"class {road_class} road (Gd(n0) = {road.gd_n0_m3 * 1e6:g}e-6 m^3), {length_m:g} m at {speed_mps:g} m/s")
     typer.echo(msg)
     if batches_dir is not None:
         trip = trip_id or f"sim-{road_class}-{seed}"
         try:
-            batches = drive.to_batches(chunk_s, trip, corner=corner, damper_channel=damper_channel, start_time=t0)
+            batches = to_batches(drive, chunk_s, trip, corner=corner, damper_channel=damper_channel, start_time=t0)
         except ValueError as exc:
             raise CliError(str(exc)) from None
         if batches_dir.exists() and not batches_dir.is_dir():

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import typer
 
-from app.cli.common import CliError, guard
+from app.cli.common import CliError, guard, needs_simulator
 
 __all__ = ["BatchSummary", "register", "summarize_batches"]
 
@@ -302,9 +302,11 @@ def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
     import uvicorn
 
     from app import migrate as mig
-    from app.fleet import DEMO_SECTIONS, car_models, simulate_fleet
     from app.main import create_app
     from app.settings import Settings
+
+    with needs_simulator("demo"):
+        from roadahead_sim.fleet import DEMO_SECTIONS, car_models, simulate_fleet
 
     admin = os.environ.get("ROADAHEAD_ADMIN_TOKEN") or secrets.token_urlsafe(24)
     made_admin = "ROADAHEAD_ADMIN_TOKEN" not in os.environ

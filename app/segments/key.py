@@ -33,7 +33,7 @@ Requirements (``docs/architecture.md``, "Segments") and what the buckets give
   chance is ``|delta| / 90`` per cell for a pair ``delta`` apart (1/3 at 30
   deg). What matters for real roads is the spread of window headings on one
   road: a window's heading is one GPS course over ground at its centre time,
-  about 1 deg at road speed (``estimator.simulate`` uses 1 deg, growing as
+  about 1 deg at road speed (``roadahead_sim.gps`` uses 1 deg, growing as
   the car slows), so a pair is a few degrees apart and split in a few per cent
   of cells, at one border.
 * Where the borders go: street orientations are not uniform; they peak at

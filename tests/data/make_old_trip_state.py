@@ -22,9 +22,10 @@ import sys
 
 import numpy as np
 
-from estimator import simulate as sim
 from estimator.pipeline import TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
 
 FS_HZ, CUT = 100.0, 1733
 #: Window fields recorded (scalars; None as NaN) and the arrays compared whole.
@@ -50,8 +51,8 @@ def windows_table(windows) -> dict:
 
 def main(path: str) -> None:
     rng = np.random.default_rng(996)
-    road = sim.iso8608_road("C", length_m=700.0, rng=rng)
-    d = sim.simulate_drive(CAR, road, speed_mps=12.0, sample_rate_hz=FS_HZ, rng=rng, duration_s=40.0)
+    road = iso8608_road("C", length_m=700.0, rng=rng)
+    d = simulate_drive(CAR, road, speed_mps=12.0, sample_rate_hz=FS_HZ, rng=rng, duration_s=40.0)
     inputs = {"sprung_accel_mps2": d.sprung_accel_mps2, "deflection_m": d.deflection_m,
               "speed_mps": d.measured_speed_mps, "damper_current_a": d.damper_current_a}
     gps = np.vstack([d.gps.t_s, d.gps.lat, d.gps.lon, d.gps.heading_deg])

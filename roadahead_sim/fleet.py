@@ -1,9 +1,9 @@
 """A simulated fleet for the demo and the benchmarks: cars, a route of road sections, passes, batches.
 
 The route is a straight road of sections of known ISO 8608 classes
-(``estimator.simulate.sectioned_road``); each car drives it at its own
+(:func:`roadahead_sim.roads.sectioned_road`); each car drives it at its own
 speed, logged at 500 Hz on the front-left corner, and the drive is cut into
-10 s batches of the v1 contract (``Drive.to_batches``).
+10 s batches of the v1 contract (:func:`roadahead_sim.writer.to_batches`).
 """
 
 from __future__ import annotations
@@ -14,9 +14,12 @@ from datetime import UTC, datetime, timedelta
 
 import numpy as np
 
-from estimator import simulate as sim
-from estimator.validation import VALIDATION_CARS
 from estimator.vehicle import VehicleModel
+
+from .drive import simulate_drive
+from .roads import sectioned_road
+from .validation import VALIDATION_CARS
+from .writer import to_batches
 
 #: The demo route: (class, length in m), 2.5 km in all.
 DEMO_SECTIONS = (("B", 500.0), ("D", 400.0), ("C", 600.0), ("E", 300.0), ("A", 700.0))
@@ -42,7 +45,7 @@ def simulate_fleet(*, sections=DEMO_SECTIONS, passes_per_car: int = 2, seed: int
                    cars=None) -> tuple[list[Pass], np.ndarray]:
     """Every pass of every car over one route; returns the passes and the section joins [m]."""
     rng = np.random.default_rng(seed)
-    road, joins = sim.sectioned_road(list(sections), rng=rng)
+    road, joins = sectioned_road(list(sections), rng=rng)
     start_time = start_time or datetime.now(UTC) - timedelta(hours=2)
     out = []
     names = list(cars or VALIDATION_CARS)
@@ -51,12 +54,12 @@ def simulate_fleet(*, sections=DEMO_SECTIONS, passes_per_car: int = 2, seed: int
         for name in names:
             speed = float(rng.uniform(14.0, 26.0))
             duration = (road.length_m - 30.0) / speed
-            drive = sim.simulate_drive(VALIDATION_CARS[name], road, speed_mps=speed, sample_rate_hz=sample_rate_hz,
-                                       rng=rng, duration_s=duration, start_lat_lon=DEMO_START_LAT_LON,
-                                       heading_deg=DEMO_HEADING_DEG)
+            drive = simulate_drive(VALIDATION_CARS[name], road, speed_mps=speed, sample_rate_hz=sample_rate_hz,
+                                   rng=rng, duration_s=duration, start_lat_lon=DEMO_START_LAT_LON,
+                                   heading_deg=DEMO_HEADING_DEG)
             trip = f"{name}-pass-{p}-{uuid.uuid4().hex[:8]}"
             t0 = start_time + timedelta(minutes=10 * k)
-            batches = drive.to_batches(chunk_s, trip, corner="FL", start_time=t0.isoformat().replace("+00:00", "Z"))
+            batches = to_batches(drive, chunk_s, trip, corner="FL", start_time=t0.isoformat().replace("+00:00", "Z"))
             out.append(Pass(name, trip, batches, speed))
             k += 1
     return out, joins

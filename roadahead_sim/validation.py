@@ -1,9 +1,9 @@
 """Validation of the estimator on simulated drives: accuracy, robustness, observer comparison.
 
 Each case drives a car (from :data:`VALIDATION_CARS`, none of them tuned
-for) over a random road (two generators, :func:`estimator.simulate.iso8608_road`
-and :func:`estimator.simulate.shaped_noise_road`) with noisy sensors, a
-semi-active skyhook current and tyre lift-off (``estimator.simulate``), then
+for) over a random road (two generators, :func:`roadahead_sim.roads.iso8608_road`
+and :func:`roadahead_sim.roads.shaped_noise_road`) with noisy sensors, a
+semi-active skyhook current and tyre lift-off (:func:`roadahead_sim.drive.simulate_model_error`), then
 runs :func:`estimator.pipeline.process_drive` with the car model the
 estimator is told, and compares with the truth:
 
@@ -23,11 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import iri as iri_mod
-from . import simulate as sim
-from .iso8608 import class_index
-from .pipeline import ProcessingConfig, process_drive
-from .vehicle import THESIS_QUARTER_CAR, DamperMap, QuarterCar
+from estimator import iri as iri_mod
+from estimator.iso8608 import class_index
+from estimator.pipeline import ProcessingConfig, process_drive
+from estimator.vehicle import THESIS_QUARTER_CAR, DamperMap, QuarterCar
+
+from .drive import simulate_model_error
+from .roads import iso8608_road, shaped_noise_road
 
 __all__ = ["VALIDATION_CARS", "Case", "run_case", "accuracy_cases", "summarize"]
 
@@ -65,10 +67,10 @@ def run_case(case: Case, config: ProcessingConfig | None = None) -> dict:
     """Simulate one drive and estimate it; returns estimate, truth and errors."""
     rng = np.random.default_rng(case.seed)
     model = VALIDATION_CARS[case.car]
-    make = sim.iso8608_road if case.generator == "iso8608" else sim.shaped_noise_road
+    make = iso8608_road if case.generator == "iso8608" else shaped_noise_road
     road = make(case.iso_class, length_m=case.length_m + 150.0, rng=rng)
     duration = case.length_m / case.speed_mps
-    drive = sim.simulate_model_error(
+    drive = simulate_model_error(
         model, road, mass_factor=case.mass_factor, stiffness_factor=case.stiffness_factor,
         damper_factor=case.damper_factor, speed_mps=case.speed_mps, sample_rate_hz=case.sample_rate_hz,
         rng=rng, duration_s=duration)
