@@ -1,4 +1,8 @@
-"""The estimator is usable on its own: it imports nothing from app (architecture.md)."""
+"""The estimator is usable on its own: it imports nothing from app, nor the simulator (architecture.md).
+
+The simulator (``roadahead_sim``) is the optional extra ``[sim]``: of the shipped packages only its
+``dynamics`` module imports numba, so that everything else imports without the extra.
+"""
 
 import ast
 import os
@@ -9,6 +13,25 @@ from pathlib import Path
 import pytest
 
 ESTIMATOR = Path(__file__).resolve().parents[1] / "estimator"
+ROOT = ESTIMATOR.parent
+SIMULATOR = ROOT / "roadahead_sim"
+#: The packages the wheel ships (pyproject.toml [tool.setuptools.packages.find]).
+SHIPPED = ("app", "estimator", "roadahead_sim", "migrations")
+
+
+def _absolute_imports(path: Path) -> list[str]:
+    """Every module an import statement of ``path`` names absolutely (at module level or inside a function)."""
+    names = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            names.append(node.module or "")
+    return names
+
+
+def _top(name: str) -> str:
+    return name.split(".")[0]
 
 
 def test_estimator_imports_nothing_from_app():
@@ -23,6 +46,21 @@ def test_estimator_imports_nothing_from_app():
             offenders += [f"{path.name}: {n}" for n in names if n == "app" or n.startswith("app.")]
     assert not offenders
     assert len(list(ESTIMATOR.glob("*.py"))) >= 10
+
+
+def test_estimator_imports_nothing_from_the_simulator():
+    """The arrow points one way: roadahead_sim uses estimator (the car, the ISO 8608 table, the pipeline)."""
+    offenders = [f"{path.name}: {n}" for path in ESTIMATOR.rglob("*.py") for n in _absolute_imports(path)
+                 if _top(n) == "roadahead_sim"]
+    assert not offenders
+    # not vacuous: the simulator is there and does import the estimator
+    assert any(_top(n) == "estimator" for path in SIMULATOR.glob("*.py") for n in _absolute_imports(path))
+
+
+def test_only_the_simulators_dynamics_imports_numba():
+    importers = sorted(str(path.relative_to(ROOT)) for package in SHIPPED for path in (ROOT / package).rglob("*.py")
+                       if any(_top(n) == "numba" for n in _absolute_imports(path)))
+    assert importers == ["roadahead_sim/dynamics.py"]
 
 
 def test_estimator_imports_no_command_line_library():

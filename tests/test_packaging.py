@@ -110,6 +110,24 @@ def test_the_wheel_ships_the_migrations_and_the_map_files_and_no_ini(installed):
     assert headers["Requires-Python"] == ">=3.11"  # no upper bound: 3.12 and 3.13 install too
 
 
+def test_the_simulator_ships_as_the_optional_extra_sim(installed):
+    """roadahead_sim is in the wheel; its numba is a requirement of the extra [sim] only."""
+    wheel = zipfile.ZipFile(installed.wheel)
+    names = set(wheel.namelist())
+    modules = {f"roadahead_sim/{p.name}" for p in (ROOT / "roadahead_sim").glob("*.py")}
+    assert "roadahead_sim/dynamics.py" in modules and modules <= names, sorted(modules - names)
+    (metadata,) = [n for n in names if n.endswith(".dist-info/METADATA")]
+    headers = HeaderParser().parsestr(wheel.read(metadata).decode())
+    requires = headers.get_all("Requires-Dist")
+    numba = [r for r in requires if r.split(";")[0].strip().startswith("numba")]
+    assert numba == ['numba>=0.60; extra == "sim"'], numba
+    assert "sim" in headers.get_all("Provides-Extra")
+    # installed with the extra's numba (this venv's, on the .pth line), it imports from the fresh venv
+    probe = "import roadahead_sim.drive; print(roadahead_sim.drive.__file__)"
+    path = _run([installed.bin / "python", "-c", probe], cwd=installed.venv, env=_child_env()).stdout.strip()
+    assert Path(path).resolve().is_relative_to(installed.venv.resolve()), path
+
+
 def test_app_estimator_and_migrations_import_from_the_fresh_venv(installed, tmp_path):
     probe = ("import json, app, estimator, migrations, app.migrate; "
              "print(json.dumps({'app': app.__file__, 'estimator': estimator.__file__, "
