@@ -9,8 +9,9 @@ Kalman baseline) -> ``chain`` (the linear filter from sensors to the rebuilt
 road, run as second-order sections) -> ``spatial`` (distance, resampling) ->
 ``spectrum`` (Welch PSD) -> ``iso8608`` (classes, fits, octave bands) and
 ``iri`` (ASTM E1926) -> ``windows`` (100 m windows, corrected and classed) ->
-``trip`` (the streaming processor), composed for a whole drive by ``pipeline`` ;
-``simulate`` makes roads, cars and sensors for tests, benchmarks and the demo.
+``trip`` (the streaming processor), composed for a whole drive by ``pipeline``. The simulator
+of roads, cars and sensors for tests, benchmarks and the demo is apart, in
+``roadahead_sim`` (the optional extra ``[sim]``), and this package never imports it.
 """
 
 __version__ = "0.1.0"

@@ -213,11 +213,12 @@ class TripProcessor:
     Examples
     --------
     >>> import numpy as np
-    >>> from estimator import simulate
     >>> from estimator.vehicle import THESIS_QUARTER_CAR as car
+    >>> from roadahead_sim.drive import simulate_drive  # the simulator: the extra [sim]
+    >>> from roadahead_sim.roads import iso8608_road
     >>> rng = np.random.default_rng(0)
-    >>> road = simulate.iso8608_road("C", length_m=700.0, rng=rng)
-    >>> d = simulate.simulate_drive(car, road, speed_mps=20.0, sample_rate_hz=500.0, rng=rng, duration_s=30.0)
+    >>> road = iso8608_road("C", length_m=700.0, rng=rng)
+    >>> d = simulate_drive(car, road, speed_mps=20.0, sample_rate_hz=500.0, rng=rng, duration_s=30.0)
     >>> tp = TripProcessor(car, 500.0)
     >>> for i in range(0, d.n_samples, 5000):  # 10 s chunks, as a car would send them
     ...     _ = tp.feed(sprung_accel_mps2=d.sprung_accel_mps2[i:i + 5000], deflection_m=d.deflection_m[i:i + 5000],

@@ -17,10 +17,12 @@ import numpy as np
 import pytest
 from reference_windows import ReferenceTripProcessor
 
-from estimator import simulate as sim
 from estimator.spectrum import SpectrumError
 from estimator.trip import ProcessingConfig, TripProcessor
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.speed import speed_profile
 
 RTOL = 1e-10
 #: Window scalars compared within RTOL (None as None), and the window's arrays (NaN as NaN).
@@ -37,9 +39,9 @@ def drives():
     out = {}
     for fs, (cls, cruise, stops, seed) in DRIVES.items():
         rng = np.random.default_rng(seed)
-        road = sim.iso8608_road(cls, length_m=cruise * 70.0 * 1.3 + 200.0, rng=rng)
-        speed = sim.speed_profile(cruise, duration_s=70.0, stops_s=stops, swing_mps=3.0)
-        out[fs] = sim.simulate_drive(CAR, road, speed_mps=speed, sample_rate_hz=fs, rng=rng)
+        road = iso8608_road(cls, length_m=cruise * 70.0 * 1.3 + 200.0, rng=rng)
+        speed = speed_profile(cruise, duration_s=70.0, stops_s=stops, swing_mps=3.0)
+        out[fs] = simulate_drive(CAR, road, speed_mps=speed, sample_rate_hz=fs, rng=rng)
     return out
 
 
@@ -163,9 +165,9 @@ def _first_error(cls, d, config, chunk):
 ])
 def test_a_welch_segment_that_does_not_fit_raises_the_references_error(config, message):
     rng = np.random.default_rng(2)
-    road = sim.iso8608_road("C", length_m=900.0, rng=rng)
-    speed = sim.speed_profile(15.0, duration_s=50.0, start_from_rest=True, stops_s=(25.0,), stop_hold_s=8.0)
-    d = sim.simulate_drive(CAR, road, speed_mps=speed, sample_rate_hz=200.0, rng=rng)
+    road = iso8608_road("C", length_m=900.0, rng=rng)
+    speed = speed_profile(15.0, duration_s=50.0, start_from_rest=True, stops_s=(25.0,), stop_hold_s=8.0)
+    d = simulate_drive(CAR, road, speed_mps=speed, sample_rate_hz=200.0, rng=rng)
     got = _first_error(TripProcessor, d, config, 400)
     assert got is not None and got[2] is SpectrumError and message in got[3]
     assert got == _first_error(ReferenceTripProcessor, d, config, 400)
