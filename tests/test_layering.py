@@ -35,15 +35,8 @@ def _top(name: str) -> str:
 
 
 def test_estimator_imports_nothing_from_app():
-    offenders = []
-    for path in ESTIMATOR.rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                names = [node.module or ""]
-            offenders += [f"{path.name}: {n}" for n in names if n == "app" or n.startswith("app.")]
+    offenders = [f"{path.name}: {n}" for path in ESTIMATOR.rglob("*.py") for n in _absolute_imports(path)
+                 if _top(n) == "app"]
     assert not offenders
     assert len(list(ESTIMATOR.glob("*.py"))) >= 10
 
@@ -65,15 +58,8 @@ def test_only_the_simulators_dynamics_imports_numba():
 
 def test_estimator_imports_no_command_line_library():
     """The offline readers (estimator/io.py) raise their own error; the CLI turns it into its message."""
-    offenders = []
-    for path in ESTIMATOR.rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                names = [node.module or ""]
-            offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] in ("typer", "click", "rich")]
+    offenders = [f"{path.name}: {n}" for path in ESTIMATOR.rglob("*.py") for n in _absolute_imports(path)
+                 if _top(n) in ("typer", "click", "rich")]
     assert not offenders
 
 
