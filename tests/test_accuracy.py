@@ -13,6 +13,9 @@ import pytest
 
 from roadahead_sim.validation import accuracy_cases, run_case, summarize
 
+#: Long accuracy runs (72 drives, each observer, twice): part of `make test`, not of `make test-fast`.
+pytestmark = pytest.mark.slow
+
 MODEL_ERRORS = [dict(mass_factor=1.15, stiffness_factor=0.85, damper_factor=1.2),
                 dict(mass_factor=0.85, stiffness_factor=1.15, damper_factor=0.8)]
 
