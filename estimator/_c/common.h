@@ -26,6 +26,23 @@ static inline int ra_check_len(const Py_buffer *buf, Py_ssize_t count, Py_ssize_
     return 0;
 }
 
+/* a * b for sizes, or -1 when either is negative or the product would overflow (ra_check_len then
+ * refuses it: a huge stated size must not wrap around to a small one). */
+static inline Py_ssize_t ra_size_mul(Py_ssize_t a, Py_ssize_t b)
+{
+    if (a < 0 || b < 0 || (b > 0 && a > PY_SSIZE_T_MAX / b))
+        return -1;
+    return a * b;
+}
+
+/* Release every buffer of a call (those not filled yet have obj == NULL). */
+static inline void ra_release(Py_buffer *bufs, int count)
+{
+    for (int i = 0; i < count; i++)
+        if (bufs[i].obj != NULL)
+            PyBuffer_Release(&bufs[i]);
+}
+
 /* np.sum(a[0:n]) for contiguous float64: numpy's pairwise summation (blocks of 8 below 128
  * items, halves rounded down to a multiple of 8 above), bit for bit. */
 static inline double ra_pairwise_sum(const double *a, Py_ssize_t n)

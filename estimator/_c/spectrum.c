@@ -8,29 +8,6 @@
 
 #include <stdlib.h>
 
-/* a * b for sizes, or -1 when either is negative or the product would overflow (ra_check_len then refuses
- * it: a huge stated size must not wrap around to a small one). */
-static Py_ssize_t size_mul(Py_ssize_t a, Py_ssize_t b)
-{
-    if (a < 0 || b < 0 || (b > 0 && a > PY_SSIZE_T_MAX / b))
-        return -1;
-    return a * b;
-}
-
-/* ra_check_len, also refusing a count whose size in bytes would overflow. */
-static int check_len(const Py_buffer *buf, Py_ssize_t count, Py_ssize_t itemsize, const char *name)
-{
-    return ra_check_len(buf, size_mul(count, itemsize) < 0 ? -1 : count, itemsize, name);
-}
-
-/* Release every buffer of a call (those not filled yet have obj == NULL). */
-static void release(Py_buffer *bufs, int count)
-{
-    for (int i = 0; i < count; i++)
-        if (bufs[i].obj != NULL)
-            PyBuffer_Release(&bufs[i]);
-}
-
 /* slopes(z, rows, cols, dx, out): out = np.diff(z, axis=1, prepend=2 z[:, :1] - z[:, 1:2]) / dx
  * for a C-contiguous (rows, cols) float64 z, cols >= 2. */
 static PyObject *slopes(PyObject *self, PyObject *args)
@@ -46,8 +23,8 @@ static PyObject *slopes(PyObject *self, PyObject *args)
                      cols);
         goto fail;
     }
-    if (check_len(&b[0], size_mul(rows, cols), 8, "slopes z") ||
-        check_len(&b[1], size_mul(rows, cols), 8, "slopes out"))
+    if (ra_check_len(&b[0], ra_size_mul(rows, cols), 8, "slopes z") ||
+        ra_check_len(&b[1], ra_size_mul(rows, cols), 8, "slopes out"))
         goto fail;
     const double *z = (const double *)b[0].buf;
     double *out = (double *)b[1].buf;
@@ -60,10 +37,10 @@ static PyObject *slopes(PyObject *self, PyObject *args)
             o[i] = (zr[i] - zr[i - 1]) / dx;
     }
     Py_END_ALLOW_THREADS
-    release(b, 2);
+    ra_release(b, 2);
     Py_RETURN_NONE;
 fail:
-    release(b, 2);
+    ra_release(b, 2);
     return NULL;
 }
 
@@ -84,9 +61,9 @@ static PyObject *detrended_segments(PyObject *self, PyObject *args)
                      nps, step, cols);
         goto fail;
     }
-    if (check_len(&b[0], size_mul(rows, cols), 8, "detrended_segments y") ||
-        check_len(&b[1], nps, 8, "detrended_segments win") ||
-        check_len(&b[2], size_mul(size_mul(rows, k), nps), 8, "detrended_segments out"))
+    if (ra_check_len(&b[0], ra_size_mul(rows, cols), 8, "detrended_segments y") ||
+        ra_check_len(&b[1], nps, 8, "detrended_segments win") ||
+        ra_check_len(&b[2], ra_size_mul(ra_size_mul(rows, k), nps), 8, "detrended_segments out"))
         goto fail;
     const double *y = (const double *)b[0].buf;
     const double *win = (const double *)b[1].buf;
@@ -103,10 +80,10 @@ static PyObject *detrended_segments(PyObject *self, PyObject *args)
         }
     }
     Py_END_ALLOW_THREADS
-    release(b, 3);
+    ra_release(b, 3);
     Py_RETURN_NONE;
 fail:
-    release(b, 3);
+    ra_release(b, 3);
     return NULL;
 }
 
@@ -124,8 +101,8 @@ static PyObject *segment_power(PyObject *self, PyObject *args)
                      rows, k, nf);
         goto fail;
     }
-    if (check_len(&b[0], size_mul(size_mul(rows, k), nf), 16, "segment_power x") ||
-        check_len(&b[1], nf, 8, "segment_power factor") || check_len(&b[2], size_mul(rows, nf), 8, "segment_power out"))
+    if (ra_check_len(&b[0], ra_size_mul(ra_size_mul(rows, k), nf), 16, "segment_power x") ||
+        ra_check_len(&b[1], nf, 8, "segment_power factor") || ra_check_len(&b[2], ra_size_mul(rows, nf), 8, "segment_power out"))
         goto fail;
     const double *x = (const double *)b[0].buf;
     const double *factor = (const double *)b[1].buf;
@@ -144,10 +121,10 @@ static PyObject *segment_power(PyObject *self, PyObject *args)
         }
     }
     Py_END_ALLOW_THREADS
-    release(b, 3);
+    ra_release(b, 3);
     Py_RETURN_NONE;
 fail:
-    release(b, 3);
+    ra_release(b, 3);
     return NULL;
 }
 
@@ -167,11 +144,11 @@ static PyObject *binned_sums(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "binned_sums: negative sizes");
         goto fail;
     }
-    if (check_len(&b[0], size_mul(rows, nf), 1, "binned_sums use") ||
-        check_len(&b[1], size_mul(rows, nf), 8, "binned_sums gd") || check_len(&b[2], ncols, 8, "binned_sums cols") ||
-        check_len(&b[3], ncols, 8, "binned_sums bin_of") ||
-        check_len(&b[4], size_mul(rows, m), 8, "binned_sums sums") ||
-        check_len(&b[5], size_mul(rows, m), 8, "binned_sums counts"))
+    if (ra_check_len(&b[0], ra_size_mul(rows, nf), 1, "binned_sums use") ||
+        ra_check_len(&b[1], ra_size_mul(rows, nf), 8, "binned_sums gd") || ra_check_len(&b[2], ncols, 8, "binned_sums cols") ||
+        ra_check_len(&b[3], ncols, 8, "binned_sums bin_of") ||
+        ra_check_len(&b[4], ra_size_mul(rows, m), 8, "binned_sums sums") ||
+        ra_check_len(&b[5], ra_size_mul(rows, m), 8, "binned_sums counts"))
         goto fail;
     const unsigned char *use = (const unsigned char *)b[0].buf;
     const double *gd = (const double *)b[1].buf;
@@ -201,10 +178,10 @@ static PyObject *binned_sums(PyObject *self, PyObject *args)
         }
     }
     Py_END_ALLOW_THREADS
-    release(b, 6);
+    ra_release(b, 6);
     Py_RETURN_NONE;
 fail:
-    release(b, 6);
+    ra_release(b, 6);
     return NULL;
 }
 
@@ -217,14 +194,14 @@ static PyObject *waviness_root(PyObject *self, PyObject *args)
     (void)self;
     if (!PyArg_ParseTuple(args, "y*y*nddd", &b[0], &b[1], &m, &w_lo, &w_hi, &w_start))
         return NULL;
-    if (check_len(&b[0], m, 8, "waviness_root nu_p") || check_len(&b[1], m, 8, "waviness_root xc")) {
-        release(b, 2);
+    if (ra_check_len(&b[0], m, 8, "waviness_root nu_p") || ra_check_len(&b[1], m, 8, "waviness_root xc")) {
+        ra_release(b, 2);
         return NULL;
     }
     Py_BEGIN_ALLOW_THREADS
     w = ra_waviness_root((const double *)b[0].buf, (const double *)b[1].buf, m, w_lo, w_hi, w_start);
     Py_END_ALLOW_THREADS
-    release(b, 2);
+    ra_release(b, 2);
     return PyFloat_FromDouble(w);
 }
 
@@ -314,8 +291,8 @@ static PyObject *fit_pooled(PyObject *self, PyObject *args)
     (void)self;
     if (!PyArg_ParseTuple(args, "y*y*y*nddddw*", &b[0], &b[1], &b[2], &m, &n0, &w_fixed, &w_lo, &w_hi, &b[3]))
         return NULL;
-    if (check_len(&b[0], m, 8, "fit_pooled n") || check_len(&b[1], m, 8, "fit_pooled w") ||
-        check_len(&b[2], m, 8, "fit_pooled ws") || check_len(&b[3], 5, 8, "fit_pooled out"))
+    if (ra_check_len(&b[0], m, 8, "fit_pooled n") || ra_check_len(&b[1], m, 8, "fit_pooled w") ||
+        ra_check_len(&b[2], m, 8, "fit_pooled ws") || ra_check_len(&b[3], 5, 8, "fit_pooled out"))
         goto fail;
     tmp = (double *)malloc((size_t)(6 * (m > 0 ? m : 1)) * sizeof(double));
     if (tmp == NULL) {
@@ -327,10 +304,10 @@ static PyObject *fit_pooled(PyObject *self, PyObject *args)
                     w_lo, w_hi, (double *)b[3].buf, tmp);
     Py_END_ALLOW_THREADS
     free(tmp);
-    release(b, 4);
+    ra_release(b, 4);
     Py_RETURN_NONE;
 fail:
-    release(b, 4);
+    ra_release(b, 4);
     return NULL;
 }
 
