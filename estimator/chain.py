@@ -64,6 +64,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _c_filters, dsp
+from .limits import SAMPLE_RATE_RANGE_HZ
 from .observer import (
     ObserverDesign,
     ObserverWeights,
@@ -444,8 +445,9 @@ class RoadChain:
 
 def _check_rate(sample_rate_hz) -> float:
     fs = float(sample_rate_hz)
-    if not np.isfinite(fs) or not 50.0 <= fs <= 5000.0:
-        raise ValueError(f"sample_rate_hz must be 50-5000, {sample_rate_hz!r} was given")
+    lo_hz, hi_hz = SAMPLE_RATE_RANGE_HZ
+    if not np.isfinite(fs) or not lo_hz <= fs <= hi_hz:
+        raise ValueError(f"sample_rate_hz must be {lo_hz:g}-{hi_hz:g}, {sample_rate_hz!r} was given")
     return fs
 
 

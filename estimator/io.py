@@ -1,10 +1,10 @@
 """Reading a recorded drive from an ``.npz`` of arrays, and the JSON files the CLI reads (a model, a batch).
 
 One corner of one drive comes back as a :class:`DriveInput` of per-sample arrays, checked: one
-value per sample, equal lengths, a sample rate within the v1 contract's limits (``docs/api.md``,
-"Uploading measurement batches"), finite values, GPS within range. Every refusal is an
-:class:`InputError` whose message names the file (and the batch, the corner or the array) and what
-is wrong, in one sentence: ``roadahead process`` prints it as its error line.
+value per sample, equal lengths, a sample rate the estimator supports (:mod:`estimator.limits`, the
+v1 contract's range too: ``docs/api.md``, "Uploading measurement batches"), finite values, GPS within
+range. Every refusal is an :class:`InputError` whose message names the file (and the batch, the corner
+or the array) and what is wrong, in one sentence: ``roadahead process`` prints it as its error line.
 
 - :func:`read_npz_drive`: an ``.npz`` holding ``sample_rate_hz``, ``sprung_accel_mps2``,
   ``deflection_m``, ``speed_mps`` and ``damper_current_a`` or ``damper_force_n`` (optionally
@@ -29,14 +29,12 @@ from typing import Any
 
 import numpy as np
 
+from estimator.limits import SAMPLE_RATE_RANGE_HZ
 from estimator.npz_io import NpzError, npz_keys, read_npz_arrays
 
 __all__ = ["NPZ_KEYS", "SAMPLE_ARRAYS", "SAMPLE_RATE_RANGE_HZ", "DriveInput", "InputError", "existing_file",
            "read_json", "read_npz_drive"]
 
-#: The sample rates an .npz drive may have: the v1 contract's (``app.contract.constants``, which
-#: ``tests/test_cli_batch_input.py`` holds equal; the estimator does not import app). [Hz]
-SAMPLE_RATE_RANGE_HZ = (50.0, 5000.0)
 #: A drive's per-sample arrays, in the order :meth:`DriveInput.chunks` hands them out
 #: (the keywords of ``estimator.pipeline.TripProcessor.feed``).
 SAMPLE_ARRAYS = ("sprung_accel_mps2", "deflection_m", "speed_mps", "damper_current_a", "damper_force_n", "lat",
@@ -165,8 +163,9 @@ def _check_rate(value: Any, where: str) -> float:
     if arr.size != 1 or isinstance(value, bool):
         raise InputError(f"{where}: sample_rate_hz must be a single number")
     fs = float(arr.reshape(-1)[0])
-    if not (math.isfinite(fs) and SAMPLE_RATE_RANGE_HZ[0] <= fs <= SAMPLE_RATE_RANGE_HZ[1]):
-        raise InputError(f"{where}: sample_rate_hz must be 50 to 5000 Hz, {fs:g} was given")
+    lo_hz, hi_hz = SAMPLE_RATE_RANGE_HZ
+    if not (math.isfinite(fs) and lo_hz <= fs <= hi_hz):
+        raise InputError(f"{where}: sample_rate_hz must be {lo_hz:g} to {hi_hz:g} Hz, {fs:g} was given")
     return fs
 
 

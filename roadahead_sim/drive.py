@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from app.contract.constants import SAMPLE_RATE_RANGE_HZ
 from estimator.vehicle import QuarterCar
 
 from ._checks import as_rng, non_negative, positive
@@ -33,9 +34,6 @@ from .sensors import ANTIALIAS_MODES, ControlLaw, SensorSpec, antialias_coeffici
 from .speed import cumulative_distance, motion_at, speed_grid
 
 __all__ = ["SAMPLE_RATE_RANGE_HZ", "Drive", "simulate_drive", "simulate_model_error"]
-
-#: Sample-rate range of the v1 contract (api-v1.md, batches). [Hz]
-SAMPLE_RATE_RANGE_HZ = (50.0, 5000.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -177,8 +175,9 @@ def simulate_drive(car: QuarterCar, road: Road, *, speed_mps: Any, sample_rate_h
     (5000, 10000.0)
     """
     fs = positive("sample_rate_hz", sample_rate_hz)
-    if not (SAMPLE_RATE_RANGE_HZ[0] <= fs <= SAMPLE_RATE_RANGE_HZ[1]):
-        raise ValueError(f"sample_rate_hz must be 50-5000, {sample_rate_hz!r} was given")
+    lo_hz, hi_hz = SAMPLE_RATE_RANGE_HZ
+    if not (lo_hz <= fs <= hi_hz):
+        raise ValueError(f"sample_rate_hz must be {lo_hz:g}-{hi_hz:g}, {sample_rate_hz!r} was given")
     gps_rate = positive("gps_rate_hz", gps_rate_hz)
     if gps_rate < 1.0:
         raise ValueError(f"gps_rate_hz must be at least 1 Hz (the v1 contract), {gps_rate_hz!r} was given")

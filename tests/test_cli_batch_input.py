@@ -153,7 +153,7 @@ def test_trip_rules_stay_the_clis(tmp_path):
 
 
 def test_the_estimators_npz_rate_range_is_the_contracts():
-    assert estimator_io.SAMPLE_RATE_RANGE_HZ == SAMPLE_RATE_RANGE_HZ
+    assert estimator_io.SAMPLE_RATE_RANGE_HZ is SAMPLE_RATE_RANGE_HZ
     assert CORNERS == ("FL", "FR", "RL", "RR")
 
 

@@ -120,8 +120,9 @@ def test_each_cli_module_imports_in_a_fresh_interpreter(module):
 
 # --------------------------------------------------------------------------- the v1 contract
 CONTRACT = ESTIMATOR.parent / "app" / "contract"
-#: What app/contract may import from the project: itself and the storable-input helpers (no domain, no database).
-CONTRACT_MAY_IMPORT = ("app.contract", "app.inputs")
+#: What app/contract may import from the project: itself, the storable-input helpers and the estimator's supported
+#: sample rates (no domain, no database).
+CONTRACT_MAY_IMPORT = ("app.contract", "app.inputs", "estimator.limits")
 
 
 def test_contract_imports_no_domain_nor_the_database():

@@ -1,13 +1,16 @@
 """The v1 batch contract's constants (docs/api.md, "Uploading measurement batches"), one table.
 
 Every module that needs a rate limit, a corner name or a limit of the batch body takes it from here.
-It imports nothing (no pydantic): the CLI's ``process`` and ``simulate`` read it without a validation
-library (``tests/test_start_imports.py``).
+It imports no library (no pydantic, no numpy): the CLI's ``process`` and ``simulate`` read it without a
+validation library (``tests/test_start_imports.py``). The sample rate range is the estimator's, from
+:mod:`estimator.limits` (which imports nothing either): a batch may have the rates the estimator processes.
 """
 
 from __future__ import annotations
 
 from typing import Final, Literal, get_args
+
+from estimator.limits import SAMPLE_RATE_RANGE_HZ as SAMPLE_RATE_RANGE_HZ
 
 #: A corner of the car, as a key of ``corners``.
 CornerName = Literal["FL", "FR", "RL", "RR"]
@@ -18,8 +21,6 @@ CORNER_KEYS: Final = ("sprung_accel_mps2", "deflection_m", "damper_current_a", "
 GPS_KEYS: Final = ("t_s", "lat", "lon", "speed_mps", "heading_deg")
 #: The fields of a batch body, all required.
 BATCH_FIELDS: Final = ("batch_id", "trip_id", "seq", "start_time", "sample_rate_hz", "corners", "gps")
-#: The sample rates a batch may have, inclusive. [Hz]
-SAMPLE_RATE_RANGE_HZ: Final = (50.0, 5000.0)
 #: The longest ``trip_id``. [characters]
 TRIP_ID_MAX_CHARS: Final = 200
 #: The largest ``seq``: ``app.inputs.INT32_MAX - 1``, as the worker stores ``seq + 1`` (the trip's next
