@@ -4,7 +4,9 @@
 :func:`to_batches` cuts the drive into the JSON bodies of ``POST /v1/batches``
 (``docs/api.md``). Kept apart from :mod:`roadahead_sim.drive`, which makes
 the :class:`~roadahead_sim.drive.Drive`, so that the simulator's wire format
-lives in one module. No numba.
+lives in one module. The body's names, the rate range and the minimum chunk
+are the contract's (:mod:`app.contract.constants`, the one part of ``app``
+the simulator imports), so that the server takes every body written. No numba.
 """
 
 from __future__ import annotations
@@ -16,12 +18,33 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from app.contract.constants import (
+    BATCH_FIELDS,
+    CORNER_KEYS,
+    CORNERS,
+    GPS_KEYS,
+    GPS_OVERLAP_MARGIN_S,
+    MAX_GPS_GAP_S,
+    MIN_BATCH_DURATION_S,
+    MIN_GPS_FIXES,
+    SAMPLE_RATE_RANGE_HZ,
+    TRIP_ID_MAX_CHARS,
+)
+
 from ._checks import positive
 
 if TYPE_CHECKING:
     from .drive import Drive
 
 __all__ = ["to_npz", "to_batches"]
+
+# The body's names are the contract's, unpacked: a field the contract adds or drops stops this module at
+# import instead of letting it write bodies the server refuses.
+_BATCH_ID_KEY, _TRIP_ID_KEY, _SEQ_KEY, _START_TIME_KEY, _SAMPLE_RATE_KEY, _CORNERS_KEY, _GPS_KEY = BATCH_FIELDS
+_ACCEL_KEY, _DEFLECTION_KEY, _CURRENT_KEY, _FORCE_KEY = CORNER_KEYS
+_GPS_T_KEY, _GPS_LAT_KEY, _GPS_LON_KEY, _GPS_SPEED_KEY, _GPS_HEADING_KEY = GPS_KEYS
+#: The damper channel a body carries, by the name :func:`to_batches` takes it by.
+_DAMPER_KEY_OF_CHANNEL = {"current": _CURRENT_KEY, "force": _FORCE_KEY}
 
 
 def to_npz(drive: Drive, path: Any, *, include_truth: bool = False) -> None:
@@ -60,6 +83,13 @@ def to_batches(drive: Drive, chunk_s: float, trip_id: str, *, corner: str = "FL"
     length): re-cutting the same drive the same way is idempotent; use a
     new ``trip_id`` for a different drive.
 
+    The names, the rate range and the minimum chunk are the contract's
+    (:mod:`app.contract.constants`). What the contract would refuse of the
+    arguments or the drive raises ``ValueError`` here: an unknown corner, a
+    ``trip_id`` empty or too long, a sample rate out of range, GPS with fewer
+    than two fixes, out of time order or slower than 1 Hz, and a chunk
+    whose GPS does not reach its samples.
+
     Parameters
     ----------
     drive : Drive
@@ -72,17 +102,37 @@ def to_batches(drive: Drive, chunk_s: float, trip_id: str, *, corner: str = "FL"
     damper_channel : {"current", "force"}
         Send ``damper_current_a`` or ``damper_force_n`` (measured, noisy).
     """
-    if corner not in ("FL", "FR", "RL", "RR"):
-        raise ValueError(f"corner must be FL, FR, RL or RR, {corner!r} was given")
-    if damper_channel not in ("current", "force"):
-        raise ValueError(f"damper_channel must be 'current' or 'force', {damper_channel!r} was given")
+    if corner not in CORNERS:
+        raise ValueError(f"corner must be {', '.join(CORNERS[:-1])} or {CORNERS[-1]}, {corner!r} was given")
+    if damper_channel not in _DAMPER_KEY_OF_CHANNEL:
+        raise ValueError(f"damper_channel must be {' or '.join(map(repr, _DAMPER_KEY_OF_CHANNEL))}, "
+                         f"{damper_channel!r} was given")
+    if not isinstance(trip_id, str) or not 0 < len(trip_id) <= TRIP_ID_MAX_CHARS:
+        given = f"{len(trip_id)} characters" if isinstance(trip_id, str) and trip_id else repr(trip_id)
+        raise ValueError(f"trip_id must be a non-empty string of at most {TRIP_ID_MAX_CHARS} characters, "
+                         f"{given} was given")
     fs = drive.sample_rate_hz
-    gps_dt = float(np.max(np.diff(drive.gps.t_s))) if drive.gps.t_s.size > 1 else math.inf
-    min_len = int(math.ceil(max(1.0, 2.0 * gps_dt) * fs - 1e-9))
+    lo_hz, hi_hz = SAMPLE_RATE_RANGE_HZ
+    if not lo_hz <= fs <= hi_hz:
+        raise ValueError(f"the drive's sample_rate_hz must be {lo_hz:g} to {hi_hz:g} for v1 batches, {fs:g} was given")
+    g = drive.gps
+    if g.t_s.size < MIN_GPS_FIXES:
+        raise ValueError(f"a batch needs at least {MIN_GPS_FIXES} GPS fixes, the drive has {g.t_s.size}")
+    gps_gaps_s = np.diff(g.t_s)
+    if np.any(gps_gaps_s <= 0.0):
+        i = int(np.argmax(gps_gaps_s <= 0.0)) + 1
+        raise ValueError(f"the drive's GPS fix times must increase, fix {i} does not")
+    gps_dt = float(np.max(gps_gaps_s))
+    if gps_dt > MAX_GPS_GAP_S:
+        raise ValueError(f"the drive's GPS has a gap of {gps_dt:g} s, v1 batches need fixes at most "
+                         f"{MAX_GPS_GAP_S:g} s apart")
+    # The duration term is the validator's rule exactly. The GPS term is a float product (a 10 Hz interval
+    # may read 0.1000...01 s): 1e-9 of a sample keeps a whole number of samples from rounding up.
+    min_len = max(math.ceil(MIN_BATCH_DURATION_S * fs), math.ceil(MIN_GPS_FIXES * gps_dt * fs - 1e-9))
     n_chunk = int(round(positive("chunk_s", chunk_s) * fs))
     if n_chunk < min_len:
-        raise ValueError(f"chunk_s must be at least {min_len / fs:g} s (1 s and two GPS fixes), "
-                         f"{chunk_s!r} was given")
+        raise ValueError(f"chunk_s must be at least {min_len / fs:g} s ({MIN_BATCH_DURATION_S:g} s and two GPS "
+                         f"fixes), {chunk_s!r} was given")
     n = drive.n_samples
     if n < min_len:
         raise ValueError(f"the drive ({n / fs:g} s) is shorter than one batch ({min_len / fs:g} s)")
@@ -96,36 +146,51 @@ def to_batches(drive: Drive, chunk_s: float, trip_id: str, *, corner: str = "FL"
     if t_start.tzinfo is None:
         raise ValueError(f"start_time must carry a time zone, {start_time!r} was given")
     t_start = t_start.astimezone(UTC)
-    values = {"sprung_accel_mps2": drive.sprung_accel_mps2, "deflection_m": drive.deflection_m}
-    if damper_channel == "current":
-        values["damper_current_a"] = drive.damper_current_a
-    else:
-        values["damper_force_n"] = drive.measured_damper_force_n
-    g = drive.gps
+    damper = drive.damper_current_a if damper_channel == "current" else drive.measured_damper_force_n
+    values = {_ACCEL_KEY: drive.sprung_accel_mps2, _DEFLECTION_KEY: drive.deflection_m,
+              _DAMPER_KEY_OF_CHANNEL[damper_channel]: damper}
     fix_pos = g.t_s * fs  # fix times in samples, to compare with the integer chunk bounds
     batches = []
     for seq, (i0, i1) in enumerate(zip(bounds[:-1], bounds[1:], strict=False)):
         last = i1 == n
         sel = (fix_pos >= i0 - 1e-6) & ((fix_pos < i1 - 1e-6) | last)
         t0 = i0 / fs
+        # A fix at the chunk start may compute as -1e-17: it is at 0.
+        t_s = np.maximum(g.t_s[sel] - t0, 0.0)
+        _check_chunk_gps(t_s, (i1 - i0) / fs, seq, t0)
         stamp = t_start + timedelta(seconds=t0)
         batches.append({
-            "batch_id": str(uuid.uuid5(uuid.NAMESPACE_URL, f"roadahead-sim/{trip_id}/{seq}/{n_chunk}")),
-            "trip_id": trip_id,
-            "seq": seq,
-            "start_time": _rfc3339(stamp),
-            "sample_rate_hz": int(fs) if float(fs).is_integer() else float(fs),
-            "corners": {corner: {k: v[i0:i1].tolist() for k, v in values.items()}},
-            "gps": {
-                # A fix at the chunk start may compute as -1e-17: it is at 0.
-                "t_s": np.maximum(g.t_s[sel] - t0, 0.0).tolist(),
-                "lat": g.lat[sel].tolist(),
-                "lon": g.lon[sel].tolist(),
-                "speed_mps": g.speed_mps[sel].tolist(),
-                "heading_deg": g.heading_deg[sel].tolist(),
+            _BATCH_ID_KEY: str(uuid.uuid5(uuid.NAMESPACE_URL, f"roadahead-sim/{trip_id}/{seq}/{n_chunk}")),
+            _TRIP_ID_KEY: trip_id,
+            _SEQ_KEY: seq,
+            _START_TIME_KEY: _rfc3339(stamp),
+            _SAMPLE_RATE_KEY: int(fs) if float(fs).is_integer() else float(fs),
+            _CORNERS_KEY: {corner: {k: v[i0:i1].tolist() for k, v in values.items()}},
+            _GPS_KEY: {
+                _GPS_T_KEY: t_s.tolist(),
+                _GPS_LAT_KEY: g.lat[sel].tolist(),
+                _GPS_LON_KEY: g.lon[sel].tolist(),
+                _GPS_SPEED_KEY: g.speed_mps[sel].tolist(),
+                _GPS_HEADING_KEY: g.heading_deg[sel].tolist(),
             },
         })
     return batches
+
+
+def _check_chunk_gps(t_s: np.ndarray, span_s: float, seq: int, t0: float) -> None:
+    """Refuse a chunk whose fixes the contract would: too few, or none near its samples (``app.contract.validation``).
+
+    Only a drive whose GPS leaves part of its samples uncovered is refused here: with fixes throughout, the
+    minimum chunk holds enough of them.
+    """
+    where = f"batch {seq} ({t0:g} to {t0 + span_s:g} s of the drive)"
+    if t_s.size < MIN_GPS_FIXES:
+        raise ValueError(f"the drive's GPS does not cover its samples: {where} would carry {t_s.size} GPS fixes, "
+                         f"at least {MIN_GPS_FIXES} are needed")
+    # t_s >= 0 here, so only the far end of the contract's overlap window can be missed
+    if not np.any(t_s <= span_s + GPS_OVERLAP_MARGIN_S):
+        raise ValueError(f"the drive's GPS does not cover its samples: no fix of {where} lies within its time "
+                         f"span (+- {GPS_OVERLAP_MARGIN_S:g} s)")
 
 
 def _rfc3339(t: datetime) -> str:

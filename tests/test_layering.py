@@ -50,6 +50,15 @@ def test_estimator_imports_nothing_from_the_simulator():
     assert any(_top(n) == "estimator" for path in SIMULATOR.glob("*.py") for n in _absolute_imports(path))
 
 
+def test_the_simulator_imports_of_app_only_the_contract():
+    """roadahead_sim writes v1 batches with the contract's names and rules, and needs no other part of the service."""
+    app_imports = [(path.name, n) for path in SIMULATOR.glob("*.py") for n in _absolute_imports(path)
+                   if _top(n) == "app"]
+    offenders = [f"{name}: {n}" for name, n in app_imports if n != "app.contract" and not n.startswith("app.contract.")]
+    assert not offenders, offenders
+    assert ("writer.py", "app.contract.constants") in app_imports  # not vacuous: the writer takes the contract's
+
+
 def test_only_the_simulators_dynamics_imports_numba():
     importers = sorted(str(path.relative_to(ROOT)) for package in SHIPPED for path in (ROOT / package).rglob("*.py")
                        if any(_top(n) == "numba" for n in _absolute_imports(path)))

@@ -26,6 +26,10 @@ TRIP_ID_MAX_CHARS: Final = 200
 #: The largest ``seq``: ``app.inputs.INT32_MAX - 1``, as the worker stores ``seq + 1`` (the trip's next
 #: chunk) in an INTEGER column too (``tests/test_cli_batch_input.py`` holds them equal).
 MAX_SEQ: Final = 2**31 - 2
+#: A batch's samples span at least this long (the validator's message says "one second"). [s]
+MIN_BATCH_DURATION_S: Final = 1.0
+#: The fewest GPS fixes a batch may carry (the validator's and ``roadahead_sim.writer``'s messages say "two").
+MIN_GPS_FIXES: Final = 2
 #: GPS at least 1 Hz: no gap between fixes longer than this. [s]
 MAX_GPS_GAP_S: Final = 1.0 + 1e-6
 #: A batch's GPS overlaps its samples when a fix lies within their time span widened by this on each

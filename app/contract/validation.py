@@ -27,6 +27,8 @@ from app.contract.constants import (
     GPS_RANGES,
     MAX_GPS_GAP_S,
     MAX_SEQ,
+    MIN_BATCH_DURATION_S,
+    MIN_GPS_FIXES,
     SAMPLE_RATE_RANGE_HZ,
     TRIP_ID_MAX_CHARS,
 )
@@ -283,7 +285,7 @@ def validate_batch(doc: Any, *, clock: ClockBounds | None = None) -> ParsedBatch
                 if accel is not None and deflection is not None and has_i != has_f:
                     corners[name] = Corner(name, accel, deflection, arrs.get("damper_current_a"),
                                            arrs.get("damper_force_n"))
-            if length is not None and fs is not None and length < fs:
+            if length is not None and fs is not None and length < MIN_BATCH_DURATION_S * fs:
                 errors.append({"path": "$.corners", "message": f"under one second of samples ({length} at {fs:g} Hz)"})
     gps = doc.get("gps")
     g: dict[str, FloatArray | None] = {}
@@ -304,7 +306,7 @@ def validate_batch(doc: Any, *, clock: ClockBounds | None = None) -> ParsedBatch
                         errors.append({"path": f"$.gps.{k}", "message": f"has {n} values; gps.t_s has {n_t}"})
             t = g.get("t_s")
             if t is not None:
-                if t.size < 2:
+                if t.size < MIN_GPS_FIXES:
                     errors.append({"path": "$.gps.t_s", "message": "fewer than two GPS fixes"})
                 elif np.any(np.diff(t) <= 0):
                     i = int(np.argmax(np.diff(t) <= 0)) + 1
