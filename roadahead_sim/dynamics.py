@@ -22,8 +22,8 @@ front end run inside the same loop (their laws: :mod:`roadahead_sim.sensors`).
 
 Why numba: a nonlinear ODE (clamped table lookup, lift-off, a controller with
 held output) over millions of internal steps cannot be vectorised over time
-(each step needs the last), and a Python loop is over a hundred times slower
-than the compiled one (``@njit(cache=True)``).
+(each step needs the last), and a Python loop over them would be too slow for
+the drives of the tests and benchmarks; the loop is compiled (``@njit(cache=True)``).
 
 References
 ----------

@@ -68,9 +68,7 @@ def _keep_freed_heap() -> None:
 
     Why: processing allocates and frees arrays of ~0.1-1 MB a chunk and a window batch. A fresh process's
     malloc trims its heap as they are freed and grows it again for the next ones, so their pages are
-    faulted in anew each time: measured on the 2 h bench drive, 140-150k minor page faults and 1.43-1.50 s
-    for the processing in a fresh process against ~3k and 1.06-1.09 s in a warm one (the library bench);
-    with the pad ~18k and 1.13-1.18 s (32 MB: 1.15 s, 16 MB: 1.21 s, 8 MB: 1.38 s). The memory is the
+    faulted in anew each time; with the pad they are reused, as in a warm process. The memory is the
     process's own and goes with it. Linux with glibc only (elsewhere nothing is done); never fails.
     """
     try:
@@ -147,8 +145,8 @@ def _chain(car, sample_rate_hz: float, observer: str, design_cache: bool):
     """The chain, its design and its sections read from the on-disk cache if there (no synthesis, no
     python-control, scipy.linalg or slycot import: ``estimator.design_cache.cached_chain``).
 
-    Returns ``(chain, design source, seconds)``: the source is ``"cache"``, ``"synthesis"`` (now cached) or
-    ``"synthesis, not cached"`` (``--no-design-cache``).
+    Returns ``(chain, design source, seconds)``: the source is ``"cache"``, ``"synthesis"`` (and stored in the
+    cache) or ``"synthesis, not cached"`` (``--no-design-cache``).
     """
     from estimator.chain import chain_for
 
