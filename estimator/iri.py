@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 
 from . import _c_filters
+from ._checks import positive_float
 from .dsp import expm
 from .profile_io import ProfileError
 
@@ -165,13 +166,7 @@ def _discrete_modes(dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
 
 
 def _as_spacing(spacing_m: Any) -> float:
-    try:
-        dx = float(spacing_m)
-    except (TypeError, ValueError):
-        raise ProfileError(f"spacing_m must be a number, {spacing_m!r} was given") from None
-    if not np.isfinite(dx) or dx <= 0.0:
-        raise ProfileError(f"spacing_m must be positive and finite, {spacing_m!r} was given")
-    return dx
+    return positive_float("spacing_m", spacing_m, ProfileError)
 
 
 def _as_elevation(elevation_m: Any) -> np.ndarray:
@@ -206,12 +201,7 @@ def _startup(dx: float, initial_slope_length_m) -> tuple[float, int, float, int]
     the initial-slope length in samples and ``needed`` the fewest points.
     """
     l0 = GOLDEN_CAR.initial_slope_length_m if initial_slope_length_m is None else initial_slope_length_m
-    try:
-        l0 = float(l0)
-    except (TypeError, ValueError):
-        raise ProfileError(f"initial_slope_length_m must be a number, {l0!r} was given") from None
-    if not np.isfinite(l0) or l0 <= 0.0:
-        raise ProfileError(f"initial_slope_length_m must be positive and finite, {l0!r} was given")
+    l0 = positive_float("initial_slope_length_m", l0, ProfileError)
     k = max(1, int(np.floor(GOLDEN_CAR.base_length_m / dx + 0.5)))
     q0 = _samples(l0, dx)
     return l0, k, q0, max(int(np.ceil(q0)), k) + 1

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from . import _c_spectrum
+from ._checks import positive_float
 from .dsp import hamming
 
 __all__ = [
@@ -166,13 +167,7 @@ class LogGridPsd:
 
 
 def _positive_float(name: str, value: Any) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise SpectrumError(f"{name} must be a number, {value!r} was given") from None
-    if not np.isfinite(x) or x <= 0.0:
-        raise SpectrumError(f"{name} must be positive and finite, {value!r} was given")
-    return x
+    return positive_float(name, value, SpectrumError)
 
 
 def _finite_1d(name: str, values: Any) -> np.ndarray:

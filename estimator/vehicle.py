@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from . import _c_filters  # the numpy path below is the reference (``_COMPILED = False``)
+from ._checks import positive_float
 
 __all__ = [
     "VehicleModelError",
@@ -43,13 +44,7 @@ class VehicleModelError(ValueError):
 
 
 def _as_positive(name: str, value: Any) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise VehicleModelError(f"{name} must be a number, {value!r} was given") from None
-    if not np.isfinite(x) or x <= 0.0:
-        raise VehicleModelError(f"{name} must be positive and finite, {value!r} was given")
-    return x
+    return positive_float(name, value, VehicleModelError)
 
 
 def _strictly_ascending(name: str, values: Any) -> np.ndarray:
