@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
+
+# The estimator's checks, raising ValueError (the simulator has no error class of its own).
+from estimator._checks import non_negative_float as non_negative
+from estimator._checks import positive_float as positive
 
 __all__ = ["as_rng", "non_negative", "positive"]
 
@@ -15,23 +18,3 @@ def as_rng(rng: Any) -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
         return rng
     return np.random.default_rng(rng)
-
-
-def positive(name: str, value: Any) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, {value!r} was given") from None
-    if not math.isfinite(x) or x <= 0.0:
-        raise ValueError(f"{name} must be positive and finite, {value!r} was given")
-    return x
-
-
-def non_negative(name: str, value: Any) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, {value!r} was given") from None
-    if not math.isfinite(x) or x < 0.0:
-        raise ValueError(f"{name} must be non-negative and finite, {value!r} was given")
-    return x
