@@ -81,8 +81,8 @@ def api_routes(routes):
     for r in routes:
         if isinstance(r, APIRoute):
             yield r
-        elif getattr(r, "original_router", None) is not None:
-            yield from api_routes(r.original_router.routes)
+        elif (included := getattr(r, "original_router", None)) is not None:  # (a private FastAPI class)
+            yield from api_routes(included.routes)
 
 
 def allowed_methods(app, path: str) -> list[str]:

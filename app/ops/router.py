@@ -15,8 +15,9 @@ from app.migrate import current_revision, head_revision
 router = APIRouter(tags=["operations"])
 
 
-@router.get("/healthz")
-def healthz():
+# (response_model=None: the return annotation is for the type checker; FastAPI would make it a response model)
+@router.get("/healthz", response_model=None)
+def healthz() -> dict[str, str]:
     return {"status": "ok"}
 
 

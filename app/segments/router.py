@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gzip
 from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Any
 
 import orjson
 from fastapi import APIRouter, Query, Request, Response
@@ -79,10 +79,12 @@ def list_segments(request: Request, session: SessionDep, _p: ReaderDep, bbox: st
     return _json_maybe_gzip(request, body)
 
 
-@router.get("/segments/{segment_id}")
+# (response_model=None: the return annotation is for the type checker; FastAPI would make it a response model)
+@router.get("/segments/{segment_id}", response_model=None)
 def get_segment(segment_id: StoredText, session: SessionDep, _p: ReaderDep,
                 history_limit: Annotated[int, Query(ge=1, le=1000)] = 50,
-                history_offset: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0):  # SQL OFFSET is 64-bit
+                history_offset: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0,  # SQL OFFSET is 64-bit
+                ) -> dict[str, Any]:
     # an atom that joined another segment answers with that segment (its id stays valid)
     group_id = layout.segment_of(session, segment_id)
     seg = None if group_id is None else session.get(Segment, group_id)

@@ -284,8 +284,8 @@ def _sweep(*, db: Database, settings: Settings, dispatcher) -> int:
             dispatcher.dispatch(bid, delay_s=0.0)
         except DispatchFailed as exc:  # the broker is down: the rest wait for the next sweep too
             log.warning("sweep: %s; %d batch(es) left for the next sweep", exc, len(ids) - i)
-            if getattr(dispatcher, "metrics", None) is not None:
-                dispatcher.metrics.dispatch_failures.inc()
+            if (metrics := getattr(dispatcher, "metrics", None)) is not None:  # (not every dispatcher counts)
+                metrics.dispatch_failures.inc()
             return i
     return len(ids)
 
