@@ -13,12 +13,17 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import orjson
 from sqlalchemy import MetaData, Table, create_engine, event
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
+
+if TYPE_CHECKING:
+    from sqlalchemy.engine.interfaces import DBAPIConnection
+    from sqlalchemy.orm import ORMExecuteState, UOWTransaction
+    from sqlalchemy.pool import ConnectionPoolEntry, PoolProxiedConnection
 
 NAMING_CONVENTION = {
     "ix": "ix_%(column_0_label)s",
@@ -54,7 +59,7 @@ def normalize_url(url: str) -> str:
     return url
 
 
-def json_dumps(value) -> str:
+def json_dumps(value: Any) -> str:
     """JSON columns written with orjson (much faster than the standard encoder on the pooled spectra's number lists).
 
     orjson writes NaN and infinities as ``null``; a value whose output holds a ``null`` is written by
@@ -67,7 +72,7 @@ def json_dumps(value) -> str:
     return json.dumps(value) if b"null" in out else out.decode()
 
 
-def json_loads(text):
+def json_loads(text: str | bytes) -> Any:
     """JSON columns read with orjson; the standard library for the ``NaN`` tokens it refuses."""
     try:
         return orjson.loads(text)
@@ -84,8 +89,9 @@ def make_engine(url: str) -> Engine:
         engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, pool_size=40,
                                max_overflow=20, **json_codec)
 
+        # WAL: readers never block the writer
         @event.listens_for(engine, "connect")
-        def _sqlite_pragmas(dbapi_conn, _record):  # WAL: readers never block the writer
+        def _sqlite_pragmas(dbapi_conn: DBAPIConnection, _record: ConnectionPoolEntry) -> None:
             cur = dbapi_conn.cursor()
             cur.execute("PRAGMA journal_mode=WAL")
             cur.execute("PRAGMA foreign_keys=ON")
@@ -187,6 +193,8 @@ class Database:
     ``WATCHED_TABLES``: readers holding a copy (the road-ahead read model) compare it to know they are behind.
     """
 
+    _loop_conn: PoolProxiedConnection | None  # (set on first use: loop_connection)
+
     def __init__(self, url: str):
         self.url = normalize_url(url)
         self.engine = make_engine(url)
@@ -200,7 +208,7 @@ class Database:
         event.listen(self.sessionmaker, "after_rollback", self._after_rollback)
 
     @staticmethod
-    def _after_flush(session, _ctx) -> None:
+    def _after_flush(session: Session, _ctx: UOWTransaction) -> None:
         if not session.info.get("watched_write"):
             for objs in (session.new, session.dirty, session.deleted):
                 if any(getattr(o, "__tablename__", None) in WATCHED_TABLES for o in objs):
@@ -208,17 +216,17 @@ class Database:
                     break
 
     @staticmethod
-    def _orm_execute(state) -> None:  # session.execute(insert/update/delete(Segment) ...)
+    def _orm_execute(state: ORMExecuteState) -> None:  # session.execute(insert/update/delete(Segment) ...)
         if (state.is_insert or state.is_update or state.is_delete) and not state.session.info.get("watched_write"):
             if getattr(getattr(state.statement, "table", None), "name", None) in WATCHED_TABLES:
                 state.session.info["watched_write"] = True
 
-    def _after_commit(self, session) -> None:
+    def _after_commit(self, session: Session) -> None:
         if session.info.pop("watched_write", False):
             self.write_seq = next(self._seq)  # next() on a count is atomic: no bump is lost
 
     @staticmethod
-    def _after_rollback(session) -> None:
+    def _after_rollback(session: Session) -> None:
         session.info.pop("watched_write", None)
 
     def note_storage_fault(self, reason: str) -> None:
@@ -279,7 +287,7 @@ class Database:
         finally:
             s.close()
 
-    def loop_connection(self):
+    def loop_connection(self) -> PoolProxiedConnection:
         """SQLite: one DB-API connection kept for quick indexed reads on the event loop (its thread only).
 
         Outside the pool, so such a read never waits for a pooled connection; in autocommit-on-read mode (a

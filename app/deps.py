@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
@@ -11,6 +11,9 @@ from starlette.concurrency import run_in_threadpool
 
 from app.auth.service import Principal, authenticate_db, authenticate_dbapi
 from app.problems import Problem
+
+if TYPE_CHECKING:
+    from starlette.datastructures import State
 
 
 def get_session(request: Request) -> Iterator[Session]:
@@ -25,7 +28,7 @@ SessionDep = Annotated[Session, Depends(get_session)]
 PRINCIPAL_SCOPE_KEY = "roadahead.principal"
 
 
-async def principal_from_header(state, authorization: str) -> Principal:
+async def principal_from_header(state: State, authorization: str) -> Principal:
     """The caller of an ``Authorization`` header, from one indexed token lookup on its own pooled connection.
 
     ``state`` is the app's state (settings, db). 401 without a bearer token or with an unknown one.
@@ -53,7 +56,7 @@ async def principal_from_header(state, authorization: str) -> Principal:
 
 async def current_principal(request: Request) -> Principal:
     """The caller: the one the guard authenticated before the body, else from the header now."""
-    p = request.scope.get(PRINCIPAL_SCOPE_KEY)
+    p: Principal | None = request.scope.get(PRINCIPAL_SCOPE_KEY)
     if p is not None:
         return p
     return await principal_from_header(request.app.state, request.headers.get("authorization", ""))

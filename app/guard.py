@@ -22,7 +22,9 @@ References: RFC 9110 sections 15.5.14 (413) and 15.5.16 (415); RFC 9457 (the pro
 from __future__ import annotations
 
 import re
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 from fastapi.routing import APIRoute
 from sqlalchemy.exc import DBAPIError
@@ -37,6 +39,12 @@ from app.deps import (
 )
 from app.json_body import require_shallow, require_utf8
 from app.problems import Problem, database_problem, problem_response
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI
+    from fastapi.dependencies.models import Dependant
+    from starlette.routing import BaseRoute
+    from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 #: Routes whose body is a measurement batch: the batch size limit, read and decoded by their router.
 BATCH_ROUTES = frozenset({("POST", "/v1/batches"), ("POST", "/v1/window-batches")})
@@ -55,7 +63,8 @@ class RouteRule:
     batch: bool  # a batch body (the batch size limit, read by its router)
 
 
-def _dependency_calls(dependant) -> set:
+def _dependency_calls(dependant: Dependant) -> set[Callable[..., Any] | None]:
+    calls: set[Callable[..., Any] | None]
     calls, todo = set(), [dependant]
     while todo:
         d = todo.pop()
@@ -73,7 +82,7 @@ def route_rule(route: APIRoute) -> RouteRule:
                      batch=any((m, route.path) in BATCH_ROUTES for m in route.methods or ()))
 
 
-def api_routes(routes):
+def api_routes(routes: Iterable[BaseRoute]) -> Iterator[APIRoute]:
     """The app's ``APIRoute``s. FastAPI >= 0.16x keeps an included router as one lazy entry holding the
     router (``original_router``); earlier versions copy its routes in. This app's routers carry their
     prefix themselves (``APIRouter(prefix=...)``), so a route's own path is its full path either way.
@@ -85,7 +94,7 @@ def api_routes(routes):
             yield from api_routes(included.routes)
 
 
-def allowed_methods(app, path: str) -> list[str]:
+def allowed_methods(app: FastAPI, path: str) -> list[str]:
     """Every method the app's routes answer at ``path`` (Starlette's 405 names only the first route's)."""
     methods: set[str] = set()
     for route in api_routes(app.router.routes):
@@ -94,7 +103,7 @@ def allowed_methods(app, path: str) -> list[str]:
     return sorted(methods)
 
 
-def route_rules(routes) -> list[tuple[APIRoute, RouteRule]]:
+def route_rules(routes: Iterable[BaseRoute]) -> list[tuple[APIRoute, RouteRule]]:
     return [(r, route_rule(r)) for r in api_routes(routes)]
 
 
@@ -124,11 +133,11 @@ def declared_length(headers: dict[bytes, bytes], limit_bytes: int) -> int | None
     return n
 
 
-def counting_receive(receive, limit_bytes: int):
+def counting_receive(receive: Receive, limit_bytes: int) -> Receive:
     """``receive`` that raises 413 as soon as the body streamed past ``limit_bytes`` (chunked bodies)."""
     seen_bytes = 0
 
-    async def receive_counted():
+    async def receive_counted() -> Message:
         nonlocal seen_bytes
         message = await receive()
         if message["type"] == "http.request":
@@ -140,7 +149,7 @@ def counting_receive(receive, limit_bytes: int):
     return receive_counted
 
 
-async def read_bounded(receive, limit_bytes: int) -> bytes:
+async def read_bounded(receive: Receive, limit_bytes: int) -> bytes:
     """The whole body, 413 as soon as it passes ``limit_bytes``."""
     body = bytearray()
     while True:
@@ -154,11 +163,11 @@ async def read_bounded(receive, limit_bytes: int) -> bytes:
             return bytes(body)
 
 
-def replaying_receive(body: bytes, receive):
+def replaying_receive(body: bytes, receive: Receive) -> Receive:
     """``receive`` that hands over ``body`` (already read) once, then what the client sends next (disconnect)."""
-    pending = [{"type": "http.request", "body": body, "more_body": False}]
+    pending: list[Message] = [{"type": "http.request", "body": body, "more_body": False}]
 
-    async def receive_replayed():
+    async def receive_replayed() -> Message:
         return pending.pop() if pending else await receive()
 
     return receive_replayed
@@ -182,15 +191,15 @@ def check_small_json(headers: dict[bytes, bytes], body: bytes) -> None:
 class RequestGuard:
     """Authenticate, then bound and check the body, before the app reads it (see the module docstring)."""
 
-    def __init__(self, app):
+    def __init__(self, app: ASGIApp) -> None:
         self.app = app
         # from the app's routes, on first use: (method, path) of routes without parameters, and the others
         self._exact: dict[tuple[str, str], RouteRule] | None = None
-        self._patterned: list[tuple[str, re.Pattern, RouteRule]] = []
+        self._patterned: list[tuple[str, re.Pattern[str], RouteRule]] = []
 
-    def _index(self, routes) -> dict[tuple[str, str], RouteRule]:
+    def _index(self, routes: Iterable[BaseRoute]) -> dict[tuple[str, str], RouteRule]:
         exact: dict[tuple[str, str], RouteRule] = {}
-        patterned: list[tuple[str, re.Pattern, RouteRule]] = []
+        patterned: list[tuple[str, re.Pattern[str], RouteRule]] = []
         for route, rule in route_rules(routes):
             for method in route.methods or ():
                 if route.param_convertors:
@@ -200,7 +209,7 @@ class RequestGuard:
         self._exact, self._patterned = exact, patterned
         return exact
 
-    def _match(self, scope) -> RouteRule | None:
+    def _match(self, scope: Scope) -> RouteRule | None:
         """The rule of the route that will answer (a dict lookup for a fixed path, e.g. POST /v1/batches)."""
         exact = self._exact
         if exact is None:
@@ -217,7 +226,7 @@ class RequestGuard:
                 return rule
         return None  # not ours (404, 405 or a mount): the app answers without reading a body
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope["method"] in _BODYLESS_METHODS:
             await self.app(scope, receive, send)
             return

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 import anyio
 from fastapi import FastAPI
@@ -30,7 +32,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
 
     @asynccontextmanager
-    async def lifespan(app: FastAPI):
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db = Database(settings.database_url)
         metrics = Metrics()
         # the embedded worker threads' caches (trip processors, vehicle models, observer designs): this app's own
@@ -67,7 +69,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(r)
     mount_map_static(app, settings.node_modules_dir)  # /map/static (ours) and /map/vendor/leaflet (node_modules)
 
-    def openapi():
+    def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
             app.openapi_schema = build_openapi(app)  # true to what is sent: app/openapi.py
         return app.openapi_schema

@@ -12,11 +12,15 @@ from __future__ import annotations
 
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
+
+if TYPE_CHECKING:
+    from sqlalchemy import Engine
 
 #: The package that holds ``env.py``, ``script.py.mako`` and ``versions/``.
 MIGRATIONS_PACKAGE = "migrations"
@@ -55,6 +59,6 @@ def head_revision() -> str:
     return head
 
 
-def current_revision(engine) -> str | None:
+def current_revision(engine: Engine) -> str | None:
     with engine.connect() as conn:
         return MigrationContext.configure(conn).get_current_revision()

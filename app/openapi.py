@@ -24,13 +24,14 @@ from __future__ import annotations
 
 from mimetypes import guess_type
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from starlette.routing import Mount
 from starlette.staticfiles import StaticFiles
 
-from app.guard import api_routes, route_rule
+from app.guard import RouteRule, api_routes, route_rule
 from app.problems import PROBLEM_JSON
 
 #: RFC 9457 section 3.1, and the ``errors`` list of api-v1.md (each bad field by its JSON path).
@@ -66,10 +67,10 @@ ERROR_DESCRIPTIONS = {
 _WWW_AUTHENTICATE = {"WWW-Authenticate": {"description": "Bearer", "schema": {"type": "string"}}}
 
 
-def _error_statuses(operation: dict, rule) -> set[int]:
+def _error_statuses(operation: dict[str, Any], rule: RouteRule | None) -> set[int]:
     """The error statuses an operation can answer, from its shape."""
     params = operation.get("parameters", [])
-    out = set()
+    out: set[int] = set()
     if rule is not None and rule.authenticated:
         out.add(401)
     if rule is not None and rule.role is not None:  # a role checked in the handler declares its 403 there
@@ -83,7 +84,7 @@ def _error_statuses(operation: dict, rule) -> set[int]:
     return out
 
 
-def _problem_response(status: int, existing: dict | None) -> dict:
+def _problem_response(status: int, existing: dict[str, Any] | None) -> dict[str, Any]:
     description = (existing or {}).get("description") or ERROR_DESCRIPTIONS.get(status, "Error")
     if description in ("Successful Response", "Validation Error", "Additional Response"):
         description = ERROR_DESCRIPTIONS.get(status, description)
@@ -93,7 +94,7 @@ def _problem_response(status: int, existing: dict | None) -> dict:
     return out
 
 
-def _declares_own_model(response: dict) -> bool:
+def _declares_own_model(response: dict[str, Any]) -> bool:
     """A route's ``responses={503: {"model": X}}``: an error whose body is not a problem (``/readyz``)."""
     for media in response.get("content", {}).values():
         ref = media.get("schema", {}).get("$ref", "")
@@ -102,7 +103,7 @@ def _declares_own_model(response: dict) -> bool:
     return False
 
 
-def make_true(schema: dict, app: FastAPI) -> dict:
+def make_true(schema: dict[str, Any], app: FastAPI) -> dict[str, Any]:
     """``schema`` (FastAPI's) with the rules of the module docstring applied to every operation."""
     rules = {}
     for route in api_routes(app.routes):
@@ -130,7 +131,7 @@ def make_true(schema: dict, app: FastAPI) -> dict:
     return schema
 
 
-def static_operations(app: FastAPI) -> dict:
+def static_operations(app: FastAPI) -> dict[str, Any]:
     """A ``GET`` path item per static mount (the map's HTML, JS, CSS, images): FastAPI leaves mounts out.
 
     ``file_path`` is one of the files there (an enum, so that a client and schemathesis know them); the
@@ -161,7 +162,7 @@ def static_operations(app: FastAPI) -> dict:
     return items
 
 
-def build_openapi(app: FastAPI) -> dict:
+def build_openapi(app: FastAPI) -> dict[str, Any]:
     """The whole document: FastAPI's, the batch body (``BatchIn``), the static files, then :func:`make_true`."""
     from app.contract.schemas import BatchIn
 

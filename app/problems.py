@@ -7,7 +7,7 @@ boundary (here) into problems; validation errors name each bad field by its JSON
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -16,6 +16,9 @@ from sqlalchemy.exc import DBAPIError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.errors import Conflict, DomainError, Invalid, NotFound, Unavailable
+
+if TYPE_CHECKING:
+    from starlette.datastructures import State
 
 log = logging.getLogger("roadahead.api")
 
@@ -31,14 +34,14 @@ class Problem(Exception):
     """An error the API answers with a problem document."""
 
     def __init__(self, status: int, detail: str, *, title: str | None = None, type_: str = "about:blank",
-                 errors: list[dict] | None = None, headers: dict | None = None):
+                 errors: list[dict[str, Any]] | None = None, headers: dict[str, str] | None = None):
         super().__init__(detail)
         self.status, self.detail, self.errors, self.headers = status, detail, errors, headers
         self.title = title or _TITLES.get(status, "Error")
         self.type = type_
 
 
-def json_path(loc: tuple | list) -> str:
+def json_path(loc: tuple[int | str, ...] | list[int | str]) -> str:
     """``("body", "corners", "FL", "deflection_m", 3)`` -> ``$.corners.FL.deflection_m[3]``."""
     out = "$"
     for part in loc:
@@ -49,7 +52,7 @@ def json_path(loc: tuple | list) -> str:
 
 
 def problem_response(status: int, detail: str, *, title: str | None = None, type_: str = "about:blank",
-                     errors: list[dict] | None = None, headers: dict | None = None) -> JSONResponse:
+                     errors: list[dict[str, Any]] | None = None, headers: dict[str, str] | None = None) -> JSONResponse:
     body: dict[str, Any] = {"type": type_, "title": title or _TITLES.get(status, "Error"), "status": status,
                             "detail": detail}
     if errors is not None:
@@ -57,7 +60,7 @@ def problem_response(status: int, detail: str, *, title: str | None = None, type
     return JSONResponse(body, status_code=status, media_type=PROBLEM_JSON, headers=headers)
 
 
-def database_problem(state, exc: DBAPIError) -> JSONResponse:
+def database_problem(state: State, exc: DBAPIError) -> JSONResponse:
     """A database error's answer: 503 with Retry-After while the database cannot serve, else 500.
 
     A full or read-only database, a lost connection (``app.db``): 503 while it lasts (``/readyz`` says
@@ -101,17 +104,17 @@ async def domain_error_handler(_req: Request, exc: DomainError) -> JSONResponse:
 
 def install(app: FastAPI) -> None:
     @app.exception_handler(Problem)
-    async def _problem(_req: Request, exc: Problem):
+    async def _problem(_req: Request, exc: Problem) -> JSONResponse:
         return problem_response(exc.status, exc.detail, title=exc.title, type_=exc.type, errors=exc.errors,
                                 headers=exc.headers)
 
     @app.exception_handler(RequestValidationError)
-    async def _validation(_req: Request, exc: RequestValidationError):
+    async def _validation(_req: Request, exc: RequestValidationError) -> JSONResponse:
         errors = [{"path": json_path(e.get("loc", ())), "message": e.get("msg", "invalid")} for e in exc.errors()]
         return problem_response(422, f"{len(errors)} invalid field(s)", errors=errors)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(req: Request, exc: StarletteHTTPException):
+    async def _http(req: Request, exc: StarletteHTTPException) -> JSONResponse:
         headers = getattr(exc, "headers", None)
         if exc.status_code == 405:  # RFC 9110 section 15.5.6: Allow lists every method of the resource
             from app.guard import allowed_methods  # here: app.guard imports this module
@@ -122,9 +125,9 @@ def install(app: FastAPI) -> None:
         return problem_response(exc.status_code, str(exc.detail), headers=headers)
 
     @app.exception_handler(DBAPIError)
-    async def _database(req: Request, exc: DBAPIError):
+    async def _database(req: Request, exc: DBAPIError) -> JSONResponse:
         return database_problem(req.app.state, exc)
 
     @app.exception_handler(Exception)
-    async def _unexpected(_req: Request, exc: Exception):  # never leak a traceback
+    async def _unexpected(_req: Request, exc: Exception) -> JSONResponse:  # never leak a traceback
         return problem_response(500, f"internal error ({type(exc).__name__})")

@@ -7,12 +7,19 @@ import hmac
 import secrets
 import uuid
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.auth.models import Token
 from app.db import utcnow
+
+if TYPE_CHECKING:
+    from sqlalchemy import Connection
+    from sqlalchemy.engine.interfaces import DBAPIConnection
+
+    from app.db import Database
 
 
 @dataclass(frozen=True)
@@ -48,7 +55,7 @@ def authenticate(*, session: Session, raw: str, admin_token: str | None) -> Prin
     return Principal(row.role, row.id, row.vehicle_id)
 
 
-def authenticate_conn(conn, *, raw: str, admin_token: str | None) -> Principal | None:
+def authenticate_conn(conn: Connection, *, raw: str, admin_token: str | None) -> Principal | None:
     """``authenticate`` with one indexed lookup on a Core connection (no ORM session; the same answers)."""
     digest = hash_token(raw)
     if admin_token is not None and hmac.compare_digest(digest, hash_token(admin_token)):
@@ -64,7 +71,7 @@ def authenticate_conn(conn, *, raw: str, admin_token: str | None) -> Principal |
 _TOKEN_SQL = "SELECT id, role, vehicle_id, revoked_at, token_hash FROM tokens WHERE token_hash = ?"
 
 
-def authenticate_dbapi(dbapi_conn, *, raw: str, admin_token: str | None) -> Principal | None:
+def authenticate_dbapi(dbapi_conn: DBAPIConnection, *, raw: str, admin_token: str | None) -> Principal | None:
     """``authenticate`` on a SQLite DB-API connection: one prepared indexed lookup (cheap enough for the event loop)."""
     digest = hash_token(raw)
     if admin_token is not None and hmac.compare_digest(digest, hash_token(admin_token)):
@@ -81,7 +88,7 @@ def authenticate_dbapi(dbapi_conn, *, raw: str, admin_token: str | None) -> Prin
     return Principal(row[1], row[0], row[2])
 
 
-def authenticate_db(db, *, raw: str, admin_token: str | None) -> Principal | None:
+def authenticate_db(db: Database, *, raw: str, admin_token: str | None) -> Principal | None:
     with db.engine.connect() as conn:
         return authenticate_conn(conn, raw=raw, admin_token=admin_token)
 

@@ -20,16 +20,20 @@ password in it (``https://user:pw@host/...``) are never served at all.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit, urlunsplit
 
 from fastapi import APIRouter, FastAPI, Request
-from fastapi.responses import HTMLResponse, RedirectResponse
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
 from app.deps import ReaderDep, SessionDep
 from app.map.service import iso8608_table, segment_extent
 from app.problems import problem_response
+
+if TYPE_CHECKING:
+    from starlette.types import Receive, Scope, Send
 
 ROOT = Path(__file__).resolve().parents[2]
 STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -93,7 +97,7 @@ def content_security_policy(tile_url: str | None) -> str:
 
 @router.get("/map", response_class=HTMLResponse, include_in_schema=True,
             responses={503: {"description": "the browser libraries are not installed (run make)"}})
-def map_page(request: Request):
+def map_page(request: Request) -> Response:
     """The fleet engineers' map (HTML). Open; its data calls carry a bearer token."""
     if not leaflet_installed(request.app.state.settings.node_modules_dir):
         return problem_response(
@@ -108,7 +112,7 @@ def map_page(request: Request):
 
 
 @router.get("/map/", include_in_schema=False)
-def map_page_slash():
+def map_page_slash() -> RedirectResponse:
     return RedirectResponse("/map", status_code=307)
 
 
@@ -127,7 +131,7 @@ def public_tile_url(tile_url: str | None) -> str | None:
 
 
 @router.get("/map/config.json", responses={401: {}})
-def map_config(request: Request, _p: ReaderDep) -> dict:
+def map_config(request: Request, _p: ReaderDep) -> dict[str, Any]:
     """The tile layer (null: none) and the paging the page uses. Any token (the tile URL may carry a key)."""
     return {"tile_url": public_tile_url(request.app.state.settings.tile_url), "tile_max_zoom": 19,
             "segments_page_limit": SEGMENTS_PAGE_LIMIT, "max_segments_drawn": MAX_SEGMENTS_DRAWN,
@@ -154,13 +158,13 @@ class Iso8608Table(BaseModel):
 
 
 @router.get("/map/iso8608.json", response_model=Iso8608Table)
-def map_iso8608() -> dict:
+def map_iso8608() -> dict[str, Any]:
     """ISO 8608's class table (``estimator.iso8608``), the one the page draws. Open: it holds nothing private."""
     return iso8608_table()
 
 
 @router.get("/map/session")
-def map_session(session: SessionDep, principal: ReaderDep) -> dict:
+def map_session(session: SessionDep, principal: ReaderDep) -> dict[str, Any]:
     """The caller's role and the bbox of all segment centres (``null`` with none): where the page opens.
 
     Any token; the page calls it first, so a bad token is asked for again before anything else.
@@ -171,7 +175,7 @@ def map_session(session: SessionDep, principal: ReaderDep) -> dict:
 class _VendorFiles(StaticFiles):
     """Static files from node_modules: a 503 problem (run ``make``), not a 500, while it is not installed."""
 
-    async def __call__(self, scope, receive, send) -> None:
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         assert self.directory is not None  # made with a directory (mount_map_static), never packages
         if scope["type"] == "http" and not Path(self.directory).is_dir():
             response = problem_response(503, "the map's browser libraries (node_modules/leaflet) are not installed: "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
@@ -11,7 +12,7 @@ from app.segments.models import Segment
 from estimator.iso8608 import ISO8608_BAND_CYCLES_PER_M, ISO8608_CLASSES, ISO8608_WAVINESS, N0_CYCLES_PER_M
 
 
-def segment_extent(*, session: Session) -> dict:
+def segment_extent(*, session: Session) -> dict[str, Any]:
     """``{"bbox": [min_lon, min_lat, max_lon, max_lat] | None, "segments": n}`` of all segment centres. [deg]"""
     lo_lon, lo_lat, hi_lon, hi_lat, n = session.execute(
         select(func.min(Segment.lon), func.min(Segment.lat), func.max(Segment.lon), func.max(Segment.lat),
@@ -19,7 +20,7 @@ def segment_extent(*, session: Session) -> dict:
     return {"bbox": None if not n else [lo_lon, lo_lat, hi_lon, hi_lat], "segments": int(n)}
 
 
-def iso8608_table() -> dict:
+def iso8608_table() -> dict[str, Any]:
     """ISO 8608's classes as the page draws them (bands, legend, filters), from ``estimator.iso8608``.
 
     ``{"n0_cycles_per_m", "waviness", "band_cycles_per_m": [n_min, n_max], "classes": [{"letter",

@@ -3,15 +3,22 @@
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
 from sqlalchemy import func, select
 
 from app.batches.models import Batch
 
+if TYPE_CHECKING:
+    from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+    from app.batches.processing import Outcome
+    from app.db import Database
+
 
 class Metrics:
-    def __init__(self):
+    def __init__(self) -> None:
         self.registry = CollectorRegistry()
         self.requests = Counter("roadahead_http_requests_total", "HTTP requests", ["method", "route", "status"],
                                 registry=self.registry)
@@ -31,14 +38,14 @@ class Metrics:
         self.outcomes = Counter("roadahead_batch_outcomes_total", "Processing outcomes", ["outcome"],
                                 registry=self.registry)
 
-    def observe_outcome(self, out) -> None:
+    def observe_outcome(self, out: Outcome) -> None:
         n = max(1, getattr(out, "batches", 1))
         self.outcomes.labels(out.status).inc(n)
         if out.status == "done":
             for _ in range(n):  # a run of n chunks: n batches of its mean time each
                 self.processing.observe(out.seconds / n)
 
-    def render(self, db) -> bytes:
+    def render(self, db: Database) -> bytes:
         with db.session() as s:
             counts = dict(s.execute(select(Batch.status, func.count()).group_by(Batch.status)).all())
         for status in ("queued", "processing", "done", "failed"):
@@ -55,17 +62,17 @@ class MetricsMiddleware:
     large batch body passes through it chunk by chunk).
     """
 
-    def __init__(self, app):
+    def __init__(self, app: ASGIApp) -> None:
         self.app = app
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         t0 = time.perf_counter()
         status = 500
 
-        async def send_status(message):
+        async def send_status(message: Message) -> None:
             nonlocal status
             if message["type"] == "http.response.start":
                 status = message["status"]

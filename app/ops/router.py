@@ -28,7 +28,7 @@ class Readiness(BaseModel):
 
 @router.get("/readyz", response_model=Readiness,
             responses={503: {"model": Readiness, "description": "a check failed: its entry says which"}})
-def readyz(request: Request):
+def readyz(request: Request) -> JSONResponse:
     state = request.app.state
     checks = {}
     try:
@@ -53,5 +53,5 @@ class PrometheusText(Response):
 
 
 @router.get("/metrics", response_class=PrometheusText)
-def metrics(request: Request):
+def metrics(request: Request) -> PrometheusText:
     return PrometheusText(request.app.state.metrics.render(request.app.state.db))

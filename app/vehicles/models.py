@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
+from typing import Any
 
 from sqlalchemy import JSON, DateTime, Float, ForeignKey, Integer, String
 from sqlalchemy.orm import Mapped, mapped_column
@@ -15,7 +16,7 @@ class VehicleModelRow(Base):
 
     id: Mapped[str] = mapped_column(String(36), primary_key=True)
     name: Mapped[str] = mapped_column(String(200))
-    body: Mapped[dict] = mapped_column(JSON)  # the validated v1 body, rear filled in
+    body: Mapped[dict[str, Any]] = mapped_column(JSON)  # the validated v1 body, rear filled in
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 
@@ -47,5 +48,5 @@ class ObserverDesignRow(Base):
     car_key: Mapped[str] = mapped_column(String(64))
     weights_key: Mapped[str] = mapped_column(String(64))
     gamma: Mapped[float | None] = mapped_column(Float, nullable=True)
-    design: Mapped[dict] = mapped_column(JSON)
+    design: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
