@@ -29,13 +29,21 @@ import gc
 import logging
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import func, select
 
 from app.roadahead import walk
 from app.roadahead.walk import SegView, segment_view
 from app.segments.models import Segment, SegmentLink
+
+if TYPE_CHECKING:
+    from sqlalchemy import Connection
+
+    from app.db import Database
+
+    #: What :func:`change_check` reads: the rows of segments' and links' counts and sums.
+    ChangeCheck = tuple[tuple[Any, ...], tuple[Any, ...]]
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +64,7 @@ class Snapshot:
     __slots__ = ("by_cell", "by_id", "nxt", "links", "check")
 
     def __init__(self, by_cell: dict[str, tuple[SegView, ...]], by_id: dict[str, SegView], nxt: dict[str, str],
-                 links: dict[tuple[str, str], int], check: tuple):
+                 links: dict[tuple[str, str], int], check: ChangeCheck) -> None:
         self.by_cell, self.by_id, self.nxt, self.links, self.check = by_cell, by_id, nxt, links, check
 
     def candidates(self, cells: tuple[str, ...]) -> list[SegView]:
@@ -88,17 +96,17 @@ def _by_cell(views: list[SegView]) -> dict[str, tuple[SegView, ...]]:
     return {c: tuple(vs) for c, vs in out.items()}
 
 
-def change_check(conn) -> tuple:
+def change_check(conn: Connection) -> ChangeCheck:
     seg = conn.execute(select(func.count(), func.max(_T.c.updated_at), func.sum(_T.c.n_windows))).one()
     lnk = conn.execute(select(func.count(), func.sum(_L.c["count"]))).one()
     return tuple(seg), tuple(lnk)
 
 
-def _read_links(conn) -> dict[tuple[str, str], int]:
+def _read_links(conn: Connection) -> dict[tuple[str, str], int]:
     return {(a, b): n for a, b, n in conn.execute(select(_L.c.from_segment_id, _L.c.to_segment_id, _L.c["count"]))}
 
 
-def load_snapshot(db) -> Snapshot:
+def load_snapshot(db: Database) -> Snapshot:
     with db.engine.connect() as conn:
         check = change_check(conn)
         views = [segment_view(r) for r in conn.execute(select(*_COLS).order_by(_T.c.cell))]
@@ -106,7 +114,7 @@ def load_snapshot(db) -> Snapshot:
     return Snapshot(_by_cell(views), {v.segment_id: v for v in views}, _best_successors(links), links, check)
 
 
-def refresh_snapshot(db, snap: Snapshot) -> Snapshot:
+def refresh_snapshot(db: Database, snap: Snapshot) -> Snapshot:
     """``snap`` brought up to date, reading only what changed (``snap`` itself when nothing did)."""
     with db.engine.connect() as conn:
         check = change_check(conn)
@@ -118,12 +126,12 @@ def refresh_snapshot(db, snap: Snapshot) -> Snapshot:
             changed = [sid for sid, fp in fps.items() if (old := by_id.get(sid)) is None or old.fp != fp]
             removed = [sid for sid in by_id if sid not in fps]
             if changed or removed:
-                fresh = []
+                fresh: list[SegView] = []
                 for i in range(0, len(changed), _IN_CHUNK):
                     fresh += [segment_view(r) for r in conn.execute(
                         select(*_COLS).where(_T.c.segment_id.in_(changed[i:i + _IN_CHUNK])))]
                 by_id = dict(by_id)
-                cells = set()
+                cells: set[str] = set()
                 for sid in removed:
                     cells.add(by_id.pop(sid).cell)
                 for v in fresh:
@@ -160,7 +168,7 @@ def refresh_snapshot(db, snap: Snapshot) -> Snapshot:
 class RoadModel:
     """The snapshot, its refresher thread, and the freshness rule (see the module docstring)."""
 
-    def __init__(self, db, *, refresh_s: float = REFRESH_S):
+    def __init__(self, db: Database, *, refresh_s: float = REFRESH_S) -> None:
         self.db, self.refresh_s = db, refresh_s
         self.snap: Snapshot | None = None
         self.seen_seq = -1

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
@@ -13,6 +14,9 @@ from starlette.concurrency import run_in_threadpool
 from app.deps import ReaderDep, SessionDep, current_principal
 from app.problems import Problem
 from app.roadahead import service
+
+if TYPE_CHECKING:
+    from app.db import Database
 
 router = APIRouter(prefix="/v1", tags=["road-ahead"])
 MAX_HORIZON_M = 5000.0
@@ -54,7 +58,7 @@ class RouteIn(BaseModel):
     horizon_m: float = Field(1000.0, gt=0, le=MAX_HORIZON_M, allow_inf_nan=False, strict=True)
 
 
-def _road_ahead_db(db, **kw) -> dict:
+def _road_ahead_db(db: Database, **kw: Any) -> dict[str, Any]:
     with db.session() as session:
         return service.road_ahead_db(session=session, **kw)
 
@@ -65,7 +69,7 @@ ROAD_AHEAD_QUERY = (("lat", -90.0, True, 90.0, True, None), ("lon", -180.0, True
                     ("horizon_m", 0.0, False, MAX_HORIZON_M, True, 1000.0))
 
 
-def _query_parameters_openapi() -> list[dict]:
+def _query_parameters_openapi() -> list[dict[str, Any]]:
     out = []
     for name, lo, lo_in, hi, hi_in, default in ROAD_AHEAD_QUERY:
         schema = {"type": "number", "title": name, ("minimum" if lo_in else "exclusiveMinimum"): lo,
@@ -76,13 +80,15 @@ def _query_parameters_openapi() -> list[dict]:
     return out
 
 
-def parse_road_ahead_query(params) -> dict:
+def parse_road_ahead_query(params: Mapping[str, str]) -> dict[str, float]:
     """The five numbers of the query, checked as the OpenAPI document states; 422 naming each bad one.
 
     By hand rather than as FastAPI parameters: their per-parameter validation and the dependency
     resolution are a large part of this endpoint's time in the server, the hottest path of the service
     (``benchmarks/bench_road_ahead.py``, benchmarks/README.md).
     """
+    values: dict[str, float]
+    errors: list[dict[str, Any]]
     values, errors = {}, []
     for name, lo, lo_in, hi, hi_in, default in ROAD_AHEAD_QUERY:
         raw = params.get(name)
@@ -112,7 +118,7 @@ def parse_road_ahead_query(params) -> dict:
 
 @router.get("/road-ahead", response_model=RoadAheadOut, openapi_extra={"parameters": _query_parameters_openapi()},
             responses={401: {}, 422: {}})
-async def get_road_ahead(request: Request):
+async def get_road_ahead(request: Request) -> Response | dict[str, Any]:
     """The road ahead of a car at (``lat``, ``lon``) heading ``heading_deg`` at ``speed_mps``, to ``horizon_m``.
 
     From the in-memory read model (``app.roadahead.graph``): no query, no thread hop, when it is current.
@@ -136,7 +142,7 @@ async def get_road_ahead(request: Request):
 
 
 @router.post("/road-ahead", response_model=RoadAheadOut)
-def post_road_ahead(body: RouteIn, request: Request, session: SessionDep, _p: ReaderDep):
+def post_road_ahead(body: RouteIn, request: Request, session: SessionDep, _p: ReaderDep) -> dict[str, Any]:
     return service.road_ahead_route(session=session, coordinates=[list(c) for c in body.route.coordinates],
                                     speed_mps=body.speed_mps, horizon_m=body.horizon_m,
                                     resolution=request.app.state.settings.h3_resolution)

@@ -7,6 +7,8 @@ horizon, the route) and their constants are the walk's.
 
 from __future__ import annotations
 
+from typing import Any
+
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -17,10 +19,10 @@ from app.segments.models import Segment, SegmentLink
 class DatabaseSource:
     """A ``walk.SegmentSource`` on an ORM session: one per request (it keeps what it read)."""
 
-    def __init__(self, session: Session):
+    def __init__(self, session: Session) -> None:
         self.session = session
-        self._candidates: dict = {}  # by cells: a route's samples share their rings
-        self._views: dict = {}
+        self._candidates: dict[tuple[str, ...], list[Segment]] = {}  # by cells: a route's samples share their rings
+        self._views: dict[str, walk.SegView] = {}
 
     def candidates(self, cells: tuple[str, ...]) -> list[Segment]:
         found = self._candidates.get(cells)
@@ -45,7 +47,7 @@ class DatabaseSource:
 
 
 def road_ahead(*, session: Session, lat: float, lon: float, heading_deg: float, speed_mps: float,
-               horizon_m: float, resolution: int) -> dict:
+               horizon_m: float, resolution: int) -> dict[str, Any]:
     """``walk.road_ahead`` on the database: by position and heading."""
     return walk.road_ahead(DatabaseSource(session), lat=lat, lon=lon, heading_deg=heading_deg,
                            speed_mps=speed_mps, horizon_m=horizon_m, resolution=resolution)
@@ -55,8 +57,8 @@ def road_ahead(*, session: Session, lat: float, lon: float, heading_deg: float, 
 road_ahead_db = road_ahead
 
 
-def road_ahead_route(*, session: Session, coordinates: list, speed_mps: float, horizon_m: float,
-                     resolution: int) -> dict:
+def road_ahead_route(*, session: Session, coordinates: list[list[float]], speed_mps: float, horizon_m: float,
+                     resolution: int) -> dict[str, Any]:
     """``walk.road_ahead_route`` on the database: along a planned route (lon-lat), a sample every ``ROUTE_STEP_M``."""
     return walk.road_ahead_route(DatabaseSource(session), coordinates=coordinates, speed_mps=speed_mps,
                                  horizon_m=horizon_m, resolution=resolution)

@@ -61,7 +61,8 @@ from __future__ import annotations
 import hashlib
 import math
 from collections import defaultdict
-from typing import Any, overload
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any, cast, overload
 
 import h3
 import numpy as np
@@ -70,6 +71,9 @@ from sqlalchemy.orm import Session
 
 from app.batches.models import Batch
 from app.segments.models import AtomLink, Segment, SegmentAtom, SegmentLink, SegmentPass, SegmentVehicle
+
+if TYPE_CHECKING:
+    from sqlalchemy import ColumnElement
 
 #: Atoms of one road and direction: mean headings within this (opposite directions are ~180 deg apart). [deg]
 JOIN_HEADING_DEG = 45.0
@@ -133,11 +137,11 @@ def _offset_m(lat0: float, lon0: float, lat: float, lon: float, heading_deg: flo
     return east * math.sin(rad) + north * math.cos(rad), east * math.cos(rad) - north * math.sin(rad)
 
 
-def _rank(a) -> tuple:
+def _rank(a: Row[Any]) -> tuple[int, int, str]:
     return (a.passes, a.n_windows, a.atom_id)
 
 
-def choose_parent(atom, neighbours) -> str | None:
+def choose_parent(atom: Row[Any], neighbours: Iterable[Row[Any]]) -> str | None:
     """The atom ``atom`` joins among ``neighbours`` (atoms of its cell and ring 1), or None (it is a root)."""
     best = None
     for o in neighbours:
@@ -157,7 +161,7 @@ def choose_parent(atom, neighbours) -> str | None:
     return None if best is None else best.atom_id
 
 
-def _atoms_where(session: Session, clause) -> dict[str, Row[Any]]:
+def _atoms_where(session: Session, clause: ColumnElement[bool]) -> dict[str, Row[Any]]:
     """The atoms ``clause`` selects, by id, without their spectra (the layout reads positions and counts)."""
     return {r.atom_id: r for r in session.execute(select(*_LIGHT).where(clause))}
 
@@ -175,12 +179,12 @@ def regroup(session: Session, touched: dict[str, str]) -> set[str]:
     atoms: dict[str, Row[Any]] = {}
     for i in range(0, len(ring2), 500):
         atoms.update(_atoms_where(session, _A.c.cell.in_(ring2[i:i + 500])))
-    by_cell: dict[str, list] = defaultdict(list)
+    by_cell: dict[str, list[Row[Any]]] = defaultdict(list)
     for a in atoms.values():
         by_cell[a.cell].append(a)
     parent = {aid: a.parent_id for aid, a in atoms.items()}
     near = [a for a in atoms.values() if a.cell in ring1]
-    moved = []
+    moved: list[Row[Any]] = []
     for a in near:
         p = parent[a.atom_id] = choose_parent(a, [o for c in h3.grid_disk(a.cell, 1) for o in by_cell.get(c, ())])
         if p != a.parent_id:
@@ -205,7 +209,7 @@ def regroup(session: Session, touched: dict[str, str]) -> set[str]:
         raise RuntimeError(f"segment_atoms: a parent cycle through {aid}")
 
     groups = set(old_groups)
-    changes = []
+    changes: list[dict[str, str | None]] = []
     candidates = {a.atom_id for a in moved} | {aid for aid, a in atoms.items() if a.segment_id in old_groups}
     for aid in sorted(candidates):
         a = atoms[aid]
@@ -261,12 +265,12 @@ def _materialise(session: Session, groups: set[str]) -> None:
         session.execute(insert(_S).from_select(["segment_id", *_POOLED], select(_A.c.atom_id, *[
             _A.c[c] for c in _POOLED]).where(_A.c.atom_id.in_(singles[i:i + 500]), _A.c.segment_id == _A.c.atom_id)))
     multis = sorted(g for g, n in size.items() if n > 1)
-    rows: dict[str, list] = defaultdict(list)
+    rows: dict[str, list[Row[Any]]] = defaultdict(list)
     for i in range(0, len(multis), 500):
         for r in session.execute(select(_A).where(_A.c.segment_id.in_(multis[i:i + 500]))):
             rows[r.segment_id].append(r)
     counts = _distinct_counts(session, multis) if multis else {}
-    out = []
+    out: list[dict[str, Any]] = []
     for gid, mem in rows.items():
         root = next((r for r in mem if r.atom_id == gid), None)
         if root is None:  # a group whose root atom is gone (not made by this code): nothing to show
@@ -327,10 +331,11 @@ def segment_of(session: Session, segment_or_atom_id: str) -> str | None:
 
     An atom that joined another keeps its id: a client holding it is answered with its segment.
     """
-    got = session.execute(select(_S.c.segment_id).where(_S.c.segment_id == segment_or_atom_id)).scalar()
+    got: str | None = session.execute(select(_S.c.segment_id).where(_S.c.segment_id == segment_or_atom_id)).scalar()
     if got is not None:
         return got
-    return session.execute(select(_A.c.segment_id).where(_A.c.atom_id == segment_or_atom_id)).scalar()
+    return cast("str | None",
+                session.execute(select(_A.c.segment_id).where(_A.c.atom_id == segment_or_atom_id)).scalar())
 
 
 def members(session: Session, segment_id: str) -> list[str]:

@@ -35,8 +35,8 @@ class _Pooled:
     n_windows: Mapped[int] = mapped_column(Integer, default=0)
     length_m: Mapped[float] = mapped_column(Float, default=0.0)
     # pooled PSD on estimator.pool_grid.POOL_GRID_EDGES: sum of weight * value, and sum of weights
-    psd_wsum: Mapped[list] = mapped_column(JSON)
-    psd_w: Mapped[list] = mapped_column(JSON)
+    psd_wsum: Mapped[list[float]] = mapped_column(JSON)
+    psd_w: Mapped[list[float]] = mapped_column(JSON)
     iri_wsum: Mapped[float] = mapped_column(Float, default=0.0)
     iri_w: Mapped[float] = mapped_column(Float, default=0.0)
     log_gd_sum: Mapped[float] = mapped_column(Float, default=0.0)  # for the spread between passes

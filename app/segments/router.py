@@ -52,7 +52,7 @@ def list_segments(request: Request, session: SessionDep, _p: ReaderDep, bbox: st
                   iso_class: Annotated[str | None, Query(pattern="^[A-H](,[A-H])*$")] = None,
                   updated_since: str | None = None,
                   limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
-                  cursor: StoredText | None = None):
+                  cursor: StoredText | None = None) -> Response:
     """Segments whose centre lies in ``bbox``, as a GeoJSON FeatureCollection with ``next_cursor``."""
     lo_lon, lo_lat, hi_lon, hi_lat = _bbox(bbox)
     # the pooled spectra (two JSON lists a row) are not part of a listing: not read, not decoded

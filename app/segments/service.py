@@ -31,14 +31,14 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import h3
 import numpy as np
-from sqlalchemy import bindparam, insert, select, update
+from sqlalchemy import Row, bindparam, insert, select, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -51,7 +51,17 @@ from estimator import iso8608
 from estimator.pool_grid import POOL_GRID_EDGES
 
 if TYPE_CHECKING:  # the processing chain (numpy, its kernels) stays off the service's start path
+    from types import ModuleType
+
+    import numpy.typing as npt
+
     from estimator.windows import Window
+
+    class WindowTime(Protocol):
+        """A window's absolute time (``pool_windows``); a protocol, so a lambda binding its loop values as
+        defaults (``lambda w, t0=t0: ...``) type-checks."""
+
+        def __call__(self, window: Window, /) -> datetime: ...
 
 #: Road ahead matches a car to a segment whose mean heading is within this of its own. [deg]
 HEADING_MATCH_DEG = 60.0
@@ -111,11 +121,11 @@ class PooledSegment:
             setattr(self, name, columns.get(name))
 
     @classmethod
-    def from_row(cls, row) -> PooledSegment:
+    def from_row(cls, row: Row[Any]) -> PooledSegment:
         return cls(**row._mapping)
 
 
-def load_cells(session: Session, cells) -> dict[str, list[PooledSegment]]:
+def load_cells(session: Session, cells: Iterable[str]) -> dict[str, list[PooledSegment]]:
     """The atoms of ``cells``, by cell (every cell given is a key), read with Core in one query per 500."""
     out: dict[str, list[PooledSegment]] = {c: [] for c in cells}
     want = sorted(out)
@@ -155,8 +165,8 @@ def segment_for(*, cell: str, heading_deg: float, ctx: PoolContext, updated_at: 
 class PsdSums:
     """A pooled spectrum on the pool grid (:data:`POOL_N`): two sums per bin, the mean being their ratio."""
 
-    weighted_gd_m3: np.ndarray  # sum over the windows of weight x Gd(n) [m^3]
-    weight: np.ndarray  # sum of the weights (dof x recency weight)
+    weighted_gd_m3: npt.NDArray[np.float64]  # sum over the windows of weight x Gd(n) [m^3]
+    weight: npt.NDArray[np.float64]  # sum of the weights (dof x recency weight)
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,7 +189,7 @@ class SegmentSums:
         return cls(PsdSums(np.asarray(seg.psd_wsum), np.asarray(seg.psd_w)), seg.heading_x, seg.heading_y,
                    seg.lat_sum, seg.lon_sum, seg.iri_wsum, seg.iri_w)
 
-    def plus_window(self, *, bin_weight: np.ndarray, gd_m3: np.ndarray, recency: float,
+    def plus_window(self, *, bin_weight: npt.NDArray[np.float64], gd_m3: npt.NDArray[np.float64], recency: float,
                     iri_m_per_km: float | None, heading_rad: float, lat_deg: float, lon_deg: float) -> SegmentSums:
         """These sums and one window: ``bin_weight`` (dof x recency) per bin of its ``gd_m3`` [m^3], its
         ``recency`` weight, IRI [m/km] (None or not finite: not counted), heading [rad] and centre [deg]."""
@@ -214,7 +224,7 @@ class PoolContext:
     exist, the link traversals to add, and the batch's contributions (returned by :meth:`finish`).
     """
 
-    def __init__(self, session: Session):
+    def __init__(self, session: Session) -> None:
         self.session = session
         self.cache: dict[str, list[PooledSegment]] = {}
         self.by_id: dict[str, PooledSegment] = {}  # the atoms of the loaded cells, by id
@@ -226,14 +236,14 @@ class PoolContext:
         self.links: dict[tuple[str, str], int] = {}  # (from, to) -> traversals to add (an upsert in finish)
         self.contributions: list[BatchContribution] = []  # in the order pooled; finish() returns them
         # rows written by finish(), in this order
-        self.passes: list[dict] = []
+        self.passes: list[dict[str, Any]] = []
         # the newest pass of each (segment, vehicle, corner) this context wrote or extended: a pending row
         # (a dict of self.passes) or one read from the database (a _PassRow, written back by finish()); a
         # later chunk of the same trip pooled in this context extends it there, not the stale stored row
-        self.last_pass: dict[tuple[str, str, str], dict | _PassRow] = {}
-        self.vehicle_rows: list[dict] = []
+        self.last_pass: dict[tuple[str, str, str], dict[str, Any] | _PassRow] = {}
+        self.vehicle_rows: list[dict[str, str]] = []
 
-    def prefetch(self, cells) -> None:
+    def prefetch(self, cells: Iterable[str]) -> None:
         """Load the atoms of ``cells`` (those not loaded yet)."""
         want = sorted(set(cells) - self.cache.keys())
         if want:
@@ -249,13 +259,13 @@ class PoolContext:
             sums = self.sums[seg.atom_id] = SegmentSums.of(seg)
         return sums
 
-    def vehicles_known(self, seg_ids, vehicle_id: str) -> None:
+    def vehicles_known(self, seg_ids: Iterable[str], vehicle_id: str) -> None:
         ask = [i for i in seg_ids if (i, vehicle_id) not in self.seg_vehicles and i not in self.created]
         for i in range(0, len(ask), 500):
             self.seg_vehicles.update((r, vehicle_id) for r in self.session.scalars(
                 _VEHICLES_OF, {"k_vid": vehicle_id, "k_segs": ask[i:i + 500]}))
 
-    def snapshot(self, seg_ids) -> None:
+    def snapshot(self, seg_ids: Iterable[str]) -> None:
         """After one corner: the sums its refit would have seen (replayed only if the last fit fails)."""
         for sid in seg_ids:
             sums = self.sums[sid]
@@ -334,10 +344,10 @@ _PASS_LAST = select(_PASS_TABLE.c.id, *[_PASS_TABLE.c[c] for c in _PASS_FIELDS])
 _VEHICLE_INSERT = insert(SegmentVehicle.__table__)
 
 
-def _link_upsert(dialect):
+def _link_upsert(dialect: ModuleType) -> sqlite.Insert | postgresql.Insert:
     """Add ``k_count`` traversals to the atom link ``(k_from, k_to)``, made if missing (no read first)."""
-    ins = dialect.insert(_LINK_TABLE).values(from_atom_id=bindparam("k_from"), to_atom_id=bindparam("k_to"),
-                                             count=bindparam("k_count"))
+    ins: sqlite.Insert | postgresql.Insert = dialect.insert(_LINK_TABLE).values(
+        from_atom_id=bindparam("k_from"), to_atom_id=bindparam("k_to"), count=bindparam("k_count"))
     return ins.on_conflict_do_update(index_elements=[_LINK_TABLE.c.from_atom_id, _LINK_TABLE.c.to_atom_id],
                                      set_={"count": _LINK_TABLE.c.count + ins.excluded.count})
 
@@ -362,7 +372,7 @@ def recency_weight(t: datetime, tau_days: float) -> float:
     return math.exp((t - _T0).total_seconds() / (tau_days * 86400.0))
 
 
-def _fit_pooled(w, ws):
+def _fit_pooled(w: npt.NDArray[np.float64], ws: npt.NDArray[np.float64]) -> tuple[float, str, float | None] | None:
     """(gd_n0_m3, iso_class, waviness) fitted from pooled sums, None if the fit fails or has < 3 bins."""
     # compiled (estimator/_c): imported on first use, not at the server's start
     from estimator import pooled_fit
@@ -408,8 +418,8 @@ def _refit_fit_failed(seg: Segment | PooledSegment) -> bool:
 
 def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str,
                  windows: Sequence[Window],
-                 window_time, tau_days: float, h3_resolution: int, count_passes: bool,
-                 previous_segment_id: str | None, speed_by_window=None,
+                 window_time: WindowTime, tau_days: float, h3_resolution: int, count_passes: bool,
+                 previous_segment_id: str | None, speed_by_window: object = None,
                  ctx: PoolContext | None = None, now: datetime | None = None) -> tuple[list[str], str | None]:
     """Pool one corner's windows of one batch; returns the atoms visited, in order, and the last one.
 
@@ -525,13 +535,13 @@ class _PassRow:
 class _PendingPass:
     """A pass row not inserted yet (a dict of ``PoolContext.passes``), with the attribute access of _PassRow."""
 
-    def __init__(self, row: dict):
+    def __init__(self, row: dict[str, Any]) -> None:
         self.__dict__["row"] = row
 
-    def __getattr__(self, name):
+    def __getattr__(self, name: str) -> Any:
         return self.__dict__["row"][name]
 
-    def __setattr__(self, name, value):
+    def __setattr__(self, name: str, value: Any) -> None:
         self.__dict__["row"][name] = value
 
 
@@ -565,7 +575,7 @@ def _extend_pass(*, session: Session, seg: PooledSegment, vehicle_id: str, trip_
         prev.gd_n0_m3 = math.exp(new_log)
         prev.iso_class = iso8608.iso_class(prev.gd_n0_m3)
 
-    def merged(old, values):
+    def merged(old: float | None, values: list[float | None]) -> float | None:
         new = _mean(values)
         if old is None or new is None:
             return old if new is None else new
@@ -577,7 +587,7 @@ def _extend_pass(*, session: Session, seg: PooledSegment, vehicle_id: str, trip_
     prev.windows = n_old + n_new
 
 
-def _mean(xs):
+def _mean(xs: Iterable[float | None]) -> float | None:
     xs = [x for x in xs if x is not None and math.isfinite(x)]
     return float(np.mean(xs)) if xs else None
 
@@ -595,7 +605,7 @@ def offset_point(lat: float, lon: float, heading_deg: float, distance_m: float) 
 
 
 def feature(seg: Segment, *, detail: bool = False, session: Session | None = None, history_limit: int = 50,
-            history_offset: int = 0) -> dict:
+            history_offset: int = 0) -> dict[str, Any]:
     half = max(seg.length_m, 25.0) / 2.0
     a = offset_point(seg.lat, seg.lon, seg.heading_deg, -half)
     b = offset_point(seg.lat, seg.lon, seg.heading_deg, half)
