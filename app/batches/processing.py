@@ -58,7 +58,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import h3
 import numpy as np
-from sqlalchemy import ColumnElement, CursorResult, bindparam, insert, or_, select, text, update
+from sqlalchemy import ColumnElement, CursorResult, Row, Select, Update, bindparam, insert, or_, select, text, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
@@ -74,9 +74,16 @@ from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
 
 if TYPE_CHECKING:  # the estimator (numpy, its kernels) is imported by the first batch, not at the server's start
+    from estimator.chain import RoadChain
     from estimator.trip import TripProcessor
-    from estimator.vehicle import VehicleModel
+    from estimator.vehicle import QuarterCar, VehicleModel
     from estimator.windows import Window
+
+    #: A row of ``_LOAD`` and ``_LOAD_MANY``: a batch to compute (its body as stored).
+    #: (batch_id, vehicle_id, trip_id, seq, body, start_time, received_at, attempts)
+    LoadedBatch = Row[str, str, str, int, bytes, datetime, datetime, int]
+    #: A row of ``_STATES``: a corner's trip state without the state itself. (corner, next_seq, version)
+    StateRow = Row[str, int, int]
 
 log = logging.getLogger("roadahead.worker")
 
@@ -129,7 +136,7 @@ class OrderDecision:
     """How a chunk goes on (:func:`_order_decision`), and the trip's states read for it."""
 
     action: str  # continue (from the stored state) | fresh (on a fresh state) | wait
-    states: dict  # corner -> the trip state's (corner, next_seq, version) row
+    states: dict[str, StateRow]  # corner -> the trip state's (corner, next_seq, version) row
 
 
 @dataclass(frozen=True)
@@ -194,7 +201,7 @@ _STUCK = select(_B.c.attempts, _B.c.claim_token, _B.c.claimed_by, _B.c.claimed_a
     _B.c.batch_id == bindparam("b_id"), _B.c.status == "processing", _B.c.claimed_at < bindparam("b_stuck_before"))
 
 
-def _others_stmt(sqlite: bool):
+def _others_stmt(sqlite: bool) -> Select[Any, Any]:
     # SQLite: through the status index (few rows are processing), not the trip's (``|| ''`` keeps SQLite off
     # it): that one reads every chunk of the trip, and status and claimed_at sit behind the stored body in the
     # row, in its overflow pages.
@@ -261,7 +268,7 @@ def _failure_outcome(settings: Settings, *, attempts: int, cause: str | None, me
                    retry_in_s=delay)
 
 
-def _outcome_update(out: Outcome, message: str, now):
+def _outcome_update(out: Outcome, message: str, now: datetime) -> Update:
     if out.status == "failed":
         values = {"status": "failed", "error": out.detail[:2000], "processed_at": now, "next_attempt_at": None}
     else:
@@ -307,7 +314,7 @@ def _fail(db: Database, settings: Settings, batch_id: str, token: str, exc: Base
     return out
 
 
-def _aware(t):
+def _aware(t: datetime) -> datetime:
     return t if t.tzinfo else t.replace(tzinfo=UTC)
 
 
@@ -352,7 +359,7 @@ def process_batch(*, db: Database, settings: Settings, batch_id: str, run_max_ch
             return out
 
 
-def _claim_successors(s: Session, batch, token: str, run_max_chunks: int, by: str) -> list:
+def _claim_successors(s: Session, batch: LoadedBatch, token: str, run_max_chunks: int, by: str) -> list[LoadedBatch]:
     """Claim the queued chunks ``seq + 1, seq + 2, ...`` that follow ``batch`` without a gap (at most
     ``run_max_chunks - 1``), under ``batch``'s claim token; returns them loaded, in order."""
     if run_max_chunks <= 1:
@@ -394,16 +401,16 @@ def _release_all(db: Database, batch_ids: list[str], token: str) -> None:
 PROCESSORS = default_context().processors
 
 
-def _trip_states(s: Session, batch) -> dict:
+def _trip_states(s: Session, batch: LoadedBatch) -> dict[str, StateRow]:
     """The trip's states by corner: rows of (corner, next_seq, version) (the state itself is read when needed)."""
     return {st.corner: st for st in s.execute(_STATES, {"b_vid": batch.vehicle_id, "b_tid": batch.trip_id})}
 
 
-def _trip_next_seq(states: dict) -> int:
+def _trip_next_seq(states: dict[str, StateRow]) -> int:
     return max((st.next_seq for st in states.values()), default=0)
 
 
-def _order_decision(s: Session, batch, settings: Settings) -> OrderDecision:
+def _order_decision(s: Session, batch: LoadedBatch, settings: Settings) -> OrderDecision:
     """``continue`` (seq is next), ``fresh`` (a gap waited out, or a late chunk) or ``wait``.
 
     One chunk of a trip at a time: among the trip's batches being processed,
@@ -452,8 +459,9 @@ def _vehicle_model(s: Session, vehicle_id: str, models: VehicleModelMemo) -> Veh
     return model
 
 
-def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_state: bool, states: dict,
-             context: ProcessingContext, db_url: str = "", defer_windows: bool = False) -> ChunkResult:
+def _compute(*, s: Session, model: VehicleModel, batch: LoadedBatch, tps: dict[str, TripProcessor],
+             continue_state: bool, states: dict[str, StateRow], context: ProcessingContext, db_url: str = "",
+             defer_windows: bool = False) -> ChunkResult:
     """Run the estimator on one chunk, continuing the processors in ``tps`` (by corner; updated in place).
 
     ``tps`` holds the run's processors; a corner not in it continues from its stored state (``states``)
@@ -506,7 +514,8 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
                        samples=parsed.n_samples * len(parsed.corners))
 
 
-def _stored_processor(blob: bytes, batch, corner: str, car, chain=None) -> TripProcessor | None:
+def _stored_processor(blob: bytes, batch: LoadedBatch, corner: str, car: QuarterCar,
+                      chain: RoadChain | None = None) -> TripProcessor | None:
     """The processor a stored trip state describes, or None (logged, why) when this code cannot read it.
 
     A state of an unknown or newer version, a damaged one, one of another car (the model changed), or
@@ -549,8 +558,8 @@ def _flush_windows(chunks: list[ChunkResult]) -> list[ChunkResult]:
             for i, chunk in enumerate(chunks)]
 
 
-def _run(*, db: Database, settings: Settings, run: list, token: str, continue_state: bool, t0: float,
-         session: Session, states: dict, context: ProcessingContext) -> Outcome:
+def _run(*, db: Database, settings: Settings, run: list[LoadedBatch], token: str, continue_state: bool, t0: float,
+         session: Session, states: dict[str, StateRow], context: ProcessingContext) -> Outcome:
     # 1. compute: the run's chunks in order, the estimator state carried in memory (no write, no lock held)
     s = session
     model = _vehicle_model(s, run[0].vehicle_id, context.models)
@@ -559,7 +568,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     failed, failure = None, None  # the chunk that ended the run, and why
     defer = len(run) > 1  # a run's windows computed together at its end (estimator.trip: feed, defer_windows)
 
-    def compute(batch, defer_windows: bool) -> ChunkResult:
+    def compute(batch: LoadedBatch, defer_windows: bool) -> ChunkResult:
         return _compute(s=s, model=model, batch=batch, tps=tps, continue_state=continue_state, states=states,
                         context=context, db_url=str(db.url), defer_windows=defer_windows)
 
@@ -613,7 +622,7 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     return outcome
 
 
-def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkResult], blobs: dict,
+def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkResult], blobs: dict[str, bytes],
             continue_state: bool, t0: float) -> Committed:
     """Pool, store the trip states and mark the chunks done, in one transaction."""
     vehicle_id, trip_id = chunks[0].vehicle_id, chunks[0].trip_id

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 # Inflating gzip bodies: ISA-L's igzip through python-isal (zlib's API), faster than zlib's inflate
 # (benchmarks/README.md); zlib where its wheel is missing.
@@ -66,7 +66,7 @@ async def read_body_limited(request: Request, limit: int) -> bytes:
     return bytes(out)
 
 
-def _inflate_into(out: bytearray, inflater, chunk: bytes, limit: int):
+def _inflate_into(out: bytearray, inflater: zlib._Decompress, chunk: bytes, limit: int) -> zlib._Decompress:
     """Inflate ``chunk`` onto ``out`` (at most ``limit`` + 1 bytes); the inflater for the next chunk.
 
     A member's end with bytes after it starts the next member if they open one, else 400.
@@ -86,7 +86,7 @@ def _inflate_into(out: bytearray, inflater, chunk: bytes, limit: int):
         inflater = zlib.decompressobj(16 + zlib.MAX_WBITS)
 
 
-def decode_batch_json(raw: bytes):
+def decode_batch_json(raw: bytes) -> Any:
     """The batch document: 415 unless UTF-8, 422 if not JSON or nested too deep (``app.json_body``)."""
     try:
         return orjson.loads(raw)  # the fast path: C, strict UTF-8, its own nesting bound (1024)
@@ -116,7 +116,7 @@ def _dispatch_after_commit(request: Request, batch_id: str) -> None:
                         409: {"description": "same batch_id, different body"}, 413: {}, 415: {}, 422: {}},
              openapi_extra={"requestBody": {"required": True,
                                             "content": {"application/json": {"schema": _BODY_SCHEMA}}}})
-async def post_batch(request: Request, vehicle: VehicleDep):
+async def post_batch(request: Request, vehicle: VehicleDep) -> JSONResponse:
     # The body is read here, on the event loop (streamed, bounded as it comes: app.guard checked the token
     # and the declared length before it); what blocks (decoding, validation, the commit, a broker's
     # publish) runs on the threadpool, in one hop, one batch at a time: that work holds the GIL, and
@@ -158,7 +158,7 @@ def _accept(request: Request, vehicle_id: str, raw: bytes) -> JSONResponse:
 @router.get("/batches", response_model=BatchList, responses={403: {}, 422: {}})
 def list_batches(session: SessionDep, principal: PrincipalDep,
                  status: Literal["queued", "processing", "done", "failed"] | None = None,
-                 limit: Annotated[int, Query(ge=1, le=1000)] = 100, cursor: StoredText | None = None):
+                 limit: Annotated[int, Query(ge=1, le=1000)] = 100, cursor: StoredText | None = None) -> dict[str, Any]:
     """Batches newest first with counts by status (the operators' view): the admin sees all, a vehicle its own."""
     if principal.role not in ("admin", "vehicle"):
         raise Problem(403, "batches are listed for their vehicle or the admin")
@@ -168,7 +168,7 @@ def list_batches(session: SessionDep, principal: PrincipalDep,
 
 @router.post("/batches/{batch_id}/reprocess", status_code=202, response_model=BatchAccepted,
              responses={403: {}, 404: {}, 409: {"description": "the batch is done or being processed"}})
-def reprocess_batch(batch_id: StoredText, request: Request, session: SessionDep, _admin: AdminDep):
+def reprocess_batch(batch_id: StoredText, request: Request, session: SessionDep, _admin: AdminDep) -> BatchAccepted:
     """Queue a failed (or still queued) batch again (admin). A done batch is pooled already: 409."""
     service.reprocess(session=session, batch_id=batch_id)
     _dispatch_after_commit(request, batch_id)
@@ -176,7 +176,7 @@ def reprocess_batch(batch_id: StoredText, request: Request, session: SessionDep,
 
 
 @router.get("/batches/{batch_id}", response_model=BatchOut, responses={403: {}})
-def get_batch(batch_id: StoredText, session: SessionDep, principal: PrincipalDep):
+def get_batch(batch_id: StoredText, session: SessionDep, principal: PrincipalDep) -> dict[str, Any]:
     if principal.role not in ("admin", "vehicle"):
         raise Problem(403, "batches are read by their vehicle or the admin")
     batch = service.get_batch(session=session, batch_id=batch_id,

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import struct
+from typing import Any
 
 import numpy as np
 import orjson
@@ -44,7 +45,7 @@ def dump_processor(tp: TripProcessor) -> bytes:
     return b"".join([MAGIC, _LEN.pack(len(head)), head, *(a.tobytes() for _n, a in laid)])
 
 
-def unpack(blob: bytes) -> tuple[dict, dict[str, np.ndarray]]:
+def unpack(blob: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """``(header, arrays)`` of a stored state; the arrays are read-only views of ``blob``.
 
     Raises :class:`TripStateError` when ``blob`` is not a packed record (the reason as its message).

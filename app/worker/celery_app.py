@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 import threading
+from typing import TYPE_CHECKING
 
 from celery import Celery
 from celery.signals import worker_ready, worker_shutdown
@@ -34,16 +35,24 @@ from celery.signals import worker_ready, worker_shutdown
 from app.processing_context import ProcessingContext
 from app.settings import Settings, get_settings
 
+if TYPE_CHECKING:
+    from celery import Task
+    from celery.worker.consumer import Consumer
+
+    from app.db import Database
+    from app.ops.metrics import Metrics
+    from app.worker.dispatch import Sweeper
+
 QUEUE = "roadahead"
 TASK = "roadahead.process_batch"
 
-_DB: dict = {}
+_DB: dict[str, Database] = {}
 _DB_LOCK = threading.Lock()
 _APP: Celery | None = None
 _APP_LOCK = threading.Lock()
 
 
-def _database(url: str):
+def _database(url: str) -> Database:
     from app.db import Database
 
     with _DB_LOCK:
@@ -70,8 +79,8 @@ def make_celery(settings: Settings) -> Celery:
                     task_ignore_result=True)  # no result backend: the database is the source of truth
     context = ProcessingContext()
 
-    @app.task(name=TASK, bind=True)
-    def process_batch_task(self, batch_id: str) -> str:
+    @app.task(name=TASK, bind=True)  # type: ignore[untyped-decorator]  # celery ships no type information
+    def process_batch_task(self: Task, batch_id: str) -> str:
         from app.batches.processing import process_batch
 
         out = process_batch(db=_database(settings.database_url), settings=settings, batch_id=batch_id,
@@ -88,7 +97,7 @@ def make_celery(settings: Settings) -> Celery:
 class _AppPublisher:
     """A dispatcher (``dispatch(batch_id, delay_s=...)``) that publishes on the worker's own Celery app."""
 
-    def __init__(self, celery: Celery, metrics=None):
+    def __init__(self, celery: Celery, metrics: Metrics | None = None) -> None:
         self.celery, self.metrics = celery, metrics
 
     def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None:
@@ -101,11 +110,11 @@ class _AppPublisher:
             raise DispatchFailed(f"publishing batch {batch_id} failed: {type(exc).__name__}: {exc}") from exc
 
 
-_SWEEPER: list = []
+_SWEEPER: list[Sweeper] = []
 
 
-@worker_ready.connect
-def _start_sweeper(sender=None, **_kwargs) -> None:
+@worker_ready.connect  # type: ignore[untyped-decorator]  # celery ships no type information
+def _start_sweeper(sender: Consumer | None = None, **_kwargs: object) -> None:
     """In the worker's main process: sweep on PostgreSQL (one sweeper at a time, ``sweep_once``'s lock)."""
     from app.db import Database
     from app.worker.dispatch import Sweeper
@@ -120,8 +129,8 @@ def _start_sweeper(sender=None, **_kwargs) -> None:
     _SWEEPER.append(sweeper)
 
 
-@worker_shutdown.connect
-def _stop_sweeper(**_kwargs) -> None:
+@worker_shutdown.connect  # type: ignore[untyped-decorator]  # celery ships no type information
+def _stop_sweeper(**_kwargs: object) -> None:
     while _SWEEPER:
         _SWEEPER.pop().stop()
 
@@ -131,7 +140,7 @@ def celery_from_env() -> Celery:
     return make_celery(get_settings())
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Celery:
     # ``-A app.worker.celery_app`` looks up ``app`` then ``celery``; only ``celery`` is served
     if name == "celery":
         global _APP

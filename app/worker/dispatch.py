@@ -22,9 +22,10 @@ import itertools
 import logging
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from datetime import timedelta
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from sqlalchemy import Connection, or_, select, text
 
@@ -34,13 +35,21 @@ from app.db import Database, utcnow
 from app.processing_context import ProcessingContext
 from app.settings import Settings
 
+if TYPE_CHECKING:
+    from app.ops.metrics import Metrics
+
+    class Dispatcher(Protocol):
+        """What the sweep dispatches with (this module's dispatchers, the Celery worker's publisher)."""
+
+        def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None: ...
+
 log = logging.getLogger("roadahead.worker")
 
 
 class _Later(threading.Thread):
     """Calls ``submit(item)`` for each item at its due time: one thread and a heap (not a timer a batch)."""
 
-    def __init__(self, submit, clock=time.monotonic):
+    def __init__(self, submit: Callable[[str], None], clock: Callable[[], float] = time.monotonic) -> None:
         super().__init__(name="roadahead-dispatch-delay", daemon=True)
         self.submit, self.clock = submit, clock
         self._heap: list[tuple[float, int, str]] = []
@@ -88,8 +97,8 @@ class EmbeddedDispatcher:
 
     kind = "embedded"
 
-    def __init__(self, db: Database, settings: Settings, metrics=None, *, clock=time.monotonic,
-                 context: ProcessingContext | None = None):
+    def __init__(self, db: Database, settings: Settings, metrics: Metrics | None = None, *,
+                 clock: Callable[[], float] = time.monotonic, context: ProcessingContext | None = None) -> None:
         self.db, self.settings, self.metrics = db, settings, metrics
         self.context = context
         # without one, process_batch is called with (db, settings, batch_id) only: its default context
@@ -173,7 +182,7 @@ class CeleryDispatcher:
 
     kind = "celery"
 
-    def __init__(self, settings: Settings, metrics=None):
+    def __init__(self, settings: Settings, metrics: Metrics | None = None) -> None:
         from app.worker.celery_app import make_celery
 
         self.settings, self.metrics = settings, metrics
@@ -216,7 +225,7 @@ class SweepLeadership:
     ``SWEEP_LOCK_KEY`` on a connection of its own (``pg_try_advisory_lock``); if that connection
     breaks, the lock goes with it and another process's next try takes over."""
 
-    def __init__(self, db: Database):
+    def __init__(self, db: Database) -> None:
         self.db = db
         self._conn: Connection | None = None
 
@@ -250,7 +259,7 @@ class SweepLeadership:
             conn.close()
 
 
-def sweep_once(*, db: Database, settings: Settings, dispatcher,
+def sweep_once(*, db: Database, settings: Settings, dispatcher: Dispatcher,
                leadership: SweepLeadership | None = None) -> int | None:
     """Dispatch every batch queued and due, or processing for longer than ``stuck_after_s``.
 
@@ -272,7 +281,7 @@ def sweep_once(*, db: Database, settings: Settings, dispatcher,
             conn.commit()
 
 
-def _sweep(*, db: Database, settings: Settings, dispatcher) -> int:
+def _sweep(*, db: Database, settings: Settings, dispatcher: Dispatcher) -> int:
     now = utcnow()
     with db.session() as s:
         ids = s.scalars(select(Batch.batch_id).where(or_(
@@ -291,7 +300,7 @@ def _sweep(*, db: Database, settings: Settings, dispatcher) -> int:
 
 
 class Sweeper(threading.Thread):
-    def __init__(self, *, db: Database, settings: Settings, dispatcher):
+    def __init__(self, *, db: Database, settings: Settings, dispatcher: Dispatcher) -> None:
         super().__init__(name="roadahead-sweep", daemon=True)
         self.db, self.settings, self.dispatcher = db, settings, dispatcher
         self.stop_event = threading.Event()
