@@ -15,8 +15,9 @@ from app.migrate import current_revision, head_revision
 router = APIRouter(tags=["operations"])
 
 
-@router.get("/healthz")
-def healthz():
+# (response_model=None: the return annotation is for the type checker; FastAPI would make it a response model)
+@router.get("/healthz", response_model=None)
+def healthz() -> dict[str, str]:
     return {"status": "ok"}
 
 
@@ -27,7 +28,7 @@ class Readiness(BaseModel):
 
 @router.get("/readyz", response_model=Readiness,
             responses={503: {"model": Readiness, "description": "a check failed: its entry says which"}})
-def readyz(request: Request):
+def readyz(request: Request) -> JSONResponse:
     state = request.app.state
     checks = {}
     try:
@@ -52,5 +53,5 @@ class PrometheusText(Response):
 
 
 @router.get("/metrics", response_class=PrometheusText)
-def metrics(request: Request):
+def metrics(request: Request) -> PrometheusText:
     return PrometheusText(request.app.state.metrics.render(request.app.state.db))
