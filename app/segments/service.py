@@ -419,7 +419,7 @@ def _refit_fit_failed(seg: Segment | PooledSegment) -> bool:
 def pool_windows(*, session: Session, batch_id: str, vehicle_id: str, trip_id: str, corner: str,
                  windows: Sequence[Window],
                  window_time: WindowTime, tau_days: float, h3_resolution: int, count_passes: bool,
-                 previous_segment_id: str | None, speed_by_window: object = None,
+                 previous_segment_id: str | None,
                  ctx: PoolContext | None = None, now: datetime | None = None) -> tuple[list[str], str | None]:
     """Pool one corner's windows of one batch; returns the atoms visited, in order, and the last one.
 
