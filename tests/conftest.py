@@ -366,17 +366,15 @@ def live_server(live_server_factory) -> LiveServer:
 
 # --------------------------------------------------------------------------- fast and whole runs
 
-#: Modules that run the service as a whole (live servers, real brokers, a browser, a built wheel, long
-#: simulated fleets): ``make test`` runs them, ``make test-fast`` (unit and contract tests) leaves them out.
-INTEGRATION_MODULES = frozenset({
-    "test_api_e2e.py", "test_scaled.py", "test_map_browser.py", "test_packaging.py", "test_cli.py",
-    "test_cli_service.py", "test_processing_runs.py", "test_openapi_conformance.py", "test_cli_stream.py",
-})
+#: Where the tests that run the service as a whole live (live servers, real brokers, a built wheel, long simulated
+#: fleets): each is marked ``integration``, which ``make test`` runs and ``make test-fast`` (unit and contract tests)
+#: leaves out. The map's browser tests mark themselves (tests/browser also holds quick checks of the page).
+E2E = Path(__file__).resolve().parent / "e2e"
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.path.name in INTEGRATION_MODULES:
+        if item.path.resolve().is_relative_to(E2E):
             item.add_marker(pytest.mark.integration)
 
 

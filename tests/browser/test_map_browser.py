@@ -45,7 +45,8 @@ from zoneinfo import ZoneInfo
 
 import httpx
 import pytest
-from conftest import ROOT, _require_services, bearer, fresh_sqlite_url, make_settings, register_vehicle, wait_done
+
+from tests.conftest import ROOT, _require_services, bearer, fresh_sqlite_url, make_settings, register_vehicle, wait_done
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -57,7 +58,8 @@ READY_MS = 30_000
 #: The page as the tests open it: instrumented (window.roadaheadMap, app/map/static/instrument.js).
 PAGE = "/map?instrument=1"
 
-pytestmark = pytest.mark.timeout(600)
+#: A real server and a real Chromium: the service run whole (make test, not make test-fast).
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 
 
 def _need_chromium() -> None:

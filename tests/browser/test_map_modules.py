@@ -12,7 +12,7 @@ import re
 from html.parser import HTMLParser
 from pathlib import Path
 
-STATIC = Path(__file__).resolve().parents[1] / "app" / "map" / "static"
+STATIC = Path(__file__).resolve().parents[2] / "app" / "map" / "static"
 #: ``import ... from './x.js'`` / ``'../vendor/leaflet/x.js'`` (static imports only; the page has no others).
 IMPORT = re.compile(r"""^\s*(?:import|export)\b[^'"]*?\bfrom\s*['"]([^'"]+)['"]|^\s*import\s*['"]([^'"]+)['"]""",
                     re.MULTILINE)

@@ -27,7 +27,6 @@ from datetime import datetime
 
 import numpy as np
 import pytest
-from conftest import bearer, make_settings, post_batch, register_model, register_vehicle, wait_done
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, func, select
 
@@ -35,6 +34,7 @@ from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.writer import to_batches
+from tests.conftest import bearer, make_settings, post_batch, register_model, register_vehicle, wait_done
 
 MAX_BODY_BYTES = 200_000
 CHUNK_S = 5.0

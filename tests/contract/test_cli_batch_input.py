@@ -162,7 +162,7 @@ def test_the_contracts_limits_are_the_storages():
 
 
 def test_the_contracts_constants_import_no_validation_library():
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     code = "import sys, app.contract.constants; print(sorted(m for m in sys.modules if m.split('.')[0] == 'pydantic'))"
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120,
                          env=dict(os.environ, PYTHONPATH=str(root)), check=True)

@@ -12,7 +12,6 @@ import uuid
 from datetime import UTC, datetime, timedelta
 
 import pytest
-from conftest import bearer, post_batch, register_vehicle
 from sqlalchemy import update
 from typer.testing import CliRunner
 
@@ -20,6 +19,7 @@ from app.batches.models import Batch
 from app.db import Database
 from estimator.observer import SynthesisError, SynthesisTimeout
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
+from tests.conftest import bearer, post_batch, register_vehicle
 
 PROBLEM_JSON = "application/problem+json"
 

@@ -22,7 +22,10 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
 import pytest
-from conftest import (
+from fastapi.testclient import TestClient
+
+from app.settings import Settings
+from tests.conftest import (
     POSTGRES_URL,
     RegisteredVehicle,
     bearer,
@@ -33,9 +36,6 @@ from conftest import (
     require_service,
     wait_done,
 )
-from fastapi.testclient import TestClient
-
-from app.settings import Settings
 
 INT32_OVER = 2**31
 INT64_OVER = 2**63

@@ -8,7 +8,8 @@ document the app serves and compare it with what the same app answers.
 from __future__ import annotations
 
 import pytest
-from conftest import bearer
+
+from tests.conftest import bearer
 
 # /map/config.json needs a token: it carries the tile URL, whose query may hold a key (api.md, map.md)
 OPEN_OPERATIONS = {("get", "/healthz"), ("get", "/readyz"), ("get", "/metrics"), ("get", "/map"),

@@ -14,21 +14,21 @@ import sys
 import uuid
 
 import pytest
-from conftest import (
-    fresh_sqlite_url,
-    make_settings,
-    post_batch,
-    register_vehicle,
-    wait_done,
-)
 from fastapi.testclient import TestClient
 
 from estimator.vehicle import THESIS_QUARTER_CAR
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.writer import to_batches
+from tests.conftest import (
+    fresh_sqlite_url,
+    make_settings,
+    post_batch,
+    register_vehicle,
+    wait_done,
+)
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(2400)]
+pytestmark = pytest.mark.timeout(2400)
 
 BUSY_LOOP = "while True:\n    pass\n"
 #: Busy loops per core: a load average of about 4 per core, as when make demo failed 16 batches (load 8-12 on

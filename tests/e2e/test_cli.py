@@ -24,7 +24,7 @@ from typer.testing import CliRunner
 from app.cli import app
 from estimator.vehicle import VehicleModel
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 PROFILE_1 = DATA / "michalsorel-iri" / "profile_1.txt"
 WTP46 = DATA / "sayers-wtp46-reference" / "wtp46_test_profile_0.25m.csv"
 

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-from conftest import bearer
 
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
+from tests.conftest import bearer
 
 pytest.importorskip("schemathesis")
 

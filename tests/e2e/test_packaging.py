@@ -27,7 +27,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from conftest import (
+
+from tests.conftest import (
     ROOT,
     _require_services,
     free_port,

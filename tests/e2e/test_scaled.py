@@ -38,9 +38,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TEST_MAX_BATCH_AGE_DAYS
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.conftest import TEST_MAX_BATCH_AGE_DAYS
+
+ROOT = Path(__file__).resolve().parents[2]
 PG_URL = os.environ.get("ROADAHEAD_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 REDIS_URL = os.environ.get("ROADAHEAD_TEST_REDIS_URL", "redis://127.0.0.1:6379/0")
 AMQP_URL = os.environ.get("ROADAHEAD_TEST_AMQP_URL", "amqp://guest:guest@127.0.0.1:5672//")

@@ -20,7 +20,7 @@ import pytest
 from estimator import _c_spectrum as C
 from estimator import pooled_fit, spectrum
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _spiced(rng, a):

@@ -33,7 +33,7 @@ from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.writer import to_npz
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FS_HZ = 500.0
 car = THESIS_QUARTER_CAR
 

@@ -24,7 +24,7 @@ from estimator.iri import (
 )
 from estimator.profile_io import load_profile, resample_uniform
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 WTP46 = DATA / "sayers-wtp46-reference"
 SOREL = DATA / "michalsorel-iri"
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-ESTIMATOR = Path(__file__).resolve().parents[1] / "estimator"
+ESTIMATOR = Path(__file__).resolve().parents[2] / "estimator"
 ROOT = ESTIMATOR.parent
 SIMULATOR = ROOT / "roadahead_sim"
 #: The packages the wheel ships (pyproject.toml [tool.setuptools.packages.find]).

@@ -244,7 +244,7 @@ def test_processing_path_imports_neither_control_nor_matplotlib():
             "import estimator.pipeline, estimator.chain\n"
             "print(json.dumps(sorted(m for m in ('control', 'matplotlib', 'slycot') if m in sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                         cwd=str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+                         cwd=str(__import__("pathlib").Path(__file__).resolve().parents[2]))
     assert json.loads(out.stdout) == []
 
 

@@ -147,7 +147,7 @@ def _thinned_fixes(t, lat, lon, hd):
 def test_window_positions_are_the_per_window_interpolation_bit_for_bit(drive, chunk, heading, gps_clock):
     """The fixes kept (read thinned, not copied whole) and every window's position interpolated for all
     windows at once equal what thinning all the fixes and interpolating window by window gave."""
-    from reference_windows import _circular_interp
+    from tests.estimator.reference_windows import _circular_interp
 
     fs, n = drive.sample_rate_hz, drive.n_samples
     lat, lon, hd = drive.gps.at(drive.time_s)

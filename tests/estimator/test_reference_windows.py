@@ -15,7 +15,6 @@ the reference raises, at the same feed (windows of a stop before it raise nothin
 
 import numpy as np
 import pytest
-from reference_windows import ReferenceTripProcessor
 
 from estimator.spectrum import SpectrumError
 from estimator.trip import ProcessingConfig, TripProcessor
@@ -23,6 +22,7 @@ from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.speed import speed_profile
+from tests.estimator.reference_windows import ReferenceTripProcessor
 
 RTOL = 1e-10
 #: Window scalars compared within RTOL (None as None), and the window's arrays (NaN as NaN).

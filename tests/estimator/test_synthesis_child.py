@@ -19,7 +19,7 @@ import pytest
 
 from estimator import observer
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: Upper bound of every poll [s]; only reached when the behaviour is wrong (or the machine is stalled).
 POLL_LIMIT_S = 60.0
 

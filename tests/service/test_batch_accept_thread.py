@@ -15,10 +15,10 @@ import uuid
 from datetime import UTC, datetime, timedelta
 
 import pytest
-from conftest import post_batch, register_vehicle
 
 import app.batches.router as router
 import app.batches.service as service
+from tests.conftest import post_batch, register_vehicle
 
 HANG_GUARD_S = 30.0  # only ever reached when the behaviour under test is broken
 

@@ -14,7 +14,6 @@ import sqlite3
 from datetime import timedelta
 
 import pytest
-from conftest import database_with_vehicle
 from sqlalchemy import update
 from sqlalchemy.exc import OperationalError
 
@@ -32,6 +31,7 @@ from estimator.vehicle import THESIS_QUARTER_CAR
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.writer import to_batches
+from tests.conftest import database_with_vehicle
 
 TIMEOUT_MESSAGE = "H-infinity synthesis did not finish within 30 s"  # estimator.observer's own wording
 

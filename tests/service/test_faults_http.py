@@ -13,10 +13,11 @@ import socket
 import uuid
 
 import pytest
-from conftest import fresh_sqlite_url, make_settings, post_batch, register_vehicle
 from fastapi.testclient import TestClient
 from sqlalchemy import event
-from test_failures import _drive
+
+from tests.conftest import fresh_sqlite_url, make_settings, post_batch, register_vehicle
+from tests.service.test_failures import _drive
 
 
 def _pragma_on_every_connection(app, pragma: str):

@@ -14,12 +14,12 @@ import socket
 import uuid
 
 import pytest
-from conftest import fresh_postgres_url, make_settings, post_batch, register_vehicle
 from fastapi.testclient import TestClient
-from test_failures import _drive
 
 from app import migrate
 from app.db import Database
+from tests.conftest import fresh_postgres_url, make_settings, post_batch, register_vehicle
+from tests.service.test_failures import _drive
 
 
 def _closed_port() -> int:

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import sqlalchemy as sa
-from test_migrations import pg_database  # noqa: F401 - a fixture
 
 from app import migrate
 from app.db import make_engine
+from tests.service.test_migrations import pg_database  # noqa: F401 - a fixture
 
 REVISION = "0005_batch_attempts"
 

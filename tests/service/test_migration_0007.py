@@ -14,13 +14,13 @@ import h3
 import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
-from test_migrations import pg_database  # noqa: F401 - a fixture
-from test_segment_layout import RES, _straight_pass
 
 from app import migrate
 from app.db import make_engine
 from app.segments.models import Segment, SegmentAtom, SegmentLink
 from app.segments.service import POOL_N, PoolContext, pool_windows
+from tests.service.test_migrations import pg_database  # noqa: F401 - a fixture
+from tests.service.test_segment_layout import RES, _straight_pass
 
 REVISION = "0007_segment_atoms"
 T0 = "2026-12-10 08:00:00"

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 from sqlalchemy import create_engine, func, select
 from sqlalchemy.orm import Session
-from test_segment_layout import _pass
 
 from app import migrate
 from app.batches.models import BatchSegment
@@ -27,6 +26,7 @@ from app.segments.service import (
     SegmentSums,
     pool_windows,
 )
+from tests.service.test_segment_layout import _pass
 
 
 def _reference_acc(seg: PooledSegment, windows, weights) -> list:

@@ -11,7 +11,6 @@ import json
 import threading
 
 import pytest
-from conftest import database_with_vehicle, fresh_sqlite_url, make_settings
 from fastapi.testclient import TestClient
 
 from app.batches import processing
@@ -31,6 +30,7 @@ from estimator.vehicle import THESIS_QUARTER_CAR
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.writer import to_batches
+from tests.conftest import database_with_vehicle, fresh_sqlite_url, make_settings
 
 # --------------------------------------------------------------------------- each part alone
 

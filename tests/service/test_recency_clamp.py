@@ -10,7 +10,6 @@ from __future__ import annotations
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
-from conftest import fresh_sqlite_url
 
 from app.batches.models import Batch
 from app.db import Database
@@ -18,6 +17,7 @@ from app.segments.models import Segment, SegmentPass
 from app.segments.service import POOL_N, pool_windows
 from app.vehicles.models import Vehicle, VehicleModelRow
 from estimator.windows import Window
+from tests.conftest import fresh_sqlite_url
 
 LAT, LON, HEADING_DEG = 57.7, 11.97, 45.0
 

@@ -13,8 +13,9 @@ import gzip
 import json
 
 import pytest
-from conftest import bearer, register_model, register_vehicle
 from fastapi.testclient import TestClient
+
+from tests.conftest import bearer, register_model, register_vehicle
 
 BATCH_LIMIT_BYTES = 256 * 1024
 SMALL_LIMIT_BYTES = 64 * 1024

@@ -28,7 +28,7 @@ from app.segments.models import Segment, SegmentLink
 from app.segments.service import POOL_N, refit
 from estimator.ride import ride_hint
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ROADS, PER_ROAD, RES = 6, 40, 10
 
 

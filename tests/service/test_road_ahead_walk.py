@@ -18,7 +18,6 @@ from types import SimpleNamespace
 
 import orjson
 import pytest
-from conftest import fresh_postgres_url
 from fastapi.responses import JSONResponse
 from sqlalchemy import select, update
 
@@ -29,8 +28,9 @@ from app.roadahead.graph import RoadModel
 from app.roadahead.router import RoadAheadOut
 from app.segments.models import Segment
 from app.segments.service import POOL_N
+from tests.conftest import fresh_postgres_url
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ROADS, PER_ROAD, RES = 6, 40, 10
 
 

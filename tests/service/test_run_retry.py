@@ -15,7 +15,6 @@ import json
 
 import numpy as np
 import pytest
-from conftest import database_with_vehicle
 from sqlalchemy import select, text, update
 
 from app.batches import processing
@@ -31,6 +30,7 @@ from estimator.vehicle import THESIS_QUARTER_CAR
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.writer import to_batches
+from tests.conftest import database_with_vehicle
 
 CORNERS = ("FL", "RR")
 

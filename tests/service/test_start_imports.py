@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: Top-level packages that must not be imported at the service's start.
 HEAVY = ("scipy", "numba", "control", "matplotlib")
 

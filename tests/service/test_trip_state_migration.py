@@ -20,14 +20,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sqlalchemy as sa
-from conftest import fresh_postgres_url
 
 from app import migrate
 from app.batches.trip_state import MAGIC, load_processor
 from app.db import make_engine
+from tests.conftest import fresh_postgres_url
 
-HERE = Path(__file__).parent
-FIXTURE = np.load(HERE / "data" / "old_trip_state_996f69f.npz", allow_pickle=False)
+TESTS = Path(__file__).resolve().parents[1]
+FIXTURE = np.load(TESTS / "data" / "old_trip_state_996f69f.npz", allow_pickle=False)
 PG_URL = os.environ.get("ROADAHEAD_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 FIELDS = ("index", "start_m", "center_time_s", "lat", "lon", "heading_deg", "mean_speed_mps", "n_min_cycles_per_m",
           "n_max_cycles_per_m", "gd_n0_m3", "waviness", "gd_n0_free_m3", "iri_m_per_km")
@@ -35,7 +35,7 @@ ARRAYS = ("psd_gd_m3", "pool_gd_m3", "pool_dof", "periodogram_gd_m3")
 
 
 def _migration():
-    path = HERE.parent / "migrations" / "versions" / "0006_trip_state_records.py"
+    path = TESTS.parent / "migrations" / "versions" / "0006_trip_state_records.py"
     spec = importlib.util.spec_from_file_location("m0006", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

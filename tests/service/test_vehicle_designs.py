@@ -15,7 +15,6 @@ from datetime import UTC, datetime
 import numpy as np
 import pytest
 import sqlalchemy as sa
-from conftest import fresh_postgres_url
 from sqlalchemy import delete, select
 
 from app import migrate
@@ -33,7 +32,7 @@ from estimator.observer import ObserverDesign, SynthesisTimeout, synthesis_count
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 from estimator.vehicle import VehicleModel
 from roadahead_sim.fleet import simulate_fleet
-from tests.conftest import bearer
+from tests.conftest import bearer, fresh_postgres_url
 
 REAR = CAR.perturbed(mass_factor=0.8, stiffness_factor=1.1)
 

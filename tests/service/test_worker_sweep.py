@@ -15,11 +15,12 @@ import time
 import uuid
 
 import pytest
-from conftest import make_settings, post_batch, register_vehicle
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
-from test_failures import _drive
-from test_scaled import Stack, _base_env, _libpq, pg_url  # noqa: F401 - pg_url is a fixture
+
+from tests.conftest import make_settings, post_batch, register_vehicle
+from tests.e2e.test_scaled import Stack, _base_env, _libpq, pg_url  # noqa: F401 - pg_url is a fixture
+from tests.service.test_failures import _drive
 
 REDIS_DB7 = "redis://127.0.0.1:6379/7"  # this project's tests' Redis database on the shared server
 

@@ -1,0 +1,1 @@
+"""The wire: app/contract, the problem documents a refusal answers, the published OpenAPI document."""
