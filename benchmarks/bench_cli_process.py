@@ -38,7 +38,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 
 import argparse
 import json
-import socket
 import statistics
 import subprocess
 import sys
@@ -50,6 +49,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.append(str(ROOT))  # for tests.factories; the code measured stays what PYTHONPATH or the install names
+from tests.factories.processes import free_port, stop_process
+
 #: The CLI entry point as a one-liner (the installed ``roadahead`` script may point at another checkout).
 CLI = "import sys; from app.cli import app; sys.argv[0] = 'roadahead'; app()"
 #: Issue 9's targets.
@@ -119,12 +121,6 @@ def library_gps_once(arrays: dict, fs: float, car, chain) -> float:
     return time.perf_counter() - t0
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def serve_once(code: Path, db_url: str, timeout_s: float = 120.0) -> float | None:
     port = free_port()
     env = env_for(code, ROADAHEAD_DATABASE_URL=db_url, ROADAHEAD_ADMIN_TOKEN="bench-" + "x" * 24)
@@ -141,11 +137,7 @@ def serve_once(code: Path, db_url: str, timeout_s: float = 120.0) -> float | Non
                 time.sleep(0.02)
         return None
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc, 10.0)
 
 
 def fmt(x: float | None) -> str:

@@ -73,7 +73,6 @@ import platform
 import pstats
 import secrets
 import shutil
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -89,6 +88,8 @@ from _report import Table, cpu_model, verdict  # benchmarks/_report.py
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+from tests.factories.batches import noisy_corner  # the corners the processing tests add too
+from tests.factories.processes import free_port, stop_process, wait_until_answering
 
 TARGET_SAMPLES_PER_S = 1e6
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -112,12 +113,6 @@ def serve_main(port: int) -> None:
                 "threads": [{"name": t.name, "native_id": t.native_id} for t in threading.enumerate()]}
 
     uvicorn.Server(uvicorn.Config(api, host="127.0.0.1", port=port, log_level="warning", access_log=False)).run()
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def thread_cpu(pid: int) -> dict[int, float]:
@@ -172,14 +167,10 @@ class Trip:
 
 
 def four_corners(doc: dict, rng) -> dict:
-    import numpy as np
-
     fl = doc["corners"]["FL"]
     out = dict(doc, corners={"FL": fl})
-    a = np.asarray(fl["sprung_accel_mps2"])
     for name in ("FR", "RL", "RR"):
-        out["corners"][name] = {"sprung_accel_mps2": (a + rng.normal(0.0, 0.02, a.size)).tolist(),
-                                "deflection_m": fl["deflection_m"], "damper_current_a": fl["damper_current_a"]}
+        out["corners"][name] = noisy_corner(fl, rng)
     return out
 
 
@@ -688,16 +679,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
                               cwd=str(ROOT))
     base = f"http://127.0.0.1:{port}"
     try:
-        t_end = time.time() + 30
-        while True:
-            try:
-                if httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.time() > t_end or server.poll() is not None:
-                raise SystemExit("the server did not start")
-            time.sleep(0.1)
+        if not wait_until_answering(f"{base}/healthz", server, 30.0, request_timeout_s=1.0):
+            raise SystemExit("the server did not start")
         a = {"Authorization": f"Bearer {admin}"}
         tokens = {}
         with httpx.Client(base_url=base, timeout=30.0) as c:
@@ -755,11 +738,7 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
                   f"{nbytes / 1e6:.1f} MB sent; accepted in {t_acc:.2f} s, all processed in {t_proc:.2f} s "
                   f"{done['status']}")
     finally:
-        server.terminate()
-        try:
-            server.wait(15)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop_process(server, 15.0)
     return rows
 
 

@@ -8,7 +8,7 @@ Run from the repository root (after ``make``: Leaflet in node_modules, Debian's 
 
 What is measured, all in one run:
 
-1. Data: ``build_segments`` of ``benchmarks/bench_road_ahead.py`` (imported, not copied): parallel
+1. Data: ``build_segments`` of ``tests/factories/network.py`` (as bench_road_ahead.py and the tests): parallel
    straight roads 556 m apart of 100 segments of ~100 m each (classes B-E, a pooled PSD each), into a
    freshly migrated SQLite database. ``--roads`` (100) x 100 = 10,000 segments; the baseline is the same
    with ``--baseline-roads`` (10) = 1,000 segments. A viewer token is made in each database.
@@ -53,10 +53,10 @@ from _report import Table, cpu_model  # benchmarks/_report.py
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+from tests.factories.browser import CHROMIUM, CHROMIUM_ARGS  # as the map's browser tests launch it
+from tests.factories.network import build_segments, make_viewer_token
+from tests.factories.processes import stop_process
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 VIEWPORT = {"width": 1400, "height": 900}
 PER_ROAD = 100
 #: Each move of the refresh table is timed this many times (median), with the lines' halo filter on and off.
@@ -65,13 +65,13 @@ REFRESH_REPEATS = 3
 PAGE = "/map?instrument=1"
 
 
-def seed(tmp: Path, name: str, roads: int, seed_: int, rb) -> dict:
+def seed(tmp: Path, name: str, roads: int, seed_: int) -> dict:
     from app import migrate
 
     url = f"sqlite:///{tmp / (name + '.db')}"
     migrate.upgrade(url)
-    built = rb.build_segments(url, roads=roads, per_road=PER_ROAD, seed=seed_)
-    return {"url": url, "token": rb.make_viewer_token(url), "built": built}
+    built = build_segments(url, roads=roads, per_road=PER_ROAD, seed=seed_)
+    return {"url": url, "token": make_viewer_token(url), "built": built}
 
 
 def _wait_generation(page, g: int, timeout_ms: int = 120_000) -> None:
@@ -185,10 +185,10 @@ def main() -> int:
     load0 = os.getloadavg()
     print(f"bench_map: {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC, {cpu_model()}, nproc {os.cpu_count()}, "
           f"Python {platform.python_version()}, load average {load0[0]:.2f}")
-    import bench_road_ahead as rb  # its build_segments, make_viewer_token, start_server (this folder is on sys.path)
+    import bench_road_ahead as rb  # its start_server (this folder is on sys.path)
     tmp = Path(tempfile.mkdtemp(prefix="bench-map-"))
-    sizes = {"big": seed(tmp, "big", args.roads, args.seed, rb),
-             "base": seed(tmp, "base", args.baseline_roads, args.seed + 1, rb)}
+    sizes = {"big": seed(tmp, "big", args.roads, args.seed),
+             "base": seed(tmp, "base", args.baseline_roads, args.seed + 1)}
     for k, v in sizes.items():
         print(f"data ({k}): {v['built']['segments']} segments built in {v['built']['seconds']:.1f} s")
     res: dict = {"date_utc": f"{_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
@@ -231,7 +231,7 @@ def main() -> int:
             browser.close()
     finally:
         for proc in servers:
-            rb.stop_server(proc)
+            stop_process(proc)
     res["load_average_end"] = os.getloadavg()
 
     big, base = res["big"], res["base"]

@@ -12,7 +12,8 @@ What is measured, all on one server in one run:
 1. Data: ``--roads`` (100) parallel straight roads running east, 556 m apart
    (farther than the matching radius and the H3 ring searched), each of
    ``--segments-per-road`` (100) segments of about 100 m: 10,000 ``Segment``
-   rows inserted with SQLAlchemy into a freshly migrated SQLite database. Each
+   rows inserted with SQLAlchemy (``tests/factories/network.py``, which the
+   road-ahead tests use too) into a freshly migrated SQLite database. Each
    has an ISO 8608 class (B to E, changing every ~1 km), Gd(n0), waviness,
    IRI, passes, vehicles, confidence, the band, and ``psd_w``/``psd_wsum`` on the
    pool grid (``POOL_N``, 49 bins; zero outside the band the passes covered).
@@ -78,135 +79,23 @@ from _report import Table, cpu_model, verdict  # benchmarks/_report.py
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+from tests.factories.network import (  # the segment network the road-ahead tests use too
+    build_segments,
+    make_viewer_token,
+    random_queries,
+)
+from tests.factories.processes import free_port, stop_process, wait_until_answering
 
 TARGET_P99_MS = 10.0
 TARGET_RATIO = 0.5
-EARTH_RADIUS_M = 6371008.8
-LAT0, LON0 = 57.60, 11.90
-ROAD_SPACING_DEG = 0.005  # ~556 m between roads
-SEGMENT_M = 100.0
-HORIZON_M = 1000.0
 
 
 # ----------------------------------------------------------------------------- helpers
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def pct(xs: list[float], q: float) -> float:
     if not xs:
         return float("nan")
     xs = sorted(xs)
     return xs[min(len(xs) - 1, max(0, int(math.ceil(q / 100.0 * len(xs))) - 1))]
-
-
-# ----------------------------------------------------------------------------- data
-def road_lat(r: int) -> float:
-    return LAT0 + r * ROAD_SPACING_DEG
-
-
-def lon_at(lat: float, x_m: float) -> float:
-    return LON0 + math.degrees(x_m / (EARTH_RADIUS_M * math.cos(math.radians(lat))))
-
-
-def build_segments(url: str, *, roads: int, per_road: int, seed: int, h3_resolution: int = 10) -> dict:
-    """Insert ``roads x per_road`` segments and their successor links; returns counts and timing."""
-    import h3
-    import numpy as np
-    from sqlalchemy import insert
-
-    from app.db import Database
-    from app.segments.models import Segment, SegmentLink
-    from app.segments.service import POOL_N
-    from estimator import iso8608
-
-    rng = np.random.default_rng(seed)
-    class_gd = {c: 16e-6 * 4 ** i for i, c in enumerate("ABCDEFGH")}  # ISO 8608 geometric class means [m^3]
-    iri_of = {"B": 1.5, "C": 3.0, "D": 6.0, "E": 12.0}
-    now = _dt.datetime.now(_dt.UTC)
-    seg_rows, link_rows, ids = [], [], {}
-    used: set[str] = set()
-    t0 = time.perf_counter()
-    for r in range(roads):
-        lat_r = road_lat(r)
-        cls = None
-        for k in range(per_road):
-            if k % 10 == 0:
-                cls = rng.choice(list("BCDE"))
-            x = (k + 0.5) * SEGMENT_M
-            lat = lat_r + rng.normal(0, 1.0) / 111_000.0
-            lon = lon_at(lat_r, x)
-            cell = h3.latlng_to_cell(lat, lon, h3_resolution)
-            heading = float(90.0 + rng.normal(0, 2.0))
-            base = f"{cell}-{int(heading // 22.5):02d}"
-            sid, n = base, 1
-            while sid in used:
-                n += 1
-                sid = f"{base}-{n}"
-            used.add(sid)
-            ids[(r, k)] = sid
-            passes = int(rng.integers(3, 40))
-            gd0 = float(class_gd[cls] * rng.lognormal(0.0, 0.3))
-            wav = float(rng.normal(2.0, 0.15))
-            lo, hi = float(rng.uniform(0.03, 0.06)), float(rng.uniform(1.5, 2.8))
-            inband = (POOL_N >= lo) & (POOL_N <= hi)
-            w = np.where(inband, passes * rng.uniform(4.0, 12.0, POOL_N.size), 0.0)
-            g = gd0 * (POOL_N / 0.1) ** (-wav) * rng.lognormal(0.0, 0.25, POOL_N.size)
-            iri = float(iri_of[cls] * rng.lognormal(0.0, 0.2))
-            rad = math.radians(heading)
-            seg_rows.append(dict(
-                segment_id=sid, cell=cell, heading_deg=heading % 360.0, heading_x=math.sin(rad) * passes * 2,
-                heading_y=math.cos(rad) * passes * 2, lat=lat, lon=lon, lat_sum=lat * passes * 2,
-                lon_sum=lon * passes * 2, n_windows=passes * 2, length_m=float(SEGMENT_M + rng.normal(0, 3.0)),
-                psd_wsum=(w * g).tolist(), psd_w=w.tolist(), iri_wsum=iri * passes, iri_w=float(passes),
-                log_gd_sum=math.log(gd0) * passes, log_gd_sq_sum=(math.log(gd0) ** 2 + 0.04) * passes,
-                passes=passes, vehicles=int(rng.integers(1, min(passes, 12) + 1)),
-                iso_class=iso8608.iso_class(gd0),
-                gd_n0_m3=gd0, waviness=wav, iri_m_per_km=iri, n_min_cycles_per_m=float(POOL_N[inband].min()),
-                n_max_cycles_per_m=float(POOL_N[inband].max()),
-                confidence=float(min(1.0, (1 - math.exp(-passes / 3)) * 0.8)),
-                updated_at=now - _dt.timedelta(hours=float(rng.uniform(1, 24 * 90)))))
-    for r in range(roads):
-        for k in range(per_road - 1):
-            link_rows.append(dict(from_segment_id=ids[(r, k)], to_segment_id=ids[(r, k + 1)],
-                                  count=seg_rows[r * per_road + k]["passes"]))
-            if k % 10 == 5 and r + 1 < roads:  # a junction: a few cars turned onto the next road
-                link_rows.append(dict(from_segment_id=ids[(r, k)], to_segment_id=ids[(r + 1, k + 1)], count=1))
-    db = Database(url)
-    with db.session() as s:
-        s.execute(insert(Segment), seg_rows)
-        s.execute(insert(SegmentLink), link_rows)
-        s.commit()
-    db.dispose()
-    return {"segments": len(seg_rows), "links": len(link_rows), "seconds": time.perf_counter() - t0,
-            "bins": int(POOL_N.size)}
-
-
-def make_viewer_token(url: str) -> str:
-    from app.db import Database
-    from app.vehicles.service import create_viewer_token
-
-    db = Database(url)
-    with db.session() as s:
-        _row, raw = create_viewer_token(session=s, label="bench")
-    db.dispose()
-    return raw
-
-
-def random_queries(n: int, *, roads: int, per_road: int, seed: int) -> list[dict]:
-    rng = random.Random(seed)
-    x_max = per_road * SEGMENT_M - HORIZON_M - 2 * SEGMENT_M  # the whole horizon is known road
-    out = []
-    for _ in range(n):
-        r = rng.randrange(roads)
-        x = rng.uniform(0.0, max(0.0, x_max))
-        lat = road_lat(r) + rng.gauss(0, 3.0) / 111_000.0
-        out.append({"lat": round(lat, 7), "lon": round(lon_at(road_lat(r), x), 7),
-                    "heading_deg": round((90.0 + rng.gauss(0, 5.0)) % 360.0, 2),
-                    "speed_mps": round(rng.uniform(10.0, 30.0), 2), "horizon_m": HORIZON_M})
-    return out
 
 
 def query_path(q: dict) -> str:
@@ -411,33 +300,15 @@ def run_wrk(base: str, paths: list[str], token: str, *, connections: int, second
 
 def start_server(env: dict, tmp: Path, log_name: str = "server.log"):
     """``uvicorn app.main:create_app --factory`` on a free loopback port; (process, base URL, port)."""
-    import httpx
-
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory", "--host",
                              "127.0.0.1", "--port", str(port), "--log-level", "warning", "--no-access-log"],
                             env=env, cwd=str(ROOT), stdout=subprocess.DEVNULL, stderr=open(tmp / log_name, "w"))
     base = f"http://127.0.0.1:{port}"
-    t_end = time.time() + 30
-    while True:
-        try:
-            if httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200:
-                return proc, base, port
-        except httpx.HTTPError:
-            pass
-        if time.time() > t_end or proc.poll() is not None:
-            stop_server(proc)
-            raise SystemExit("the server did not start")
-        time.sleep(0.1)
-
-
-def stop_server(proc) -> None:
-    proc.terminate()
-    try:
-        proc.wait(15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(5)
+    if not wait_until_answering(f"{base}/healthz", proc, 30.0, request_timeout_s=1.0):
+        stop_process(proc)
+        raise SystemExit("the server did not start")
+    return proc, base, port
 
 
 def wait_recovered(base: str, path: str, token: str, *, timeout_s: float) -> bool:
@@ -608,7 +479,7 @@ def main() -> int:
         res["restarted_after_open_loop"] = False
         if not wait_recovered(base, paths[0], token, timeout_s=15):
             print("  the server did not recover within 15 s: restarting it for the closed-loop part")
-            stop_server(server)
+            stop_process(server)
             server, base, port = start_server(env, tmp, log_name="server-2.log")
             res["restarted_after_open_loop"] = True
             with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=10) as c:
@@ -630,7 +501,7 @@ def main() -> int:
         res["closed_loop"] = closed
     finally:
         if server is not None:
-            stop_server(server)
+            stop_process(server)
 
     log_text = "".join(f.read_text(errors="replace") for f in sorted(tmp.glob("server*.log")))
     errors = re.findall(r"^(\w+(?:\.\w+)*(?:Error|Exception)\b.*)$", log_text, flags=re.M)

@@ -24,9 +24,11 @@ import math
 import os
 import random
 import statistics
+import sys
 import tempfile
 import time
 from datetime import UTC, datetime, timedelta
+from pathlib import Path
 
 import h3
 import numpy as np
@@ -36,22 +38,10 @@ from sqlalchemy.orm import Session
 from app import migrate
 from app.batches.models import Batch
 from app.segments.models import Segment, SegmentLink
-from app.segments.service import POOL_N, PoolContext, pool_windows
-from estimator.windows import Window
+from app.segments.service import PoolContext, pool_windows
 
-RES = 10
-STEP_M, WINDOW_M, LANE_M = 50.0, 100.0, 1.75
-M_PER_DEG_LAT = 111_320.0
-
-
-def _window(i, lat, lon, heading, gd, t_s, gen) -> Window:
-    g = gd * (POOL_N / 0.1) ** -2.0 * np.exp(0.2 * gen.standard_normal(POOL_N.size))
-    none = np.zeros(0)
-    return Window(index=i, start_m=i * STEP_M, end_m=i * STEP_M + WINDOW_M, center_time_s=t_s, lat=lat, lon=lon,
-                  heading_deg=heading % 360.0, mean_speed_mps=20.0, n_min_cycles_per_m=0.02,
-                  n_max_cycles_per_m=2.0, gd_n0_m3=gd, waviness=2.0, gd_n0_free_m3=gd, iso_class="C",
-                  iri_m_per_km=2.0 + 1e3 * gd, psd_n_cycles_per_m=none, psd_gd_m3=none, pool_gd_m3=g,
-                  pool_dof=np.full(POOL_N.size, 2.0), periodogram_gd_m3=none)
+sys.path.append(str(Path(__file__).resolve().parents[1]))  # tests.factories; app, estimator from PYTHONPATH
+from tests.factories.segments import LANE_M, M_PER_DEG_LAT, RES, STEP_M, WINDOW_M, segment_window  # as the tests
 
 
 def _uploads(args) -> list[dict]:
@@ -80,7 +70,7 @@ def _uploads(args) -> list[dict]:
                     lat = lat0 + n_m / M_PER_DEG_LAT
                     lon = lon0 + e_m / (M_PER_DEG_LAT * math.cos(math.radians(lat0)))
                     gd = 64e-6 * 4.0 ** (1.0 + math.sin(s / 250.0))
-                    w = _window(i, lat, lon, hdg + gen.normal(0.0, args.heading_deg), gd, i * 2.5, gen)
+                    w = segment_window(i, lat, lon, hdg + gen.normal(0.0, args.heading_deg), gd, i * 2.5, gen)
                     w.true_direction, w.true_s_m = (road, forward), s
                     ws.append(w)
                 out.append({"batch_id": f"b-{road}-{car}-{p}", "vehicle_id": f"car-{car}",

@@ -46,11 +46,11 @@ from zoneinfo import ZoneInfo
 import httpx
 import pytest
 
-from tests.conftest import ROOT, _require_services, bearer, fresh_sqlite_url, make_settings, register_vehicle, wait_done
+from tests.factories.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.factories.processes import ROOT
+from tests.factories.service import bearer, fresh_sqlite_url, make_settings, register_vehicle, wait_done
+from tests.factories.services import services_required
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 SHOTS = ROOT / "out" / "screenshots"
 #: The test road: 1.2 km, three ISO 8608 sections (roadahead_sim.fleet's simulator), driven once by each car.
 SECTIONS = (("B", 400.0), ("D", 400.0), ("C", 400.0))
@@ -65,7 +65,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 def _need_chromium() -> None:
     if not os.access(CHROMIUM, os.X_OK):
         msg = f"{CHROMIUM} is missing (make browser installs Debian's chromium)"
-        if _require_services():
+        if services_required():
             pytest.fail(msg + "; ROADAHEAD_REQUIRE_SERVICES=1 requires it", pytrace=False)
         pytest.skip(msg + " (set ROADAHEAD_REQUIRE_SERVICES=1 to fail instead)")
 
@@ -133,7 +133,7 @@ def browser():
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:  # pip's playwright is in the test extra
-        if _require_services():
+        if services_required():
             pytest.fail("playwright is not installed (pip install -e '.[test]')", pytrace=False)
         pytest.skip("playwright is not installed")
     with sync_playwright() as p:

@@ -2,7 +2,7 @@
 
 Issue 10 ("one shape for each thing"): the page carried a copy of the class table
 (``app/map/static/iso8608.js``) next to the estimator's; now the server serves the
-estimator's and the page reads it (the browser side: ``tests/test_map_browser.py``).
+estimator's and the page reads it (the browser side: ``tests/browser/test_map_browser.py``).
 """
 
 from __future__ import annotations

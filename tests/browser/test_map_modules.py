@@ -83,7 +83,7 @@ def test_every_module_in_static_is_used():
 
 def test_the_class_table_is_preloaded_as_the_page_fetches_it():
     """A preload that differs from the fetch (mode, credentials) would be a second request: the browser
-    test counts one (tests/test_map_browser.py)."""
+    test counts one (tests/browser/test_map_browser.py)."""
     (link,) = [link for link in _page().links if link.get("href") == "/map/iso8608.json"]
     assert link == {"rel": "preload", "href": "/map/iso8608.json", "as": "fetch", "crossorigin": "anonymous"}
     assert "fetch(TABLE_URL, { credentials: 'same-origin' })" in (STATIC / "iso8608.js").read_text(encoding="utf-8")

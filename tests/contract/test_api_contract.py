@@ -34,7 +34,7 @@ from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.writer import to_batches
-from tests.conftest import bearer, make_settings, post_batch, register_model, register_vehicle, wait_done
+from tests.factories.service import bearer, make_settings, post_batch, register_model, register_vehicle, wait_done
 
 MAX_BODY_BYTES = 200_000
 CHUNK_S = 5.0

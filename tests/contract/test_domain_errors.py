@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import uuid
-from datetime import UTC, datetime, timedelta
 
 import pytest
 from sqlalchemy import update
@@ -19,7 +18,8 @@ from app.batches.models import Batch
 from app.db import Database
 from estimator.observer import SynthesisError, SynthesisTimeout
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
-from tests.conftest import bearer, post_batch, register_vehicle
+from tests.factories.batches import small_batch
+from tests.factories.service import bearer, post_batch, register_vehicle
 
 PROBLEM_JSON = "application/problem+json"
 
@@ -36,21 +36,6 @@ def _problem(r, status: int, detail: str, *, errors: list[dict] | None = None, t
 
 def not_found(r, detail: str) -> None:
     _problem(r, 404, detail, title="Not Found")
-
-
-def _batch(**changes) -> dict:
-    """A valid two-second batch at 50 Hz, started an hour ago, with a fresh id."""
-    n = 100
-    start = (datetime.now(UTC) - timedelta(hours=1)).isoformat().replace("+00:00", "Z")
-    b = {"batch_id": str(uuid.uuid4()), "trip_id": f"errors-{uuid.uuid4().hex[:8]}", "seq": 0,
-         "start_time": start, "sample_rate_hz": 50.0,
-         "corners": {"FL": {"sprung_accel_mps2": [0.01 * (i % 7) for i in range(n)],
-                            "deflection_m": [1e-4 * (i % 5) for i in range(n)],
-                            "damper_current_a": [0.8] * n}},
-         "gps": {"t_s": [0.0, 0.5, 1.0, 1.5], "lat": [57.7, 57.70005, 57.7001, 57.70015],
-                 "lon": [11.97, 11.97005, 11.9701, 11.97015], "speed_mps": [20.0] * 4, "heading_deg": [45.0] * 4}}
-    b.update(changes)
-    return b
 
 
 @pytest.fixture(scope="module")
@@ -130,7 +115,7 @@ def test_a_synthesis_out_of_time_is_503_with_retry_after(client, admin_token, mo
 
 def test_a_stored_batch_id_with_another_body_is_409_and_another_vehicles_is_404(client, cars):
     a, b = cars
-    doc = _batch()
+    doc = small_batch("errors")
     assert post_batch(client, a.token, doc).status_code == 202
     other = dict(doc, seq=1)
     _problem(post_batch(client, a.token, other), 409,
@@ -144,7 +129,7 @@ def test_reprocess_of_an_unknown_batch_is_404_and_of_a_done_one_409(client, admi
     unknown = str(uuid.uuid4())
     not_found(client.post(f"/v1/batches/{unknown}/reprocess", headers=bearer(admin_token)),
               f"batch {unknown} not found")
-    doc = _batch()
+    doc = small_batch("errors")
     assert post_batch(client, cars[0].token, doc).status_code == 202
     db = Database(settings.database_url)
     try:

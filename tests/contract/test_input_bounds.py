@@ -17,7 +17,6 @@ import base64
 import copy
 import json
 import secrets
-import uuid
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
@@ -25,17 +24,17 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.settings import Settings
-from tests.conftest import (
-    POSTGRES_URL,
+from tests.factories.batches import small_batch
+from tests.factories.service import (
     RegisteredVehicle,
     bearer,
     fresh_sqlite_url,
     make_settings,
     register_model,
     register_vehicle,
-    require_service,
     wait_done,
 )
+from tests.factories.services import POSTGRES_URL, require_service
 
 INT32_OVER = 2**31
 INT64_OVER = 2**63
@@ -100,7 +99,7 @@ def backend(request, tmp_path_factory, admin_token):
 def create_app_for(url: str, admin_token: str):
     from app.main import create_app
 
-    default_age_days = Settings.model_fields["max_batch_age_days"].default  # conftest widens it for fixed dates
+    default_age_days = Settings.model_fields["max_batch_age_days"].default  # make_settings widens it
     return create_app(make_settings(url, admin_token, max_batch_age_days=default_age_days))
 
 
@@ -114,21 +113,6 @@ def assert_problem(r, status: int, *paths: str) -> dict:
     for p in paths:
         assert any(g == p or g.startswith((p + "[", p + ".")) for g in got), f"{p} not named in {got}"
     return body
-
-
-def small_batch(**changes) -> dict:
-    """A valid two-second batch at 50 Hz, started an hour ago by the server's clock, with a fresh id."""
-    n, fs = 100, 50.0
-    start = (datetime.now(UTC) - timedelta(hours=1)).isoformat().replace("+00:00", "Z")
-    b = {"batch_id": str(uuid.uuid4()), "trip_id": f"bounds-{uuid.uuid4().hex[:8]}", "seq": 0,
-         "start_time": start, "sample_rate_hz": fs,
-         "corners": {"FL": {"sprung_accel_mps2": [0.01 * (i % 7) for i in range(n)],
-                            "deflection_m": [1e-4 * (i % 5) for i in range(n)],
-                            "damper_current_a": [0.8] * n}},
-         "gps": {"t_s": [0.0, 0.5, 1.0, 1.5], "lat": [57.7, 57.70005, 57.7001, 57.70015],
-                 "lon": [11.97, 11.97005, 11.9701, 11.97015], "speed_mps": [20.0] * 4, "heading_deg": [45.0] * 4}}
-    b.update(changes)
-    return b
 
 
 def post_raw(backend: Backend, token: str, text: str):
@@ -184,7 +168,7 @@ BAD_BODIES = {
 @pytest.mark.parametrize("case", list(BAD_BODIES))
 def test_a_batch_field_storage_or_the_contract_cannot_take_gets_422_naming_it(backend, case):
     mutate, path = BAD_BODIES[case]
-    b = small_batch()
+    b = small_batch("bounds")
     mutate(b)
     r = post(backend, b)
     assert_problem(r, 422, path)
@@ -192,14 +176,14 @@ def test_a_batch_field_storage_or_the_contract_cannot_take_gets_422_naming_it(ba
 
 
 def test_a_lone_surrogate_in_trip_id_gets_422(backend):
-    b = small_batch()
+    b = small_batch("bounds")
     text = json.dumps(b).replace(json.dumps(b["trip_id"]), '"trip\\ud800"')  # JSON's escape of a lone surrogate
     assert_problem(post_raw(backend, backend.a.token, text), 422, "$.trip_id")
 
 
 @pytest.mark.parametrize("key_json", ['"\\ud800"', '"a\\u0000"'], ids=["surrogate", "nul"])
 def test_an_unknown_key_that_is_not_text_is_named_escaped(backend, key_json):
-    b = small_batch()
+    b = small_batch("bounds")
     b["corners"]["XX"] = {}
     b["corners"]["FL"]["zz"] = 1
     text = json.dumps(b).replace('"XX"', key_json).replace('"zz"', key_json)
@@ -211,12 +195,12 @@ def test_an_unknown_key_that_is_not_text_is_named_escaped(backend, key_json):
 
 def test_a_batch_started_a_minute_ahead_or_a_month_ago_is_accepted(backend):
     for t in (datetime.now(UTC) + timedelta(minutes=1), datetime.now(UTC) - timedelta(days=30)):
-        r = post(backend, small_batch(start_time=_iso(t)))
+        r = post(backend, small_batch("bounds", start_time=_iso(t)))
         assert r.status_code == 202, r.text
 
 
 def test_gps_overlapping_the_samples_by_one_fix_is_accepted(backend):
-    b = small_batch()
+    b = small_batch("bounds")
     b["gps"]["t_s"] = [-1.5, -1.0, -0.5, 0.0]  # only the last fix lies in the samples' 0-2 s
     assert post(backend, b).status_code == 202
 
@@ -225,7 +209,7 @@ def test_gps_overlapping_the_samples_by_one_fix_is_accepted(backend):
 
 
 def test_another_vehicles_batch_id_gets_404_and_the_owner_keeps_409(backend):
-    b = small_batch()
+    b = small_batch("bounds")
     assert post(backend, b).status_code == 202
     other = copy.deepcopy(b)
     other["corners"]["FL"]["deflection_m"][0] = 0.5
@@ -304,7 +288,7 @@ def test_the_service_answers_on_the_same_connection_after_all_of_it(backend):
     r = c.get("/v1/segments", params={"bbox": "-180,-90,180,90", "updated_since": "9999-12-31T11:59:59-12:00"},
               headers=bearer(backend.viewer))
     assert r.status_code == 200, r.text
-    last = small_batch(seq=INT32_OVER - 2)
+    last = small_batch("bounds", seq=INT32_OVER - 2)
     assert post(backend, last).status_code == 202
     (done,) = wait_done(c, backend.a.token, [last["batch_id"]], allow_failed=True).values()
     assert "range" not in (done["error"] or ""), done  # the trip's next seq, seq + 1, was stored too

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.conftest import bearer
+from tests.factories.service import bearer
 
 # /map/config.json needs a token: it carries the tile URL, whose query may hold a key (api.md, map.md)
 OPEN_OPERATIONS = {("get", "/healthz"), ("get", "/readyz"), ("get", "/metrics"), ("get", "/map"),

@@ -36,7 +36,7 @@ from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import Road, iso8608_road
 from roadahead_sim.writer import to_batches
-from tests.conftest import bearer, wait_done
+from tests.factories.service import bearer, wait_done
 
 pytestmark = pytest.mark.timeout(300)
 

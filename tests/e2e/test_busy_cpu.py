@@ -20,13 +20,7 @@ from estimator.vehicle import THESIS_QUARTER_CAR
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.writer import to_batches
-from tests.conftest import (
-    fresh_sqlite_url,
-    make_settings,
-    post_batch,
-    register_vehicle,
-    wait_done,
-)
+from tests.factories.service import fresh_sqlite_url, make_settings, post_batch, register_vehicle, wait_done
 
 pytestmark = pytest.mark.timeout(2400)
 

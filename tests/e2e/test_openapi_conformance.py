@@ -4,11 +4,11 @@ Issue 9 (5): errors were sent as ``application/problem+json`` but documented as 
 as JSON while it is Prometheus text; a client generated from ``/openapi.json`` mishandled every
 error. Here schemathesis (its CLI, all phases: examples, coverage, fuzzing, stateful) runs against a
 real server (``live_server``) with ``--checks all`` once per role; a documented 401/403 for a role is
-an answer, not a failure. ``tests/schemathesis.toml`` lists the few operations whose rules a JSON
+an answer, not a failure. ``tests/e2e/schemathesis.toml`` lists the few operations whose rules a JSON
 Schema cannot state (and why). The seed is fixed so that a run is reproducible; examples are bounded
 so that the three runs take about two minutes on two busy cores.
 
-Run by hand: ``schemathesis --config-file tests/schemathesis.toml run URL/openapi.json --checks all
+Run by hand: ``schemathesis --config-file tests/e2e/schemathesis.toml run URL/openapi.json --checks all
 -H "Authorization: Bearer TOKEN"``.
 """
 
@@ -24,7 +24,7 @@ import httpx
 import pytest
 
 from estimator.vehicle import THESIS_QUARTER_CAR, VehicleModel
-from tests.conftest import bearer
+from tests.factories.service import bearer
 
 pytest.importorskip("schemathesis")
 

@@ -14,11 +14,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import sysconfig
-import time
 import uuid
 import zipfile
 from dataclasses import dataclass
@@ -28,12 +26,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.conftest import (
-    ROOT,
-    _require_services,
-    free_port,
-    fresh_postgres_url,
-)
+from tests.factories.processes import ROOT, free_port, stop_process, wait_until_answering
+from tests.factories.services import fresh_postgres_url, services_required
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -153,13 +147,7 @@ class Served:
     log: Path
 
     def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(30)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(5)
+        stop_process(self.process, 30.0)
 
 
 def _upgrade_and_serve(installed: Installed, workdir: Path, log: Path, env: dict) -> Served:
@@ -170,14 +158,8 @@ def _upgrade_and_serve(installed: Installed, workdir: Path, log: Path, env: dict
         proc = subprocess.Popen([installed.bin / "roadahead", "serve", "--host", "127.0.0.1", "--port", str(port)],
                                 cwd=workdir, env=env, stdout=out, stderr=subprocess.STDOUT)
     served = Served(f"http://127.0.0.1:{port}", proc, log)
-    deadline = time.monotonic() + READY_TIMEOUT_S
-    while proc.poll() is None and time.monotonic() < deadline:
-        try:
-            if httpx.get(served.url + "/readyz", timeout=2.0).status_code == 200:
-                return served
-        except httpx.TransportError:
-            pass
-        time.sleep(0.2)
+    if wait_until_answering(served.url + "/readyz", proc, READY_TIMEOUT_S, poll_s=0.2):
+        return served
     served.stop()
     pytest.fail(f"roadahead serve never answered /readyz 200 (exit {proc.poll()}):\n{log.read_text(errors='replace')}")
 
@@ -185,7 +167,7 @@ def _upgrade_and_serve(installed: Installed, workdir: Path, log: Path, env: dict
 def _need_leaflet() -> None:
     if not (NODE_MODULES / "leaflet" / "dist" / "leaflet.css").is_file():
         msg = f"{NODE_MODULES}/leaflet is missing (make node installs it)"
-        if _require_services():
+        if services_required():
             pytest.fail(msg + "; ROADAHEAD_REQUIRE_SERVICES=1 requires it", pytrace=False)
         pytest.skip(msg)
 

@@ -21,16 +21,13 @@ import numpy as np
 import pytest
 from sqlalchemy import select, text
 
-from app import migrate
 from app.batches.models import Batch
 from app.batches.processing import process_batch
-from app.batches.service import store_batch
-from app.contract.validation import validate_batch
 from app.db import Database
 from app.settings import Settings
-from app.vehicles.models import Vehicle
-from app.vehicles.service import register_model
 from roadahead_sim.fleet import car_models, simulate_fleet
+from tests.factories.batches import noisy_corner
+from tests.factories.service import database_with_uploads, store_docs
 
 SECTIONS = (("B", 300.0), ("D", 300.0), ("C", 300.0))
 
@@ -44,8 +41,7 @@ def _uploads() -> list[tuple[str, dict]]:
     for b in two:
         b["batch_id"], b["trip_id"] = str(uuid.uuid4()), trip
         fl = b["corners"]["FL"]
-        b["corners"]["RR"] = dict(fl, sprung_accel_mps2=(np.asarray(fl["sprung_accel_mps2"])
-                                                         + rng.normal(0, 0.02, len(fl["deflection_m"]))).tolist())
+        b["corners"]["RR"] = noisy_corner(fl, rng)
     out += [(passes[0].car_name, b) for b in two]
     # a trip whose logger drops to 250 Hz from its third chunk on: a new processor for the corner mid-run
     slow = copy.deepcopy(passes[1].batches)
@@ -60,22 +56,10 @@ def _uploads() -> list[tuple[str, dict]]:
 
 
 def _database(tmp_path, name: str, uploads) -> tuple[Database, Settings, list[str]]:
-    url = f"sqlite:///{tmp_path / (name + '.db')}"
-    migrate.upgrade(url)
-    db = Database(url)
-    settings = Settings(database_url=url, admin_token=None, broker_url=None, chunk_wait_s=0.0)
-    with db.session() as s:
-        vehicles = {}
-        for i, (car, body) in enumerate(sorted(car_models().items())):
-            row = register_model(session=s, body=body)
-            # fixed vehicle ids (no tokens: nothing here authenticates), so the rows compare across the databases
-            s.add(Vehicle(id=f"vehicle-{i}", vehicle_model_id=row.id, label=car))
-            vehicles[car] = f"vehicle-{i}"
-        s.commit()
-        for car, doc in uploads:
-            store_batch(session=s, vehicle_id=vehicles[car], raw=json.dumps(doc).encode(), parsed=validate_batch(doc))
-        ids = list(s.scalars(select(Batch.batch_id).order_by(Batch.vehicle_id, Batch.trip_id, Batch.seq)))
-    return db, settings, ids
+    # fixed vehicle ids, one per car, so the rows compare across the databases
+    vehicles = {f"vehicle-{i}": (car, body) for i, (car, body) in enumerate(sorted(car_models().items()))}
+    by_car = {car: vid for vid, (car, _body) in vehicles.items()}
+    return database_with_uploads(tmp_path / (name + ".db"), vehicles, [(by_car[car], doc) for car, doc in uploads])
 
 
 def _rows(db: Database, table: str, drop: tuple[str, ...] = ()) -> list[dict]:
@@ -106,7 +90,7 @@ def processed(tmp_path_factory):
         with db.session() as s:  # the held-back chunk arrives late
             for _car, doc in late:
                 vid = s.scalar(select(Batch.vehicle_id).where(Batch.trip_id == doc["trip_id"]).limit(1))
-                store_batch(session=s, vehicle_id=vid, raw=json.dumps(doc).encode(), parsed=validate_batch(doc))
+                store_docs(s, vid, [doc])
         outcomes.append(process_batch(db=db, settings=settings, batch_id=late[0][1]["batch_id"],
                                       run_max_chunks=run_max))
         out[name] = (db, outcomes, len(ids) + 1)

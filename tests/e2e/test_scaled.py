@@ -24,11 +24,7 @@ from __future__ import annotations
 
 import gzip
 import json
-import os
 import secrets
-import signal
-import socket
-import subprocess
 import sys
 import threading
 import time
@@ -39,12 +35,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import TEST_MAX_BATCH_AGE_DAYS
+from tests.factories.processes import Stack, answers_200, service_env
+from tests.factories.services import AMQP_URL, REDIS_URL, libpq_url, unavailable
 
-ROOT = Path(__file__).resolve().parents[2]
-PG_URL = os.environ.get("ROADAHEAD_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
-REDIS_URL = os.environ.get("ROADAHEAD_TEST_REDIS_URL", "redis://127.0.0.1:6379/0")
-AMQP_URL = os.environ.get("ROADAHEAD_TEST_AMQP_URL", "amqp://guest:guest@127.0.0.1:5672//")
 ADMIN = "scaled-test-admin-" + secrets.token_hex(12)
 STUCK_AFTER_S = 8.0
 SWEEP_INTERVAL_S = 1.0
@@ -52,46 +45,7 @@ SWEEP_INTERVAL_S = 1.0
 pytestmark = pytest.mark.timeout(280)
 
 
-def _unavailable(what: str, exc: BaseException) -> None:
-    msg = f"{what} unreachable: {type(exc).__name__}: {exc}"
-    if os.environ.get("ROADAHEAD_REQUIRE_SERVICES") == "1":
-        pytest.fail(msg)
-    pytest.skip(msg)
-
-
 # --------------------------------------------------------------------------- services
-
-
-def _libpq(url):
-    from sqlalchemy.engine import make_url
-
-    return make_url(url).set(drivername="postgresql").render_as_string(hide_password=False)
-
-
-@pytest.fixture
-def pg_url():
-    """A fresh, migrated PostgreSQL database; its SQLAlchemy URL. Dropped afterwards."""
-    import psycopg
-    from sqlalchemy.engine import make_url
-
-    from app import migrate
-
-    try:
-        admin = psycopg.connect(_libpq(PG_URL), autocommit=True, connect_timeout=3)
-    except Exception as exc:
-        _unavailable(f"PostgreSQL at {PG_URL}", exc)
-    name = f"roadahead_test_{secrets.token_hex(6)}"
-    try:
-        admin.execute(f'CREATE DATABASE "{name}"')
-        url = make_url(PG_URL).set(drivername="postgresql+psycopg", database=name).render_as_string(
-            hide_password=False)
-        migrate.upgrade(url)
-        yield url
-    finally:
-        try:
-            admin.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
-        finally:
-            admin.close()
 
 
 @pytest.fixture
@@ -103,7 +57,7 @@ def redis_url():
     try:
         redis.Redis.from_url(REDIS_URL, socket_timeout=2, socket_connect_timeout=2).ping()
     except Exception as exc:
-        _unavailable(f"Redis at {REDIS_URL}", exc)
+        unavailable(f"Redis at {REDIS_URL}", exc)
     order = list(range(1, 16))
     np.random.default_rng().shuffle(order)
     for n in order:
@@ -127,7 +81,7 @@ def amqp_url():
         with Connection(AMQP_URL, connect_timeout=3) as conn:
             conn.ensure_connection(max_retries=1, timeout=3)
     except Exception as exc:
-        _unavailable(f"RabbitMQ at {AMQP_URL}", exc)
+        unavailable(f"RabbitMQ at {AMQP_URL}", exc)
     return AMQP_URL
 
 
@@ -142,108 +96,6 @@ def _delete_amqp_queue(url: str, queue: str) -> None:
 
 
 # --------------------------------------------------------------------------- processes
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _base_env(**roadahead) -> dict:
-    roadahead.setdefault("max_batch_age_days", TEST_MAX_BATCH_AGE_DAYS)  # the batches' fixed dates (conftest)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ROADAHEAD_")}
-    env.update({f"ROADAHEAD_{k.upper()}": str(v) for k, v in roadahead.items()})
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-class Stack:
-    """Subprocesses in their own process groups; all of them go in ``close()``."""
-
-    def __init__(self, logdir: Path):
-        self.logdir = logdir
-        self.procs: dict[str, subprocess.Popen] = {}
-
-    def start(self, name: str, argv: list[str], env: dict) -> subprocess.Popen:
-        log = open(self.logdir / f"{name}.log", "wb")
-        p = subprocess.Popen(argv, cwd=str(ROOT), env=env, stdout=log, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, start_new_session=True)
-        log.close()
-        self.procs[name] = p
-        return p
-
-    def log(self, name: str, tail: int = 4000) -> str:
-        try:
-            return (self.logdir / f"{name}.log").read_text(errors="replace")[-tail:]
-        except OSError:
-            return ""
-
-    def api(self, env: dict) -> str:
-        port = _free_port()
-        self.start("api", [sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory",
-                           "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"], env)
-        base = f"http://127.0.0.1:{port}"
-        self._wait(lambda: _ready(base), "api", 40.0)
-        return base
-
-    def worker(self, name: str, env: dict, queue: str) -> subprocess.Popen:
-        p = self.start(name, [sys.executable, "-m", "celery", "-A", "app.worker.celery_app:celery", "worker",
-                              "--loglevel=info", "--concurrency=1", "-Q", queue, "-n", f"{name}@%h",
-                              "--without-mingle", "--without-gossip", "--without-heartbeat"], env)
-        return p
-
-    def wait_worker_ready(self, name: str, timeout_s: float = 40.0) -> None:
-        self._wait(lambda: " ready." in self.log(name, 100000), name, timeout_s)
-
-    def _wait(self, cond, name: str, timeout_s: float) -> None:
-        t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end:
-            if self.procs[name].poll() is not None:
-                pytest.fail(f"{name} exited with {self.procs[name].returncode}:\n{self.log(name)}")
-            if cond():
-                return
-            time.sleep(0.1)
-        pytest.fail(f"{name} not ready within {timeout_s:g} s:\n{self.log(name)}")
-
-    def kill(self, name: str) -> None:
-        p = self.procs[name]
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait(10)
-
-    def close(self) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
-        t_end = time.monotonic() + 15
-        for p in self.procs.values():
-            try:
-                p.wait(max(0.1, t_end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-        for p in self.procs.values():  # the process group too: no orphaned pool children
-            try:
-                os.killpg(p.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-            if p.poll() is None:
-                p.wait(10)
-
-
-def _ready(base: str) -> bool:
-    import httpx
-
-    try:
-        r = httpx.get(f"{base}/readyz", timeout=2.0)
-        return r.status_code == 200
-    except httpx.HTTPError:
-        return False
 
 
 @contextmanager
@@ -403,15 +255,15 @@ def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, 
     with scaled_stack(tmp_path) as stack:
         # the workers are named (ROADAHEAD_WORKER_NAME), so the victim's claims are seen in batches.claimed_by
         for w in ("victim", "survivor"):
-            stack.worker(w, _base_env(**{**common, "worker_name": w}), queue)
-        base = stack.api(_base_env(**common))
+            stack.worker(w, service_env(**{**common, "worker_name": w}), queue)
+        base = stack.api(service_env(**common))
         for w in ("victim", "survivor"):
             stack.wait_worker_ready(w)
 
         def killer():
             """SIGKILL the victim as soon as it holds a claim (after a few batches are done); bounded."""
             t_end = time.monotonic() + 90.0
-            with psycopg.connect(_libpq(pg_url), autocommit=True) as conn:
+            with psycopg.connect(libpq_url(pg_url), autocommit=True) as conn:
                 while time.monotonic() < t_end and "t" not in kill:
                     done = conn.execute("SELECT count(*) FROM batches WHERE status = 'done'").fetchone()[0]
                     # the victim's claims (a batch, or a trip's run of chunks), seen as soon as it commits them
@@ -443,7 +295,7 @@ def test_two_celery_workers_on_redis_one_killed_every_batch_done_once(tmp_path, 
             orphans = kill["processing"] & still
             assert orphans, f"no batch left orphaned by the kill (processing at kill: {kill['processing']})"
             t_all = _wait_all_done(engine, n, 120.0)
-            assert _ready(base), "readyz not ready at the end"
+            assert answers_200(base + "/readyz"), "readyz not ready at the end"
             # the HTTP view agrees with the database
             some_car, some = order[0]
             r = c.get(f"/v1/batches/{some['batch_id']}", headers=tokens[some_car])
@@ -514,8 +366,8 @@ def test_rabbitmq_broker_one_worker(tmp_path, pg_url, amqp_url):
     engine = create_engine(pg_url)
     try:
         with scaled_stack(tmp_path) as stack:
-            stack.worker("worker", _base_env(**common), queue)
-            base = stack.api(_base_env(**common))
+            stack.worker("worker", service_env(**common), queue)
+            base = stack.api(service_env(**common))
             stack.wait_worker_ready("worker")
             with httpx.Client(base_url=base, timeout=30.0) as c:
                 tokens = _register(c, fleet)

@@ -8,7 +8,7 @@ Welch), ``np.quantile`` of the speeds, ``np.interp`` of the chain's tables on ev
 Everything else (the chain, the resampling, the buffers, the drive result) is the processor's own.
 
 :mod:`estimator.windows` claims its batch is this arithmetic: every window's fields and the drive
-result within 1e-10 relative (``tests/test_reference_windows.py``).
+result within 1e-10 relative (``tests/estimator/test_reference_windows.py``).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
   of a NaN after an infinite input, which neither numba's loops nor these kept equal to scipy's).
 - The damper map (``vehicle._force_compiled``): ``DamperMap._force_n_numpy``, bit for bit (NaN included).
 - The Golden Car's modal recursions (``iri._modal_chunk``, ``_modal_rs``): the same recursion in Python
-  floats, operation for operation, bit for bit (and lfilter to rounding, ``tests/test_dsp.py``).
+  floats, operation for operation, bit for bit (and lfilter to rounding, ``tests/estimator/test_dsp.py``).
 - A buffer shorter than the sizes given, or a section count out of range, raises ValueError.
 """
 

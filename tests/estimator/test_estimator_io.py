@@ -1,6 +1,6 @@
 """estimator.io without the CLI: a drive read from an .npz, walked in chunks, its refusals as InputError.
 
-The messages themselves are pinned through ``roadahead process`` (tests/test_cli.py).
+The messages themselves are pinned through ``roadahead process`` (tests/e2e/test_cli.py).
 """
 
 from __future__ import annotations

@@ -52,7 +52,7 @@ def test_observer_recovers_linear_plant_states():
 
 def test_synthesis_failure_has_a_reason_and_is_bounded():
     # A zero road level makes the problem degenerate: it must fail (or time out) with a reason.
-    # (the bound itself: tests/test_synthesis_child.py::test_timeout_is_a_synthesis_timeout, no clock read)
+    # (the bound itself: tests/estimator/test_synthesis_child.py::test_timeout_is_a_synthesis_timeout, no clock read)
     bad = ObserverWeights(road_gd_n0_m3=0.0, noise_accel_mps2=0.0)
     with pytest.raises(SynthesisError):
         hinf_observer(CAR, bad, timeout_s=3.0)

@@ -1,4 +1,4 @@
-"""The batched windows (estimator.windows) against the one-window-at-a-time reference (tests/reference_windows.py).
+"""The batched windows (estimator.windows) against the one-window-at-a-time reference (reference_windows.py here).
 
 Every field of every window and of the drive result within 1e-10 relative (``RTOL``), NaN where the
 reference has NaN and None where it has None: on drives with stops at 100 Hz to 1 kHz, fed in chunks,

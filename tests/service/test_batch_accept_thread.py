@@ -3,7 +3,7 @@
 Decoding, validation, the store and its commit, and the dispatch (a broker's publish over the network)
 run on the threadpool, so one large batch does not stall every other request of the process; one batch
 at a time (that work holds the GIL: several threads at once only contend for it). The answers are
-those of before (tests/test_api_contract.py, tests/test_domain_errors.py).
+those of before (tests/contract/test_api_contract.py, tests/contract/test_domain_errors.py).
 """
 
 from __future__ import annotations
@@ -11,14 +11,13 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
-import uuid
-from datetime import UTC, datetime, timedelta
 
 import pytest
 
 import app.batches.router as router
 import app.batches.service as service
-from tests.conftest import post_batch, register_vehicle
+from tests.factories.batches import small_batch
+from tests.factories.service import post_batch, register_vehicle
 
 HANG_GUARD_S = 30.0  # only ever reached when the behaviour under test is broken
 
@@ -50,20 +49,9 @@ def seen(client, monkeypatch):
     return steps
 
 
-def _batch() -> dict:
-    n = 100
-    start = (datetime.now(UTC) - timedelta(hours=1)).isoformat().replace("+00:00", "Z")
-    return {"batch_id": str(uuid.uuid4()), "trip_id": f"thread-{uuid.uuid4().hex[:8]}", "seq": 0,
-            "start_time": start, "sample_rate_hz": 50.0,
-            "corners": {"FL": {"sprung_accel_mps2": [0.01 * (i % 7) for i in range(n)],
-                               "deflection_m": [1e-4 * (i % 5) for i in range(n)], "damper_current_a": [0.8] * n}},
-            "gps": {"t_s": [0.0, 0.5, 1.0, 1.5], "lat": [57.7, 57.70005, 57.7001, 57.70015],
-                    "lon": [11.97, 11.97005, 11.9701, 11.97015], "speed_mps": [20.0] * 4, "heading_deg": [45.0] * 4}}
-
-
 def test_decoding_validation_store_and_dispatch_run_off_the_event_loop(client, admin_token, seen):
     car = register_vehicle(client, admin_token, label="thread")
-    doc = _batch()
+    doc = small_batch("thread")
     assert post_batch(client, car.token, doc).status_code == 202
     assert [s[0] for s in seen] == ["decode", "validate", "store", "dispatch"]
     assert not any(on_loop for _name, on_loop, _thread in seen), seen
@@ -91,8 +79,9 @@ def test_batches_are_accepted_one_at_a_time_while_the_loop_serves_others(client,
 
     monkeypatch.setattr(router, "decode_batch_json", held_decode)
     codes = []
-    posts = [threading.Thread(target=lambda: codes.append(post_batch(client, car.token, _batch()).status_code))
-             for _ in range(3)]
+    posts = [threading.Thread(
+        target=lambda: codes.append(post_batch(client, car.token, small_batch("thread")).status_code))
+        for _ in range(3)]
     for t in posts:
         t.start()
     assert decoding.wait(HANG_GUARD_S)

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import socket
-
 from typer.testing import CliRunner
 
 from app.cli import app
 from app.cli.service_commands import summarize_batches
+from tests.factories.processes import free_port
 
 
 def test_the_summary_counts_and_gives_the_reasons():
@@ -24,12 +23,6 @@ def test_the_summary_counts_and_gives_the_reasons():
     assert summarize_batches([{"status": "done"}]).ok
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 def test_a_demo_whose_batches_fail_says_why_and_exits_non_zero(tmp_path, monkeypatch):
     from estimator.trip import TripProcessor
     from roadahead_sim import fleet
@@ -42,7 +35,7 @@ def test_a_demo_whose_batches_fail_says_why_and_exits_non_zero(tmp_path, monkeyp
 
     monkeypatch.setattr(TripProcessor, "__init__", poisoned)
     monkeypatch.delenv("ROADAHEAD_ADMIN_TOKEN", raising=False)
-    r = CliRunner().invoke(app, ["demo", "--exit", "--passes", "1", "--port", str(_free_port()),
+    r = CliRunner().invoke(app, ["demo", "--exit", "--passes", "1", "--port", str(free_port()),
                                  "--database", str(tmp_path / "demo.db")])
     assert r.exit_code == 1, r.output
     assert "0 segments" in r.output

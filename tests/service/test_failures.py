@@ -8,7 +8,6 @@ gives the claim back. Real SQLite databases; failures injected by replacing ``Tr
 
 from __future__ import annotations
 
-import json
 import logging
 import sqlite3
 from datetime import timedelta
@@ -21,30 +20,18 @@ from app.batches import processing
 from app.batches.models import Batch
 from app.batches.processing import process_batch
 from app.batches.retry import retry_delay_s
-from app.batches.service import store_batch
-from app.contract.validation import validate_batch
 from app.db import storage_fault, transient_cause, utcnow
 from app.settings import Settings
 from estimator.observer import SynthesisError
 from estimator.trip import TripProcessor
-from estimator.vehicle import THESIS_QUARTER_CAR
-from roadahead_sim.drive import simulate_drive
-from roadahead_sim.roads import iso8608_road
-from roadahead_sim.writer import to_batches
-from tests.conftest import database_with_vehicle
+from tests.factories.batches import short_trip_batches
+from tests.factories.service import database_with_vehicle, store_docs
 
 TIMEOUT_MESSAGE = "H-infinity synthesis did not finish within 30 s"  # estimator.observer's own wording
 
 
 class SynthesisTimeout(SynthesisError):
     """As the subclass another change adds to estimator.observer (matched by name)."""
-
-
-def _drive(trip_id: str, duration_s: float = 4.0) -> list[dict]:
-    road = iso8608_road("C", length_m=20.0 * duration_s + 60.0, rng=3)
-    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=200.0, rng=4,
-                           duration_s=duration_s, start_lat_lon=(57.7, 11.97), heading_deg=30.0)
-    return to_batches(drive, 2.0, trip_id)
 
 
 @pytest.fixture
@@ -59,9 +46,7 @@ def world(tmp_path):
         @staticmethod
         def store(docs):
             with db.session() as s:
-                for d in docs:
-                    store_batch(session=s, vehicle_id="v1", raw=json.dumps(d).encode(), parsed=validate_batch(d))
-            return [d["batch_id"] for d in docs]
+                return store_docs(s, "v1", docs)
 
         @staticmethod
         def row(batch_id):
@@ -129,7 +114,7 @@ def test_retry_delays_double_with_jitter_up_to_the_cap():
 
 @pytest.mark.parametrize("exc_factory", [lambda: SynthesisError(TIMEOUT_MESSAGE), lambda: SynthesisTimeout("slow")])
 def test_a_synthesis_timeout_leaves_the_batch_queued_for_a_later_attempt(world, monkeypatch, exc_factory):
-    (bid,) = world.store(_drive("t-timeout")[:1])
+    (bid,) = world.store(short_trip_batches("t-timeout")[:1])
     _failing_feed(monkeypatch, exc_factory, times=1)
     before = utcnow()
     out = process_batch(db=world.db, settings=world.settings, batch_id=bid)
@@ -149,7 +134,7 @@ def test_a_synthesis_timeout_leaves_the_batch_queued_for_a_later_attempt(world, 
 
 
 def test_after_max_attempts_a_transient_failure_ends_failed_saying_so(world, monkeypatch):
-    (bid,) = world.store(_drive("t-give-up")[:1])
+    (bid,) = world.store(short_trip_batches("t-give-up")[:1])
     _failing_feed(monkeypatch, lambda: SynthesisError(TIMEOUT_MESSAGE))
     outs = []
     for _ in range(world.settings.max_attempts):
@@ -162,7 +147,7 @@ def test_after_max_attempts_a_transient_failure_ends_failed_saying_so(world, mon
 
 
 def test_a_permanent_failure_fails_at_once_with_its_traceback_logged(world, monkeypatch, caplog):
-    (bid,) = world.store(_drive("t-bug")[:1])
+    (bid,) = world.store(short_trip_batches("t-bug")[:1])
     _failing_feed(monkeypatch, lambda: ValueError("a poisoned batch"))
     with caplog.at_level(logging.ERROR, logger="roadahead.worker"):
         out = process_batch(db=world.db, settings=world.settings, batch_id=bid)
@@ -173,7 +158,7 @@ def test_a_permanent_failure_fails_at_once_with_its_traceback_logged(world, monk
 
 
 def test_a_deferred_claim_is_not_an_attempt(world):
-    second = _drive("t-wait")[1]  # seq 1, its predecessor never sent (chunk_wait_s is 600 s)
+    second = short_trip_batches("t-wait")[1]  # seq 1, its predecessor never sent (chunk_wait_s is 600 s)
     (bid,) = world.store([second])
     for _ in range(5):
         assert process_batch(db=world.db, settings=world.settings, batch_id=bid).status == "deferred"
@@ -182,7 +167,7 @@ def test_a_deferred_claim_is_not_an_attempt(world):
 
 
 def test_a_stuck_claim_taken_over_is_a_transient_failure(world):
-    (bid,) = world.store(_drive("t-stuck")[:1])
+    (bid,) = world.store(short_trip_batches("t-stuck")[:1])
     with world.db.session() as s:  # a worker claimed it, then died
         s.execute(update(Batch).where(Batch.batch_id == bid).values(
             status="processing", claim_token="dead-worker-token", claimed_by="host:4242", attempts=1,
@@ -199,7 +184,7 @@ def test_a_stuck_claim_taken_over_is_a_transient_failure(world):
 
 
 def test_a_stuck_claim_past_max_attempts_ends_failed(world):
-    (bid,) = world.store(_drive("t-stuck-max")[:1])
+    (bid,) = world.store(short_trip_batches("t-stuck-max")[:1])
     with world.db.session() as s:
         s.execute(update(Batch).where(Batch.batch_id == bid).values(
             status="processing", claim_token="t", claimed_by="host:1", attempts=world.settings.max_attempts,
@@ -212,7 +197,7 @@ def test_a_stuck_claim_past_max_attempts_ends_failed(world):
 
 def test_a_failure_that_cannot_be_recorded_releases_the_claim(world, monkeypatch):
     """The database refuses the write of the failure (disk full): the batch goes back to queued, not processing."""
-    (bid,) = world.store(_drive("t-unrecorded")[:1])
+    (bid,) = world.store(short_trip_batches("t-unrecorded")[:1])
     _failing_feed(monkeypatch, lambda: ValueError("boom"))
     refused = []
 
@@ -230,7 +215,7 @@ def test_a_failure_that_cannot_be_recorded_releases_the_claim(world, monkeypatch
 def test_the_sweep_skips_batches_not_due(world, monkeypatch):
     from app.worker.dispatch import sweep_once
 
-    a, b = world.store(_drive("t-sweep-a")[:1] + _drive("t-sweep-b")[:1])
+    a, b = world.store(short_trip_batches("t-sweep-a")[:1] + short_trip_batches("t-sweep-b")[:1])
     _failing_feed(monkeypatch, lambda: SynthesisError(TIMEOUT_MESSAGE), times=1)
     assert process_batch(db=world.db, settings=world.settings, batch_id=a).status == "retry"
 
@@ -252,7 +237,7 @@ def test_the_sweep_skips_batches_not_due(world, monkeypatch):
 def test_get_batch_shows_attempts_next_attempt_and_last_error(world, monkeypatch):
     from app.batches.service import batch_out, list_batches
 
-    (bid,) = world.store(_drive("t-out")[:1])
+    (bid,) = world.store(short_trip_batches("t-out")[:1])
     _failing_feed(monkeypatch, lambda: SynthesisError(TIMEOUT_MESSAGE), times=1)
     process_batch(db=world.db, settings=world.settings, batch_id=bid)
     with world.db.session() as s:

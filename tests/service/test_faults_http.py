@@ -9,15 +9,15 @@ The broker is a Redis URL on a port nothing listens on.
 
 from __future__ import annotations
 
-import socket
 import uuid
 
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import event
 
-from tests.conftest import fresh_sqlite_url, make_settings, post_batch, register_vehicle
-from tests.service.test_failures import _drive
+from tests.factories.batches import short_trip_batches
+from tests.factories.processes import free_port
+from tests.factories.service import fresh_sqlite_url, make_settings, post_batch, register_vehicle
 
 
 def _pragma_on_every_connection(app, pragma: str):
@@ -62,7 +62,7 @@ def app_client(tmp_path):
 
 
 def _new_batch(trip: str) -> dict:
-    doc = _drive(trip)[0]
+    doc = short_trip_batches(trip)[0]
     doc["batch_id"] = str(uuid.uuid4())
     return doc
 
@@ -87,17 +87,11 @@ def test_a_storage_fault_answers_503_and_readyz_not_ready_while_it_lasts(app_cli
     assert c.get(f"/v1/batches/{doc['batch_id']}", headers=c.vehicle.headers).status_code == 200
 
 
-def _closed_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]  # closed again on return: nothing listens there
-
-
 def test_an_unreachable_broker_still_answers_202_and_counts_it(tmp_path):
     from app.main import create_app
 
     admin = uuid.uuid4().hex
-    settings = make_settings(fresh_sqlite_url(tmp_path), admin, broker_url=f"redis://127.0.0.1:{_closed_port()}/7",
+    settings = make_settings(fresh_sqlite_url(tmp_path), admin, broker_url=f"redis://127.0.0.1:{free_port()}/7",
                              sweep_interval_s=60.0)
     with TestClient(create_app(settings)) as c:
         v = register_vehicle(c, admin)

@@ -10,7 +10,6 @@ say 503 with ``Retry-After``. The database is made unreachable by pointing the a
 
 from __future__ import annotations
 
-import socket
 import uuid
 
 import pytest
@@ -18,14 +17,10 @@ from fastapi.testclient import TestClient
 
 from app import migrate
 from app.db import Database
-from tests.conftest import fresh_postgres_url, make_settings, post_batch, register_vehicle
-from tests.service.test_failures import _drive
-
-
-def _closed_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]  # closed again on return: nothing listens there
+from tests.factories.batches import short_trip_batches
+from tests.factories.processes import free_port
+from tests.factories.service import make_settings, post_batch, register_vehicle
+from tests.factories.services import fresh_postgres_url
 
 
 @pytest.fixture
@@ -50,10 +45,10 @@ def _assert_503(r) -> None:
 
 def test_an_unreachable_database_is_503_before_the_body_too(pg_app):
     c, app = pg_app
-    doc = _drive("t-db-down")[0]
+    doc = short_trip_batches("t-db-down")[0]
     doc["batch_id"] = str(uuid.uuid4())
     reachable = app.state.db
-    down = Database(f"postgresql://postgres@127.0.0.1:{_closed_port()}/roadahead")
+    down = Database(f"postgresql://postgres@127.0.0.1:{free_port()}/roadahead")
     app.state.db = down
     try:
         _assert_503(c.get("/v1/segments", headers=c.vehicle.headers))  # the token read by a dependency

@@ -6,7 +6,7 @@ import sqlalchemy as sa
 
 from app import migrate
 from app.db import make_engine
-from tests.service.test_migrations import pg_database  # noqa: F401 - a fixture
+from tests.factories.service import insert_vehicle_rows
 
 REVISION = "0005_batch_attempts"
 
@@ -15,10 +15,7 @@ def _check(url: str) -> None:
     migrate.upgrade(url, f"{REVISION}-1")  # what comes before it, whichever revision that is
     engine = make_engine(url)
     with engine.begin() as conn:
-        conn.execute(sa.text("INSERT INTO vehicle_models (id, name, body, created_at) "
-                             "VALUES ('m1', 'm', '{}', '2026-12-13 10:00:00')"))
-        conn.execute(sa.text("INSERT INTO vehicles (id, vehicle_model_id, label, created_at) "
-                             "VALUES ('v1', 'm1', '', '2026-12-13 10:00:00')"))
+        insert_vehicle_rows(conn)
         for i, status in enumerate(("queued", "failed", "done")):
             conn.execute(sa.text(
                 "INSERT INTO batches (batch_id, vehicle_id, trip_id, seq, body_sha256, sample_rate_hz, n_samples, "
@@ -58,5 +55,5 @@ def test_0005_with_data_on_sqlite(tmp_path):
     _check(f"sqlite:///{tmp_path / 'm5.db'}")
 
 
-def test_0005_with_data_on_postgresql(pg_database):  # noqa: F811 - the fixture
+def test_0005_with_data_on_postgresql(pg_database):
     _check(pg_database)

@@ -19,8 +19,8 @@ from app import migrate
 from app.db import make_engine
 from app.segments.models import Segment, SegmentAtom, SegmentLink
 from app.segments.service import POOL_N, PoolContext, pool_windows
-from tests.service.test_migrations import pg_database  # noqa: F401 - a fixture
-from tests.service.test_segment_layout import RES, _straight_pass
+from tests.factories.segments import RES, straight_pass
+from tests.factories.service import insert_vehicle_rows
 
 REVISION = "0007_segment_atoms"
 T0 = "2026-12-10 08:00:00"
@@ -34,10 +34,7 @@ def _store_former_segments(url: str, windows) -> tuple[str, str]:
     n = POOL_N.size
     psd = [256e-6 * float(v / 0.1) ** -2 for v in POOL_N]
     with engine.begin() as conn:
-        conn.execute(sa.text("INSERT INTO vehicle_models (id, name, body, created_at) "
-                             "VALUES ('m1', 'm', '{}', :t)"), {"t": T0})
-        conn.execute(sa.text("INSERT INTO vehicles (id, vehicle_model_id, label, created_at) "
-                             "VALUES ('v1', 'm1', '', :t)"), {"t": T0})
+        insert_vehicle_rows(conn, T0)
         for i in range(2):
             conn.execute(sa.text(
                 "INSERT INTO batches (batch_id, vehicle_id, trip_id, seq, body_sha256, sample_rate_hz, n_samples, "
@@ -71,7 +68,7 @@ def _store_former_segments(url: str, windows) -> tuple[str, str]:
 
 def _check(url: str) -> None:
     migrate.upgrade(url, f"{REVISION}-1")
-    windows = _straight_pass(origin_north_m=0.0, heading_deg=90.0, cut_m=7.0, length_m=900.0,
+    windows = straight_pass(origin_north_m=0.0, heading_deg=90.0, cut_m=7.0, length_m=900.0,
                              gen=np.random.default_rng(4))
     a, b = _store_former_segments(url, windows)
     migrate.upgrade(url, REVISION)
@@ -113,5 +110,5 @@ def test_sqlite(tmp_path):
     _check(f"sqlite:///{tmp_path / 'm.db'}")
 
 
-def test_postgresql(pg_database):  # noqa: F811 - the fixture
+def test_postgresql(pg_database):
     _check(pg_database)

@@ -1,9 +1,7 @@
 """Alembic owns the schema: the migrations go up and down on SQLite and PostgreSQL, and match the models."""
 
-import os
 
 import numpy as np
-import pytest
 import sqlalchemy as sa
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
@@ -11,9 +9,7 @@ from alembic.runtime.migration import MigrationContext
 from app import migrate
 from app.db import make_engine
 from app.models import Base
-from tests.conftest import fresh_postgres_url
-
-PG_URL = os.environ.get("ROADAHEAD_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+from tests.factories.service import insert_vehicle_rows
 
 
 def _check_roundtrip(url: str) -> None:
@@ -39,12 +35,6 @@ def test_sqlite_up_and_down(tmp_path):
     _check_roundtrip(f"sqlite:///{tmp_path / 'm.db'}")
 
 
-@pytest.fixture
-def pg_database():
-    with fresh_postgres_url("roadahead_mig") as url:
-        yield url
-
-
 def test_postgresql_up_and_down(pg_database):
     _check_roundtrip(pg_database)
 
@@ -63,10 +53,7 @@ def test_0002_moves_stored_bodies_and_back(tmp_path):
            "start_time": "2026-12-13 10:00:00", "status": "queued", "received_at": "2026-12-13 10:00:00",
            "attempts": 0}
     with engine.begin() as conn:
-        conn.execute(sa.text("INSERT INTO vehicle_models (id, name, body, created_at) "
-                             "VALUES ('m1', 'm', '{}', '2026-12-13 10:00:00')"))
-        conn.execute(sa.text("INSERT INTO vehicles (id, vehicle_model_id, label, created_at) "
-                             "VALUES ('v1', 'm1', '', '2026-12-13 10:00:00')"))
+        insert_vehicle_rows(conn)
         conn.execute(sa.text(f"INSERT INTO batches ({', '.join(row)}) VALUES ({', '.join(':' + k for k in row)})"), row)
     engine.dispose()
     migrate.upgrade(url, "0002")
@@ -102,10 +89,7 @@ def test_0003_keeps_gzip_bodies_readable_and_downgrades_packed_ones_to_gzip_json
     migrate.upgrade(url, "0002")
     engine = make_engine(url)
     with engine.begin() as conn:
-        conn.execute(sa.text("INSERT INTO vehicle_models (id, name, body, created_at) "
-                             "VALUES ('m1', 'm', '{}', '2026-12-13 10:00:00')"))
-        conn.execute(sa.text("INSERT INTO vehicles (id, vehicle_model_id, label, created_at) "
-                             "VALUES ('v1', 'm1', '', '2026-12-13 10:00:00')"))
+        insert_vehicle_rows(conn)
         for doc in (old_doc, new_doc):
             conn.execute(sa.text(
                 "INSERT INTO batches (batch_id, vehicle_id, trip_id, seq, body_sha256, sample_rate_hz, n_samples, "

@@ -26,7 +26,7 @@ from app.segments.service import (
     SegmentSums,
     pool_windows,
 )
-from tests.service.test_segment_layout import _pass
+from tests.factories.segments import road_pass
 
 
 def _reference_acc(seg: PooledSegment, windows, weights) -> list:
@@ -52,7 +52,7 @@ def _reference_acc(seg: PooledSegment, windows, weights) -> list:
 
 def test_segment_sums_add_a_window_as_the_slots_did():
     gen = np.random.default_rng(3)
-    windows = _pass(forward=True, cut_m=10.0, gps_sigma_m=3.0, heading_sigma_deg=5.0, gen=gen)
+    windows = road_pass(forward=True, cut_m=10.0, gps_sigma_m=3.0, heading_sigma_deg=5.0, gen=gen)
     windows[2].pool_gd_m3[4] = np.nan  # nan_to_num'd
     windows[3].iri_m_per_km = float("nan")  # not counted
     windows[4].iri_m_per_km = None
@@ -95,7 +95,7 @@ def test_finish_returns_the_contributions_and_writes_no_batch_rows(engine):
         ctx = PoolContext(s)
         last = None
         for corner in ("FL", "RR"):
-            ws = _pass(forward=True, cut_m=20.0, gps_sigma_m=2.0, heading_sigma_deg=2.0, gen=gen, length_m=600.0)
+            ws = road_pass(forward=True, cut_m=20.0, gps_sigma_m=2.0, heading_sigma_deg=2.0, gen=gen, length_m=600.0)
             visited, last = pool_windows(session=s, batch_id="b-1", vehicle_id="car", trip_id="t", corner=corner,
                                          windows=ws, window_time=lambda w: start, tau_days=180.0, h3_resolution=10,
                                          count_passes=corner == "FL", previous_segment_id=None, ctx=ctx)

@@ -7,7 +7,6 @@ given to ``process_batch`` is the one used; the process's default is only for ca
 
 from __future__ import annotations
 
-import json
 import threading
 
 import pytest
@@ -15,8 +14,6 @@ from fastapi.testclient import TestClient
 
 from app.batches import processing
 from app.batches.processing import process_batch
-from app.batches.service import store_batch
-from app.contract.validation import validate_batch
 from app.processing_context import (
     DesignMemo,
     ProcessingContext,
@@ -26,11 +23,8 @@ from app.processing_context import (
 )
 from app.settings import Settings
 from app.vehicles import designs
-from estimator.vehicle import THESIS_QUARTER_CAR
-from roadahead_sim.drive import simulate_drive
-from roadahead_sim.roads import iso8608_road
-from roadahead_sim.writer import to_batches
-from tests.conftest import database_with_vehicle, fresh_sqlite_url, make_settings
+from tests.factories.batches import short_trip_batches
+from tests.factories.service import database_with_vehicle, fresh_sqlite_url, make_settings, store_docs
 
 # --------------------------------------------------------------------------- each part alone
 
@@ -95,20 +89,12 @@ def test_the_default_context_is_the_one_of_the_module_names():
 # --------------------------------------------------------------------------- in use
 
 
-def _trip(trip_id: str) -> list[dict]:
-    road = iso8608_road("C", length_m=200.0, rng=3)
-    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=200.0, rng=4,
-                           duration_s=6.0, start_lat_lon=(57.7, 11.97), heading_deg=30.0)
-    return to_batches(drive, 2.0, trip_id)
-
-
 @pytest.fixture
 def stored_trip(tmp_path):
     url, db = database_with_vehicle(tmp_path / "ctx.db")
-    docs = _trip("t-ctx")
+    docs = short_trip_batches("t-ctx", 6.0, road_length_m=200.0)
     with db.session() as s:
-        for d in docs:
-            store_batch(session=s, vehicle_id="v1", raw=json.dumps(d).encode(), parsed=validate_batch(d))
+        store_docs(s, "v1", docs)
     settings = Settings(database_url=url, admin_token=None, broker_url=None, chunk_wait_s=600.0)
     default_context().processors.clear()
     yield db, settings, [d["batch_id"] for d in docs]

@@ -1,6 +1,6 @@
 """Pooling takes a pass's time as at most the server's now (app.segments.service.pooling_time).
 
-Defence in depth behind the start_time check at the edge (tests/test_input_bounds.py): a batch stored
+Defence in depth behind the start_time check at the edge (tests/contract/test_input_bounds.py): a batch stored
 before that check, or a window whose time runs past the clock, must not outweigh every other pass through
 the recency weight exp(t / tau), nor date its segment or its history in the future.
 """
@@ -17,7 +17,7 @@ from app.segments.models import Segment, SegmentPass
 from app.segments.service import POOL_N, pool_windows
 from app.vehicles.models import Vehicle, VehicleModelRow
 from estimator.windows import Window
-from tests.conftest import fresh_sqlite_url
+from tests.factories.service import fresh_sqlite_url
 
 LAT, LON, HEADING_DEG = 57.7, 11.97, 45.0
 

@@ -15,7 +15,7 @@ import json
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.conftest import bearer, register_model, register_vehicle
+from tests.factories.service import bearer, register_model, register_vehicle
 
 BATCH_LIMIT_BYTES = 256 * 1024
 SMALL_LIMIT_BYTES = 64 * 1024

@@ -1,18 +1,16 @@
 """The road-ahead read model (``app.roadahead.graph``) answers as the database walk (``service.road_ahead_db``).
 
-Synthetic segments (the benchmark's parallel roads with junctions), random queries, and then the freshness
-rule: after new pooling (committed through a session of this process, as the embedded worker does) the next
-request sees it; after a write the process did not see (another process), the change check finds it.
+Synthetic segments (``tests/factories/network.py``: the benchmark's parallel roads with junctions), random
+queries, and then the freshness rule: after new pooling (committed through a session of this process, as the
+embedded worker does) the next request sees it; after a write the process did not see (another process), the
+change check finds it.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import random
-import sys
 from datetime import timedelta
-from pathlib import Path
 
 import pytest
 from fastapi.responses import JSONResponse
@@ -27,27 +25,16 @@ from app.roadahead.walk import ride_bands
 from app.segments.models import Segment, SegmentLink
 from app.segments.service import POOL_N, refit
 from estimator.ride import ride_hint
+from tests.factories import network
 
-ROOT = Path(__file__).resolve().parents[2]
 ROADS, PER_ROAD, RES = 6, 40, 10
-
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_road_ahead", ROOT / "benchmarks" / "bench_road_ahead.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("bench_road_ahead", mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-bench = _bench()
 
 
 @pytest.fixture()
 def world(tmp_path):
     url = f"sqlite:///{tmp_path / 'ra.db'}"
     migrate.upgrade(url)
-    bench.build_segments(url, roads=ROADS, per_road=PER_ROAD, seed=3)
+    network.build_segments(url, roads=ROADS, per_road=PER_ROAD, seed=3)
     db = Database(url)
     model = RoadModel(db, refresh_s=3600)  # no timer: the tests call refresh() where the thread would
     model.refresh()
@@ -56,7 +43,7 @@ def world(tmp_path):
 
 
 def _queries(n: int, seed: int) -> list[dict]:
-    qs = bench.random_queries(n, roads=ROADS, per_road=PER_ROAD, seed=seed)
+    qs = network.random_queries(n, roads=ROADS, per_road=PER_ROAD, seed=seed)
     rng = random.Random(seed)
     for q in qs[: n // 4]:  # some off the known road, some the other way, some short or long horizons
         q["heading_deg"] = rng.choice([q["heading_deg"], (q["heading_deg"] + 180) % 360, 0.0])

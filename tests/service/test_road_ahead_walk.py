@@ -2,18 +2,16 @@
 
 The answer's JSON is encoded from dicts (orjson): checked against the fragment encoder the read model had
 before (kept here as the reference) and against the response model through Starlette's ``JSONResponse``,
-on the benchmark's roads and on segments made to hold the values the two encoders could spell apart.
+on the benchmark's roads (``tests/factories/network.py``) and on segments made to hold the values the two
+encoders could spell apart.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import random
-import sys
 from datetime import UTC, datetime, timedelta
-from pathlib import Path
 from types import SimpleNamespace
 
 import orjson
@@ -28,21 +26,10 @@ from app.roadahead.graph import RoadModel
 from app.roadahead.router import RoadAheadOut
 from app.segments.models import Segment
 from app.segments.service import POOL_N
-from tests.conftest import fresh_postgres_url
+from tests.factories import network
+from tests.factories.services import fresh_postgres_url
 
-ROOT = Path(__file__).resolve().parents[2]
 ROADS, PER_ROAD, RES = 6, 40, 10
-
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_road_ahead", ROOT / "benchmarks" / "bench_road_ahead.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("bench_road_ahead", mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-bench = _bench()
 
 
 def _js(x) -> str:
@@ -80,7 +67,7 @@ def world(request, tmp_path):
         url = ctx.__enter__()
         request.addfinalizer(lambda: ctx.__exit__(None, None, None))
     migrate.upgrade(url)
-    bench.build_segments(url, roads=ROADS, per_road=PER_ROAD, seed=5)
+    network.build_segments(url, roads=ROADS, per_road=PER_ROAD, seed=5)
     db = Database(url)
     # values orjson and json.dumps spell differently (small and large floats), and empty ones
     rng = random.Random(8)
@@ -97,7 +84,7 @@ def world(request, tmp_path):
 
 
 def _queries(n: int, seed: int) -> list[dict]:
-    qs = bench.random_queries(n, roads=ROADS, per_road=PER_ROAD, seed=seed)
+    qs = network.random_queries(n, roads=ROADS, per_road=PER_ROAD, seed=seed)
     rng = random.Random(seed)
     for q in qs[: n // 3]:
         q["heading_deg"] = rng.choice([q["heading_deg"], (q["heading_deg"] + 180) % 360, 45.0])
@@ -165,10 +152,10 @@ def _routes(n: int, seed: int) -> list[tuple[list, float, float]]:
     rng = random.Random(seed)
     out = []
     for _ in range(n):
-        r, x = rng.randrange(ROADS), rng.uniform(-300.0, PER_ROAD * bench.SEGMENT_M)
+        r, x = rng.randrange(ROADS), rng.uniform(-300.0, PER_ROAD * network.SEGMENT_M)
         coords = []
         for _k in range(rng.randrange(2, 7)):
-            coords.append([bench.lon_at(bench.road_lat(r), x), bench.road_lat(r) + rng.gauss(0, 4.0) / 111_000.0])
+            coords.append([network.lon_at(network.road_lat(r), x), network.road_lat(r) + rng.gauss(0, 4.0) / 111_000.0])
             x += rng.choice([1, 1, 1, -1]) * rng.uniform(5.0, 600.0)
             if rng.random() < 0.15:
                 r = min(ROADS - 1, r + 1)  # over to the next road: off the known road between them
@@ -215,7 +202,7 @@ def test_both_sources_answer_the_three_questions_alike(world):
 
 def test_a_segment_without_a_class_ends_the_walk_on_both(world):
     db, model = world
-    qs = bench.random_queries(60, roads=ROADS, per_road=PER_ROAD, seed=2)
+    qs = network.random_queries(60, roads=ROADS, per_road=PER_ROAD, seed=2)
     with db.session() as s:
         paths = [service.road_ahead_db(session=s, resolution=RES, **q)["segments"] for q in qs]
     cut = {p[3]["segment_id"] for p in paths if len(p) > 4}

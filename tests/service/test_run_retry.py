@@ -11,8 +11,6 @@ Real SQLite databases; the failure injected by replacing ``TripProcessor.feed``.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 from sqlalchemy import select, text, update
@@ -20,32 +18,22 @@ from sqlalchemy import select, text, update
 from app.batches import processing
 from app.batches.models import Batch
 from app.batches.processing import process_batch
-from app.batches.service import store_batch
 from app.batches.trip_state import load_processor
-from app.contract.validation import validate_batch
 from app.db import Database, utcnow
 from app.settings import Settings
 from estimator.trip import TripProcessor
-from estimator.vehicle import THESIS_QUARTER_CAR
-from roadahead_sim.drive import simulate_drive
-from roadahead_sim.roads import iso8608_road
-from roadahead_sim.writer import to_batches
-from tests.conftest import database_with_vehicle
+from tests.factories.batches import noisy_corner, short_trip_batches
+from tests.factories.service import database_with_vehicle, store_docs
 
 CORNERS = ("FL", "RR")
 
 
 def _two_corner_trip(trip_id: str) -> list[dict]:
     """Three chunks of 2 s at 200 Hz, each with FL and RR (RR: FL with noise)."""
-    road = iso8608_road("C", length_m=200.0, rng=3)
-    drive = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=20.0, sample_rate_hz=200.0, rng=4,
-                           duration_s=6.0, start_lat_lon=(57.7, 11.97), heading_deg=30.0)
-    docs = to_batches(drive, 2.0, trip_id)
+    docs = short_trip_batches(trip_id, 6.0, road_length_m=200.0)
     rng = np.random.default_rng(5)
     for d in docs:
-        fl = d["corners"]["FL"]
-        d["corners"]["RR"] = dict(fl, sprung_accel_mps2=(np.asarray(fl["sprung_accel_mps2"])
-                                                         + rng.normal(0, 0.02, len(fl["deflection_m"]))).tolist())
+        d["corners"]["RR"] = noisy_corner(d["corners"]["FL"], rng)
     return docs
 
 
@@ -70,8 +58,7 @@ def test_a_chunk_failing_at_its_second_corner_mid_run_is_not_in_the_stored_state
     db, settings = world
     docs = _two_corner_trip("t-run-retry")
     with db.session() as s:
-        for d in docs:
-            store_batch(session=s, vehicle_id="v1", raw=json.dumps(d).encode(), parsed=validate_batch(d))
+        store_docs(s, "v1", docs)
     ids = [d["batch_id"] for d in docs]
     n_per_chunk = len(docs[0]["corners"]["FL"]["deflection_m"])
 

@@ -24,63 +24,18 @@ from app.batches.models import Batch
 from app.segments import key
 from app.segments.models import Segment, SegmentAtom, SegmentLink, SegmentPass
 from app.segments.service import POOL_N, PoolContext, pool_windows
-from estimator.windows import Window
-
-RES = 10
-LAT0, LON0 = 57.70, 11.97
-ROAD_LENGTH_M = 1500.0
-ROAD_RADIUS_M = 1500.0  # a gentle curve: the heading turns 57 deg along the road
-STEP_M = 50.0  # window step (estimator.trip.ProcessingConfig)
-WINDOW_M = 100.0
-LANE_M = 1.75  # half a lane: each direction keeps right of the centre line
-M_PER_DEG_LAT = 111_320.0
-
-
-def _road_point(s_m: float, heading0_deg: float) -> tuple[float, float, float]:
-    """(north, east, heading) [m, m, deg] at ``s_m`` along a constant-curvature centre line from the origin."""
-    h0 = math.radians(heading0_deg)
-    k = 1.0 / ROAD_RADIUS_M
-    north = (math.sin(h0 + k * s_m) - math.sin(h0)) / k
-    east = (math.cos(h0) - math.cos(h0 + k * s_m)) / k
-    return north, east, math.degrees(h0 + k * s_m) % 360.0
-
-
-def _latlon(north_m: float, east_m: float) -> tuple[float, float]:
-    return LAT0 + north_m / M_PER_DEG_LAT, LON0 + east_m / (M_PER_DEG_LAT * math.cos(math.radians(LAT0)))
-
-
-def _gd_along(s_m: float) -> float:
-    """The road's Gd(n0): class B to D and back along it, so neighbouring segments differ. [m^3]"""
-    return 64e-6 * 4.0 ** (1.0 + math.sin(s_m / 250.0))
-
-
-def _window(i: int, lat: float, lon: float, heading: float, gd: float, t_s: float, gen) -> Window:
-    g = gd * (POOL_N / 0.1) ** -2.0 * np.exp(0.2 * gen.standard_normal(POOL_N.size))
-    none = np.zeros(0)
-    return Window(index=i, start_m=i * STEP_M, end_m=i * STEP_M + WINDOW_M, center_time_s=t_s, lat=lat, lon=lon,
-                  heading_deg=heading % 360.0, mean_speed_mps=20.0, n_min_cycles_per_m=0.02,
-                  n_max_cycles_per_m=2.0, gd_n0_m3=gd, waviness=2.0, gd_n0_free_m3=gd, iso_class="C",
-                  iri_m_per_km=2.0 + 1e3 * gd, psd_n_cycles_per_m=none, psd_gd_m3=none, pool_gd_m3=g,
-                  pool_dof=np.full(POOL_N.size, 2.0), periodogram_gd_m3=none)
-
-
-def _pass(*, forward: bool, cut_m: float, gps_sigma_m: float, heading_sigma_deg: float, gen,
-          heading0_deg: float = 10.0, length_m: float = ROAD_LENGTH_M) -> list[Window]:
-    """One drive over the road: windows centred every 50 m from its own start ``cut_m``, in driving order."""
-    # GPS error wanders slowly (GNSS errors are correlated over seconds): one offset per pass plus a small walk
-    bias = gen.normal(0.0, gps_sigma_m, 2)
-    out = []
-    s_list = np.arange(cut_m + WINDOW_M / 2.0, length_m - WINDOW_M / 2.0, STEP_M)
-    for i, s_drive in enumerate(s_list):
-        s = s_drive if forward else length_m - s_drive
-        north, east, hdg = _road_point(s, heading0_deg)
-        if not forward:
-            hdg += 180.0
-        right = math.radians(hdg + 90.0)  # keep right
-        err = bias + gen.normal(0.0, gps_sigma_m / 3.0, 2)
-        lat, lon = _latlon(north + LANE_M * math.cos(right) + err[0], east + LANE_M * math.sin(right) + err[1])
-        out.append(_window(i, lat, lon, hdg + gen.normal(0.0, heading_sigma_deg), _gd_along(s), i * 2.5, gen))
-    return out
+from tests.factories.segments import (
+    LAT0,
+    LON0,
+    M_PER_DEG_LAT,
+    RES,
+    ROAD_LENGTH_M,
+    STEP_M,
+    WINDOW_M,
+    road_pass,
+    road_point,
+    straight_pass,
+)
 
 
 def _uploads(seed: int = 7) -> list[dict]:
@@ -90,7 +45,7 @@ def _uploads(seed: int = 7) -> list[dict]:
     for car in range(3):
         for k in range(4):
             forward = k % 2 == 0
-            ws = _pass(forward=forward, cut_m=float(gen.uniform(0.0, STEP_M)), gps_sigma_m=3.0,
+            ws = road_pass(forward=forward, cut_m=float(gen.uniform(0.0, STEP_M)), gps_sigma_m=3.0,
                        heading_sigma_deg=3.0, gen=gen)
             out.append({"batch_id": f"b-{car}-{k}", "vehicle_id": f"car-{car}", "trip_id": f"t-{car}-{k}",
                         "start": datetime(2026, 12, 1 + 2 * k + car, 8, tzinfo=UTC), "windows": ws})
@@ -202,7 +157,7 @@ def _along_m(lat: float, lon: float) -> float:
     north = (lat - LAT0) * M_PER_DEG_LAT
     east = (lon - LON0) * M_PER_DEG_LAT * math.cos(math.radians(LAT0))
     s_grid = np.arange(0.0, ROAD_LENGTH_M, 1.0)
-    pts = np.array([_road_point(s, 10.0)[:2] for s in s_grid])
+    pts = np.array([road_point(s, 10.0)[:2] for s in s_grid])
     return float(s_grid[np.argmin(np.hypot(pts[:, 0] - north, pts[:, 1] - east))])
 
 
@@ -232,18 +187,10 @@ def test_opposite_directions_never_share_a_segment(engine):
     assert dirs and all(len(d) == 1 for d in dirs.values())
 
 
-def _straight_pass(*, origin_north_m: float, heading_deg: float, cut_m: float, length_m: float, gen) -> list[Window]:
-    """A noiseless drive along a straight line from ``origin_north_m`` north of the origin."""
-    h = math.radians(heading_deg)
-    s_list = np.arange(cut_m + WINDOW_M / 2.0, length_m - WINDOW_M / 2.0, STEP_M)
-    return [_window(i, *_latlon(origin_north_m + s * math.cos(h), s * math.sin(h)), heading_deg, 1e-4, i * 2.5, gen)
-            for i, s in enumerate(s_list)]
-
-
 def test_a_straight_pass_gives_one_segment_per_cell_crossed_in_order_with_links(engine):
     gen = np.random.default_rng(5)
     for k, heading in enumerate((0.0, 37.0, 90.0, 251.0)):  # 5 km apart: no cell shared
-        ws = _straight_pass(origin_north_m=5000.0 * k, heading_deg=heading, cut_m=13.0, length_m=2000.0, gen=gen)
+        ws = straight_pass(origin_north_m=5000.0 * k, heading_deg=heading, cut_m=13.0, length_m=2000.0, gen=gen)
         with Session(engine) as sess:
             ctx = PoolContext(sess)
             visited, last = pool_windows(
@@ -272,7 +219,7 @@ def _add_former(s: Session, **cols) -> None:
 
 
 def test_a_segment_under_a_former_id_keeps_its_sums_and_its_id_for_the_new_windows_on_its_stretch(engine):
-    ws = _pass(forward=True, cut_m=0.0, gps_sigma_m=0.0, heading_sigma_deg=0.0, gen=np.random.default_rng(1))
+    ws = road_pass(forward=True, cut_m=0.0, gps_sigma_m=0.0, heading_sigma_deg=0.0, gen=np.random.default_rng(1))
     cell = h3.latlng_to_cell(ws[3].lat, ws[3].lon, RES)
     old_id = f"{cell}-00"  # the former form: <cell>-<sector of 22.5 deg>
     n = POOL_N.size
@@ -304,7 +251,7 @@ def test_a_trip_going_on_from_a_former_segment_links_into_the_new_ones_and_road_
     from app.roadahead.service import road_ahead_db
 
     gen = np.random.default_rng(2)
-    ws = _straight_pass(origin_north_m=0.0, heading_deg=90.0, cut_m=0.0, length_m=800.0, gen=gen)
+    ws = straight_pass(origin_north_m=0.0, heading_deg=90.0, cut_m=0.0, length_m=800.0, gen=gen)
     w0 = ws[0]
     cell0 = h3.latlng_to_cell(w0.lat, w0.lon, RES)
     old_id = f"{cell0}-04"  # 90 deg in the former 22.5 deg sectors

@@ -1,6 +1,6 @@
 """What the service and the CLI import at start (issue 9: "fit for the field", a fast start).
 
-``roadahead serve`` and every test server (``tests/conftest.py`` runs ``uvicorn
+``roadahead serve`` and every test server (``tests/factories/processes.py`` runs ``uvicorn
 app.main:create_app``) import ``app.main`` before they answer ``/healthz``; the
 scientific stack (scipy, numba, python-control, matplotlib) costs seconds to
 import and is needed only when a batch is processed, so it must stay off that

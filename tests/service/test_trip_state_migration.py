@@ -24,11 +24,9 @@ import sqlalchemy as sa
 from app import migrate
 from app.batches.trip_state import MAGIC, load_processor
 from app.db import make_engine
-from tests.conftest import fresh_postgres_url
 
 TESTS = Path(__file__).resolve().parents[1]
 FIXTURE = np.load(TESTS / "data" / "old_trip_state_996f69f.npz", allow_pickle=False)
-PG_URL = os.environ.get("ROADAHEAD_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 FIELDS = ("index", "start_m", "center_time_s", "lat", "lon", "heading_deg", "mean_speed_mps", "n_min_cycles_per_m",
           "n_max_cycles_per_m", "gd_n0_m3", "waviness", "gd_n0_free_m3", "iri_m_per_km")
 ARRAYS = ("psd_gd_m3", "pool_gd_m3", "pool_dof", "periodogram_gd_m3")
@@ -85,17 +83,11 @@ def _table(windows, f: str) -> np.ndarray:
     return np.array([np.nan if getattr(w, f) is None else getattr(w, f) for w in windows], dtype=float)
 
 
-@pytest.fixture
-def pg_url():
-    with fresh_postgres_url("roadahead_ts") as url:
-        yield url
-
-
 @pytest.fixture(params=["sqlite", "postgresql"])
 def url(request, tmp_path):
     if request.param == "sqlite":
         return f"sqlite:///{tmp_path / 'data.db'}"
-    return request.getfixturevalue("pg_url")
+    return request.getfixturevalue("pg_database")
 
 
 def test_old_pickled_states_become_records_that_continue_as_the_old_code_did(url, tmp_path, caplog):

@@ -19,24 +19,19 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 import orjson
 import pytest
-from sqlalchemy import select, text
+from sqlalchemy import text
 
-from app import migrate
 from app.batches import processing
-from app.batches.models import Batch
 from app.batches.processing import process_batch
-from app.batches.service import store_batch
 from app.batches.trip_state import MAGIC, load_processor, unpack
-from app.contract.validation import validate_batch
 from app.db import Database
 from app.settings import Settings
-from app.vehicles.models import Vehicle
-from app.vehicles.service import register_model
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 from estimator.vehicle import VehicleModel
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 from roadahead_sim.writer import to_batches
+from tests.factories.service import database_with_uploads, store_docs
 
 FS_HZ, CHUNK_S = 200.0, 12.0
 
@@ -51,18 +46,8 @@ def uploads():
 
 
 def _database(tmp_path, name: str, docs) -> tuple[Database, Settings, list[str]]:
-    url = f"sqlite:///{tmp_path / (name + '.db')}"
-    migrate.upgrade(url)
-    db = Database(url)
-    settings = Settings(database_url=url, admin_token=None, broker_url=None, chunk_wait_s=0.0)
-    with db.session() as s:
-        row = register_model(session=s, body=VehicleModel("thesis", CAR, CAR).to_dict())
-        s.add(Vehicle(id="vehicle-0", vehicle_model_id=row.id, label="thesis"))
-        s.commit()
-        for doc in docs:
-            store_batch(session=s, vehicle_id="vehicle-0", raw=json.dumps(doc).encode(), parsed=validate_batch(doc))
-        ids = list(s.scalars(select(Batch.batch_id).order_by(Batch.seq)))
-    return db, settings, ids
+    vehicles = {"vehicle-0": ("thesis", VehicleModel("thesis", CAR, CAR).to_dict())}
+    return database_with_uploads(tmp_path / (name + ".db"), vehicles, [("vehicle-0", doc) for doc in docs])
 
 
 def _state(db: Database) -> bytes:
@@ -134,7 +119,7 @@ def test_a_state_this_code_cannot_read_is_refused_and_the_chunk_processed_fresh(
         _set_state(db, bad)
         with db.session() as s:  # one more chunk of the trip arrives
             doc = dict(uploads[-1], seq=len(uploads), batch_id="00000000-0000-4000-8000-00000000abcd")
-            store_batch(session=s, vehicle_id="vehicle-0", raw=json.dumps(doc).encode(), parsed=validate_batch(doc))
+            store_docs(s, "vehicle-0", [doc])
         processing.PROCESSORS.clear()
         with caplog.at_level(logging.WARNING, logger="roadahead.worker"):
             outcome = process_batch(db=db, settings=settings, batch_id=doc["batch_id"])

@@ -6,8 +6,6 @@ Syntheses are counted (``estimator.observer.synthesis_count``), not timed.
 from __future__ import annotations
 
 import copy
-import json
-import os
 import threading
 import uuid
 from datetime import UTC, datetime
@@ -20,8 +18,6 @@ from sqlalchemy import delete, select
 from app import migrate
 from app.batches.models import Batch
 from app.batches.processing import PROCESSORS, process_batch
-from app.batches.service import store_batch
-from app.contract.validation import validate_batch
 from app.db import Database, make_engine
 from app.settings import Settings
 from app.vehicles import designs
@@ -32,7 +28,9 @@ from estimator.observer import ObserverDesign, SynthesisTimeout, synthesis_count
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 from estimator.vehicle import VehicleModel
 from roadahead_sim.fleet import simulate_fleet
-from tests.conftest import bearer, fresh_postgres_url
+from tests.factories.batches import noisy_corner
+from tests.factories.service import bearer, store_docs
+from tests.factories.services import fresh_postgres_url
 
 REAR = CAR.perturbed(mass_factor=0.8, stiffness_factor=1.1)
 
@@ -81,15 +79,13 @@ def _trip(sample_rate_hz: float, seed: int) -> list[dict]:
     out = copy.deepcopy(passes[0].batches)
     for b in out:
         fl = b["corners"]["FL"]
-        b["corners"]["RR"] = dict(fl, sprung_accel_mps2=(np.asarray(fl["sprung_accel_mps2"])
-                                                         + rng.normal(0, 0.02, len(fl["deflection_m"]))).tolist())
+        b["corners"]["RR"] = noisy_corner(fl, rng)
     return out
 
 
 def _process(db: Database, settings: Settings, vehicle_id: str, batches: list[dict]) -> None:
     with db.session() as s:
-        for doc in batches:
-            store_batch(session=s, vehicle_id=vehicle_id, raw=json.dumps(doc).encode(), parsed=validate_batch(doc))
+        store_docs(s, vehicle_id, batches)
     for doc in batches:
         out = process_batch(db=db, settings=settings, batch_id=doc["batch_id"])
         assert out.status in ("done", "skipped"), out
@@ -189,7 +185,6 @@ def test_worker_synthesis_timeout_is_a_synthesis_timeout(fresh, monkeypatch):
     assert _rows(db, model_id) == {}
 
 
-PG_URL = os.environ.get("ROADAHEAD_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

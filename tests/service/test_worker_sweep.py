@@ -9,7 +9,6 @@ lock: while another session holds it, a sweep does nothing.
 from __future__ import annotations
 
 import secrets
-import socket
 import sys
 import time
 import uuid
@@ -18,9 +17,10 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
-from tests.conftest import make_settings, post_batch, register_vehicle
-from tests.e2e.test_scaled import Stack, _base_env, _libpq, pg_url  # noqa: F401 - pg_url is a fixture
-from tests.service.test_failures import _drive
+from tests.factories.batches import short_trip_batches
+from tests.factories.processes import Stack, free_port, service_env
+from tests.factories.service import make_settings, post_batch, register_vehicle
+from tests.factories.services import libpq_url
 
 REDIS_DB7 = "redis://127.0.0.1:6379/7"  # this project's tests' Redis database on the shared server
 
@@ -42,19 +42,13 @@ def redis7():
         client.close()
 
 
-def _closed_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def test_a_worker_sweeps_batches_the_api_could_not_publish(tmp_path, pg_url, redis7):  # noqa: F811 - the fixture
+def test_a_worker_sweeps_batches_the_api_could_not_publish(tmp_path, pg_url, redis7):
     from app.main import create_app
 
     admin = secrets.token_hex(16)
-    settings = make_settings(pg_url, admin, broker_url=f"redis://127.0.0.1:{_closed_port()}/7",
+    settings = make_settings(pg_url, admin, broker_url=f"redis://127.0.0.1:{free_port()}/7",
                              sweep_interval_s=60.0)
-    docs = _drive(f"sweep-{uuid.uuid4().hex[:6]}", duration_s=6.0)
+    docs = short_trip_batches(f"sweep-{uuid.uuid4().hex[:6]}", duration_s=6.0)
     with TestClient(create_app(settings)) as c:
         v = register_vehicle(c, admin)
         for d in docs:
@@ -66,7 +60,7 @@ def test_a_worker_sweeps_batches_the_api_could_not_publish(tmp_path, pg_url, red
     try:
         with engine.connect() as conn:
             assert conn.execute(text("SELECT count(*) FROM batches WHERE status = 'queued'")).scalar() == len(docs)
-        env = _base_env(database_url=pg_url, broker_url=redis7, sweep_interval_s=1.0, chunk_wait_s=2.0,
+        env = service_env(database_url=pg_url, broker_url=redis7, sweep_interval_s=1.0, chunk_wait_s=2.0,
                         celery_queue=queue, worker_name="sweeping-worker")
         stack.start("worker", [sys.executable, "-m", "celery", "-A", "app.worker.celery_app:celery", "worker",
                                "--loglevel=info", "--concurrency=1", "-Q", queue, "-n", f"sweep-{queue}@%h",
@@ -93,7 +87,7 @@ def test_a_worker_sweeps_batches_the_api_could_not_publish(tmp_path, pg_url, red
         client.close()
 
 
-def test_one_sweeper_at_a_time_on_postgresql(pg_url):  # noqa: F811 - the fixture
+def test_one_sweeper_at_a_time_on_postgresql(pg_url):
     import psycopg
 
     from app.db import Database
@@ -108,7 +102,7 @@ def test_one_sweeper_at_a_time_on_postgresql(pg_url):  # noqa: F811 - the fixtur
 
     db = Database(pg_url)
     settings = make_settings(pg_url, None)
-    holder = psycopg.connect(_libpq(pg_url), autocommit=True)
+    holder = psycopg.connect(libpq_url(pg_url), autocommit=True)
     try:
         holder.execute("SELECT pg_advisory_lock(%s)", (SWEEP_LOCK_KEY,))
         assert sweep_once(db=db, settings=settings, dispatcher=Recorder()) is None  # another process sweeps
@@ -121,7 +115,7 @@ def test_one_sweeper_at_a_time_on_postgresql(pg_url):  # noqa: F811 - the fixtur
         db.dispose()
 
 
-def test_the_sweeper_keeps_the_lock_and_another_takes_over_when_it_goes(pg_url):  # noqa: F811 - the fixture
+def test_the_sweeper_keeps_the_lock_and_another_takes_over_when_it_goes(pg_url):
     from app.db import Database
     from app.worker.dispatch import SweepLeadership, sweep_once
 
