@@ -24,7 +24,7 @@ here                     stands for                                             
 "Bit for bit" means the same floating-point operations in the same order (they are the same
 algorithms; numpy primitives where scipy uses them); ``expm`` is a different implementation of the
 same method (Higham's scaling and squaring with Pade approximants [1]_; scipy runs the 2009
-variant [2]_ in C), equal to rounding. ``tests/test_dsp.py`` checks every one against scipy on
+variant [2]_ in C), equal to rounding. ``tests/estimator/test_dsp.py`` checks every one against scipy on
 random inputs. :func:`tustin` solves with ``scipy.linalg.solve``, imported when it is called: it is
 used only to discretise a chain (``estimator.chain.chain_from_design``), which also needs scipy.linalg's
 generalised eigenvalues; ``roadahead process`` reads discretised chains from its cache
@@ -421,7 +421,7 @@ def expm(a) -> np.ndarray:
     squarings chosen from ``||A^k||^(1/k)``, exact 1-norms here, which does not overscale non-normal
     matrices such as the Golden Car's): degree 3, 5, 7 or 9 when enough, else 13 on ``A / 2^s``
     squared ``s`` times. The method of ``scipy.linalg.expm``; equal to it to rounding (below 1e-15
-    relative for the Golden Car at the pipeline's steps, ``tests/test_dsp.py``).
+    relative for the Golden Car at the pipeline's steps, ``tests/estimator/test_dsp.py``).
     """
     a = np.asarray(a, dtype=float)
     if a.ndim != 2 or a.shape[0] != a.shape[1]:

@@ -29,7 +29,7 @@ error, for any spacing.
 Speed: the recursion is linear, so it is run in the modal coordinates of
 ``S`` (two complex first-order recursions, one per conjugate pole pair),
 compiled (``_modal_chunk``, C, the arithmetic of ``scipy.signal.lfilter`` with the
-modal initial state as ``zi``; ``tests/test_dsp.py`` compares the
+modal initial state as ``zi``; ``tests/estimator/test_dsp.py`` compares the
 two). ``S = expm(A dt)`` is :func:`estimator.dsp.expm`: no scipy is
 imported by this module (``roadahead process`` is a fresh process per drive,
 and importing scipy.signal is a large share of its run: :mod:`estimator.dsp`).
@@ -314,7 +314,7 @@ def _modal_chunk(u, lam, g, w, state, out):
     What ``scipy.signal.lfilter([g], [1, -lam], u, zi=[lam * s])`` computes on a real ``u``, in its
     order: the initial ``z = lam s``, then per sample ``y = z + g u`` and ``z = lam y`` (complex,
     per component), the modes accumulated one after the other as ``out += 2 Re(w y)``
-    (``tests/test_dsp.py`` compares it with lfilter). C (estimator/_c/filters.c); ``u`` and ``out``
+    (``tests/estimator/test_dsp.py`` compares it with lfilter). C (estimator/_c/filters.c); ``u`` and ``out``
     float64, ``lam``, ``g``, ``w`` and ``state`` complex128.
     """
     u = np.ascontiguousarray(u, dtype=np.float64)
@@ -351,7 +351,7 @@ def iri_m_per_km_batch(elevations_m: Any, spacing_m: float, *,
     The same steps and arithmetic as :func:`iri_m_per_km` (initial slope,
     250 mm slope, the Golden Car's two modal recursions as ``lfilter`` runs
     them), compiled over all rows: equal to it to rounding
-    (``tests/test_c_filters.py``). Why: the pipeline takes the IRI of every
+    (``tests/estimator/test_c_filters.py``). Why: the pipeline takes the IRI of every
     100 m window, and one ``iri_m_per_km`` call per window costs many times
     a row of a batch.
 

@@ -18,7 +18,7 @@ with ``nu`` its equivalent degrees of freedom ([3], [4]). A least-squares
 line through ``ln P`` (the usual "fit on the log-log plot") is biased low,
 because ``E[ln P_k] = ln S_k + psi(nu / 2) - ln(nu / 2)`` ([5]), about
 ``-1 / nu``: 6-16 % low for the ``nu`` of a few hundred metres of road
-(method.md section 4; reproduced in ``tests/test_iso8608.py``). The fits
+(method.md section 4; reproduced in ``tests/estimator/test_iso8608.py``). The fits
 here are unbiased:
 
 * :func:`fit_gd_n0` (``w`` fixed, 2 by default) is the Whittle / gamma
@@ -376,7 +376,7 @@ def fit_free_waviness(n_cycles_per_m: Any, gd_m3: Any, *, dof: Any = None,
 
     whose left side rises monotonically with ``w``, so one bracketed root
     (Brent) is the answer. Measured on 200 synthetic 1 km roads per case
-    (``tests/test_iso8608.py``, ``w`` = 2, 2.5, 3): ``Gd(n0)`` within +1 %
+    (``tests/estimator/test_iso8608.py``, ``w`` = 2, 2.5, 3): ``Gd(n0)`` within +1 %
     (SE 0.4 %; the small-sample excess of extrapolating from the bins'
     centre near 1 cycle/m down to ``n0``), ``w`` within 0.003. ``Gd(n0)``
     is far noisier than with ``w`` fixed (6 % vs 2 % per km road) for the
@@ -436,7 +436,7 @@ def fit_log_least_squares(n_cycles_per_m: Any, gd_m3: Any, *, dof: Any = None,
     (``dof=None``) underestimates ``G0`` by about ``1 / nu``; given ``dof``
     each ``ln P_k`` is first raised by ``ln(nu_k / 2) - psi(nu_k / 2)``,
     which is exact for chi-square bins and, measured on Welch estimates of
-    synthetic roads, leaves under 1 % (``tests/test_iso8608.py``).
+    synthetic roads, leaves under 1 % (``tests/estimator/test_iso8608.py``).
     Prefer :func:`fit_gd_n0` / :func:`fit_free_waviness`; this is here to
     show the bias and for comparison with the thesis' figures.
 

@@ -15,7 +15,7 @@ few dozen bins; compiled (C, ``estimator._c_spectrum``) that overhead is gone
 Same estimates as those functions: ``Gd(n0) = sum nu P (n/n0)^w / sum nu``;
 the free ``w`` the root of the profile-likelihood score in ``[0, 6]``, by
 Newton steps kept inside the bracket (bisection otherwise) to 1e-13 where
-brentq stops at 1e-10 (``tests/test_pooled_fit.py`` compares them on random
+brentq stops at 1e-10 (``tests/estimator/test_pooled_fit.py`` compares them on random
 pooled spectra, failures included).
 """
 

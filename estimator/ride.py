@@ -6,7 +6,7 @@ ride into the *primary* ride, below about 6 Hz (body motion over
 undulations: wants more damping), and the *secondary* ride, about 8 Hz and up
 (small, fast irregularities: wants less).
 
-The rule (documented here, pinned by ``tests/test_ride.py``)
+The rule (documented here, pinned by ``tests/estimator/test_ride.py``)
 --------------------------------------------------------------
 1. Road *velocity* power in each band, ``E = integral (2 pi f)^2 G(f) df``,
    over ``PRIMARY_BAND_HZ`` and ``SECONDARY_BAND_HZ``. Velocity, not

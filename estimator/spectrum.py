@@ -83,7 +83,7 @@ WELCH_OVERLAP = 0.5
 #: is within 4 % of the true PSD for ISO-like spectra (w = 1.5-3): below it the
 #: Hamming main lobe (+-2 bins) spans a steep spectrum and the per-segment
 #: linear detrend removes part of the longest waves. Measured by Monte Carlo
-#: in ``tests/test_spectrum.py``.
+#: in ``tests/estimator/test_spectrum.py``.
 MIN_RESOLVED_BIN = 3
 
 
@@ -425,7 +425,7 @@ def welch_displacement_psd_batch(elevations_m: Any, spacing_m: float, *, segment
     time, where a batch makes them once and runs slope, detrend and power in C
     (``estimator._c_spectrum``) around one rfft. The rfft
     is numpy's, not ``scipy.fft``'s: the same pocketfft, equal to it bit for
-    bit on these lengths (``tests/test_dsp.py``), without importing scipy.
+    bit on these lengths (``tests/estimator/test_dsp.py``), without importing scipy.
     """
     dx = _positive_float("spacing_m", spacing_m)
     seg = _positive_float("segment_length_m", segment_length_m)

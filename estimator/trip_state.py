@@ -31,7 +31,7 @@ Not carried: the windows already returned (results, not state: a processor from 
 none, so its ``finish()`` covers the windows after the load) and the per-processor caches.
 
 A record of another version is refused (:class:`TripStateError`, with the reason); the caller then
-starts the trip afresh. Tests: ``tests/test_trip_state.py`` (every window after the load equal to
+starts the trip afresh. Tests: ``tests/estimator/test_trip_state.py`` (every window after the load equal to
 an uninterrupted run's, bit for bit).
 """
 

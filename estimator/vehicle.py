@@ -135,7 +135,7 @@ class DamperMap:
 
         Speed: arrays go through a compiled loop (``_force_compiled``) doing the
         numpy path's arithmetic operation for operation (equal to the last bit,
-        NaN and clamping included; ``tests/test_c_filters.py``); the numpy path
+        NaN and clamping included; ``tests/estimator/test_c_filters.py``); the numpy path
         (``_force_n_numpy``) is the reference. The compiled loop is several
         times faster on the benchmark's drive (benchmarks/README.md).
         """

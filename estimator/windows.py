@@ -22,9 +22,9 @@ the pooling as a matrix product, and the IRI over all rows
 (``iri.iri_m_per_km_batch``). Why: one window at a time repeats every step's
 set-up (scipy's Welch, the quantiles, the root finder, the IRI's filter) per
 window. The arithmetic is the one-window-at-a-time reference's
-(``tests/reference_windows.py``): every window's fields and the drive result
+(``tests/estimator/reference_windows.py``): every window's fields and the drive result
 within 1e-10 relative of it; the free fit differs most (the reference's root
-stops at 1e-10), the rest by ~1e-14 (``tests/test_reference_windows.py``). The
+stops at 1e-10), the rest by ~1e-14 (``tests/estimator/test_reference_windows.py``). The
 kernels are C (``estimator._c_windows``, built with the package): nothing
 compiles at run time.
 
