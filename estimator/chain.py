@@ -189,7 +189,7 @@ def _frequency_response(sys_c: Abcd, omega_rad_s: np.ndarray) -> np.ndarray:
     """``C (j w I - A)^-1 B + D`` of a continuous system, shape (outputs, inputs, len(w)).
 
     One stacked solve over the frequencies: numpy runs LAPACK's gesv on each matrix of the stack as it
-    does for one, so the numbers are those of a loop of solves (tests/test_observer.py), without a Python
+    does for one, so the numbers are those of a loop of solves (tests/estimator/test_observer.py), without a Python
     loop over the frequencies of a processor's tables (a fresh ``roadahead process`` pays it; benchmarks/README.md).
     """
     a, b, c, d = sys_c
@@ -205,7 +205,7 @@ def _frequency_response(sys_c: Abcd, omega_rad_s: np.ndarray) -> np.ndarray:
 # runtime-length section loop per sample. The C kernels (estimator/_c/filters.c,
 # ``RA_DF2T``) run up to 8 sections with the delays in locals, one loop per section
 # count, the same direct-form II transposed arithmetic as scipy's ``_sosfilt`` in the
-# same order, so the output is equal to the last bit (tests/test_c_filters.py):
+# same order, so the output is equal to the last bit (tests/estimator/test_c_filters.py):
 # ``y = b0 x + z0; z0 = b1 x - a1 y + z1; z1 = b2 x - a2 y`` (a0 = 1), and with
 # ``b0 == 1`` (every section but the first, from zpk2sos) ``b0 x`` is ``x`` exactly and
 # skipped (``unit``). ``_pair8`` runs two paths in the two lanes of a vector, each lane

@@ -12,7 +12,7 @@ estimator is told, and compares with the truth:
 - IRI against ASTM E1926 on the true road under the tyre, on the same 100 m
   windows (mean over windows).
 
-Used by ``tests/test_accuracy.py`` (thresholds) and
+Used by ``tests/estimator/test_accuracy.py`` (thresholds) and
 ``benchmarks/accuracy_table.py`` (the printed tables).
 """
 

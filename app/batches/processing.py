@@ -27,7 +27,7 @@ windows are computed together at the end (``TripProcessor.feed`` with
 ``defer_windows``), the atoms of their cells are read once, and the pooling,
 the trip state and every chunk's ``done`` are one transaction. The rows
 written are those of the chunks processed one by one
-(``tests/test_processing_runs.py`` compares them); a chunk whose compute
+(``tests/e2e/test_processing_runs.py`` compares them); a chunk whose compute
 fails ends the run there: the ones before it are committed, it is failed,
 the ones after it are queued again. The dispatcher waits
 ``dispatch_delay_s`` before it works on a received batch, so that runs form

@@ -5,6 +5,6 @@
 - :mod:`app.contract.schemas`: the body as the OpenAPI document shows it (pydantic, documentation only).
 - :mod:`app.contract.validation`: the validator the server, the worker and the CLI read a batch with.
 
-It imports no domain (``app.batches``, ``app.segments``, ...) and no database (``tests/test_layering.py``):
+It imports no domain (``app.batches``, ``app.segments``, ...) and no database (``tests/estimator/test_layering.py``):
 the server, the CLI and the tests all read a batch the same way.
 """

@@ -2,7 +2,7 @@
 
 Every module that needs a rate limit, a corner name or a limit of the batch body takes it from here.
 It imports no library (no pydantic, no numpy): the CLI's ``process`` and ``simulate`` read it without a
-validation library (``tests/test_start_imports.py``). The sample rate range is the estimator's, from
+validation library (``tests/service/test_start_imports.py``). The sample rate range is the estimator's, from
 :mod:`estimator.limits` (which imports nothing either): a batch may have the rates the estimator processes.
 """
 
@@ -24,7 +24,7 @@ BATCH_FIELDS: Final = ("batch_id", "trip_id", "seq", "start_time", "sample_rate_
 #: The longest ``trip_id``. [characters]
 TRIP_ID_MAX_CHARS: Final = 200
 #: The largest ``seq``: ``app.inputs.INT32_MAX - 1``, as the worker stores ``seq + 1`` (the trip's next
-#: chunk) in an INTEGER column too (``tests/test_cli_batch_input.py`` holds them equal).
+#: chunk) in an INTEGER column too (``tests/contract/test_cli_batch_input.py`` holds them equal).
 MAX_SEQ: Final = 2**31 - 2
 #: A batch's samples span at least this long (the validator's message says "one second"). [s]
 MIN_BATCH_DURATION_S: Final = 1.0

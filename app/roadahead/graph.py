@@ -2,7 +2,7 @@
 
 A :class:`Snapshot` is a segment source for the walk (``app.roadahead.walk``), as the database is
 (``service.DatabaseSource``, the reference; the answers of the two are pinned equal by
-``tests/test_road_ahead_model.py``): the same answers without a query per request.
+``tests/service/test_road_ahead_model.py``): the same answers without a query per request.
 
 Freshness
 ---------

@@ -136,7 +136,7 @@ async def get_road_ahead(request: Request) -> Response | dict[str, Any]:
             except Exception:  # the database walk answers instead
                 model = None
         if model is not None and model.ready:
-            # the model encodes exactly RoadAheadOut's JSON (tests/test_road_ahead_model.py): not validated again
+            # the model encodes RoadAheadOut's JSON exactly (tests/service/test_road_ahead_model.py): not re-validated
             return Response(model.road_ahead_json(**kw), media_type="application/json")
     return await run_in_threadpool(_road_ahead_db, request.app.state.db, **kw)
 

@@ -28,7 +28,7 @@ from roadahead_sim import writer
 from roadahead_sim.drive import simulate_drive
 from roadahead_sim.roads import iso8608_road
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 START = datetime(2026, 12, 13, 10, 0, 0, 250000, tzinfo=UTC)
 #: Drive length: no whole number of the chunk lengths below, so that their remainders vary. [s]
 DURATION_S = 13.37

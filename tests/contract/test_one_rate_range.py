@@ -21,7 +21,7 @@ from app.contract.validation import BatchInvalid, validate_batch
 from estimator.vehicle import THESIS_QUARTER_CAR
 from roadahead_sim.roads import iso8608_road
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LO_HZ, HI_HZ = limits.SAMPLE_RATE_RANGE_HZ
 
 
