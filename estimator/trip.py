@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from . import _c_windows, iso8608
 from .chain import RoadChain, chain_for
+from .events import EventDetector, RoadEvent
 from .spatial import TEMPORAL_BAND_HZ, SpatialResampler
 from .vehicle import QuarterCar
 from .windows import Window, WindowPlan, windows_batch
@@ -79,6 +80,9 @@ class ProcessingConfig:
     sensor_noise_force_n : 20.0
         The same for a measured damper force.
     min_snr : 3.0
+    events : True
+        Detect road events (potholes, bumps, joints; :mod:`estimator.events`, docs/events.md) on the
+        rebuilt profile as the stream goes.
     """
 
     spacing_m: float = 0.05
@@ -93,6 +97,7 @@ class ProcessingConfig:
     sensor_noise_deflection_m: float = 1e-4
     sensor_noise_force_n: float = 20.0
     min_snr: float = 3.0
+    events: bool = True
 
     def __post_init__(self):
         if not self.spacing_m > 0:
@@ -115,6 +120,7 @@ class DriveResult:
     iri_m_per_km: float | None
     samples: int
     seconds: dict
+    events: list[RoadEvent] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         fit, free = self.fit, self.free_fit
@@ -234,7 +240,7 @@ class TripProcessor:
         t0 = time.perf_counter()
         self.chain = chain or chain_for(car, sample_rate_hz, kind=observer)
         self.seconds = {"observer_design": time.perf_counter() - t0, "filter": 0.0, "spatial": 0.0,
-                        "spectrum": 0.0}
+                        "spectrum": 0.0, "events": 0.0}
         self.car = car
         self.fs = float(sample_rate_hz)
         self.force_measured = force_measured
@@ -256,6 +262,9 @@ class TripProcessor:
         self._attach_tables()
         self._slope_t: list[np.ndarray] = []  # damper-map slope dF/dv, every SLOPE_DECIMATION-th sample
         self._slope_s: list[np.ndarray] = []
+        self.events: list[RoadEvent] = []  # every event of the trip so far (results, not state)
+        self._detector = (EventDetector(cfg.spacing_m, chain=self.chain, force_measured=force_measured,
+                                        moving_average_taps=cfg.moving_average_taps) if cfg.events else None)
 
     # -- state ---------------------------------------------------------------
     def _attach_tables(self) -> None:
@@ -353,7 +362,17 @@ class TripProcessor:
         t2 = time.perf_counter()
         self.seconds["filter"] += t1 - t0
         self.seconds["spatial"] += t2 - t1
+        if self._detector is not None:
+            self.events.extend(self._detector.feed(z, tg, vg, self._gps if self._gps.shape[1] else None))
+            self.seconds["events"] += time.perf_counter() - t2
         return self._emit_windows(defer=defer_windows)
+
+    def take_events(self) -> list[RoadEvent]:
+        """The road events completed since the last call, in ``distance_m`` order (:mod:`estimator.events`).
+
+        An event is complete once the profile some 80 m past it is in; :meth:`finish` completes the rest.
+        """
+        return [] if self._detector is None else self._detector.take()
 
     def _add_gps(self, t_s, lat, lon, heading_deg, n_samples: int) -> None:
         """Keep GPS fixes at most ``GPS_KEEP_HZ`` (per-sample positions are thinned) for the window centres.
@@ -436,7 +455,11 @@ class TripProcessor:
             ts, ss = np.concatenate(self._slope_t), np.concatenate(self._slope_s)
             self._slope_t, self._slope_s = [ts[ts >= keep_from]], [ss[ts >= keep_from]]
             if self._gps.shape[1] > 2:  # keep one fix before the oldest buffered time
-                first = max(0, int(np.searchsorted(self._gps[0], keep_from)) - 1)
+                gps_from = keep_from
+                oldest = self._detector.oldest_time_s() if self._detector is not None else None
+                if oldest is not None and oldest - 1.0 < gps_from:  # the detector places events further back
+                    gps_from = oldest - 1.0
+                first = max(0, int(np.searchsorted(self._gps[0], gps_from)) - 1)
                 self._gps = self._gps[:, first:]
         drop = self._next_window * self._step_pts - self._buf_start
         if drop > 0:
@@ -493,6 +516,10 @@ class TripProcessor:
         """Drive-level result from every window so far (no partial window is made)."""
         if self._pending_k:  # windows a deferred feed left undone
             self.flush_windows()
+        if self._detector is not None:
+            t_ev = time.perf_counter()
+            self.events.extend(self._detector.finish(self._gps if self._gps.shape[1] else None))
+            self.seconds["events"] += time.perf_counter() - t_ev
         t0 = time.perf_counter()
         n = None
         if self.windows:
@@ -518,4 +545,5 @@ class TripProcessor:
         secs = dict(self.seconds)
         secs["total"] = sum(secs.values())
         return DriveResult(self.windows, n if n is not None else np.empty(0),
-                           mean if n is not None else np.empty(0), fit, free, octaves, iri, self.samples, secs)
+                           mean if n is not None else np.empty(0), fit, free, octaves, iri, self.samples, secs,
+                           sorted(self.events, key=lambda e: e.distance_m))

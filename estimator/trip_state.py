@@ -27,6 +27,13 @@ arrays
     (``feed(..., defer_windows=True)``); ``car.damper.velocity_mps``, ``car.damper.current_a``,
     ``car.damper.force_n``.
 
+Version 2 adds the event detector (:mod:`estimator.events`): header ``events`` (its counters:
+``start``, ``next_stat_block``, ``r_block0``, ``med_block0``, ``next_decide``; absent when the
+configuration detects none) and arrays ``events.z_m``, ``events.t_s``, ``events.v_mps`` (the grid
+points still needed), ``events.residual_m`` (statistics x points), ``events.block_median_m`` (blocks x
+statistics), ``events.pending_kind`` and ``events.pending`` (events completed, not yet taken). A version 1
+record still loads; its detector starts at the buffered tail's first point (fed that tail at once).
+
 Not carried: the windows already returned (results, not state: a processor from a state starts with
 none, so its ``finish()`` covers the windows after the load) and the per-processor caches.
 
@@ -50,11 +57,13 @@ from .vehicle import DamperMap, QuarterCar, VehicleModelError
 if TYPE_CHECKING:  # trip imports this module lazily
     from .trip import TripProcessor
 
-__all__ = ["STATE_FORMAT", "STATE_VERSION", "TripStateError", "processor_from_state", "processor_state"]
+__all__ = ["READ_VERSIONS", "STATE_FORMAT", "STATE_VERSION", "TripStateError", "processor_from_state", "processor_state"]
 
 STATE_FORMAT = "roadahead.trip_state"
-#: The record version this code writes and reads.
-STATE_VERSION = 1
+#: The record version this code writes; it reads this one and the older ones in ``READ_VERSIONS``.
+STATE_VERSION = 2
+#: Version 1 has no event detector: a trip continued from one detects events from the buffered tail on.
+READ_VERSIONS = (1, 2)
 
 _CAR_SCALARS = ("sprung_mass_kg", "unsprung_mass_kg", "spring_stiffness_n_per_m", "tire_stiffness_n_per_m")
 _F8, _I8 = np.dtype("float64"), np.dtype("int64")
@@ -84,6 +93,10 @@ def processor_state(tp: TripProcessor) -> tuple[dict, dict[str, np.ndarray]]:
         "input_paths": len(st.input_zi),
         "seconds": {k: float(v) for k, v in tp.seconds.items()},
     }
+    det = tp._detector
+    det_arrays: dict[str, np.ndarray] = {}
+    if det is not None:
+        header["events"], det_arrays = det.state_arrays()
     slope_t = np.concatenate(tp._slope_t) if tp._slope_t else np.empty(0)  # one run: the code concatenates too
     slope_s = np.concatenate(tp._slope_s) if tp._slope_s else np.empty(0)
     arrays = {
@@ -97,6 +110,7 @@ def processor_state(tp: TripProcessor) -> tuple[dict, dict[str, np.ndarray]]:
         "car.damper.velocity_mps": _floats(car.damper.velocity_mps),
         "car.damper.current_a": _floats(car.damper.current_a),
         "car.damper.force_n": _floats(car.damper.force_table_n),
+        **det_arrays,
     }
     return header, arrays
 
@@ -156,8 +170,9 @@ def processor_from_state(cls, header: dict, arrays: dict, *, car: QuarterCar | N
     if not isinstance(header, dict) or header.get("format") != STATE_FORMAT:
         raise TripStateError("not a trip state record (no roadahead.trip_state header)")
     version = header.get("version")
-    if version != STATE_VERSION:
-        raise TripStateError(f"trip state version {version!r}; this code reads version {STATE_VERSION}")
+    if version not in READ_VERSIONS:
+        raise TripStateError(f"trip state version {version!r}; this code reads version {STATE_VERSION}"
+                             f" (and {', '.join(str(v) for v in READ_VERSIONS if v != STATE_VERSION)})")
     try:
         car = _car(header["car"], arrays, car)
         fs = float(header["sample_rate_hz"])
@@ -199,7 +214,38 @@ def processor_from_state(cls, header: dict, arrays: dict, *, car: QuarterCar | N
     seconds = header.get("seconds", {})
     if isinstance(seconds, dict):
         tp.seconds.update({k: float(v) for k, v in seconds.items() if isinstance(v, (int, float))})
+    if tp._detector is not None:
+        _detector(tp, header, arrays, version)
     return tp
+
+
+def _detector(tp: TripProcessor, header: dict, arrays: dict, version) -> None:
+    """The event detector's state (version 2), or a fresh detector over the buffered tail (version 1)."""
+    det = tp._detector
+    assert det is not None
+    head = header.get("events")
+    if version == 1 or head is None:
+        det.start_at(tp._buf_start)
+        if tp._buf_z.size:
+            det.feed(tp._buf_z, tp._buf_t, tp._buf_v, tp._gps if tp._gps.shape[1] else None)
+        return
+    if not isinstance(head, dict):
+        raise TripStateError("events must be an object")
+    counters = {k: _int(head, k) for k in ("start", "next_stat_block", "r_block0", "med_block0", "next_decide")}
+    loaded = {f"events.{k}": _array(arrays, f"events.{k}", 1) for k in ("z_m", "t_s", "v_mps")}
+    if not loaded["events.z_m"].size == loaded["events.t_s"].size == loaded["events.v_mps"].size:
+        raise TripStateError("events.z_m, events.t_s and events.v_mps must be of one length")
+    n_stats = det.geo.n_stats
+    loaded["events.residual_m"] = _array(arrays, "events.residual_m", 2)
+    loaded["events.block_median_m"] = _array(arrays, "events.block_median_m", 2)
+    loaded["events.pending_kind"] = _array(arrays, "events.pending_kind", 1, _I8)
+    loaded["events.pending"] = _array(arrays, "events.pending", 2)
+    if loaded["events.residual_m"].shape[0] != n_stats or loaded["events.block_median_m"].shape[1] != n_stats:
+        raise TripStateError(f"the event statistics must have {n_stats} rows / columns")
+    kinds, rows = loaded["events.pending_kind"], loaded["events.pending"]
+    if rows.shape != (kinds.size, 9) or np.any((kinds < 0) | (kinds > 2)):
+        raise TripStateError("events.pending must be (events, 9) with a kind code 0-2 per event")
+    det.load_state(counters, loaded)
 
 
 def _car(scalars: dict, arrays: dict, expected: QuarterCar | None) -> QuarterCar:

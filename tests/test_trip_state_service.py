@@ -32,6 +32,7 @@ from app.db import Database
 from app.settings import Settings
 from app.vehicles.models import Vehicle
 from app.vehicles.service import register_model
+from estimator.trip_state import STATE_VERSION
 from estimator.vehicle import THESIS_QUARTER_CAR as CAR
 from estimator.vehicle import VehicleModel
 from roadahead_sim.drive import simulate_drive
@@ -141,7 +142,8 @@ def test_a_state_this_code_cannot_read_is_refused_and_the_chunk_processed_fresh(
         assert outcome.status == "done", outcome
         reasons = [r.getMessage() for r in caplog.records if "stored state refused" in r.getMessage()]
         assert not marker.exists()  # the stored bytes were never unpickled
-        want = {"newer": "trip state version 2; this code reads version 1", "pickle": "not a packed trip state",
+        newer = f"trip state version {STATE_VERSION + 1}; this code reads version {STATE_VERSION}"
+        want = {"newer": newer, "pickle": "not a packed trip state",
                 "malicious": "not a packed trip state", "damaged": "a damaged trip state"}[stored]
         assert len(reasons) == 1 and want in reasons[0], reasons
         tp = load_processor(_state(db))  # a fresh state, of this chunk alone, stored as a record

@@ -1,0 +1,568 @@
+"""Road events (potholes, bumps, joints) in a rebuilt profile, streaming: the detector and its result.
+
+The detector works on the rebuilt road on the spatial grid (the profile the spectrum is taken of:
+chain, 40 Hz anti-alias low-pass, resampling, the thesis' moving average). A feature is what stands
+out from the *local* roughness (docs/events.md gives the reasoning and the numbers):
+
+1. **Residuals against a local baseline**, per point ``i`` and scale: for pulse scales ``L`` of 0.4,
+   0.8, 1.6 and 3.2 m, the mean over a centre window of length ``L`` minus the mean of two side
+   windows (each ``max(L, 1 m)``, a gap ``L / 4`` away): a second difference at the feature's scale,
+   which removes the long waves that carry most of a road's roughness (ISO 8608's ``w = 2``); and a
+   step statistic (right minus left mean over 1.5 m windows, less the slope the outer windows show).
+2. **A robust local scale** per statistic: ``1.4826 x`` the median over +-5 blocks of 10 m (110 m) of
+   each block's median ``|residual|``. A feature moves a block's median little and the median over
+   eleven blocks not at all; a class D road's scale is some four times a class B's, so its threshold is.
+3. **Score** ``|residual| / max(scale, FLOOR_M / THRESHOLD)``: an event is a local maximum (+-2.5 m)
+   of the best score over the statistics with score ``>= THRESHOLD``. The floor keeps sensor noise on a
+   very smooth road from passing as millimetre features.
+4. **Kind** from the statistic and sign: the step statistic best -> ``joint``; else a negative
+   residual -> ``pothole``, positive -> ``bump``.
+5. **Size**: the deviation from the straight line through the side windows; its extreme is the
+   amplitude seen, its extent at a quarter of the extreme the length seen. Both are then corrected for
+   what the chain passes at the car's speed: the detector's template (a flat-topped pulse with cosine
+   edges, or a step) of a trial length through ``RoadChain.road_gain`` (and the moving average) is
+   measured the same way, the trial length adjusted until its measured length is the one seen; the
+   amplitude seen is divided by the template's measured amplitude, the centre moved by the template's
+   shift (the chain's delay).
+
+Streaming: every quantity is a function of the profile at fixed grid indices from the trip start
+(blocks of ``BLOCK_M``), so the cut into chunks changes nothing but float rounding. Memory is
+bounded: the grid points from the oldest block still undecided less the context, the residuals and
+block medians still needed. An event is complete ``(K_BLOCKS + 2) x BLOCK_M + context`` (about
+80 m) after its position. :meth:`EventDetector.state_arrays` and :meth:`EventDetector.from_state`
+carry it in the trip state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["EVENT_KINDS", "RoadEvent", "severity", "EventDetector", "detect_profile_events", "THRESHOLD",
+           "FLOOR_M", "SEVERITY_LOW_BELOW_M", "SEVERITY_HIGH_ABOVE_M"]
+
+EVENT_KINDS = ("pothole", "bump", "joint")
+#: Severity bands of the contract: "low" below 25 mm, "medium" 25-50 mm, "high" above 50 mm. [m]
+SEVERITY_LOW_BELOW_M = 0.025
+SEVERITY_HIGH_ABOVE_M = 0.050
+
+#: Detection threshold on the score (robust standard deviations of the local residual). [-]
+THRESHOLD = 6.0
+#: Smallest residual an event can have: below it the scale floor applies (sensor noise on smooth roads). [m]
+FLOOR_M = 0.006
+#: Pulse scales (centre window lengths). [m]
+SCALES_M = (0.4, 0.8, 1.6, 3.2)
+#: Step statistic: gap each side of the step and window length. [m]
+STEP_GAP_M, STEP_SIDE_M = 0.25, 1.5
+#: Half-width of the pulse-or-step fit, and how much better (residual ratio) a step must fit to be a joint. [m], [-]
+STEP_FIT_M, STEP_RSS_RATIO = 3.0, 0.8
+#: Blocks for the local scale, and how many each side enter a block's scale. [m], [-]
+BLOCK_M = 10.0
+K_BLOCKS = 5
+#: Half-width of the local-maximum test. [m]
+PEAK_HALF_M = 2.5
+#: Level (of the extreme) at which a pulse's extent is read. [-]
+EXTENT_LEVEL = 0.25
+#: Points in the template used for the chain correction (at the grid spacing). [-]
+_TEMPLATE_POINTS = 2048
+#: Smallest share of the template's amplitude the chain may pass before the correction is capped. [-]
+_MIN_GAIN = 0.2
+
+_KIND_CODE = {k: i for i, k in enumerate(EVENT_KINDS)}
+
+
+def severity(amplitude_m: float) -> str:
+    """``"low"`` below 25 mm, ``"medium"`` from 25 to 50 mm, ``"high"`` above 50 mm (the contract's table)."""
+    if amplitude_m < SEVERITY_LOW_BELOW_M:
+        return "low"
+    return "medium" if amplitude_m <= SEVERITY_HIGH_ABOVE_M else "high"
+
+
+@dataclass(frozen=True)
+class RoadEvent:
+    """One road event detected in one pass (one corner of one trip)."""
+
+    kind: str
+    distance_m: float
+    center_time_s: float
+    lat: float | None
+    lon: float | None
+    heading_deg: float | None
+    amplitude_m: float
+    length_m: float
+    speed_mps: float
+    score: float
+
+    def to_dict(self) -> dict:
+        def f(x):
+            return None if x is None or not math.isfinite(x) else float(x)
+        return {"kind": self.kind, "distance_m": f(self.distance_m), "center_time_s": f(self.center_time_s),
+                "lat": f(self.lat), "lon": f(self.lon), "heading_deg": f(self.heading_deg),
+                "amplitude_m": f(self.amplitude_m), "length_m": f(self.length_m), "speed_mps": f(self.speed_mps),
+                "score": f(self.score)}
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    """The statistics' windows in grid points, from the spacing."""
+
+    dx: float
+    pulses: tuple[tuple[int, int, int], ...]  # (centre c, gap g, side s) per pulse scale
+    step: tuple[int, int]  # (gap, side)
+    ctx: int  # reach of the widest statistic each side
+    block: int
+    peak_half: int
+
+    @classmethod
+    def of(cls, dx: float) -> _Geometry:
+        def pts(m):
+            return max(1, int(round(m / dx)))
+        pulses = tuple((pts(L), pts(0.25 * L), pts(max(L, 1.0))) for L in SCALES_M)
+        step = (pts(STEP_GAP_M), pts(STEP_SIDE_M))
+        reach = max(max(c // 2 + c % 2 + g + s for c, g, s in pulses), step[0] + 2 * step[1])
+        return cls(dx, pulses, step, reach + 2, pts(BLOCK_M), pts(PEAK_HALF_M))
+
+    @property
+    def n_stats(self) -> int:
+        return len(self.pulses) + 1
+
+
+def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int) -> np.ndarray:
+    """Residuals, shape (n_stats, count), at local indices ``first .. first + count`` of ``z``.
+
+    ``z`` must reach ``geo.ctx`` points past both ends (NaN where there is no profile); a window holding
+    a NaN gives NaN.
+    """
+    bad = ~np.isfinite(z)
+    cs = np.concatenate(([0.0], np.cumsum(np.where(bad, 0.0, z))))
+    cb = np.concatenate(([0], np.cumsum(bad)))
+    p = np.arange(first, first + count)
+
+    def mean(a: int, n: int) -> np.ndarray:
+        lo, hi = p + a, p + a + n
+        m = (cs[hi] - cs[lo]) / n
+        return np.where(cb[hi] > cb[lo], np.nan, m)
+
+    out = np.empty((geo.n_stats, count))
+    for j, (c, g, s) in enumerate(geo.pulses):
+        a = -(c // 2)
+        out[j] = mean(a, c) - 0.5 * (mean(a - g - s, s) + mean(a + c + g, s))
+    g, s = geo.step
+    r1, l1 = mean(g, s), mean(-g - s, s)
+    r2, l2 = mean(g + s, s), mean(-g - 2 * s, s)
+    slope = ((r2 - r1) + (l1 - l2)) / (2.0 * s)
+    out[-1] = (r1 - l1) - slope * (2 * g + s)
+    return out
+
+
+def _nanmedian(a: np.ndarray) -> np.ndarray:
+    """Median over the last axis, ignoring NaN (NaN where none is finite): a sort and a gather, as
+    ``np.nanmedian`` gives it, several times faster for many short rows."""
+    srt = np.sort(a, axis=-1)  # NaN sort last
+    count = np.isfinite(a).sum(axis=-1)
+    lo = np.clip((count - 1) // 2, 0, None)[..., None]
+    hi = np.clip(count // 2, 0, a.shape[-1] - 1)[..., None]
+    med = 0.5 * (np.take_along_axis(srt, lo, -1) + np.take_along_axis(srt, hi, -1))[..., 0]
+    return np.where(count > 0, med, np.nan)
+
+
+def _block_medians(r: np.ndarray, block: int) -> np.ndarray:
+    """Median ``|r|`` per block, shape (blocks, n_stats); NaN for a block less than half valid."""
+    n_stats, n = r.shape
+    a = np.abs(r).reshape(n_stats, n // block, block)
+    med = _nanmedian(a)
+    med[np.isfinite(a).sum(axis=2) < block // 2] = np.nan
+    return med.T
+
+
+def _scales(med: np.ndarray) -> np.ndarray:
+    """Local scale per block from the block medians (rows: blocks, +-K_BLOCKS around each). Shape like med,
+    less 2 K_BLOCKS rows."""
+    view = np.lib.stride_tricks.sliding_window_view(med, 2 * K_BLOCKS + 1, axis=0)
+    return 1.4826 * _nanmedian(view)
+
+
+# --------------------------------------------------------------------------- sizing
+
+
+def _tukey(n_pts: int, length_pts: float) -> np.ndarray:
+    """The detector's pulse template: flat top, cosine edges an eighth of the length each, centred."""
+    u = np.abs(np.arange(n_pts) - n_pts // 2) / max(length_pts, 1e-9) * 2.0  # 1 at the pulse's edge
+    edge = 0.25
+    y = np.where(u <= 1.0 - edge, 1.0, 0.5 * (1.0 + np.cos(np.pi * (u - (1.0 - edge)) / edge)))
+    return np.where(u >= 1.0, 0.0, y)
+
+
+def _measure_pulse(dev: np.ndarray, m: int) -> tuple[float, int, int]:
+    """(extreme, first, last) of the pulse around index ``m`` of a deviation (its sign at ``m``)."""
+    peak = dev[m]
+    level = EXTENT_LEVEL * abs(peak)
+    sgn = 1.0 if peak >= 0 else -1.0
+    s = sgn * dev
+    lo = m
+    while lo > 0 and s[lo - 1] >= level:
+        lo -= 1
+    hi = m
+    while hi < dev.size - 1 and s[hi + 1] >= level:
+        hi += 1
+    return float(peak), lo, hi
+
+
+class _ChainResponse:
+    """The chain's response (road -> rebuilt profile on the grid) to the detector's templates."""
+
+    def __init__(self, chain, force_measured: bool, spacing_m: float, taps: int):
+        self.chain, self.force_measured, self.dx, self.taps = chain, force_measured, spacing_m, taps
+        self.n_cyc = np.fft.rfftfreq(_TEMPLATE_POINTS, spacing_m)
+        x = np.pi * self.n_cyc * spacing_m
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ma = np.where(x == 0.0, 1.0, np.sin(taps * x) / (taps * np.sin(x)))
+        # the causal moving average delays by (taps - 1) / 2 points
+        self.ma = ma * np.exp(-1j * 2.0 * x * (taps - 1) / 2.0) if taps > 1 else np.ones_like(x, dtype=complex)
+        self._gain: dict[float, np.ndarray] = {}
+
+    def gain(self, speed_mps: float) -> np.ndarray:
+        v = round(float(speed_mps), 1)  # 0.1 m/s steps: the response changes little within one
+        g = self._gain.get(v)
+        if g is None:
+            if chain := self.chain:
+                f = self.n_cyc * v
+                nyq = 0.5 * chain.sample_rate_hz
+                h = np.zeros(f.size, dtype=complex)
+                inside = f < nyq
+                h[inside] = chain.road_gain(f[inside], force_measured=self.force_measured)
+            else:  # a measured profile: no chain
+                h = np.ones(self.n_cyc.size, dtype=complex)
+            g = h * self.ma
+            if len(self._gain) > 256:
+                self._gain.clear()
+            self._gain[v] = g
+        return g
+
+    def through(self, template: np.ndarray, speed_mps: float) -> np.ndarray:
+        return np.fft.irfft(np.fft.rfft(template) * self.gain(speed_mps), n=template.size)
+
+
+def _size_pulse(resp: _ChainResponse, speed_mps: float, amp_seen: float, len_seen_pts: float,
+                centre_seen: float) -> tuple[float, float, float]:
+    """(amplitude, length_pts, centre) corrected for the chain at ``speed_mps``."""
+    n = _TEMPLATE_POINTS
+    mid = n // 2
+    trial = max(len_seen_pts, 2.0)
+    gain, shift = 1.0, 0.0
+    for _ in range(4):
+        y = resp.through(_tukey(n, trial), speed_mps)
+        m = int(np.argmax(y))
+        peak, lo, hi = _measure_pulse(y, m)
+        measured = hi - lo + 1
+        gain, shift = max(peak, _MIN_GAIN), 0.5 * (lo + hi) - mid
+        if measured <= 0:
+            break
+        trial = float(np.clip(trial * len_seen_pts / measured, 1.0, 0.8 * n / 4))
+    return abs(amp_seen) / gain, trial, centre_seen - shift
+
+
+def _size_step(resp: _ChainResponse, geo: _Geometry, speed_mps: float, amp_seen: float,
+               centre_seen: float) -> tuple[float, float]:
+    """(amplitude, centre) of a step, corrected for the chain: the step statistic of a unit step through it."""
+    n = _TEMPLATE_POINTS
+    mid = n // 2
+    # a unit step, made periodic for the FFT by stepping back far away (beyond any statistic's reach)
+    x = np.arange(n)
+    template = ((x >= mid) & (x < mid + n // 4)).astype(float) - 0.0
+    y = resp.through(template, speed_mps)
+    lo, hi = mid - n // 8, mid + n // 8
+    stat = _stats(y, geo, lo, hi - lo)[-1]
+    k = int(np.argmax(stat))
+    return abs(amp_seen) / max(float(stat[k]), _MIN_GAIN), centre_seen - (lo + k - mid)
+
+
+def _step_fit(z: np.ndarray, reach: int, lo: int, hi: int, geo: _Geometry) -> tuple[int | None, float | None]:
+    """Whether a step fits the profile around a candidate better than a pulse does.
+
+    Over +-3 m (``STEP_FIT_M``) around the candidate, least squares of a line plus either the pulse's
+    extent ``[lo, hi]`` as a box, or a step at each point of that extent +-0.5 m. Returns (the best
+    step's index, its height) when the step's residual is below the box's, else ``(None, None)``.
+    """
+    w = int(round(STEP_FIT_M / geo.dx))
+    x = np.arange(reach - w, reach + w + 1)
+    y = z[x]
+    if not np.isfinite(y).all():
+        return None, None
+    xc = (x - reach) / w
+    box = ((x >= lo) & (x <= hi)).astype(float)
+    pad = int(round(0.5 / geo.dx))
+    at = np.arange(max(lo - pad, x[0] + 2), min(hi + pad, x[-1] - 2) + 1)
+    cols = np.vstack((box, (x[None, :] >= at[:, None]).astype(float)))  # the box, then each step
+    # least squares of y on [1, x, col] for every col at once: both projected off the line [1, x]
+    basis = np.linalg.qr(np.column_stack((np.ones_like(xc), xc)))[0]
+    y_off = y - basis @ (basis.T @ y)
+    c_off = cols - (cols @ basis) @ basis.T
+    cc = np.einsum("ij,ij->i", c_off, c_off)
+    cy = c_off @ y_off
+    ok = cc > 1e-12
+    heights = np.where(ok, cy / np.where(ok, cc, 1.0), 0.0)
+    rss = y_off @ y_off - heights * cy
+    if rss.size < 2 or not ok[0]:
+        return None, None
+    k = int(np.argmin(rss[1:])) + 1
+    if rss[k] < STEP_RSS_RATIO * rss[0]:
+        return int(at[k - 1]), float(heights[k])
+    return None, None
+
+
+# --------------------------------------------------------------------------- the detector
+
+
+class EventDetector:
+    """Streaming detector over the spatial grid of one trip (see the module's docstring).
+
+    ``chain``: the chain whose response corrects the sizes (None: a measured profile, no correction).
+    Feed the grid points in order (:meth:`feed`: profile, time, speed); GPS fixes ``(4, n)`` rows
+    ``t_s, lat, lon, heading_deg`` come with each call, for the events it completes.
+    """
+
+    def __init__(self, spacing_m: float, *, chain=None, force_measured: bool = False, moving_average_taps: int = 3):
+        self.geo = _Geometry.of(spacing_m)
+        self.spacing_m = float(spacing_m)
+        self._resp = _ChainResponse(chain, force_measured, spacing_m, moving_average_taps)
+        self.start = 0  # global grid index of the raw buffer's first point
+        self.z = np.empty(0)
+        self.t = np.empty(0)
+        self.v = np.empty(0)
+        self.next_stat_block = 0  # residuals and medians are known for blocks below
+        self.r = np.empty((self.geo.n_stats, 0))  # residuals from block r_block0
+        self.r_block0 = 0
+        self.med = np.empty((0, self.geo.n_stats))  # block medians from block r_block0 - med_lead
+        self.med_block0 = 0
+        self.next_decide = 0  # blocks below are decided
+        self.pending: list[RoadEvent] = []
+
+    @property
+    def end(self) -> int:
+        return self.start + self.z.size
+
+    def start_at(self, grid_index: int) -> None:
+        """Begin at ``grid_index`` (a trip continued from a state that had no detector): nothing before it."""
+        b = -(-grid_index // self.geo.block)
+        self.start = grid_index
+        self.next_stat_block = self.r_block0 = self.med_block0 = self.next_decide = b
+
+    def oldest_time_s(self) -> float | None:
+        """The time of the oldest grid point an undecided event may lie at (GPS older is not needed)."""
+        return float(self.t[0]) if self.t.size else None
+
+    def feed(self, z: np.ndarray, t: np.ndarray, v: np.ndarray, gps: np.ndarray | None = None) -> list[RoadEvent]:
+        """Append grid points; returns the events completed (also kept in :attr:`pending` until taken)."""
+        self.z = np.concatenate((self.z, z))
+        self.t = np.concatenate((self.t, t))
+        self.v = np.concatenate((self.v, v))
+        return self._advance(gps, final=False)
+
+    def finish(self, gps: np.ndarray | None = None) -> list[RoadEvent]:
+        """Decide every block left (the profile ends: no context beyond it)."""
+        return self._advance(gps, final=True)
+
+    def take(self) -> list[RoadEvent]:
+        out, self.pending = self.pending, []
+        return out
+
+    # -- internals -----------------------------------------------------------
+    def _raw(self, lo: int, hi: int) -> np.ndarray:
+        """Profile at global indices [lo, hi), NaN where not held (before the trip, beyond its end)."""
+        out = np.full(hi - lo, np.nan)
+        a, b = max(lo, self.start), min(hi, self.end)
+        if b > a:
+            out[a - lo:b - lo] = self.z[a - self.start:b - self.start]
+        return out
+
+    def _advance(self, gps, final: bool) -> list[RoadEvent]:
+        geo, B = self.geo, self.geo.block
+        # 1. residuals and block medians of the blocks whose context is in
+        if final:
+            last_block = -(-self.end // B)  # the block holding the last point, padded with NaN
+        else:
+            last_block = (self.end - geo.ctx) // B
+        if last_block > self.next_stat_block:
+            lo, hi = self.next_stat_block * B, last_block * B
+            r = _stats(self._raw(lo - geo.ctx, hi + geo.ctx), geo, geo.ctx, hi - lo)
+            self.r = np.hstack((self.r, r))
+            self.med = np.vstack((self.med, _block_medians(r, B)))
+            self.next_stat_block = last_block
+        # 2. decide the blocks whose neighbours' scales are known
+        # (a block's local-maximum test reads the next block's scores, whose scale needs K_BLOCKS beyond it)
+        decide_to = self.next_stat_block if final else self.next_stat_block - K_BLOCKS - 2
+        events: list[RoadEvent] = []
+        if decide_to > self.next_decide:
+            events = self._decide(self.next_decide, decide_to, gps, final)
+            self.next_decide = decide_to
+        # 3. forget what no later decision needs
+        keep_block = self.next_decide - 1
+        drop_r = keep_block * B - self.r_block0 * B
+        if drop_r > 0:
+            self.r = self.r[:, drop_r:]
+            self.r_block0 = keep_block
+        drop_m = (self.next_decide - 1 - K_BLOCKS) - self.med_block0
+        if drop_m > 0:
+            self.med = self.med[drop_m:]
+            self.med_block0 += drop_m
+        keep_raw = self.next_decide * B - geo.peak_half - 2 * geo.ctx
+        drop = keep_raw - self.start
+        if drop > 0:
+            self.z, self.t, self.v = self.z[drop:], self.t[drop:], self.v[drop:]
+            self.start = keep_raw
+        self.pending.extend(events)
+        return events
+
+    def _scores(self, b0: int, b1: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """Best score and its statistic over blocks [b0 - 1, b1 + 1) (clipped to the residuals known);
+        returns (score, stat index, global index of the first)."""
+        B = self.geo.block
+        lo_b, hi_b = max(b0 - 1, self.r_block0), min(b1 + 1, self.next_stat_block)
+        # scales: pad the medians with NaN rows so every block has +-K neighbours
+        pad = np.full((K_BLOCKS, self.geo.n_stats), np.nan)
+        med = np.vstack((pad, self.med, pad))
+        sc = _scales(med)  # row j: block med_block0 + j
+        sc = sc[lo_b - self.med_block0:hi_b - self.med_block0]
+        floor = FLOOR_M / THRESHOLD
+        sc = np.where(np.isfinite(sc), np.maximum(sc, floor), floor)
+        r = self.r[:, (lo_b - self.r_block0) * B:(hi_b - self.r_block0) * B]
+        score = np.abs(r) / np.repeat(sc.T, B, axis=1)
+        score = np.where(np.isfinite(score), score, 0.0)
+        best = np.argmax(score, axis=0)
+        return score[best, np.arange(best.size)], best, lo_b * B
+
+    def _decide(self, b0: int, b1: int, gps, final: bool) -> list[RoadEvent]:
+        geo, B = self.geo, self.geo.block
+        s, best, g0 = self._scores(b0, b1)
+        h = geo.peak_half
+        padded = np.concatenate((np.zeros(h), s, np.zeros(h)))
+        win = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)
+        lo, hi = b0 * B - g0, b1 * B - g0
+        cand = np.flatnonzero(s[lo:hi] >= THRESHOLD) + lo
+        out = []
+        for i in cand:
+            w = win[i]
+            if s[i] < w.max() or np.argmax(w) != h:  # not the local maximum (ties: the first wins)
+                continue
+            ev = self._event(g0 + int(i), int(best[i]), float(s[i]), gps)
+            if ev is not None:
+                out.append(ev)
+        out.sort(key=lambda e: e.distance_m)
+        return out
+
+    def _event(self, gi: int, stat: int, score: float, gps) -> RoadEvent | None:
+        geo = self.geo
+        B = geo.block
+        r = float(self.r[stat, gi - self.r_block0 * B])
+        reach = 2 * geo.ctx
+        z = self._raw(gi - reach, gi + reach + 1)
+        step_best = stat == len(geo.pulses)
+        c, g, s = geo.pulses[-1 if step_best else stat]
+        a = -(c // 2)
+        left = np.arange(reach + a - g - s, reach + a - g)
+        right = np.arange(reach + a + c + g, reach + a + c + g + s)
+        xs = np.concatenate((left, right))
+        zs = z[xs]
+        ok = np.isfinite(zs)
+        if ok.sum() < 4 or not np.isfinite(z[reach - geo.peak_half:reach + geo.peak_half]).all():
+            return None
+        coef = np.polyfit(xs[ok], zs[ok], 1)
+        dev = z - np.polyval(coef, np.arange(z.size))
+        smooth = np.convolve(np.where(np.isfinite(dev), dev, 0.0), np.ones(3) / 3.0, mode="same")
+        span = slice(reach + a - g, reach + a + c + g)  # the extreme inside the centre window and gaps
+        seg = smooth[span]
+        m = span.start + int(np.argmin(seg) if r < 0 else np.argmax(seg))
+        peak, lo, hi = _measure_pulse(smooth, m)
+        step_at, step_m = _step_fit(z, reach, lo, hi, geo)
+        if step_best or step_at is not None:  # a step explains the profile better than a pulse: a joint
+            kind = "joint"
+            at = float(reach if step_at is None else step_at)
+            seen = step_m if step_m is not None else r
+            amp, centre = _size_step(self._resp, geo, self._speed(gi), seen, gi - reach + at)
+            length = self.spacing_m
+        else:
+            kind = "pothole" if peak < 0 else "bump"
+            amp, length_pts, centre = _size_pulse(self._resp, self._speed(gi), peak, hi - lo + 1,
+                                                  gi - reach + 0.5 * (lo + hi))
+            length = length_pts * self.spacing_m
+        tc = self._at(self.t, centre)
+        lat = lon = hdg = None
+        if gps is not None and gps.shape[1] and math.isfinite(tc):
+            lat, lon = float(np.interp(tc, gps[0], gps[1])), float(np.interp(tc, gps[0], gps[2]))
+            if np.all(np.isfinite(gps[3])):
+                rad = np.deg2rad(gps[3])
+                hdg = float(np.rad2deg(np.arctan2(np.interp(tc, gps[0], np.sin(rad)),
+                                                  np.interp(tc, gps[0], np.cos(rad)))) % 360.0)
+        return RoadEvent(kind, centre * self.spacing_m, tc, lat, lon, hdg, float(amp), float(length),
+                         self._speed(gi), score)
+
+    def _speed(self, gi: int) -> float:
+        v = self._at(self.v, float(gi))
+        return v if math.isfinite(v) else float(np.nanmedian(self.v)) if self.v.size else 0.0
+
+    def _at(self, arr: np.ndarray, gi: float) -> float:
+        j = gi - self.start
+        if arr.size == 0:
+            return float("nan")
+        return float(np.interp(j, np.arange(arr.size), arr))
+
+    # -- state ---------------------------------------------------------------
+    def state_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """``(header fields, arrays)`` of the detector for the trip state."""
+        head = {"start": int(self.start), "next_stat_block": int(self.next_stat_block),
+                "r_block0": int(self.r_block0), "med_block0": int(self.med_block0),
+                "next_decide": int(self.next_decide)}
+        ev = self.pending
+        arrays = {"events.z_m": np.array(self.z, dtype=float), "events.t_s": np.array(self.t, dtype=float),
+                  "events.v_mps": np.array(self.v, dtype=float), "events.residual_m": np.array(self.r, dtype=float),
+                  "events.block_median_m": np.array(self.med, dtype=float),
+                  "events.pending_kind": np.array([_KIND_CODE[e.kind] for e in ev], dtype=np.int64),
+                  "events.pending": np.array([[e.distance_m, e.center_time_s, _nan(e.lat), _nan(e.lon),
+                                               _nan(e.heading_deg), e.amplitude_m, e.length_m, e.speed_mps, e.score]
+                                              for e in ev], dtype=float).reshape(len(ev), 9)}
+        return head, arrays
+
+    def load_state(self, head: dict, arrays: dict) -> None:
+        """Continue from :meth:`state_arrays` (validated by the caller's record reader)."""
+        for k in ("start", "next_stat_block", "r_block0", "med_block0", "next_decide"):
+            setattr(self, k, int(head[k]))
+        self.z, self.t, self.v = (np.array(arrays[f"events.{k}"], dtype=float) for k in ("z_m", "t_s", "v_mps"))
+        self.r = np.array(arrays["events.residual_m"], dtype=float).reshape(self.geo.n_stats, -1)
+        self.med = np.array(arrays["events.block_median_m"], dtype=float).reshape(-1, self.geo.n_stats)
+        kinds, rows = arrays["events.pending_kind"], np.asarray(arrays["events.pending"], dtype=float).reshape(-1, 9)
+        self.pending = [RoadEvent(EVENT_KINDS[int(k)], row[0], row[1], _none(row[2]), _none(row[3]), _none(row[4]),
+                                  row[5], row[6], row[7], row[8]) for k, row in zip(kinds, rows.tolist(), strict=True)]
+
+
+def _nan(x: float | None) -> float:
+    return float("nan") if x is None else float(x)
+
+
+def _none(x: float) -> float | None:
+    return None if not math.isfinite(x) else float(x)
+
+
+def detect_profile_events(distance_m: np.ndarray, elevation_m: np.ndarray, *, spacing_m: float = 0.05,
+                          speed_mps: float = 1.0) -> list[RoadEvent]:
+    """Events of a measured profile (no chain: nothing to correct), resampled to ``spacing_m``.
+
+    The same detector; ``center_time_s`` is ``distance / speed_mps`` (a profile has no time) and
+    ``speed_mps`` that nominal speed.
+    """
+    x = np.asarray(distance_m, dtype=float)
+    z = np.asarray(elevation_m, dtype=float)
+    grid = np.arange(0.0, x[-1] - x[0] + 1e-9, spacing_m)
+    zg = np.interp(grid + x[0], x, z)
+    det = EventDetector(spacing_m, chain=None, moving_average_taps=1)
+    det.feed(zg, grid / speed_mps, np.full(grid.size, float(speed_mps)))
+    det.finish()
+    events = det.take()
+    return [e if x[0] == 0 else RoadEvent(e.kind, e.distance_m + float(x[0]), e.center_time_s, e.lat, e.lon,
+                                          e.heading_deg, e.amplitude_m, e.length_m, e.speed_mps, e.score)
+            for e in events]

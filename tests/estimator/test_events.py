@@ -1,0 +1,138 @@
+"""Road events in the stream (estimator.events in TripProcessor): chunks, trip states, sizes, severity."""
+
+import math
+
+import numpy as np
+import pytest
+
+from estimator.events import EVENT_KINDS, RoadEvent, detect_profile_events, severity
+from estimator.trip import ProcessingConfig, TripProcessor
+from estimator.trip_state import STATE_VERSION
+from estimator.vehicle import THESIS_QUARTER_CAR as CAR
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.features import Feature, place_features
+from roadahead_sim.roads import iso8608_road
+
+FS = 500.0
+FEATURES = [Feature("pothole", 120.0, 0.05, 1.0), Feature("bump", 230.0, 0.07, 3.0, shape="trapezoid"),
+            Feature("joint", 330.0, 0.025), Feature("pothole", 420.0, 0.03, 0.6)]
+
+
+@pytest.fixture(scope="module")
+def drive():
+    rng = np.random.default_rng(11)
+    road, truth = place_features(iso8608_road("B", length_m=620.0, rng=rng), FEATURES)
+    return simulate_drive(CAR, road, speed_mps=15.0, sample_rate_hz=FS, rng=rng, duration_s=38.0), truth
+
+
+def _inputs(d, sl):
+    lo, hi = (sl.start or 0) / FS, (d.n_samples if sl.stop is None else sl.stop) / FS
+    g = (d.gps.t_s >= lo) & (d.gps.t_s < hi)
+    return {"sprung_accel_mps2": d.sprung_accel_mps2[sl], "deflection_m": d.deflection_m[sl],
+            "speed_mps": d.measured_speed_mps[sl], "damper_current_a": d.damper_current_a[sl],
+            "lat": d.gps.lat[g], "lon": d.gps.lon[g], "heading_deg": d.gps.heading_deg[g], "gps_time_s": d.gps.t_s[g]}
+
+
+def _run(d, chunk_s: float | None):
+    tp = TripProcessor(CAR, FS)
+    n = d.n_samples if chunk_s is None else int(round(chunk_s * FS))
+    taken: list[RoadEvent] = []
+    for i in range(0, d.n_samples, n):
+        sl = slice(i, i + n)
+        tp.feed(**_inputs(d, sl))
+        got = tp.take_events()
+        assert [e.distance_m for e in got] == sorted(e.distance_m for e in got)
+        taken += got
+    res = tp.finish()
+    taken += tp.take_events()
+    assert [e.to_dict() for e in taken] == [e.to_dict() for e in res.events]
+    return res.events
+
+
+def _same(a, b):
+    assert [e.kind for e in a] == [e.kind for e in b]
+    for x, y in zip(a, b, strict=True):
+        for k, v in x.to_dict().items():
+            w = y.to_dict()[k]
+            assert (v == w) if isinstance(v, str) or v is None else v == pytest.approx(w, rel=1e-9, abs=1e-12), k
+
+
+def test_the_features_are_found_sized_and_placed(drive):
+    d, truth = drive
+    events = _run(d, None)
+    x0 = d.distance_m[0]
+    assert len(events) == len(truth)
+    for e, t in zip(events, truth, strict=True):
+        assert e.kind == t.kind
+        assert abs(e.distance_m + x0 - t.center_m) < 0.5
+        assert abs(e.amplitude_m - t.effective_amplitude_m) < 0.35 * t.effective_amplitude_m
+        assert e.lat is not None and e.lon is not None and e.heading_deg is not None and e.score >= 6.0
+        assert e.speed_mps == pytest.approx(15.0, abs=0.3)
+        assert abs(e.center_time_s - (t.center_m - x0) / 15.0) < 0.1
+        assert set(e.to_dict()) == {"kind", "distance_m", "center_time_s", "lat", "lon", "heading_deg",
+                                    "amplitude_m", "length_m", "speed_mps", "score"}
+    pulses = [(e, t) for e, t in zip(events, truth, strict=True) if t.kind != "joint"]
+    assert all(abs(e.length_m - t.length_m) < 0.5 * t.length_m + 0.2 for e, t in pulses)
+
+
+def test_chunk_lengths_do_not_change_the_events(drive):
+    d, _ = drive
+    whole = _run(d, None)
+    assert len(whole) >= 3
+    _same(_run(d, 0.37), whole)
+    _same(_run(d, 10.0), whole)
+
+
+def test_events_carry_across_trip_states(drive):
+    d, _ = drive
+    whole = _run(d, None)
+    tp = TripProcessor(CAR, FS)
+    cut = int(16.3 * FS)  # mid-trip: after the first feature, events pending and undecided
+    tp.feed(**_inputs(d, slice(0, cut)))
+    header, arrays = tp.to_state()
+    assert header["version"] == STATE_VERSION == 2 and "events" in header
+    tp2 = TripProcessor.from_state(header, arrays, car=CAR)
+    tp2.feed(**_inputs(d, slice(cut, None)))
+    tp2.finish()
+    _same(tp2.take_events(), whole)  # the pending ones came across untaken, the rest after
+
+
+def test_a_version_1_state_still_loads_and_detects_from_its_tail(drive):
+    d, truth = drive
+    tp = TripProcessor(CAR, FS)
+    cut = int(20.0 * FS)
+    tp.feed(**_inputs(d, slice(0, cut)))
+    header, arrays = tp.to_state()
+    old_header = {k: v for k, v in header.items() if k != "events"}
+    old_header["version"] = 1
+    old_header["config"] = {k: v for k, v in header["config"].items() if k != "events"}
+    old_arrays = {k: v for k, v in arrays.items() if not k.startswith("events.")}
+    tp1 = TripProcessor.from_state(old_header, old_arrays, car=CAR)
+    tp1.feed(**_inputs(d, slice(cut, None)))
+    res = tp1.finish()
+    later = [t for t in truth if t.center_m - d.distance_m[0] > tp._buf_start * 0.05 + 10.0]
+    assert [e.kind for e in res.events][-len(later):] == [t.kind for t in later]
+    assert all(e.distance_m >= tp._buf_start * 0.05 for e in res.events)
+
+
+def test_no_events_without_the_stage_and_severity_bands(drive):
+    d, _ = drive
+    tp = TripProcessor(CAR, FS, ProcessingConfig(events=False))
+    tp.feed(**_inputs(d, slice(None)))
+    assert tp.finish().events == [] and tp.take_events() == [] and "events" not in tp.to_state()[0]
+    assert [severity(a) for a in (0.01, 0.0249, 0.025, 0.05, 0.0501)] == ["low", "low", "medium", "medium", "high"]
+    assert EVENT_KINDS == ("pothole", "bump", "joint")
+    ev = RoadEvent("bump", 1.0, float("nan"), None, None, None, 0.02, 0.5, 10.0, 7.0)
+    assert ev.to_dict()["center_time_s"] is None
+
+
+def test_profile_events_without_a_chain():
+    x = np.arange(0.0, 300.0, 0.01)
+    rough = iso8608_road("A", length_m=300.0, rng=4)
+    road, truth = place_features(rough, [Feature("pothole", 100.0, 0.04, 0.8), Feature("bump", 200.0, 0.05, 2.0)],
+                                 tyre_radius_m=None)
+    events = detect_profile_events(road.distance_m, road.elevation_m)
+    assert [e.kind for e in events] == ["pothole", "bump"]
+    for e, t in zip(events, truth, strict=True):
+        assert abs(e.distance_m - t.center_m) < 0.2 and abs(e.amplitude_m - t.amplitude_m) < 0.2 * t.amplitude_m
+    assert detect_profile_events(x, np.zeros_like(x)) == [] and math.isfinite(events[0].score)
