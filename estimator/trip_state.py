@@ -57,7 +57,8 @@ from .vehicle import DamperMap, QuarterCar, VehicleModelError
 if TYPE_CHECKING:  # trip imports this module lazily
     from .trip import TripProcessor
 
-__all__ = ["READ_VERSIONS", "STATE_FORMAT", "STATE_VERSION", "TripStateError", "processor_from_state", "processor_state"]
+__all__ = ["READ_VERSIONS", "STATE_FORMAT", "STATE_VERSION", "TripStateError", "processor_from_state",
+           "processor_state"]
 
 STATE_FORMAT = "roadahead.trip_state"
 #: The record version this code writes; it reads this one and the older ones in ``READ_VERSIONS``.
