@@ -225,9 +225,30 @@ def _summary(result: dict, info: dict) -> str:
                          f"{_fmt(w['mean_speed_mps'], '.1f'):>8}")
         if len(shown) < len(wins):
             lines.append(f"  ... {len(wins) - len(shown)} more (use --json for all)")
+    lines.extend(_events_table(result.get("events", [])))
     s = result["seconds"]
     lines.append("timings             " + ", ".join(f"{k.replace('_', ' ')} {v:.2f} s" for k, v in s.items()))
     return "\n".join(lines)
+
+
+def _events_out(events) -> list[dict]:
+    """Road events as the JSON lists them: ``RoadEvent.to_dict()`` plus ``severity``."""
+    from estimator.events import severity
+
+    return [dict(e.to_dict(), severity=severity(e.amplitude_m)) for e in events]
+
+
+def _events_table(events: list[dict]) -> list[str]:
+    """A short table of road events (at most 25 rows) for the text output."""
+    if not events:
+        return ["road events         none"]
+    lines = [f"road events         {len(events)}", "   at m     kind      amplitude mm  length m  severity  score"]
+    for e in events[:25]:
+        lines.append(f"  {e['distance_m']:>7.1f}  {e['kind']:<8}  {e['amplitude_m'] * 1e3:>12.1f}  "
+                     f"{e['length_m']:>8.2f}  {e['severity']:<8}  {e['score']:>5.1f}")
+    if len(events) > 25:
+        lines.append(f"  ... {len(events) - 25} more (use --json for all)")
+    return lines
 
 
 @guard
@@ -288,6 +309,7 @@ def process(
                                                progress=_show_progress(progress, drive.duration_s),
                                                design_cache=design_cache)
     out = result.to_dict()
+    out["events"] = _events_out(result.events)
     if not as_json:  # dump_json writes numpy values and non-finite floats itself, as clean would
         out = clean(out)
     out["seconds"]["wall"] = time.perf_counter() - t0
@@ -395,8 +417,13 @@ def _analyze_profile(path: Path, elevation_unit: str, segment_m: float | None,
                       "gd_m3": float(b.gd_m3) if np.isfinite(b.gd_m3) else None,
                       "iso_class": b.iso_class, "complete": b.complete, "n_bins": b.n_bins}
                      for b in iso8608.octave_bands(n, gd, band=(lo, hi))]
+    from estimator.events import detect_profile_events
+
+    # localized roughness: the detector on the profile itself; a profile has no chain, so no chain correction
+    events = _events_out(detect_profile_events(xu, yu))
     return {"path": str(path), "points": int(x.size), "length_m": length, "spacing_m": dx,
             "elevation_unit": elevation_unit, "iri_m_per_km": iri, "iso8608": iso, "octave_bands": bands,
+            "events": events, "events_note": "detected on the profile itself (no chain correction)",
             "warnings": warnings}
 
 
@@ -419,6 +446,8 @@ def _profile_summary(r: dict) -> str:
                 continue
             lines.append(f"                    {b['n_c_cycles_per_m']:<12g}   {b['gd_m3']:.3e}   {b['iso_class']}"
                          f"{'' if b['complete'] else '  (partly covered)'}")
+    lines.extend(_events_table(r["events"]))
+    lines.append("                    (events on the profile itself: no chain correction)")
     return "\n".join(lines)
 
 
