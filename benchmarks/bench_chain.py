@@ -144,7 +144,7 @@ def chunks(n: int, step: int):
 
 
 # ----------------------------------------------------------------------------- measurements
-def whole_chain(car, fs, chain, x, chunk, repeats):
+def whole_chain(car, fs, chain, x, chunk, repeats, config=None):
     from estimator.trip import TripProcessor
 
     n = x["deflection_m"].size
@@ -152,7 +152,7 @@ def whole_chain(car, fs, chain, x, chunk, repeats):
     for _ in range(repeats):
         c0 = time.process_time()
         t0 = time.perf_counter()
-        tp = TripProcessor(car, fs, chain=chain)
+        tp = TripProcessor(car, fs, config, chain=chain)
         t_init = time.perf_counter() - t0
         for sl in chunks(n, chunk):
             tp.feed(sprung_accel_mps2=x["sprung_accel_mps2"][sl], deflection_m=x["deflection_m"][sl],
@@ -438,6 +438,9 @@ def main(argv=None) -> int:
               damper_current_a=x["damper_current_a"][:chunk])  # warm-up (lazy imports)
     (t_whole, t_init, secs, res), whole_times = whole_chain(car, fs, chain, x, chunk, args.repeats)
     whole_rate = n / t_whole
+    from estimator.trip import ProcessingConfig
+
+    (t_no_events, _i, _s, _r), _t = whole_chain(car, fs, chain, x, chunk, args.repeats, ProcessingConfig(events=False))
     nw = len(res.windows)
     fit = res.fit
     # ---- filter stage
@@ -463,6 +466,10 @@ def main(argv=None) -> int:
           f"{msps(n, secs['spatial']):.2f}", "")
     t.add(f"  of it: seconds['spectrum'] (windows + finish: {nw}, {secs['spectrum'] / max(nw, 1) * 1e6:.0f} us each)",
           fmt_s(secs["spectrum"]), f"{msps(n, secs['spectrum']):.2f}", "")
+    t.add(f"  of it: seconds['events'] (road events: {len(res.events)} found)", fmt_s(secs.get("events", 0.0)),
+          f"{msps(n, secs.get('events', 0.0)):.2f}", f"{secs.get('events', 0.0) / t_whole:.1%} of the whole")
+    t.add("whole chain without events (ProcessingConfig(events=False))", fmt_s(t_no_events),
+          f"{msps(n, t_no_events):.2f}", f"with: +{t_whole / t_no_events - 1.0:.1%}")
     t.add("filter stage alone: RoadChain.run in chunks", fmt_s(t_filter), f"{filter_rate / 1e6:.2f}",
           f"{filter_rate / dl_chain_rate:.0f}")
     t.add("  deflection velocity (1 SOS)", fmt_s(tv), f"{msps(n, tv):.1f}", "")

@@ -58,9 +58,14 @@ SCALES_M = (0.4, 0.8, 1.6, 3.2)
 STEP_GAP_M, STEP_SIDE_M = 0.25, 1.5
 #: Half-width of the pulse-or-step fit, and how much better (residual ratio) a step must fit to be a joint. [m], [-]
 STEP_FIT_M, STEP_RSS_RATIO = 3.0, 0.8
+#: The statistics are evaluated at every STAT_STEP-th grid point (0.1 m at 5 cm): the shortest window
+#: is 0.4 m, so the peak loses little; an event's size and place are read at full resolution. [-]
+STAT_STEP = 2
 #: Blocks for the local scale, and how many each side enter a block's scale. [m], [-]
 BLOCK_M = 10.0
 K_BLOCKS = 5
+#: A Gaussian's standard deviation over its mean absolute value, sqrt(pi / 2). [-]
+MEAN_ABS_TO_SIGMA = math.sqrt(math.pi / 2.0)
 #: Half-width of the local-maximum test. [m]
 PEAK_HALF_M = 2.5
 #: Level (of the extreme) at which a pulse's extent is read. [-]
@@ -117,6 +122,7 @@ class _Geometry:
     ctx: int  # reach of the widest statistic each side
     block: int
     peak_half: int
+    taps: tuple = ()
 
     @classmethod
     def of(cls, dx: float) -> _Geometry:
@@ -125,38 +131,89 @@ class _Geometry:
         pulses = tuple((pts(L), pts(0.25 * L), pts(max(L, 1.0))) for L in SCALES_M)
         step = (pts(STEP_GAP_M), pts(STEP_SIDE_M))
         reach = max(max(c // 2 + c % 2 + g + s for c, g, s in pulses), step[0] + 2 * step[1])
-        return cls(dx, pulses, step, reach + 2, pts(BLOCK_M), pts(PEAK_HALF_M))
+        geo = cls(dx, pulses, step, reach + 2, pts(BLOCK_M), pts(PEAK_HALF_M))
+        return cls(dx, pulses, step, reach + 2, pts(BLOCK_M), pts(PEAK_HALF_M), tuple(_stat_taps(geo)))
 
     @property
     def n_stats(self) -> int:
         return len(self.pulses) + 1
 
 
-def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int) -> np.ndarray:
-    """Residuals, shape (n_stats, count), at local indices ``first .. first + count`` of ``z``.
+def _stat_taps(geo: _Geometry) -> list[dict[int, float]]:
+    """Each statistic as weights on the profile's running sum ``cs`` at offsets from the point.
 
-    ``z`` must reach ``geo.ctx`` points past both ends (NaN where there is no profile); a window holding
-    a NaN gives NaN.
+    A window mean over ``[p + a, p + a + n)`` is ``(cs[p + a + n] - cs[p + a]) / n``, so every statistic
+    (a combination of window means) is a combination of a few shifted running sums: one multiply-add
+    per offset over contiguous slices, no gathers.
     """
-    bad = ~np.isfinite(z)
-    cs = np.concatenate(([0.0], np.cumsum(np.where(bad, 0.0, z))))
-    cb = np.concatenate(([0], np.cumsum(bad)))
-    p = np.arange(first, first + count)
+    def add(taps, a, n, w):
+        taps[a + n] = taps.get(a + n, 0.0) + w / n
+        taps[a] = taps.get(a, 0.0) - w / n
 
-    def mean(a: int, n: int) -> np.ndarray:
-        lo, hi = p + a, p + a + n
-        m = (cs[hi] - cs[lo]) / n
-        return np.where(cb[hi] > cb[lo], np.nan, m)
+    out = []
+    for c, g, s in geo.pulses:
+        a = -(c // 2)
+        taps: dict[int, float] = {}
+        add(taps, a, c, 1.0)
+        add(taps, a - g - s, s, -0.5)
+        add(taps, a + c + g, s, -0.5)
+        out.append(taps)
+    g, s = geo.step
+    k = (2 * g + s) / (2.0 * s)  # the slope's weight: slope * (2 g + s) with slope = (...) / (2 s)
+    taps = {}
+    add(taps, g, s, 1.0 + k)  # r1 (1 + k), l1 -(1 + k), r2 -k, l2 +k
+    add(taps, -g - s, s, -(1.0 + k))
+    add(taps, g + s, s, -k)
+    add(taps, -g - 2 * s, s, k)
+    out.append(taps)
+    return out
 
-    out = np.empty((geo.n_stats, count))
+
+def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1) -> np.ndarray:
+    """Residuals, shape (n_stats, count // step), at every ``step``-th local index from ``first`` on, below
+    ``first + count``, of ``z``.
+
+    ``z`` must reach ``geo.ctx`` points past both ends (NaN where there is no profile); a statistic
+    whose windows hold a NaN is NaN. Window sums from one running sum: ``sum(z[p + a : p + a + n]) =
+    cs[p + a + n] - cs[p + a]``, one array per window length, read as contiguous slices; each statistic
+    is then a few multiply-adds of those slices (the weights of :func:`_stat_taps`, grouped).
+    """
+    finite = np.isfinite(z)
+    all_finite = bool(finite.all())
+    cs = np.empty(z.size + 1)
+    cs[0] = 0.0
+    np.cumsum(z if all_finite else np.where(finite, z, 0.0), out=cs[1:])
+    sums: dict[int, np.ndarray] = {}
+
+    def wsum(a: int, n: int) -> np.ndarray:  # sum over [p + a, p + a + n) for p in first .. first + count
+        m = sums.get(n)
+        if m is None:
+            m = sums[n] = cs[n:] - cs[:-n]  # m[q] = sum z[q : q + n]
+        return m[first + a:first + a + count:step]
+
+    n_out = len(range(0, count, step))
+    out = np.empty((geo.n_stats, n_out))
+    tmp = np.empty(n_out)
     for j, (c, g, s) in enumerate(geo.pulses):
         a = -(c // 2)
-        out[j] = mean(a, c) - 0.5 * (mean(a - g - s, s) + mean(a + c + g, s))
+        row = out[j]
+        np.add(wsum(a - g - s, s), wsum(a + c + g, s), out=tmp)
+        tmp *= -0.5 / s
+        np.multiply(wsum(a, c), 1.0 / c, out=row)
+        row += tmp
     g, s = geo.step
-    r1, l1 = mean(g, s), mean(-g - s, s)
-    r2, l2 = mean(g + s, s), mean(-g - 2 * s, s)
-    slope = ((r2 - r1) + (l1 - l2)) / (2.0 * s)
-    out[-1] = (r1 - l1) - slope * (2 * g + s)
+    k = (2 * g + s) / (2.0 * s)  # the slope's weight: slope * (2 g + s) with slope = (...) / (2 s)
+    row = out[-1]
+    np.subtract(wsum(g, s), wsum(-g - s, s), out=row)  # r1 - l1
+    np.subtract(wsum(g + s, s), wsum(-g - 2 * s, s), out=tmp)  # r2 - l2
+    row *= (1.0 + k) / s
+    tmp *= k / s
+    row -= tmp
+    if not all_finite:
+        cb = np.concatenate(([0], np.cumsum(~finite)))
+        for j, taps in enumerate(geo.taps):
+            lo, hi = min(taps), max(taps)
+            out[j, cb[first + hi:first + hi + count:step] > cb[first + lo:first + lo + count:step]] = np.nan
     return out
 
 
@@ -172,19 +229,29 @@ def _nanmedian(a: np.ndarray) -> np.ndarray:
 
 
 def _block_medians(r: np.ndarray, block: int) -> np.ndarray:
-    """Median ``|r|`` per block, shape (blocks, n_stats); NaN for a block less than half valid."""
+    """Mean ``|r|`` per block, shape (blocks, n_stats); NaN for a block less than half valid.
+
+    (A mean, not a median, inside a block: one pass. The robustness is in :func:`_scales`, the median
+    over 11 blocks, which a feature's block or a few cannot move.)
+    """
     n_stats, n = r.shape
-    a = np.abs(r).reshape(n_stats, n // block, block)
-    med = _nanmedian(a)
-    med[np.isfinite(a).sum(axis=2) < block // 2] = np.nan
-    return med.T
+    a = r.reshape(n_stats, n // block, block)  # already |r|
+    finite = np.isfinite(a)
+    if finite.all():
+        mean = a.mean(axis=2)
+    else:
+        count = finite.sum(axis=2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(finite, a, 0.0).sum(axis=2) / count
+        mean[count < block // 2] = np.nan
+    return mean.T
 
 
 def _scales(med: np.ndarray) -> np.ndarray:
     """Local scale per block from the block medians (rows: blocks, +-K_BLOCKS around each). Shape like med,
     less 2 K_BLOCKS rows."""
     view = np.lib.stride_tricks.sliding_window_view(med, 2 * K_BLOCKS + 1, axis=0)
-    return 1.4826 * _nanmedian(view)
+    return MEAN_ABS_TO_SIGMA * _nanmedian(view)
 
 
 # --------------------------------------------------------------------------- sizing
@@ -230,12 +297,12 @@ class _ChainResponse:
         v = round(float(speed_mps), 1)  # 0.1 m/s steps: the response changes little within one
         g = self._gain.get(v)
         if g is None:
-            if chain := self.chain:
+            if self.chain is not None:
+                f_tab, h_tab = self._table()
                 f = self.n_cyc * v
-                nyq = 0.5 * chain.sample_rate_hz
                 h = np.zeros(f.size, dtype=complex)
-                inside = f < nyq
-                h[inside] = chain.road_gain(f[inside], force_measured=self.force_measured)
+                inside = f < f_tab[-1]
+                h[inside] = np.interp(f[inside], f_tab, h_tab.real) + 1j * np.interp(f[inside], f_tab, h_tab.imag)
             else:  # a measured profile: no chain
                 h = np.ones(self.n_cyc.size, dtype=complex)
             g = h * self.ma
@@ -243,6 +310,17 @@ class _ChainResponse:
                 self._gain.clear()
             self._gain[v] = g
         return g
+
+    def _table(self) -> tuple[np.ndarray, np.ndarray]:
+        """The chain's complex road gain on a dense log grid up to Nyquist, kept on the chain (shared by its
+        processors, only read): one ``road_gain`` per chain instead of one per event speed."""
+        tables = self.chain.__dict__.setdefault("_event_gain_tables", {})
+        hit = tables.get(self.force_measured)
+        if hit is None:
+            f_tab = np.geomspace(0.01, 0.5 * self.chain.sample_rate_hz, 4000)
+            hit = tables.setdefault(self.force_measured,
+                                    (f_tab, self.chain.road_gain(f_tab, force_measured=self.force_measured)))
+        return hit
 
     def through(self, template: np.ndarray, speed_mps: float) -> np.ndarray:
         return np.fft.irfft(np.fft.rfft(template) * self.gain(speed_mps), n=template.size)
@@ -285,11 +363,12 @@ def _size_step(resp: _ChainResponse, geo: _Geometry, speed_mps: float, amp_seen:
 def _step_fit(z: np.ndarray, reach: int, lo: int, hi: int, geo: _Geometry) -> tuple[int | None, float | None]:
     """Whether a step fits the profile around a candidate better than a pulse does.
 
-    Over +-3 m (``STEP_FIT_M``) around the candidate, least squares of a line plus either the pulse's
-    extent ``[lo, hi]`` as a box, or a step at each point of that extent +-0.5 m. Returns (the best
-    step's index, its height) when the step's residual is below the box's, else ``(None, None)``.
+    Over +-3 m (``STEP_FIT_M``), or half the pulse's extent + 2 m when longer, around the candidate:
+    least squares of a line plus either the pulse's extent ``[lo, hi]`` as a box, or a step at each
+    point of that extent +-0.5 m. Returns (the best step's index, its height) when the step's residual
+    is below ``STEP_RSS_RATIO`` times the box's, else ``(None, None)``.
     """
-    w = int(round(STEP_FIT_M / geo.dx))
+    w = min(max(int(round(STEP_FIT_M / geo.dx)), (hi - lo) // 2 + int(round(2.0 / geo.dx))), reach - 1)
     x = np.arange(reach - w, reach + w + 1)
     y = z[x]
     if not np.isfinite(y).all():
@@ -336,7 +415,7 @@ class EventDetector:
         self.t = np.empty(0)
         self.v = np.empty(0)
         self.next_stat_block = 0  # residuals and medians are known for blocks below
-        self.r = np.empty((self.geo.n_stats, 0))  # residuals from block r_block0
+        self.r = np.empty((self.geo.n_stats, 0))  # |residuals| from block r_block0
         self.r_block0 = 0
         self.med = np.empty((0, self.geo.n_stats))  # block medians from block r_block0 - med_lead
         self.med_block0 = 0
@@ -390,9 +469,10 @@ class EventDetector:
             last_block = (self.end - geo.ctx) // B
         if last_block > self.next_stat_block:
             lo, hi = self.next_stat_block * B, last_block * B
-            r = _stats(self._raw(lo - geo.ctx, hi + geo.ctx), geo, geo.ctx, hi - lo)
+            r = _stats(self._raw(lo - geo.ctx, hi + geo.ctx), geo, geo.ctx, hi - lo, STAT_STEP)
+            np.abs(r, out=r)  # only |r| is kept: the sign is read again at a candidate
             self.r = np.hstack((self.r, r))
-            self.med = np.vstack((self.med, _block_medians(r, B)))
+            self.med = np.vstack((self.med, _block_medians(r, B // STAT_STEP)))
             self.next_stat_block = last_block
         # 2. decide the blocks whose neighbours' scales are known
         # (a block's local-maximum test reads the next block's scores, whose scale needs K_BLOCKS beyond it)
@@ -403,7 +483,7 @@ class EventDetector:
             self.next_decide = decide_to
         # 3. forget what no later decision needs
         keep_block = self.next_decide - 1
-        drop_r = keep_block * B - self.r_block0 * B
+        drop_r = (keep_block - self.r_block0) * (B // STAT_STEP)
         if drop_r > 0:
             self.r = self.r[:, drop_r:]
             self.r_block0 = keep_block
@@ -420,50 +500,53 @@ class EventDetector:
         return events
 
     def _scores(self, b0: int, b1: int) -> tuple[np.ndarray, np.ndarray, int]:
-        """Best score and its statistic over blocks [b0 - 1, b1 + 1) (clipped to the residuals known);
-        returns (score, stat index, global index of the first)."""
+        """Scores of every statistic and the best over blocks [b0 - 1, b1 + 1) (clipped to the residuals
+        known), at every ``STAT_STEP``-th point: returns (per-statistic scores (n_stats, points), best score
+        (points), global index of the first)."""
         B = self.geo.block
         lo_b, hi_b = max(b0 - 1, self.r_block0), min(b1 + 1, self.next_stat_block)
         # scales: pad the medians with NaN rows so every block has +-K neighbours
         pad = np.full((K_BLOCKS, self.geo.n_stats), np.nan)
-        med = np.vstack((pad, self.med, pad))
-        sc = _scales(med)  # row j: block med_block0 + j
-        sc = sc[lo_b - self.med_block0:hi_b - self.med_block0]
+        med = np.vstack((pad, self.med, pad))  # row j + K_BLOCKS: block med_block0 + j
+        sc = _scales(med[lo_b - self.med_block0:hi_b - self.med_block0 + 2 * K_BLOCKS])  # blocks lo_b .. hi_b
         floor = FLOOR_M / THRESHOLD
-        sc = np.where(np.isfinite(sc), np.maximum(sc, floor), floor)
-        r = self.r[:, (lo_b - self.r_block0) * B:(hi_b - self.r_block0) * B]
-        score = np.abs(r) / np.repeat(sc.T, B, axis=1)
-        score = np.where(np.isfinite(score), score, 0.0)
-        best = np.argmax(score, axis=0)
-        return score[best, np.arange(best.size)], best, lo_b * B
+        inv = 1.0 / np.where(np.isfinite(sc), np.maximum(sc, floor), floor)  # (blocks, n_stats)
+        bc = B // STAT_STEP
+        r = self.r[:, (lo_b - self.r_block0) * bc:(hi_b - self.r_block0) * bc]
+        score = r.reshape(r.shape[0], hi_b - lo_b, bc) * inv.T[:, :, None]
+        score = score.reshape(r.shape[0], -1)
+        best = np.fmax.reduce(score, axis=0)  # NaN only where every statistic is NaN
+        return score, np.nan_to_num(best, nan=0.0), lo_b * B
 
     def _decide(self, b0: int, b1: int, gps, final: bool) -> list[RoadEvent]:
         geo, B = self.geo, self.geo.block
-        s, best, g0 = self._scores(b0, b1)
-        h = geo.peak_half
-        padded = np.concatenate((np.zeros(h), s, np.zeros(h)))
-        win = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)
-        lo, hi = b0 * B - g0, b1 * B - g0
+        score, s, g0 = self._scores(b0, b1)
+        h = geo.peak_half // STAT_STEP
+        lo, hi = (b0 * B - g0) // STAT_STEP, (b1 * B - g0) // STAT_STEP
         cand = np.flatnonzero(s[lo:hi] >= THRESHOLD) + lo
-        out = []
-        for i in cand:
-            w = win[i]
-            if s[i] < w.max() or np.argmax(w) != h:  # not the local maximum (ties: the first wins)
-                continue
-            ev = self._event(g0 + int(i), int(best[i]), float(s[i]), gps)
+        out: list[RoadEvent] = []
+        if not cand.size:
+            return out
+        padded = np.concatenate((np.zeros(h), s, np.zeros(h)))
+        win = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)[cand]
+        # the local maximum (ties: the first wins)
+        peaks = cand[(np.argmax(win, axis=1) == h)]
+        for i in peaks.tolist():
+            col = np.where(np.isfinite(score[:, i]), score[:, i], -1.0)
+            ev = self._event(g0 + i * STAT_STEP, int(np.argmax(col)), int(np.argmax(col[:-1])), float(s[i]), gps)
             if ev is not None:
                 out.append(ev)
         out.sort(key=lambda e: e.distance_m)
         return out
 
-    def _event(self, gi: int, stat: int, score: float, gps) -> RoadEvent | None:
+    def _event(self, gi: int, stat: int, pulse: int, score: float, gps) -> RoadEvent | None:
+        """The event at grid index ``gi``: ``stat`` the best statistic, ``pulse`` the best pulse statistic."""
         geo = self.geo
-        B = geo.block
-        r = float(self.r[stat, gi - self.r_block0 * B])
         reach = 2 * geo.ctx
         z = self._raw(gi - reach, gi + reach + 1)
+        r = float(_stats(z, geo, reach, 1)[stat, 0])  # the signed residual, again
         step_best = stat == len(geo.pulses)
-        c, g, s = geo.pulses[-1 if step_best else stat]
+        c, g, s = geo.pulses[pulse]
         a = -(c // 2)
         left = np.arange(reach + a - g - s, reach + a - g)
         right = np.arange(reach + a + c + g, reach + a + c + g + s)
@@ -480,11 +563,10 @@ class EventDetector:
         m = span.start + int(np.argmin(seg) if r < 0 else np.argmax(seg))
         peak, lo, hi = _measure_pulse(smooth, m)
         step_at, step_m = _step_fit(z, reach, lo, hi, geo)
-        if step_best or step_at is not None:  # a step explains the profile better than a pulse: a joint
+        if step_at is not None and step_m is not None:  # a step explains the profile better than a pulse: a joint
             kind = "joint"
-            at = float(reach if step_at is None else step_at)
-            seen = step_m if step_m is not None else r
-            amp, centre = _size_step(self._resp, geo, self._speed(gi), seen, gi - reach + at)
+            seen = r if step_best else step_m
+            amp, centre = _size_step(self._resp, geo, self._speed(gi), seen, gi - reach + float(step_at))
             length = self.spacing_m
         else:
             kind = "pothole" if peak < 0 else "bump"
@@ -534,6 +616,8 @@ class EventDetector:
             setattr(self, k, int(head[k]))
         self.z, self.t, self.v = (np.array(arrays[f"events.{k}"], dtype=float) for k in ("z_m", "t_s", "v_mps"))
         self.r = np.array(arrays["events.residual_m"], dtype=float).reshape(self.geo.n_stats, -1)
+        if self.r.shape[1] != (self.next_stat_block - self.r_block0) * (self.geo.block // STAT_STEP):
+            raise ValueError("events.residual_m does not cover the blocks its counters say")
         self.med = np.array(arrays["events.block_median_m"], dtype=float).reshape(-1, self.geo.n_stats)
         kinds, rows = arrays["events.pending_kind"], np.asarray(arrays["events.pending"], dtype=float).reshape(-1, 9)
         self.pending = [RoadEvent(EVENT_KINDS[int(k)], row[0], row[1], _none(row[2]), _none(row[3]), _none(row[4]),

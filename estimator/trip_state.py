@@ -30,7 +30,7 @@ arrays
 Version 2 adds the event detector (:mod:`estimator.events`): header ``events`` (its counters:
 ``start``, ``next_stat_block``, ``r_block0``, ``med_block0``, ``next_decide``; absent when the
 configuration detects none) and arrays ``events.z_m``, ``events.t_s``, ``events.v_mps`` (the grid
-points still needed), ``events.residual_m`` (statistics x points), ``events.block_median_m`` (blocks x
+points still needed), ``events.residual_m`` (absolute, statistics x points), ``events.block_median_m`` (blocks x
 statistics), ``events.pending_kind`` and ``events.pending`` (events completed, not yet taken). A version 1
 record still loads; its detector starts at the buffered tail's first point (fed that tail at once).
 

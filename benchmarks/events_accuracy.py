@@ -1,0 +1,152 @@
+"""Road-event detection accuracy per pass on simulated drives (issue 11), printed as a table.
+
+Each pass: a random ISO road (class A-D) with potholes (15-80 mm x 0.3-1.5 m), bumps (20-100 mm x
+0.5-4 m, circular or trapezoidal) and joints (10-30 mm steps) from roadahead_sim.features (the tyre's
+rigid-circle envelope, lift-off on), a car of roadahead_sim.validation.VALIDATION_CARS, 8-25 m/s,
+200/500/1000 Hz, sensor noise on; the trip processor's events matched to the truth within 3 m.
+False events: plain class C and D roads with no feature.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/events_accuracy.py --passes 24 --false-km 50
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+
+import numpy as np
+
+from estimator.events import severity
+from estimator.trip import TripProcessor
+from roadahead_sim.drive import simulate_drive
+from roadahead_sim.features import Feature, place_features
+from roadahead_sim.roads import iso8608_road
+from roadahead_sim.validation import VALIDATION_CARS
+
+MATCH_M = 3.0
+
+
+def _features(rng, length_m: float) -> list[Feature]:
+    out, x = [], 80.0
+    while x < length_m - 80.0:
+        kind = rng.choice(["pothole", "bump", "joint"])
+        if kind == "pothole":
+            out.append(Feature("pothole", x, rng.uniform(0.015, 0.08), rng.uniform(0.3, 1.5)))
+        elif kind == "bump":
+            out.append(Feature("bump", x, rng.uniform(0.02, 0.10), rng.uniform(0.5, 4.0),
+                               shape=str(rng.choice(["circular", "trapezoid"]))))
+        else:
+            out.append(Feature("joint", x, rng.uniform(0.01, 0.03), step_up=bool(rng.random() < 0.5)))
+        x += rng.uniform(60.0, 90.0)
+    return out
+
+
+def run_pass(iso_class: str, car: str, speed: float, fs: float, seed: int, length_m: float = 1200.0,
+             with_features: bool = True) -> dict:
+    rng = np.random.default_rng(seed)
+    road = iso8608_road(iso_class, length_m=length_m + 60.0, rng=rng)
+    feats = _features(rng, length_m) if with_features else []
+    road, truth = place_features(road, feats)
+    qc = VALIDATION_CARS[car]
+    d = simulate_drive(qc, road, speed_mps=speed, sample_rate_hz=fs, rng=rng, duration_s=length_m / speed)
+    tp = TripProcessor(qc, fs)
+    n = int(10 * fs)
+    for i in range(0, d.n_samples, n):
+        sl = slice(i, i + n)
+        tp.feed(sprung_accel_mps2=d.sprung_accel_mps2[sl], deflection_m=d.deflection_m[sl],
+                speed_mps=d.measured_speed_mps[sl], damper_current_a=d.damper_current_a[sl])
+    res = tp.finish()
+    x0 = d.distance_m[0]
+    events = [e for e in res.events if 20.0 < e.distance_m < length_m - 20.0]
+    used, rows = set(), []
+    for t in truth:
+        gaps = [(abs(e.distance_m + x0 - t.center_m), j) for j, e in enumerate(events) if j not in used]
+        gap, best = min(gaps, default=(np.inf, -1))
+        e = events[best] if gap <= MATCH_M else None
+        if e is not None:
+            used.add(best)
+        rows.append({"truth": t, "event": e, "x0": x0})
+    matched = {id(r["event"]): r["truth"] for r in rows if r["event"] is not None}
+    false = [e for j, e in enumerate(events) if j not in used]
+    return {"class": iso_class, "car": car, "speed": speed, "fs": fs, "rows": rows, "false": false,
+            "det": [(e, matched.get(id(e))) for e in events],
+            "events": events, "km": length_m / 1000.0, "seconds": res.seconds}
+
+
+def table(passes: list[dict]) -> str:
+    """Recall: truths found with the right kind; precision: detections of the group matched to a truth of
+    their kind. Severity groups: truths by their geometric amplitude, detections by their own."""
+    lines = ["per pass (one corner, one drive), matched within 3 m; amplitude error against the tyre's effective",
+             "amplitude (the feature enveloped by the tyre) and the geometric one", "",
+             "group            truths  found  kind ok  recall  dets  precision  pos err m med/p90  amp err eff/geom"]
+    dets = [d for p in passes for d in p["det"]]
+
+    def add(name, rows, group_dets):
+        if not rows:
+            return
+        found = [r for r in rows if r["event"] is not None]
+        ok = [r for r in found if r["event"].kind == r["truth"].kind]
+        good = [e for e, t in group_dets if t is not None and t.kind == e.kind]
+        pos = np.array([abs(r["event"].distance_m + r["x0"] - r["truth"].center_m) for r in ok])
+        ae = [abs(r["event"].amplitude_m / r["truth"].effective_amplitude_m - 1.0) for r in ok]
+        ag = [abs(r["event"].amplitude_m / r["truth"].amplitude_m - 1.0) for r in ok]
+        prec = len(good) / len(group_dets) if group_dets else float("nan")
+        med = (f"{np.median(pos):>7.2f}/{np.percentile(pos, 90):<5.2f}" if ok else "      -/-    ")
+        amp = f"{np.median(ae):>5.0%} / {np.median(ag):<5.0%}" if ok else "  - / -"
+        lines.append(f"{name:<16} {len(rows):>6}  {len(found):>5}  {len(ok):>7}  {len(ok) / len(rows):>6.0%}  "
+                     f"{len(group_dets):>4}  {prec:>9.0%}  {med}       {amp}")
+
+    all_rows = [r for p in passes for r in p["rows"]]
+    for kind in ("pothole", "bump", "joint"):
+        add(kind, [r for r in all_rows if r["truth"].kind == kind], [d for d in dets if d[0].kind == kind])
+    for sev in ("low", "medium", "high"):
+        add(f"severity {sev}", [r for r in all_rows if severity(r["truth"].amplitude_m) == sev],
+            [d for d in dets if severity(d[0].amplitude_m) == sev])
+    for c in sorted({p["class"] for p in passes}):
+        add(f"class {c}", [r for p in passes if p["class"] == c for r in p["rows"]],
+            [d for p in passes if p["class"] == c for d in p["det"]])
+    for v in sorted({p["speed"] for p in passes}):
+        add(f"{v:g} m/s", [r for p in passes if p["speed"] == v for r in p["rows"]],
+            [d for p in passes if p["speed"] == v for d in p["det"]])
+    add("all", all_rows, dets)
+    ok = [r for r in all_rows if r["event"] is not None and r["event"].kind == r["truth"].kind]
+    sev_ok = np.mean([severity(r["event"].amplitude_m) == severity(r["truth"].amplitude_m) for r in ok])
+    conf = {(t.kind, e.kind): 0 for t in (r["truth"] for r in all_rows) for e in (d[0] for d in dets)}
+    for r in all_rows:
+        if r["event"] is not None:
+            conf[(r["truth"].kind, r["event"].kind)] = conf.get((r["truth"].kind, r["event"].kind), 0) + 1
+    lines.append(f"severity right (found with the right kind, vs the geometric amplitude): {sev_ok:.0%}")
+    lines.append("kind found for each true kind: " + ", ".join(f"{a}->{b} {n}" for (a, b), n in sorted(conf.items())
+                                                             if n))
+    lines.append(f"detections matching no truth: {sum(1 for d in dets if d[1] is None)}")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--passes", type=int, default=24)
+    ap.add_argument("--false-km", type=float, default=50.0)
+    a = ap.parse_args()
+    grid = list(itertools.product("ABCD", (8.0, 15.0, 25.0), (200.0, 500.0, 1000.0)))
+    cars = list(VALIDATION_CARS)
+    passes = []
+    for i in range(a.passes):
+        c, v, fs = grid[(i * 7) % len(grid)]
+        passes.append(run_pass(c, cars[i % len(cars)], v, fs, seed=1000 + i))
+    print(table(passes))
+    km, false = 0.0, 0
+    j = 0
+    while km < a.false_km:
+        c = "CD"[j % 2]
+        v = (15.0, 25.0, 20.0)[j % 3]
+        p = run_pass(c, cars[j % len(cars)], v, (500.0, 1000.0, 200.0)[j % 3], seed=5000 + j, length_m=5000.0,
+                     with_features=False)
+        km += p["km"]
+        false += len(p["events"])
+        j += 1
+    print(f"\nfalse events on plain class C-D roads (no feature): {false} in {km:.0f} km "
+          f"= {false / km * 10:.2f} per 10 km")
+
+
+if __name__ == "__main__":
+    main()
