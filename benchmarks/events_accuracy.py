@@ -17,7 +17,7 @@ import itertools
 import numpy as np
 
 from estimator.events import severity
-from roadahead_sim.event_validation import run_pass
+from roadahead_sim.event_validation import median_of_passes, run_pass
 from roadahead_sim.validation import VALIDATION_CARS
 
 
@@ -74,6 +74,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--passes", type=int, default=24)
     ap.add_argument("--false-km", type=float, default=50.0)
+    ap.add_argument("--roads-of-5", type=int, default=8, help="roads driven 5 times for the median-of-5 figure")
     a = ap.parse_args()
     grid = list(itertools.product("ABCD", (8.0, 15.0, 25.0), (200.0, 500.0, 1000.0)))
     cars = list(VALIDATION_CARS)
@@ -82,6 +83,18 @@ def main() -> None:
         c, v, fs = grid[(i * 7) % len(grid)]
         passes.append(run_pass(c, cars[i % len(cars)], v, fs, seed=1000 + i))
     print(table(passes))
+    if a.roads_of_5:
+        print("\nMEDIAN OF 5 PASSES (a stand-in, not the service's pooling): per road, 5 passes of the three cars at")
+        print("8-25 m/s and 200-1000 Hz; a feature found when >= 3 passes found it, position/amplitude their medians")
+        print("class  truths  recall  pos err med m  severity right  amp err med (geom)")
+        for r in range(a.roads_of_5):
+            c = "ABCD"[r % 4]
+            five = [run_pass(c, cars[(r + k) % len(cars)], (8.0, 12.0, 15.0, 20.0, 25.0)[k],
+                             (200.0, 500.0, 1000.0)[(r + k) % 3], seed=7000 + r, drive_seed=8000 + 10 * r + k)
+                    for k in range(5)]
+            m = median_of_passes(five)
+            print(f"{c:>5}  {m['truths']:>6}  {m['recall']:>6.0%}  {m['median_position_error_m']:>13.2f}  "
+                  f"{m['severity_right']:>14.0%}  {m['median_amplitude_error']:>8.0%}")
     km, false = 0.0, 0
     j = 0
     while km < a.false_km:

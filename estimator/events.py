@@ -57,7 +57,7 @@ SCALES_M = (0.4, 0.8, 1.6, 3.2)
 #: Step statistic: gap each side of the step and window length. [m]
 STEP_GAP_M, STEP_SIDE_M = 0.25, 1.5
 #: Half-width of the pulse-or-step fit, and how much better (residual ratio) a step must fit to be a joint. [m], [-]
-STEP_FIT_M, STEP_RSS_RATIO = 3.0, 0.8
+STEP_FIT_M, STEP_RSS_RATIO = 3.0, 0.65
 #: The statistics are evaluated at every STAT_STEP-th grid point (0.1 m at 5 cm): the shortest window
 #: is 0.4 m, so the peak loses little; an event's size and place are read at full resolution. [-]
 STAT_STEP = 2
@@ -220,8 +220,11 @@ def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1)
 def _nanmedian(a: np.ndarray) -> np.ndarray:
     """Median over the last axis, ignoring NaN (NaN where none is finite): a sort and a gather, as
     ``np.nanmedian`` gives it, several times faster for many short rows."""
+    finite = np.isfinite(a)
+    if finite.all():
+        return np.median(a, axis=-1)
     srt = np.sort(a, axis=-1)  # NaN sort last
-    count = np.isfinite(a).sum(axis=-1)
+    count = finite.sum(axis=-1)
     lo = np.clip((count - 1) // 2, 0, None)[..., None]
     hi = np.clip(count // 2, 0, a.shape[-1] - 1)[..., None]
     med = 0.5 * (np.take_along_axis(srt, lo, -1) + np.take_along_axis(srt, hi, -1))[..., 0]
@@ -515,8 +518,8 @@ class EventDetector:
         r = self.r[:, (lo_b - self.r_block0) * bc:(hi_b - self.r_block0) * bc]
         score = r.reshape(r.shape[0], hi_b - lo_b, bc) * inv.T[:, :, None]
         score = score.reshape(r.shape[0], -1)
-        best = np.fmax.reduce(score, axis=0)  # NaN only where every statistic is NaN
-        return score, np.nan_to_num(best, nan=0.0), lo_b * B
+        best = np.fmax.reduce(score, axis=0)  # NaN only where every statistic is NaN (never >= THRESHOLD)
+        return score, best, lo_b * B
 
     def _decide(self, b0: int, b1: int, gps, final: bool) -> list[RoadEvent]:
         geo, B = self.geo, self.geo.block
@@ -528,7 +531,7 @@ class EventDetector:
         if not cand.size:
             return out
         padded = np.concatenate((np.zeros(h), s, np.zeros(h)))
-        win = np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)[cand]
+        win = np.nan_to_num(np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)[cand], nan=0.0)
         # the local maximum (ties: the first wins)
         peaks = cand[(np.argmax(win, axis=1) == h)]
         for i in peaks.tolist():

@@ -20,7 +20,7 @@ from .features import Feature, place_features
 from .roads import iso8608_road
 from .validation import VALIDATION_CARS
 
-__all__ = ["MATCH_M", "random_features", "run_pass", "summarize"]
+__all__ = ["MATCH_M", "median_of_passes", "random_features", "run_pass", "summarize"]
 
 MATCH_M = 3.0
 
@@ -41,13 +41,16 @@ def random_features(rng, length_m: float) -> list[Feature]:
 
 
 def run_pass(iso_class: str, car: str, speed: float, fs: float, seed: int, length_m: float = 1200.0,
-             with_features: bool = True) -> dict:
+             with_features: bool = True, drive_seed: int | None = None) -> dict:
+    """One pass; ``seed`` draws the road and its features, ``drive_seed`` (default: the same stream) the
+    sensor and GPS noise, so passes of several cars over one road share ``seed``."""
     rng = np.random.default_rng(seed)
     road = iso8608_road(iso_class, length_m=length_m + 60.0, rng=rng)
     feats = random_features(rng, length_m) if with_features else []
     road, truth = place_features(road, feats)
     qc = VALIDATION_CARS[car]
-    d = simulate_drive(qc, road, speed_mps=speed, sample_rate_hz=fs, rng=rng, duration_s=length_m / speed)
+    drive_rng = rng if drive_seed is None else np.random.default_rng(drive_seed)
+    d = simulate_drive(qc, road, speed_mps=speed, sample_rate_hz=fs, rng=drive_rng, duration_s=length_m / speed)
     tp = TripProcessor(qc, fs)
     n = int(10 * fs)
     for i in range(0, d.n_samples, n):
@@ -85,3 +88,33 @@ def summarize(passes: list[dict]) -> dict:
             "precision": len(good) / max(len(dets), 1), "median_position_error_m": float(np.median(pos)) if pos
             else float("nan"), "median_amplitude_error": float(np.median(amp)) if amp else float("nan"),
             "false_events": sum(1 for _e, t in dets if t is None)}
+
+
+def median_of_passes(passes: list[dict], min_passes: int = 3) -> dict:
+    """A simple stand-in for the service's pooling, over passes of one road (one ``seed``): a true feature is
+    found when at least ``min_passes`` passes found it; its kind is the passes' most common, its position
+    and amplitude their medians. Not the service's pooling (no GPS clustering): a lower bound on what
+    pooling gains. Returns recall (right kind), median position error [m], severity right, median
+    amplitude error (vs the geometric amplitude)."""
+    from estimator.events import severity
+
+    n_truth = len(passes[0]["rows"])
+    found, pos, sev, amp = 0, [], [], []
+    for k in range(n_truth):
+        t = passes[0]["rows"][k]["truth"]
+        hits = [(p["rows"][k]["event"], p["rows"][k]["x0"]) for p in passes if p["rows"][k]["event"] is not None]
+        if len(hits) < min_passes:
+            continue
+        kinds = [e.kind for e, _x in hits]
+        kind = max(set(kinds), key=kinds.count)
+        if kind != t.kind:
+            continue
+        found += 1
+        pos.append(abs(float(np.median([e.distance_m + x0 for e, x0 in hits])) - t.center_m))
+        a = float(np.median([e.amplitude_m for e, _x in hits]))
+        amp.append(abs(a / t.amplitude_m - 1.0))
+        sev.append(severity(a) == severity(t.amplitude_m))
+    return {"truths": n_truth, "recall": found / max(n_truth, 1),
+            "median_position_error_m": float(np.median(pos)) if pos else float("nan"),
+            "severity_right": float(np.mean(sev)) if sev else float("nan"),
+            "median_amplitude_error": float(np.median(amp)) if amp else float("nan")}
