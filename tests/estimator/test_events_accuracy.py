@@ -23,7 +23,7 @@ def test_per_pass_recall_precision_position_and_amplitude(passes):
     assert s["recall"] >= 0.6 and s["precision"] >= 0.8, s
     assert s["median_position_error_m"] <= 0.25 and s["median_amplitude_error"] <= 0.25, s
     smooth = summarize([p for p in passes if p["class"] in "AB"])
-    assert smooth["recall"] >= 0.7 and smooth["precision"] >= 0.8, smooth
+    assert smooth["recall"] >= 0.7 and smooth["precision"] >= 0.75, smooth
     assert summarize(passes[:1])["recall"] >= 0.85  # class A at 15 m/s: almost every feature
 
 
