@@ -9,14 +9,16 @@ out from the *local* roughness (docs/events.md gives the reasoning and the numbe
    windows (each ``max(L, 1 m)``, a gap ``L / 4`` away): a second difference at the feature's scale,
    which removes the long waves that carry most of a road's roughness (ISO 8608's ``w = 2``); and a
    step statistic (right minus left mean over 1.5 m windows, less the slope the outer windows show).
-2. **A robust local scale** per statistic: ``1.4826 x`` the median over +-5 blocks of 10 m (110 m) of
-   each block's median ``|residual|``. A feature moves a block's median little and the median over
-   eleven blocks not at all; a class D road's scale is some four times a class B's, so its threshold is.
+2. **A robust local scale** per statistic: ``sqrt(pi / 2) x`` the median over +-5 blocks of 10 m
+   (110 m) of each block's mean ``|residual|``. A feature inflates its own block's mean, but the median
+   over eleven blocks not at all; a class D road's scale is some four times a class B's, so its
+   threshold is. The statistics are evaluated every ``STAT_STEP`` grid points (0.1 m).
 3. **Score** ``|residual| / max(scale, FLOOR_M / THRESHOLD)``: an event is a local maximum (+-2.5 m)
    of the best score over the statistics with score ``>= THRESHOLD``. The floor keeps sensor noise on a
    very smooth road from passing as millimetre features.
-4. **Kind** from the statistic and sign: the step statistic best -> ``joint``; else a negative
-   residual -> ``pothole``, positive -> ``bump``.
+4. **Kind**: ``joint`` when a line plus a step fits the profile around the event with less than
+   ``STEP_RSS_RATIO`` (0.65) of the residual of a line plus the pulse's box; else the sign of the
+   deviation: ``pothole`` below, ``bump`` above.
 5. **Size**: the deviation from the straight line through the side windows; its extreme is the
    amplitude seen, its extent at a quarter of the extreme the length seen. Both are then corrected for
    what the chain passes at the car's speed: the detector's template (a flat-topped pulse with cosine
