@@ -436,11 +436,17 @@ def main(argv=None) -> int:
     # ---- whole chain
     chain.run(deflection_m=x["deflection_m"][:chunk], sprung_accel_mps2=x["sprung_accel_mps2"][:chunk],
               damper_current_a=x["damper_current_a"][:chunk])  # warm-up (lazy imports)
-    (t_whole, t_init, secs, res), whole_times = whole_chain(car, fs, chain, x, chunk, args.repeats)
-    whole_rate = n / t_whole
     from estimator.trip import ProcessingConfig
 
-    (t_no_events, _i, _s, _r), _t = whole_chain(car, fs, chain, x, chunk, args.repeats, ProcessingConfig(events=False))
+    # with and without the event stage, interleaved (a shared machine's load then falls on both alike)
+    with_events, without_events = [], []
+    for _ in range(args.repeats):
+        with_events.append(whole_chain(car, fs, chain, x, chunk, 1)[0])
+        without_events.append(whole_chain(car, fs, chain, x, chunk, 1, ProcessingConfig(events=False))[0])
+    t_whole, t_init, secs, res = min(with_events, key=lambda r: r[0])
+    whole_times = [r[0] for r in with_events]
+    t_no_events = min(r[0] for r in without_events)
+    whole_rate = n / t_whole
     nw = len(res.windows)
     fit = res.fit
     # ---- filter stage
@@ -468,7 +474,7 @@ def main(argv=None) -> int:
           fmt_s(secs["spectrum"]), f"{msps(n, secs['spectrum']):.2f}", "")
     t.add(f"  of it: seconds['events'] (road events: {len(res.events)} found)", fmt_s(secs.get("events", 0.0)),
           f"{msps(n, secs.get('events', 0.0)):.2f}", f"{secs.get('events', 0.0) / t_whole:.1%} of the whole")
-    t.add("whole chain without events (ProcessingConfig(events=False))", fmt_s(t_no_events),
+    t.add("whole chain without events (ProcessingConfig(events=False), runs interleaved)", fmt_s(t_no_events),
           f"{msps(n, t_no_events):.2f}", f"with: +{t_whole / t_no_events - 1.0:.1%}")
     t.add("filter stage alone: RoadChain.run in chunks", fmt_s(t_filter), f"{filter_rate / 1e6:.2f}",
           f"{filter_rate / dl_chain_rate:.0f}")

@@ -33,3 +33,11 @@ def slope_moments(ss: _In, nss: int, i0: _In, i1: _In, k: int, m1: _Out, m2: _Ou
 def whittle_fits(n: _In, m: int, gd: _In, nr: int, n0: float, w_lo: float, w_hi: float, w_fixed: float, out: _Out,
                  /) -> None:
     """out[r] = (bins, Gd(n0) at w_fixed, free w, free Gd(n0), status) on the finite bins of gd's row r."""
+
+def event_stats(z: _In, nz: int, first: int, count: int, step: int, geo: _In, ngeo: int, cs: _Out, out: _Out,
+                /) -> None:
+    """estimator.events' statistics (|r|) of a profile without NaN at every step-th point (cs: work, nz + 1)."""
+
+def event_best(r: _In, ns: int, ncol: int, bc: int, med: _In, nmed: int, row0: int, kb: int, factor: float,
+               floor: float, inv: _Out, best: _Out, /) -> None:
+    """estimator.events' local scales (inv: 1 / scale per block and statistic) and best score per point."""

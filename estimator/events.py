@@ -38,9 +38,11 @@ carry it in the trip state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from . import _c_windows
 
 __all__ = ["EVENT_KINDS", "RoadEvent", "severity", "EventDetector", "detect_profile_events", "THRESHOLD",
            "FLOOR_M", "SEVERITY_LOW_BELOW_M", "SEVERITY_HIGH_ABOVE_M"]
@@ -78,6 +80,8 @@ _TEMPLATE_POINTS = 2048
 _MIN_GAIN = 0.2
 
 _KIND_CODE = {k: i for i, k in enumerate(EVENT_KINDS)}
+#: Run the statistics compiled (False: the numpy path, the reference).
+_COMPILED = True
 
 
 def severity(amplitude_m: float) -> str:
@@ -125,6 +129,7 @@ class _Geometry:
     block: int
     peak_half: int
     taps: tuple = ()
+    flat: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # the kernel's geo
 
     @classmethod
     def of(cls, dx: float) -> _Geometry:
@@ -134,7 +139,8 @@ class _Geometry:
         step = (pts(STEP_GAP_M), pts(STEP_SIDE_M))
         reach = max(max(c // 2 + c % 2 + g + s for c, g, s in pulses), step[0] + 2 * step[1])
         geo = cls(dx, pulses, step, reach + 2, pts(BLOCK_M), pts(PEAK_HALF_M))
-        return cls(dx, pulses, step, reach + 2, pts(BLOCK_M), pts(PEAK_HALF_M), tuple(_stat_taps(geo)))
+        flat = np.array([x for p in pulses for x in p] + list(step), dtype=np.int64)
+        return cls(dx, pulses, step, reach + 2, pts(BLOCK_M), pts(PEAK_HALF_M), tuple(_stat_taps(geo)), flat)
 
     @property
     def n_stats(self) -> int:
@@ -171,7 +177,8 @@ def _stat_taps(geo: _Geometry) -> list[dict[int, float]]:
     return out
 
 
-def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1) -> np.ndarray:
+def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1,
+           absolute: bool = False) -> np.ndarray:
     """Residuals, shape (n_stats, count // step), at every ``step``-th local index from ``first`` on, below
     ``first + count``, of ``z``.
 
@@ -179,9 +186,16 @@ def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1)
     whose windows hold a NaN is NaN. Window sums from one running sum: ``sum(z[p + a : p + a + n]) =
     cs[p + a + n] - cs[p + a]``, one array per window length, read as contiguous slices; each statistic
     is then a few multiply-adds of those slices (the weights of :func:`_stat_taps`, grouped).
+    ``absolute``: ``|r|``. A profile without NaN goes through the compiled kernel
+    (``estimator._c_windows.event_stats``: the same operations in the same order, equal to the last bit).
     """
     finite = np.isfinite(z)
     all_finite = bool(finite.all())
+    if all_finite and _COMPILED and absolute:
+        z = np.ascontiguousarray(z, dtype=float)
+        out = np.empty((geo.n_stats, len(range(0, count, step))))
+        _c_windows.event_stats(z, z.size, first, count, step, geo.flat, geo.flat.size, np.empty(z.size + 1), out)
+        return out
     cs = np.empty(z.size + 1)
     cs[0] = 0.0
     np.cumsum(z if all_finite else np.where(finite, z, 0.0), out=cs[1:])
@@ -216,6 +230,8 @@ def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1)
         for j, taps in enumerate(geo.taps):
             lo, hi = min(taps), max(taps)
             out[j, cb[first + hi:first + hi + count:step] > cb[first + lo:first + lo + count:step]] = np.nan
+    if absolute:
+        np.abs(out, out=out)
     return out
 
 
@@ -474,8 +490,8 @@ class EventDetector:
             last_block = (self.end - geo.ctx) // B
         if last_block > self.next_stat_block:
             lo, hi = self.next_stat_block * B, last_block * B
-            r = _stats(self._raw(lo - geo.ctx, hi + geo.ctx), geo, geo.ctx, hi - lo, STAT_STEP)
-            np.abs(r, out=r)  # only |r| is kept: the sign is read again at a candidate
+            # only |r| is kept: the sign is read again at a candidate
+            r = _stats(self._raw(lo - geo.ctx, hi + geo.ctx), geo, geo.ctx, hi - lo, STAT_STEP, absolute=True)
             self.r = np.hstack((self.r, r))
             self.med = np.vstack((self.med, _block_medians(r, B // STAT_STEP)))
             self.next_stat_block = last_block
@@ -504,28 +520,35 @@ class EventDetector:
         self.pending.extend(events)
         return events
 
-    def _scores(self, b0: int, b1: int) -> tuple[np.ndarray, np.ndarray, int]:
-        """Scores of every statistic and the best over blocks [b0 - 1, b1 + 1) (clipped to the residuals
-        known), at every ``STAT_STEP``-th point: returns (per-statistic scores (n_stats, points), best score
-        (points), global index of the first)."""
-        B = self.geo.block
+    def _scores(self, b0: int, b1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """The best score over blocks [b0 - 1, b1 + 1) (clipped to the residuals known), at every
+        ``STAT_STEP``-th point: returns (|residuals| (n_stats, points), 1 / scale (blocks, n_stats), best score
+        (points), global index of the first point). Compiled (``_c_windows.event_best``) or numpy, equal."""
+        B, ns = self.geo.block, self.geo.n_stats
         lo_b, hi_b = max(b0 - 1, self.r_block0), min(b1 + 1, self.next_stat_block)
-        # scales: pad the medians with NaN rows so every block has +-K neighbours
-        pad = np.full((K_BLOCKS, self.geo.n_stats), np.nan)
+        bc = B // STAT_STEP
+        r = np.ascontiguousarray(self.r[:, (lo_b - self.r_block0) * bc:(hi_b - self.r_block0) * bc])
+        floor = FLOOR_M / THRESHOLD
+        if _COMPILED:
+            med = np.ascontiguousarray(self.med)
+            inv = np.empty((hi_b - lo_b, ns))
+            best = np.empty(r.shape[1])
+            _c_windows.event_best(r, ns, r.shape[1], bc, med, med.shape[0], lo_b - self.med_block0, K_BLOCKS,
+                                  MEAN_ABS_TO_SIGMA, floor, inv, best)
+            return r, inv, best, lo_b * B
+        # scales: pad the block means with NaN rows so every block has +-K neighbours
+        pad = np.full((K_BLOCKS, ns), np.nan)
         med = np.vstack((pad, self.med, pad))  # row j + K_BLOCKS: block med_block0 + j
         sc = _scales(med[lo_b - self.med_block0:hi_b - self.med_block0 + 2 * K_BLOCKS])  # blocks lo_b .. hi_b
-        floor = FLOOR_M / THRESHOLD
         inv = 1.0 / np.where(np.isfinite(sc), np.maximum(sc, floor), floor)  # (blocks, n_stats)
-        bc = B // STAT_STEP
-        r = self.r[:, (lo_b - self.r_block0) * bc:(hi_b - self.r_block0) * bc]
-        score = r.reshape(r.shape[0], hi_b - lo_b, bc) * inv.T[:, :, None]
-        score = score.reshape(r.shape[0], -1)
+        score = (r.reshape(ns, hi_b - lo_b, bc) * inv.T[:, :, None]).reshape(ns, -1)
         best = np.fmax.reduce(score, axis=0)  # NaN only where every statistic is NaN (never >= THRESHOLD)
-        return score, best, lo_b * B
+        return r, inv, best, lo_b * B
 
     def _decide(self, b0: int, b1: int, gps, final: bool) -> list[RoadEvent]:
         geo, B = self.geo, self.geo.block
-        score, s, g0 = self._scores(b0, b1)
+        r, inv, s, g0 = self._scores(b0, b1)
+        bc = B // STAT_STEP
         h = geo.peak_half // STAT_STEP
         lo, hi = (b0 * B - g0) // STAT_STEP, (b1 * B - g0) // STAT_STEP
         cand = np.flatnonzero(s[lo:hi] >= THRESHOLD) + lo
@@ -537,7 +560,8 @@ class EventDetector:
         # the local maximum (ties: the first wins)
         peaks = cand[(np.argmax(win, axis=1) == h)]
         for i in peaks.tolist():
-            col = np.where(np.isfinite(score[:, i]), score[:, i], -1.0)
+            col = r[:, i] * inv[i // bc]
+            col = np.where(np.isfinite(col), col, -1.0)
             ev = self._event(g0 + i * STAT_STEP, int(np.argmax(col)), int(np.argmax(col[:-1])), float(s[i]), gps)
             if ev is not None:
                 out.append(ev)

@@ -3,8 +3,9 @@
  * The kernels of estimator.trip and estimator.windows: the spatial resampling (two passes: the
  * distances, then the grid points, so that the caller allocates the outputs once their number is
  * known), the chord removal,
- * the two interpolations of the batched windows, the slope moments and the Whittle fits, each with
- * the arithmetic, in the same order, that its wrapper in estimator.trip or estimator.windows documents.
+ * the two interpolations of the batched windows, the slope moments, the Whittle fits and the road-event
+ * statistics (estimator.events), each with the arithmetic, in the same order, that its wrapper in
+ * estimator.trip, estimator.windows or estimator.events documents.
  */
 #include "common.h"
 
@@ -527,6 +528,165 @@ done:
     return ret;
 }
 
+/* event_stats(z, nz, first, count, step, geo, ngeo, cs, out)
+ * estimator.events._stats for a profile without NaN, |r| stored: cs = the running sum of z (as
+ * np.cumsum adds, cs[0] = 0), then at p = first, first + step, ... below first + count, per pulse
+ * scale (c, g, s) of geo (a = -(c / 2)):
+ *     |(cs[p+a+c] - cs[p+a]) * (1 / c) + ((cs[p+a-g] - cs[p+a-g-s]) + (cs[p+a+c+g+s] - cs[p+a+c+g])) * (-0.5 / s)|
+ * and for the step (g, s, the last two of geo), with k = (2 g + s) / (2 s):
+ *     |((cs[p+g+s] - cs[p+g]) - (cs[p-g] - cs[p-g-s])) * ((1 + k) / s) - ((cs[p+g+2s] - cs[p+g+s])
+ *       - (cs[p-g-s] - cs[p-g-2s])) * (k / s)|
+ * the numpy path's operations in its order. out: (npulse + 1) rows of n_out = ceil(count / step). */
+static PyObject *event_stats(PyObject *self, PyObject *args)
+{
+    Py_buffer bz = {0}, bg = {0}, bc = {0}, bo = {0};
+    Py_ssize_t nz, first, count, step, ngeo;
+    if (!PyArg_ParseTuple(args, "y*nnnny*nw*w*", &bz, &nz, &first, &count, &step, &bg, &ngeo, &bc, &bo))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t npulse = (ngeo - 2) / 3, n_out = step > 0 ? (count + step - 1) / step : 0;
+    if (step < 1 || count < 0 || first < 0 || ngeo < 2 || (ngeo - 2) % 3 != 0) {
+        PyErr_SetString(PyExc_ValueError, "event_stats: step >= 1, count >= 0, first >= 0, geo of 3 n + 2");
+        goto done;
+    }
+    if (ra_check_len(&bz, nz, 8, "event_stats: z") || ra_check_len(&bg, ngeo, 8, "event_stats: geo") ||
+        ra_check_len(&bc, nz + 1, 8, "event_stats: cs") ||
+        ra_check_len(&bo, ra_size_mul(npulse + 1, n_out), 8, "event_stats: out"))
+        goto done;
+    const int64_t *geo = (const int64_t *)bg.buf;
+    long long lo = 0, hi = 0; /* the offsets read, from p */
+    for (Py_ssize_t j = 0; j < npulse; j++) {
+        long long c = geo[3 * j], g = geo[3 * j + 1], s = geo[3 * j + 2], a = -(c / 2);
+        if (c < 1 || g < 0 || s < 1) {
+            PyErr_SetString(PyExc_ValueError, "event_stats: pulse windows must be c >= 1, g >= 0, s >= 1");
+            goto done;
+        }
+        if (a - g - s < lo)
+            lo = a - g - s;
+        if (a + c + g + s > hi)
+            hi = a + c + g + s;
+    }
+    long long sg = geo[ngeo - 2], ss = geo[ngeo - 1];
+    if (sg < 0 || ss < 1) {
+        PyErr_SetString(PyExc_ValueError, "event_stats: step windows must be g >= 0, s >= 1");
+        goto done;
+    }
+    if (-sg - 2 * ss < lo)
+        lo = -sg - 2 * ss;
+    if (sg + 2 * ss > hi)
+        hi = sg + 2 * ss;
+    if (n_out > 0 && (first + lo < 0 || first + (n_out - 1) * step + hi > nz)) {
+        PyErr_SetString(PyExc_ValueError, "event_stats: the windows reach beyond the profile");
+        goto done;
+    }
+    const double *z = (const double *)bz.buf;
+    double *cs = (double *)bc.buf, *out = (double *)bo.buf;
+    Py_BEGIN_ALLOW_THREADS
+    cs[0] = 0.0;
+    double acc = 0.0;
+    for (Py_ssize_t i = 0; i < nz; i++) {
+        acc = i == 0 ? z[0] : acc + z[i];
+        cs[i + 1] = acc;
+    }
+    for (Py_ssize_t j = 0; j < npulse; j++) {
+        long long c = geo[3 * j], g = geo[3 * j + 1], s = geo[3 * j + 2], a = -(c / 2);
+        double wc = 1.0 / (double)c, ws = -0.5 / (double)s;
+        double *row = out + j * n_out;
+        for (Py_ssize_t q = 0; q < n_out; q++) {
+            const double *b = cs + first + q * step;
+            double side = (b[a - g] - b[a - g - s]) + (b[a + c + g + s] - b[a + c + g]);
+            double r = (b[a + c] - b[a]) * wc + side * ws;
+            row[q] = fabs(r);
+        }
+    }
+    {
+        double k = (double)(2 * sg + ss) / (2.0 * (double)ss);
+        double w1 = (1.0 + k) / (double)ss, w2 = k / (double)ss;
+        double *row = out + npulse * n_out;
+        for (Py_ssize_t q = 0; q < n_out; q++) {
+            const double *b = cs + first + q * step;
+            double near = (b[sg + ss] - b[sg]) - (b[-sg] - b[-sg - ss]);
+            double far = (b[sg + 2 * ss] - b[sg + ss]) - (b[-sg - ss] - b[-sg - 2 * ss]);
+            row[q] = fabs(near * w1 - far * w2);
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&bz);
+    PyBuffer_Release(&bg);
+    PyBuffer_Release(&bc);
+    PyBuffer_Release(&bo);
+    return ret;
+}
+
+/* event_best(r, ns, ncol, bc, med, nmed, row0, kb, factor, floor, inv, best)
+ * estimator.events' scores: for block i (columns i bc .. (i + 1) bc of r, ns rows of |residual|) the
+ * scale of statistic j is factor x the median of the finite med[m][j], m = row0 + i - kb ..
+ * row0 + i + kb within [0, nmed) (med: nmed rows of ns block means); inv[i][j] = 1 / max(scale, floor),
+ * 1 / floor without a finite value; best[q] = the largest r[j][q] inv[i][j] over j, NaN ignored (NaN
+ * when all are). The numpy path's values: a median of an even count is the mean of the middle two. */
+static PyObject *event_best(PyObject *self, PyObject *args)
+{
+    Py_buffer br = {0}, bm = {0}, bi = {0}, bb = {0};
+    Py_ssize_t ns, ncol, bc, nmed, row0, kb;
+    double factor, floor_;
+    if (!PyArg_ParseTuple(args, "y*nnny*nnnddw*w*", &br, &ns, &ncol, &bc, &bm, &nmed, &row0, &kb, &factor, &floor_,
+                          &bi, &bb))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t nb = bc > 0 ? ncol / bc : 0;
+    if (ns < 1 || ns > 16 || bc < 1 || ncol % bc != 0 || kb < 0 || kb > 32) {
+        PyErr_SetString(PyExc_ValueError, "event_best: 1 <= ns <= 16, bc >= 1 dividing ncol, 0 <= kb <= 32");
+        goto done;
+    }
+    if (ra_check_len(&br, ra_size_mul(ns, ncol), 8, "event_best: r") ||
+        ra_check_len(&bm, ra_size_mul(nmed, ns), 8, "event_best: med") ||
+        ra_check_len(&bi, ra_size_mul(nb, ns), 8, "event_best: inv") || ra_check_len(&bb, ncol, 8, "event_best: best"))
+        goto done;
+    const double *r = (const double *)br.buf, *med = (const double *)bm.buf;
+    double *inv = (double *)bi.buf, *best = (double *)bb.buf;
+    Py_BEGIN_ALLOW_THREADS
+    double win[65];
+    for (Py_ssize_t i = 0; i < nb; i++) {
+        for (Py_ssize_t j = 0; j < ns; j++) {
+            int n = 0;
+            for (Py_ssize_t m = row0 + i - kb; m <= row0 + i + kb; m++) {
+                if (m < 0 || m >= nmed)
+                    continue;
+                double x = med[m * ns + j];
+                if (x == x) { /* insertion sort of the finite values */
+                    int k = n++;
+                    while (k > 0 && win[k - 1] > x) {
+                        win[k] = win[k - 1];
+                        k--;
+                    }
+                    win[k] = x;
+                }
+            }
+            double sc = n == 0 ? floor_ : factor * (n % 2 ? win[n / 2] : 0.5 * (win[n / 2 - 1] + win[n / 2]));
+            inv[i * ns + j] = 1.0 / (sc >= floor_ ? sc : floor_);
+        }
+        for (Py_ssize_t q = i * bc; q < (i + 1) * bc; q++) {
+            double b = NAN;
+            for (Py_ssize_t j = 0; j < ns; j++) {
+                double x = r[j * ncol + q] * inv[i * ns + j];
+                if (x > b || b != b)
+                    b = x == x ? x : b;
+            }
+            best[q] = b;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&br);
+    PyBuffer_Release(&bm);
+    PyBuffer_Release(&bi);
+    PyBuffer_Release(&bb);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"resample_distance", resample_distance, METH_VARARGS,
      "resample_distance(v, m, has_last, last_t, last_v, s0, fs, x0, x) -> the last distance"},
@@ -538,6 +698,9 @@ static PyMethodDef methods[] = {
      "interp_two(lf, nw, nq, nc, xp, nx, fp, sp, fps, nj, sps, njs, j_off, out, outs)"},
     {"slope_moments", slope_moments, METH_VARARGS, "slope_moments(ss, nss, i0, i1, k, m1, m2)"},
     {"whittle_fits", whittle_fits, METH_VARARGS, "whittle_fits(n, m, gd, nr, n0, w_lo, w_hi, w_fixed, out)"},
+    {"event_stats", event_stats, METH_VARARGS, "event_stats(z, nz, first, count, step, geo, ngeo, cs, out)"},
+    {"event_best", event_best, METH_VARARGS,
+     "event_best(r, ns, ncol, bc, med, nmed, row0, kb, factor, floor, inv, best)"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -136,3 +136,32 @@ def test_profile_events_without_a_chain():
     for e, t in zip(events, truth, strict=True):
         assert abs(e.distance_m - t.center_m) < 0.2 and abs(e.amplitude_m - t.amplitude_m) < 0.2 * t.amplitude_m
     assert detect_profile_events(x, np.zeros_like(x)) == [] and math.isfinite(events[0].score)
+
+
+def test_compiled_statistics_equal_the_numpy_path(monkeypatch):
+    from estimator import events as ev
+
+    rng = np.random.default_rng(2)
+    n = 120_000
+    z = np.cumsum(rng.standard_normal(n)) * 1.6e-4
+    z[30_000:30_400] -= 0.03  # a pothole, a bump, a stop (NaN: the numpy path for that part)
+    z[60_000:60_050] += 0.04
+    z[80_000:80_600] = np.nan
+    t, v = np.arange(n) * 0.0025, np.full(n, 20.0)
+    got = {}
+    for compiled in (True, False):
+        monkeypatch.setattr(ev, "_COMPILED", compiled)
+        det = ev.EventDetector(0.05)
+        for i in range(0, n, 7777):
+            det.feed(z[i:i + 7777], t[i:i + 7777], v[i:i + 7777])
+        det.finish()
+        got[compiled] = [e.to_dict() for e in det.take()]
+    assert len(got[True]) >= 2 and got[True] == got[False]  # equal to the last bit
+    geo = ev._Geometry.of(0.05)
+    monkeypatch.setattr(ev, "_COMPILED", True)
+    a = ev._stats(z[:5000], geo, geo.ctx, 3001, 2, absolute=True)
+    monkeypatch.setattr(ev, "_COMPILED", False)
+    np.testing.assert_array_equal(a, ev._stats(z[:5000], geo, geo.ctx, 3001, 2, absolute=True))
+    with pytest.raises(ValueError, match="beyond the profile"):
+        ev._c_windows.event_stats(z[:100], 100, 0, 50, 2, geo.flat, geo.flat.size, np.empty(101),
+                                  np.empty((geo.n_stats, 25)))
