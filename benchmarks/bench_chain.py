@@ -144,7 +144,7 @@ def chunks(n: int, step: int):
 
 
 # ----------------------------------------------------------------------------- measurements
-def whole_chain(car, fs, chain, x, chunk, repeats):
+def whole_chain(car, fs, chain, x, chunk, repeats, config=None):
     from estimator.trip import TripProcessor
 
     n = x["deflection_m"].size
@@ -152,7 +152,7 @@ def whole_chain(car, fs, chain, x, chunk, repeats):
     for _ in range(repeats):
         c0 = time.process_time()
         t0 = time.perf_counter()
-        tp = TripProcessor(car, fs, chain=chain)
+        tp = TripProcessor(car, fs, config, chain=chain)
         t_init = time.perf_counter() - t0
         for sl in chunks(n, chunk):
             tp.feed(sprung_accel_mps2=x["sprung_accel_mps2"][sl], deflection_m=x["deflection_m"][sl],
@@ -436,7 +436,16 @@ def main(argv=None) -> int:
     # ---- whole chain
     chain.run(deflection_m=x["deflection_m"][:chunk], sprung_accel_mps2=x["sprung_accel_mps2"][:chunk],
               damper_current_a=x["damper_current_a"][:chunk])  # warm-up (lazy imports)
-    (t_whole, t_init, secs, res), whole_times = whole_chain(car, fs, chain, x, chunk, args.repeats)
+    from estimator.trip import ProcessingConfig
+
+    # with and without the event stage, interleaved (a shared machine's load then falls on both alike)
+    with_events, without_events = [], []
+    for _ in range(args.repeats):
+        with_events.append(whole_chain(car, fs, chain, x, chunk, 1)[0])
+        without_events.append(whole_chain(car, fs, chain, x, chunk, 1, ProcessingConfig(events=False))[0])
+    t_whole, t_init, secs, res = min(with_events, key=lambda r: r[0])
+    whole_times = [r[0] for r in with_events]
+    t_no_events = min(r[0] for r in without_events)
     whole_rate = n / t_whole
     nw = len(res.windows)
     fit = res.fit
@@ -463,6 +472,10 @@ def main(argv=None) -> int:
           f"{msps(n, secs['spatial']):.2f}", "")
     t.add(f"  of it: seconds['spectrum'] (windows + finish: {nw}, {secs['spectrum'] / max(nw, 1) * 1e6:.0f} us each)",
           fmt_s(secs["spectrum"]), f"{msps(n, secs['spectrum']):.2f}", "")
+    t.add(f"  of it: seconds['events'] (road events: {len(res.events)} found)", fmt_s(secs.get("events", 0.0)),
+          f"{msps(n, secs.get('events', 0.0)):.2f}", f"{secs.get('events', 0.0) / t_whole:.1%} of the whole")
+    t.add("whole chain without events (ProcessingConfig(events=False), runs interleaved)", fmt_s(t_no_events),
+          f"{msps(n, t_no_events):.2f}", f"with: +{t_whole / t_no_events - 1.0:.1%}")
     t.add("filter stage alone: RoadChain.run in chunks", fmt_s(t_filter), f"{filter_rate / 1e6:.2f}",
           f"{filter_rate / dl_chain_rate:.0f}")
     t.add("  deflection velocity (1 SOS)", fmt_s(tv), f"{msps(n, tv):.1f}", "")
