@@ -1,0 +1,1 @@
+"""Road events (issue 11): localized features (potholes, bumps, joints) pooled across passes."""
