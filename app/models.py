@@ -4,5 +4,6 @@
 from app.auth.models import Token  # noqa: F401
 from app.batches.models import Batch, BatchBody, BatchSegment, TripState  # noqa: F401
 from app.db import Base  # noqa: F401
+from app.events.models import EventDetection, EventPassSpan, RoadEvent  # noqa: F401
 from app.segments.models import AtomLink, Segment, SegmentAtom, SegmentLink, SegmentPass, SegmentVehicle  # noqa: F401
 from app.vehicles.models import ObserverDesignRow, Vehicle, VehicleModelRow  # noqa: F401

@@ -52,6 +52,7 @@ import os
 import socket
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
 from typing import TYPE_CHECKING, Any, cast
@@ -67,9 +68,10 @@ from app.batches.retry import gave_up_message, retry_delay_s
 from app.batches.service import load_parsed, record_contributions
 from app.contract.constants import CORNERS
 from app.db import Database, storage_fault, transient_cause, utcnow
+from app.events.service import CornerEvents, DetectionRecord, EventWrites, detections_of
 from app.inputs import INT32_MAX
 from app.processing_context import ProcessingContext, VehicleModelMemo, default_context
-from app.segments.service import PoolContext, pass_time, pool_windows
+from app.segments.service import PoolContext, pass_time, pool_windows, pooling_time
 from app.settings import Settings
 from app.vehicles.models import Vehicle, VehicleModelRow
 
@@ -109,6 +111,7 @@ class CornerResult:
     first_window: int  # the window indices this chunk completed on ``processor``: [first_window, end_window)
     end_window: int
     processor: TripProcessor
+    detections: tuple[DetectionRecord, ...] = ()  # road events this chunk completed (app.events)
 
 
 @dataclass(frozen=True)
@@ -500,7 +503,7 @@ def _compute(*, s: Session, model: VehicleModel, batch, tps: dict, continue_stat
         tp.windows = []  # the trip state carries filters and tails, not the windows already pooled
         tps[name] = tp
         corners[name] = CornerResult(windows=tuple(windows), trip_time_before_s=t_before, first_window=k_first,
-                                     end_window=tp.windows_completed, processor=tp)
+                                     end_window=tp.windows_completed, processor=tp, detections=detections_of(tp))
     return ChunkResult(batch_id=batch.batch_id, vehicle_id=batch.vehicle_id, trip_id=batch.trip_id, seq=batch.seq,
                        start_time=_aware(batch.start_time), corners=corners,
                        samples=parsed.n_samples * len(parsed.corners))
@@ -613,6 +616,24 @@ def _run(*, db: Database, settings: Settings, run: list, token: str, continue_st
     return outcome
 
 
+def _clock(start_time: datetime, trip_time_before_s: float, now: datetime) -> Callable[[float], datetime]:
+    """A chunk's trip time [s] as an absolute time, as pooling takes a window's (at most ``now``)."""
+    return lambda t_s: pooling_time(pass_time(start_time, t_s - trip_time_before_s), now)
+
+
+def _pool_events(s: Session, chunks: list[ChunkResult], h3_resolution: int) -> None:
+    """The chunks' road-event detections and pass spans stored and pooled (``app.events.service``)."""
+    events = EventWrites(h3_resolution)
+    now = utcnow()
+    for chunk in chunks:
+        events.add_chunk(batch_id=chunk.batch_id, vehicle_id=chunk.vehicle_id, trip_id=chunk.trip_id,
+                         pass_corner=sorted(chunk.corners)[0], corners=[CornerEvents(
+                             corner=name, detections=c.detections, windows=c.windows,
+                             time_of=_clock(chunk.start_time, c.trip_time_before_s, now))
+                             for name, c in chunk.corners.items()])
+    events.finish(s)
+
+
 def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkResult], blobs: dict,
             continue_state: bool, t0: float) -> Committed:
     """Pool, store the trip states and mark the chunks done, in one transaction."""
@@ -656,6 +677,7 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
             samples += chunk.samples
         # the pooled spectra written back, each touched segment refitted once; then what each batch added where
         record_contributions(s, ctx.finish())
+        _pool_events(s, chunks, settings.h3_resolution)
         full, late, new = [], [], []
         written: dict[str, int] = {}
         for name, seq in last_seq.items():

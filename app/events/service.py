@@ -1,0 +1,303 @@
+"""Road events in the database: a chunk's detections stored with its windows, and pooled where they landed.
+
+Seam with the estimator: :func:`detections_of` takes a trip processor's completed detections
+(``TripProcessor.take_events()``, when the processor has it) as :class:`DetectionRecord`; processing passes them
+with the chunk's windows to :meth:`EventWrites.add_chunk`, and :meth:`EventWrites.finish` writes them and pools,
+in the transaction that pools the windows and marks the batch done (so a batch counts once).
+
+Where an event belongs
+----------------------
+A detection goes with the H3 cell of its position and the direction bucket of its heading
+(``app.segments.key``), as a window does. A fixed partition would cut the detections of a feature near a cell
+border (GPS noise of a few metres) into two events; so an atom key ``K`` = (cell ``c``, bucket ``b``) pools the
+detections of ``c`` *and its ring-1 cells* whose heading lies within ``NEAR_BUCKET_DEG`` of the bucket's centre,
+projected on one axis (origin the centre of ``c``, direction the circular mean of those detections' headings),
+with :func:`app.events.pooling.pool_events`, and keeps the events whose pooled position and heading have the key
+``K`` (the owner). Each event is owned by exactly one key. A batch pools again the keys of ring 1 around every
+cell it stored a detection or a pass span in (every key whose input changed), and replaces their events: the
+stored events are a function of the stored detections and spans, whatever the order of the batches.
+
+Passes: a pass is a trip of a car (``pass_id`` = a hash of vehicle and trip, so a detection's pass id does not
+name the car). Its spans (:class:`app.events.models.EventPassSpan`) are the stretches its windows covered, one
+per run of windows of one atom key; a pass is over an event's offset when one of its spans, projected on the
+axis, holds it. (A trip that drives the same stretch twice in one direction is one pass there.)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import statistics
+from collections import defaultdict
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any, Protocol
+
+import h3
+from sqlalchemy import bindparam, delete, insert, select, update
+from sqlalchemy.orm import Session
+
+from app.events.models import EventDetection, EventPassSpan, RoadEvent
+from app.events.pooling import Detection, PassOver, PooledEvent, pool_events
+from app.segments.key import BUCKET_WIDTH_DEG, BUCKETS, bucket_centre_deg, segment_key
+from app.segments.layout import EARTH_RADIUS_M, heading_diff_deg
+
+#: Detections and spans whose heading lies within this of a bucket's centre are pooled for it: the bucket's
+#: half width plus the heading noise of a pass (a bucket's own detections always; the opposite direction never,
+#: at least 150 deg away). [deg]
+NEAR_BUCKET_DEG = BUCKET_WIDTH_DEG / 2.0 + 22.5
+_IN_CHUNK = 500
+
+
+@dataclass(frozen=True, slots=True)
+class DetectionRecord:
+    """One detected feature of one pass, as processing receives it (the estimator's event, field by field)."""
+
+    kind: str
+    distance_m: float  # along the trip [m]
+    center_time_s: float  # trip time when the tyre was at its centre [s]
+    lat: float | None
+    lon: float | None
+    heading_deg: float | None
+    amplitude_m: float
+    length_m: float
+    speed_mps: float
+    score: float
+
+    @classmethod
+    def of(cls, event: Any) -> DetectionRecord:
+        """The record of anything with these fields as attributes (the estimator's ``RoadEvent``)."""
+        return cls(**{name: getattr(event, name) for name in cls.__slots__})
+
+
+def detections_of(processor: object) -> tuple[DetectionRecord, ...]:
+    """The detections ``processor`` completed since it was last asked (none when it does not detect events)."""
+    take: Callable[[], Iterable[Any]] | None = getattr(processor, "take_events", None)
+    return () if take is None else tuple(DetectionRecord.of(e) for e in take())
+
+
+class WindowLike(Protocol):
+    """What a pass span reads of a window (``estimator.windows.Window``)."""
+
+    @property
+    def start_m(self) -> float: ...
+    @property
+    def end_m(self) -> float: ...
+    @property
+    def center_time_s(self) -> float: ...
+    @property
+    def lat(self) -> float | None: ...
+    @property
+    def lon(self) -> float | None: ...
+    @property
+    def heading_deg(self) -> float | None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class CornerEvents:
+    """One corner of one chunk: its detections, its windows (the pass's spans come from the counting corner's),
+    and the clock that turns its trip times into absolute ones."""
+
+    corner: str
+    detections: Sequence[DetectionRecord]
+    windows: Sequence[WindowLike]
+    time_of: Callable[[float], datetime]  # trip time [s] -> aware datetime
+
+
+def pass_id_of(vehicle_id: str, trip_id: str) -> str:
+    """The pass id of a trip: a stable hash, which names no car."""
+    return hashlib.blake2b(f"{vehicle_id}\x00{trip_id}".encode(), digest_size=12).hexdigest()
+
+
+def offset_point(lat: float, lon: float, heading_deg: float, distance_m: float) -> tuple[float, float]:
+    """The point ``distance_m`` from (lat, lon) along ``heading_deg`` (flat earth, < 1 km)."""
+    rad = math.radians(heading_deg)
+    dlat = distance_m * math.cos(rad) / EARTH_RADIUS_M
+    dlon = distance_m * math.sin(rad) / (EARTH_RADIUS_M * math.cos(math.radians(lat)))
+    return lat + math.degrees(dlat), lon + math.degrees(dlon)
+
+
+def along_across_m(lat0: float, lon0: float, heading_deg: float, lat: float, lon: float) -> tuple[float, float]:
+    """(along, across) of (lat, lon) from (lat0, lon0) on the axis ``heading_deg``, in metres (flat earth)."""
+    north = math.radians(lat - lat0) * EARTH_RADIUS_M
+    east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    rad = math.radians(heading_deg)
+    return east * math.sin(rad) + north * math.cos(rad), east * math.cos(rad) - north * math.sin(rad)
+
+
+def circular_mean_deg(headings: Iterable[float]) -> float:
+    x = y = 0.0
+    for h in headings:
+        x += math.sin(math.radians(h))
+        y += math.cos(math.radians(h))
+    return math.degrees(math.atan2(x, y)) % 360.0
+
+
+@dataclass
+class EventWrites:
+    """The detection and span rows of one transaction's chunks, written and pooled by :meth:`finish`."""
+
+    h3_resolution: int
+    detections: list[dict[str, Any]] = field(default_factory=list)
+    spans: list[dict[str, Any]] = field(default_factory=list)
+
+    def add_chunk(self, *, batch_id: str, vehicle_id: str, trip_id: str, corners: Sequence[CornerEvents],
+                  pass_corner: str) -> None:
+        """One chunk's corners: every corner's detections, and the spans of ``pass_corner``'s windows.
+
+        A detection without a position or heading cannot be placed on a road: it is not stored.
+        """
+        pid = pass_id_of(vehicle_id, trip_id)
+        for c in corners:
+            for i, d in enumerate(c.detections):
+                if d.lat is None or d.lon is None or d.heading_deg is None:
+                    continue
+                self.detections.append(dict(
+                    detection_id=f"{batch_id}:{c.corner}:{i}", event_id=None, batch_id=batch_id,
+                    vehicle_id=vehicle_id, pass_id=pid, corner=c.corner,
+                    cell=h3.latlng_to_cell(d.lat, d.lon, self.h3_resolution), lat=d.lat, lon=d.lon,
+                    heading_deg=d.heading_deg % 360.0, distance_m=d.distance_m, detected_at=c.time_of(d.center_time_s),
+                    kind=d.kind, amplitude_m=d.amplitude_m, length_m=d.length_m, speed_mps=d.speed_mps,
+                    score=d.score))
+            if c.corner == pass_corner:
+                self.spans += _spans(c, batch_id=batch_id, vehicle_id=vehicle_id, pass_id=pid,
+                                     h3_resolution=self.h3_resolution)
+
+    def finish(self, session: Session) -> int:
+        """Write the rows and pool the events where they landed; returns the number of events rewritten."""
+        if not self.detections and not self.spans:
+            return 0
+        if self.detections:
+            session.execute(insert(EventDetection.__table__), self.detections)
+        if self.spans:
+            session.execute(insert(EventPassSpan.__table__), self.spans)
+        cells = {r["cell"] for r in self.detections} | {r["cell"] for r in self.spans}
+        self.detections, self.spans = [], []
+        return repool(session, cells, self.h3_resolution)
+
+
+def _spans(c: CornerEvents, *, batch_id: str, vehicle_id: str, pass_id: str,
+           h3_resolution: int) -> list[dict[str, Any]]:
+    """The pass spans of a corner's windows: one per run of consecutive windows of one atom key."""
+    runs: list[tuple[str, str, list[WindowLike]]] = []
+    for w in c.windows:
+        if w.lat is None or w.lon is None or w.heading_deg is None:
+            continue
+        cell = h3.latlng_to_cell(w.lat, w.lon, h3_resolution)
+        key = segment_key(cell, w.heading_deg)
+        if runs and runs[-1][0] == key:
+            runs[-1][2].append(w)
+        else:
+            runs.append((key, cell, [w]))
+    out = []
+    for _key, cell, ws in runs:
+        first, last = ws[0], ws[-1]
+        assert first.lat is not None and first.lon is not None and first.heading_deg is not None
+        assert last.lat is not None and last.lon is not None and last.heading_deg is not None
+        a = offset_point(first.lat, first.lon, first.heading_deg, -(first.end_m - first.start_m) / 2.0)
+        b = offset_point(last.lat, last.lon, last.heading_deg, (last.end_m - last.start_m) / 2.0)
+        out.append(dict(batch_id=batch_id, pass_id=pass_id, vehicle_id=vehicle_id, cell=cell,
+                        heading_deg=circular_mean_deg(w.heading_deg for w in ws if w.heading_deg is not None),
+                        start_lat=a[0], start_lon=a[1], end_lat=b[0], end_lon=b[1],
+                        passed_at=c.time_of(first.center_time_s)))
+    return out
+
+
+_D = EventDetection.__table__
+_P = EventPassSpan.__table__
+_E = RoadEvent.__table__
+_SET_EVENT = update(_D).where(_D.c.detection_id == bindparam("k_id")).values(event_id=bindparam("k_event"))
+
+
+def _rows_in_cells(session: Session, table: Any, cells: Sequence[str]) -> list[Any]:
+    out: list[Any] = []
+    for i in range(0, len(cells), _IN_CHUNK):
+        out += session.execute(select(table).where(table.c.cell.in_(cells[i:i + _IN_CHUNK]))).all()
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class OwnedEvent:
+    key: str
+    cell: str
+    lat: float
+    lon: float
+    heading_deg: float
+    pooled: PooledEvent
+
+
+def pool_key(cell: str, bucket: int, detections: Sequence[Any], spans: Sequence[Any],
+             h3_resolution: int) -> list[OwnedEvent]:
+    """The events atom key (``cell``, ``bucket``) owns, from the detections and spans of its ring 1 (rows)."""
+    centre = bucket_centre_deg(cell, bucket)
+    key = segment_key(cell, centre)
+    near = [d for d in detections if heading_diff_deg(d.heading_deg, centre) <= NEAR_BUCKET_DEG]
+    if not near:
+        return []
+    axis = circular_mean_deg(sorted(d.heading_deg for d in near))
+    lat0, lon0 = h3.cell_to_latlng(cell)
+    dets: list[Detection] = []
+    across: dict[str, float] = {}
+    by_id: dict[str, Any] = {}
+    for d in near:
+        u, across[d.detection_id] = along_across_m(lat0, lon0, axis, d.lat, d.lon)
+        by_id[d.detection_id] = d
+        dets.append(Detection(detection_id=d.detection_id, offset_m=u, time=d.detected_at, pass_id=d.pass_id,
+                              vehicle_id=d.vehicle_id, kind=d.kind, amplitude_m=d.amplitude_m, length_m=d.length_m))
+    passes = []
+    for s in spans:
+        if heading_diff_deg(s.heading_deg, centre) > NEAR_BUCKET_DEG:
+            continue
+        a, _ = along_across_m(lat0, lon0, axis, s.start_lat, s.start_lon)
+        b, _ = along_across_m(lat0, lon0, axis, s.end_lat, s.end_lon)
+        passes.append(PassOver(pass_id=s.pass_id, time=s.passed_at, start_m=min(a, b), end_m=max(a, b)))
+    out = []
+    for ev in pool_events(dets, passes):
+        mid = statistics.median(across[i] for i in ev.detection_ids)
+        lat, lon = offset_point(lat0, lon0, axis, ev.offset_m)
+        lat, lon = offset_point(lat, lon, (axis + 90.0) % 360.0, mid)
+        heading = circular_mean_deg(sorted(by_id[i].heading_deg for i in ev.detection_ids))
+        home = h3.latlng_to_cell(lat, lon, h3_resolution)
+        if segment_key(home, heading) == key:
+            out.append(OwnedEvent(key=key, cell=home, lat=lat, lon=lon, heading_deg=heading, pooled=ev))
+    return out
+
+
+def repool(session: Session, cells: set[str], h3_resolution: int) -> int:
+    """Pool again every atom key of ring 1 around ``cells`` and replace their events; returns how many are written."""
+    homes = sorted({c for cell in cells for c in h3.grid_disk(cell, 1)})
+    ring = sorted({c for home in homes for c in h3.grid_disk(home, 1)})
+    dets_by_cell: dict[str, list[Any]] = defaultdict(list)
+    spans_by_cell: dict[str, list[Any]] = defaultdict(list)
+    for r in _rows_in_cells(session, _D, ring):
+        dets_by_cell[r.cell].append(r)
+    for r in _rows_in_cells(session, _P, ring):
+        spans_by_cell[r.cell].append(r)
+    keys: list[str] = []
+    owned: dict[str, OwnedEvent] = {}
+    for home in homes:
+        disk = sorted(h3.grid_disk(home, 1))
+        dets = [d for c in disk for d in dets_by_cell.get(c, ())]
+        spans = [s for c in disk for s in spans_by_cell.get(c, ())]
+        for b in range(BUCKETS):
+            keys.append(segment_key(home, bucket_centre_deg(home, b)))
+            for ev in pool_key(home, b, dets, spans, h3_resolution) if dets else ():
+                owned.setdefault(ev.pooled.event_id, ev)  # (one owner; a tie of two frames: the first key)
+    for i in range(0, len(keys), _IN_CHUNK):
+        session.execute(delete(_E).where(_E.c.atom_id.in_(keys[i:i + _IN_CHUNK])))
+    ids = sorted(owned)
+    for i in range(0, len(ids), _IN_CHUNK):
+        session.execute(delete(_E).where(_E.c.event_id.in_(ids[i:i + _IN_CHUNK])))
+    if owned:
+        session.execute(insert(_E), [_event_row(owned[i]) for i in ids])
+        session.execute(_SET_EVENT, [{"k_id": d, "k_event": i} for i in ids for d in owned[i].pooled.detection_ids])
+    return len(owned)
+
+
+def _event_row(o: OwnedEvent) -> dict[str, Any]:
+    e = o.pooled
+    return dict(event_id=e.event_id, atom_id=o.key, cell=o.cell, kind=e.kind, status=e.status, lat=o.lat, lon=o.lon,
+                heading_deg=o.heading_deg, amplitude_m=e.amplitude_m, length_m=e.length_m, confidence=e.confidence,
+                offset_spread_m=e.offset_spread_m, passes_detected=e.passes_detected, passes_over=e.passes_over,
+                vehicles=e.vehicles, first_seen=e.first_seen, last_seen=e.last_seen, updated_at=e.last_pass)

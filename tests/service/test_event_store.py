@@ -1,0 +1,162 @@
+"""app.events.service on a migrated database: a chunk's detections and pass spans stored and pooled in its
+transaction; one feature near a cell border is one event; the events do not depend on the order of the
+batches; a repaired feature turns gone; a batch stored twice is refused (it counts once)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+
+import h3
+import pytest
+from conftest import fresh_sqlite_url
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from app.db import make_engine
+from app.events.models import EventDetection, RoadEvent
+from app.events.service import CornerEvents, DetectionRecord, EventWrites, along_across_m, offset_point
+
+RES = 10
+LAT0, LON0 = 57.70, 11.97
+HEADING_DEG = 90.0  # due east: the whole road in one direction bucket of every cell
+T0 = datetime(2027, 3, 1, 8, 0, tzinfo=UTC)
+SPEED_MPS = 15.0
+
+
+@dataclass(frozen=True)
+class W:
+    """A window as a span reads it (estimator.windows.Window's fields)."""
+
+    start_m: float
+    end_m: float
+    center_time_s: float
+    lat: float | None
+    lon: float | None
+    heading_deg: float | None
+
+
+def _point(s_m: float) -> tuple[float, float]:
+    return offset_point(LAT0, LON0, HEADING_DEG, s_m)
+
+
+def _border_s_m() -> float:
+    """Distance along the road of its first cell border past 200 m (to 0.1 m)."""
+    cell = h3.latlng_to_cell(*_point(200.0), RES)
+    s = 200.0
+    while h3.latlng_to_cell(*_point(s), RES) == cell:
+        s += 0.1
+    return s
+
+
+def _trip(writes: EventWrites, k: int, features_s_m: list[float], *, gps_sd_m: float, rng: random.Random,
+          road_m: float = 900.0, detected: bool = True) -> None:
+    """Trip ``k`` along the road: windows every 50 m and, if ``detected``, a detection of each feature by two
+    corners, its GPS position off by ``gps_sd_m``."""
+    windows = [W(s - 50.0, s + 50.0, s / SPEED_MPS, *_point(s), HEADING_DEG)
+               for s in [50.0 + 50.0 * i for i in range(int((road_m - 100.0) // 50.0))]]
+    corners = []
+    for corner in ("FL", "RL"):
+        dets = []
+        for s in features_s_m if detected else ():
+            lat, lon = offset_point(*_point(s + rng.gauss(0.0, gps_sd_m)), HEADING_DEG + 90.0, rng.gauss(0.0, gps_sd_m))
+            dets.append(DetectionRecord(kind="pothole", distance_m=s, center_time_s=s / SPEED_MPS, lat=lat, lon=lon,
+                                        heading_deg=HEADING_DEG + rng.gauss(0.0, 1.0),
+                                        amplitude_m=0.04 + rng.gauss(0.0, 0.003), length_m=0.8,
+                                        speed_mps=SPEED_MPS, score=5.0))
+        corners.append(CornerEvents(corner=corner, detections=dets, windows=windows,
+                                    time_of=lambda t_s, k=k: T0 + timedelta(days=k, seconds=t_s)))
+    writes.add_chunk(batch_id=f"b{k}", vehicle_id=f"v{k % 2}", trip_id=f"t{k}", corners=corners, pass_corner="FL")
+
+
+def _events(session: Session) -> list[tuple]:
+    return [(e.event_id, e.atom_id, e.kind, e.status, round(e.lat, 9), round(e.lon, 9), round(e.amplitude_m, 9),
+             e.confidence, e.passes_detected, e.passes_over, e.vehicles)
+            for e in session.scalars(select(RoadEvent).order_by(RoadEvent.event_id))]
+
+
+def _store(url: str, order: list[int], features: list[float], *, seed: int = 3, repaired_from: int | None = None):
+    engine = make_engine(url)
+    for k in order:
+        rng = random.Random(seed * 1000 + k)  # a trip's noise is its own, whatever the order
+        with Session(engine) as s:
+            writes = EventWrites(RES)
+            _trip(writes, k, features, gps_sd_m=2.5, rng=rng,
+                  detected=repaired_from is None or k < repaired_from)
+            writes.finish(s)
+            s.commit()
+    with Session(engine) as s:
+        out = _events(s)
+        unpooled = s.scalars(select(EventDetection.detection_id).where(EventDetection.event_id.is_(None))).all()
+    engine.dispose()
+    return out, unpooled
+
+
+def test_a_feature_on_a_cell_border_is_one_event_and_order_does_not_matter(tmp_path):
+    border = _border_s_m()
+    features = [border + 1.0, border + 120.0]
+    orders = [list(range(6)), [5, 3, 1, 0, 2, 4], [2, 0, 4, 5, 1, 3]]
+    results = [_store(fresh_sqlite_url(tmp_path, f"o{i}.db"), order, features) for i, order in enumerate(orders)]
+    events, unpooled = results[0]
+    assert not unpooled  # every detection is in an event
+    assert len(events) == 2, events  # one per feature, though the first one's detections fall in two cells
+    assert all(e[3] == "active" and e[8] == 6 and e[9] == 6 and e[10] == 2 for e in events)
+    for other in results[1:]:
+        assert other == results[0]
+    lat_lon = [_point(f) for f in features]
+    for e, (lat, lon) in zip(events := sorted(events, key=lambda e: e[5]), lat_lon, strict=True):
+        along, across = along_across_m(lat, lon, HEADING_DEG, e[4], e[5])
+        assert math.hypot(along, across) < 3.0  # GPS noise 2.5 m a detection, pooled over 6 passes x 2 corners
+
+
+def test_a_repaired_feature_turns_gone_and_a_missed_pass_keeps_it(tmp_path):
+    feature = [400.0]
+    for n_after, status in ((1, "active"), (2, "active"), (3, "gone")):
+        events, _ = _store(fresh_sqlite_url(tmp_path, f"r{n_after}.db"), list(range(5 + n_after)), feature,
+                           repaired_from=5)
+        assert [e[3] for e in events] == [status], (n_after, events)
+        assert events[0][8] == 5 and events[0][9] == 5 + n_after
+
+
+def test_a_batch_stored_twice_is_refused(tmp_path):
+    engine = make_engine(fresh_sqlite_url(tmp_path))
+    for attempt in range(2):
+        with Session(engine) as s:
+            writes = EventWrites(RES)
+            _trip(writes, 0, [300.0], gps_sd_m=0.0, rng=random.Random(0))
+            if attempt == 0:
+                writes.finish(s)
+                s.commit()
+            else:
+                with pytest.raises(IntegrityError):
+                    writes.finish(s)
+    with Session(engine) as s:
+        assert s.scalars(select(RoadEvent.passes_detected)).all() == [1]
+    engine.dispose()
+
+
+def test_detections_without_gps_are_not_stored(tmp_path):
+    engine = make_engine(fresh_sqlite_url(tmp_path))
+    with Session(engine) as s:
+        writes = EventWrites(RES)
+        rec = DetectionRecord(kind="bump", distance_m=1.0, center_time_s=0.1, lat=None, lon=None, heading_deg=None,
+                              amplitude_m=0.05, length_m=1.0, speed_mps=10.0, score=4.0)
+        writes.add_chunk(batch_id="b", vehicle_id="v", trip_id="t", pass_corner="FL",
+                         corners=[CornerEvents(corner="FL", detections=[rec], windows=[], time_of=lambda t: T0)])
+        assert writes.finish(s) == 0
+        assert s.scalars(select(EventDetection)).all() == []
+    engine.dispose()
+
+
+def test_permutations_of_three_batches(tmp_path):
+    border = _border_s_m()
+    ref = None
+    for i, order in enumerate(itertools.permutations(range(3))):
+        got = _store(fresh_sqlite_url(tmp_path, f"p{i}.db"), list(order), [border - 0.5])
+        ref = ref or got
+        assert got == ref
+    assert ref is not None and len(ref[0]) == 1
