@@ -11,6 +11,7 @@ from app import problems
 from app.batches.router import router as batches_router
 from app.db import Database
 from app.errors import DomainError
+from app.events.router import router as events_router
 from app.guard import RequestGuard
 from app.map.router import mount_static as mount_map_static
 from app.map.router import router as map_router
@@ -63,7 +64,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(RequestGuard)  # inside the metrics: its refusals are counted
     app.add_middleware(MetricsMiddleware)
 
-    for r in (ops_router, vehicles_router, batches_router, segments_router, roadahead_router, map_router):
+    for r in (ops_router, vehicles_router, batches_router, segments_router, events_router, roadahead_router,
+              map_router):
         app.include_router(r)
     mount_map_static(app, settings.node_modules_dir)  # /map/static (ours) and /map/vendor/leaflet (node_modules)
 

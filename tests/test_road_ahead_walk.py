@@ -62,7 +62,8 @@ def former_json(ans: dict) -> bytes:
         tail = "".join(f',"{k}":{_js(e[k])}' for k in (
             "iso_class", "gd_n0_m3", "iri_m_per_km", "confidence", "passes", "updated_at")) + ',"ride_band":"'
         parts.append(head + repr(e["offset_start_m"]) + ',"offset_end_m":' + repr(e["offset_end_m"]) + tail
-                     + e["ride_band"] + '","damper_hint":"' + e["damper_hint"] + '"}')
+                     + e["ride_band"] + '","damper_hint":"' + e["damper_hint"] + '","events":'
+                     + json.dumps(e["events"], separators=(",", ":")) + "}")
     return ('{"matched_segment_id":' + _js(ans["matched_segment_id"]) + ',"segments":[' + ",".join(parts)
             + "]}").encode("utf-8")
 

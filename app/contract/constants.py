@@ -32,3 +32,7 @@ MAX_GPS_GAP_S: Final = 1.0 + 1e-6
 GPS_OVERLAP_MARGIN_S: Final = MAX_GPS_GAP_S
 #: The range of each GPS array's values: inclusive, but ``heading_deg`` excludes its upper end (360 is 0).
 GPS_RANGES: Final = (("lat", -90, 90), ("lon", -180, 180), ("speed_mps", 0, 150), ("heading_deg", 0, 360))
+#: Road events' severity by amplitude (depth or height): (band, upper bound inclusive [m]), the last unbounded.
+#: The LTPP Distress Identification Manual's pothole depth bands, used for every kind.
+EVENT_SEVERITY_BANDS_M: Final = (("low", 0.025), ("medium", 0.050), ("high", None))
+EventSeverity = Literal["low", "medium", "high"]

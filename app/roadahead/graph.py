@@ -19,6 +19,11 @@ Freshness
   no-op when nothing changed). Writes from other processes (Celery workers) are visible within about
   ``refresh_s`` plus one refresh.
 
+* Road events: the active events by segment, re-read whole when their check (``count(*)``,
+  ``max(updated_at)``, ``sum(passes_over)`` and the active count of ``road_events``, and ``count(*)`` of
+  ``event_detections``: a pooling that rewrote an event stored a detection or a pass span) or the segments'
+  check changed (a regrouping moves atoms, and their events, to another segment).
+
 Stalls: a full load happens only at start (then ``gc.freeze()``, so the collector does not walk the 10,000
 segments on every full collection); later refreshes read only what changed.
 """
@@ -33,9 +38,10 @@ from typing import Any
 
 from sqlalchemy import func, select
 
+from app.events.models import EventDetection, RoadEvent
 from app.roadahead import walk
-from app.roadahead.walk import SegView, segment_view
-from app.segments.models import Segment, SegmentLink
+from app.roadahead.walk import EventView, SegView, event_view, segment_view
+from app.segments.models import Segment, SegmentAtom, SegmentLink
 
 log = logging.getLogger(__name__)
 
@@ -48,16 +54,22 @@ _COLS = (_T.c.segment_id, _T.c.cell, _T.c.lat, _T.c.lon, _T.c.heading_deg, _T.c.
          _T.c.psd_w, _T.c.psd_wsum, _T.c.n_windows)
 _FP_COLS = (_T.c.segment_id, _T.c.n_windows, _T.c.passes, _T.c.updated_at)
 _IN_CHUNK = 500
+_E = RoadEvent.__table__
+_A = SegmentAtom.__table__
+_EVENTS = (select(_A.c.segment_id, _E.c.event_id, _E.c.kind, _E.c.amplitude_m, _E.c.length_m, _E.c.confidence,
+                  _E.c.lat, _E.c.lon).join(_A, _A.c.atom_id == _E.c.atom_id).where(_E.c.status == "active"))
 
 
 class Snapshot:
     """One consistent state of the read model: a ``walk.SegmentSource`` over dictionaries."""
 
-    __slots__ = ("by_cell", "by_id", "nxt", "links", "check")
+    __slots__ = ("by_cell", "by_id", "nxt", "links", "check", "events_by_segment")
 
     def __init__(self, by_cell: dict[str, tuple[SegView, ...]], by_id: dict[str, SegView], nxt: dict[str, str],
-                 links: dict[tuple[str, str], int], check: tuple):
+                 links: dict[tuple[str, str], int], check: tuple,
+                 events_by_segment: dict[str, tuple[EventView, ...]] | None = None):
         self.by_cell, self.by_id, self.nxt, self.links, self.check = by_cell, by_id, nxt, links, check
+        self.events_by_segment = events_by_segment or {}
 
     def candidates(self, cells: tuple[str, ...]) -> list[SegView]:
         """The segments of ``cells``, cell by cell, each cell's in load order (new ones last)."""
@@ -69,6 +81,9 @@ class Snapshot:
 
     def best_successor(self, segment_id: str) -> str | None:
         return self.nxt.get(segment_id)
+
+    def events(self, segment_id: str) -> tuple[EventView, ...]:
+        return self.events_by_segment.get(segment_id, ())
 
 
 def _best_successors(links: dict[tuple[str, str], int]) -> dict[str, str]:
@@ -91,7 +106,17 @@ def _by_cell(views: list[SegView]) -> dict[str, tuple[SegView, ...]]:
 def change_check(conn) -> tuple:
     seg = conn.execute(select(func.count(), func.max(_T.c.updated_at), func.sum(_T.c.n_windows))).one()
     lnk = conn.execute(select(func.count(), func.sum(_L.c["count"]))).one()
-    return tuple(seg), tuple(lnk)
+    ev = conn.execute(select(func.count(), func.max(_E.c.updated_at), func.sum(_E.c.passes_over),
+                             func.count().filter(_E.c.status == "active"))).one()
+    n_det = conn.execute(select(func.count()).select_from(EventDetection.__table__)).scalar()
+    return tuple(seg), tuple(lnk), (*ev, n_det)
+
+
+def _read_events(conn) -> dict[str, tuple[EventView, ...]]:
+    out: dict[str, list[EventView]] = {}
+    for r in conn.execute(_EVENTS):
+        out.setdefault(r.segment_id, []).append(event_view(r))
+    return {sid: tuple(vs) for sid, vs in out.items()}
 
 
 def _read_links(conn) -> dict[tuple[str, str], int]:
@@ -103,7 +128,9 @@ def load_snapshot(db) -> Snapshot:
         check = change_check(conn)
         views = [segment_view(r) for r in conn.execute(select(*_COLS).order_by(_T.c.cell))]
         links = _read_links(conn)
-    return Snapshot(_by_cell(views), {v.segment_id: v for v in views}, _best_successors(links), links, check)
+        events = _read_events(conn)
+    return Snapshot(_by_cell(views), {v.segment_id: v for v in views}, _best_successors(links), links, check,
+                    events)
 
 
 def refresh_snapshot(db, snap: Snapshot) -> Snapshot:
@@ -154,7 +181,10 @@ def refresh_snapshot(db, snap: Snapshot) -> Snapshot:
         if check[1] != snap.check[1]:
             links = _read_links(conn)
             nxt = _best_successors(links)
-    return Snapshot(by_cell, by_id, nxt, links, check)
+        events = snap.events_by_segment
+        if check[2] != snap.check[2] or check[0] != snap.check[0]:
+            events = _read_events(conn)
+    return Snapshot(by_cell, by_id, nxt, links, check, events)
 
 
 class RoadModel:

@@ -10,12 +10,23 @@ from fastapi.responses import Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
+from app.contract.constants import EventSeverity
 from app.deps import ReaderDep, SessionDep, current_principal
 from app.problems import Problem
 from app.roadahead import service
 
 router = APIRouter(prefix="/v1", tags=["road-ahead"])
 MAX_HORIZON_M = 5000.0
+
+
+class RoadAheadEvent(BaseModel):
+    event_id: str
+    kind: Literal["pothole", "bump", "joint"]
+    severity: EventSeverity
+    offset_m: float  # along the path ahead from the car, as the segment offsets
+    amplitude_m: float
+    length_m: float
+    confidence: float
 
 
 class RoadAheadSegment(BaseModel):
@@ -30,6 +41,7 @@ class RoadAheadSegment(BaseModel):
     updated_at: str
     ride_band: Literal["primary", "secondary", "broadband"]
     damper_hint: Literal["firm", "normal", "soft"]
+    events: list[RoadAheadEvent]  # the active road events on it ahead of the car, in driving order
 
 
 class RoadAheadOut(BaseModel):

@@ -10,8 +10,9 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.events.models import RoadEvent
 from app.roadahead import walk
-from app.segments.models import Segment, SegmentLink
+from app.segments.models import Segment, SegmentAtom, SegmentLink
 
 
 class DatabaseSource:
@@ -42,6 +43,11 @@ class DatabaseSource:
         return self.session.scalars(
             select(SegmentLink.to_segment_id).where(SegmentLink.from_segment_id == segment_id)
             .order_by(SegmentLink.count.desc(), SegmentLink.to_segment_id)).first()
+
+    def events(self, segment_id: str) -> list[walk.EventView]:
+        return [walk.event_view(e) for e in self.session.scalars(
+            select(RoadEvent).join(SegmentAtom, SegmentAtom.atom_id == RoadEvent.atom_id)
+            .where(SegmentAtom.segment_id == segment_id, RoadEvent.status == "active"))]
 
 
 def road_ahead(*, session: Session, lat: float, lon: float, heading_deg: float, speed_mps: float,

@@ -13,6 +13,12 @@ Along a posted route (GeoJSON LineString coordinates, lon-lat): a sample every `
 ``horizon_m``, each matched with its leg's bearing; consecutive samples on one segment make a run, a
 segment already passed is not listed again, and the first sample off the known road ends the list.
 
+Events: each segment of the answer lists the active road events of its atoms (``app.events``) that lie on the
+path ahead, in driving order. An event's place on its segment, ``u``, is its position projected on the
+segment's axis from the segment's start (its centre minus half its length, counted as in the offsets, at least
+``MIN_SEGMENT_LENGTH_M``), held within the segment; its ``offset_m`` is the segment's ``offset_end_m`` minus that
+length plus ``u``, and it is listed if that is not before the segment's ``offset_start_m`` (behind the car).
+
 ``ride_band`` and ``damper_hint`` are :func:`estimator.ride.ride_hints` at the asking car's speed, for all
 the answer's segments in one pass.
 
@@ -26,14 +32,14 @@ Constants
 ``ROUTE_STEP_M``          20 m    spacing of a posted route's samples
 ========================  ======  =========================================================
 
-A source (:class:`SegmentSource`) answers three questions; :class:`SegView` is the one shape of a
+A source (:class:`SegmentSource`) answers four questions; :class:`SegView` is the one shape of a
 segment here, built by :func:`segment_view` from a database row or an ORM ``Segment``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from datetime import datetime
 from typing import Any, Protocol, cast
 
@@ -42,12 +48,13 @@ import numpy as np
 import orjson
 
 from app.db import iso_utc
+from app.events.read import severity
 from app.segments.service import EARTH_RADIUS_M, HEADING_MATCH_DEG, POOL_N, heading_diff_deg
 from estimator.ride import ride_curve, ride_hints
 
 __all__ = ["MATCH_RADIUS_M", "HEADING_MATCH_DEG", "MATCH_RING", "MIN_SEGMENT_LENGTH_M", "ROUTE_STEP_M",
-           "SegmentSource", "SegView", "segment_view", "walk_heading", "walk_route", "ride_bands", "answer",
-           "answer_json", "road_ahead", "road_ahead_json", "road_ahead_route"]
+           "SegmentSource", "SegView", "segment_view", "EventView", "event_view", "walk_heading", "walk_route",
+           "ride_bands", "answer", "answer_json", "road_ahead", "road_ahead_json", "road_ahead_route"]
 
 # the walk's constants: the table in the module docstring says what each is
 MATCH_RADIUS_M = 120.0
@@ -85,6 +92,31 @@ class SegmentSource(Protocol):
 
     def best_successor(self, segment_id: str) -> str | None:
         """The id of the most travelled link's end from this segment, ties to the smallest id; None if none."""
+
+    def events(self, segment_id: str) -> Sequence[EventView]:
+        """The active road events on this segment (any order)."""
+
+
+class EventView:
+    """One active road event as road ahead reads it (immutable once made): built by :func:`event_view`."""
+
+    __slots__ = ("event_id", "lat", "lon", "static", "wire")
+    event_id: str
+    lat: float
+    lon: float
+    # event_id, kind, severity, amplitude_m, length_m, confidence; and the same as the response encodes them
+    static: tuple[str, str, str, float, float, float]
+    wire: tuple[object, ...]
+
+
+def event_view(e: Any) -> EventView:
+    """An :class:`EventView` of ``e``: anything with the ``road_events`` columns as attributes."""
+    v = EventView()
+    v.event_id, v.lat, v.lon = e.event_id, e.lat, e.lon
+    v.static = (e.event_id, e.kind, severity(e.amplitude_m), round(e.amplitude_m, 4), round(e.length_m, 2),
+                e.confidence)
+    v.wire = tuple(_as_sent(x) for x in v.static)
+    return v
 
 
 class SegView:
@@ -252,7 +284,37 @@ def ride_bands(speed_mps: float, segs: Sequence[SegView]) -> list[tuple[str, str
                       [(s.n, s.logn, s.logg) for s in segs])
 
 
-def _answer(path: WalkPath, speed_mps: float, wire: bool) -> dict[str, Any]:
+def _events_ahead(seg: SegView, start: float, end: float, events: Sequence[EventView],
+                  wire: bool) -> list[dict[str, Any]]:
+    """``events`` of ``seg`` on the path from ``start`` to ``end`` [m], in driving order (module docstring)."""
+    if not events:
+        return []
+    length = max(seg.length_m, MIN_SEGMENT_LENGTH_M)
+    cos_lat = math.cos(math.radians(seg.lat))
+    hs, hc = math.sin(math.radians(seg.heading_deg)), math.cos(math.radians(seg.heading_deg))
+    placed = []
+    for e in events:
+        north = math.radians(e.lat - seg.lat) * EARTH_RADIUS_M
+        east = math.radians(e.lon - seg.lon) * EARTH_RADIUS_M * cos_lat
+        u = min(max(length / 2.0 + east * hs + north * hc, 0.0), length)
+        offset = round(end - length + u, 1)
+        if offset >= round(start, 1):
+            placed.append((offset, e.event_id, e))
+    placed.sort(key=lambda p: (p[0], p[1]))
+    out = []
+    for offset, _eid, e in placed:
+        eid, kind, sev, amp, length_m, conf = e.wire if wire else e.static
+        out.append({"event_id": eid, "kind": kind, "severity": sev, "offset_m": offset, "amplitude_m": amp,
+                    "length_m": length_m, "confidence": conf})
+    return out
+
+
+def _no_events(segment_id: str) -> Sequence[EventView]:
+    return ()
+
+
+def _answer(path: WalkPath, speed_mps: float, wire: bool,
+            events: Callable[[str], Sequence[EventView]] = _no_events) -> dict[str, Any]:
     if not path:
         return {"matched_segment_id": None, "segments": []}
     out: list[dict[str, Any]] = []
@@ -260,38 +322,43 @@ def _answer(path: WalkPath, speed_mps: float, wire: bool) -> dict[str, Any]:
         sid, iso, gd, iri, conf, passes, upd = seg.wire if wire else seg.static
         out.append({"segment_id": sid, "offset_start_m": round(start, 1), "offset_end_m": round(end, 1),
                     "iso_class": iso, "gd_n0_m3": gd, "iri_m_per_km": iri, "confidence": conf, "passes": passes,
-                    "updated_at": upd, "ride_band": band, "damper_hint": hint})
+                    "updated_at": upd, "ride_band": band, "damper_hint": hint,
+                    "events": _events_ahead(seg, start, end, events(seg.segment_id), wire)})
     return {"matched_segment_id": out[0]["segment_id"], "segments": out}
 
 
-def answer(path: WalkPath, speed_mps: float) -> dict[str, Any]:
-    """The answer (``RoadAheadOut``'s fields, in its order) for a path at the car's speed."""
-    return _answer(path, speed_mps, wire=False)
+def answer(path: WalkPath, speed_mps: float,
+           events: Callable[[str], Sequence[EventView]] = _no_events) -> dict[str, Any]:
+    """The answer (``RoadAheadOut``'s fields, in its order) for a path at the car's speed, with each segment's
+    ``events`` from ``events`` (a source's :meth:`SegmentSource.events`; default: none)."""
+    return _answer(path, speed_mps, wire=False, events=events)
 
 
-def answer_json(path: WalkPath, speed_mps: float) -> bytes:
+def answer_json(path: WalkPath, speed_mps: float,
+                events: Callable[[str], Sequence[EventView]] = _no_events) -> bytes:
     """The answer's body: the bytes ``JSONResponse(RoadAheadOut(**answer(...)).model_dump(mode="json"))`` has.
 
     Offsets need no care: rounded to 0.1 m and between 0 and 1e16, orjson and ``json.dumps`` spell them alike.
     """
-    return orjson.dumps(_answer(path, speed_mps, wire=True))
+    return orjson.dumps(_answer(path, speed_mps, wire=True, events=events))
 
 
 def road_ahead(src: SegmentSource, *, lat: float, lon: float, heading_deg: float, speed_mps: float,
                horizon_m: float, resolution: int) -> dict[str, Any]:
     """The road ahead of a car by position and heading, to ``horizon_m`` metres."""
     return answer(walk_heading(src, lat=lat, lon=lon, heading_deg=heading_deg, horizon_m=horizon_m,
-                               resolution=resolution), speed_mps)
+                               resolution=resolution), speed_mps, src.events)
 
 
 def road_ahead_json(src: SegmentSource, *, lat: float, lon: float, heading_deg: float, speed_mps: float,
                     horizon_m: float, resolution: int) -> bytes:
     """:func:`road_ahead` as the response's body."""
     return answer_json(walk_heading(src, lat=lat, lon=lon, heading_deg=heading_deg, horizon_m=horizon_m,
-                                    resolution=resolution), speed_mps)
+                                    resolution=resolution), speed_mps, src.events)
 
 
 def road_ahead_route(src: SegmentSource, *, coordinates: Sequence[Sequence[float]], speed_mps: float,
                      horizon_m: float, resolution: int) -> dict[str, Any]:
     """The road ahead along a planned route (GeoJSON LineString coordinates, lon-lat)."""
-    return answer(walk_route(src, coordinates=coordinates, horizon_m=horizon_m, resolution=resolution), speed_mps)
+    return answer(walk_route(src, coordinates=coordinates, horizon_m=horizon_m, resolution=resolution), speed_mps,
+                  src.events)
