@@ -12,7 +12,6 @@ from datetime import UTC, datetime, timedelta
 
 import h3
 import pytest
-from tests.factories.service import fresh_sqlite_url
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -20,6 +19,7 @@ from sqlalchemy.orm import Session
 from app.db import make_engine
 from app.events.models import EventDetection, RoadEvent
 from app.events.service import CornerEvents, DetectionRecord, EventWrites, along_across_m, offset_point
+from tests.factories.service import fresh_sqlite_url
 
 RES = 10
 LAT0, LON0 = 57.70, 11.97

@@ -9,7 +9,6 @@ from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pytest
-from tests.factories.service import bearer
 from sqlalchemy import update
 from sqlalchemy.orm import Session
 from test_segment_layout import _straight_pass
@@ -20,6 +19,7 @@ from app.events.read import severity
 from app.events.service import CornerEvents, DetectionRecord, EventWrites, offset_point
 from app.roadahead import graph, service, walk
 from app.segments.service import PoolContext, pool_windows
+from tests.factories.service import bearer
 
 RES = 10
 LAT0, LON0 = 57.70, 11.97
