@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from sqlalchemy import update
 from sqlalchemy.orm import Session
-from test_segment_layout import _straight_pass
 
 from app.db import make_engine
 from app.events.models import RoadEvent
@@ -19,6 +18,7 @@ from app.events.read import severity
 from app.events.service import CornerEvents, DetectionRecord, EventWrites, offset_point
 from app.roadahead import graph, service, walk
 from app.segments.service import PoolContext, pool_windows
+from tests.factories.segments import straight_pass
 from tests.factories.service import bearer
 
 RES = 10
@@ -45,7 +45,7 @@ def stored(client, database_url):
     engine = make_engine(database_url)
     gen, rng = np.random.default_rng(2), random.Random(2)
     for k in range(4):
-        ws = _straight_pass(origin_north_m=0.0, heading_deg=90.0, cut_m=0.0, length_m=ROAD_M, gen=gen)
+        ws = straight_pass(origin_north_m=0.0, heading_deg=90.0, cut_m=0.0, length_m=ROAD_M, gen=gen)
         # the windows' times: the pass's start plus 2.5 s a window
         with Session(engine) as s:
             ctx = PoolContext(s)

@@ -7,12 +7,11 @@ import random
 
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
-from test_event_store import RES, _trip
-from test_migrations import pg_database  # noqa: F401 - a fixture
 
 from app import migrate
 from app.db import make_engine
 from app.events.service import EventWrites
+from tests.service.test_event_store import RES, _trip
 
 REVISION = "0008_road_events"
 T0 = "2026-12-10 08:00:00"
