@@ -10,7 +10,10 @@ Clustering
 The detections are sorted by offset (ties by id) and cut wherever two consecutive offsets are more than
 ``GAP_M`` apart (single linkage along the path). GPS puts one feature's detections a few metres apart
 (standard deviation about 2-3 m); ``GAP_M`` = 6 m is about twice that, so one feature is rarely cut, and two
-features closer than 6 m are one event (a damper meets them as one).
+features closer than 6 m are one event (a damper meets them as one). GPS errors of two passes can still put one
+feature's detections more than 6 m apart (seen in the demo: 4 passes and 2 passes, 6.4 m between them); a pass
+meets a feature once, so two neighbouring groups at most ``JOIN_GAP_FACTOR`` x ``GAP_M`` apart that share no pass
+are joined, while two features a few metres apart, which the same passes meet, stay two.
 
 Pooling
 -------
@@ -52,6 +55,9 @@ from datetime import datetime
 EVENT_KINDS: tuple[str, ...] = ("pothole", "bump", "joint")
 #: Consecutive detections (sorted by offset) further apart than this belong to different events. [m]
 GAP_M = 6.0
+#: Neighbouring groups up to this many gaps apart are one event when no pass is in both (a pass meets a feature
+#: once: GPS noise, not two features, put its detections on both sides of a cut). [-]
+JOIN_GAP_FACTOR = 2.0
 #: An event is gone when none of its last RECENT_PASSES passes detected it.
 RECENT_PASSES = 3
 #: Passes for the support term of the confidence to reach 1 - 1/e. [passes]
@@ -111,14 +117,23 @@ def event_id_of(earliest_detection_id: str) -> str:
 
 
 def clusters(detections: Iterable[Detection], gap_m: float = GAP_M) -> list[list[Detection]]:
-    """The detections cut into groups along the path: a new group wherever consecutive offsets differ by > ``gap_m``."""
+    """The detections cut into groups along the path: a new group wherever consecutive offsets differ by > ``gap_m``;
+    then neighbouring groups at most ``JOIN_GAP_FACTOR * gap_m`` apart that no pass is in both of are joined (module
+    docstring)."""
     ordered = sorted(detections, key=lambda d: (d.offset_m, d.detection_id))
-    out: list[list[Detection]] = []
+    cut: list[list[Detection]] = []
     for d in ordered:
-        if out and d.offset_m - out[-1][-1].offset_m <= gap_m:
-            out[-1].append(d)
+        if cut and d.offset_m - cut[-1][-1].offset_m <= gap_m:
+            cut[-1].append(d)
         else:
-            out.append([d])
+            cut.append([d])
+    out: list[list[Detection]] = []
+    for group in cut:
+        if (out and group[0].offset_m - out[-1][-1].offset_m <= JOIN_GAP_FACTOR * gap_m
+                and not {d.pass_id for d in group} & {d.pass_id for d in out[-1]}):
+            out[-1].extend(group)
+        else:
+            out.append(group)
     return out
 
 

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from app.events.pooling import (
     GAP_M,
+    JOIN_GAP_FACTOR,
     RECENT_PASSES,
     Detection,
     PassOver,
@@ -88,8 +89,13 @@ def test_ids_stable_as_passes_are_added():
 
 def test_gap_rule():
     a = pool_events([_det(0, 10.0), _det(1, 10.0 + GAP_M)], [_pass(0), _pass(1)])
-    b = pool_events([_det(0, 10.0), _det(1, 10.0 + GAP_M + 0.01)], [_pass(0), _pass(1)])
+    # both passes on both sides of the cut: two features (one pass on each side would be joined: next tests)
+    far = 10.0 + GAP_M + 0.01
+    b = pool_events([_det(0, 10.0), _det(1, 10.0), _det(0, far), _det(1, far)], [_pass(0), _pass(1)])
     assert len(a) == 1 and len(b) == 2
+    # no pass on both sides, but further apart than the join allows: two
+    c = pool_events([_det(0, 10.0), _det(1, 10.0 + JOIN_GAP_FACTOR * GAP_M + 0.01)], [_pass(0), _pass(1)])
+    assert len(c) == 2
 
 
 _offsets = st.lists(st.floats(0.0, 150.0, allow_nan=False), min_size=1, max_size=25)
@@ -112,3 +118,18 @@ def test_order_of_detections_and_passes_does_not_matter(offsets, kinds, n_passes
     # and in batches: the events of the union do not depend on how the input was split and re-pooled
     assert pool_events(list(reversed(dets)), list(reversed(passes))) == ref
     assert sorted(i for e in ref for i in e.detection_ids) == sorted(d.detection_id for d in dets)
+
+
+def test_a_feature_cut_by_the_gap_rule_is_one_event_when_no_pass_is_on_both_sides():
+    # helper-measured in the demo: 6 passes over one pothole, 4 near 1150 m and 2 some 6.4 m on (GPS noise)
+    dets = [_det(i, 100.0 + 0.3 * i) for i in range(4)] + [_det(4, 107.3), _det(5, 107.6)]
+    assert 107.3 - 100.9 > GAP_M  # the single linkage alone cuts it
+    (e,) = pool_events(dets, [_pass(i) for i in range(6)])
+    assert e.passes_detected == 6 and e.status == "active"
+
+
+def test_two_features_a_few_metres_apart_stay_two_when_passes_meet_both():
+    dets = [_det(i, 100.0 + 0.2 * i) for i in range(5)]
+    dets += [_det(i, 108.0 + 0.2 * i, kind="bump", amplitude_m=0.06) for i in range(5)]
+    events = pool_events(dets, [_pass(i) for i in range(5)])
+    assert [e.kind for e in events] == ["pothole", "bump"]
