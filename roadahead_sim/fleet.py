@@ -4,11 +4,15 @@ The route is a straight road of sections of known ISO 8608 classes
 (:func:`roadahead_sim.roads.sectioned_road`); each car drives it at its own
 speed, logged at 500 Hz on the front-left corner, and the drive is cut into
 10 s batches of the v1 contract (:func:`roadahead_sim.writer.to_batches`).
+Road features (:mod:`roadahead_sim.features`) can be placed on it; every pass
+then carries their ground truth with its place on the ground
+(:class:`RouteFeature`), for matching against the events the service finds.
 """
 
 from __future__ import annotations
 
 import uuid
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
@@ -17,6 +21,8 @@ import numpy as np
 from estimator.vehicle import VehicleModel
 
 from .drive import simulate_drive
+from .features import Feature, PlacedFeature, place_features
+from .gps import straight_path_lat_lon
 from .roads import sectioned_road
 from .validation import VALIDATION_CARS
 from .writer import to_batches
@@ -25,6 +31,27 @@ from .writer import to_batches
 DEMO_SECTIONS = (("B", 500.0), ("D", 400.0), ("C", 600.0), ("E", 300.0), ("A", 700.0))
 DEMO_START_LAT_LON = (57.7000, 11.9700)
 DEMO_HEADING_DEG = 60.0
+#: The demo route's features, on its smoother sections (B: 0-500 m, C: 900-1500 m, A: 1800-2500 m): the detector
+#: finds little on classes D-E (docs/events.md), and nothing in a trip's last ~80 m (the drive ends at 2470 m).
+#: Sizes well above what each section's roughness hides; the joint on class A, where joints are found best. (A
+#: 4 m trapezoidal hump there was found as a joint: its ramps read as steps, docs/events.md's "wrong kinds".)
+DEMO_FEATURES = (
+    Feature("pothole", 160.0, 0.05, 0.8),
+    Feature("bump", 320.0, 0.06, 3.0),
+    Feature("pothole", 1150.0, 0.06, 1.0),
+    Feature("bump", 1950.0, 0.05, 2.5),
+    Feature("joint", 2100.0, 0.03),
+    Feature("pothole", 2250.0, 0.04, 0.6),
+)
+
+
+@dataclass(frozen=True)
+class RouteFeature:
+    """A placed feature's truth (``placed.center_m`` along the route) and where it lies on the ground [deg]."""
+
+    placed: PlacedFeature
+    lat: float
+    lon: float
 
 
 @dataclass
@@ -33,6 +60,7 @@ class Pass:
     trip_id: str
     batches: list[dict]
     speed_mps: float
+    features: tuple[RouteFeature, ...] = ()  # the features on the road this pass drove
 
 
 def car_models() -> dict[str, dict]:
@@ -42,10 +70,21 @@ def car_models() -> dict[str, dict]:
 
 def simulate_fleet(*, sections=DEMO_SECTIONS, passes_per_car: int = 2, seed: int = 0, sample_rate_hz: float = 500.0,
                    chunk_s: float = 10.0, start_time: datetime | None = None,
-                   cars=None) -> tuple[list[Pass], np.ndarray]:
-    """Every pass of every car over one route; returns the passes and the section joins [m]."""
+                   cars=None, features: Sequence[Feature] = ()) -> tuple[list[Pass], np.ndarray]:
+    """Every pass of every car over one route; returns the passes and the section joins [m].
+
+    ``features`` are placed on the route (:func:`roadahead_sim.features.place_features`, under the tyre
+    envelope; ``center_m`` from the route's start) and each pass carries their truth in ``Pass.features``.
+    Without features the route, and the random stream, are as before.
+    """
     rng = np.random.default_rng(seed)
     road, joins = sectioned_road(list(sections), rng=rng)
+    truth: tuple[RouteFeature, ...] = ()
+    if features:
+        road, placed = place_features(road, features)
+        # the drive starts at the road's start (distance 0) on a straight path: the GPS track's truth
+        truth = tuple(RouteFeature(p, *straight_path_lat_lon(DEMO_START_LAT_LON, DEMO_HEADING_DEG,
+                                                             p.center_m - road.start_m)) for p in placed)
     start_time = start_time or datetime.now(UTC) - timedelta(hours=2)
     out = []
     names = list(cars or VALIDATION_CARS)
@@ -60,6 +99,6 @@ def simulate_fleet(*, sections=DEMO_SECTIONS, passes_per_car: int = 2, seed: int
             trip = f"{name}-pass-{p}-{uuid.uuid4().hex[:8]}"
             t0 = start_time + timedelta(minutes=10 * k)
             batches = to_batches(drive, chunk_s, trip, corner="FL", start_time=t0.isoformat().replace("+00:00", "Z"))
-            out.append(Pass(name, trip, batches, speed))
+            out.append(Pass(name, trip, batches, speed, truth))
             k += 1
     return out, joins

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["WGS84_SEMI_MAJOR_AXIS_M", "WGS84_FLATTENING", "GpsTrack", "gps_track"]
+__all__ = ["WGS84_SEMI_MAJOR_AXIS_M", "WGS84_FLATTENING", "GpsTrack", "gps_track", "straight_path_lat_lon"]
 
 #: WGS84 ellipsoid (NIMA TR8350.2). [m], [-]
 WGS84_SEMI_MAJOR_AXIS_M = 6378137.0
@@ -44,6 +44,26 @@ class GpsTrack:
         return lat, lon, hd
 
 
+def _radii_m(lat_deg: float) -> tuple[float, float]:
+    """The WGS84 meridional and prime-vertical radii of curvature at ``lat_deg``. [m]"""
+    a = WGS84_SEMI_MAJOR_AXIS_M
+    e2 = WGS84_FLATTENING * (2.0 - WGS84_FLATTENING)
+    sl = math.sin(math.radians(lat_deg))
+    return a * (1.0 - e2) / (1.0 - e2 * sl * sl) ** 1.5, a / math.sqrt(1.0 - e2 * sl * sl)
+
+
+def straight_path_lat_lon(start_lat_lon: tuple[float, float], heading_deg: float,
+                          distance_m: float) -> tuple[float, float]:
+    """The true (noise-free) point ``distance_m`` along a straight path from ``start_lat_lon`` on
+    ``heading_deg``, on the flat earth that :func:`gps_track` uses. [deg]"""
+    lat0, lon0 = float(start_lat_lon[0]), float(start_lat_lon[1])
+    m_radius, n_radius = _radii_m(lat0)
+    rad = math.radians(float(heading_deg))
+    north, east = distance_m * math.cos(rad), distance_m * math.sin(rad)
+    return (lat0 + math.degrees(north / m_radius),
+            lon0 + math.degrees(east / (n_radius * math.cos(math.radians(lat0)))))
+
+
 def gps_track(t: np.ndarray, path_m: np.ndarray, speed: np.ndarray, *, start_lat_lon, heading_deg,
               curve_radius_m, gps_rate_hz, gps_noise_m, gps_noise_correlation_s, gps_speed_noise_mps,
               gps_heading_noise_deg, gen: np.random.Generator) -> GpsTrack:
@@ -67,11 +87,7 @@ def gps_track(t: np.ndarray, path_m: np.ndarray, speed: np.ndarray, *, start_lat
     err[0] = w[0]
     for k in range(1, n_fix):
         err[k] = phi * err[k - 1] + math.sqrt(1.0 - phi * phi) * w[k]
-    a = WGS84_SEMI_MAJOR_AXIS_M
-    e2 = WGS84_FLATTENING * (2.0 - WGS84_FLATTENING)
-    sl = math.sin(math.radians(lat0))
-    m_radius = a * (1.0 - e2) / (1.0 - e2 * sl * sl) ** 1.5  # meridional radius of curvature
-    n_radius = a / math.sqrt(1.0 - e2 * sl * sl)  # prime-vertical radius of curvature
+    m_radius, n_radius = _radii_m(lat0)
     lat = lat0 + np.rad2deg((n_true + err[:, 1]) / m_radius)
     lon = lon0 + np.rad2deg((e_true + err[:, 0]) / (n_radius * math.cos(math.radians(lat0))))
     v_fix = np.interp(t_fix, t, speed)

@@ -65,3 +65,25 @@ def test_tyre_does_not_reach_the_bottom_and_lifts_off_at_speed():
     # without lift-off the linear tyre pulls the wheel down: the two differ
     pull = simulate_drive(CAR, deep, tire_liftoff=False, **run)
     assert pull.states[near, 2].min() < d.states[near, 2].min() - 1e-3
+
+
+def test_a_fleet_drives_over_its_features_and_carries_their_place_on_the_ground():
+    from roadahead_sim.fleet import DEMO_HEADING_DEG, DEMO_START_LAT_LON, simulate_fleet
+    from roadahead_sim.gps import straight_path_lat_lon
+
+    kw = dict(sections=(("A", 150.0),), passes_per_car=1, cars=["thesis-sedan"], seed=4)
+    feats = (Feature("bump", 60.0, 0.06, 3.0), Feature("pothole", 100.0, 0.05, 0.8))
+    with_features, _ = simulate_fleet(**kw, features=feats)
+    plain, _ = simulate_fleet(**kw)
+    assert plain[0].features == ()
+    truth = with_features[0].features
+    assert [(t.placed.kind, t.placed.center_m) for t in truth] == [("bump", 60.0), ("pothole", 100.0)]
+    for t in truth:
+        assert (t.lat, t.lon) == straight_path_lat_lon(DEMO_START_LAT_LON, DEMO_HEADING_DEG, t.placed.center_m)
+    # the same random stream and speed, another road: over the features the deflection differs by centimetres
+    fs = plain[0].batches[0]["sample_rate_hz"]
+    at_bump = int(fs * 55.0 / with_features[0].speed_mps)
+    a = np.concatenate([b["corners"]["FL"]["deflection_m"] for b in with_features[0].batches])
+    b = np.concatenate([b["corners"]["FL"]["deflection_m"] for b in plain[0].batches])
+    assert with_features[0].speed_mps == plain[0].speed_mps
+    assert np.max(np.abs(a[at_bump:] - b[at_bump:])) > 0.01

@@ -19,6 +19,7 @@ from scipy import signal
 from estimator.vehicle import THESIS_QUARTER_CAR, DamperMap, QuarterCar
 from roadahead_sim.drive import simulate_drive, simulate_model_error
 from roadahead_sim.dynamics import STANDARD_GRAVITY_MPS2, damper_force_compiled
+from roadahead_sim.gps import straight_path_lat_lon
 from roadahead_sim.roads import ISO8608_CLASS_GD_N0_M3, Road, add_events, iso8608_road, shaped_noise_road
 from roadahead_sim.sensors import ControlLaw, SensorSpec, sensor_frontend_response
 from roadahead_sim.speed import speed_profile
@@ -322,6 +323,11 @@ def test_gps_track_follows_the_drive():
     curved = simulate_drive(CAR, road, curve_radius_m=1000.0, **kw)
     turned = np.rad2deg((curved.distance_m[-1]) / 1000.0)
     assert curved.gps.heading_deg[-1] == pytest.approx(45.0 + turned, abs=0.2)
+    # the noise-free track is the straight path's point at the distance driven (the fleet's feature truth)
+    path_m = np.interp(g.t_s, straight.time_s, straight.distance_m - straight.distance_m[0])
+    for k in (0, 150, g.t_s.size - 1):
+        lat, lon = straight_path_lat_lon((57.7, 11.97), 45.0, float(path_m[k]))
+        assert (lat, lon) == (pytest.approx(g.lat[k], abs=1e-9), pytest.approx(g.lon[k], abs=1e-9))
 
 
 # ---------------------------------------------------------------- (6) speed profile
