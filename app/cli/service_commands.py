@@ -295,18 +295,23 @@ def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
          passes: int = typer.Option(2, help="Passes per car over the route."),
          database: Path = typer.Option(Path("out/demo.db"), help="SQLite file of the demo (made anew)."),
          keep_running: bool = typer.Option(True, "--keep-running/--exit", help="Leave the server running.")) -> None:
-    """Start the embedded service with a simulated fleet driven through it over HTTP; print the URLs."""
+    """Start the embedded service with a simulated fleet driven through it over HTTP; print the URLs.
+
+    The route has potholes, bumps and a joint (``roadahead_sim.fleet.DEMO_FEATURES``); the summary lists, per
+    placed feature, the event the service found there (or "not found"), and the events found elsewhere.
+    """
     import gzip
 
     import httpx
     import uvicorn
 
     from app import migrate as mig
+    from app.cli.demo_events import PlacedTruth, found_events, match_events
     from app.main import create_app
     from app.settings import Settings
 
     with needs_simulator("demo"):
-        from roadahead_sim.fleet import DEMO_SECTIONS, car_models, simulate_fleet
+        from roadahead_sim.fleet import DEMO_FEATURES, DEMO_SECTIONS, DEMO_START_LAT_LON, car_models, simulate_fleet
 
     admin = os.environ.get("ROADAHEAD_ADMIN_TOKEN") or secrets.token_urlsafe(24)
     made_admin = "ROADAHEAD_ADMIN_TOKEN" not in os.environ
@@ -331,7 +336,7 @@ def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
                                   headers=a).raise_for_status().json()["token"]
         typer.echo(f"simulating {len(tokens)} cars x {passes} passes over "
                    + ", ".join(f"{c_} {L:g} m" for c_, L in DEMO_SECTIONS), err=True)
-        fleet, _joins = simulate_fleet(passes_per_car=passes)
+        fleet, _joins = simulate_fleet(passes_per_car=passes, features=DEMO_FEATURES)
         batches = [(p.car_name, b) for p in fleet for b in p.batches]
         with typer.progressbar(batches, label="uploading batches", file=sys.stderr) as bar:
             for name, b in bar:
@@ -357,12 +362,16 @@ def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
                         bar.update(1)
                 time.sleep(0.5)
         viewer = c.post("/v1/tokens", json={"role": "viewer", "label": "demo"}, headers=a).raise_for_status().json()
-        fc = c.get("/v1/segments", params={"bbox": "-180,-90,180,90"},
-                   headers={"Authorization": f"Bearer {viewer['token']}"}).json()
+        v = {"Authorization": f"Bearer {viewer['token']}"}
+        fc = c.get("/v1/segments", params={"bbox": "-180,-90,180,90"}, headers=v).json()
+        events_fc = c.get("/v1/events", params={"bbox": "-180,-90,180,90", "limit": 10000}, headers=v).json()
     classes: dict[str, int] = {}
     for f in fc["features"]:
         classes[f["properties"]["iso_class"]] = classes.get(f["properties"]["iso_class"], 0) + 1
     typer.echo(f"\n{len(fc['features'])} segments, by class: {dict(sorted(classes.items()))}")
+    truth = fleet[0].features if fleet else ()
+    placed = [PlacedTruth(t.placed.kind, t.placed.center_m, t.placed.amplitude_m, t.lat, t.lon) for t in truth]
+    typer.echo(match_events(placed, found_events(events_fc), DEMO_START_LAT_LON).text())
     if made_admin:
         typer.echo(f"admin token (made for this demo): {admin}")
     typer.echo(f"viewer token: {viewer['token']}")
@@ -371,7 +380,8 @@ def demo(host: str = typer.Option("127.0.0.1"), port: int = typer.Option(8000),
     map_ok = httpx.get(f"{base}/map", timeout=10.0).status_code == 200
     typer.echo(f"map:  {base}/map#token={viewer['token']}"
                + ("" if map_ok else "  (not installed: run `make`, which runs npm ci for its Leaflet)"))
-    typer.echo(f"API:  {base}/docs   segments: {base}/v1/segments?bbox=-180,-90,180,90")
+    typer.echo(f"API:  {base}/docs   segments: {base}/v1/segments?bbox=-180,-90,180,90   "
+               f"events: {base}/v1/events?bbox=-180,-90,180,90")
     summary = summarize_batches([last.get(bid, {"status": "unknown"}) for _name, bid in ids])
     typer.echo(summary.text())
     if not summary.ok:  # the demo did not work: say so by the exit status too, and do not keep serving
