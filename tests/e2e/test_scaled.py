@@ -11,6 +11,9 @@ Then every batch must end ``done``, the orphaned one after
 ``ROADAHEAD_STUCK_AFTER_S`` (the sweep re-dispatches it), each batch pooled
 once, and the segments equal to an embedded (SQLite, one thread) run of the
 same uploads: passes, vehicles and links equal, Gd(n0) within 1 %.
+Road events: a fleet over a road with potholes, bumps and a joint, processed by
+two Celery workers on PostgreSQL and by the embedded worker on SQLite with the
+uploads in reverse order, lists the same events in ``GET /v1/events``.
 
 Services: ``ROADAHEAD_TEST_POSTGRES_URL`` (default
 ``postgresql+psycopg://postgres@127.0.0.1:5432/postgres``, the server on which
@@ -130,6 +133,36 @@ def _fleet(cars: int, trips: int, duration_s: float, seed: int = 7) -> dict[str,
     return fleet
 
 
+#: The events fleet's road features: (kind, centre along the road [m], amplitude [m], length [m]), on class B.
+EVENT_FEATURES = (("pothole", 250.0, 0.05, 0.8), ("bump", 420.0, 0.06, 3.0), ("joint", 600.0, 0.03, 0.0),
+                  ("pothole", 780.0, 0.04, 0.6))
+
+
+def _event_fleet(cars: int, trips: int, duration_s: float, seed: int = 23) -> dict[str, list[list[dict]]]:
+    """As :func:`_fleet`, over a class B road with :data:`EVENT_FEATURES` (none in a trip's last 100 m, which
+    yields no events), each car at its own speed."""
+    from estimator.vehicle import THESIS_QUARTER_CAR
+    from roadahead_sim.drive import simulate_drive
+    from roadahead_sim.features import Feature, place_features
+    from roadahead_sim.roads import iso8608_road
+    from roadahead_sim.writer import to_batches
+
+    rng = np.random.default_rng(seed)
+    road, _truth = place_features(iso8608_road("B", length_m=22.0 * duration_s + 200.0, rng=rng),
+                                  [Feature(k, c, a, length) for k, c, a, length in EVENT_FEATURES])
+    fleet = {}
+    for c in range(cars):
+        speed_mps = 16.0 + 4.0 * c
+        assert 20.0 + speed_mps * duration_s >= EVENT_FEATURES[-1][1] + 100.0
+        fleet[f"car{c}"] = []
+        for t in range(trips):
+            d = simulate_drive(THESIS_QUARTER_CAR, road, speed_mps=speed_mps, sample_rate_hz=500, rng=rng,
+                               duration_s=duration_s, start_m=20.0 + 2.0 * c)
+            start = f"2026-12-14T{10 + t:02d}:{10 * c:02d}:00.000Z"
+            fleet[f"car{c}"].append(to_batches(d, 10.0, f"events-{seed}-car{c}-trip{t}", start_time=start))
+    return fleet
+
+
 def _upload_order(fleet) -> list[tuple[str, dict]]:
     """Interleaved like a live fleet: chunk k of every trip before chunk k + 1 of any."""
     out = []
@@ -211,8 +244,61 @@ def _snapshot(engine) -> dict:
     }
 
 
-def _embedded_reference(tmp_path: Path, order, cars) -> dict:
-    """The same uploads through the embedded service (SQLite, one worker thread)."""
+def _pass_names(engine, fleet) -> dict[str, str]:
+    """``car/trip`` by pass id: a pass id hashes the vehicle's id, which each deployment makes anew."""
+    from sqlalchemy import text
+
+    from app.events.service import pass_id_of
+
+    with engine.connect() as conn:
+        vehicle_of = {label: vid for vid, label in conn.execute(text("SELECT id, label FROM vehicles"))}
+    return {pass_id_of(vehicle_of[car], trip[0]["trip_id"]): f"{car}/{trip[0]['trip_id']}"
+            for car, trips in fleet.items() for trip in trips}
+
+
+def _events(client, headers, pass_names: dict[str, str]) -> dict[str, dict]:
+    """Every event of ``GET /v1/events`` (any status), by id: its properties, position and detections (their
+    pass ids named by :func:`_pass_names`).
+
+    ``segment_id`` is left out: which segment an atom key joins depends on the order of processing
+    (app/segments/service.py; the segment comparison above allows for it), the events' atom keys do not.
+    """
+    r = client.get("/v1/events", params={"bbox": "-180,-90,180,90", "status": "all", "limit": 10000},
+                   headers=headers)
+    assert r.status_code == 200, r.text
+    assert r.json()["next_cursor"] is None
+    out = {}
+    for f in r.json()["features"]:
+        props = {k: v for k, v in f["properties"].items() if k != "segment_id"}
+        d = client.get(f"/v1/events/{props['event_id']}", params={"detections_limit": 1000}, headers=headers)
+        assert d.status_code == 200, d.text
+        dets = [{**det, "pass_id": pass_names[det["pass_id"]]} for det in d.json()["detections"]]
+        out[props["event_id"]] = {**props, "coordinates": f["geometry"]["coordinates"], "detections": dets}
+    return out
+
+
+def _same_events(scaled: dict[str, dict], embedded: dict[str, dict]) -> None:
+    """Equal ids, kinds, statuses, pass counts, times and detections; floats to 1e-9 (PostgreSQL and SQLite both
+    store doubles, but sums may run in another order)."""
+    assert sorted(scaled) == sorted(embedded), "event ids differ"
+    for eid, e in embedded.items():
+        s_ = scaled[eid]
+        assert set(s_) == set(e), eid
+        for k, v in e.items():
+            if isinstance(v, float) or (isinstance(v, list) and v and isinstance(v[0], float)):
+                assert s_[k] == pytest.approx(v, rel=1e-9, abs=1e-12), (eid, k, s_[k], v)
+            elif k != "detections":
+                assert s_[k] == v, (eid, k, s_[k], v)
+        assert len(s_["detections"]) == len(e["detections"]), eid
+        for ds, de in zip(s_["detections"], e["detections"], strict=True):
+            assert set(ds) == set(de), eid
+            for k, v in de.items():
+                assert ds[k] == (pytest.approx(v, rel=1e-9, abs=1e-12) if isinstance(v, float) else v), (eid, k)
+
+
+def _embedded_reference(tmp_path: Path, order, cars, *, events_of_fleet: dict | None = None) -> dict:
+    """The same uploads through the embedded service (SQLite, one worker thread); with ``events_of_fleet`` (the
+    fleet uploaded), also what ``GET /v1/events`` lists (:func:`_events`) under ``"events"``."""
     from fastapi.testclient import TestClient
     from sqlalchemy import create_engine
 
@@ -220,7 +306,7 @@ def _embedded_reference(tmp_path: Path, order, cars) -> dict:
     from app.main import create_app
     from app.settings import Settings
 
-    url = f"sqlite:///{tmp_path / 'reference.db'}"
+    url = f"sqlite:///{tmp_path / ('reference.db' if events_of_fleet is None else 'reference-events.db')}"
     migrate.upgrade(url)
     settings = Settings(database_url=url, broker_url=None, admin_token=ADMIN, worker_threads=1,
                         sweep_interval_s=0.5, chunk_wait_s=600.0, stuck_after_s=300.0)
@@ -230,9 +316,11 @@ def _embedded_reference(tmp_path: Path, order, cars) -> dict:
             _post(c, tokens[car], body)
         engine = create_engine(url)
         _wait_all_done(engine, len(order), 120.0)
+        listed = (None if events_of_fleet is None else
+                  _events(c, tokens[order[0][0]], _pass_names(engine, events_of_fleet)))
     snap = _snapshot(engine)
     engine.dispose()
-    return snap
+    return snap if listed is None else {**snap, "events": listed}
 
 
 # --------------------------------------------------------------------------- tests
@@ -384,3 +472,49 @@ def test_rabbitmq_broker_one_worker(tmp_path, pg_url, amqp_url):
         _delete_amqp_queue(amqp_url, queue)
     assert len(snap["batches"]) == len(order)
     assert snap["segment_passes"] and max(snap["segment_passes"].values()) == 1
+
+
+def test_road_events_are_the_same_from_celery_workers_on_postgresql_and_embedded_on_sqlite(tmp_path, pg_url,
+                                                                                          redis_url):
+    """The same uploads with road features: two Celery workers on PostgreSQL (batches in the live fleet's order,
+    taken by whichever worker is free) and the embedded worker on SQLite (the uploads reversed: every trip's
+    chunks wait for their predecessors) list the same events: ids, kinds, positions, status, passes, detections."""
+    import httpx
+    from sqlalchemy import create_engine
+
+    fleet = _event_fleet(cars=2, trips=2, duration_s=60.0)
+    order = _upload_order(fleet)
+    queue = f"roadahead-test-{secrets.token_hex(4)}"
+    common = dict(database_url=pg_url, broker_url=redis_url, admin_token=ADMIN, celery_queue=queue,
+                  sweep_interval_s=SWEEP_INTERVAL_S, stuck_after_s=60.0)
+    engine = create_engine(pg_url)
+    with scaled_stack(tmp_path) as stack:
+        for w in ("w1", "w2"):
+            stack.worker(w, service_env(**{**common, "worker_name": w}), queue)
+        base = stack.api(service_env(**common))
+        for w in ("w1", "w2"):
+            stack.wait_worker_ready(w)
+        with httpx.Client(base_url=base, timeout=30.0) as c:
+            tokens = _register(c, fleet)
+            for car, body in order:
+                _post(c, tokens[car], body)
+            _wait_all_done(engine, len(order), 180.0)
+            scaled = _events(c, tokens[order[0][0]], _pass_names(engine, fleet))
+        logs = {w: stack.log(w, 10**6) for w in ("w1", "w2")}
+    snap = _snapshot(engine)
+    engine.dispose()
+    assert all(row.status == "done" for row in snap["batches"].values()), snap["batches"]
+    assert all("roadahead.process_batch" in log for log in logs.values()), "a worker processed nothing"
+
+    ref = _embedded_reference(tmp_path, list(reversed(order)), list(fleet), events_of_fleet=fleet)
+    assert all(row.status == "done" for row in ref["batches"].values())
+    embedded = ref["events"]
+    # the features were found (so the comparison is of something): most of them by every pass
+    kinds = Counter(e["kind"] for e in embedded.values())
+    assert sum(kinds.values()) >= 3, embedded
+    n_passes = sum(len(trips) for trips in fleet.values())
+    assert max(e["passes_detected"] for e in embedded.values()) == n_passes
+    _same_events(scaled, embedded)
+    sys.stderr.write(f"\nscaled events: {len(order)} batches, {n_passes} passes; {len(embedded)} events "
+                     f"{dict(sorted(kinds.items()))}, equal on PostgreSQL (2 Celery workers) and SQLite "
+                     f"(embedded, reversed uploads)\n")
