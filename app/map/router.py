@@ -43,6 +43,10 @@ DEFAULT_NODE_MODULES = ROOT / "node_modules"
 SEGMENTS_PAGE_LIMIT = 10000
 #: Beyond this many segments in view the page stops loading and asks to zoom in (a browser's SVG limit).
 MAX_SEGMENTS_DRAWN = 50000
+#: The page pages through ``GET /v1/events`` with the contract's largest page.
+EVENTS_PAGE_LIMIT = 10000
+#: Beyond this many road events in view the page stops loading them (each is a DOM element: a marker).
+MAX_EVENTS_DRAWN = 20000
 
 router = APIRouter(tags=["map"])
 
@@ -132,10 +136,10 @@ def public_tile_url(tile_url: str | None) -> str | None:
 
 @router.get("/map/config.json", responses={401: {}})
 def map_config(request: Request, _p: ReaderDep) -> dict[str, Any]:
-    """The tile layer (null: none) and the paging the page uses. Any token (the tile URL may carry a key)."""
+    """The tile layer (null: none) and the paging of segments and events. Any token (the tile URL may carry a key)."""
     return {"tile_url": public_tile_url(request.app.state.settings.tile_url), "tile_max_zoom": 19,
             "segments_page_limit": SEGMENTS_PAGE_LIMIT, "max_segments_drawn": MAX_SEGMENTS_DRAWN,
-            "api": "/v1"}
+            "events_page_limit": EVENTS_PAGE_LIMIT, "max_events_drawn": MAX_EVENTS_DRAWN, "api": "/v1"}
 
 
 class Iso8608Class(BaseModel):

@@ -125,3 +125,18 @@ export async function api(path, { method = 'GET', body, signal } = {}) {
 export async function config() {
   return api('/map/config.json');
 }
+
+/**
+ * The pages of a listing (`path` with `params`), following `next_cursor` to the end, one answer each; the
+ * caller may stop early (a `break` out of `for await`). The segment and event listings page alike.
+ */
+export async function* pages(path, params, { signal } = {}) {
+  let cursor = null;
+  do {
+    const q = new URLSearchParams(params);
+    if (cursor) q.set('cursor', cursor);
+    const doc = await api(`${path}?${q}`, { signal });
+    yield doc;
+    cursor = doc.next_cursor;
+  } while (cursor);
+}

@@ -6,10 +6,11 @@ import { api, ApiError } from './api.js';
 import { historyChart, psdChart } from './charts.js';
 import { chip, classKey, fmt, fmtGd, fmtTime } from './format.js';
 import { select, selectedElement } from './layers.js';
+import { latestOnly } from './latest.js';
 
 const $ = (id) => document.getElementById(id);
 
-let detailController = null, detailSeq = 0;
+const detailRequests = latestOnly();
 
 /** The close button and Escape in the panel. */
 export function initDetail() {
@@ -19,7 +20,8 @@ export function initDetail() {
   });
 }
 
-function prop(dl, name, value) {
+/** A `name: value` row of a panel's property list (`value` a string or a node); its <dd>. */
+export function prop(dl, name, value) {
   const dt = document.createElement('dt');
   dt.textContent = name;
   const dd = document.createElement('dd');
@@ -41,10 +43,7 @@ function clearDetail() {
 
 /** Open the panel on segment `id` (selected on the map); `focus`: the panel takes the focus. */
 export async function openDetail(id, { focus = true } = {}) {
-  if (detailController) detailController.abort();
-  detailController = new AbortController();
-  const { signal } = detailController;
-  const mine = ++detailSeq; // only the latest click is shown, whatever order the answers come in
+  const { signal, current } = detailRequests.start(); // only the latest click is shown, whatever order the answers come in
   const panel = $('segment-detail');
   select(id);
   clearDetail();
@@ -55,11 +54,11 @@ export async function openDetail(id, { focus = true } = {}) {
   if (focus) panel.focus();
   try {
     const f = await api(`/v1/segments/${encodeURIComponent(id)}`, { signal });
-    if (mine !== detailSeq || signal.aborted) return;
+    if (!current()) return;
     renderDetail(f);
     panel.dataset.state = 'ready';
   } catch (e) {
-    if (e.name === 'AbortError' || mine !== detailSeq) return;
+    if (e.name === 'AbortError' || !current()) return;
     clearDetail();
     panel.dataset.state = 'error';
     prop($('detail-props'), 'error', e instanceof ApiError && e.status === 404 ? 'segment not found' : e.message);
@@ -134,8 +133,7 @@ function renderHistory(history, passes) {
 
 /** Close the panel; the focus goes back to the segment's line when it was in the panel. */
 export function closeDetail() {
-  if (detailController) detailController.abort();
-  detailSeq += 1;
+  detailRequests.cancel();
   const panel = $('segment-detail');
   const hadFocus = panel.contains(document.activeElement);
   const back = selectedElement();

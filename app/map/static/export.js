@@ -1,9 +1,16 @@
-// Export of what the map draws (after the filters) as GeoJSON and CSV, made in the browser (a Blob).
+// Export of what the map draws (after the filters) as GeoJSON and CSV, made in the browser (a Blob): the
+// segments (a line each: its centre in the CSV) and the road events (a point each).
 
-/** The property columns of the CSV: the v1 segment properties in the contract's order. */
+/** The property columns of the segments' CSV: the v1 segment properties in the contract's order. */
 export const PROPERTY_COLUMNS = [
   'segment_id', 'iso_class', 'gd_n0_m3', 'waviness', 'iri_m_per_km', 'heading_deg', 'length_m', 'passes',
   'vehicles', 'confidence', 'n_min_cycles_per_m', 'n_max_cycles_per_m', 'updated_at',
+];
+
+/** The property columns of the events' CSV: the v1 road-event properties in the contract's order. */
+export const EVENT_COLUMNS = [
+  'event_id', 'kind', 'segment_id', 'heading_deg', 'amplitude_m', 'length_m', 'severity', 'passes_detected',
+  'passes_over', 'vehicles', 'confidence', 'first_seen', 'last_seen', 'status',
 ];
 
 /** The point halfway along a LineString ([lon, lat] pairs, planar in degrees: segments are ~100 m). */
@@ -35,17 +42,22 @@ function csvCell(v) {
   return /[",\r\n]/.test(s) ? `"${s.replace(/"/g, '""')}"` : s;
 }
 
-export function toCsv(features) {
+/**
+ * The CSV of `features`: `columns`, then any other property any feature has (in order of appearance), then
+ * the position: `centre_lon`, `centre_lat` of a line (the segments, the default) or `lon`, `lat` of a point.
+ */
+export function toCsv(features, { columns = PROPERTY_COLUMNS, point = false } = {}) {
   const extra = [];
   for (const f of features) {
     for (const k of Object.keys(f.properties || {})) {
-      if (!PROPERTY_COLUMNS.includes(k) && !extra.includes(k)) extra.push(k);
+      if (!columns.includes(k) && !extra.includes(k)) extra.push(k);
     }
   }
-  const cols = [...PROPERTY_COLUMNS, ...extra];
-  const lines = [[...cols, 'centre_lon', 'centre_lat'].join(',')];
+  const cols = [...columns, ...extra];
+  const lines = [[...cols, ...(point ? ['lon', 'lat'] : ['centre_lon', 'centre_lat'])].join(',')];
   for (const f of features) {
-    const [lon, lat] = centre(f.geometry && f.geometry.coordinates);
+    const coords = f.geometry && f.geometry.coordinates;
+    const [lon, lat] = point ? (coords || [null, null]) : centre(coords);
     const p = f.properties || {};
     lines.push([...cols.map((c) => csvCell(p[c])), csvCell(lon === null ? null : +lon.toFixed(7)),
       csvCell(lat === null ? null : +lat.toFixed(7))].join(','));
@@ -61,13 +73,13 @@ function stamp() {
   return new Date().toISOString().replace(/[-:]/g, '').replace(/\.\d+Z$/, 'Z');
 }
 
-/** Start a download of `text` as `name.ext` (a Blob URL, revoked afterwards). */
-export function download(text, ext, type) {
+/** Start a download of `text` as `roadahead-<what>-<time>.ext` (a Blob URL, revoked afterwards). */
+export function download(text, ext, type, what = 'segments') {
   const blob = new Blob([text], { type });
   const url = URL.createObjectURL(blob);
   const a = document.createElement('a');
   a.href = url;
-  a.download = `roadahead-segments-${stamp()}.${ext}`;
+  a.download = `roadahead-${what}-${stamp()}.${ext}`;
   a.rel = 'noopener';
   document.body.appendChild(a);
   a.click();

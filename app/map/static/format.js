@@ -28,3 +28,16 @@ export function chip(letter) {
   s.textContent = letter || '?';
   return s;
 }
+
+/** An RFC 3339 time in the browser's local time: "YYYY-MM-DD hh:mm:ss UTC+hh:mm" ('UTC' at offset 0). */
+export function fmtLocalTime(t) {
+  if (!t) return '–';
+  const d = new Date(t);
+  if (Number.isNaN(d.getTime())) return t;
+  const p2 = (n) => String(n).padStart(2, '0');
+  const off = -d.getTimezoneOffset(); // minutes east of UTC
+  const zone = off === 0 ? 'UTC'
+    : `UTC${off > 0 ? '+' : '-'}${p2(Math.floor(Math.abs(off) / 60))}:${p2(Math.abs(off) % 60)}`;
+  return `${d.getFullYear()}-${p2(d.getMonth() + 1)}-${p2(d.getDate())} `
+    + `${p2(d.getHours())}:${p2(d.getMinutes())}:${p2(d.getSeconds())} ${zone}`;
+}

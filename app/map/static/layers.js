@@ -7,16 +7,13 @@
 import * as L from '../vendor/leaflet/leaflet-src.esm.js';
 import { CLASSES, classColour, classLine } from './iso8608.js';
 import { chip, classKey, fmt, fmtGd } from './format.js';
+import { bindButtons, KeyedLayers } from './keyed.js';
 
 /** Each line is drawn this many pixels to the right of its direction of travel, so both directions show. */
 const OFFSET_PX = 3.5;
-/** Segments added per animation frame (the page stays responsive while 10,000 are drawn). */
-const ADD_PER_FRAME = 2500;
 const PANE = 'segments';
 
-let map, segmentRenderer, segmentGroup, hoverTip;
-const layers = new Map(); // segment_id -> layer (layer.feature: the GeoJSON feature)
-let selectedId = null;
+let map, segmentRenderer, segmentGroup, hoverTip, lines;
 
 // Leaflet 1.9's Polyline projects its points in _projectLatlngs; this one shifts them OFFSET_PX to the right
 // of the direction of travel (screen y points down: the right-hand normal of (dx, dy) is (-dy, dx)).
@@ -44,8 +41,18 @@ export function initLayers(m, { onOpen }) {
   map.createPane(PANE).style.zIndex = 450;
   segmentRenderer = L.svg({ pane: PANE, padding: 0.5 });
   segmentGroup = L.featureGroup().addTo(map);
+  lines = new KeyedLayers({ group: segmentGroup, idOf: (f) => f.properties.segment_id, create: createLine,
+    mount: mountLine, update: updateLine, restyle: (layer, selected) => {
+      setClasses(layer, layer.feature.properties);
+      if (selected) layer.bringToFront();
+    } });
   bindHover(onOpen);
-  bindKeyboard(onOpen);
+  bindButtons(map, PANE, (el) => (el && el.dataset && el.dataset.segmentId && lines.get(el.dataset.segmentId)) || null,
+    (layer) => onOpen(layer.feature.properties.segment_id));
+  // focus on an element inside the map would scroll its overflow:hidden container: Leaflet positions by
+  // transforms and must not be scrolled
+  const box = map.getContainer();
+  box.addEventListener('scroll', () => { box.scrollTop = 0; box.scrollLeft = 0; });
 }
 
 /** One arrowhead marker per class (SVG markers take no colour from the line they end), in a hidden SVG. */
@@ -83,7 +90,7 @@ function setClasses(layer, props) {
   const el = layer.getElement();
   if (!el) return;
   el.setAttribute('class', `leaflet-interactive segment cls-${classKey(props.iso_class)}`
-    + (props.segment_id === selectedId ? ' selected' : ''));
+    + (lines.isSelected(props.segment_id) ? ' selected' : ''));
 }
 
 function sameLine(a, b) {
@@ -92,97 +99,69 @@ function sameLine(a, b) {
   return true;
 }
 
-function addFeature(f) {
-  const id = f.properties.segment_id;
-  const old = layers.get(id);
-  if (old) { // already drawn: touch the DOM only for what changed (a refresh keeps most lines)
-    const was = old.feature;
-    old.feature = f;
-    if (was.properties.iso_class !== f.properties.iso_class) {
-      old.setStyle(styleFor(f.properties));
-      setClasses(old, f.properties);
-    }
-    if (was.properties.iso_class !== f.properties.iso_class || was.properties.gd_n0_m3 !== f.properties.gd_n0_m3) {
-      old.getElement()?.setAttribute('aria-label', segmentLabel(f.properties));
-    }
-    if (!sameLine(was.geometry.coordinates, f.geometry.coordinates)) {
-      old.setLatLngs(f.geometry.coordinates.map(([lon, lat]) => [lat, lon]));
-    }
-    return;
+function updateLine(layer, was) { // touch the DOM only for what changed
+  const f = layer.feature;
+  if (was.properties.iso_class !== f.properties.iso_class) {
+    layer.setStyle(styleFor(f.properties));
+    setClasses(layer, f.properties);
   }
+  if (was.properties.iso_class !== f.properties.iso_class || was.properties.gd_n0_m3 !== f.properties.gd_n0_m3) {
+    layer.getElement()?.setAttribute('aria-label', segmentLabel(f.properties));
+  }
+  if (!sameLine(was.geometry.coordinates, f.geometry.coordinates)) {
+    layer.setLatLngs(f.geometry.coordinates.map(([lon, lat]) => [lat, lon]));
+  }
+}
+
+function createLine(f) {
   const coords = f.geometry.coordinates.map(([lon, lat]) => [lat, lon]);
-  const layer = new SegmentLine(coords, {
+  return new SegmentLine(coords, {
     ...styleFor(f.properties), className: 'segment', renderer: segmentRenderer, offsetPx: OFFSET_PX,
     interactive: true, bubblingMouseEvents: false,
   });
-  layer.feature = f;
-  segmentGroup.addLayer(layer);
-  const el = layer.getElement();
-  el.setAttribute('data-segment-id', id);
-  el.setAttribute('tabindex', '0');
-  el.setAttribute('role', 'button');
-  el.setAttribute('aria-label', segmentLabel(f.properties));
-  setClasses(layer, f.properties);
-  layers.set(id, layer);
 }
 
-function nextFrame() {
-  return new Promise((r) => requestAnimationFrame(() => r()));
+function mountLine(layer) {
+  const p = layer.feature.properties;
+  const el = layer.getElement();
+  el.setAttribute('data-segment-id', p.segment_id);
+  el.setAttribute('tabindex', '0');
+  el.setAttribute('role', 'button');
+  el.setAttribute('aria-label', segmentLabel(p));
+  setClasses(layer, p);
 }
 
 /**
- * Draw one page of an answer, ADD_PER_FRAME lines a frame (a line already drawn is updated in place);
- * each segment_id goes into `seen`. `afterChunk()` runs after each chunk, before the next frame.
+ * Draw one page of an answer (a line already drawn is updated in place); each segment_id goes into `seen`.
+ * `afterChunk()` runs after each chunk of lines, before the next frame.
  */
-export async function drawPage(features, seen, signal, afterChunk = () => {}) {
-  for (let i = 0; i < features.length; i += ADD_PER_FRAME) {
-    if (signal.aborted) return;
-    for (const f of features.slice(i, i + ADD_PER_FRAME)) {
-      seen.add(f.properties.segment_id);
-      addFeature(f);
-    }
-    afterChunk();
-    if (i + ADD_PER_FRAME < features.length) await nextFrame();
-  }
+export function drawPage(features, seen, signal, afterChunk) {
+  return lines.drawPage(features, seen, signal, afterChunk);
 }
 
 /** Remove the lines whose segment_id is not in `seen` (not in the latest answer). */
 export function removeStale(seen) {
-  for (const [id, layer] of layers) {
-    if (!seen.has(id)) {
-      segmentGroup.removeLayer(layer);
-      layers.delete(id);
-    }
-  }
+  lines.removeStale(seen);
 }
 
 /** How many lines are drawn. */
 export function drawnCount() {
-  return layers.size;
+  return lines.count();
 }
 
 /** The features drawn now, by segment_id (what the export writes). */
 export function drawnFeatures() {
-  return [...layers.values()].map((l) => l.feature)
-    .sort((a, b) => (a.properties.segment_id < b.properties.segment_id ? -1 : 1));
+  return lines.features();
 }
 
 /** Mark the line of `id` selected (null: none), in front of the others. */
 export function select(id) {
-  const prev = selectedId && layers.get(selectedId);
-  selectedId = id;
-  if (prev) setClasses(prev, prev.feature.properties);
-  const cur = id && layers.get(id);
-  if (cur) {
-    setClasses(cur, cur.feature.properties);
-    cur.bringToFront();
-  }
+  lines.select(id);
 }
 
 /** The selected line's element (null: none selected, or no longer drawn). */
 export function selectedElement() {
-  const layer = selectedId && layers.get(selectedId);
-  return (layer && layer.getElement()) || null;
+  return lines.selectedElement();
 }
 
 // ----------------------------------------------------------------------------- hover and click
@@ -214,30 +193,4 @@ function bindHover(onOpen) {
     e.layer.getElement()?.classList.remove('hover');
   });
   segmentGroup.on('click', (e) => onOpen(e.layer.feature.properties.segment_id));
-}
-
-/** The keyboard: each segment is a focusable button (Tab), Enter or Space opens its detail. */
-function bindKeyboard(onOpen) {
-  const pane = map.getPane(PANE);
-  const layerOf = (el) => el && el.dataset && el.dataset.segmentId && layers.get(el.dataset.segmentId);
-  pane.addEventListener('keydown', (e) => {
-    const layer = layerOf(e.target);
-    if (!layer || (e.key !== 'Enter' && e.key !== ' ')) return;
-    e.preventDefault(); // Space would scroll
-    e.stopPropagation(); // not Leaflet's keyboard panning/zooming
-    onOpen(layer.feature.properties.segment_id);
-  });
-  pane.addEventListener('focusin', (e) => {
-    const layer = layerOf(e.target);
-    if (!layer) return;
-    e.target.classList.add('hover');
-    if (!e.target.matches(':focus-visible')) return; // a click focuses it too: no panning then
-    const centre = layer.getCenter();
-    if (!map.getBounds().contains(centre)) map.panTo(centre, { animate: false }); // Tab onto a line out of view
-  });
-  pane.addEventListener('focusout', (e) => e.target.classList?.remove('hover'));
-  // focus on an element inside the map would scroll its overflow:hidden container: Leaflet positions by
-  // transforms and must not be scrolled
-  const box = map.getContainer();
-  box.addEventListener('scroll', () => { box.scrollTop = 0; box.scrollLeft = 0; });
 }

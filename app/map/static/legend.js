@@ -1,8 +1,9 @@
 // The legend (a Leaflet control, bottom right): each class as the map draws its lines, with its
-// Gd(n0) range, and the unclassified ones.
+// Gd(n0) range, and the unclassified ones; then the road events' symbols (kind) and sizes (severity).
 
 import * as L from '../vendor/leaflet/leaflet-src.esm.js';
 import { CLASSES, classLine, classRange } from './iso8608.js';
+import { EVENT_KINDS, eventSymbol, SEVERITIES } from './events.js';
 
 const NS = 'http://www.w3.org/2000/svg';
 
@@ -21,7 +22,26 @@ function swatch(letter) {
   return svg;
 }
 
-/** The legend control (rows `.legend-row[data-class]`: A-H, then `none`). */
+/** The road events' rows: `.legend-event-row[data-event-kind]` per kind, `[data-severity]` per severity. */
+function eventRows(div) {
+  const h = document.createElement('div');
+  h.className = 'legend-title legend-events-title';
+  h.textContent = 'Road events (size: severity)';
+  div.appendChild(h);
+  const row = (key, value, symbol, text) => {
+    const r = document.createElement('div');
+    r.className = 'legend-event-row';
+    r.dataset[key] = value;
+    const t = document.createElement('span');
+    t.textContent = text;
+    r.append(symbol, t);
+    div.appendChild(r);
+  };
+  for (const k of EVENT_KINDS) row('eventKind', k.kind, eventSymbol(k.kind, 'medium'), `${k.letter}  ${k.kind}`);
+  for (const s of SEVERITIES) row('severity', s.severity, eventSymbol('pothole', s.severity), `${s.severity}, ${s.range}`);
+}
+
+/** The legend control (rows `.legend-row[data-class]`: A-H, then `none`; then the road events'). */
 export function legendControl() {
   const ctl = L.control({ position: 'bottomright' });
   ctl.onAdd = () => {
@@ -43,6 +63,7 @@ export function legendControl() {
     note.className = 'legend-note';
     note.textContent = 'drawn right of the direction of travel; arrows from zoom 15; F–H wider, G and H dashed';
     div.appendChild(note);
+    eventRows(div);
     L.DomEvent.disableClickPropagation(div);
     return div;
   };

@@ -4,14 +4,16 @@
 //
 // This module puts the page together; each part is its own module: the token form (token.js; the token
 // and the API calls: api.js), the ISO 8608 table and palette (iso8608.js), the filters (filters.js), the
-// segments on the map (layers.js), loading them (refresh.js), the legend (legend.js), the detail panel
-// (detail.js), #map's state and the status line (status.js), the timings for the benchmark
-// (instrument.js), the grid (graticule.js), export (export.js) and the operators' view (ops.js).
+// segments on the map (layers.js) and the road events (events.js; both keyed.js), loading them
+// (refresh.js), the legend (legend.js), the detail panels (detail.js, eventdetail.js; latest.js), #map's
+// state and the status line (status.js), the timings for the benchmark (instrument.js), the grid
+// (graticule.js), export (export.js) and the operators' view (ops.js).
 //
 // Test contract (outside checks rely on it): each drawn segment is an SVG path with class `segment`
-// and `data-segment-id`; the detail panel is #segment-detail, its PSD chart [data-chart="psd"].
+// and `data-segment-id`; the detail panel is #segment-detail, its PSD chart [data-chart="psd"]. Each
+// drawn road event is an element with class `event` and `data-event-id`; its panel is #event-detail.
 // #map carries data-state (loading | ready | error), data-bbox (the bbox last queried), data-count
-// (segments drawn) and data-generation (completed refreshes). Opened with ?instrument=1, the page sets
+// (segments drawn), data-event-count (events drawn) and data-generation (completed refreshes). Opened with ?instrument=1, the page sets
 // window.roadaheadMap = { perf, stats, map } for the benchmark and the tests (instrument.js).
 
 import * as L from '../vendor/leaflet/leaflet-src.esm.js';
@@ -22,12 +24,14 @@ import { showTokenState, submitTokenForm, tokenPrompt } from './token.js';
 import { buildFilters } from './filters.js';
 import { legendControl } from './legend.js';
 import { arrowDefs, drawnFeatures, initLayers } from './layers.js';
-import { initRefresh, lastDrawn, refresh, scheduleRefresh } from './refresh.js';
-import { initDetail, openDetail } from './detail.js';
+import { drawnEvents, initEvents } from './events.js';
+import { initRefresh, lastDrawn, lastDrawnEvents, refresh, scheduleRefresh } from './refresh.js';
+import { closeDetail, initDetail, openDetail } from './detail.js';
+import { closeEventDetail, initEventDetail, openEventDetail } from './eventdetail.js';
 import { completeRefresh, setMapState, status } from './status.js';
 import { expose } from './instrument.js';
 import { Graticule } from './graticule.js';
-import { download, toCsv, toGeoJson } from './export.js';
+import { download, EVENT_COLUMNS, toCsv, toGeoJson } from './export.js';
 import * as ops from './ops.js';
 
 const $ = (id) => document.getElementById(id);
@@ -37,14 +41,16 @@ const ARROW_MIN_ZOOM = 15;
 let map;
 
 // ----------------------------------------------------------------------------- export
-function exportAs(kind) {
-  const drawn = lastDrawn();
+/** Export what is drawn: `what` 'segments' or 'events', `kind` 'geojson' or 'csv'. */
+function exportAs(what, kind) {
+  const drawn = what === 'events' ? lastDrawnEvents() : lastDrawn();
   if ($('map').dataset.state !== 'ready' || !drawn) return; // the buttons are disabled then too
-  const feats = drawnFeatures();
+  const feats = what === 'events' ? drawnEvents() : drawnFeatures();
   const meta = { ...drawn, exported_at: new Date().toISOString() };
-  const name = kind === 'csv' ? download(toCsv(feats), 'csv', 'text/csv')
-    : download(toGeoJson(feats, meta), 'geojson', 'application/geo+json');
-  status(`exported ${feats.length} segments to ${name}`);
+  const csv = what === 'events' ? { columns: EVENT_COLUMNS, point: true } : {};
+  const name = kind === 'csv' ? download(toCsv(feats, csv), 'csv', 'text/csv', what)
+    : download(toGeoJson(feats, meta), 'geojson', 'application/geo+json', what);
+  status(`exported ${feats.length} ${what === 'events' ? 'road events' : 'segments'} to ${name}`);
 }
 
 // ----------------------------------------------------------------------------- view in the fragment
@@ -85,9 +91,12 @@ async function main() {
   map.createPane('graticule').style.zIndex = 350;
   new Graticule().addTo(map);
   L.control.scale({ metric: true, imperial: false, maxWidth: 160 }).addTo(map);
-  initLayers(map, { onOpen: (id) => openDetail(id) });
+  // one panel at a time: a segment's closes an event's and the other way round
+  initLayers(map, { onOpen: (id) => { closeEventDetail(); openDetail(id); } });
+  initEvents(map, { onOpen: (id) => { closeDetail(); openEventDetail(id); } });
   initRefresh(map);
   initDetail();
+  initEventDetail();
   expose({ stats, map });
 
   await tableRead; // the classes of the filters, the legend and the lines: nothing below runs without them
@@ -114,8 +123,10 @@ async function main() {
       if (!submitTokenForm(getToken())) start();
     }
   });
-  $('export-geojson').addEventListener('click', () => exportAs('geojson'));
-  $('export-csv').addEventListener('click', () => exportAs('csv'));
+  $('export-geojson').addEventListener('click', () => exportAs('segments', 'geojson'));
+  $('export-csv').addEventListener('click', () => exportAs('segments', 'csv'));
+  $('export-events-geojson').addEventListener('click', () => exportAs('events', 'geojson'));
+  $('export-events-csv').addEventListener('click', () => exportAs('events', 'csv'));
 
   const view = readView();
   if (view) map.setView([view.lat, view.lon], view.zoom);
