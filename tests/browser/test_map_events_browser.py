@@ -27,6 +27,7 @@ import pytest
 from tests.browser.test_map_browser import (  # noqa: F401 (browser: a fixture)
     PAGE,
     READY_MS,
+    SHOTS,
     Recorder,
     _need_chromium,
     browser,
@@ -202,6 +203,8 @@ def test_the_events_drawn_are_the_apis_with_a_symbol_per_kind_sized_by_severity(
     assert all(shape_of.get(r["kind"], r["shape"]) == r["shape"] for r in rows if r["kind"])
     assert f"{len(want)} road events" in page.locator("#status").inner_text()
     assert not rec.errors, rec.errors
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SHOTS / "events.png"))
 
 
 # --------------------------------------------------------------------------- the detail
