@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from datetime import UTC, datetime, timedelta
 from urllib.parse import parse_qs, urlsplit
 from zoneinfo import ZoneInfo
@@ -31,6 +32,7 @@ from tests.browser.test_map_browser import (  # noqa: F401 (browser: a fixture)
     Recorder,
     _need_chromium,
     browser,
+    config_route,
     generation,
     release,
     wait_refreshed,
@@ -385,3 +387,38 @@ def test_the_event_export_holds_what_is_drawn(road, context):
     seg = json.loads(open(info.value.path(), encoding="utf-8").read())
     assert seg["features"] and all(ft["geometry"]["type"] == "LineString" for ft in seg["features"])
     assert not rec.errors, rec.errors
+
+
+# --------------------------------------------------------------------------- paging and a failed listing
+
+
+def test_every_page_of_events_is_drawn_and_a_failed_listing_says_so(road, context):
+    page = context.new_page()
+    rec = Recorder(page)
+    config_route(page, road, events_page_limit=2)
+    page.goto(f"{road.url}{PAGE}#token={road.viewer}")
+    page.wait_for_selector("#map[data-state=ready]", timeout=READY_MS)
+    bbox = page.get_attribute("#map", "data-bbox")
+    want = events(road, bbox)
+    assert set(drawn_events(page)) == ids(want) and len(want) > 2
+    calls = event_calls(rec)
+    assert len(calls) == math.ceil(len(want) / 2) > 1, calls  # next_cursor followed to the end
+    assert all(q["limit"] == ["2"] and q["bbox"] == [bbox] for q in calls)
+    assert "cursor" not in calls[0] and all("cursor" in q for q in calls[1:])
+    assert not rec.errors, rec.errors
+    # the events' listing fails: the map says so and offers no export until a refresh completes
+    page.route(lambda url: urlsplit(url).path == "/v1/events",
+               lambda route: route.fulfill(status=500, content_type="application/problem+json",
+                                           body=json.dumps({"title": "boom", "detail": "boom"})))
+    g = generation(page)
+    page.locator("#ev-sev-low").uncheck()
+    page.wait_for_function(f"() => document.getElementById('map').dataset.state === 'error'"
+                           f" && +document.getElementById('map').dataset.generation > {g}", timeout=READY_MS)
+    assert "could not load the road events: 500: boom" in page.locator("#status").inner_text()
+    assert page.locator("#export-events-geojson").is_disabled() and page.locator("#export-geojson").is_disabled()
+    page.unroute_all()
+    g = generation(page)
+    page.locator("#ev-sev-low").check()
+    wait_refreshed(page, g)
+    assert set(drawn_events(page)) == ids(want) and page.locator("#export-events-csv").is_enabled()
+    assert all("500" in e for e in rec.errors), rec.errors
