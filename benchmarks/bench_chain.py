@@ -12,14 +12,22 @@ set to 1 before numpy is imported):
 
 1. Input: a drive simulated with ``roadahead_sim.drive.simulate_drive`` (the
    nonlinear quarter car) over an ISO 8608 class C road, speed 20 +- 4 m/s
-   with a stop every 30 min. The simulation time is reported. With
+   with a stop every 30 min. Road features (potholes, bumps, joints) are placed
+   every 60-90 m (``roadahead_sim.event_validation.random_features``, the
+   tyre's envelope: ``roadahead_sim.features.place_features``) so that the
+   event detector has work; ``--no-features`` drives the plain road. The
+   simulation time is reported. With
    ``--sim-minutes`` a shorter drive is simulated and tiled to the requested
    length (the chain's cost does not depend on the content).
 2. Whole chain: ``TripProcessor`` (cached chain, construction included) fed
    in ``--chunk-seconds`` chunks of the raw arrays (sprung acceleration,
    deflection, damper current, wheel speed), then ``finish()``: filter,
    spatial resampling, windows (Welch, response correction, ISO 8608 fits,
-   IRI) and the drive result. Samples per second.
+   IRI), the road events (``seconds['events']``, its share of the whole) and
+   the drive result. Samples per second. The same chain with the event stage
+   off (``ProcessingConfig(events=False)``) runs in the same process, its runs
+   alternating with those of the default chain (a shared machine's load then
+   falls on both alike); the best of each and their ratio are reported.
 3. Filter stage alone: ``RoadChain.run`` over the same chunks (state carried),
    split into deflection velocity, damper map and observer + rebuild SOS.
 4. Baseline, same run: the same discrete chain with ``scipy.signal.dlsim``:
@@ -32,8 +40,9 @@ set to 1 before numpy is imported):
    sample rates.
 6. If the whole chain is below the target, a cProfile breakdown of it.
 
-Targets (the issue): whole chain >= 10 M samples/s per core; >= 30 times the
-dlsim implementation.
+Targets (the issues): whole chain >= 10 M samples/s per core; >= 30 times the
+dlsim implementation; the event stage adds at most 10 % to the whole chain
+(issue 11: best with events / best without - 1).
 """
 
 from __future__ import annotations
@@ -62,6 +71,8 @@ from _report import Table, cpu_model, verdict  # benchmarks/_report.py
 
 TARGET_SAMPLES_PER_S = 10e6
 TARGET_RATIO = 30.0
+#: Issue 11: the event stage may add at most this fraction to the whole chain's time.
+TARGET_EVENTS_EXTRA = 0.10
 EQUALITY_TOL = 1e-6
 
 
@@ -118,6 +129,13 @@ def make_input(args, car):
     prof = speed_profile(20.0, duration_s=sim_s, swing_mps=4.0, swing_period_s=90.0, stops_s=stops)
     t0 = time.perf_counter()
     road = iso8608_road("C", length_m=float(prof.distance_m(sim_s)) + 200.0, rng=args.seed)
+    n_features = 0
+    if not args.no_features:  # potholes, bumps and joints every 60-90 m: the event detector's work
+        from roadahead_sim.event_validation import random_features
+        from roadahead_sim.features import place_features
+
+        road, placed = place_features(road, random_features(np.random.default_rng(args.seed + 2), road.length_m))
+        n_features = len(placed)
     t1 = time.perf_counter()
     drive = simulate_drive(car, road, speed_mps=prof, sample_rate_hz=fs, duration_s=sim_s, rng=args.seed + 1)
     t2 = time.perf_counter()
@@ -125,7 +143,7 @@ def make_input(args, car):
               "damper_current_a": drive.damper_current_a, "speed_mps": drive.measured_speed_mps}
     info = {"simulated_s": sim_s, "simulated_samples": drive.n_samples, "road_s": t1 - t0, "simulate_s": t2 - t1,
             "internal_rate_hz": drive.internal_rate_hz, "distance_km": float(drive.distance_m[-1] / 1e3),
-            "stops_s": stops}
+            "stops_s": stops, "features": n_features}
     del drive, road
     if arrays["deflection_m"].size < n_total:
         reps = int(np.ceil(n_total / arrays["deflection_m"].size))
@@ -331,6 +349,8 @@ _BUCKETS = [  # (label, file suffix, function name); cumulative times, nested en
     ("  pooling: spectrum.to_log_grid_batch", "spectrum.py", "to_log_grid_batch"),
     ("  IRI: windows._iri_batch", "windows.py", "_iri_batch"),
     ("    of it iri.iri_m_per_km_batch", "iri.py", "iri_m_per_km_batch"),
+    ("events: EventDetector.feed", "events.py", "feed"),
+    ("events: EventDetector.finish", "events.py", "finish"),
     ("drive result: TripProcessor.finish", "trip.py", "finish"),
 ]
 
@@ -380,6 +400,8 @@ def main(argv=None) -> int:
     p.add_argument("--profile", choices=("auto", "yes", "no"), default="auto",
                    help="cProfile breakdown of the whole chain (auto: when below the target)")
     p.add_argument("--profile-minutes", type=float, default=10.0, help="drive length profiled [min]")
+    p.add_argument("--no-features", action="store_true",
+                   help="drive the plain ISO 8608 road, without potholes, bumps and joints")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = p.parse_args(argv)
@@ -446,6 +468,9 @@ def main(argv=None) -> int:
     t_whole, t_init, secs, res = min(with_events, key=lambda r: r[0])
     whole_times = [r[0] for r in with_events]
     t_no_events = min(r[0] for r in without_events)
+    no_event_times = [r[0] for r in without_events]
+    events_extra = t_whole / t_no_events - 1.0  # what the event stage adds to the whole chain
+    events_share = secs.get("events", 0.0) / t_whole  # seconds['events'] of the best run with events
     whole_rate = n / t_whole
     nw = len(res.windows)
     fit = res.fit
@@ -473,9 +498,9 @@ def main(argv=None) -> int:
     t.add(f"  of it: seconds['spectrum'] (windows + finish: {nw}, {secs['spectrum'] / max(nw, 1) * 1e6:.0f} us each)",
           fmt_s(secs["spectrum"]), f"{msps(n, secs['spectrum']):.2f}", "")
     t.add(f"  of it: seconds['events'] (road events: {len(res.events)} found)", fmt_s(secs.get("events", 0.0)),
-          f"{msps(n, secs.get('events', 0.0)):.2f}", f"{secs.get('events', 0.0) / t_whole:.1%} of the whole")
-    t.add("whole chain without events (ProcessingConfig(events=False), runs interleaved)", fmt_s(t_no_events),
-          f"{msps(n, t_no_events):.2f}", f"with: +{t_whole / t_no_events - 1.0:.1%}")
+          f"{msps(n, secs.get('events', 0.0)):.2f}", f"{events_share:.1%} of the whole")
+    t.add("whole chain without events (ProcessingConfig(events=False), runs alternating)", fmt_s(t_no_events),
+          f"{msps(n, t_no_events):.2f}", f"with: {events_extra:+.1%}")
     t.add("filter stage alone: RoadChain.run in chunks", fmt_s(t_filter), f"{filter_rate / 1e6:.2f}",
           f"{filter_rate / dl_chain_rate:.0f}")
     t.add("  deflection velocity (1 SOS)", fmt_s(tv), f"{msps(n, tv):.1f}", "")
@@ -493,8 +518,10 @@ def main(argv=None) -> int:
     t.add(f"SOS RoadChain.run, same {n_base:,} samples", fmt_s(base["sos_run_s"]),
           f"{msps(n_base, base['sos_run_s']):.1f}", f"{n_base / base['sos_run_s'] / dl_chain_rate:.0f}")
     t.show()
-    print(f"  whole-chain runs: {', '.join(f'{s:.3f} s' for s in whole_times)}; "
-          f"filter-stage runs: {', '.join(f'{s:.3f} s' for s in filter_times)}; {load_info()}")
+    print(f"  whole-chain runs: {', '.join(f'{s:.3f} s' for s in whole_times)}; without events: "
+          f"{', '.join(f'{s:.3f} s' for s in no_event_times)}; road features on the input: {info['features']}, "
+          f"road events found: {len(res.events)}")
+    print(f"  filter-stage runs: {', '.join(f'{s:.3f} s' for s in filter_times)}; {load_info()}")
     print(f"  drive result: {nw} windows, drive class {fit.iso_class if fit else None}, Gd(n0) "
           f"{fit.gd_n0_m3 * 1e6 if fit else float('nan'):.0f}e-6 m^3, IRI "
           f"{res.iri_m_per_km if res.iri_m_per_km is not None else float('nan'):.2f} m/km")
@@ -517,7 +544,10 @@ def main(argv=None) -> int:
                          "filter_split_s": {"velocity": tv, "damper_map": tf, "observer_sos": tr},
                          "filter_one_call_s": t_one, "baseline": base,
                          "dlsim_chain_msps": dl_chain_rate / 1e6, "dlsim_observer_msps": dl_obs_rate / 1e6,
-                         "drive_class": fit.iso_class if fit else None, "drive_iri": res.iri_m_per_km}
+                         "drive_class": fit.iso_class if fit else None, "drive_iri": res.iri_m_per_km,
+                         "without_events_s": t_no_events, "without_events_runs_s": no_event_times,
+                         "events_extra": events_extra, "events_share": events_share,
+                         "events_found": len(res.events), "road_features": info["features"]}
 
     # ---- synthesis
     if not args.no_synthesis:
@@ -557,7 +587,11 @@ def main(argv=None) -> int:
     print(f"  dlsim output = SOS output (rel rms < {EQUALITY_TOL:g})           : "
           f"{max(base['rel_rms_observer'], base['rel_rms_chain']):.1e}   "
           f"{verdict(max(base['rel_rms_observer'], base['rel_rms_chain']) < EQUALITY_TOL)}")
-    out["targets"] = {"whole_chain_met": ok_whole, "filter_stage_met": filter_rate >= TARGET_SAMPLES_PER_S,
+    ok_events = events_extra <= TARGET_EVENTS_EXTRA
+    print(f"  event stage adds <= {TARGET_EVENTS_EXTRA:.0%} (best with / best without - 1)  : "
+          f"{events_extra:+6.1%}     {verdict(ok_events)}  (seconds['events'] {events_share:.1%} of the whole)")
+    out["targets"] = {"events_extra_met": ok_events,
+                      "whole_chain_met": ok_whole, "filter_stage_met": filter_rate >= TARGET_SAMPLES_PER_S,
                       "ratio_filter_vs_dlsim": ratio_filter, "ratio_whole_vs_dlsim": ratio_whole,
                       "ratio_observer_vs_dlsim": sos_obs_rate / dl_obs_rate}
 
