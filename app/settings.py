@@ -38,6 +38,9 @@ class Settings(BaseSettings):
     # ... and at most this old (a fleet uploading a backlog); older or later gets 422
     max_batch_age_days: float = Field(365.0, gt=0)
     h3_resolution: int = Field(10, ge=7, le=12)
+    # road events (issue 11): detected on the trips processing starts, and their pass spans stored and pooled;
+    # off, processing does neither (the events already stored stay and are served); docs/events.md
+    events: bool = True
     worker_name: str | None = Field(None, max_length=100)  # written on the batches a worker claims; default host:pid
     node_modules_dir: str | None = None  # where `npm ci` put the map's Leaflet; unset: node_modules beside app/
     tile_url: str | None = None  # the map's tile layer, e.g. http://127.0.0.1:8080/{z}/{x}/{y}.png; unset: no tiles

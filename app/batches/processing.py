@@ -464,12 +464,13 @@ def _vehicle_model(s: Session, vehicle_id: str, models: VehicleModelMemo) -> Veh
 
 def _compute(*, s: Session, model: VehicleModel, batch: LoadedBatch, tps: dict[str, TripProcessor],
              continue_state: bool, states: dict[str, StateRow], context: ProcessingContext, db_url: str = "",
-             defer_windows: bool = False) -> ChunkResult:
+             defer_windows: bool = False, events: bool = True) -> ChunkResult:
     """Run the estimator on one chunk, continuing the processors in ``tps`` (by corner; updated in place).
 
     ``tps`` holds the run's processors; a corner not in it continues from its stored state (``states``)
     when ``continue_state``, taken from ``context.processors`` when it holds it. With ``defer_windows``
-    the windows are left to :func:`_flush_windows` (none until then).
+    the windows are left to :func:`_flush_windows` (none until then). ``events`` (``Settings.events``):
+    whether a processor started here detects road events (a continued one keeps its trip's configuration).
     """
     parsed = load_parsed(batch.body)
     fs = parsed.sample_rate_hz
@@ -495,9 +496,10 @@ def _compute(*, s: Session, model: VehicleModel, batch: LoadedBatch, tps: dict[s
         if tp is not None and (tp.fs != fs or tp.car.key() != car.key()):
             tp = None
         if tp is None:
-            from estimator.trip import TripProcessor
+            from estimator.trip import ProcessingConfig, TripProcessor
 
-            tp = TripProcessor(car, fs, force_measured=corner.damper_force_n is not None, chain=chain)
+            tp = TripProcessor(car, fs, None if events else ProcessingConfig(events=False),
+                               force_measured=corner.damper_force_n is not None, chain=chain)
         t_before = tp.samples / fs
         k_first = tp.windows_completed
         # The GPS fixes themselves, on the trip's clock: a window centre is placed between fixes that may
@@ -573,7 +575,7 @@ def _run(*, db: Database, settings: Settings, run: list[LoadedBatch], token: str
 
     def compute(batch: LoadedBatch, defer_windows: bool) -> ChunkResult:
         return _compute(s=s, model=model, batch=batch, tps=tps, continue_state=continue_state, states=states,
-                        context=context, db_url=str(db.url), defer_windows=defer_windows)
+                        context=context, db_url=str(db.url), defer_windows=defer_windows, events=settings.events)
 
     for i, batch in enumerate(run):
         try:
@@ -686,7 +688,8 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
             samples += chunk.samples
         # the pooled spectra written back, each touched segment refitted once; then what each batch added where
         record_contributions(s, ctx.finish())
-        _pool_events(s, chunks, settings.h3_resolution)
+        if settings.events:  # off: no detection, no pass spans, no event pooling (Settings.events)
+            _pool_events(s, chunks, settings.h3_resolution)
         full, late, new = [], [], []
         written: dict[str, int] = {}
         for name, seq in last_seq.items():
