@@ -20,9 +20,14 @@ What is measured, all in one run:
    arrives, so chunks that come meanwhile are claimed with it as one run),
    and, for ``--baseline-cases``, with 0 (every chunk processed as it
    arrives, the baseline: a backlog then mostly goes one chunk at a time,
-   as a car uploading while it drives always does).
+   as a car uploading while it drives always does). And, for ``--events-off-cases``,
+   right after the default server, with ``ROADAHEAD_EVENTS=false`` (no event
+   detection, no pass spans, no event pooling: ``Settings.events``): the
+   event stage's cost is the ratio of the two (issue 11: at most 10 % more).
 2. Input: ``roadahead_sim.fleet.simulate_fleet`` (three cars over the demo route,
-   500 Hz, cut into 10 s batches). For the 4-corner cases FR, RL and RR are
+   500 Hz, cut into 10 s batches), with a pothole, bump or joint every 60-90 m of
+   the route (``roadahead_sim.event_validation.random_features``; ``--no-features``:
+   the plain route), so that the event detector has work. For the 4-corner cases FR, RL and RR are
    FL's channels with independent accelerometer noise added (the cost does
    not depend on the content). Each case gets its own trip ids.
 3. Upload: ``--clients`` asyncio httpx clients, each posting one trip's
@@ -42,16 +47,21 @@ What is measured, all in one run:
    (and with gunzip for the gzip bodies); (c) the rest of the accept path
    without the database (sha256 + packing the arrays, ``app.batches.arrays``)
    next to ``gzip.compress(level 1)`` of the plain body, the store form before.
+   The same with ``ROADAHEAD_EVENTS`` off (``Settings(events=False)``), the
+   runs alternating with the default ones, for the event stage's cost.
 5. cProfile of the server-side processing path in process: the batches stored
    with ``store_batch`` in a fresh database, then ``process_batch`` on each,
    split into unpacking the stored arrays, estimator
-   (``TripProcessor`` construction and ``feed``), trip state (pickle),
+   (``TripProcessor`` construction and ``feed``), of it the event detector
+   (``EventDetector.feed`` and ``finish``), trip state (pickle),
    pooling (``pool_windows`` without its database calls), database and ORM
-   (every call from app/ code into SQLAlchemy), other. The accept path
+   (every call from app/ code into SQLAlchemy), road events' pooling
+   (``_pool_events``: detections and pass spans stored and pooled), other. The accept path
    (``decode_json``, ``validate_batch``, ``store_batch``) is profiled the same way.
 
-Target (the issue): ingest, accepted and processed, >= 1 M samples/s per core,
-decoding included.
+Targets (the issues): ingest, accepted and processed, >= 1 M samples/s per core,
+decoding included; the event stage adds at most 10 % to processing (issue 11:
+worker CPU per sample with events on / off - 1, over HTTP and in process).
 """
 
 from __future__ import annotations
@@ -92,6 +102,8 @@ from tests.factories.batches import noisy_corner  # the corners the processing t
 from tests.factories.processes import free_port, stop_process, wait_until_answering
 
 TARGET_SAMPLES_PER_S = 1e6
+#: Issue 11: the event stage (detection and event pooling) may add at most this fraction to processing.
+TARGET_EVENTS_EXTRA = 0.10
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
@@ -196,6 +208,18 @@ def make_trips(fleet, *, tag: str, corners: int, encoding: str, seed: int) -> li
     return trips
 
 
+def route_features(*, no_features: bool, seed: int) -> list:
+    """A pothole, bump or joint every 60-90 m of the demo route (as the accuracy runs place them), or none."""
+    if no_features:
+        return []
+    import numpy as np
+
+    from roadahead_sim.event_validation import random_features
+    from roadahead_sim.fleet import DEMO_SECTIONS
+
+    return random_features(np.random.default_rng(seed), sum(length for _cls, length in DEMO_SECTIONS))
+
+
 # ----------------------------------------------------------------------------- upload
 async def upload(base: str, trips: list[Trip], tokens: dict, *, encoding: str, clients: int, deadline: float):
     import httpx
@@ -242,12 +266,17 @@ def wait_done(db_path: Path, trip_ids: list[str], n_batches: int, deadline: floa
         last, busy, commits = con.execute(
             f"SELECT max(processed_at), sum(processing_seconds), count(DISTINCT processed_at) FROM batches "
             f"WHERE trip_id IN ({marks}) AND status = 'done'", trip_ids).fetchone()
+        # the road events these trips' batches stored (none with ROADAHEAD_EVENTS=false): the detector's work
+        detections = con.execute(
+            f"SELECT count(*) FROM event_detections WHERE batch_id IN (SELECT batch_id FROM batches "
+            f"WHERE trip_id IN ({marks}))", trip_ids).fetchone()[0]
     finally:
         con.close()
     t_last = None
     if last:
         t_last = _dt.datetime.fromisoformat(str(last)).replace(tzinfo=_dt.UTC).timestamp()
-    return {"status": rows, "t_last_done": t_last, "busy_s": busy or 0.0, "runs": commits or 0}
+    return {"status": rows, "t_last_done": t_last, "busy_s": busy or 0.0, "runs": commits or 0,
+            "detections": detections}
 
 
 # ----------------------------------------------------------------------------- baselines
@@ -264,10 +293,12 @@ def prep_inputs(parsed):
                 lon=np.interp(t, g, parsed.gps_lon), heading_deg=heading)
 
 
-def baseline_estimator(trips: list[Trip]) -> dict:
+def baseline_estimator(trips: list[Trip], events: bool = True) -> dict:
     from app.contract.validation import validate_batch
-    from estimator.trip import TripProcessor
+    from estimator.trip import ProcessingConfig, TripProcessor
     from roadahead_sim.validation import VALIDATION_CARS
+
+    config = None if events else ProcessingConfig(events=False)
 
     feed_s, build_s, samples, windows = 0.0, 0.0, 0, 0
     for tr in trips:
@@ -279,7 +310,7 @@ def baseline_estimator(trips: list[Trip]) -> dict:
             for name, c in parsed.corners.items():
                 if name not in tps:
                     t0 = time.perf_counter()
-                    tps[name] = TripProcessor(car, parsed.sample_rate_hz)
+                    tps[name] = TripProcessor(car, parsed.sample_rate_hz, config)
                     build_s += time.perf_counter() - t0
                 t0 = time.perf_counter()
                 w = tps[name].feed(sprung_accel_mps2=c.sprung_accel_mps2, deflection_m=c.deflection_m,
@@ -375,6 +406,13 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
     feed = _edge_ct(st, lambda k: _is(k, "estimator/trip.py", "feed")
                     or _is(k, "estimator/trip.py", "flush_windows"), from_run)
     build = _edge_ct(st, lambda k: _is(k, "estimator/trip.py", "__init__"), from_run)
+    from_trip = lambda k: k[0].replace("\\", "/").endswith("estimator/trip.py")  # noqa: E731 - a key filter
+    detect = _edge_ct(st, lambda k: _is(k, "estimator/events.py", "feed") or _is(k, "estimator/events.py", "finish"),
+                      from_trip)
+    feed -= detect
+    ev_pool = _edge_ct(st, lambda k: _is(k, "app/batches/processing.py", "_pool_events"),
+                       lambda k: _is(k, "app/batches/processing.py", "_commit"))
+    ev_db = _edge_ct(st, _in_sqlalchemy, lambda k: "/app/events/" in k[0].replace("\\", "/"))
     pickling = _edge_ct(st, lambda k: (k[0] == "~" and ("pickle.loads" in k[2] or "pickle.dumps" in k[2]))
                         or _is(k, "app/batches/trip_state.py", "dump_processor")
                         or _is(k, "app/batches/trip_state.py", "load_processor"), from_run)
@@ -386,12 +424,15 @@ def processing_shares(prof: cProfile.Profile) -> tuple[float, list[tuple[str, fl
     pool_db = _edge_ct(st, _in_sqlalchemy, lambda k: "/app/segments/" in k[0].replace("\\", "/"))
     db_all = _edge_ct(st, _in_sqlalchemy, _in_app)
     parts = [("stored body: unpack the packed arrays", unpack),
-             ("estimator: TripProcessor.feed + flush_windows", feed),
+             ("estimator: TripProcessor.feed + flush_windows, no events", feed),
+             ("road events: EventDetector.feed + finish", detect),
              ("estimator: TripProcessor() construction", build),
              ("trip state: pickle or record, load + dump", pickling),
              ("pooling (pool_windows without its DB calls)", pool_total - pool_db),
              ("DB + ORM: of it inside pool_windows", pool_db),
-             ("DB + ORM: the rest (claim, order, commit, ...)", db_all - pool_db)]
+             ("road events: _pool_events without its DB calls", ev_pool - ev_db),
+             ("DB + ORM: of it inside _pool_events", ev_db),
+             ("DB + ORM: the rest (claim, order, commit, ...)", db_all - pool_db - ev_db)]
     parts.append(("other (model load, GPS interpolation, ...)", total - sum(v for _, v in parts)))
     return total, parts
 
@@ -433,6 +474,8 @@ class Attribution:
             cat = category
             if cat == "db" and any(c == "pooling" for c, _ in self._stack):
                 cat = "db_pool"
+            elif cat == "db" and any(c == "event_pooling" for c, _ in self._stack):
+                cat = "db_events"
             self._stack.append([cat, 0.0])
             t0 = time.perf_counter()
             try:
@@ -503,6 +546,12 @@ def _instrument(att: Attribution):
     if hasattr(TripProcessor, "flush_windows"):  # a run's windows, computed at its end
         att.patch(TripProcessor, "flush_windows", "estimator")
     att.patch(TripProcessor, "__init__", "estimator_build")
+    from estimator.events import EventDetector
+
+    att.patch(EventDetector, "feed", "events")  # inside TripProcessor.feed / finish: apart from the estimator
+    att.patch(EventDetector, "finish", "events")
+    if hasattr(proc, "_pool_events"):  # road events' detections and pass spans stored and pooled (issue 11)
+        att.patch(proc, "_pool_events", "event_pooling")
     for name in ("execute", "scalars", "scalar", "get", "flush", "commit", "rollback", "close"):
         att.patch(Session, name, "db")
 
@@ -520,11 +569,14 @@ def _accept_one(session, vehicle_id, body, gz, att: Attribution | None = None):
 
 
 PROCESSING_PARTS = [("unpack", "stored body: unpack the packed arrays"),
-                    ("estimator", "estimator: TripProcessor.feed + flush_windows"),
+                    ("estimator", "estimator: TripProcessor.feed + flush_windows, no events"),
+                    ("events", "road events: EventDetector.feed + finish"),
                     ("estimator_build", "estimator: TripProcessor() for a new trip"),
                     ("pickle", "trip state: pickle or record, load + dump"),
                     ("pooling", "pooling: pool_windows + PoolContext, no DB"),
                     ("db_pool", "DB: Session calls inside pooling"),
+                    ("event_pooling", "road events: _pool_events, no DB"),
+                    ("db_events", "DB: Session calls inside _pool_events"),
                     ("db", "DB: the other Session calls (claim, order, commit)"),
                     ("other", "other (model load, GPS interpolation, ORM attributes)")]
 ACCEPT_PARTS = [("gunzip", "gunzip (gzip bodies)"), ("json_loads", "JSON decode: decode_json (orjson)"),
@@ -554,22 +606,27 @@ def _fresh_db(tmp: Path, name: str):
 
 def runs_in_process(trips: list[Trip], tmp: Path, name: str, repeats: int = 3) -> dict:
     """Processing in this process, one thread, no server: each chunk alone (``run_max_chunks=1``: a car
-    uploading as it drives) against runs of up to ``RUN_MAX_CHUNKS`` (a backlog); the best of ``repeats``
-    fresh databases each, in thread CPU seconds (the worker thread's own, as over HTTP)."""
-    from sqlalchemy import select
+    uploading as it drives) against runs of up to ``RUN_MAX_CHUNKS`` (a backlog), each with road events on
+    (the default) and off (``Settings(events=False)``); the best of ``repeats`` fresh databases each, in thread
+    CPU seconds (the worker thread's own, as over HTTP). The four alternate within each repeat, so that a
+    shared machine's load falls on them alike."""
+    from sqlalchemy import func, select
 
     from app.batches.models import Batch
     from app.batches.processing import PROCESSORS, RUN_MAX_CHUNKS, process_batch
+    from app.events.models import EventDetection
     from app.settings import Settings
 
     samples = sum(n for tr in trips for n in tr.samples)
-    out = {"samples": samples}
-    for label, run_max in (("one_by_one", 1), ("runs", RUN_MAX_CHUNKS)):
-        best = float("inf")
-        for rep in range(repeats):
+    out: dict = {"samples": samples}
+    variants = [(label + suffix, run_max, events) for events, suffix in ((True, ""), (False, "_events_off"))
+                for label, run_max in (("one_by_one", 1), ("runs", RUN_MAX_CHUNKS))]
+    best = {label: float("inf") for label, _r, _e in variants}
+    for rep in range(repeats):
+        for label, run_max, events in variants:
             url, db, vehicles = _fresh_db(tmp, f"{name}-{label}-{rep}")
             settings = Settings(database_url=url, admin_token=None, broker_url=None, worker_threads=1,
-                                chunk_wait_s=0.0)
+                                chunk_wait_s=0.0, events=events)
             try:
                 with db.session() as s:
                     for tr in trips:
@@ -580,10 +637,12 @@ def runs_in_process(trips: list[Trip], tmp: Path, name: str, repeats: int = 3) -
                 t0 = time.thread_time()
                 for bid in ids:
                     process_batch(db=db, settings=settings, batch_id=bid, run_max_chunks=run_max)
-                best = min(best, time.thread_time() - t0)
+                best[label] = min(best[label], time.thread_time() - t0)
+                with db.session() as s:
+                    out[f"detections_{label}"] = s.scalar(select(func.count()).select_from(EventDetection))
             finally:
                 db.dispose()
-        out[label] = best
+    out.update(best)
     out["batches"] = len(ids)
     return out
 
@@ -653,15 +712,16 @@ def profile_in_process(trips: list[Trip], tmp: Path, name: str, *, gz: bool) -> 
 
 
 def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_delay_s: float | None,
-                     default_delay_s: float, deadline: float) -> list[dict]:
-    """A server (child process, fresh SQLite) with ``ROADAHEAD_DISPATCH_DELAY_S`` (None: its default), warmed up,
-    then each case uploaded and waited for; one row of figures per case."""
+                     default_delay_s: float, deadline: float, events: bool = True) -> list[dict]:
+    """A server (child process, fresh SQLite) with ``ROADAHEAD_DISPATCH_DELAY_S`` (None: its default) and
+    ``ROADAHEAD_EVENTS`` (``events``), warmed up, then each case uploaded and waited for; one row of figures per
+    case."""
     import httpx
 
     from app import migrate
     from roadahead_sim.fleet import car_models
 
-    tag = "default" if dispatch_delay_s is None else f"delay{dispatch_delay_s:g}"
+    tag = ("default" if dispatch_delay_s is None else f"delay{dispatch_delay_s:g}") + ("" if events else "-noevents")
     db_path = tmp / f"server-{tag}.db"
     url = f"sqlite:///{db_path}"
     migrate.upgrade(url)
@@ -671,6 +731,7 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
                ROADAHEAD_CHUNK_WAIT_S="60", ROADAHEAD_SWEEP_INTERVAL_S="1")
     env.pop("ROADAHEAD_BROKER_URL", None)
     env.pop("ROADAHEAD_DISPATCH_DELAY_S", None)
+    env["ROADAHEAD_EVENTS"] = "true" if events else "false"
     if dispatch_delay_s is not None:
         env["ROADAHEAD_DISPATCH_DELAY_S"] = str(dispatch_delay_s)
     delay = default_delay_s if dispatch_delay_s is None else dispatch_delay_s
@@ -692,7 +753,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
         t0 = time.time()
         asyncio.run(upload(base, warm_trips, tokens, encoding="plain", clients=clients, deadline=deadline))
         w = wait_done(db_path, [t.trip_id for t in warm_trips], sum(len(t.bodies) for t in warm_trips), deadline)
-        print(f"server with dispatch delay {delay:g} s; warm-up (observer design for 3 cars in the server): "
+        print(f"server with dispatch delay {delay:g} s, events {'on' if events else 'OFF'}; "
+              f"warm-up (observer design for 3 cars in the server): "
               f"{time.time() - t0:.1f} s, {w['status']}")
         threads = httpx.get(f"{base}/_bench/threads", timeout=5).json()
         worker_tids = {t["native_id"] for t in threads["threads"] if t["name"].startswith("roadahead-worker")}
@@ -722,7 +784,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
             worker_cpu_acc = sum(cpu_acc_end.get(t, 0) - cpu0.get(t, 0) for t in worker_tids | sweep_tids)
             accept_cpu = (proc_acc_end - proc0) - worker_cpu_acc  # event loop + sync-dependency threads
             lat = sorted(x[1] - x[0] for x in ok)
-            row = {"corners": corners, "encoding": enc, "dispatch_delay_s": delay, "batches": n_batches,
+            row = {"corners": corners, "encoding": enc, "dispatch_delay_s": delay, "events": events,
+                   "detections_stored": done["detections"], "batches": n_batches,
                    "samples": samples, "body_mb": nbytes / 1e6, "status_codes": sorted({x[2] for x in log}),
                    "batch_status": done["status"], "accept_wall_s": t_acc, "processed_wall_s": t_proc,
                    "accepted_msps": msps(acc_samples, t_acc), "processed_msps": msps(samples, t_proc),
@@ -733,7 +796,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
                    "accept_msps_per_cpu_s": msps(acc_samples, accept_cpu),
                    "processed_msps_per_cpu_s": msps(samples, worker_cpu)}
             rows.append(row)
-            print(f"  {corners} corner(s) {enc:5s}, dispatch delay {delay:g} s: {n_batches} batches, "
+            print(f"  {corners} corner(s) {enc:5s}, dispatch delay {delay:g} s, events {'on' if events else 'OFF'}: "
+                  f"{done['detections']} detections stored, {n_batches} batches, "
                   f"{samples / 1e6:.2f} M samples, "
                   f"{nbytes / 1e6:.1f} MB sent; accepted in {t_acc:.2f} s, all processed in {t_proc:.2f} s "
                   f"{done['status']}")
@@ -749,12 +813,17 @@ def main() -> int:
     ap.add_argument("--clients", type=int, default=4, help="concurrent HTTP clients (4)")
     ap.add_argument("--cases", default="1:plain,1:gzip,4:plain,4:gzip", help="corners:encoding, comma separated")
     ap.add_argument("--profile-passes", type=int, default=1, help="passes per car in the cProfile run (1)")
-    ap.add_argument("--time-limit", type=float, default=170.0, help="overall bound in seconds (170)")
+    ap.add_argument("--time-limit", type=float, default=300.0, help="overall bound in seconds (300)")
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--keep", action="store_true", help="keep the temporary databases")
     ap.add_argument("--baseline-cases", default="1:plain,4:plain",
                     help="cases run again on a server with ROADAHEAD_DISPATCH_DELAY_S=0 (each chunk processed as it "
                          "arrives), the baseline of the dispatch delay; empty: none")
+    ap.add_argument("--events-off-cases", default="1:plain,4:plain",
+                    help="cases run again on a server with ROADAHEAD_EVENTS=false (no road events), right after the "
+                         "default one: the event stage's cost; empty: none")
+    ap.add_argument("--no-features", action="store_true",
+                    help="the plain demo route, without potholes, bumps and joints (the detector then has little work)")
     ap.add_argument("--serve", type=int, help=argparse.SUPPRESS)  # internal: the child server on this port
     args = ap.parse_args()
     if args.serve:
@@ -770,13 +839,14 @@ def main() -> int:
     print(f"bench_ingest: {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC, {cpu_model()}, "
           f"nproc {os.cpu_count()}, Python {platform.python_version()}, numpy {np.__version__}")
     t0 = time.perf_counter()
-    fleet, _joins = simulate_fleet(passes_per_car=args.passes, seed=1)
-    warm, _ = simulate_fleet(passes_per_car=1, seed=99)
+    features = route_features(no_features=args.no_features, seed=1)
+    fleet, _joins = simulate_fleet(passes_per_car=args.passes, seed=1, features=features)
+    warm, _ = simulate_fleet(passes_per_car=1, seed=99, features=features)
     sim_s = time.perf_counter() - t0
     n_b = sum(len(p.batches) for p in fleet)
     n_s = sum(len(b["corners"]["FL"]["deflection_m"]) for p in fleet for b in p.batches)
     print(f"input: {len(fleet)} trips ({args.passes} passes x 3 cars), {n_b} batches of 10 s at 500 Hz, "
-          f"{n_s} samples per corner (simulated in {sim_s:.1f} s)")
+          f"{n_s} samples per corner (simulated in {sim_s:.1f} s); {len(features)} road features on the route")
 
     cases = []
     for i, spec in enumerate(args.cases.split(",")):
@@ -793,15 +863,20 @@ def main() -> int:
     from app.settings import Settings
 
     default_delay = Settings.model_fields["dispatch_delay_s"].default
-    runs = [(None, cases)]  # the server as configured by default
+    def chosen(spec: str) -> list:
+        wanted = {tuple(x.split(":")) for x in spec.split(",") if x.strip()}
+        return [c for c in cases if (str(c[0]), c[1]) in wanted]
+
+    runs = [(None, True, cases)]  # the server as configured by default
+    if args.events_off_cases:  # next to it, the same cases without road events (ROADAHEAD_EVENTS=false)
+        runs.append((None, False, chosen(args.events_off_cases)))
     if args.baseline_cases and default_delay > 0:  # baseline: every chunk dispatched as it arrives
-        wanted = {tuple(x.split(":")) for x in args.baseline_cases.split(",")}
-        runs.append((0.0, [c for c in cases if (str(c[0]), c[1]) in wanted]))
-    for delay, run_cases in runs:
+        runs.append((0.0, True, chosen(args.baseline_cases)))
+    for delay, events, run_cases in runs:
         if run_cases:
             results["cases"] += serve_and_upload(run_cases, warm_trips, tmp=tmp, clients=args.clients,
                                                  dispatch_delay_s=delay, default_delay_s=default_delay,
-                                                 deadline=deadline)
+                                                 deadline=deadline, events=events)
 
     # ---- baselines, same run, in this process
     base_trips = {(c, e): trips for c, e, trips in cases}
@@ -812,10 +887,12 @@ def main() -> int:
             break
         baseline_estimator(trips[:1])  # warm this process's chain cache (observer design), not timed
         est = baseline_estimator(trips)
+        est_off = baseline_estimator(trips, events=False)
         dec_p = baseline_decode(trips, gz=False)
         dec_g = baseline_decode(trips, gz=True)
         enc_ = baseline_store_encode(trips)
-        b_rows.append({"corners": corners, "estimator": est, "decode_plain": dec_p, "decode_gzip": dec_g,
+        b_rows.append({"corners": corners, "estimator": est, "estimator_events_off": est_off,
+                       "decode_plain": dec_p, "decode_gzip": dec_g,
                        "store_encode": enc_})
     results["baselines"] = b_rows
 
@@ -836,7 +913,7 @@ def main() -> int:
         if time.time() > deadline - 10:
             print("skipping the profile: time limit")
             break
-        pf, _ = simulate_fleet(passes_per_car=args.profile_passes, seed=7)
+        pf, _ = simulate_fleet(passes_per_car=args.profile_passes, seed=7, features=features)
         trips = make_trips(pf, tag=f"prof{corners}", corners=corners, encoding="plain", seed=3)
         pr = profile_in_process(trips, tmp, f"profile{corners}", gz=False)
         pr["corners"] = corners
@@ -844,12 +921,14 @@ def main() -> int:
 
     # ---- report
     t = Table("Over HTTP (uvicorn child process, SQLite, worker_threads=1); M samples/s, samples = n x corners",
-              ["case", "dispatch delay s", "batches", "M samples", "MB sent", "accepted M/s", "processed M/s",
+              ["case", "dispatch delay s", "events (detections stored)", "batches",
+               "M samples", "MB sent", "accepted M/s", "processed M/s",
                "accept M/CPU-s", "process M/CPU-s", "chunks a run", "POST p50/p99 ms",
                "server CPU s (loop+deps / worker)"])
     for r in results["cases"]:
         t.add(f"{r['corners']} corner{'s' if r['corners'] > 1 else ''}, {r['encoding']}",
-              f"{r['dispatch_delay_s']:g}" + (" (baseline)" if r["dispatch_delay_s"] == 0 else ""), r["batches"],
+              f"{r['dispatch_delay_s']:g}" + (" (baseline)" if r["dispatch_delay_s"] == 0 else ""),
+              f"{'on' if r['events'] else 'OFF'} ({r['detections_stored']})", r["batches"],
               f"{r['samples'] / 1e6:.2f}", f"{r['body_mb']:.1f}", f"{r['accepted_msps']:.2f}",
               f"{r['processed_msps']:.2f}", f"{r['accept_msps_per_cpu_s']:.2f}",
               f"{r['processed_msps_per_cpu_s']:.2f}", f"{r['batches'] / max(r['runs'], 1):.1f}",
@@ -857,12 +936,15 @@ def main() -> int:
               f"{r['accept_cpu_s']:.2f} / {r['worker_cpu_s']:.2f}")
     t.show()
     t = Table("Baselines, same run, this process, one thread (M samples/s)",
-              ["corners", "(a) TripProcessor.feed", "(b) json.loads (stdlib)", "(b) decode_json (orjson)",
+              ["corners", "(a) TripProcessor.feed", "(a) events off",
+               "(b) json.loads (stdlib)", "(b) decode_json (orjson)",
                "(b) validate_batch", "(b) decode + validate", "(b) gunzip + decode + validate", "(c) pack arrays",
                "(c) sha256", "(c) gzip.compress(1), the old store form", "windows"])
     for b in b_rows:
         e, p, g, s = b["estimator"], b["decode_plain"], b["decode_gzip"], b["store_encode"]
-        t.add(b["corners"], f"{msps(e['samples'], e['feed_s']):.2f}", f"{msps(p['samples'], p['loads_s']):.2f}",
+        eo = b["estimator_events_off"]
+        t.add(b["corners"], f"{msps(e['samples'], e['feed_s']):.2f}", f"{msps(eo['samples'], eo['feed_s']):.2f}",
+              f"{msps(p['samples'], p['loads_s']):.2f}",
               f"{msps(p['samples'], p['decode_s']):.2f}",
               f"{msps(p['samples'], p['validate_s']):.1f}",
               f"{msps(p['samples'], p['decode_s'] + p['validate_s']):.2f}",
@@ -870,12 +952,18 @@ def main() -> int:
               f"{msps(s['samples'], s['pack_s']):.1f}", f"{msps(s['samples'], s['sha_s']):.1f}",
               f"{msps(s['samples'], s['gzip_s']):.2f}", e["windows"])
     t.show()
-    t = Table("Processing in process, one thread, no server (M samples per CPU-second of the thread; best of 3)",
+    t = Table("Processing in process, one thread, no server (M samples per CPU-second of the thread; best of 3; "
+              "events on and off alternating)",
               ["corners", "batches", "each chunk alone (a car uploading as it drives)",
-               "runs of up to 16 (a backlog)", "runs / alone"])
+               "runs of up to 16 (a backlog)", "runs / alone", "alone, events off", "runs, events off",
+               "events add: alone / runs", "detections stored (on / off)"])
     for r in run_res:
         t.add(r["corners"], r["batches"], f"{msps(r['samples'], r['one_by_one']):.2f}",
-              f"{msps(r['samples'], r['runs']):.2f}", f"{r['one_by_one'] / r['runs']:.2f}x")
+              f"{msps(r['samples'], r['runs']):.2f}", f"{r['one_by_one'] / r['runs']:.2f}x",
+              f"{msps(r['samples'], r['one_by_one_events_off']):.2f}",
+              f"{msps(r['samples'], r['runs_events_off']):.2f}",
+              f"{r['one_by_one'] / r['one_by_one_events_off'] - 1:+.1%} / {r['runs'] / r['runs_events_off'] - 1:+.1%}",
+              f"{r['detections_one_by_one']} / {r['detections_one_by_one_events_off']}")
     t.show()
     for pr in prof_res:
         for label, key in (("processing: process_batch", "processing"),
@@ -904,6 +992,29 @@ def main() -> int:
               f"{verdict(r['accept_msps_per_cpu_s'] >= 1.0)}; "
               f"processed {r['processed_msps_per_cpu_s']:.2f} M/CPU-s of the worker ({r['processed_msps']:.2f} M/s "
               f"wall): {verdict(r['processed_msps_per_cpu_s'] >= 1.0)}")
+    print(f"\nTarget (issue 11): the event stage adds <= {TARGET_EVENTS_EXTRA:.0%} to processing (worker CPU per "
+          f"sample, events on / ROADAHEAD_EVENTS=false - 1):")
+    results["events_cost"] = []
+    for on in results["cases"]:
+        off = next((r for r in results["cases"] if not r["events"] and r["corners"] == on["corners"]
+                    and r["encoding"] == on["encoding"] and r["dispatch_delay_s"] == on["dispatch_delay_s"]), None)
+        if not on["events"] or off is None:
+            continue
+        extra = off["processed_msps_per_cpu_s"] / on["processed_msps_per_cpu_s"] - 1.0
+        results["events_cost"].append({"where": "http", "corners": on["corners"], "encoding": on["encoding"],
+                                       "extra": extra, "met": extra <= TARGET_EVENTS_EXTRA})
+        print(f"  over HTTP, {on['corners']} corner(s) {on['encoding']:5s}: processed "
+              f"{on['processed_msps_per_cpu_s']:.2f} "
+              f"M/CPU-s with events ({on['detections_stored']} detections stored), "
+              f"{off['processed_msps_per_cpu_s']:.2f} without: {extra:+.1%} {verdict(extra <= TARGET_EVENTS_EXTRA)}")
+    for r in run_res:
+        for label, name in (("one_by_one", "each chunk alone"), ("runs", "runs of up to 16")):
+            extra = r[label] / r[f"{label}_events_off"] - 1.0
+            results["events_cost"].append({"where": f"in process, {name}", "corners": r["corners"], "extra": extra,
+                                           "met": extra <= TARGET_EVENTS_EXTRA})
+            print(f"  in process, {r['corners']} corner(s), {name:16s}: {msps(r['samples'], r[label]):.2f} M/CPU-s "
+                  f"with events, {msps(r['samples'], r[label + '_events_off']):.2f} without: {extra:+.1%} "
+                  f"{verdict(extra <= TARGET_EVENTS_EXTRA)}")
     if not args.keep:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"\ntotal time {time.time() - t_start:.0f} s" + (f"; databases kept in {tmp}" if args.keep else ""))
