@@ -22,7 +22,9 @@ Freshness
 * Road events: the active events by segment, re-read whole when their check (``count(*)``,
   ``max(updated_at)``, ``sum(passes_over)`` and the active count of ``road_events``, and ``count(*)`` of
   ``event_detections``: a pooling that rewrote an event stored a detection or a pass span) or the segments'
-  check changed (a regrouping moves atoms, and their events, to another segment).
+  check changed (a regrouping moves atoms, and their events, to another segment). A row read again unchanged
+  keeps its view (the previous snapshot's, by row): building the views is most of a read's cost (a cProfile of
+  the 20,000 events of ``benchmarks/bench_road_ahead.py``), fetching the rows the rest.
 
 Stalls: a full load happens only at start (then ``gc.freeze()``, so the collector does not walk the 10,000
 segments on every full collection); later refreshes read only what changed.
@@ -71,13 +73,16 @@ _EVENTS = (select(_A.c.segment_id, _E.c.event_id, _E.c.kind, _E.c.amplitude_m, _
 class Snapshot:
     """One consistent state of the read model: a ``walk.SegmentSource`` over dictionaries."""
 
-    __slots__ = ("by_cell", "by_id", "nxt", "links", "check", "events_by_segment")
+    __slots__ = ("by_cell", "by_id", "nxt", "links", "check", "events_by_segment", "event_rows")
 
     def __init__(self, by_cell: dict[str, tuple[SegView, ...]], by_id: dict[str, SegView], nxt: dict[str, str],
                  links: dict[tuple[str, str], int], check: ChangeCheck,
-                 events_by_segment: dict[str, tuple[EventView, ...]] | None = None) -> None:
+                 events_by_segment: dict[str, tuple[EventView, ...]] | None = None,
+                 event_rows: dict[tuple[Any, ...], EventView] | None = None) -> None:
         self.by_cell, self.by_id, self.nxt, self.links, self.check = by_cell, by_id, nxt, links, check
         self.events_by_segment = events_by_segment or {}
+        # each event's view by the row it was built from (without the segment id): reused by the next read
+        self.event_rows = event_rows or {}
 
     def candidates(self, cells: tuple[str, ...]) -> list[SegView]:
         """The segments of ``cells``, cell by cell, each cell's in load order (new ones last)."""
@@ -120,11 +125,20 @@ def change_check(conn: Connection) -> ChangeCheck:
     return tuple(seg), tuple(lnk), (*ev, n_det)
 
 
-def _read_events(conn: Connection) -> dict[str, tuple[EventView, ...]]:
+def _read_events(conn: Connection, known: dict[tuple[Any, ...], EventView] | None = None
+                 ) -> tuple[dict[str, tuple[EventView, ...]], dict[tuple[Any, ...], EventView]]:
+    """The active events by segment, and their views by row; a row in ``known`` (the last read's) keeps its view."""
+    known = known or {}
     out: dict[str, list[EventView]] = {}
+    rows: dict[tuple[Any, ...], EventView] = {}
     for r in conn.execute(_EVENTS):
-        out.setdefault(r.segment_id, []).append(event_view(r))
-    return {sid: tuple(vs) for sid, vs in out.items()}
+        key = tuple(r)[1:]  # what the view is made of: every column but the segment id
+        v = known.get(key)
+        if v is None:
+            v = event_view(r)
+        rows[key] = v
+        out.setdefault(r.segment_id, []).append(v)
+    return {sid: tuple(vs) for sid, vs in out.items()}, rows
 
 
 def _read_links(conn: Connection) -> dict[tuple[str, str], int]:
@@ -136,9 +150,9 @@ def load_snapshot(db: Database) -> Snapshot:
         check = change_check(conn)
         views = [segment_view(r) for r in conn.execute(select(*_COLS).order_by(_T.c.cell))]
         links = _read_links(conn)
-        events = _read_events(conn)
+        events, event_rows = _read_events(conn)
     return Snapshot(_by_cell(views), {v.segment_id: v for v in views}, _best_successors(links), links, check,
-                    events)
+                    events, event_rows)
 
 
 def refresh_snapshot(db: Database, snap: Snapshot) -> Snapshot:
@@ -189,10 +203,10 @@ def refresh_snapshot(db: Database, snap: Snapshot) -> Snapshot:
         if check[1] != snap.check[1]:
             links = _read_links(conn)
             nxt = _best_successors(links)
-        events = snap.events_by_segment
+        events, event_rows = snap.events_by_segment, snap.event_rows
         if check[2] != snap.check[2] or check[0] != snap.check[0]:
-            events = _read_events(conn)
-    return Snapshot(by_cell, by_id, nxt, links, check, events)
+            events, event_rows = _read_events(conn, event_rows)
+    return Snapshot(by_cell, by_id, nxt, links, check, events, event_rows)
 
 
 class RoadModel:

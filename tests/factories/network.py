@@ -7,11 +7,16 @@ walk must not take). Each segment has an ISO 8608 class (B to E, changing every 
 waviness, IRI, passes, vehicles, confidence, the band, and ``psd_w``/``psd_wsum`` on the pool grid.
 ``benchmarks/bench_road_ahead.py`` and ``bench_map.py`` load it by the thousands; the road-ahead tests
 hold the read model to the database walk on it.
+
+:func:`build_events` adds active road events on those segments (``app.events.models.RoadEvent``), each owned by
+the segment's one atom (a ``SegmentAtom`` row per segment, its root, as pooling leaves a segment of one atom),
+placed on the segment's axis: what road ahead lists in each segment of its answer.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import math
 import random
 import time
@@ -102,6 +107,61 @@ def build_segments(url: str, *, roads: int, per_road: int, seed: int, h3_resolut
     db.dispose()
     return {"segments": len(seg_rows), "links": len(link_rows), "seconds": time.perf_counter() - t0,
             "bins": int(POOL_N.size)}
+
+
+EVENT_KINDS = ("pothole", "bump", "joint")
+
+
+def build_events(url: str, *, per_segment: int, seed: int, h3_resolution: int = 10) -> dict:
+    """A root atom for each stored segment and ``per_segment`` active events on it; returns counts and timing.
+
+    The events lie on the segment's axis between 10 % and 90 % of its length (the walk holds an event's
+    place within its segment, ``app.roadahead.walk``), 1 m off the axis at most; kind, amplitude (10-80 mm),
+    length, confidence and passes drawn with ``seed``.
+    """
+    import h3
+    import numpy as np
+    from sqlalchemy import insert, select
+
+    from app.db import Database
+    from app.events.models import RoadEvent
+    from app.events.service import offset_point
+    from app.segments.models import Segment, SegmentAtom
+
+    rng = np.random.default_rng(seed)
+    now = _dt.datetime.now(_dt.UTC)
+    t0 = time.perf_counter()
+    db = Database(url)
+    cols = [c.key for c in SegmentAtom.__table__.columns if c.key not in ("atom_id", "parent_id", "trips_bitmap")]
+    atom_rows, event_rows = [], []
+    with db.session() as s:
+        segs = list(s.scalars(select(Segment).order_by(Segment.segment_id)))
+        for seg in segs:
+            atom_rows.append(dict({k: getattr(seg, k) for k in cols}, atom_id=seg.segment_id, parent_id=None,
+                                  trips_bitmap=None))
+            start = offset_point(seg.lat, seg.lon, seg.heading_deg, -0.5 * seg.length_m)
+            for j in range(per_segment):
+                u = seg.length_m * float(rng.uniform(0.1, 0.9))
+                lat, lon = offset_point(*offset_point(*start, seg.heading_deg, u), seg.heading_deg + 90.0,
+                                        float(rng.uniform(-1.0, 1.0)))
+                kind = EVENT_KINDS[int(rng.integers(len(EVENT_KINDS)))]
+                passes = int(rng.integers(3, 20))
+                seen = now - _dt.timedelta(days=float(rng.uniform(1, 60)))
+                event_rows.append(dict(
+                    event_id=hashlib.blake2b(f"{seg.segment_id}/{j}".encode(), digest_size=16).hexdigest(),
+                    atom_id=seg.segment_id,
+                    cell=h3.latlng_to_cell(lat, lon, h3_resolution), kind=kind, status="active", lat=lat, lon=lon,
+                    heading_deg=seg.heading_deg, amplitude_m=float(rng.uniform(0.01, 0.08)),
+                    length_m=0.0 if kind == "joint" else float(rng.uniform(0.3, 3.0)),
+                    confidence=round(float(rng.uniform(0.3, 1.0)), 3), offset_spread_m=float(rng.uniform(0.05, 0.5)),
+                    passes_detected=passes, passes_over=passes + int(rng.integers(0, 5)),
+                    vehicles=int(rng.integers(1, passes + 1)), first_seen=seen - _dt.timedelta(days=30),
+                    last_seen=seen, updated_at=seen))
+        s.execute(insert(SegmentAtom), atom_rows)
+        s.execute(insert(RoadEvent), event_rows)
+        s.commit()
+    db.dispose()
+    return {"atoms": len(atom_rows), "events": len(event_rows), "seconds": time.perf_counter() - t0}
 
 
 def make_viewer_token(url: str) -> str:

@@ -18,6 +18,7 @@ from sqlalchemy import select, update
 
 from app import migrate
 from app.db import Database
+from app.events.models import RoadEvent
 from app.roadahead import service
 from app.roadahead.graph import RoadModel
 from app.roadahead.router import RoadAheadOut
@@ -75,6 +76,49 @@ def test_answers_match_the_database_walk(world):
     db, model = world
     matched = _same(db, model, _queries(400, seed=11))
     assert matched > 250  # most queries land on a road and walk it
+
+
+def test_seeded_events_are_listed_in_their_segments_the_model_equal_to_the_database(tmp_path):
+    # the benchmark's events (network.build_events): every answer on the known road lists some, in place
+    url = f"sqlite:///{tmp_path / 'ra-events.db'}"
+    migrate.upgrade(url)
+    network.build_segments(url, roads=3, per_road=20, seed=4)
+    built = network.build_events(url, per_segment=2, seed=6)
+    assert built == {"atoms": 60, "events": 120, "seconds": built["seconds"]}
+    db = Database(url)
+    try:
+        model = RoadModel(db, refresh_s=3600)
+        model.refresh()
+        assert model.snap is not None and sum(len(v) for v in model.snap.events_by_segment.values()) == 120
+        queries = network.random_queries(40, roads=3, per_road=20, seed=7)
+        assert _same(db, model, queries) == len(queries)
+        listed = 0
+        for q in queries:
+            for seg in model.road_ahead(resolution=RES, **q)["segments"]:
+                offsets = [e["offset_m"] for e in seg["events"]]
+                assert offsets == sorted(offsets)
+                assert all(seg["offset_start_m"] <= o <= seg["offset_end_m"] for o in offsets)
+                listed += len(offsets)
+        assert listed > 10 * len(queries)  # about 11 segments of 2 events ahead, less what lies behind the car
+
+        # a pooled pass: one segment changes and one event with it; the refresh re-reads the events, and
+        # builds a view only for the changed one (the others are the previous snapshot's objects)
+        old = {v.event_id: v for vs in model.snap.events_by_segment.values() for v in vs}
+        changed = sorted(old)[0]
+        with db.session() as s:
+            s.execute(update(RoadEvent).where(RoadEvent.event_id == changed).values(
+                amplitude_m=0.0712, passes_over=RoadEvent.passes_over + 1))
+            s.execute(update(Segment).where(Segment.segment_id == sorted(model.snap.by_id)[0]).values(
+                n_windows=Segment.n_windows + 1))
+            s.commit()
+        model.refresh()
+        new = {v.event_id: v for vs in model.snap.events_by_segment.values() for v in vs}
+        assert new.keys() == old.keys()
+        assert [eid for eid in new if new[eid] is not old[eid]] == [changed]
+        assert new[changed].static[3] == 0.0712
+        assert _same(db, model, queries) == len(queries)
+    finally:
+        db.dispose()
 
 
 def test_ride_bands_match_ride_hint_over_speeds():
