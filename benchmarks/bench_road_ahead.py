@@ -19,6 +19,12 @@ What is measured, all on one server in one run:
    pool grid (``POOL_N``, 49 bins; zero outside the band the passes covered).
    Successor links ``k -> k+1`` (counted as the passes), and every 10th segment
    a weaker link to the neighbouring road (a junction the walk must not take).
+   Road events (issue 11): ``--events-per-segment`` (2, so 20,000) active
+   ``road_events`` rows on each segment's axis, owned by the segment's one atom
+   (a ``segment_atoms`` row per segment; ``tests/factories/network.py``
+   ``build_events``), inserted as the segments are. The warm-up checks that the
+   answers carry them: a sample of answers must list events, each with an
+   ``offset_m`` within its segment's offsets.
 2. Server: ``uvicorn app.main:create_app --factory`` as one child process on a
    free 127.0.0.1 port (uvloop and httptools when installed, access log off),
    configured through ``ROADAHEAD_*`` variables, embedded worker; a viewer
@@ -40,10 +46,11 @@ What is measured, all on one server in one run:
    queries, ``session.get``, the segments' views, the answer's ``ride_hints``, the rest). Then the read
    model the endpoint answers from (``app.roadahead.graph``): its load time, time per call as a dict
    and as the endpoint's JSON body, an idle change check, and how many of 500 answers differ from the
-   database walk.
+   database walk. Its events: how many it holds, the time to read them all (``graph._read_events``), and
+   a refresh after one segment changed (one pooled pass: it re-reads every event, ``refresh_snapshot``).
 
-Targets (the issue): p99 <= 10 ms at 200 requests/s, and road-ahead throughput
->= half of /healthz on the same server.
+Targets (the issues): p99 <= 10 ms at 200 requests/s, and road-ahead throughput
+>= half of /healthz on the same server; issue 11: both with the 20,000 events.
 """
 
 from __future__ import annotations
@@ -80,6 +87,7 @@ from _report import Table, cpu_model, verdict  # benchmarks/_report.py
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 from tests.factories.network import (  # the segment network the road-ahead tests use too
+    build_events,
     build_segments,
     make_viewer_token,
     random_queries,
@@ -375,6 +383,26 @@ def in_process(url: str, queries: list[dict], resolution: int) -> dict:
     t0 = time.perf_counter()
     model.refresh()  # a change check that finds nothing (what the 1 s timer costs when idle)
     check_s = time.perf_counter() - t0
+    # the events: all of them read (what a refresh does on any change), and a refresh after one pooled pass
+    from app.roadahead import graph
+
+    assert model.snap is not None
+    n_events = sum(len(v) for v in model.snap.events_by_segment.values())
+    with db.engine.connect() as conn:
+        t0 = time.perf_counter()
+        graph._read_events(conn)  # from scratch, as the first load
+        read_events_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        graph._read_events(conn, model.snap.event_rows)  # again, the views of unchanged rows reused (a refresh)
+        reread_events_s = time.perf_counter() - t0
+    with db.engine.begin() as conn:  # one segment gets a window more, as a pooled pass leaves it
+        conn.execute(graph._T.update().where(graph._T.c.segment_id == next(iter(model.snap.by_id)))
+                     .values(n_windows=graph._T.c.n_windows + 1))
+    before = model.snap
+    t0 = time.perf_counter()
+    model.refresh()
+    change_s = time.perf_counter() - t0
+    events_reread = model.snap.events_by_segment is not before.events_by_segment
     db.dispose()
     st = pstats.Stats(prof).stats
 
@@ -388,19 +416,24 @@ def in_process(url: str, queries: list[dict], resolution: int) -> dict:
     total = sum(v[3] for k, v in st.items() if from_ra(k))
     view = cum("app/roadahead/walk.py", "segment_view")
     ride = cum("estimator/ride.py", "ride_hints")
+    events = cum("app/roadahead/service.py", "events")  # DatabaseSource.events, from inside _answer
     parts = [("matching (h3 ring, candidates query, nearest)", cum("app/roadahead/walk.py", "_nearest")),
              ("successor queries (building and running them)", cum("app/roadahead/service.py", "best_successor")),
              ("session.get(Segment) per step", cum("app/roadahead/service.py", "segment") - view),
              ("segment_view per segment (PSD curve, answer fields)", view),
              ("the answer: ride_hints (one pass)", ride),
-             ("the answer: the rest (dicts)", cum("app/roadahead/walk.py", "_answer") - ride)]
+             ("the answer: events query per segment (DatabaseSource.events)", events),
+             ("the answer: the rest (dicts)", cum("app/roadahead/walk.py", "_answer") - ride - events)]
     parts.append(("other", total - sum(v for _, v in parts)))
     return {"calls": len(queries), "mean_ms": 1e3 * sum(times) / len(times), "p50_ms": 1e3 * pct(times, 50),
             "p99_ms": 1e3 * pct(times, 99), "mean_segments": sum(lens) / len(lens),
             "empty": sum(1 for n in lens if n == 0), "profile_total_s": total, "profile": parts, "prof": prof,
             "model": {"load_s": load_s, "idle_check_ms": 1e3 * check_s, "mean_ms": 1e3 * sum(mtimes) / len(mtimes),
                       "p99_ms": 1e3 * pct(mtimes, 99), "json_mean_ms": 1e3 * sum(jtimes) / len(jtimes),
-                      "json_p99_ms": 1e3 * pct(jtimes, 99), "mismatches_of_500": mismatches}}
+                      "json_p99_ms": 1e3 * pct(jtimes, 99), "mismatches_of_500": mismatches,
+                      "events": n_events, "read_events_ms": 1e3 * read_events_s,
+                      "reread_events_ms": 1e3 * reread_events_s,
+                      "refresh_one_segment_ms": 1e3 * change_s, "refresh_rereads_events": events_reread}}
 
 
 # ----------------------------------------------------------------------------- main
@@ -408,6 +441,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--roads", type=int, default=100)
     ap.add_argument("--segments-per-road", type=int, default=100)
+    ap.add_argument("--events-per-segment", type=int, default=2,
+                    help="active road events on each segment (2: 20,000 on the 10,000 segments; 0: none)")
     ap.add_argument("--rate", type=float, default=200.0, help="open-loop requests/s (200)")
     ap.add_argument("--duration", type=float, default=20.0, help="open-loop seconds (20)")
     ap.add_argument("--connections", type=int, default=16, help="closed-loop concurrent connections (16)")
@@ -437,9 +472,11 @@ def main() -> int:
     url = f"sqlite:///{db_path}"
     migrate.upgrade(url)
     built = build_segments(url, roads=args.roads, per_road=args.segments_per_road, seed=args.seed)
+    events = build_events(url, per_segment=args.events_per_segment, seed=args.seed + 2)
     token = make_viewer_token(url)
     print(f"data: {built['segments']} segments ({args.roads} roads x {args.segments_per_road}), {built['links']} "
-          f"links, psd lists of {built['bins']} bins, built in {built['seconds']:.1f} s; "
+          f"links, psd lists of {built['bins']} bins, built in {built['seconds']:.1f} s; {events['events']} active "
+          f"road events on {events['atoms']} atoms, in {events['seconds']:.1f} s; "
           f"database {db_path.stat().st_size / 1e6:.1f} MB")
     queries = random_queries(2000, roads=args.roads, per_road=args.segments_per_road, seed=args.seed + 1)
     paths = [query_path(q) for q in queries]
@@ -448,24 +485,35 @@ def main() -> int:
     env.pop("ROADAHEAD_BROKER_URL", None)
     res: dict = {"date_utc": f"{_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M}", "cpu": cpu_model(),
                  "nproc": os.cpu_count(), "python": platform.python_version(), "load_average_start": load0,
-                 "data": built}
+                 "data": dict(built, events=events["events"], atoms=events["atoms"])}
     have_wrk = shutil.which("wrk") is not None and not args.no_wrk
     server = None
     try:
         server, base, port = start_server(env, tmp)
         # check the answers and warm the server up
-        seg_counts = []
+        seg_counts, ev_counts, misplaced = [], [], 0
         with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=10) as c:
             for p in paths[:200]:
                 r = c.get(p)
                 r.raise_for_status()
-                seg_counts.append(len(r.json()["segments"]))
+                segs = r.json()["segments"]
+                seg_counts.append(len(segs))
+                ev_counts.append(sum(len(sg["events"]) for sg in segs))
+                misplaced += sum(1 for sg in segs for e in sg["events"]
+                                 if not sg["offset_start_m"] <= e["offset_m"] <= sg["offset_end_m"])
             sample = c.get(paths[0]).json()
         res["answer"] = {"mean_segments": sum(seg_counts) / len(seg_counts),
                          "empty": sum(1 for n in seg_counts if n == 0),
-                         "last_offset_end_m": sample["segments"][-1]["offset_end_m"] if sample["segments"] else None}
-        print(f"answers: {res['answer']['mean_segments']:.1f} segments on average over 200 warm-up requests, "
-              f"{res['answer']['empty']} empty; e.g. the last ends at {res['answer']['last_offset_end_m']} m")
+                         "last_offset_end_m": sample["segments"][-1]["offset_end_m"] if sample["segments"] else None,
+                         "mean_events": sum(ev_counts) / len(ev_counts),
+                         "with_events": sum(1 for n in ev_counts if n), "events_outside_their_segment": misplaced}
+        print(f"answers: {res['answer']['mean_segments']:.1f} segments and {res['answer']['mean_events']:.1f} "
+              f"events on average over 200 warm-up requests, {res['answer']['empty']} empty, "
+              f"{res['answer']['with_events']} with events; e.g. the last ends at "
+              f"{res['answer']['last_offset_end_m']} m")
+        if events["events"] and (not res["answer"]["with_events"] or misplaced):
+            raise SystemExit(f"the answers do not carry the events seeded: {res['answer']['with_events']} of 200 "
+                             f"list any, {misplaced} outside their segment's offsets")
 
         cfg = {"host": "127.0.0.1", "port": port, "token": token, "paths": paths}
         op = run_loadgen(dict(cfg, mode="open", rate=args.rate, duration=args.duration,
@@ -550,11 +598,16 @@ def main() -> int:
           f"{m['mean_ms']:.3f} ms per call (p99 {m['p99_ms']:.3f}), as the JSON body {m['json_mean_ms']:.3f} ms "
           f"(p99 {m['json_p99_ms']:.3f}), idle change check {m['idle_check_ms']:.2f} ms; "
           f"answers differing from the database walk: {m['mismatches_of_500']} of 500")
+    print(f"  its events: {m['events']} held; all read in {m['read_events_ms']:.1f} ms (graph._read_events), "
+          f"{m['reread_events_ms']:.1f} ms again with the views of unchanged rows reused; a "
+          f"refresh after one segment changed (one pooled pass) {m['refresh_one_segment_ms']:.1f} ms, "
+          f"{'re-reading every event' if m['refresh_rereads_events'] else 'keeping the events'}")
     print("\n  top 12 by own time:")
     pstats.Stats(prof).sort_stats("tottime").print_stats(12)
     p99 = o["lat_ms"]["p99"]
     met_rate = o["achieved_rps"] >= 0.97 * args.rate
     print("Targets:")
+    print(f"  with {built['segments']} segments and {res['data']['events']} active road events")
     print(f"  p99 at {args.rate:g} req/s: {p99:.2f} ms (<= {TARGET_P99_MS:g} ms, rate achieved "
           f"{o['achieved_rps']:.1f}): {verdict(p99 <= TARGET_P99_MS and met_rate)}")
     print(f"  road-ahead throughput {c['road-ahead']['rps']:.0f} req/s vs /healthz {c['healthz']['rps']:.0f} "
