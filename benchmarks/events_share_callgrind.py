@@ -1,0 +1,146 @@
+#!/usr/bin/env python
+"""The event stage's share of the whole chain in instructions (valgrind callgrind): repeatable on a busy machine.
+
+Run from the repository root::
+
+    .venv/bin/python benchmarks/events_share_callgrind.py                # 5 min at 500 Hz, ~5-10 min in all
+    .venv/bin/python benchmarks/events_share_callgrind.py --minutes 2 --rate 1000
+
+Wall times on a shared machine swing with its load; instruction counts do not (to a fraction of a
+per cent). Three processes run under ``valgrind --tool=callgrind`` on the same saved drive:
+
+* ``none``: the imports, the drive loaded, the chain (from the design cache: numpy only), a
+  ``TripProcessor`` of each configuration warmed up on one chunk (lazy imports), nothing else;
+* ``on``: the same, then the whole chain (``TripProcessor`` fed ``--chunk-seconds`` chunks, ``finish()``)
+  with road events (the default ``ProcessingConfig``);
+* ``off``: the same with ``ProcessingConfig(events=False)``.
+
+So ``on - none`` is the chain with events, ``off - none`` without, and ``(on - off) / (off - none)`` is
+what the event stage adds (issue 11: at most 10 %). The drive (``prepare``, outside valgrind) is
+``bench_chain.py``'s: the thesis car on an ISO 8608 class C road at 20 +- 4 m/s with a pothole, bump or
+joint every 60-90 m (``--no-features``: the plain road). Instructions are not time (a cache miss
+costs more than an add), but the two stages run the same kind of code (numpy and the compiled kernels).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+             "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/
+from _report import verdict  # benchmarks/_report.py
+
+TARGET_EVENTS_EXTRA = 0.10
+
+
+def prepare(args, work: Path) -> None:
+    """The drive as .npz, and the chain's design and sections in a cache directory (``ROADAHEAD_CACHE_DIR``)."""
+    import numpy as np
+    from bench_chain import make_input
+
+    from estimator.design_cache import cached_chain
+    from estimator.vehicle import THESIS_QUARTER_CAR
+
+    ns = argparse.Namespace(hours=args.minutes / 60.0, rate=args.rate, sim_minutes=None, seed=args.seed,
+                            no_features=args.no_features)
+    x, info = make_input(ns, THESIS_QUARTER_CAR)
+    np.savez(work / "drive.npz", **x)
+    cached_chain(THESIS_QUARTER_CAR, float(args.rate), directory=work / "cache")
+    print(f"drive: {info['samples']:,} samples at {args.rate:g} Hz, {info['distance_km']:.1f} km, "
+          f"{info['features']} road features")
+
+
+def run(mode: str, work: Path, rate: float, chunk_seconds: float) -> None:
+    """What each valgrind process runs (``--run MODE``)."""
+    import numpy as np
+
+    from estimator.design_cache import cached_chain
+    from estimator.trip import ProcessingConfig, TripProcessor
+    from estimator.vehicle import THESIS_QUARTER_CAR as car
+
+    x = dict(np.load(work / "drive.npz"))
+    chain, _hit, _s = cached_chain(car, rate, directory=work / "cache")
+    chunk = int(round(chunk_seconds * rate))
+    off = ProcessingConfig(events=False)
+
+    def chain_run(config, n: int):
+        tp = TripProcessor(car, rate, config, chain=chain)
+        for i in range(0, n, chunk):
+            sl = slice(i, min(i + chunk, n))
+            tp.feed(sprung_accel_mps2=x["sprung_accel_mps2"][sl], deflection_m=x["deflection_m"][sl],
+                    speed_mps=x["speed_mps"][sl], damper_current_a=x["damper_current_a"][sl])
+        return tp.finish()
+
+    for config in (None, off):  # warm-up, in every mode alike: lazy imports and the chain's tables
+        chain_run(config, min(chunk, x["deflection_m"].size))
+    if mode != "none":
+        res = chain_run(None if mode == "on" else off, x["deflection_m"].size)
+        print(f"{mode}: {len(res.windows)} windows, {len(res.events)} events")
+
+
+def instructions(out_file: Path) -> int:
+    """The total Ir of a callgrind output file (its ``summary:`` or ``totals:`` line)."""
+    text = out_file.read_text(errors="replace")
+    m = re.search(r"^(?:summary|totals):\s*(\d+)", text, flags=re.M)
+    if not m:
+        raise RuntimeError(f"no totals in {out_file}")
+    return int(m.group(1))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--minutes", type=float, default=5.0, help="drive length [min] (5)")
+    ap.add_argument("--rate", type=float, default=500.0, help="sample rate [Hz] (500)")
+    ap.add_argument("--chunk-seconds", type=float, default=60.0, help="feed chunk [s] (60)")
+    ap.add_argument("--no-features", action="store_true", help="the plain road, without potholes, bumps, joints")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--keep", action="store_true", help="keep the work directory")
+    ap.add_argument("--run", choices=("none", "on", "off"), help=argparse.SUPPRESS)  # internal: one valgrind process
+    ap.add_argument("--work", type=Path, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.run:
+        run(args.run, args.work, args.rate, args.chunk_seconds)
+        return 0
+    if shutil.which("valgrind") is None:
+        raise SystemExit("valgrind is not installed (apt-get install valgrind)")
+    work = Path(tempfile.mkdtemp(prefix="events-callgrind-"))
+    try:
+        prepare(args, work)
+        counts = {}
+        for mode in ("none", "off", "on"):
+            out = work / f"callgrind.{mode}.out"
+            cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
+                   str(Path(__file__).resolve()), "--run", mode, "--work", str(work), "--rate", str(args.rate),
+                   "--chunk-seconds", str(args.chunk_seconds)]
+            env = dict(os.environ, ROADAHEAD_CACHE_DIR=str(work / "cache"))
+            p = subprocess.run(cmd, cwd=str(ROOT), env=env, capture_output=True, text=True)
+            if p.returncode != 0:
+                raise SystemExit(f"{mode}: valgrind failed ({p.returncode}): {p.stderr[-2000:]}")
+            counts[mode] = instructions(out)
+            print(f"  {mode:4s}: {counts[mode]:,} instructions (Ir). {p.stdout.strip()}")
+    finally:
+        if not args.keep:
+            shutil.rmtree(work, ignore_errors=True)
+    with_ev, without = counts["on"] - counts["none"], counts["off"] - counts["none"]
+    extra = (with_ev - without) / without
+    print(f"whole chain with events {with_ev:,} Ir, without {without:,} Ir; the event stage "
+          f"{with_ev - without:,} Ir = {(with_ev - without) / with_ev:.1%} of the chain with events")
+    print(f"event stage adds <= {TARGET_EVENTS_EXTRA:.0%} (instructions, with / without - 1): {extra:+.1%}  "
+          f"{verdict(extra <= TARGET_EVENTS_EXTRA)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
