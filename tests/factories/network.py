@@ -157,8 +157,9 @@ def build_events(url: str, *, per_segment: int, seed: int, h3_resolution: int = 
                     passes_detected=passes, passes_over=passes + int(rng.integers(0, 5)),
                     vehicles=int(rng.integers(1, passes + 1)), first_seen=seen - _dt.timedelta(days=30),
                     last_seen=seen, updated_at=seen))
-        s.execute(insert(SegmentAtom), atom_rows)
-        s.execute(insert(RoadEvent), event_rows)
+        for model, rows in ((SegmentAtom, atom_rows), (RoadEvent, event_rows)):
+            if rows:  # an empty list would be one insert of no values
+                s.execute(insert(model), rows)
         s.commit()
     db.dispose()
     return {"atoms": len(atom_rows), "events": len(event_rows), "seconds": time.perf_counter() - t0}
