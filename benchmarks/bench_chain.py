@@ -460,7 +460,11 @@ def main(argv=None) -> int:
               damper_current_a=x["damper_current_a"][:chunk])  # warm-up (lazy imports)
     from estimator.trip import ProcessingConfig
 
-    # with and without the event stage, interleaved (a shared machine's load then falls on both alike)
+    # with and without the event stage, interleaved (a shared machine's load then falls on both alike),
+    # after one short run of each: the first run of a configuration pays its lazy imports and tables
+    head = {k: v[:2 * chunk] for k, v in x.items()}
+    for config in (None, ProcessingConfig(events=False)):
+        whole_chain(car, fs, chain, head, chunk, 1, config)
     with_events, without_events = [], []
     for _ in range(args.repeats):
         with_events.append(whole_chain(car, fs, chain, x, chunk, 1)[0])
