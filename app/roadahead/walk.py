@@ -14,10 +14,13 @@ Along a posted route (GeoJSON LineString coordinates, lon-lat): a sample every `
 segment already passed is not listed again, and the first sample off the known road ends the list.
 
 Events: each segment of the answer lists the active road events of its atoms (``app.events``) that lie on the
-path ahead, in driving order. An event's place on its segment, ``u``, is its position projected on the
-segment's axis from the segment's start (its centre minus half its length, counted as in the offsets, at least
-``MIN_SEGMENT_LENGTH_M``), held within the segment; its ``offset_m`` is the segment's ``offset_end_m`` minus that
-length plus ``u``, and it is listed if that is not before the segment's ``offset_start_m`` (behind the car).
+path ahead, in driving order. An event's ``offset_m`` is its segment centre's distance along the path plus its
+position projected on the segment's axis from that centre, held within the segment's offsets. The first centre's
+distance is where the offsets put it (half its counted length before its end); each next one adds the distance
+between consecutive centres, not the counted lengths: neighbouring segments overlap (a segment's length is the
+stretch its passes' windows covered), so the summed lengths run ahead of the road, some 8 m in 250 m on
+simulated passes (``tests/service/test_events_repair.py``), more than an event's 5 m. An event of the first
+segment behind the car is left out.
 
 ``ride_band`` and ``damper_hint`` are :func:`estimator.ride.ride_hints` at the asking car's speed, for all
 the answer's segments in one pass.
@@ -284,22 +287,23 @@ def ride_bands(speed_mps: float, segs: Sequence[SegView]) -> list[tuple[str, str
                       [(s.n, s.logn, s.logg) for s in segs])
 
 
-def _events_ahead(seg: SegView, start: float, end: float, events: Sequence[EventView],
+def _events_ahead(seg: SegView, start: float, end: float, centre: float, first: bool, events: Sequence[EventView],
                   wire: bool) -> list[dict[str, Any]]:
-    """``events`` of ``seg`` on the path from ``start`` to ``end`` [m], in driving order (module docstring)."""
+    """``events`` of ``seg`` on the path from ``start`` to ``end`` [m], its centre at ``centre`` along the path, in
+    driving order (module docstring); ``first``: the car's segment (an event behind the car is left out)."""
     if not events:
         return []
-    length = max(seg.length_m, MIN_SEGMENT_LENGTH_M)
     cos_lat = math.cos(math.radians(seg.lat))
     hs, hc = math.sin(math.radians(seg.heading_deg)), math.cos(math.radians(seg.heading_deg))
     placed = []
     for e in events:
         north = math.radians(e.lat - seg.lat) * EARTH_RADIUS_M
         east = math.radians(e.lon - seg.lon) * EARTH_RADIUS_M * cos_lat
-        u = min(max(length / 2.0 + east * hs + north * hc, 0.0), length)
-        offset = round(end - length + u, 1)
-        if offset >= round(start, 1):
-            placed.append((offset, e.event_id, e))
+        along = round(centre + east * hs + north * hc, 1)
+        if first and along < round(start, 1):
+            continue
+        offset = min(max(along, round(start, 1)), round(end, 1))
+        placed.append((offset, e.event_id, e))
     placed.sort(key=lambda p: (p[0], p[1]))
     out = []
     for offset, _eid, e in placed:
@@ -318,12 +322,18 @@ def _answer(path: WalkPath, speed_mps: float, wire: bool,
     if not path:
         return {"matched_segment_id": None, "segments": []}
     out: list[dict[str, Any]] = []
+    first_seg, _first_start, first_end = path[0]
+    centre = first_end - max(first_seg.length_m, MIN_SEGMENT_LENGTH_M) / 2.0
+    prev: SegView | None = None
     for (seg, start, end), (band, hint) in zip(path, ride_bands(speed_mps, [p[0] for p in path]), strict=False):
+        if prev is not None:  # the centres' distance, not the counted lengths (module docstring)
+            centre += _dist_m(prev.lat, prev.lon, seg.lat, seg.lon)
         sid, iso, gd, iri, conf, passes, upd = seg.wire if wire else seg.static
         out.append({"segment_id": sid, "offset_start_m": round(start, 1), "offset_end_m": round(end, 1),
                     "iso_class": iso, "gd_n0_m3": gd, "iri_m_per_km": iri, "confidence": conf, "passes": passes,
                     "updated_at": upd, "ride_band": band, "damper_hint": hint,
-                    "events": _events_ahead(seg, start, end, events(seg.segment_id), wire)})
+                    "events": _events_ahead(seg, start, end, centre, prev is None, events(seg.segment_id), wire)})
+        prev = seg
     return {"matched_segment_id": out[0]["segment_id"], "segments": out}
 
 
