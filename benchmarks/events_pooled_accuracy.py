@@ -75,6 +75,14 @@ def table(results: list[RoadResult]) -> str:
         if sel:
             s = summarize(sel, [])
             lines.append(f"  ratio {lo:>4g}-{hi:<4g}  truths {s['truths']:>4}  recall {s['recall']:>4.0%}")
+    for ratio in (8.0, 12.0):
+        sel = [row for _r, row, s in rows_all if row["truth"].effective_amplitude_m >= ratio * s]
+        found = [row for row in sel if row["event"] is not None]
+        s = summarize(sel, [])
+        right = sum(row["event"]["properties"]["kind"] == row["truth"].kind for row in found) / max(len(found), 1)
+        lines.append(f"  ratio >= {ratio:g}: truths {s['truths']}, recall {s['recall']:.0%}, right kind of those found "
+                     f"{right:.0%}, pos err med {s['median_position_error_m']:.2f} m, severity right "
+                     f"{s['severity_right']:.0%}")
     kinds: dict[tuple[str, str], int] = {}
     for _r, row, _s in rows_all:
         if row["event"] is not None:

@@ -68,10 +68,21 @@ class TruthOnGround:
 
 
 def ground_point(along_m: float) -> tuple[float, float]:
-    """The point ``along_m`` from the road's start along its course (flat earth, as app.events.service)."""
-    from app.events.service import offset_point
+    """The point ``along_m`` from the road's start along its course, as the simulator's GPS places it.
 
-    return offset_point(LAT0, LON0, HEADING_DEG, along_m)
+    The WGS84 radii of curvature at the start, as :func:`roadahead_sim.gps.gps_track` (without its noise):
+    the service's sphere (``app.events.service.offset_point``) would put the truth 0.2 % of the distance
+    off at this latitude and course (2.4 m at 1 km), a bias of the harness, not of the service.
+    """
+    from roadahead_sim.gps import WGS84_FLATTENING, WGS84_SEMI_MAJOR_AXIS_M
+
+    e2 = WGS84_FLATTENING * (2.0 - WGS84_FLATTENING)
+    sl = math.sin(math.radians(LAT0))
+    m_radius = WGS84_SEMI_MAJOR_AXIS_M * (1.0 - e2) / (1.0 - e2 * sl * sl) ** 1.5
+    n_radius = WGS84_SEMI_MAJOR_AXIS_M / math.sqrt(1.0 - e2 * sl * sl)
+    rad = math.radians(HEADING_DEG)
+    return (LAT0 + math.degrees(along_m * math.cos(rad) / m_radius),
+            LON0 + math.degrees(along_m * math.sin(rad) / (n_radius * math.cos(math.radians(LAT0)))))
 
 
 def ground_m(lat_a: float, lon_a: float, lat_b: float, lon_b: float) -> tuple[float, float]:
