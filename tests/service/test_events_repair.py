@@ -29,8 +29,6 @@ from tests.factories.event_pooling import (
 )
 from tests.factories.service import bearer, make_settings
 
-pytestmark = pytest.mark.slow
-
 LENGTH_M = 760.0
 REPAIRED = Feature("pothole", 150.0, 0.05, 0.8)
 MISSED = Feature("pothole", 600.0, 0.045, 0.9)
