@@ -165,3 +165,39 @@ def test_compiled_statistics_equal_the_numpy_path(monkeypatch):
     with pytest.raises(ValueError, match="beyond the profile"):
         ev._c_windows.event_stats(z[:100], 100, 0, 50, 2, geo.flat, geo.flat.size, np.empty(101),
                                   np.empty((geo.n_stats, 25)))
+
+
+@pytest.fixture(scope="module")
+def busy_drive():
+    """Class C at 20 +- 4 m/s with a pothole, bump or joint every 60-90 m (benchmarks/bench_chain.py's drive)."""
+    from roadahead_sim.event_validation import random_features
+    from roadahead_sim.speed import speed_profile
+
+    prof = speed_profile(20.0, duration_s=75.0, swing_mps=4.0, swing_period_s=30.0)
+    road = iso8608_road("C", length_m=float(prof.distance_m(75.0)) + 200.0, rng=5)
+    road, _placed = place_features(road, random_features(np.random.default_rng(7), road.length_m))
+    return simulate_drive(CAR, road, speed_mps=prof, sample_rate_hz=FS, duration_s=75.0, rng=6)
+
+
+def test_the_fast_candidate_evaluation_equals_the_reference(busy_drive, monkeypatch):
+    """The cached sizing, the template on its support, the one-point statistics and the cached QR give the
+    events of the code before them (tests/estimator/_events_reference.py) to 1e-9, on every kind."""
+    from estimator import trip
+
+    from ._events_reference import ReferenceDetector
+
+    got = {}
+    for name in ("fast", "reference"):
+        if name == "reference":
+            monkeypatch.setattr(trip, "EventDetector", ReferenceDetector)
+        tp = TripProcessor(CAR, FS)
+        for i in range(0, busy_drive.n_samples, 20_000):
+            tp.feed(**_inputs(busy_drive, slice(i, i + 20_000)))
+        got[name] = tp.finish().events
+    assert type(tp._detector) is ReferenceDetector  # the reference did run
+    fast, ref = got["fast"], got["reference"]
+    assert {e.kind for e in ref} == set(EVENT_KINDS) and len(ref) >= 15
+    assert [e.kind for e in fast] == [e.kind for e in ref]
+    for a, b in zip(fast, ref, strict=True):
+        for k in ("distance_m", "amplitude_m", "length_m", "center_time_s", "score"):
+            assert getattr(a, k) == pytest.approx(getattr(b, k), rel=1e-9, abs=0.0), k
