@@ -37,6 +37,7 @@ carry it in the trip state.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -235,6 +236,35 @@ def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1,
     return out
 
 
+def _stat_at(z: np.ndarray, geo: _Geometry, p: int, j: int) -> float:
+    """Statistic ``j`` (signed) at local index ``p`` of ``z``: ``_stats(z, geo, p, 1)[j, 0]`` to the last bit,
+    for a candidate, without the arrays of every window length over all of ``z``.
+
+    The same running sum and the same float operations in the same order (``(a + b) * (-0.5 / s)`` etc.)
+    on the few sums the statistic reads; a profile holding a NaN (a trip's ends) falls back to :func:`_stats`.
+    """
+    if not np.isfinite(z).all():  # (a NaN anywhere spoils the running sum after it)
+        return float(_stats(z, geo, p, 1)[j, 0])
+    cs = np.empty(z.size + 1)
+    cs[0] = 0.0
+    np.cumsum(z, out=cs[1:])
+    csl = cs.tolist()
+
+    def wsum(a: int, n: int) -> float:
+        return csl[p + a + n] - csl[p + a]
+
+    if j < len(geo.pulses):
+        c, g, s = geo.pulses[j]
+        a = -(c // 2)
+        tmp = (wsum(a - g - s, s) + wsum(a + c + g, s)) * (-0.5 / s)
+        return wsum(a, c) * (1.0 / c) + tmp
+    g, s = geo.step
+    k = (2 * g + s) / (2.0 * s)
+    row = (wsum(g, s) - wsum(-g - s, s)) * ((1.0 + k) / s)
+    tmp = (wsum(g + s, s) - wsum(-g - 2 * s, s)) * (k / s)
+    return row - tmp
+
+
 def _nanmedian(a: np.ndarray) -> np.ndarray:
     """Median over the last axis, ignoring NaN (NaN where none is finite): a sort and a gather, as
     ``np.nanmedian`` gives it, several times faster for many short rows."""
@@ -279,11 +309,20 @@ def _scales(med: np.ndarray) -> np.ndarray:
 
 
 def _tukey(n_pts: int, length_pts: float) -> np.ndarray:
-    """The detector's pulse template: flat top, cosine edges an eighth of the length each, centred."""
-    u = np.abs(np.arange(n_pts) - n_pts // 2) / max(length_pts, 1e-9) * 2.0  # 1 at the pulse's edge
+    """The detector's pulse template: flat top, cosine edges an eighth of the length each, centred.
+
+    Evaluated on its support only (``|k - n_pts // 2| < length_pts / 2``, zero beyond): the same
+    values point by point as over the whole length, a tenth of the work for a short pulse.
+    """
+    mid = n_pts // 2
+    half = min(int(length_pts / 2.0) + 2, mid)  # |k - mid| > half has u >= 1 (zero) whatever the rounding
+    k = np.arange(mid - half, min(mid + half + 1, n_pts))
+    u = np.abs(k - mid) / max(length_pts, 1e-9) * 2.0  # 1 at the pulse's edge
     edge = 0.25
     y = np.where(u <= 1.0 - edge, 1.0, 0.5 * (1.0 + np.cos(np.pi * (u - (1.0 - edge)) / edge)))
-    return np.where(u >= 1.0, 0.0, y)
+    out = np.zeros(n_pts)
+    out[k] = np.where(u >= 1.0, 0.0, y)
+    return out
 
 
 def _measure_pulse(dev: np.ndarray, m: int) -> tuple[float, int, int]:
@@ -313,6 +352,10 @@ class _ChainResponse:
         # the causal moving average delays by (taps - 1) / 2 points
         self.ma = ma * np.exp(-1j * 2.0 * x * (taps - 1) / 2.0) if taps > 1 else np.ones_like(x, dtype=complex)
         self._gain: dict[float, np.ndarray] = {}
+        # what a template measures through the chain, per speed bin (and trial length): a function of
+        # them alone, so computed once (the iterations of one event and events alike repeat them)
+        self._pulse: dict[tuple[float, float], tuple[float, int, int]] = {}
+        self._step: dict[float, tuple[float, int]] = {}
 
     def gain(self, speed_mps: float) -> np.ndarray:
         v = round(float(speed_mps), 1)  # 0.1 m/s steps: the response changes little within one
@@ -346,39 +389,67 @@ class _ChainResponse:
     def through(self, template: np.ndarray, speed_mps: float) -> np.ndarray:
         return np.fft.irfft(np.fft.rfft(template) * self.gain(speed_mps), n=template.size)
 
+    def pulse(self, trial_pts: float, speed_mps: float) -> tuple[float, int, int]:
+        """(extreme, first, last) of the pulse template of length ``trial_pts`` through the chain (memo)."""
+        key = (round(float(speed_mps), 1), float(trial_pts))  # gain() reads the same 0.1 m/s bin
+        hit = self._pulse.get(key)
+        if hit is None:
+            if len(self._pulse) > 4096:
+                self._pulse.clear()
+            y = self.through(_tukey(_TEMPLATE_POINTS, trial_pts), speed_mps)
+            hit = self._pulse[key] = _measure_pulse(y, int(np.argmax(y)))
+        return hit
+
+    def step(self, geo: _Geometry, speed_mps: float) -> tuple[float, int]:
+        """(step statistic's extreme, its offset from the step) of a unit step through the chain (memo per bin;
+        ``geo`` is the detector's, the same for every call)."""
+        key = round(float(speed_mps), 1)
+        hit = self._step.get(key)
+        if hit is None:
+            n = _TEMPLATE_POINTS
+            mid = n // 2
+            # a unit step, made periodic for the FFT by stepping back far away (beyond any statistic's reach)
+            x = np.arange(n)
+            template = ((x >= mid) & (x < mid + n // 4)).astype(float) - 0.0
+            y = self.through(template, speed_mps)
+            lo, hi = mid - n // 8, mid + n // 8
+            stat = _stats(y, geo, lo, hi - lo)[-1]
+            k = int(np.argmax(stat))
+            hit = self._step[key] = (float(stat[k]), lo + k - mid)
+        return hit
+
 
 def _size_pulse(resp: _ChainResponse, speed_mps: float, amp_seen: float, len_seen_pts: float,
                 centre_seen: float) -> tuple[float, float, float]:
     """(amplitude, length_pts, centre) corrected for the chain at ``speed_mps``."""
-    n = _TEMPLATE_POINTS
-    mid = n // 2
+    mid = _TEMPLATE_POINTS // 2
     trial = max(len_seen_pts, 2.0)
     gain, shift = 1.0, 0.0
     for _ in range(4):
-        y = resp.through(_tukey(n, trial), speed_mps)
-        m = int(np.argmax(y))
-        peak, lo, hi = _measure_pulse(y, m)
+        peak, lo, hi = resp.pulse(trial, speed_mps)
         measured = hi - lo + 1
         gain, shift = max(peak, _MIN_GAIN), 0.5 * (lo + hi) - mid
         if measured <= 0:
             break
-        trial = float(np.clip(trial * len_seen_pts / measured, 1.0, 0.8 * n / 4))
+        trial = min(max(trial * len_seen_pts / measured, 1.0), 0.8 * _TEMPLATE_POINTS / 4)  # np.clip's result
     return abs(amp_seen) / gain, trial, centre_seen - shift
 
 
 def _size_step(resp: _ChainResponse, geo: _Geometry, speed_mps: float, amp_seen: float,
                centre_seen: float) -> tuple[float, float]:
     """(amplitude, centre) of a step, corrected for the chain: the step statistic of a unit step through it."""
-    n = _TEMPLATE_POINTS
-    mid = n // 2
-    # a unit step, made periodic for the FFT by stepping back far away (beyond any statistic's reach)
-    x = np.arange(n)
-    template = ((x >= mid) & (x < mid + n // 4)).astype(float) - 0.0
-    y = resp.through(template, speed_mps)
-    lo, hi = mid - n // 8, mid + n // 8
-    stat = _stats(y, geo, lo, hi - lo)[-1]
-    k = int(np.argmax(stat))
-    return abs(amp_seen) / max(float(stat[k]), _MIN_GAIN), centre_seen - (lo + k - mid)
+    stat_k, offset = resp.step(geo, speed_mps)
+    return abs(amp_seen) / max(stat_k, _MIN_GAIN), centre_seen - offset
+
+
+@functools.lru_cache(maxsize=64)
+def _line_basis(w: int) -> np.ndarray:
+    """Orthonormal basis (QR) of a line ``[1, x]`` over ``x = -w .. w`` (scaled by ``w``): the same for every
+    candidate with that half-width, so computed once (read only)."""
+    xc = np.arange(-w, w + 1) / w
+    basis = np.linalg.qr(np.column_stack((np.ones_like(xc), xc)))[0]
+    basis.setflags(write=False)
+    return basis
 
 
 def _step_fit(z: np.ndarray, reach: int, lo: int, hi: int, geo: _Geometry) -> tuple[int | None, float | None]:
@@ -394,13 +465,12 @@ def _step_fit(z: np.ndarray, reach: int, lo: int, hi: int, geo: _Geometry) -> tu
     y = z[x]
     if not np.isfinite(y).all():
         return None, None
-    xc = (x - reach) / w
     box = ((x >= lo) & (x <= hi)).astype(float)
     pad = int(round(0.5 / geo.dx))
     at = np.arange(max(lo - pad, x[0] + 2), min(hi + pad, x[-1] - 2) + 1)
     cols = np.vstack((box, (x[None, :] >= at[:, None]).astype(float)))  # the box, then each step
     # least squares of y on [1, x, col] for every col at once: both projected off the line [1, x]
-    basis = np.linalg.qr(np.column_stack((np.ones_like(xc), xc)))[0]
+    basis = _line_basis(w)
     y_off = y - basis @ (basis.T @ y)
     c_off = cols - (cols @ basis) @ basis.T
     cc = np.einsum("ij,ij->i", c_off, c_off)
@@ -573,7 +643,7 @@ class EventDetector:
         geo = self.geo
         reach = 2 * geo.ctx
         z = self._raw(gi - reach, gi + reach + 1)
-        r = float(_stats(z, geo, reach, 1)[stat, 0])  # the signed residual, again
+        r = _stat_at(z, geo, reach, stat)  # the signed residual, again
         step_best = stat == len(geo.pulses)
         c, g, s = geo.pulses[pulse]
         a = -(c // 2)
@@ -618,10 +688,13 @@ class EventDetector:
         return v if math.isfinite(v) else float(np.nanmedian(self.v)) if self.v.size else 0.0
 
     def _at(self, arr: np.ndarray, gi: float) -> float:
+        """``arr`` (held from ``start``) at grid index ``gi``, linear, clamped at the ends: ``np.interp`` on the
+        two points around it (the same value as on all of them: the same bracket, offsets and slope)."""
         j = gi - self.start
-        if arr.size == 0:
-            return float("nan")
-        return float(np.interp(j, np.arange(arr.size), arr))
+        if arr.size < 2:
+            return float(arr[0]) if arr.size else float("nan")
+        j0 = min(max(math.floor(j), 0), arr.size - 2) if math.isfinite(j) else 0
+        return float(np.interp(j, np.arange(j0, j0 + 2), arr[j0:j0 + 2]))
 
     # -- state ---------------------------------------------------------------
     def state_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
