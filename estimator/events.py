@@ -442,6 +442,15 @@ def _size_step(resp: _ChainResponse, geo: _Geometry, speed_mps: float, amp_seen:
     return abs(amp_seen) / max(stat_k, _MIN_GAIN), centre_seen - offset
 
 
+def _line_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(slope, intercept) of the least-squares line through ``(x, y)``: ``np.polyfit(x, y, 1)`` in closed form
+    (centred sums; the same line to rounding, without an SVD per candidate)."""
+    xm, ym = float(x.mean()), float(y.mean())
+    xd = x - xm
+    slope = float(xd @ (y - ym)) / float(xd @ xd)
+    return slope, ym - slope * xm
+
+
 @functools.lru_cache(maxsize=64)
 def _line_basis(w: int) -> np.ndarray:
     """Orthonormal basis (QR) of a line ``[1, x]`` over ``x = -w .. w`` (scaled by ``w``): the same for every
@@ -654,22 +663,23 @@ class EventDetector:
         ok = np.isfinite(zs)
         if ok.sum() < 4 or not np.isfinite(z[reach - geo.peak_half:reach + geo.peak_half]).all():
             return None
-        coef = np.polyfit(xs[ok], zs[ok], 1)
-        dev = z - np.polyval(coef, np.arange(z.size))
+        slope, intercept = _line_fit(xs[ok], zs[ok])
+        dev = z - (slope * np.arange(z.size) + intercept)
         smooth = np.convolve(np.where(np.isfinite(dev), dev, 0.0), np.ones(3) / 3.0, mode="same")
         span = slice(reach + a - g, reach + a + c + g)  # the extreme inside the centre window and gaps
         seg = smooth[span]
         m = span.start + int(np.argmin(seg) if r < 0 else np.argmax(seg))
         peak, lo, hi = _measure_pulse(smooth, m)
         step_at, step_m = _step_fit(z, reach, lo, hi, geo)
+        speed = self._speed(gi)
         if step_at is not None and step_m is not None:  # a step explains the profile better than a pulse: a joint
             kind = "joint"
             seen = r if step_best else step_m
-            amp, centre = _size_step(self._resp, geo, self._speed(gi), seen, gi - reach + float(step_at))
+            amp, centre = _size_step(self._resp, geo, speed, seen, gi - reach + float(step_at))
             length = self.spacing_m
         else:
             kind = "pothole" if peak < 0 else "bump"
-            amp, length_pts, centre = _size_pulse(self._resp, self._speed(gi), peak, hi - lo + 1,
+            amp, length_pts, centre = _size_pulse(self._resp, speed, peak, hi - lo + 1,
                                                   gi - reach + 0.5 * (lo + hi))
             length = length_pts * self.spacing_m
         tc = self._at(self.t, centre)
@@ -680,21 +690,39 @@ class EventDetector:
                 rad = np.deg2rad(gps[3])
                 hdg = float(np.rad2deg(np.arctan2(np.interp(tc, gps[0], np.sin(rad)),
                                                   np.interp(tc, gps[0], np.cos(rad)))) % 360.0)
-        return RoadEvent(kind, centre * self.spacing_m, tc, lat, lon, hdg, float(amp), float(length),
-                         self._speed(gi), score)
+        return RoadEvent(kind, centre * self.spacing_m, tc, lat, lon, hdg, float(amp), float(length), speed, score)
 
     def _speed(self, gi: int) -> float:
         v = self._at(self.v, float(gi))
         return v if math.isfinite(v) else float(np.nanmedian(self.v)) if self.v.size else 0.0
 
     def _at(self, arr: np.ndarray, gi: float) -> float:
-        """``arr`` (held from ``start``) at grid index ``gi``, linear, clamped at the ends: ``np.interp`` on the
-        two points around it (the same value as on all of them: the same bracket, offsets and slope)."""
-        j = gi - self.start
-        if arr.size < 2:
-            return float(arr[0]) if arr.size else float("nan")
-        j0 = min(max(math.floor(j), 0), arr.size - 2) if math.isfinite(j) else 0
-        return float(np.interp(j, np.arange(j0, j0 + 2), arr[j0:j0 + 2]))
+        """``arr`` (held from ``start``) at grid index ``gi``: ``np.interp(gi - start, np.arange(arr.size), arr)``
+        to the last bit, in plain floats on the two points around it (numpy's own steps: clamped ends, a point
+        on a node its value, ``slope * (x - x_j) + y_j``, the other side when that is NaN)."""
+        x = gi - self.start
+        n = arr.size
+        if n == 0:
+            return float("nan")
+        if n == 1:  # (np.interp gives the one value whatever x)
+            return float(arr[0])
+        if x != x:
+            return float("nan")
+        if x <= 0.0:
+            return float(arr[0])
+        if x >= n - 1:
+            return float(arr[n - 1])
+        j = int(x)  # x > 0: the node at or below it
+        y0, y1 = float(arr[j]), float(arr[j + 1])
+        if x == j:
+            return y0
+        slope = (y1 - y0) / 1.0
+        out = slope * (x - j) + y0
+        if out != out:
+            out = slope * (x - (j + 1)) + y1
+            if out != out and y0 == y1:
+                out = y0
+        return out
 
     # -- state ---------------------------------------------------------------
     def state_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
