@@ -201,3 +201,33 @@ def test_the_fast_candidate_evaluation_equals_the_reference(busy_drive, monkeypa
     for a, b in zip(fast, ref, strict=True):
         for k in ("distance_m", "amplitude_m", "length_m", "center_time_s", "score"):
             assert getattr(a, k) == pytest.approx(getattr(b, k), rel=1e-9, abs=0.0), k
+
+
+def test_the_fast_helpers_equal_their_reference_to_the_last_bit():
+    """One-point statistics, the two-point interpolation and the template on its support: bit-equal."""
+    from estimator import events as ev
+
+    from . import _events_reference as ref
+
+    rng = np.random.default_rng(4)
+    geo = ev._Geometry.of(0.05)
+    for t in range(60):
+        z = np.cumsum(rng.standard_normal(4 * geo.ctx + 1)) * 1e-3 + rng.uniform(-5.0, 5.0)
+        if t % 6 == 0:
+            z[rng.integers(0, z.size)] = np.nan  # the fallback to _stats
+        want = ev._stats(z, geo, 2 * geo.ctx, 1)[:, 0]
+        got = [ev._stat_at(z, geo, 2 * geo.ctx, j) for j in range(geo.n_stats)]
+        np.testing.assert_array_equal(got, want)
+    det = ev.EventDetector(0.05)
+    for t in range(3000):
+        arr = rng.standard_normal(int(rng.integers(1, 40))) * 10 ** rng.uniform(-3, 3)
+        if t % 5 == 0:
+            arr[rng.integers(0, arr.size)] = (np.nan, np.inf)[t % 2]
+        det.start = int(rng.integers(0, 10**6))
+        x = rng.uniform(-3, arr.size + 3) if t % 4 else float(int(rng.integers(-2, arr.size + 2)))
+        gi = det.start + x
+        want = float(np.interp(gi - det.start, np.arange(arr.size), arr))  # what _at did
+        got = det._at(arr, gi)
+        assert got == want or (math.isnan(got) and math.isnan(want)), (arr, x)
+    for length_pts in np.concatenate((np.arange(1.0, 412.0, 0.37), np.arange(1, 60), [1e-3, 409.6])):
+        np.testing.assert_array_equal(ev._tukey(2048, length_pts), ref._tukey(2048, length_pts))
