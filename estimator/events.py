@@ -356,6 +356,7 @@ class _ChainResponse:
         # them alone, so computed once (the iterations of one event and events alike repeat them)
         self._pulse: dict[tuple[float, float], tuple[float, int, int]] = {}
         self._step: dict[float, tuple[float, int]] = {}
+        self._spectra: dict[float, np.ndarray] = {}  # rfft of the pulse template per trial length
 
     def gain(self, speed_mps: float) -> np.ndarray:
         v = round(float(speed_mps), 1)  # 0.1 m/s steps: the response changes little within one
@@ -396,7 +397,12 @@ class _ChainResponse:
         if hit is None:
             if len(self._pulse) > 4096:
                 self._pulse.clear()
-            y = self.through(_tukey(_TEMPLATE_POINTS, trial_pts), speed_mps)
+            spec = self._spectra.get(float(trial_pts))
+            if spec is None:  # the template's spectrum does not depend on the speed
+                if len(self._spectra) > 1024:
+                    self._spectra.clear()
+                spec = self._spectra[float(trial_pts)] = np.fft.rfft(_tukey(_TEMPLATE_POINTS, trial_pts))
+            y = np.fft.irfft(spec * self.gain(speed_mps), n=_TEMPLATE_POINTS)
             hit = self._pulse[key] = _measure_pulse(y, int(np.argmax(y)))
         return hit
 
