@@ -330,12 +330,13 @@ def _measure_pulse(dev: np.ndarray, m: int) -> tuple[float, int, int]:
     peak = dev[m]
     level = EXTENT_LEVEL * abs(peak)
     sgn = 1.0 if peak >= 0 else -1.0
-    # the run of points at or above the level around m (a NaN ends it), found in one pass each side
-    below = ~(sgn * dev >= level)
-    left = np.flatnonzero(below[:m])
-    right = np.flatnonzero(below[m + 1:])
-    lo = int(left[-1]) + 1 if left.size else 0
-    hi = m + int(right[0]) if right.size else dev.size - 1
+    s = sgn * dev
+    lo = m
+    while lo > 0 and s[lo - 1] >= level:
+        lo -= 1
+    hi = m
+    while hi < dev.size - 1 and s[hi + 1] >= level:
+        hi += 1
     return float(peak), lo, hi
 
 
@@ -450,7 +451,7 @@ def _size_step(resp: _ChainResponse, geo: _Geometry, speed_mps: float, amp_seen:
 def _line_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """(slope, intercept) of the least-squares line through ``(x, y)``: ``np.polyfit(x, y, 1)`` in closed form
     (centred sums; the same line to rounding, without an SVD per candidate)."""
-    xm, ym = float(x.sum()) / x.size, float(y.sum()) / y.size
+    xm, ym = float(x.mean()), float(y.mean())
     xd = x - xm
     slope = float(xd @ (y - ym)) / float(xd @ xd)
     return slope, ym - slope * xm

@@ -14,32 +14,17 @@ import numpy as np
 from estimator.events import (
     _MIN_GAIN,
     _TEMPLATE_POINTS,
-    EXTENT_LEVEL,
     STEP_FIT_M,
     STEP_RSS_RATIO,
     EventDetector,
     RoadEvent,
     _ChainResponse,
     _Geometry,
+    _measure_pulse,
     _stats,
 )
 
 __all__ = ["ReferenceDetector"]
-
-
-def _measure_pulse(dev: np.ndarray, m: int) -> tuple[float, int, int]:
-    """(extreme, first, last) of the pulse around index ``m`` of a deviation (its sign at ``m``)."""
-    peak = dev[m]
-    level = EXTENT_LEVEL * abs(peak)
-    sgn = 1.0 if peak >= 0 else -1.0
-    s = sgn * dev
-    lo = m
-    while lo > 0 and s[lo - 1] >= level:
-        lo -= 1
-    hi = m
-    while hi < dev.size - 1 and s[hi + 1] >= level:
-        hi += 1
-    return float(peak), lo, hi
 
 
 def _through(resp: _ChainResponse, template: np.ndarray, speed_mps: float) -> np.ndarray:

@@ -231,10 +231,3 @@ def test_the_fast_helpers_equal_their_reference_to_the_last_bit():
         assert got == want or (math.isnan(got) and math.isnan(want)), (arr, x)
     for length_pts in np.concatenate((np.arange(1.0, 412.0, 0.37), np.arange(1, 60), [1e-3, 409.6])):
         np.testing.assert_array_equal(ev._tukey(2048, length_pts), ref._tukey(2048, length_pts))
-    for t in range(2000):
-        dev = np.convolve(rng.standard_normal(int(rng.integers(1, 300))), np.ones(7), "same")
-        if t % 5 == 0:
-            dev[rng.integers(0, dev.size)] = np.nan
-        m = int(np.nanargmax(dev)) if t % 3 == 0 else int(rng.integers(0, dev.size))
-        got, want = ev._measure_pulse(dev, m), ref._measure_pulse(dev, m)
-        assert got[1:] == want[1:] and (got[0] == want[0] or math.isnan(want[0]))
