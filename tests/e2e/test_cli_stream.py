@@ -17,6 +17,7 @@ import pytest
 from typer.testing import CliRunner
 
 from app.cli import app
+from estimator.events import severity
 from estimator.pipeline import process_drive
 from estimator.vehicle import THESIS_QUARTER_CAR
 from roadahead_sim.drive import simulate_drive
@@ -67,6 +68,8 @@ def test_process_npz_equals_the_in_memory_10s_chunk_path(drive_npz):
                         damper_current_a=x["damper_current_a"], lat=x["lat"], lon=x["lon"],
                         heading_deg=x["heading_deg"], chunk_samples=int(10 * FS_HZ))
     want = json.loads(json.dumps(ref.to_dict(), default=float))
+    # the road events, as the CLI lists them (RoadEvent.to_dict() plus the contract's severity band)
+    want["events"] = [dict(e.to_dict(), severity=severity(e.amplitude_m)) for e in ref.events]
     cli.pop("input"), cli.pop("warnings")
     cli.pop("seconds"), want.pop("seconds")
     assert len(want["windows"]) == 62  # 3200 m: windows of 100 m every 50 m (as measured on this drive)
