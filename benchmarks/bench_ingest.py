@@ -759,6 +759,9 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
         threads = httpx.get(f"{base}/_bench/threads", timeout=5).json()
         worker_tids = {t["native_id"] for t in threads["threads"] if t["name"].startswith("roadahead-worker")}
         sweep_tids = {t["native_id"] for t in threads["threads"] if t["name"].startswith("roadahead-sweep")}
+        # the road-ahead read model's refresh thread: it rebuilds after the worker's commits, so its CPU follows
+        # the processing runs, not the accepting; counted apart from both
+        model_tids = {t["native_id"] for t in threads["threads"] if t["name"].startswith("roadahead-model")}
 
         for corners, enc, trips in cases:
             if time.time() > deadline - 20:
@@ -781,8 +784,9 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
             worker_cpu = sum(cpu1.get(t, 0) - cpu0.get(t, 0) for t in worker_tids)
             worker_cpu += sum(v - kids0.get(k, 0.0) for k, v in kids1.items())  # worker processes, if any
             sweep_cpu = sum(cpu1.get(t, 0) - cpu0.get(t, 0) for t in sweep_tids)
-            worker_cpu_acc = sum(cpu_acc_end.get(t, 0) - cpu0.get(t, 0) for t in worker_tids | sweep_tids)
-            accept_cpu = (proc_acc_end - proc0) - worker_cpu_acc  # event loop + sync-dependency threads
+            model_cpu = sum(cpu1.get(t, 0) - cpu0.get(t, 0) for t in model_tids)
+            worker_cpu_acc = sum(cpu_acc_end.get(t, 0) - cpu0.get(t, 0) for t in worker_tids | sweep_tids | model_tids)
+            accept_cpu = (proc_acc_end - proc0) - worker_cpu_acc  # event loop + the accepting threads
             lat = sorted(x[1] - x[0] for x in ok)
             row = {"corners": corners, "encoding": enc, "dispatch_delay_s": delay, "events": events,
                    "detections_stored": done["detections"], "batches": n_batches,
@@ -792,7 +796,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
                    "post_p50_ms": 1e3 * lat[len(lat) // 2] if lat else None,
                    "post_p99_ms": 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None,
                    "server_cpu_s": proc1 - proc0, "accept_cpu_s": accept_cpu, "worker_cpu_s": worker_cpu,
-                   "sweep_cpu_s": sweep_cpu, "worker_busy_s": done["busy_s"], "runs": done["runs"],
+                   "sweep_cpu_s": sweep_cpu, "model_cpu_s": model_cpu,
+                   "worker_busy_s": done["busy_s"], "runs": done["runs"],
                    "accept_msps_per_cpu_s": msps(acc_samples, accept_cpu),
                    "processed_msps_per_cpu_s": msps(samples, worker_cpu)}
             rows.append(row)
@@ -812,7 +817,8 @@ def main() -> int:
     ap.add_argument("--passes", type=int, default=2, help="passes per car (3 cars) of simulate_fleet (2)")
     ap.add_argument("--clients", type=int, default=4, help="concurrent HTTP clients (4)")
     ap.add_argument("--cases", default="1:plain,1:gzip,4:plain,4:gzip", help="corners:encoding, comma separated")
-    ap.add_argument("--profile-passes", type=int, default=1, help="passes per car in the cProfile run (1)")
+    ap.add_argument("--profile-passes", type=int, default=1,
+                    help="passes per car in the cProfile run (1; 0: no profile)")
     ap.add_argument("--time-limit", type=float, default=300.0, help="overall bound in seconds (300)")
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--keep", action="store_true", help="keep the temporary databases")
@@ -909,7 +915,7 @@ def main() -> int:
 
     # ---- cProfile of the server-side paths, in process
     prof_res = []
-    for corners in sorted({c for c, _e, _t in cases}):
+    for corners in sorted({c for c, _e, _t in cases}) if args.profile_passes > 0 else []:
         if time.time() > deadline - 10:
             print("skipping the profile: time limit")
             break
@@ -924,7 +930,7 @@ def main() -> int:
               ["case", "dispatch delay s", "events (detections stored)", "batches",
                "M samples", "MB sent", "accepted M/s", "processed M/s",
                "accept M/CPU-s", "process M/CPU-s", "chunks a run", "POST p50/p99 ms",
-               "server CPU s (loop+deps / worker)"])
+               "server CPU s (loop+accept / worker / read model)"])
     for r in results["cases"]:
         t.add(f"{r['corners']} corner{'s' if r['corners'] > 1 else ''}, {r['encoding']}",
               f"{r['dispatch_delay_s']:g}" + (" (baseline)" if r["dispatch_delay_s"] == 0 else ""),
@@ -933,7 +939,7 @@ def main() -> int:
               f"{r['processed_msps']:.2f}", f"{r['accept_msps_per_cpu_s']:.2f}",
               f"{r['processed_msps_per_cpu_s']:.2f}", f"{r['batches'] / max(r['runs'], 1):.1f}",
               f"{r['post_p50_ms']:.0f} / {r['post_p99_ms']:.0f}",
-              f"{r['accept_cpu_s']:.2f} / {r['worker_cpu_s']:.2f}")
+              f"{r['accept_cpu_s']:.2f} / {r['worker_cpu_s']:.2f} / {r['model_cpu_s']:.2f}")
     t.show()
     t = Table("Baselines, same run, this process, one thread (M samples/s)",
               ["corners", "(a) TripProcessor.feed", "(a) events off",
