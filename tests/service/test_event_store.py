@@ -160,3 +160,41 @@ def test_permutations_of_three_batches(tmp_path):
         ref = ref or got
         assert got == ref
     assert ref is not None and len(ref[0]) == 1
+
+
+def test_events_written_batch_by_batch_are_those_of_one_pooling_of_everything(tmp_path):
+    """A repool rewrites only the events and detection links that change: what it leaves must be what pooling
+    every stored detection and span afresh writes, row for row (a repaired feature among unchanged ones)."""
+    from sqlalchemy import delete, update
+
+    from app.events.models import EventPassSpan
+    from app.events.service import repool
+
+    url = fresh_sqlite_url(tmp_path, "incremental.db")
+    engine = make_engine(url)
+    features = [_border_s_m() - 0.5, 520.0, 655.0]
+    # four passes over the whole road find all three; three short ones over the first only miss it
+    for k in (0, 3, 1, 2, 6, 4, 5):
+        with Session(engine) as s:
+            writes = EventWrites(RES)
+            _trip(writes, k, features, gps_sd_m=2.5, rng=random.Random(k), road_m=900.0 if k < 4 else 420.0,
+                  detected=k < 4)
+            writes.finish(s)
+            s.commit()
+
+    def state(s: Session) -> tuple[list, list]:
+        rows = [tuple(r) for r in s.execute(select(RoadEvent.__table__).order_by(RoadEvent.event_id)).all()]
+        links = s.execute(select(EventDetection.detection_id, EventDetection.event_id)
+                          .order_by(EventDetection.detection_id)).all()
+        return rows, [tuple(r) for r in links]
+
+    with Session(engine) as s:
+        incremental = state(s)
+        cells = set(s.scalars(select(EventDetection.cell))) | set(s.scalars(select(EventPassSpan.cell)))
+        s.execute(delete(RoadEvent))
+        s.execute(update(EventDetection).values(event_id=None))
+        repool(s, cells, RES)
+        afresh = state(s)
+    engine.dispose()
+    assert sorted(r[4] for r in incremental[0]) == ["active", "active", "gone"]  # (status) the first: repaired
+    assert incremental == afresh
