@@ -38,7 +38,9 @@ What is measured, all in one run:
    * processed samples/s = samples / (newest ``processed_at`` - first send)
    where samples = n_samples x corners. Also per CPU second: the worker
    thread's CPU (processing) and the rest of the server process (accepting:
-   event loop and the threads that run the sync dependencies).
+   event loop and the threads that run the sync dependencies), less the
+   road-ahead read model's refresh thread (``roadahead-model``: it rebuilds
+   after the worker's commits), whose CPU is a column of its own.
 4. Baselines, same run, in this process, one thread: (a) the estimator alone,
    ``TripProcessor.feed`` on the same batches (the per-sample GPS
    interpolation of ``app.batches.processing._run`` done beforehand, not
