@@ -15,6 +15,8 @@ per cent). Three processes run under ``valgrind --tool=callgrind`` on the same s
   with road events (the default ``ProcessingConfig``);
 * ``off``: the same with ``ProcessingConfig(events=False)``.
 
+(``none`` runs first and last; the smaller count is used: see the comment in :func:`main`.)
+
 So ``on - none`` is the chain with events, ``off - none`` without, and ``(on - off) / (off - none)`` is
 what the event stage adds (issue 11: at most 10 %). The drive (``prepare``, outside valgrind) is
 ``bench_chain.py``'s: the thesis car on an ISO 8608 class C road at 20 +- 4 m/s with a pothole, bump or
@@ -119,21 +121,27 @@ def main(argv=None) -> int:
     try:
         prepare(args, work)
         counts = {}
-        for mode in ("none", "off", "on"):
-            out = work / f"callgrind.{mode}.out"
+        env = dict(os.environ, ROADAHEAD_CACHE_DIR=str(work / "cache"))
+        # "none" measured first and again last, the smaller count kept: the first process under valgrind has
+        # been seen to count several times the instructions of the same process run later (7.7 G against
+        # 1.18 G on 2026-12-24, cause not found), which would make the chain's count negative
+        for i, mode in enumerate(("none", "off", "on", "none")):
+            out = work / f"callgrind.{mode}.{i}.out"
             cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
                    str(Path(__file__).resolve()), "--run", mode, "--work", str(work), "--rate", str(args.rate),
                    "--chunk-seconds", str(args.chunk_seconds)]
-            env = dict(os.environ, ROADAHEAD_CACHE_DIR=str(work / "cache"))
             p = subprocess.run(cmd, cwd=str(ROOT), env=env, capture_output=True, text=True)
             if p.returncode != 0:
                 raise SystemExit(f"{mode}: valgrind failed ({p.returncode}): {p.stderr[-2000:]}")
-            counts[mode] = instructions(out)
-            print(f"  {mode:4s}: {counts[mode]:,} instructions (Ir). {p.stdout.strip()}")
+            n = instructions(out)
+            counts[mode] = min(n, counts.get(mode, n))
+            print(f"  {mode:4s}: {n:,} instructions (Ir). {p.stdout.strip()}")
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)
     with_ev, without = counts["on"] - counts["none"], counts["off"] - counts["none"]
+    if with_ev <= 0 or without <= 0:  # the baseline process did more than the chain runs: no share to give
+        raise SystemExit(f"inconsistent counts (none {counts['none']:,} >= on or off): not a measurement")
     extra = (with_ev - without) / without
     print(f"whole chain with events {with_ev:,} Ir, without {without:,} Ir; the event stage "
           f"{with_ev - without:,} Ir = {(with_ev - without) / with_ev:.1%} of the chain with events")
