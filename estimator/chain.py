@@ -294,6 +294,9 @@ class RoadChain:
     velocity_continuous_abcd: Abcd = field(repr=False)
     output_sos: np.ndarray = field(repr=False)
     build_seconds: float = 0.0
+    #: The road-event detector's memo of this chain's response to its templates (``estimator.events``), by
+    #: (force_measured, grid spacing, moving-average taps): every trip of the chain shares it.
+    event_responses: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def continuous(self):

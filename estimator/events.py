@@ -351,12 +351,14 @@ class _ChainResponse:
             ma = np.where(x == 0.0, 1.0, np.sin(taps * x) / (taps * np.sin(x)))
         # the causal moving average delays by (taps - 1) / 2 points
         self.ma = ma * np.exp(-1j * 2.0 * x * (taps - 1) / 2.0) if taps > 1 else np.ones_like(x, dtype=complex)
+        self._road_gain_table: tuple[np.ndarray, np.ndarray] | None = None
         self._gain: dict[float, np.ndarray] = {}
         # what a template measures through the chain, per speed bin (and trial length): a function of
         # them alone, so computed once (the iterations of one event and events alike repeat them)
         self._pulse: dict[tuple[float, float], tuple[float, int, int]] = {}
         self._step: dict[float, tuple[float, int]] = {}
         self._spectra: dict[float, np.ndarray] = {}  # rfft of the pulse template per trial length
+        self._correction: dict[tuple[float, float], tuple[float, float, float]] = {}
 
     def gain(self, speed_mps: float) -> np.ndarray:
         v = round(float(speed_mps), 1)  # 0.1 m/s steps: the response changes little within one
@@ -377,15 +379,12 @@ class _ChainResponse:
         return g
 
     def _table(self) -> tuple[np.ndarray, np.ndarray]:
-        """The chain's complex road gain on a dense log grid up to Nyquist, kept on the chain (shared by its
-        processors, only read): one ``road_gain`` per chain instead of one per event speed."""
-        tables = self.chain.__dict__.setdefault("_event_gain_tables", {})
-        hit = tables.get(self.force_measured)
-        if hit is None:
+        """The chain's complex road gain on a dense log grid up to Nyquist: one ``road_gain`` per response
+        (per chain, :func:`_response_for`) instead of one per event speed."""
+        if self._road_gain_table is None:
             f_tab = np.geomspace(0.01, 0.5 * self.chain.sample_rate_hz, 4000)
-            hit = tables.setdefault(self.force_measured,
-                                    (f_tab, self.chain.road_gain(f_tab, force_measured=self.force_measured)))
-        return hit
+            self._road_gain_table = (f_tab, self.chain.road_gain(f_tab, force_measured=self.force_measured))
+        return self._road_gain_table
 
     def through(self, template: np.ndarray, speed_mps: float) -> np.ndarray:
         return np.fft.irfft(np.fft.rfft(template) * self.gain(speed_mps), n=template.size)
@@ -404,6 +403,17 @@ class _ChainResponse:
                 spec = self._spectra[float(trial_pts)] = np.fft.rfft(_tukey(_TEMPLATE_POINTS, trial_pts))
             y = np.fft.irfft(spec * self.gain(speed_mps), n=_TEMPLATE_POINTS)
             hit = self._pulse[key] = _measure_pulse(y, int(np.argmax(y)))
+        return hit
+
+    def pulse_correction(self, len_seen_pts: float, speed_mps: float) -> tuple[float, float, float]:
+        """:func:`_pulse_correction` (memo): a function of the speed bin and the length seen (whole points)
+        alone, so the iterations run once per pair and events alike reuse them."""
+        key = (round(float(speed_mps), 1), float(len_seen_pts))
+        hit = self._correction.get(key)
+        if hit is None:
+            if len(self._correction) > 4096:
+                self._correction.clear()
+            hit = self._correction[key] = _pulse_correction(self, len_seen_pts, speed_mps)
         return hit
 
     def step(self, geo: _Geometry, speed_mps: float) -> tuple[float, int]:
@@ -425,9 +435,29 @@ class _ChainResponse:
         return hit
 
 
+def _response_for(chain, force_measured: bool, spacing_m: float, taps: int) -> _ChainResponse:
+    """The :class:`_ChainResponse` for this grid and filter: ``chain``'s own (``RoadChain.event_responses``),
+    shared by every detector of the chain (its trips, its threads), since what it memoises is a function of
+    the chain, the grid and the speed bin alone; a new one for a measured profile (``chain`` None)."""
+    if chain is None:
+        return _ChainResponse(None, force_measured, spacing_m, taps)
+    key = (bool(force_measured), float(spacing_m), int(taps))
+    resp = chain.event_responses.get(key)
+    if resp is None:
+        resp = chain.event_responses.setdefault(key, _ChainResponse(chain, force_measured, spacing_m, taps))
+    return resp
+
+
 def _size_pulse(resp: _ChainResponse, speed_mps: float, amp_seen: float, len_seen_pts: float,
                 centre_seen: float) -> tuple[float, float, float]:
     """(amplitude, length_pts, centre) corrected for the chain at ``speed_mps``."""
+    gain, trial, shift = resp.pulse_correction(len_seen_pts, speed_mps)
+    return abs(amp_seen) / gain, trial, centre_seen - shift
+
+
+def _pulse_correction(resp: _ChainResponse, len_seen_pts: float, speed_mps: float) -> tuple[float, float, float]:
+    """(gain, trial length, shift) of the pulse template whose length through the chain is ``len_seen_pts``:
+    the trial length adjusted (four steps at most) until its measured length is the one seen."""
     mid = _TEMPLATE_POINTS // 2
     trial = max(len_seen_pts, 2.0)
     gain, shift = 1.0, 0.0
@@ -438,7 +468,7 @@ def _size_pulse(resp: _ChainResponse, speed_mps: float, amp_seen: float, len_see
         if measured <= 0:
             break
         trial = min(max(trial * len_seen_pts / measured, 1.0), 0.8 * _TEMPLATE_POINTS / 4)  # np.clip's result
-    return abs(amp_seen) / gain, trial, centre_seen - shift
+    return gain, trial, shift
 
 
 def _size_step(resp: _ChainResponse, geo: _Geometry, speed_mps: float, amp_seen: float,
@@ -515,7 +545,7 @@ class EventDetector:
     def __init__(self, spacing_m: float, *, chain=None, force_measured: bool = False, moving_average_taps: int = 3):
         self.geo = _Geometry.of(spacing_m)
         self.spacing_m = float(spacing_m)
-        self._resp = _ChainResponse(chain, force_measured, spacing_m, moving_average_taps)
+        self._resp = _response_for(chain, force_measured, spacing_m, moving_average_taps)
         self.start = 0  # global grid index of the raw buffer's first point
         self.z = np.empty(0)
         self.t = np.empty(0)

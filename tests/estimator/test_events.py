@@ -231,3 +231,55 @@ def test_the_fast_helpers_equal_their_reference_to_the_last_bit():
         assert got == want or (math.isnan(got) and math.isnan(want)), (arr, x)
     for length_pts in np.concatenate((np.arange(1.0, 412.0, 0.37), np.arange(1, 60), [1e-3, 409.6])):
         np.testing.assert_array_equal(ev._tukey(2048, length_pts), ref._tukey(2048, length_pts))
+
+
+
+class _FlatChain:
+    """A stand-in chain whose road gain is one: enough for the shared responses' bookkeeping."""
+
+    sample_rate_hz = 500.0
+
+    def __init__(self):
+        self.event_responses = {}
+
+    def road_gain(self, f_hz, force_measured=False):
+        return np.ones(np.size(f_hz), dtype=complex)
+
+
+def test_a_chains_response_is_shared_by_its_detectors_only():
+    from estimator import events as ev
+
+    chain = _FlatChain()
+    a, b = ev.EventDetector(0.05, chain=chain), ev.EventDetector(0.05, chain=chain)
+    assert a._resp is b._resp and list(chain.event_responses.values()) == [a._resp]
+    assert ev.EventDetector(0.05, chain=chain, force_measured=True)._resp is not a._resp
+    assert ev.EventDetector(0.05, chain=chain, moving_average_taps=1)._resp is not a._resp
+    assert ev.EventDetector(0.05, chain=_FlatChain())._resp is not a._resp
+    assert ev.EventDetector(0.05)._resp is not ev.EventDetector(0.05)._resp  # no chain: each its own
+
+
+def test_the_memoised_pulse_correction_is_the_iteration_itself():
+    from estimator import events as ev
+
+    chain = _FlatChain()
+    shared = ev.EventDetector(0.05, chain=chain)._resp
+    for length_pts in (1.0, 2.0, 7.0, 33.0, 120.0):
+        for speed in (8.04, 15.0, 22.36):
+            fresh = ev._ChainResponse(chain, False, 0.05, 3)
+            want = ev._pulse_correction(fresh, length_pts, speed)
+            assert shared.pulse_correction(length_pts, speed) == want
+            assert shared.pulse_correction(length_pts, round(speed, 1)) == want  # a speed bin's one answer
+
+
+def test_a_warm_response_gives_a_trips_events_to_the_last_bit(busy_drive):
+    """The second trip of one chain reads the first one's memos: the same events, bit for bit."""
+    from estimator.chain import chain_for
+
+    chain_for(CAR, FS).event_responses.clear()  # cold: as the first trip of a chain
+    runs = []
+    for _ in range(2):
+        tp = TripProcessor(CAR, FS)
+        for i in range(0, busy_drive.n_samples, 20_000):
+            tp.feed(**_inputs(busy_drive, slice(i, i + 20_000)))
+        runs.append([e.to_dict() for e in tp.finish().events])
+    assert len(runs[0]) >= 15 and runs[0] == runs[1]
