@@ -45,7 +45,8 @@ What is measured, all on one server in one run:
    (no HTTP), its time per call, and a cProfile split (matching, successor
    queries, ``session.get``, the segments' views, the answer's ``ride_hints``, the rest). Then the read
    model the endpoint answers from (``app.roadahead.graph``): its load time, time per call as a dict
-   and as the endpoint's JSON body, an idle change check, and how many of 500 answers differ from the
+   and as the endpoint's JSON body, an idle change check, and how many of 500 answers (``--in-process-queries``,
+   1000 by default, bounds all of this part) differ from the
    database walk. Its events: how many it holds, the time to read them all (``graph._read_events``), and
    a refresh after one segment changed (one pooled pass: it re-reads every event, ``refresh_snapshot``).
 
@@ -377,7 +378,7 @@ def in_process(url: str, queries: list[dict], resolution: int) -> dict:
         model.road_ahead_json(resolution=resolution, **q)
         jtimes.append(time.perf_counter() - t1)
         mtimes.append(t1 - t0)
-        if i < 500:
+        if i < 500:  # (of at most 500: the report names how many)
             with db.session() as s:
                 mismatches += got != service.road_ahead_db(session=s, resolution=resolution, **q)
     t0 = time.perf_counter()
@@ -431,6 +432,7 @@ def in_process(url: str, queries: list[dict], resolution: int) -> dict:
             "model": {"load_s": load_s, "idle_check_ms": 1e3 * check_s, "mean_ms": 1e3 * sum(mtimes) / len(mtimes),
                       "p99_ms": 1e3 * pct(mtimes, 99), "json_mean_ms": 1e3 * sum(jtimes) / len(jtimes),
                       "json_p99_ms": 1e3 * pct(jtimes, 99), "mismatches_of_500": mismatches,
+                      "compared": min(500, len(queries)),
                       "events": n_events, "read_events_ms": 1e3 * read_events_s,
                       "reread_events_ms": 1e3 * reread_events_s,
                       "refresh_one_segment_ms": 1e3 * change_s, "refresh_rereads_events": events_reread}}
@@ -450,6 +452,9 @@ def main() -> int:
     ap.add_argument("--request-timeout", type=float, default=5.0,
                     help="open loop: a request unanswered after this many seconds is a failure (5)")
     ap.add_argument("--no-wrk", action="store_true", help="use the asyncio client for the closed loop too")
+    ap.add_argument("--in-process-queries", type=int, default=1000,
+                    help="queries of the in-process part (1000; the database walk reads the events row by row: "
+                         "with 20,000 events, 100 keeps it to minutes); the comparison takes at most 500 of them")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--keep", action="store_true", help="keep the temporary database")
@@ -559,7 +564,7 @@ def main() -> int:
     if res["server_errors"]["asgi_exceptions"]:
         print(f"server: {res['server_errors']['asgi_exceptions']} requests failed with an exception, e.g. "
               f"{res['server_errors']['last']}")
-    ip = in_process(url, queries[:1000], resolution=10)
+    ip = in_process(url, queries[:args.in_process_queries], resolution=10)
     prof = ip.pop("prof")
     res["in_process"] = ip
     res["load_average_end"] = os.getloadavg()
@@ -597,7 +602,7 @@ def main() -> int:
     print(f"\n  read model (app.roadahead.graph, what the endpoint answers from): loaded in {m['load_s']:.2f} s, "
           f"{m['mean_ms']:.3f} ms per call (p99 {m['p99_ms']:.3f}), as the JSON body {m['json_mean_ms']:.3f} ms "
           f"(p99 {m['json_p99_ms']:.3f}), idle change check {m['idle_check_ms']:.2f} ms; "
-          f"answers differing from the database walk: {m['mismatches_of_500']} of 500")
+          f"answers differing from the database walk: {m['mismatches_of_500']} of {m['compared']}")
     print(f"  its events: {m['events']} held; all read in {m['read_events_ms']:.1f} ms (graph._read_events), "
           f"{m['reread_events_ms']:.1f} ms again with the views of unchanged rows reused; a "
           f"refresh after one segment changed (one pooled pass) {m['refresh_one_segment_ms']:.1f} ms, "
