@@ -47,9 +47,12 @@ class DatabaseSource:
             .order_by(SegmentLink.count.desc(), SegmentLink.to_segment_id)).first()
 
     def events(self, segment_id: str) -> list[walk.EventView]:
+        # the status is tested here, not in the query: with it there, SQLite reads every active event of the map
+        # through the status index instead of the segment's own through its atoms
+        # (tests/service/test_road_ahead_db_events.py)
         return [walk.event_view(e) for e in self.session.scalars(
             select(RoadEvent).join(SegmentAtom, SegmentAtom.atom_id == RoadEvent.atom_id)
-            .where(SegmentAtom.segment_id == segment_id, RoadEvent.status == "active"))]
+            .where(SegmentAtom.segment_id == segment_id)) if e.status == "active"]
 
 
 def road_ahead(*, session: Session, lat: float, lon: float, heading_deg: float, speed_mps: float,
