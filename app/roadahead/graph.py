@@ -42,7 +42,7 @@ from sqlalchemy import func, select
 
 from app.events.models import EventDetection, RoadEvent
 from app.roadahead import walk
-from app.roadahead.walk import EventView, SegView, event_view, segment_view
+from app.roadahead.walk import EventView, Placement, SegView, event_placements, event_view, segment_view
 from app.segments.models import Segment, SegmentAtom, SegmentLink
 
 if TYPE_CHECKING:
@@ -73,7 +73,7 @@ _EVENTS = (select(_A.c.segment_id, _E.c.event_id, _E.c.kind, _E.c.amplitude_m, _
 class Snapshot:
     """One consistent state of the read model: a ``walk.SegmentSource`` over dictionaries."""
 
-    __slots__ = ("by_cell", "by_id", "nxt", "links", "check", "events_by_segment", "event_rows")
+    __slots__ = ("by_cell", "by_id", "nxt", "links", "check", "events_by_segment", "event_rows", "_placed")
 
     def __init__(self, by_cell: dict[str, tuple[SegView, ...]], by_id: dict[str, SegView], nxt: dict[str, str],
                  links: dict[tuple[str, str], int], check: ChangeCheck,
@@ -83,6 +83,8 @@ class Snapshot:
         self.events_by_segment = events_by_segment or {}
         # each event's view by the row it was built from (without the segment id): reused by the next read
         self.event_rows = event_rows or {}
+        # each segment's events placed on its axis, made at its first answer (a snapshot never changes)
+        self._placed: dict[str, tuple[Placement, ...]] = {}
 
     def candidates(self, cells: tuple[str, ...]) -> list[SegView]:
         """The segments of ``cells``, cell by cell, each cell's in load order (new ones last)."""
@@ -97,6 +99,12 @@ class Snapshot:
 
     def events(self, segment_id: str) -> tuple[EventView, ...]:
         return self.events_by_segment.get(segment_id, ())
+
+    def placements(self, seg: SegView) -> tuple[Placement, ...]:
+        hit = self._placed.get(seg.segment_id)
+        if hit is None:
+            hit = self._placed[seg.segment_id] = event_placements(seg, self.events(seg.segment_id))
+        return hit
 
 
 def _best_successors(links: dict[tuple[str, str], int]) -> dict[str, str]:

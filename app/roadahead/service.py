@@ -54,6 +54,9 @@ class DatabaseSource:
             select(RoadEvent).join(SegmentAtom, SegmentAtom.atom_id == RoadEvent.atom_id)
             .where(SegmentAtom.segment_id == segment_id)) if e.status == "active"]
 
+    def placements(self, seg: walk.SegView) -> tuple[walk.Placement, ...]:
+        return walk.event_placements(seg, self.events(seg.segment_id))
+
 
 def road_ahead(*, session: Session, lat: float, lon: float, heading_deg: float, speed_mps: float,
                horizon_m: float, resolution: int) -> dict[str, Any]:

@@ -99,17 +99,23 @@ class SegmentSource(Protocol):
     def events(self, segment_id: str) -> Sequence[EventView]:
         """The active road events on this segment (any order)."""
 
+    def placements(self, seg: SegView) -> Sequence[Placement]:
+        """``event_placements(seg, self.events(seg.segment_id))`` (a source may keep them)."""
+
 
 class EventView:
     """One active road event as road ahead reads it (immutable once made): built by :func:`event_view`."""
 
-    __slots__ = ("event_id", "lat", "lon", "static", "wire")
+    __slots__ = ("event_id", "lat", "lon", "static", "wire", "item", "wire_item")
     event_id: str
     lat: float
     lon: float
     # event_id, kind, severity, amplitude_m, length_m, confidence; and the same as the response encodes them
     static: tuple[str, str, str, float, float, float]
     wire: tuple[object, ...]
+    # the answer's item of each (its keys in the response's order), offset_m to be set per answer
+    item: dict[str, object]
+    wire_item: dict[str, object]
 
 
 def event_view(e: Any) -> EventView:
@@ -119,6 +125,8 @@ def event_view(e: Any) -> EventView:
     v.static = (e.event_id, e.kind, severity(e.amplitude_m), round(e.amplitude_m, 4), round(e.length_m, 2),
                 e.confidence)
     v.wire = tuple(_as_sent(x) for x in v.static)
+    v.item, v.wire_item = (dict(zip(("event_id", "kind", "severity", "offset_m", "amplitude_m", "length_m",
+                                     "confidence"), (*t[:3], None, *t[3:]), strict=True)) for t in (v.static, v.wire))
     return v
 
 
@@ -287,38 +295,48 @@ def ride_bands(speed_mps: float, segs: Sequence[SegView]) -> list[tuple[str, str
                       [(s.n, s.logn, s.logg) for s in segs])
 
 
-def _events_ahead(seg: SegView, start: float, end: float, centre: float, first: bool, events: Sequence[EventView],
-                  wire: bool) -> list[dict[str, Any]]:
-    """``events`` of ``seg`` on the path from ``start`` to ``end`` [m], its centre at ``centre`` along the path, in
-    driving order (module docstring); ``first``: the car's segment (an event behind the car is left out)."""
+#: One event of a segment placed on the segment's axis: (east x sin(heading), north x cos(heading)) of the
+#: event from the segment's point [m], its id, its view. A function of the segment and the event alone.
+Placement = tuple[float, float, str, EventView]
+
+
+def event_placements(seg: SegView, events: Sequence[EventView]) -> tuple[Placement, ...]:
+    """The :data:`Placement` of each of ``events`` on ``seg``'s axis (flat earth around the segment's point)."""
     if not events:
-        return []
+        return ()
     cos_lat = math.cos(math.radians(seg.lat))
     hs, hc = math.sin(math.radians(seg.heading_deg)), math.cos(math.radians(seg.heading_deg))
-    placed = []
+    out = []
     for e in events:
         north = math.radians(e.lat - seg.lat) * EARTH_RADIUS_M
         east = math.radians(e.lon - seg.lon) * EARTH_RADIUS_M * cos_lat
-        along = round(centre + east * hs + north * hc, 1)
-        if first and along < round(start, 1):
+        out.append((east * hs, north * hc, e.event_id, e))
+    return tuple(out)
+
+
+def _events_ahead(lo: float, hi: float, centre: float, first: bool, placements: Sequence[Placement],
+                  wire: bool) -> list[dict[str, Any]]:
+    """The placed events of a segment on the path from ``lo`` to ``hi`` [m] (its offsets as answered), its centre
+    at ``centre`` along the path, in driving order (module docstring); ``first``: the car's segment (an event
+    behind the car is left out)."""
+    if not placements:
+        return []
+    placed = []
+    for a, b, eid, e in placements:
+        along = round(centre + a + b, 1)
+        if first and along < lo:
             continue
-        offset = min(max(along, round(start, 1)), round(end, 1))
-        placed.append((offset, e.event_id, e))
-    placed.sort(key=lambda p: (p[0], p[1]))
-    out = []
-    for offset, _eid, e in placed:
-        eid, kind, sev, amp, length_m, conf = e.wire if wire else e.static
-        out.append({"event_id": eid, "kind": kind, "severity": sev, "offset_m": offset, "amplitude_m": amp,
-                    "length_m": length_m, "confidence": conf})
-    return out
+        placed.append((min(max(along, lo), hi), eid, e))
+    placed.sort()  # by offset, then id (ids are unique: the views are never compared)
+    return [{**(e.wire_item if wire else e.item), "offset_m": offset} for offset, _eid, e in placed]
 
 
-def _no_events(segment_id: str) -> Sequence[EventView]:
+def _no_events(seg: SegView) -> Sequence[Placement]:
     return ()
 
 
 def _answer(path: WalkPath, speed_mps: float, wire: bool,
-            events: Callable[[str], Sequence[EventView]] = _no_events) -> dict[str, Any]:
+            events: Callable[[SegView], Sequence[Placement]] = _no_events) -> dict[str, Any]:
     if not path:
         return {"matched_segment_id": None, "segments": []}
     out: list[dict[str, Any]] = []
@@ -329,23 +347,24 @@ def _answer(path: WalkPath, speed_mps: float, wire: bool,
         if prev is not None:  # the centres' distance, not the counted lengths (module docstring)
             centre += _dist_m(prev.lat, prev.lon, seg.lat, seg.lon)
         sid, iso, gd, iri, conf, passes, upd = seg.wire if wire else seg.static
-        out.append({"segment_id": sid, "offset_start_m": round(start, 1), "offset_end_m": round(end, 1),
+        lo, hi = round(start, 1), round(end, 1)
+        out.append({"segment_id": sid, "offset_start_m": lo, "offset_end_m": hi,
                     "iso_class": iso, "gd_n0_m3": gd, "iri_m_per_km": iri, "confidence": conf, "passes": passes,
                     "updated_at": upd, "ride_band": band, "damper_hint": hint,
-                    "events": _events_ahead(seg, start, end, centre, prev is None, events(seg.segment_id), wire)})
+                    "events": _events_ahead(lo, hi, centre, prev is None, events(seg), wire)})
         prev = seg
     return {"matched_segment_id": out[0]["segment_id"], "segments": out}
 
 
 def answer(path: WalkPath, speed_mps: float,
-           events: Callable[[str], Sequence[EventView]] = _no_events) -> dict[str, Any]:
+           events: Callable[[SegView], Sequence[Placement]] = _no_events) -> dict[str, Any]:
     """The answer (``RoadAheadOut``'s fields, in its order) for a path at the car's speed, with each segment's
-    ``events`` from ``events`` (a source's :meth:`SegmentSource.events`; default: none)."""
+    ``events`` from ``events`` (a source's :meth:`SegmentSource.placements`; default: none)."""
     return _answer(path, speed_mps, wire=False, events=events)
 
 
 def answer_json(path: WalkPath, speed_mps: float,
-                events: Callable[[str], Sequence[EventView]] = _no_events) -> bytes:
+                events: Callable[[SegView], Sequence[Placement]] = _no_events) -> bytes:
     """The answer's body: the bytes ``JSONResponse(RoadAheadOut(**answer(...)).model_dump(mode="json"))`` has.
 
     Offsets need no care: rounded to 0.1 m and between 0 and 1e16, orjson and ``json.dumps`` spell them alike.
@@ -357,18 +376,18 @@ def road_ahead(src: SegmentSource, *, lat: float, lon: float, heading_deg: float
                horizon_m: float, resolution: int) -> dict[str, Any]:
     """The road ahead of a car by position and heading, to ``horizon_m`` metres."""
     return answer(walk_heading(src, lat=lat, lon=lon, heading_deg=heading_deg, horizon_m=horizon_m,
-                               resolution=resolution), speed_mps, src.events)
+                               resolution=resolution), speed_mps, src.placements)
 
 
 def road_ahead_json(src: SegmentSource, *, lat: float, lon: float, heading_deg: float, speed_mps: float,
                     horizon_m: float, resolution: int) -> bytes:
     """:func:`road_ahead` as the response's body."""
     return answer_json(walk_heading(src, lat=lat, lon=lon, heading_deg=heading_deg, horizon_m=horizon_m,
-                                    resolution=resolution), speed_mps, src.events)
+                                    resolution=resolution), speed_mps, src.placements)
 
 
 def road_ahead_route(src: SegmentSource, *, coordinates: Sequence[Sequence[float]], speed_mps: float,
                      horizon_m: float, resolution: int) -> dict[str, Any]:
     """The road ahead along a planned route (GeoJSON LineString coordinates, lon-lat)."""
     return answer(walk_route(src, coordinates=coordinates, horizon_m=horizon_m, resolution=resolution), speed_mps,
-                  src.events)
+                  src.placements)
