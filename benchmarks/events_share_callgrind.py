@@ -64,7 +64,7 @@ def prepare(args, work: Path) -> None:
           f"{info['features']} road features")
 
 
-def run(mode: str, work: Path, rate: float, chunk_seconds: float) -> None:
+def run(mode: str, work: Path, rate: float, chunk_seconds: float, warm: bool = False) -> None:
     """What each valgrind process runs (``--run MODE``)."""
     import numpy as np
 
@@ -87,6 +87,13 @@ def run(mode: str, work: Path, rate: float, chunk_seconds: float) -> None:
 
     for config in (None, off):  # warm-up, in every mode alike: lazy imports and the chain's tables
         chain_run(config, min(chunk, x["deflection_m"].size))
+    # the detector's memos live on the chain (estimator.events): forgotten, so that the measured run sizes its
+    # events as the first trip of a chain does, the warm-up's events included (the chain's road-gain table,
+    # made once per chain, stays, as it did when the memos were per trip)
+    for response in chain.event_responses.values():
+        response.clear_memos()
+    if warm:  # --warm: a later trip of the chain instead, the same drive driven once before, uncounted apart
+        chain_run(None, x["deflection_m"].size)
     if mode != "none":
         res = chain_run(None if mode == "on" else off, x["deflection_m"].size)
         print(f"{mode}: {len(res.windows)} windows, {len(res.events)} events")
@@ -109,11 +116,14 @@ def main(argv=None) -> int:
     ap.add_argument("--no-features", action="store_true", help="the plain road, without potholes, bumps, joints")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--keep", action="store_true", help="keep the work directory")
+    ap.add_argument("--warm", action="store_true",
+                    help="measure a later trip of the chain: the drive is run once with events before, in every "
+                         "mode (the first trip's cost, the default, is the worst case)")
     ap.add_argument("--run", choices=("none", "on", "off"), help=argparse.SUPPRESS)  # internal: one valgrind process
     ap.add_argument("--work", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.run:
-        run(args.run, args.work, args.rate, args.chunk_seconds)
+        run(args.run, args.work, args.rate, args.chunk_seconds, warm=args.warm)
         return 0
     if shutil.which("valgrind") is None:
         raise SystemExit("valgrind is not installed (apt-get install valgrind)")
@@ -129,7 +139,7 @@ def main(argv=None) -> int:
             out = work / f"callgrind.{mode}.{i}.out"
             cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
                    str(Path(__file__).resolve()), "--run", mode, "--work", str(work), "--rate", str(args.rate),
-                   "--chunk-seconds", str(args.chunk_seconds)]
+                   "--chunk-seconds", str(args.chunk_seconds)] + (["--warm"] if args.warm else [])
             p = subprocess.run(cmd, cwd=str(ROOT), env=env, capture_output=True, text=True)
             if p.returncode != 0:
                 raise SystemExit(f"{mode}: valgrind failed ({p.returncode}): {p.stderr[-2000:]}")

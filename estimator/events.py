@@ -360,6 +360,11 @@ class _ChainResponse:
         self._spectra: dict[float, np.ndarray] = {}  # rfft of the pulse template per trial length
         self._correction: dict[tuple[float, float], tuple[float, float, float]] = {}
 
+    def clear_memos(self) -> None:
+        """Forget what was measured through the chain per speed bin and length (the road-gain table stays)."""
+        for memo in (self._gain, self._pulse, self._step, self._spectra, self._correction):
+            memo.clear()
+
     def gain(self, speed_mps: float) -> np.ndarray:
         v = round(float(speed_mps), 1)  # 0.1 m/s steps: the response changes little within one
         g = self._gain.get(v)

@@ -283,3 +283,15 @@ def test_a_warm_response_gives_a_trips_events_to_the_last_bit(busy_drive):
             tp.feed(**_inputs(busy_drive, slice(i, i + 20_000)))
         runs.append([e.to_dict() for e in tp.finish().events])
     assert len(runs[0]) >= 15 and runs[0] == runs[1]
+
+
+def test_clearing_the_memos_keeps_the_road_gain_table_and_the_answers():
+    from estimator import events as ev
+
+    chain = _FlatChain()
+    resp = ev.EventDetector(0.05, chain=chain)._resp
+    before = resp.pulse_correction(12.0, 14.0)
+    table = resp._table()
+    resp.clear_memos()
+    assert not resp._correction and not resp._pulse and not resp._gain
+    assert resp._table() is table and resp.pulse_correction(12.0, 14.0) == before
