@@ -106,14 +106,12 @@ class SegmentSource(Protocol):
 class EventView:
     """One active road event as road ahead reads it (immutable once made): built by :func:`event_view`."""
 
-    __slots__ = ("event_id", "lat", "lon", "static", "wire", "item", "wire_item")
+    __slots__ = ("event_id", "lat", "lon", "item", "wire_item")
     event_id: str
     lat: float
     lon: float
-    # event_id, kind, severity, amplitude_m, length_m, confidence; and the same as the response encodes them
-    static: tuple[str, str, str, float, float, float]
-    wire: tuple[object, ...]
-    # the answer's item of each (its keys in the response's order), offset_m to be set per answer
+    # the answer's item (its keys in the response's order; offset_m set per answer), and the same as the
+    # response encodes it
     item: dict[str, object]
     wire_item: dict[str, object]
 
@@ -122,11 +120,9 @@ def event_view(e: Any) -> EventView:
     """An :class:`EventView` of ``e``: anything with the ``road_events`` columns as attributes."""
     v = EventView()
     v.event_id, v.lat, v.lon = e.event_id, e.lat, e.lon
-    v.static = (e.event_id, e.kind, severity(e.amplitude_m), round(e.amplitude_m, 4), round(e.length_m, 2),
-                e.confidence)
-    v.wire = tuple(_as_sent(x) for x in v.static)
-    v.item, v.wire_item = (dict(zip(("event_id", "kind", "severity", "offset_m", "amplitude_m", "length_m",
-                                     "confidence"), (*t[:3], None, *t[3:]), strict=True)) for t in (v.static, v.wire))
+    v.item = {"event_id": e.event_id, "kind": e.kind, "severity": severity(e.amplitude_m), "offset_m": None,
+              "amplitude_m": round(e.amplitude_m, 4), "length_m": round(e.length_m, 2), "confidence": e.confidence}
+    v.wire_item = {k: _as_sent(x) for k, x in v.item.items()}
     return v
 
 

@@ -115,7 +115,7 @@ def test_seeded_events_are_listed_in_their_segments_the_model_equal_to_the_datab
         new = {v.event_id: v for vs in model.snap.events_by_segment.values() for v in vs}
         assert new.keys() == old.keys()
         assert [eid for eid in new if new[eid] is not old[eid]] == [changed]
-        assert new[changed].static[3] == 0.0712
+        assert new[changed].item["amplitude_m"] == 0.0712
         assert _same(db, model, queries) == len(queries)
     finally:
         db.dispose()
