@@ -1,8 +1,14 @@
-"""Helpers shared by the benchmarks: the CPU model, a plain-text table and the target verdict."""
+"""Helpers shared by the benchmarks: the CPU model, a plain-text table, the target verdict, and the targets
+more than one benchmark checks."""
 
 from __future__ import annotations
 
 import platform
+
+#: Issue 11: the event stage (detection, and in the service event pooling) may add at most this fraction to
+#: processing: the chain's time (bench_chain.py), its instructions (events_share_callgrind.py), the worker's
+#: CPU per sample (bench_ingest.py).
+TARGET_EVENTS_EXTRA = 0.10
 
 
 def cpu_model() -> str:

@@ -67,12 +67,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
-from _report import Table, cpu_model, verdict  # benchmarks/_report.py
+from _report import TARGET_EVENTS_EXTRA, Table, cpu_model, verdict  # benchmarks/_report.py
 
 TARGET_SAMPLES_PER_S = 10e6
 TARGET_RATIO = 30.0
-#: Issue 11: the event stage may add at most this fraction to the whole chain's time.
-TARGET_EVENTS_EXTRA = 0.10
 EQUALITY_TOL = 1e-6
 
 

@@ -96,7 +96,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/, also when imported as a module
-from _report import Table, cpu_model, verdict  # benchmarks/_report.py
+from _report import TARGET_EVENTS_EXTRA, Table, cpu_model, verdict  # benchmarks/_report.py
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -104,8 +104,6 @@ from tests.factories.batches import noisy_corner  # the corners the processing t
 from tests.factories.processes import free_port, stop_process, wait_until_answering
 
 TARGET_SAMPLES_PER_S = 1e6
-#: Issue 11: the event stage (detection and event pooling) may add at most this fraction to processing.
-TARGET_EVENTS_EXTRA = 0.10
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 

@@ -42,9 +42,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/
-from _report import verdict  # benchmarks/_report.py
-
-TARGET_EVENTS_EXTRA = 0.10
+from _report import TARGET_EVENTS_EXTRA, verdict  # benchmarks/_report.py
 
 
 def prepare(args, work: Path) -> None:
