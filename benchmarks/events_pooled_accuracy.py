@@ -22,20 +22,16 @@ from tests.factories.event_pooling import (
     PassSpec,
     RoadResult,
     event_truth_pairs,
+    rotating_passes,
     run_road,
     severity_of,
     summarize,
 )
 
-CARS = ("thesis-sedan", "hatchback", "suv")
-SPEEDS = (8.0, 12.0, 15.0, 20.0, 25.0)
-RATES = (200.0, 500.0, 1000.0)
-
 
 def passes_of(road: int, n: int = 5) -> list[PassSpec]:
-    """Pass ``k`` of road ``road``: every speed once, cars and rates turning."""
-    return [PassSpec(CARS[(road + k) % 3], SPEEDS[(road + 2 * k) % 5], RATES[(road + k + k // 3) % 3],
-                     drive_seed=90000 + 10 * road + k) for k in range(n)]
+    """Pass ``k`` of road ``road``: every speed once, cars and rates turning (seeds apart from the tests')."""
+    return rotating_passes(road, seed_base=90000, n=n)
 
 
 def table(results: list[RoadResult]) -> str:

@@ -56,6 +56,19 @@ class PassSpec:
     drive_seed: int
 
 
+#: What the passes of a road turn through (issue 11: two or more car models, 8-25 m/s, 200-1000 Hz).
+CARS = ("thesis-sedan", "hatchback", "suv")
+SPEEDS = (8.0, 12.0, 15.0, 20.0, 25.0)
+RATES = (200.0, 500.0, 1000.0)
+
+
+def rotating_passes(road: int, *, seed_base: int, n: int = 5) -> list[PassSpec]:
+    """Pass ``k`` of road ``road``: every speed once in five passes, cars and rates turning; drive seeds
+    ``seed_base + 10 road + k``."""
+    return [PassSpec(CARS[(road + k) % 3], SPEEDS[(road + 2 * k) % 5], RATES[(road + k + k // 3) % 3],
+                     drive_seed=seed_base + 10 * road + k) for k in range(n)]
+
+
 @dataclass
 class TruthOnGround:
     kind: str

@@ -25,20 +25,14 @@ from __future__ import annotations
 
 import pytest
 
-from tests.factories.event_pooling import PassSpec, event_truth_pairs, run_road, summarize
+from tests.factories.event_pooling import PassSpec, event_truth_pairs, rotating_passes, run_road, summarize
 
 pytestmark = pytest.mark.slow
 
 #: The subset of features the thresholds hold for on every class: effective amplitude / local roughness RMS.
 AMPLITUDE_TO_ROUGHNESS = 12.0
-CARS = ("thesis-sedan", "hatchback", "suv")
-SPEEDS = (8.0, 12.0, 15.0, 20.0, 25.0)
-RATES = (200.0, 500.0, 1000.0)
-
-
 def _passes(road: int) -> list[PassSpec]:
-    return [PassSpec(CARS[(road + k) % 3], SPEEDS[(road + 2 * k) % 5], RATES[(road + k + k // 3) % 3],
-                     drive_seed=50000 + 10 * road + k) for k in range(5)]
+    return rotating_passes(road, seed_base=50000)
 
 
 @pytest.fixture(scope="module")
