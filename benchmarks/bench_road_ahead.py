@@ -453,8 +453,8 @@ def main() -> int:
                     help="open loop: a request unanswered after this many seconds is a failure (5)")
     ap.add_argument("--no-wrk", action="store_true", help="use the asyncio client for the closed loop too")
     ap.add_argument("--in-process-queries", type=int, default=1000,
-                    help="queries of the in-process part (1000; the database walk reads the events row by row: "
-                         "with 20,000 events, 100 keeps it to minutes); the comparison takes at most 500 of them")
+                    help="queries of the in-process part (1000); the comparison with the database walk takes at "
+                         "most 500 of them")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--keep", action="store_true", help="keep the temporary database")
