@@ -41,3 +41,7 @@ def event_stats(z: _In, nz: int, first: int, count: int, step: int, geo: _In, ng
 def event_best(r: _In, ns: int, ncol: int, bc: int, med: _In, nmed: int, row0: int, kb: int, factor: float,
                floor: float, inv: _Out, best: _Out, /) -> None:
     """estimator.events' local scales (inv: 1 / scale per block and statistic) and best score per point."""
+
+def event_shape(z: _In, nz: int, origin: int, reach: int, geo: _In, ngeo: int, stat: int, pulse: int, peak_half: int,
+                fit_w: int, fit_extra: int, pad: int, rss_ratio: float, out: _Out, /) -> None:
+    """estimator.events' measurement of one candidate at z[origin + reach] (out: 8 values, see windows.c)."""

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -510,13 +510,13 @@ def _step_fit(z: np.ndarray, reach: int, lo: int, hi: int, geo: _Geometry) -> tu
     point of that extent +-0.5 m. Returns (the best step's index, its height) when the step's residual
     is below ``STEP_RSS_RATIO`` times the box's, else ``(None, None)``.
     """
-    w = min(max(int(round(STEP_FIT_M / geo.dx)), (hi - lo) // 2 + int(round(2.0 / geo.dx))), reach - 1)
+    fit_w, fit_extra, pad = _fit_widths(geo)
+    w = min(max(fit_w, (hi - lo) // 2 + fit_extra), reach - 1)
     x = np.arange(reach - w, reach + w + 1)
     y = z[x]
     if not np.isfinite(y).all():
         return None, None
     box = ((x >= lo) & (x <= hi)).astype(float)
-    pad = int(round(0.5 / geo.dx))
     at = np.arange(max(lo - pad, x[0] + 2), min(hi + pad, x[-1] - 2) + 1)
     cols = np.vstack((box, (x[None, :] >= at[:, None]).astype(float)))  # the box, then each step
     # least squares of y on [1, x, col] for every col at once: both projected off the line [1, x]
@@ -534,6 +534,55 @@ def _step_fit(z: np.ndarray, reach: int, lo: int, hi: int, geo: _Geometry) -> tu
     if rss[k] < STEP_RSS_RATIO * rss[0]:
         return int(at[k - 1]), float(heights[k])
     return None, None
+
+
+def _fit_widths(geo: _Geometry) -> tuple[int, int, int]:
+    """:func:`_step_fit`'s widths in grid points: the half-width at least, what is added to half the pulse's
+    extent, the margin of the step positions beyond the extent."""
+    return int(round(STEP_FIT_M / geo.dx)), int(round(2.0 / geo.dx)), int(round(0.5 / geo.dx))
+
+
+_Shape = tuple[float, float, int, int, int | None, float | None]
+
+
+def _shape_numpy(z: np.ndarray, reach: int, geo: _Geometry, stat: int, pulse: int) -> _Shape | None:
+    """A candidate's measurement on ``z`` (the profile at ``reach`` either side, NaN where not held): (the
+    signed statistic ``stat``, the pulse's extreme, first and last index in the deviation from the line
+    through the side windows of statistic ``pulse``, the step's index and height or None), or None when
+    too little profile is held. The numpy path; :func:`_shape` runs it compiled."""
+    r = _stat_at(z, geo, reach, stat)  # the signed residual, again
+    c, g, s = geo.pulses[pulse]
+    a = -(c // 2)
+    left = np.arange(reach + a - g - s, reach + a - g)
+    right = np.arange(reach + a + c + g, reach + a + c + g + s)
+    xs = np.concatenate((left, right))
+    zs = z[xs]
+    ok = np.isfinite(zs)
+    if ok.sum() < 4 or not np.isfinite(z[reach - geo.peak_half:reach + geo.peak_half]).all():
+        return None
+    slope, intercept = _line_fit(xs[ok], zs[ok])
+    dev = z - (slope * np.arange(z.size) + intercept)
+    smooth = np.convolve(np.where(np.isfinite(dev), dev, 0.0), np.ones(3) / 3.0, mode="same")
+    span = slice(reach + a - g, reach + a + c + g)  # the extreme inside the centre window and gaps
+    seg = smooth[span]
+    m = span.start + int(np.argmin(seg) if r < 0 else np.argmax(seg))
+    peak, lo, hi = _measure_pulse(smooth, m)
+    step_at, step_m = _step_fit(z, reach, lo, hi, geo)
+    return r, peak, lo, hi, step_at, step_m
+
+
+def _shape(z: np.ndarray, origin: int, reach: int, geo: _Geometry, stat: int, pulse: int) -> _Shape | None:
+    """:func:`_shape_numpy` of ``z[origin : origin + 2 reach + 1]`` (NaN outside ``z``), compiled
+    (``estimator._c_windows.event_shape``): the same quantities to rounding, the step fit in closed form
+    (docs/events.md). One call per candidate instead of some sixty numpy calls."""
+    out = np.empty(8)
+    fit_w, fit_extra, pad = _fit_widths(geo)
+    _c_windows.event_shape(z, z.size, origin, reach, geo.flat, geo.flat.size, stat, pulse, geo.peak_half, fit_w,
+                           fit_extra, pad, STEP_RSS_RATIO, out)
+    held, r, peak, lo, hi, step, step_at, step_m = out.tolist()
+    if not held:
+        return None
+    return r, peak, int(lo), int(hi), (int(step_at) if step else None), (step_m if step else None)
 
 
 # --------------------------------------------------------------------------- the detector
@@ -679,39 +728,28 @@ class EventDetector:
         win = np.nan_to_num(np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)[cand], nan=0.0)
         # the local maximum (ties: the first wins)
         peaks = cand[(np.argmax(win, axis=1) == h)]
-        for i in peaks.tolist():
-            col = r[:, i] * inv[i // bc]
-            col = np.where(np.isfinite(col), col, -1.0)
-            ev = self._event(g0 + i * STAT_STEP, int(np.argmax(col)), int(np.argmax(col[:-1])), float(s[i]), gps)
+        cols = r[:, peaks] * inv[peaks // bc].T
+        cols = np.where(np.isfinite(cols), cols, -1.0)
+        stats, pulses = np.argmax(cols, axis=0).tolist(), np.argmax(cols[:-1], axis=0).tolist()
+        for i, stat, pulse in zip(peaks.tolist(), stats, pulses, strict=True):
+            ev = self._event(g0 + i * STAT_STEP, stat, pulse, float(s[i]))
             if ev is not None:
                 out.append(ev)
+        out = _placed(out, gps)
         out.sort(key=lambda e: e.distance_m)
         return out
 
-    def _event(self, gi: int, stat: int, pulse: int, score: float, gps) -> RoadEvent | None:
-        """The event at grid index ``gi``: ``stat`` the best statistic, ``pulse`` the best pulse statistic."""
+    def _event(self, gi: int, stat: int, pulse: int, score: float) -> RoadEvent | None:
+        """The event at grid index ``gi``: ``stat`` the best statistic, ``pulse`` the best pulse statistic; its
+        GPS position is left to ``_placed``."""
         geo = self.geo
         reach = 2 * geo.ctx
-        z = self._raw(gi - reach, gi + reach + 1)
-        r = _stat_at(z, geo, reach, stat)  # the signed residual, again
-        step_best = stat == len(geo.pulses)
-        c, g, s = geo.pulses[pulse]
-        a = -(c // 2)
-        left = np.arange(reach + a - g - s, reach + a - g)
-        right = np.arange(reach + a + c + g, reach + a + c + g + s)
-        xs = np.concatenate((left, right))
-        zs = z[xs]
-        ok = np.isfinite(zs)
-        if ok.sum() < 4 or not np.isfinite(z[reach - geo.peak_half:reach + geo.peak_half]).all():
+        shape = _shape(self.z, gi - reach - self.start, reach, geo, stat, pulse) if _COMPILED else \
+            _shape_numpy(self._raw(gi - reach, gi + reach + 1), reach, geo, stat, pulse)
+        if shape is None:
             return None
-        slope, intercept = _line_fit(xs[ok], zs[ok])
-        dev = z - (slope * np.arange(z.size) + intercept)
-        smooth = np.convolve(np.where(np.isfinite(dev), dev, 0.0), np.ones(3) / 3.0, mode="same")
-        span = slice(reach + a - g, reach + a + c + g)  # the extreme inside the centre window and gaps
-        seg = smooth[span]
-        m = span.start + int(np.argmin(seg) if r < 0 else np.argmax(seg))
-        peak, lo, hi = _measure_pulse(smooth, m)
-        step_at, step_m = _step_fit(z, reach, lo, hi, geo)
+        r, peak, lo, hi, step_at, step_m = shape
+        step_best = stat == len(geo.pulses)
         speed = self._speed(gi)
         if step_at is not None and step_m is not None:  # a step explains the profile better than a pulse: a joint
             kind = "joint"
@@ -724,14 +762,7 @@ class EventDetector:
                                                   gi - reach + 0.5 * (lo + hi))
             length = length_pts * self.spacing_m
         tc = self._at(self.t, centre)
-        lat = lon = hdg = None
-        if gps is not None and gps.shape[1] and math.isfinite(tc):
-            lat, lon = float(np.interp(tc, gps[0], gps[1])), float(np.interp(tc, gps[0], gps[2]))
-            if np.all(np.isfinite(gps[3])):
-                rad = np.deg2rad(gps[3])
-                hdg = float(np.rad2deg(np.arctan2(np.interp(tc, gps[0], np.sin(rad)),
-                                                  np.interp(tc, gps[0], np.cos(rad)))) % 360.0)
-        return RoadEvent(kind, centre * self.spacing_m, tc, lat, lon, hdg, float(amp), float(length), speed, score)
+        return RoadEvent(kind, centre * self.spacing_m, tc, None, None, None, float(amp), float(length), speed, score)
 
     def _speed(self, gi: int) -> float:
         v = self._at(self.v, float(gi))
@@ -793,6 +824,26 @@ class EventDetector:
         kinds, rows = arrays["events.pending_kind"], np.asarray(arrays["events.pending"], dtype=float).reshape(-1, 9)
         self.pending = [RoadEvent(EVENT_KINDS[int(k)], row[0], row[1], _none(row[2]), _none(row[3]), _none(row[4]),
                                   row[5], row[6], row[7], row[8]) for k, row in zip(kinds, rows.tolist(), strict=True)]
+
+
+def _placed(events: list[RoadEvent], gps) -> list[RoadEvent]:
+    """``events`` with the GPS position and heading at their centre time, interpolated in ``gps`` (rows time s,
+    lat, lon, heading deg); the heading by its sine and cosine, so that 359 and 1 average to 0. One
+    interpolation per quantity for all the events of a call."""
+    if gps is None or not gps.shape[1] or not events:
+        return events
+    tc = np.array([e.center_time_s for e in events])
+    placed = np.isfinite(tc)
+    if not placed.any():
+        return events
+    lat, lon = np.interp(tc, gps[0], gps[1]).tolist(), np.interp(tc, gps[0], gps[2]).tolist()
+    hdg: list[float | None] = [None] * len(events)
+    if np.all(np.isfinite(gps[3])):
+        rad = np.deg2rad(gps[3])
+        hdg = (np.rad2deg(np.arctan2(np.interp(tc, gps[0], np.sin(rad)), np.interp(tc, gps[0], np.cos(rad))))
+               % 360.0).tolist()
+    return [replace(e, lat=lat[k], lon=lon[k], heading_deg=hdg[k]) if placed[k] else e
+            for k, e in enumerate(events)]
 
 
 def _nan(x: float | None) -> float:

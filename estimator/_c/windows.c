@@ -687,6 +687,244 @@ done:
     return ret;
 }
 
+/* A raw profile point for the candidate kernel: NaN outside the buffer (before the trip, beyond its end). */
+static inline double zat(const double *z, Py_ssize_t nz, Py_ssize_t i)
+{
+    return (i >= 0 && i < nz) ? z[i] : NAN;
+}
+
+/* event_shape(z, nz, origin, reach, geo, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad, rss_ratio, out)
+ * estimator.events' measurement of one candidate on the local profile zl[i] = z[origin + i],
+ * i = 0 .. 2 reach (NaN outside z), the candidate at i = reach:
+ * out[0] 1 when measured, 0 when too little profile is held (fewer than 4 finite side points of
+ *        the pulse statistic, or a NaN within +-peak_half);
+ * out[1] the signed statistic `stat` at reach (estimator.events._stats' values: NaN when its windows
+ *        hold a NaN);
+ * out[2..4] (extreme, first, last) of the pulse (_measure_pulse) in the deviation from the line fit
+ *        through the side windows of pulse statistic `pulse`, smoothed by a 3-point mean (np.convolve
+ *        "same"), the extreme sought over the centre window and gaps, its sign that of out[1];
+ * out[5..7] 1, the step's index, its height when a line plus a step at some point of [first - pad,
+ *        last + pad] fits zl over reach +- w better than rss_ratio x a line plus the pulse's box
+ *        (w = min(max(fit_w, (last - first) / 2 + fit_extra), reach - 1)), else 0, 0, 0.
+ * The step fit is _step_fit's least squares in closed form: the line basis [1, x] is orthogonal over
+ * a centred x, so a column's projection off it needs only its sum and its x-weighted sum, and a step's
+ * are suffix sums (O(w) for every step at once instead of a (steps x 2w) product). */
+static PyObject *event_shape(PyObject *self, PyObject *args)
+{
+    Py_buffer bz = {0}, bg = {0}, bo = {0};
+    Py_ssize_t nz, origin, reach, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad;
+    double rss_ratio;
+    if (!PyArg_ParseTuple(args, "y*nnny*nnnnnnndw*", &bz, &nz, &origin, &reach, &bg, &ngeo, &stat, &pulse,
+                          &peak_half, &fit_w, &fit_extra, &pad, &rss_ratio, &bo))
+        return NULL;
+    PyObject *ret = NULL;
+    double *zl = NULL, *cs = NULL, *sm = NULL;
+    Py_ssize_t npulse = (ngeo - 2) / 3, n = 2 * reach + 1;
+    if (ngeo < 5 || (ngeo - 2) % 3 != 0 || stat < 0 || stat > npulse || pulse < 0 || pulse >= npulse ||
+        reach < 2 || reach > 1000000 || peak_half < 0 || peak_half > reach || fit_w < 1 || fit_extra < 0 ||
+        pad < 0) {
+        PyErr_SetString(PyExc_ValueError, "event_shape: bad geometry (stat, pulse, reach, widths)");
+        goto done;
+    }
+    if (ra_check_len(&bz, nz, 8, "event_shape: z") || ra_check_len(&bg, ngeo, 8, "event_shape: geo") ||
+        ra_check_len(&bo, 8, 8, "event_shape: out"))
+        goto done;
+    const int64_t *geo = (const int64_t *)bg.buf;
+    long long lo_off = 0, hi_off = 0, sa = 0, ss = 1, sg = 0;
+    if (stat < npulse) {
+        long long c = geo[3 * stat], g = geo[3 * stat + 1];
+        sa = -(c / 2);
+        ss = geo[3 * stat + 2];
+        lo_off = sa - g - ss;
+        hi_off = sa + c + g + ss;
+    } else {
+        sg = geo[ngeo - 2];
+        ss = geo[ngeo - 1];
+        lo_off = -sg - 2 * ss;
+        hi_off = sg + 2 * ss;
+    }
+    long long pc = geo[3 * pulse], pg = geo[3 * pulse + 1], ps = geo[3 * pulse + 2], pa = -(pc / 2);
+    if (pc < 1 || pg < 0 || ps < 1 || reach + lo_off < 0 || reach + hi_off > n || reach + pa - pg - ps < 0 ||
+        reach + pa + pc + pg + ps > n) {
+        PyErr_SetString(PyExc_ValueError, "event_shape: the windows reach beyond the profile");
+        goto done;
+    }
+    zl = malloc(sizeof(double) * (size_t)n);
+    cs = malloc(sizeof(double) * (size_t)(n + 1));
+    sm = malloc(sizeof(double) * (size_t)n);
+    if (zl == NULL || cs == NULL || sm == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    const double *z = (const double *)bz.buf;
+    double *out = (double *)bo.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (int k = 0; k < 8; k++)
+        out[k] = 0.0;
+    /* the signed statistic: the running sum with NaN as 0 (as _stats), NaN when its windows hold one */
+    int nan_in_stat = 0;
+    double acc = 0.0;
+    cs[0] = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double v = zat(z, nz, origin + i);
+        zl[i] = v;
+        if (!isfinite(v)) {
+            if (i >= reach + lo_off && i < reach + hi_off)
+                nan_in_stat = 1;
+            v = 0.0;
+        }
+        acc = i == 0 ? v : acc + v;
+        cs[i + 1] = acc;
+    }
+    double r;
+    {
+        const double *b = cs + reach;
+        if (stat < npulse) {
+            long long c = geo[3 * stat], g = geo[3 * stat + 1], s = geo[3 * stat + 2], a = -(c / 2);
+            double side = (b[a - g] - b[a - g - s]) + (b[a + c + g + s] - b[a + c + g]);
+            r = (b[a + c] - b[a]) * (1.0 / (double)c) + side * (-0.5 / (double)s);
+        } else {
+            double k = (double)(2 * sg + ss) / (2.0 * (double)ss);
+            double near = (b[sg + ss] - b[sg]) - (b[-sg] - b[-sg - ss]);
+            double far = (b[sg + 2 * ss] - b[sg + ss]) - (b[-sg - ss] - b[-sg - 2 * ss]);
+            r = near * ((1.0 + k) / (double)ss) - far * (k / (double)ss);
+        }
+        if (nan_in_stat)
+            r = NAN;
+    }
+    out[1] = r;
+    /* the line through the finite side points of the pulse statistic */
+    Py_ssize_t l0 = reach + pa - pg - ps, r0 = reach + pa + pc + pg;
+    double sx = 0.0, sy = 0.0;
+    int cnt = 0;
+    for (Py_ssize_t k = 0; k < 2 * ps; k++) {
+        Py_ssize_t i = k < ps ? l0 + k : r0 + (k - ps);
+        if (isfinite(zl[i])) {
+            sx += (double)i;
+            sy += zl[i];
+            cnt++;
+        }
+    }
+    int held = cnt >= 4;
+    for (Py_ssize_t i = reach - peak_half; held && i < reach + peak_half; i++)
+        if (!isfinite(zl[i]))
+            held = 0;
+    if (held) {
+        double xm = sx / cnt, ym = sy / cnt, sxy = 0.0, sxx = 0.0;
+        for (Py_ssize_t k = 0; k < 2 * ps; k++) {
+            Py_ssize_t i = k < ps ? l0 + k : r0 + (k - ps);
+            if (isfinite(zl[i])) {
+                double xd = (double)i - xm;
+                sxy += xd * (zl[i] - ym);
+                sxx += xd * xd;
+            }
+        }
+        double slope = sxy / sxx, intercept = ym - slope * xm, third = 1.0 / 3.0;
+        /* the deviation (NaN as 0), its 3-point mean with zeros beyond the ends */
+        double prev = 0.0, cur = zl[0] - (slope * 0.0 + intercept);
+        if (!isfinite(cur))
+            cur = 0.0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double next = 0.0;
+            if (i + 1 < n) {
+                next = zl[i + 1] - (slope * (double)(i + 1) + intercept);
+                if (!isfinite(next))
+                    next = 0.0;
+            }
+            sm[i] = prev * third + cur * third + next * third;
+            prev = cur;
+            cur = next;
+        }
+        Py_ssize_t s0 = reach + pa - pg, s1 = reach + pa + pc + pg, m = s0;
+        for (Py_ssize_t i = s0 + 1; i < s1; i++)
+            if (r < 0 ? sm[i] < sm[m] : sm[i] > sm[m])
+                m = i;
+        double peak = sm[m], level = 0.25 * fabs(peak), sgn = peak >= 0 ? 1.0 : -1.0;
+        Py_ssize_t lo = m, hi = m;
+        while (lo > 0 && sgn * sm[lo - 1] >= level)
+            lo--;
+        while (hi < n - 1 && sgn * sm[hi + 1] >= level)
+            hi++;
+        out[0] = 1.0;
+        out[2] = peak;
+        out[3] = (double)lo;
+        out[4] = (double)hi;
+        /* the step fit over reach +- w */
+        Py_ssize_t w = (hi - lo) / 2 + fit_extra;
+        if (w < fit_w)
+            w = fit_w;
+        if (w > reach - 1)
+            w = reach - 1;
+        Py_ssize_t x0 = reach - w, nn = 2 * w + 1;
+        int finite = 1;
+        for (Py_ssize_t i = x0; i < x0 + nn; i++)
+            if (!isfinite(zl[i]))
+                finite = 0;
+        Py_ssize_t a0 = lo - pad > x0 + 2 ? lo - pad : x0 + 2, a1 = hi + pad < x0 + nn - 3 ? hi + pad : x0 + nn - 3;
+        if (finite && a1 >= a0) {
+            /* y off the line: y - mean - beta xc with xc = (x - reach) / w (centred, so orthogonal to 1) */
+            double ysum = 0.0, xcy = 0.0, xcc = 0.0;
+            for (Py_ssize_t i = 0; i < nn; i++) {
+                double xc = (double)(i - w) / (double)w;
+                ysum += zl[x0 + i];
+                xcy += xc * zl[x0 + i];
+                xcc += xc * xc;
+            }
+            double ymean = ysum / (double)nn, beta = xcy / xcc, syy = 0.0;
+            for (Py_ssize_t i = 0; i < nn; i++) {
+                double xc = (double)(i - w) / (double)w;
+                sm[i] = zl[x0 + i] - ymean - beta * xc; /* sm reused: y_off */
+                syy += sm[i] * sm[i];
+            }
+            /* the box [lo, hi] */
+            double b1 = 0.0, bx = 0.0, by = 0.0;
+            for (Py_ssize_t i = 0; i < nn; i++) {
+                if (x0 + i >= lo && x0 + i <= hi) {
+                    b1 += 1.0;
+                    bx += (double)(i - w) / (double)w;
+                    by += sm[i];
+                }
+            }
+            double bcc = b1 - b1 * b1 / (double)nn - bx * bx / xcc;
+            if (bcc > 1e-12) {
+                double rss_box = syy - (by / bcc) * by;
+                /* every step at a in [a0, a1]: the suffix sums from a */
+                double t1 = 0.0, tx = 0.0, ty = 0.0, best = INFINITY, best_h = 0.0;
+                Py_ssize_t best_at = -1;
+                for (Py_ssize_t i = nn - 1; i >= a0 - x0; i--) {
+                    t1 += 1.0;
+                    tx += (double)(i - w) / (double)w;
+                    ty += sm[i];
+                    if (i > a1 - x0)
+                        continue;
+                    double cc = t1 - t1 * t1 / (double)nn - tx * tx / xcc;
+                    double h = cc > 1e-12 ? ty / cc : 0.0, rss = syy - h * ty;
+                    if (rss <= best) { /* walking down: "<=" keeps the first (lowest) index of a tie */
+                        best = rss;
+                        best_h = h;
+                        best_at = x0 + i;
+                    }
+                }
+                if (best_at >= 0 && best < rss_ratio * rss_box) {
+                    out[5] = 1.0;
+                    out[6] = (double)best_at;
+                    out[7] = best_h;
+                }
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_NewRef(Py_None);
+done:
+    free(zl);
+    free(cs);
+    free(sm);
+    PyBuffer_Release(&bz);
+    PyBuffer_Release(&bg);
+    PyBuffer_Release(&bo);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"resample_distance", resample_distance, METH_VARARGS,
      "resample_distance(v, m, has_last, last_t, last_v, s0, fs, x0, x) -> the last distance"},
@@ -701,6 +939,8 @@ static PyMethodDef methods[] = {
     {"event_stats", event_stats, METH_VARARGS, "event_stats(z, nz, first, count, step, geo, ngeo, cs, out)"},
     {"event_best", event_best, METH_VARARGS,
      "event_best(r, ns, ncol, bc, med, nmed, row0, kb, factor, floor, inv, best)"},
+    {"event_shape", event_shape, METH_VARARGS,
+     "event_shape(z, nz, origin, reach, geo, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad, rss_ratio, out)"},
     {NULL, NULL, 0, NULL},
 };
 

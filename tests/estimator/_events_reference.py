@@ -14,8 +14,10 @@ import numpy as np
 from estimator.events import (
     _MIN_GAIN,
     _TEMPLATE_POINTS,
+    STAT_STEP,
     STEP_FIT_M,
     STEP_RSS_RATIO,
+    THRESHOLD,
     EventDetector,
     RoadEvent,
     _ChainResponse,
@@ -109,7 +111,29 @@ def _step_fit(z: np.ndarray, reach: int, lo: int, hi: int, geo: _Geometry) -> tu
 
 
 class ReferenceDetector(EventDetector):
-    """The detector with the reference candidate evaluation."""
+    """The detector with the reference candidate evaluation (one candidate, and its GPS position, at a time)."""
+
+    def _decide(self, b0: int, b1: int, gps, final: bool) -> list[RoadEvent]:
+        geo, B = self.geo, self.geo.block
+        r, inv, s, g0 = self._scores(b0, b1)
+        bc = B // STAT_STEP
+        h = geo.peak_half // STAT_STEP
+        lo, hi = (b0 * B - g0) // STAT_STEP, (b1 * B - g0) // STAT_STEP
+        cand = np.flatnonzero(s[lo:hi] >= THRESHOLD) + lo
+        out: list[RoadEvent] = []
+        if not cand.size:
+            return out
+        padded = np.concatenate((np.zeros(h), s, np.zeros(h)))
+        win = np.nan_to_num(np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)[cand], nan=0.0)
+        peaks = cand[(np.argmax(win, axis=1) == h)]
+        for i in peaks.tolist():
+            col = r[:, i] * inv[i // bc]
+            col = np.where(np.isfinite(col), col, -1.0)
+            ev = self._event(g0 + i * STAT_STEP, int(np.argmax(col)), int(np.argmax(col[:-1])), float(s[i]), gps)
+            if ev is not None:
+                out.append(ev)
+        out.sort(key=lambda e: e.distance_m)
+        return out
 
     def _event(self, gi: int, stat: int, pulse: int, score: float, gps) -> RoadEvent | None:
         """The event at grid index ``gi``: ``stat`` the best statistic, ``pulse`` the best pulse statistic."""

@@ -199,7 +199,7 @@ def test_the_fast_candidate_evaluation_equals_the_reference(busy_drive, monkeypa
     assert {e.kind for e in ref} == set(EVENT_KINDS) and len(ref) >= 15
     assert [e.kind for e in fast] == [e.kind for e in ref]
     for a, b in zip(fast, ref, strict=True):
-        for k in ("distance_m", "amplitude_m", "length_m", "center_time_s", "score"):
+        for k in ("distance_m", "amplitude_m", "length_m", "center_time_s", "score", "lat", "lon", "heading_deg"):
             assert getattr(a, k) == pytest.approx(getattr(b, k), rel=1e-9, abs=0.0), k
 
 
@@ -295,3 +295,48 @@ def test_clearing_the_memos_keeps_the_road_gain_table_and_the_answers():
     resp.clear_memos()
     assert not resp._correction and not resp._pulse and not resp._gain
     assert resp._table() is table and resp.pulse_correction(12.0, 14.0) == before
+
+
+def test_the_compiled_candidate_measurement_equals_the_numpy_one():
+    """``_shape`` (C, the step fit in closed form) against ``_shape_numpy`` (a QR projection of every step
+    column): the same indices and the same values to rounding, on pulses, steps and plain roughness, with
+    the profile's ends (NaN) inside the reach and an infinity in it."""
+    from estimator import events as ev
+
+    rng = np.random.default_rng(11)
+    geo = ev._Geometry.of(0.05)
+    reach = 2 * geo.ctx
+    n = 2 * reach + 1
+    x = np.arange(n)
+    seen = {"held": 0, "steps": 0, "none": 0}
+    for t in range(400):
+        z = np.cumsum(rng.standard_normal(n)) * 2e-4 + rng.uniform(-1.0, 1.0)
+        length = int(rng.integers(4, 60))
+        if t % 3 == 0:
+            z[reach - length // 2:reach + length // 2 + 1] -= rng.uniform(0.01, 0.08)  # a pothole
+        elif t % 3 == 1:
+            z[x >= reach + int(rng.integers(-5, 6))] += rng.uniform(0.01, 0.03)  # a joint
+        buf = np.concatenate((np.full(50, np.nan), z, np.full(50, np.nan)))
+        origin = 50 + int(rng.integers(-reach, reach)) if t % 10 == 9 else 50  # the trip's ends within reach
+        if t % 25 == 24:
+            buf[50 + reach + int(rng.integers(-reach, reach))] = np.inf
+        local = np.array([buf[origin + i] if 0 <= origin + i < buf.size else np.nan for i in range(n)])
+        stat, pulse = int(rng.integers(0, geo.n_stats)), int(rng.integers(0, len(geo.pulses)))
+        want = ev._shape_numpy(local, reach, geo, stat, pulse)
+        got = ev._shape(buf, origin, reach, geo, stat, pulse)
+        if want is None:
+            assert got is None
+            seen["none"] += 1
+            continue
+        seen["held"] += 1
+        assert got is not None
+        r, peak, lo, hi, step_at, step_m = got
+        assert (lo, hi, step_at) == want[2:5]
+        assert r == pytest.approx(want[0], rel=1e-9, abs=1e-15) or (math.isnan(r) and math.isnan(want[0]))
+        assert peak == pytest.approx(want[1], rel=1e-9)
+        if step_at is not None:
+            seen["steps"] += 1
+            assert step_m == pytest.approx(want[5], rel=1e-7)
+        else:
+            assert want[5] is None
+    assert seen["held"] > 300 and seen["steps"] > 80 and seen["none"] > 5, seen
