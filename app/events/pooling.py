@@ -51,6 +51,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 
+import numpy as np
+
 #: Kinds of road event, in the order a tied vote is broken.
 EVENT_KINDS: tuple[str, ...] = ("pothole", "bump", "joint")
 #: Consecutive detections (sorted by offset) further apart than this belong to different events. [m]
@@ -157,8 +159,30 @@ def _vote(members: Sequence[Detection]) -> str:
     return max(known, key=lambda k: (round(votes[k], 9), -known.index(k)))
 
 
-def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver]) -> PooledEvent:
+class _Passes:
+    """The passes over a stretch, with their ranges as arrays: which of them hold an offset, in one comparison."""
+
+    __slots__ = ("passes", "start_m", "end_m")
+
+    def __init__(self, passes: Iterable[PassOver]):
+        self.passes = list(passes)
+        self.start_m = np.array([p.start_m for p in self.passes], dtype=float)
+        self.end_m = np.array([p.end_m for p in self.passes], dtype=float)
+
+    def holding(self, offset_m: float) -> list[PassOver]:
+        """The passes whose range holds ``offset_m`` (``start_m <= offset_m <= end_m``), in their order."""
+        hit = np.flatnonzero((self.start_m <= offset_m) & (offset_m <= self.end_m))
+        return [self.passes[k] for k in hit.tolist()]
+
+
+def over_stretch(passes: Iterable[PassOver]) -> _Passes:
+    """The passes, indexed once for many :func:`pool_cluster` calls on one stretch."""
+    return _Passes(passes)
+
+
+def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver] | _Passes) -> PooledEvent:
     """One event from one cluster's detections and the passes over the stretch."""
+    over_stretch = passes if isinstance(passes, _Passes) else _Passes(passes)
     by_pass: dict[str, list[Detection]] = defaultdict(list)
     for d in members:
         by_pass[d.pass_id].append(d)
@@ -172,8 +196,8 @@ def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver]) -> Po
     # the passes over its position since it was first detected, with the time of each; a detecting pass counts
     # (at its first detection's time) even where its covered range was not stored
     over: dict[str, datetime] = {pid: min(d.time for d in ds) for pid, ds in by_pass.items()}
-    for p in passes:
-        if p.start_m <= offset <= p.end_m and p.time >= first_seen and p.pass_id not in by_pass:
+    for p in over_stretch.holding(offset):
+        if p.time >= first_seen and p.pass_id not in by_pass:
             t = over.get(p.pass_id)
             over[p.pass_id] = p.time if t is None else min(t, p.time)
     recent = sorted(over.items(), key=lambda kv: (kv[1], kv[0]))[-RECENT_PASSES:]
@@ -194,6 +218,6 @@ def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver]) -> Po
 
 def pool_events(detections: Iterable[Detection], passes: Iterable[PassOver], gap_m: float = GAP_M) -> list[PooledEvent]:
     """The events of one segment and direction, in offset order (ties by id)."""
-    spans = list(passes)
+    spans = _Passes(passes)
     events = [pool_cluster(c, spans) for c in clusters(detections, gap_m)]
     return sorted(events, key=lambda e: (e.offset_m, e.event_id))

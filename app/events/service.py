@@ -13,7 +13,10 @@ border (GPS noise of a few metres) into two events; so an atom key ``K`` = (cell
 detections of ``c`` *and its ring-1 cells* whose heading lies within ``NEAR_BUCKET_DEG`` of the bucket's centre,
 projected on one axis (origin the centre of ``c``, direction the circular mean of those detections' headings),
 with :func:`app.events.pooling.pool_events`, and keeps the events whose pooled position and heading have the key
-``K`` (the owner). Each event is owned by exactly one key. A batch pools again the keys of ring 1 around every
+``K`` (the owner). Each event is owned by exactly one key. (A cluster whose members' box, in the key's frame,
+lies further from the cell's centre than its vertices is not pooled for that key: its pooled point, medians of
+its members, lies in that box and so outside the cell; ``tests/service/test_event_store.py`` holds the events
+equal to pooling every cluster.) A batch pools again the keys of ring 1 around every
 cell it stored a detection or a pass span in (every key whose input changed), and replaces their events: the
 stored events are a function of the stored detections and spans, whatever the order of the batches.
 
@@ -25,6 +28,7 @@ axis, holds it. (A trip that drives the same stretch twice in one direction is o
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import statistics
@@ -35,19 +39,23 @@ from datetime import datetime
 from typing import Any, Protocol
 
 import h3
+import numpy as np
 from sqlalchemy import bindparam, delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.events.models import EventDetection, EventPassSpan, RoadEvent
-from app.events.pooling import Detection, PassOver, PooledEvent, pool_events
+from app.events.pooling import Detection, PassOver, PooledEvent, clusters, over_stretch, pool_cluster
 from app.segments.key import BUCKET_WIDTH_DEG, BUCKETS, bucket_centre_deg, segment_key
-from app.segments.layout import EARTH_RADIUS_M, heading_diff_deg
+from app.segments.layout import EARTH_RADIUS_M
 
 #: Detections and spans whose heading lies within this of a bucket's centre are pooled for it: the bucket's
 #: half width plus the heading noise of a pass (a bucket's own detections always; the opposite direction never,
 #: at least 150 deg away). [deg]
 NEAR_BUCKET_DEG = BUCKET_WIDTH_DEG / 2.0 + 22.5
 _IN_CHUNK = 500
+#: Beyond its vertices' distance from its centre, plus this, a point is not in a cell whatever the projection:
+#: a pooled event is placed on a flat earth and found in H3's cells, which differ from it by far less. [m]
+CELL_SLACK_M = 5.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -227,33 +235,108 @@ class OwnedEvent:
     pooled: PooledEvent
 
 
+@dataclass(frozen=True)
+class _Columns:
+    """Rows of detections or pass spans with their coordinates as arrays, for the projections of many frames:
+    ``lat``/``lon`` the detection's point or the span's start, ``lat1``/``lon1`` the span's end (a detection's
+    point again)."""
+
+    rows: Sequence[Any]
+    heading: np.ndarray
+    lat: np.ndarray
+    lon: np.ndarray
+    lat1: np.ndarray
+    lon1: np.ndarray
+
+    @classmethod
+    def of_detections(cls, rows: Sequence[Any]) -> _Columns:
+        a = np.array([(r.heading_deg, r.lat, r.lon) for r in rows], dtype=float).reshape(-1, 3).T
+        return cls(rows, a[0], a[1], a[2], a[1], a[2])
+
+    @classmethod
+    def of_spans(cls, rows: Sequence[Any]) -> _Columns:
+        a = np.array([(r.heading_deg, r.start_lat, r.start_lon, r.end_lat, r.end_lon) for r in rows],
+                     dtype=float).reshape(-1, 5).T
+        return cls(rows, a[0], a[1], a[2], a[3], a[4])
+
+    def near(self, idx: np.ndarray, centre_deg: float) -> np.ndarray:
+        """The indices of ``idx`` whose heading lies within ``NEAR_BUCKET_DEG`` of ``centre_deg``
+        (``heading_diff_deg``, elementwise)."""
+        h = self.heading[idx]
+        out: np.ndarray = idx[np.abs((h - centre_deg + 180.0) % 360.0 - 180.0) <= NEAR_BUCKET_DEG]
+        return out
+
+
+@functools.lru_cache(maxsize=4096)
+def _cell_radius_m(cell: str) -> float:
+    """The largest distance from ``cell``'s centre to its boundary's vertices [m] (flat earth, as the frames)."""
+    lat0, lon0 = h3.cell_to_latlng(cell)
+    b = np.array(h3.cell_to_boundary(cell), dtype=float)
+    u, v = _along_across(lat0, lon0, 0.0, b[:, 0], b[:, 1])
+    return float(np.hypot(u, v).max())
+
+
+def _box_distance_m(along_m: Sequence[float] | np.ndarray, across_m: Sequence[float] | np.ndarray) -> float:
+    """The distance from the frame's origin to the box of the points (along, across) [m] (0 inside it)."""
+    if isinstance(along_m, np.ndarray) and isinstance(across_m, np.ndarray):
+        u0, u1, v0, v1 = float(along_m.min()), float(along_m.max()), float(across_m.min()), float(across_m.max())
+    else:
+        u0, u1, v0, v1 = min(along_m), max(along_m), min(across_m), max(across_m)
+    return math.hypot(max(u0, -u1, 0.0), max(v0, -v1, 0.0))
+
+
+def _along_across(lat0: float, lon0: float, heading_deg: float, lat: np.ndarray,
+                  lon: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`along_across_m` of many points: the same operations in the same order, so the same numbers."""
+    north = np.radians(lat - lat0) * EARTH_RADIUS_M
+    east = np.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    rad = math.radians(heading_deg)
+    return east * math.sin(rad) + north * math.cos(rad), east * math.cos(rad) - north * math.sin(rad)
+
+
 def pool_key(cell: str, bucket: int, detections: Sequence[Any], spans: Sequence[Any],
              h3_resolution: int) -> list[OwnedEvent]:
     """The events atom key (``cell``, ``bucket``) owns, from the detections and spans of its ring 1 (rows)."""
+    d, p = _Columns.of_detections(detections), _Columns.of_spans(spans)
+    return _pool_key(cell, bucket, d, np.arange(len(detections)), p, np.arange(len(spans)), h3_resolution)
+
+
+def _pool_key(cell: str, bucket: int, d: _Columns, d_idx: np.ndarray, p: _Columns, p_idx: np.ndarray,
+              h3_resolution: int) -> list[OwnedEvent]:
+    """:func:`pool_key` on the rows ``d_idx`` of ``d`` and ``p_idx`` of ``p``."""
     centre = bucket_centre_deg(cell, bucket)
-    key = segment_key(cell, centre)
-    near = [d for d in detections if heading_diff_deg(d.heading_deg, centre) <= NEAR_BUCKET_DEG]
-    if not near:
+    near = d.near(d_idx, centre)
+    if not near.size:
         return []
-    axis = circular_mean_deg(sorted(d.heading_deg for d in near))
+    key = segment_key(cell, centre)
+    rows = [d.rows[i] for i in near.tolist()]
+    axis = circular_mean_deg(sorted(r.heading_deg for r in rows))
     lat0, lon0 = h3.cell_to_latlng(cell)
-    dets: list[Detection] = []
+    along, across_m = _along_across(lat0, lon0, axis, d.lat[near], d.lon[near])
+    reach_m = _cell_radius_m(cell) + CELL_SLACK_M
+    if _box_distance_m(along, across_m) > reach_m:  # no cluster's box (below) can reach the cell either
+        return []
     across: dict[str, float] = {}
     by_id: dict[str, Any] = {}
-    for d in near:
-        u, across[d.detection_id] = along_across_m(lat0, lon0, axis, d.lat, d.lon)
-        by_id[d.detection_id] = d
-        dets.append(Detection(detection_id=d.detection_id, offset_m=u, time=d.detected_at, pass_id=d.pass_id,
-                              vehicle_id=d.vehicle_id, kind=d.kind, amplitude_m=d.amplitude_m, length_m=d.length_m))
-    passes = []
-    for s in spans:
-        if heading_diff_deg(s.heading_deg, centre) > NEAR_BUCKET_DEG:
-            continue
-        a, _ = along_across_m(lat0, lon0, axis, s.start_lat, s.start_lon)
-        b, _ = along_across_m(lat0, lon0, axis, s.end_lat, s.end_lon)
-        passes.append(PassOver(pass_id=s.pass_id, time=s.passed_at, start_m=min(a, b), end_m=max(a, b)))
+    dets: list[Detection] = []
+    for r, u, v in zip(rows, along.tolist(), across_m.tolist(), strict=True):
+        across[r.detection_id] = v
+        by_id[r.detection_id] = r
+        dets.append(Detection(detection_id=r.detection_id, offset_m=u, time=r.detected_at, pass_id=r.pass_id,
+                              vehicle_id=r.vehicle_id, kind=r.kind, amplitude_m=r.amplitude_m, length_m=r.length_m))
+    sp = p.near(p_idx, centre)
+    a, _ = _along_across(lat0, lon0, axis, p.lat[sp], p.lon[sp])
+    b, _ = _along_across(lat0, lon0, axis, p.lat1[sp], p.lon1[sp])
+    passes = [PassOver(pass_id=p.rows[i].pass_id, time=p.rows[i].passed_at, start_m=lo, end_m=hi)
+              for i, lo, hi in zip(sp.tolist(), np.minimum(a, b).tolist(), np.maximum(a, b).tolist(), strict=True)]
+    over = over_stretch(passes)
     out = []
-    for ev in pool_events(dets, passes):
+    for members in clusters(dets):
+        # the pooled point (medians) lies in the box of its members': a box that cannot reach the cell makes an
+        # event the key does not own, so it is not pooled here
+        if _box_distance_m([m.offset_m for m in members], [across[m.detection_id] for m in members]) > reach_m:
+            continue
+        ev = pool_cluster(members, over)
         mid = statistics.median(across[i] for i in ev.detection_ids)
         lat, lon = offset_point(lat0, lon0, axis, ev.offset_m)
         lat, lon = offset_point(lat, lon, (axis + 90.0) % 360.0, mid)
@@ -268,21 +351,23 @@ def repool(session: Session, cells: set[str], h3_resolution: int) -> int:
     """Pool again every atom key of ring 1 around ``cells`` and replace their events; returns how many are written."""
     homes = sorted({c for cell in cells for c in h3.grid_disk(cell, 1)})
     ring = sorted({c for home in homes for c in h3.grid_disk(home, 1)})
-    dets_by_cell: dict[str, list[Any]] = defaultdict(list)
-    spans_by_cell: dict[str, list[Any]] = defaultdict(list)
-    for r in _rows_in_cells(session, _D, ring):
-        dets_by_cell[r.cell].append(r)
-    for r in _rows_in_cells(session, _P, ring):
-        spans_by_cell[r.cell].append(r)
+    d_rows, p_rows = _rows_in_cells(session, _D, ring), _rows_in_cells(session, _P, ring)
+    d_of_cell: dict[str, list[int]] = defaultdict(list)
+    p_of_cell: dict[str, list[int]] = defaultdict(list)
+    for i, r in enumerate(d_rows):
+        d_of_cell[r.cell].append(i)
+    for i, r in enumerate(p_rows):
+        p_of_cell[r.cell].append(i)
+    d, p = _Columns.of_detections(d_rows), _Columns.of_spans(p_rows)
     keys: list[str] = []
     owned: dict[str, OwnedEvent] = {}
     for home in homes:
         disk = sorted(h3.grid_disk(home, 1))
-        dets = [d for c in disk for d in dets_by_cell.get(c, ())]
-        spans = [s for c in disk for s in spans_by_cell.get(c, ())]
+        d_idx = np.array([i for c in disk for i in d_of_cell.get(c, ())], dtype=np.intp)
+        p_idx = np.array([i for c in disk for i in p_of_cell.get(c, ())], dtype=np.intp)
         for b in range(BUCKETS):
             keys.append(segment_key(home, bucket_centre_deg(home, b)))
-            for ev in pool_key(home, b, dets, spans, h3_resolution) if dets else ():
+            for ev in _pool_key(home, b, d, d_idx, p, p_idx, h3_resolution) if d_idx.size else ():
                 owned.setdefault(ev.pooled.event_id, ev)  # (one owner; a tie of two frames: the first key)
     for i in range(0, len(keys), _IN_CHUNK):
         session.execute(delete(_E).where(_E.c.atom_id.in_(keys[i:i + _IN_CHUNK])))

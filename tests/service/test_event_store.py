@@ -198,3 +198,51 @@ def test_events_written_batch_by_batch_are_those_of_one_pooling_of_everything(tm
     engine.dispose()
     assert sorted(r[4] for r in incremental[0]) == ["active", "active", "gone"]  # (status) the first: repaired
     assert incremental == afresh
+
+
+def test_an_atom_keys_events_equal_those_of_pooling_every_cluster(tmp_path):
+    """``pool_key`` projects its rows as arrays and skips the clusters whose box cannot reach its cell: the events
+    it keeps are those of the reference (every row projected alone, every cluster pooled), field for field, for
+    every key of the ring, on roads in both directions and across, with GPS noise, repaired features and short
+    passes among them."""
+    from types import SimpleNamespace
+
+    from app.events.service import pool_key
+    from app.segments.key import BUCKETS
+
+    from ._event_pooling_reference import reference_pool_key
+
+    rng = random.Random(11)
+    dets, spans = [], []
+    for road, heading in enumerate((90.0, 270.0, 30.0, 150.0)):
+        features = [rng.uniform(20.0, 380.0) for _ in range(8)]
+        for k in range(6):
+            t = T0 + timedelta(hours=10 * road + k)
+            start = rng.uniform(0.0, 150.0)
+            end = start + rng.uniform(150.0, 400.0)
+            a = offset_point(LAT0, LON0, heading, start)
+            b = offset_point(LAT0, LON0, heading, end)
+            spans.append(SimpleNamespace(pass_id=f"p{road}-{k}", passed_at=t, heading_deg=heading + rng.gauss(0, 5),
+                                         start_lat=a[0], start_lon=a[1], end_lat=b[0], end_lon=b[1]))
+            for j, s in enumerate(features):
+                if not start <= s <= end or (k >= 4 and j % 3 == 0) or rng.random() < 0.15:
+                    continue  # off the pass, repaired, or missed
+                lat, lon = offset_point(LAT0, LON0, heading, s + rng.gauss(0.0, 2.5))
+                lat, lon = offset_point(lat, lon, heading + 90.0, rng.gauss(0.0, 2.0))
+                dets.append(SimpleNamespace(
+                    detection_id=f"d{road}-{k}-{j}", pass_id=f"p{road}-{k}", vehicle_id=f"v{k % 3}",
+                    detected_at=t + timedelta(seconds=s / SPEED_MPS), heading_deg=(heading + rng.gauss(0, 4)) % 360,
+                    lat=lat, lon=lon, kind=("pothole", "bump", "joint")[j % 3],
+                    amplitude_m=rng.uniform(0.01, 0.08), length_m=rng.uniform(0.3, 2.0)))
+    cells = {h3.latlng_to_cell(d.lat, d.lon, RES) for d in dets}
+    homes = sorted({c for cell in cells for c in h3.grid_disk(cell, 1)})
+    n_owned = 0
+    for home in homes:
+        disk = set(h3.grid_disk(home, 1))
+        near_d = [d for d in dets if h3.latlng_to_cell(d.lat, d.lon, RES) in disk]
+        near_s = [s for s in spans if h3.latlng_to_cell(s.start_lat, s.start_lon, RES) in disk]
+        for b in range(BUCKETS):
+            want = reference_pool_key(home, b, near_d, near_s, RES)
+            assert pool_key(home, b, near_d, near_s, RES) == want, (home, b)
+            n_owned += len(want)
+    assert len(dets) > 100 and n_owned >= 25  # the comparison covered many events

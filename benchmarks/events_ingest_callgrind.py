@@ -1,0 +1,162 @@
+#!/usr/bin/env python
+"""The event stage's share of the worker's processing in instructions (valgrind callgrind): the service side.
+
+Run from the repository root::
+
+    .venv/bin/python benchmarks/events_ingest_callgrind.py              # 3 passes x 3 cars, 1 corner: ~10 min
+    .venv/bin/python benchmarks/events_ingest_callgrind.py --passes 2 --corners 4
+
+``bench_ingest.py`` times the worker with events on and off over HTTP and in process; on a shared
+machine those times swing by a factor of two between runs a minute apart, more than what is measured.
+Instruction counts do not. The input is ``bench_ingest.py``'s profile input (``simulate_fleet`` over the demo
+route with a pothole, bump or joint every 60-90 m, ``--passes`` per car, seed 7; ``make_trips``), simulated
+once outside valgrind, with a SQLite database in which the three car models are registered (their observers
+designed). Each valgrind process copies that database and:
+
+* ``none``: accepts every batch (``POST /v1/batches``' path after the body is read: decode, validate,
+  store), then processes a warm-up trip's first two batches per car with events off (the chains made,
+  lazy imports), nothing else;
+* ``on``: the same, then processes every batch (``app.batches.processing.process_batch``, one at a time
+  in trip order, as one worker thread does) with the default settings (events on);
+* ``off``: the same with ``Settings(events=False)`` (no detection, no pass spans, no event pooling).
+
+So ``on - none`` is the processing with events, ``off - none`` without, and ``(on - off) / (off - none)``
+what the event stage adds (issue 11: at most 10 %). ``none`` runs first and last, the smaller kept (as in
+``events_share_callgrind.py``). The detector's memos (``RoadChain.event_responses``) start empty: the
+first trips of each car size their events cold, the later ones reuse them, as in a fresh worker.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+             "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse
+import pickle
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/
+from _report import TARGET_EVENTS_EXTRA, verdict  # benchmarks/_report.py
+from events_share_callgrind import instructions  # benchmarks/events_share_callgrind.py
+
+
+def prepare(args, work: Path) -> None:
+    """The trips' bodies (pickled) and a database with the car models and vehicles registered."""
+    from bench_ingest import _fresh_db, make_trips, route_features
+
+    from roadahead_sim.fleet import simulate_fleet
+
+    features = route_features(no_features=args.no_features, seed=1)
+    fleet, _ = simulate_fleet(passes_per_car=args.passes, seed=7, features=features)
+    warm, _ = simulate_fleet(passes_per_car=1, seed=99, features=features)
+    trips = make_trips(fleet, tag="measured", corners=args.corners, encoding="plain", seed=3)
+    warm_trips = make_trips(warm, tag="warm", corners=args.corners, encoding="plain", seed=5)
+    url, db, vehicles = _fresh_db(work, "template")
+    db.dispose()
+    bodies = {"vehicles": vehicles,
+              "measured": [(tr.car, raw) for tr in trips for raw in tr.plain],
+              "warm": [(tr.car, raw) for tr in warm_trips for raw in tr.plain[:2]]}
+    (work / "bodies.pickle").write_bytes(pickle.dumps(bodies))
+    n = sum(len(tr.plain) for tr in trips)
+    print(f"input: {len(trips)} trips ({args.passes} passes x 3 cars), {n} batches of 10 s, {args.corners} "
+          f"corner(s), {len(features)} road features on the route")
+
+
+def run(mode: str, work: Path) -> None:
+    """What each valgrind process runs (``--run MODE``)."""
+    from bench_ingest import _accept_one
+    from sqlalchemy import func, select
+
+    from app.batches.models import Batch
+    from app.batches.processing import process_batch
+    from app.db import Database
+    from app.events.models import EventDetection
+    from app.settings import Settings
+
+    bodies = pickle.loads((work / "bodies.pickle").read_bytes())
+    db_path = work / f"run-{mode}-{os.getpid()}.db"
+    shutil.copyfile(work / "template.db", db_path)
+    url = f"sqlite:///{db_path}"
+    db = Database(url)
+    common = dict(database_url=url, admin_token=None, broker_url=None, worker_threads=1, chunk_wait_s=0.0,
+                  max_batch_age_days=36500)
+    try:
+        with db.session() as s:
+            for part in ("warm", "measured"):
+                for car, raw in bodies[part]:
+                    _accept_one(s, bodies["vehicles"][car], raw, False)
+            order = (Batch.vehicle_id, Batch.trip_id, Batch.seq)
+            warm_ids = list(s.scalars(select(Batch.batch_id).where(Batch.trip_id.like("warm-%")).order_by(*order)))
+            ids = list(s.scalars(select(Batch.batch_id).where(Batch.trip_id.like("measured-%")).order_by(*order)))
+        warm_settings = Settings(**common, events=False)
+        for bid in warm_ids:
+            process_batch(db=db, settings=warm_settings, batch_id=bid)
+        if mode != "none":
+            settings = Settings(**common, events=mode == "on")
+            statuses: dict[str, int] = {}
+            for bid in ids:
+                o = process_batch(db=db, settings=settings, batch_id=bid)
+                statuses[o.status] = statuses.get(o.status, 0) + 1
+            with db.session() as s:
+                n_det = s.scalar(select(func.count()).select_from(EventDetection))
+            print(f"{mode}: {len(ids)} batches {statuses}, {n_det} detections stored")
+    finally:
+        db.dispose()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--passes", type=int, default=3, help="passes per car (3 cars) (3)")
+    ap.add_argument("--corners", type=int, choices=(1, 4), default=1, help="corners per batch (1)")
+    ap.add_argument("--no-features", action="store_true", help="the route without potholes, bumps, joints")
+    ap.add_argument("--keep", action="store_true", help="keep the work directory")
+    ap.add_argument("--run", choices=("none", "on", "off"), help=argparse.SUPPRESS)  # internal: one valgrind process
+    ap.add_argument("--work", type=Path, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.run:
+        run(args.run, args.work)
+        return 0
+    if shutil.which("valgrind") is None:
+        raise SystemExit("valgrind is not installed (apt-get install valgrind)")
+    work = Path(tempfile.mkdtemp(prefix="events-ingest-callgrind-"))
+    try:
+        prepare(args, work)
+        counts: dict[str, int] = {}
+        for i, mode in enumerate(("none", "off", "on", "none")):
+            out = work / f"callgrind.{mode}.{i}.out"
+            cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
+                   str(Path(__file__).resolve()), "--run", mode, "--work", str(work)]
+            # a fixed hash seed: set and dict orders, and so the instructions, the same in every process
+            p = subprocess.run(cmd, cwd=str(ROOT), env=dict(os.environ, PYTHONHASHSEED="0"), capture_output=True,
+                               text=True)
+            if p.returncode != 0:
+                raise SystemExit(f"{mode}: valgrind failed ({p.returncode}): {p.stderr[-2000:]}")
+            n = instructions(out)
+            counts[mode] = min(n, counts.get(mode, n))
+            print(f"  {mode:4s}: {n:,} instructions (Ir). {p.stdout.strip()}")
+    finally:
+        if args.keep:
+            print(f"work directory kept: {work}")
+        else:
+            shutil.rmtree(work, ignore_errors=True)
+    with_ev, without = counts["on"] - counts["none"], counts["off"] - counts["none"]
+    if with_ev <= 0 or without <= 0:
+        raise SystemExit(f"inconsistent counts (none {counts['none']:,} >= on or off): not a measurement")
+    extra = (with_ev - without) / without
+    print(f"processing with events {with_ev:,} Ir, without {without:,} Ir; the event stage "
+          f"{with_ev - without:,} Ir = {(with_ev - without) / with_ev:.1%} of processing with events")
+    print(f"event stage adds <= {TARGET_EVENTS_EXTRA:.0%} (instructions, with / without - 1): {extra:+.1%}  "
+          f"{verdict(extra <= TARGET_EVENTS_EXTRA)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
