@@ -21,31 +21,23 @@ designed). Each valgrind process copies that database and:
 * ``off``: the same with ``Settings(events=False)`` (no detection, no pass spans, no event pooling).
 
 So ``on - none`` is the processing with events, ``off - none`` without, and ``(on - off) / (off - none)``
-what the event stage adds (issue 11: at most 10 %). ``none`` runs first and last, the smaller kept (as in
-``events_share_callgrind.py``). The detector's memos (``RoadChain.event_responses``) start empty: the
+what the event stage adds (issue 11: at most 10 %). ``none`` runs first and last, the smaller kept
+(``benchmarks/_callgrind.py``). The detector's memos (``RoadChain.event_responses``) start empty: the
 first trips of each car size their events cold, the later ones reuse them, as in a fresh worker.
 """
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-             "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ[_var] = "1"
-
-import argparse
-import pickle
-import shutil
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/
-from _report import TARGET_EVENTS_EXTRA, verdict  # benchmarks/_report.py
-from events_share_callgrind import instructions  # benchmarks/events_share_callgrind.py
+from _callgrind import measure, report_share  # noqa: I001 (first: one thread per library)
+
+import argparse  # noqa: E402
+import os  # noqa: E402
+import pickle  # noqa: E402
+import shutil  # noqa: E402
 
 
 def prepare(args, work: Path) -> None:
@@ -124,37 +116,9 @@ def main(argv=None) -> int:
     if args.run:
         run(args.run, args.work)
         return 0
-    if shutil.which("valgrind") is None:
-        raise SystemExit("valgrind is not installed (apt-get install valgrind)")
-    work = Path(tempfile.mkdtemp(prefix="events-ingest-callgrind-"))
-    try:
-        prepare(args, work)
-        counts: dict[str, int] = {}
-        for i, mode in enumerate(("none", "off", "on", "none")):
-            out = work / f"callgrind.{mode}.{i}.out"
-            cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
-                   str(Path(__file__).resolve()), "--run", mode, "--work", str(work)]
-            # a fixed hash seed: set and dict orders, and so the instructions, the same in every process
-            p = subprocess.run(cmd, cwd=str(ROOT), env=dict(os.environ, PYTHONHASHSEED="0"), capture_output=True,
-                               text=True)
-            if p.returncode != 0:
-                raise SystemExit(f"{mode}: valgrind failed ({p.returncode}): {p.stderr[-2000:]}")
-            n = instructions(out)
-            counts[mode] = min(n, counts.get(mode, n))
-            print(f"  {mode:4s}: {n:,} instructions (Ir). {p.stdout.strip()}")
-    finally:
-        if args.keep:
-            print(f"work directory kept: {work}")
-        else:
-            shutil.rmtree(work, ignore_errors=True)
-    with_ev, without = counts["on"] - counts["none"], counts["off"] - counts["none"]
-    if with_ev <= 0 or without <= 0:
-        raise SystemExit(f"inconsistent counts (none {counts['none']:,} >= on or off): not a measurement")
-    extra = (with_ev - without) / without
-    print(f"processing with events {with_ev:,} Ir, without {without:,} Ir; the event stage "
-          f"{with_ev - without:,} Ir = {(with_ev - without) / with_ev:.1%} of processing with events")
-    print(f"event stage adds <= {TARGET_EVENTS_EXTRA:.0%} (instructions, with / without - 1): {extra:+.1%}  "
-          f"{verdict(extra <= TARGET_EVENTS_EXTRA)}")
+    counts = measure(Path(__file__).resolve(), prefix="events-ingest-callgrind-", keep=args.keep,
+                     prepare=lambda work: prepare(args, work), extra_args=[])
+    report_share(counts, "processing")
     return 0
 
 

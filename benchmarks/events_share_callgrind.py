@@ -26,23 +26,13 @@ costs more than an add), but the two stages run the same kind of code (numpy and
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-             "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ[_var] = "1"
-
-import argparse
-import re
-import shutil
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/
-from _report import TARGET_EVENTS_EXTRA, verdict  # benchmarks/_report.py
+from _callgrind import measure, report_share  # noqa: I001 (first: one thread per library)
+
+import argparse  # noqa: E402
 
 
 def prepare(args, work: Path) -> None:
@@ -97,15 +87,6 @@ def run(mode: str, work: Path, rate: float, chunk_seconds: float, warm: bool = F
         print(f"{mode}: {len(res.windows)} windows, {len(res.events)} events")
 
 
-def instructions(out_file: Path) -> int:
-    """The total Ir of a callgrind output file (its ``summary:`` or ``totals:`` line)."""
-    text = out_file.read_text(errors="replace")
-    m = re.search(r"^(?:summary|totals):\s*(\d+)", text, flags=re.M)
-    if not m:
-        raise RuntimeError(f"no totals in {out_file}")
-    return int(m.group(1))
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--minutes", type=float, default=5.0, help="drive length [min] (5)")
@@ -123,38 +104,12 @@ def main(argv=None) -> int:
     if args.run:
         run(args.run, args.work, args.rate, args.chunk_seconds, warm=args.warm)
         return 0
-    if shutil.which("valgrind") is None:
-        raise SystemExit("valgrind is not installed (apt-get install valgrind)")
-    work = Path(tempfile.mkdtemp(prefix="events-callgrind-"))
-    try:
-        prepare(args, work)
-        counts = {}
-        env = dict(os.environ, ROADAHEAD_CACHE_DIR=str(work / "cache"))
-        # "none" measured first and again last, the smaller count kept: the first process under valgrind has
-        # been seen to count several times the instructions of the same process run later (7.7 G against
-        # 1.18 G on 2026-12-24, cause not found), which would make the chain's count negative
-        for i, mode in enumerate(("none", "off", "on", "none")):
-            out = work / f"callgrind.{mode}.{i}.out"
-            cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
-                   str(Path(__file__).resolve()), "--run", mode, "--work", str(work), "--rate", str(args.rate),
-                   "--chunk-seconds", str(args.chunk_seconds)] + (["--warm"] if args.warm else [])
-            p = subprocess.run(cmd, cwd=str(ROOT), env=env, capture_output=True, text=True)
-            if p.returncode != 0:
-                raise SystemExit(f"{mode}: valgrind failed ({p.returncode}): {p.stderr[-2000:]}")
-            n = instructions(out)
-            counts[mode] = min(n, counts.get(mode, n))
-            print(f"  {mode:4s}: {n:,} instructions (Ir). {p.stdout.strip()}")
-    finally:
-        if not args.keep:
-            shutil.rmtree(work, ignore_errors=True)
-    with_ev, without = counts["on"] - counts["none"], counts["off"] - counts["none"]
-    if with_ev <= 0 or without <= 0:  # the baseline process did more than the chain runs: no share to give
-        raise SystemExit(f"inconsistent counts (none {counts['none']:,} >= on or off): not a measurement")
-    extra = (with_ev - without) / without
-    print(f"whole chain with events {with_ev:,} Ir, without {without:,} Ir; the event stage "
-          f"{with_ev - without:,} Ir = {(with_ev - without) / with_ev:.1%} of the chain with events")
-    print(f"event stage adds <= {TARGET_EVENTS_EXTRA:.0%} (instructions, with / without - 1): {extra:+.1%}  "
-          f"{verdict(extra <= TARGET_EVENTS_EXTRA)}")
+    counts = measure(Path(__file__).resolve(), prefix="events-callgrind-", keep=args.keep,
+                     prepare=lambda work: prepare(args, work),
+                     extra_args=["--rate", str(args.rate), "--chunk-seconds", str(args.chunk_seconds)]
+                     + (["--warm"] if args.warm else []),
+                     extra_env=lambda work: {"ROADAHEAD_CACHE_DIR": str(work / "cache")})
+    report_share(counts, "whole chain")
     return 0
 
 
