@@ -643,7 +643,12 @@ class EventDetector:
 
     # -- internals -----------------------------------------------------------
     def _raw(self, lo: int, hi: int) -> np.ndarray:
-        """Profile at global indices [lo, hi), NaN where not held (before the trip, beyond its end)."""
+        """Profile at global indices [lo, hi), NaN where not held (before the trip, beyond its end); a read-only
+        view of the buffer when it holds all of it (no copy)."""
+        if lo >= self.start and hi <= self.end:
+            view = self.z[lo - self.start:hi - self.start]
+            view.flags.writeable = False
+            return view
         out = np.full(hi - lo, np.nan)
         a, b = max(lo, self.start), min(hi, self.end)
         if b > a:

@@ -667,15 +667,23 @@ static PyObject *event_best(PyObject *self, PyObject *args)
             double sc = n == 0 ? floor_ : factor * (n % 2 ? win[n / 2] : 0.5 * (win[n / 2 - 1] + win[n / 2]));
             inv[i * ns + j] = 1.0 / (sc >= floor_ ? sc : floor_);
         }
-        for (Py_ssize_t q = i * bc; q < (i + 1) * bc; q++) {
-            double b = NAN;
-            for (Py_ssize_t j = 0; j < ns; j++) {
-                double x = r[j * ncol + q] * inv[i * ns + j];
-                if (x > b || b != b)
-                    b = x == x ? x : b;
+        /* np.fmax over the statistics: the scores are >= 0 or NaN, so a running maximum from -1 that a NaN
+         * never wins (a compare and a select, which the compiler vectorises along q) is the same, with -1 left
+         * where every statistic is NaN */
+        double *bq = best + i * bc;
+        for (Py_ssize_t q = 0; q < bc; q++)
+            bq[q] = -1.0;
+        for (Py_ssize_t j = 0; j < ns; j++) {
+            const double *rj = r + j * ncol + i * bc;
+            double w = inv[i * ns + j];
+            for (Py_ssize_t q = 0; q < bc; q++) {
+                double x = rj[q] * w;
+                bq[q] = x > bq[q] ? x : bq[q];
             }
-            best[q] = b;
         }
+        for (Py_ssize_t q = 0; q < bc; q++)
+            if (bq[q] < 0.0)
+                bq[q] = NAN;
     }
     Py_END_ALLOW_THREADS
     ret = Py_NewRef(Py_None);

@@ -157,11 +157,22 @@ def test_compiled_statistics_equal_the_numpy_path(monkeypatch):
         det.finish()
         got[compiled] = [e.to_dict() for e in det.take()]
     assert len(got[True]) >= 2 and got[True] == got[False]  # equal to the last bit
+    # the scores themselves (event_best against np.fmax.reduce), NaN where every statistic is NaN included
+    det = ev.EventDetector(0.05)
+    det.feed(z[79_000:80_450], t[79_000:80_450], v[79_000:80_450])
+    scores = {}
+    for compiled in (True, False):
+        monkeypatch.setattr(ev, "_COMPILED", compiled)
+        scores[compiled] = det._scores(det.r_block0 + 1, det.next_stat_block - 1)
+    for a, b in zip(scores[True], scores[False], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.isnan(scores[True][2]).any() and (scores[True][2] > 0).any()
     geo = ev._Geometry.of(0.05)
-    monkeypatch.setattr(ev, "_COMPILED", True)
-    a = ev._stats(z[:5000], geo, geo.ctx, 3001, 2, absolute=True)
-    monkeypatch.setattr(ev, "_COMPILED", False)
-    np.testing.assert_array_equal(a, ev._stats(z[:5000], geo, geo.ctx, 3001, 2, absolute=True))
+    for step in (1, 2, 3):  # (the kernel reads the running sum by phase of the step)
+        monkeypatch.setattr(ev, "_COMPILED", True)
+        a = ev._stats(z[:5000], geo, geo.ctx, 3001, step, absolute=True)
+        monkeypatch.setattr(ev, "_COMPILED", False)
+        np.testing.assert_array_equal(a, ev._stats(z[:5000], geo, geo.ctx, 3001, step, absolute=True))
     with pytest.raises(ValueError, match="beyond the profile"):
         ev._c_windows.event_stats(z[:100], 100, 0, 50, 2, geo.flat, geo.flat.size, np.empty(101),
                                   np.empty((geo.n_stats, 25)))
