@@ -38,9 +38,9 @@ def event_stats(z: _In, nz: int, first: int, count: int, step: int, geo: _In, ng
                 /) -> None:
     """estimator.events' statistics (|r|) of a profile without NaN at every step-th point (cs: work, nz + 1)."""
 
-def event_best(r: _In, ns: int, ncol: int, bc: int, med: _In, nmed: int, row0: int, kb: int, factor: float,
-               floor: float, inv: _Out, best: _Out, /) -> None:
-    """estimator.events' local scales (inv: 1 / scale per block and statistic) and best score per point."""
+def event_best(r: _In, ns: int, rstride: int, col0: int, ncol: int, bc: int, med: _In, nmed: int, row0: int, kb: int,
+               factor: float, floor: float, inv: _Out, best: _Out, /) -> None:
+    """estimator.events' scores on columns [col0, col0 + ncol) of r (ns rows of rstride): inv (blocks, ns), best."""
 
 def event_shape(z: _In, nz: int, origin: int, reach: int, geo: _In, ngeo: int, stat: int, pulse: int, peak_half: int,
                 fit_w: int, fit_extra: int, pad: int, rss_ratio: float, out: _Out, /) -> None:

@@ -701,15 +701,19 @@ class EventDetector:
         B, ns = self.geo.block, self.geo.n_stats
         lo_b, hi_b = max(b0 - 1, self.r_block0), min(b1 + 1, self.next_stat_block)
         bc = B // STAT_STEP
-        r = np.ascontiguousarray(self.r[:, (lo_b - self.r_block0) * bc:(hi_b - self.r_block0) * bc])
+        c0, c1 = (lo_b - self.r_block0) * bc, (hi_b - self.r_block0) * bc
         floor = FLOOR_M / THRESHOLD
         if _COMPILED:
+            # (contiguous as the last feed's hstack made it, unless no statistic came since; the kernel reads
+            # the columns in place)
+            self.r = np.ascontiguousarray(self.r)
             med = np.ascontiguousarray(self.med)
             inv = np.empty((hi_b - lo_b, ns))
-            best = np.empty(r.shape[1])
-            _c_windows.event_best(r, ns, r.shape[1], bc, med, med.shape[0], lo_b - self.med_block0, K_BLOCKS,
-                                  MEAN_ABS_TO_SIGMA, floor, inv, best)
-            return r, inv, best, lo_b * B
+            best = np.empty(c1 - c0)
+            _c_windows.event_best(self.r, ns, self.r.shape[1], c0, c1 - c0, bc, med, med.shape[0],
+                                  lo_b - self.med_block0, K_BLOCKS, MEAN_ABS_TO_SIGMA, floor, inv, best)
+            return self.r[:, c0:c1], inv, best, lo_b * B
+        r = self.r[:, c0:c1]
         # scales: pad the block means with NaN rows so every block has +-K neighbours
         pad = np.full((K_BLOCKS, ns), np.nan)
         med = np.vstack((pad, self.med, pad))  # row j + K_BLOCKS: block med_block0 + j

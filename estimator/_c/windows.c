@@ -620,8 +620,9 @@ done:
     return ret;
 }
 
-/* event_best(r, ns, ncol, bc, med, nmed, row0, kb, factor, floor, inv, best)
- * estimator.events' scores: for block i (columns i bc .. (i + 1) bc of r, ns rows of |residual|) the
+/* event_best(r, ns, rstride, col0, ncol, bc, med, nmed, row0, kb, factor, floor, inv, best)
+ * estimator.events' scores on columns col0 .. col0 + ncol of r (ns rows of rstride |residuals|, read in
+ * place: the caller's columns need no copy): for block i (columns i bc .. (i + 1) bc of those) the
  * scale of statistic j is factor x the median of the finite med[m][j], m = row0 + i - kb ..
  * row0 + i + kb within [0, nmed) (med: nmed rows of ns block means); inv[i][j] = 1 / max(scale, floor),
  * 1 / floor without a finite value; best[q] = the largest r[j][q] inv[i][j] over j, NaN ignored (NaN
@@ -629,18 +630,20 @@ done:
 static PyObject *event_best(PyObject *self, PyObject *args)
 {
     Py_buffer br = {0}, bm = {0}, bi = {0}, bb = {0};
-    Py_ssize_t ns, ncol, bc, nmed, row0, kb;
+    Py_ssize_t ns, rstride, col0, ncol, bc, nmed, row0, kb;
     double factor, floor_;
-    if (!PyArg_ParseTuple(args, "y*nnny*nnnddw*w*", &br, &ns, &ncol, &bc, &bm, &nmed, &row0, &kb, &factor, &floor_,
-                          &bi, &bb))
+    if (!PyArg_ParseTuple(args, "y*nnnnny*nnnddw*w*", &br, &ns, &rstride, &col0, &ncol, &bc, &bm, &nmed, &row0, &kb,
+                          &factor, &floor_, &bi, &bb))
         return NULL;
     PyObject *ret = NULL;
     Py_ssize_t nb = bc > 0 ? ncol / bc : 0;
-    if (ns < 1 || ns > 16 || bc < 1 || ncol % bc != 0 || kb < 0 || kb > 32) {
-        PyErr_SetString(PyExc_ValueError, "event_best: 1 <= ns <= 16, bc >= 1 dividing ncol, 0 <= kb <= 32");
+    if (ns < 1 || ns > 16 || bc < 1 || ncol < 0 || ncol % bc != 0 || kb < 0 || kb > 32 || col0 < 0 ||
+        rstride < 0 || col0 > rstride - ncol) {
+        PyErr_SetString(PyExc_ValueError, "event_best: 1 <= ns <= 16, bc >= 1 dividing ncol, 0 <= kb <= 32, "
+                                          "0 <= col0 <= rstride - ncol");
         goto done;
     }
-    if (ra_check_len(&br, ra_size_mul(ns, ncol), 8, "event_best: r") ||
+    if (ra_check_len(&br, ra_size_mul(ns, rstride), 8, "event_best: r") ||
         ra_check_len(&bm, ra_size_mul(nmed, ns), 8, "event_best: med") ||
         ra_check_len(&bi, ra_size_mul(nb, ns), 8, "event_best: inv") || ra_check_len(&bb, ncol, 8, "event_best: best"))
         goto done;
@@ -674,7 +677,7 @@ static PyObject *event_best(PyObject *self, PyObject *args)
         for (Py_ssize_t q = 0; q < bc; q++)
             bq[q] = -1.0;
         for (Py_ssize_t j = 0; j < ns; j++) {
-            const double *rj = r + j * ncol + i * bc;
+            const double *rj = r + j * rstride + col0 + i * bc;
             double w = inv[i * ns + j];
             for (Py_ssize_t q = 0; q < bc; q++) {
                 double x = rj[q] * w;
@@ -946,7 +949,7 @@ static PyMethodDef methods[] = {
     {"whittle_fits", whittle_fits, METH_VARARGS, "whittle_fits(n, m, gd, nr, n0, w_lo, w_hi, w_fixed, out)"},
     {"event_stats", event_stats, METH_VARARGS, "event_stats(z, nz, first, count, step, geo, ngeo, cs, out)"},
     {"event_best", event_best, METH_VARARGS,
-     "event_best(r, ns, ncol, bc, med, nmed, row0, kb, factor, floor, inv, best)"},
+     "event_best(r, ns, rstride, col0, ncol, bc, med, nmed, row0, kb, factor, floor, inv, best)"},
     {"event_shape", event_shape, METH_VARARGS,
      "event_shape(z, nz, origin, reach, geo, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad, rss_ratio, out)"},
     {NULL, NULL, 0, NULL},

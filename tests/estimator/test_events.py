@@ -173,6 +173,9 @@ def test_compiled_statistics_equal_the_numpy_path(monkeypatch):
         a = ev._stats(z[:5000], geo, geo.ctx, 3001, step, absolute=True)
         monkeypatch.setattr(ev, "_COMPILED", False)
         np.testing.assert_array_equal(a, ev._stats(z[:5000], geo, geo.ctx, 3001, step, absolute=True))
+    with pytest.raises(ValueError, match="col0 <= rstride - ncol"):  # columns past the rows: refused, not read
+        ev._c_windows.event_best(np.zeros(10), 1, 10, 5, 10, 5, np.zeros(2), 2, 0, 1, 1.0, 1e-3, np.zeros(2),
+                                 np.zeros(10))
     with pytest.raises(ValueError, match="beyond the profile"):
         ev._c_windows.event_stats(z[:100], 100, 0, 50, 2, geo.flat, geo.flat.size, np.empty(101),
                                   np.empty((geo.n_stats, 25)))
