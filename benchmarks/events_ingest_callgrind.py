@@ -35,14 +35,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/
 from _callgrind import measure, report_share  # noqa: I001 (first: one thread per library)
 
 import argparse  # noqa: E402
+import itertools  # noqa: E402
 import os  # noqa: E402
 import pickle  # noqa: E402
 import shutil  # noqa: E402
+import uuid  # noqa: E402
+from unittest import mock  # noqa: E402
 
 
 def prepare(args, work: Path) -> None:
     """The trips' bodies (pickled) and a database with the car models and vehicles registered."""
-    from bench_ingest import _fresh_db, make_trips, route_features
+    from bench_ingest import make_trips, route_features
 
     from roadahead_sim.fleet import simulate_fleet
 
@@ -51,8 +54,7 @@ def prepare(args, work: Path) -> None:
     warm, _ = simulate_fleet(passes_per_car=1, seed=99, features=features)
     trips = make_trips(fleet, tag="measured", corners=args.corners, encoding="plain", seed=3)
     warm_trips = make_trips(warm, tag="warm", corners=args.corners, encoding="plain", seed=5)
-    url, db, vehicles = _fresh_db(work, "template")
-    db.dispose()
+    vehicles = _template_db(work / "template.db")
     bodies = {"vehicles": vehicles,
               "measured": [(tr.car, raw) for tr in trips for raw in tr.plain],
               "warm": [(tr.car, raw) for tr in warm_trips for raw in tr.plain[:2]]}
@@ -60,6 +62,33 @@ def prepare(args, work: Path) -> None:
     n = sum(len(tr.plain) for tr in trips)
     print(f"input: {len(trips)} trips ({args.passes} passes x 3 cars), {n} batches of 10 s, {args.corners} "
           f"corner(s), {len(features)} road features on the route")
+
+
+def _template_db(path: Path) -> dict[str, str]:
+    """A migrated SQLite file with the three car models registered (observers designed) and one vehicle each,
+    with fixed ids (and the models'): a vehicle id goes into every pass id and event id, so random ones would
+    change the instructions between invocations (sorts and sets of other strings)."""
+    from app import migrate
+    from app.db import Database
+    from app.vehicles.models import Vehicle
+    from app.vehicles.service import register_model
+    from roadahead_sim.fleet import car_models
+
+    url = f"sqlite:///{path}"
+    migrate.upgrade(url)
+    db = Database(url)
+    vehicles = {}
+    ids = itertools.count(1)
+    try:
+        with db.session() as s, mock.patch("uuid.uuid4", lambda: uuid.UUID(int=next(ids))):  # (the models' ids)
+            for car, body in car_models().items():
+                row = register_model(session=s, body=body)
+                s.add(Vehicle(id=f"veh-{car}", vehicle_model_id=row.id, label=car))
+                vehicles[car] = f"veh-{car}"
+            s.commit()
+    finally:
+        db.dispose()
+    return vehicles
 
 
 def run(mode: str, work: Path) -> None:
