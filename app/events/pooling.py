@@ -159,8 +159,9 @@ def _vote(members: Sequence[Detection]) -> str:
     return max(known, key=lambda k: (round(votes[k], 9), -known.index(k)))
 
 
-class _Passes:
-    """The passes over a stretch, with their ranges as arrays: which of them hold an offset, in one comparison."""
+class PassIndex:
+    """The passes over a stretch, with their ranges as arrays: which of them hold an offset, in one comparison
+    (made once for the many :func:`pool_cluster` calls on one stretch)."""
 
     __slots__ = ("passes", "start_m", "end_m")
 
@@ -175,14 +176,9 @@ class _Passes:
         return [self.passes[k] for k in hit.tolist()]
 
 
-def over_stretch(passes: Iterable[PassOver]) -> _Passes:
-    """The passes, indexed once for many :func:`pool_cluster` calls on one stretch."""
-    return _Passes(passes)
-
-
-def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver] | _Passes) -> PooledEvent:
+def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver] | PassIndex) -> PooledEvent:
     """One event from one cluster's detections and the passes over the stretch."""
-    over_stretch = passes if isinstance(passes, _Passes) else _Passes(passes)
+    index = passes if isinstance(passes, PassIndex) else PassIndex(passes)
     by_pass: dict[str, list[Detection]] = defaultdict(list)
     for d in members:
         by_pass[d.pass_id].append(d)
@@ -196,7 +192,7 @@ def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver] | _Pas
     # the passes over its position since it was first detected, with the time of each; a detecting pass counts
     # (at its first detection's time) even where its covered range was not stored
     over: dict[str, datetime] = {pid: min(d.time for d in ds) for pid, ds in by_pass.items()}
-    for p in over_stretch.holding(offset):
+    for p in index.holding(offset):
         if p.time >= first_seen and p.pass_id not in by_pass:
             t = over.get(p.pass_id)
             over[p.pass_id] = p.time if t is None else min(t, p.time)
@@ -218,6 +214,6 @@ def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver] | _Pas
 
 def pool_events(detections: Iterable[Detection], passes: Iterable[PassOver], gap_m: float = GAP_M) -> list[PooledEvent]:
     """The events of one segment and direction, in offset order (ties by id)."""
-    spans = _Passes(passes)
+    spans = PassIndex(passes)
     events = [pool_cluster(c, spans) for c in clusters(detections, gap_m)]
     return sorted(events, key=lambda e: (e.offset_m, e.event_id))

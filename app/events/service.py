@@ -44,9 +44,9 @@ from sqlalchemy import bindparam, delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.events.models import EventDetection, EventPassSpan, RoadEvent
-from app.events.pooling import Detection, PassOver, PooledEvent, clusters, over_stretch, pool_cluster
+from app.events.pooling import Detection, PassIndex, PassOver, PooledEvent, clusters, pool_cluster
 from app.segments.key import BUCKET_WIDTH_DEG, BUCKETS, bucket_centre_deg, segment_key
-from app.segments.layout import EARTH_RADIUS_M
+from app.segments.layout import EARTH_RADIUS_M, heading_diff_deg
 
 #: Detections and spans whose heading lies within this of a bucket's centre are pooled for it: the bucket's
 #: half width plus the heading noise of a pass (a bucket's own detections always; the opposite direction never,
@@ -260,10 +260,8 @@ class _Columns:
         return cls(rows, a[0], a[1], a[2], a[3], a[4])
 
     def near(self, idx: np.ndarray, centre_deg: float) -> np.ndarray:
-        """The indices of ``idx`` whose heading lies within ``NEAR_BUCKET_DEG`` of ``centre_deg``
-        (``heading_diff_deg``, elementwise)."""
-        h = self.heading[idx]
-        out: np.ndarray = idx[np.abs((h - centre_deg + 180.0) % 360.0 - 180.0) <= NEAR_BUCKET_DEG]
+        """The indices of ``idx`` whose heading lies within ``NEAR_BUCKET_DEG`` of ``centre_deg``."""
+        out: np.ndarray = idx[heading_diff_deg(self.heading[idx], centre_deg) <= NEAR_BUCKET_DEG]
         return out
 
 
@@ -329,7 +327,7 @@ def _pool_key(cell: str, bucket: int, d: _Columns, d_idx: np.ndarray, p: _Column
     b, _ = _along_across(lat0, lon0, axis, p.lat1[sp], p.lon1[sp])
     passes = [PassOver(pass_id=p.rows[i].pass_id, time=p.rows[i].passed_at, start_m=lo, end_m=hi)
               for i, lo, hi in zip(sp.tolist(), np.minimum(a, b).tolist(), np.maximum(a, b).tolist(), strict=True)]
-    over = over_stretch(passes)
+    over = PassIndex(passes)
     out = []
     for members in clusters(dets):
         # the pooled point (medians) lies in the box of its members': a box that cannot reach the cell makes an

@@ -125,7 +125,12 @@ def trips_overlap_little(a: bytes | None, b: bytes | None) -> bool:
     return 2.0 * shared <= min(na, nb)
 
 
-def heading_diff_deg(a: float, b: float) -> float:
+@overload
+def heading_diff_deg(a: float, b: float) -> float: ...
+@overload
+def heading_diff_deg(a: np.ndarray, b: float) -> np.ndarray: ...
+def heading_diff_deg(a: Any, b: float) -> Any:
+    """The angle between two headings, 0-180 deg (elementwise when ``a`` is an array)."""
     return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
