@@ -680,7 +680,7 @@ class EventDetector:
         keep_block = self.next_decide - 1
         drop_r = (keep_block - self.r_block0) * (B // STAT_STEP)
         if drop_r > 0:
-            self.r = self.r[:, drop_r:]
+            self.r = np.ascontiguousarray(self.r[:, drop_r:])  # (the few blocks kept: _scores reads it in place)
             self.r_block0 = keep_block
         drop_m = (self.next_decide - 1 - K_BLOCKS) - self.med_block0
         if drop_m > 0:
@@ -703,10 +703,7 @@ class EventDetector:
         bc = B // STAT_STEP
         c0, c1 = (lo_b - self.r_block0) * bc, (hi_b - self.r_block0) * bc
         floor = FLOOR_M / THRESHOLD
-        if _COMPILED:
-            # (contiguous as the last feed's hstack made it, unless no statistic came since; the kernel reads
-            # the columns in place)
-            self.r = np.ascontiguousarray(self.r)
+        if _COMPILED:  # (self.r is C-contiguous: the kernel reads its columns in place)
             med = np.ascontiguousarray(self.med)
             inv = np.empty((hi_b - lo_b, ns))
             best = np.empty(c1 - c0)
