@@ -578,7 +578,7 @@ def _shape(z: np.ndarray, origin: int, reach: int, geo: _Geometry, stat: int, pu
     out = np.empty(8)
     fit_w, fit_extra, pad = _fit_widths(geo)
     _c_windows.event_shape(z, z.size, origin, reach, geo.flat, geo.flat.size, stat, pulse, geo.peak_half, fit_w,
-                           fit_extra, pad, STEP_RSS_RATIO, out)
+                           fit_extra, pad, STEP_RSS_RATIO, EXTENT_LEVEL, out)
     held, r, peak, lo, hi, step, step_at, step_m = out.tolist()
     if not held:
         return None

@@ -528,6 +528,24 @@ done:
     return ret;
 }
 
+/* The statistics at one point, from the running sum b = cs + p (b[k] = sum of z below p + k): the pulse
+ * residual (centre mean minus the mean of the two side windows) and the step residual (right minus left
+ * less the outer windows' slope); event_stats and event_shape both read them here. */
+static inline double pulse_stat(const double *b, long long c, long long g, long long s)
+{
+    long long a = -(c / 2);
+    double side = (b[a - g] - b[a - g - s]) + (b[a + c + g + s] - b[a + c + g]);
+    return (b[a + c] - b[a]) * (1.0 / (double)c) + side * (-0.5 / (double)s);
+}
+
+static inline double step_stat(const double *b, long long sg, long long ss)
+{
+    double k = (double)(2 * sg + ss) / (2.0 * (double)ss);
+    double near = (b[sg + ss] - b[sg]) - (b[-sg] - b[-sg - ss]);
+    double far = (b[sg + 2 * ss] - b[sg + ss]) - (b[-sg - ss] - b[-sg - 2 * ss]);
+    return near * ((1.0 + k) / (double)ss) - far * (k / (double)ss);
+}
+
 /* event_stats(z, nz, first, count, step, geo, ngeo, cs, out)
  * estimator.events._stats for a profile without NaN, |r| stored: cs = the running sum of z (as
  * np.cumsum adds, cs[0] = 0), then at p = first, first + step, ... below first + count, per pulse
@@ -589,26 +607,15 @@ static PyObject *event_stats(PyObject *self, PyObject *args)
         cs[i + 1] = acc;
     }
     for (Py_ssize_t j = 0; j < npulse; j++) {
-        long long c = geo[3 * j], g = geo[3 * j + 1], s = geo[3 * j + 2], a = -(c / 2);
-        double wc = 1.0 / (double)c, ws = -0.5 / (double)s;
+        long long c = geo[3 * j], g = geo[3 * j + 1], s = geo[3 * j + 2];
         double *row = out + j * n_out;
-        for (Py_ssize_t q = 0; q < n_out; q++) {
-            const double *b = cs + first + q * step;
-            double side = (b[a - g] - b[a - g - s]) + (b[a + c + g + s] - b[a + c + g]);
-            double r = (b[a + c] - b[a]) * wc + side * ws;
-            row[q] = fabs(r);
-        }
+        for (Py_ssize_t q = 0; q < n_out; q++)
+            row[q] = fabs(pulse_stat(cs + first + q * step, c, g, s));
     }
     {
-        double k = (double)(2 * sg + ss) / (2.0 * (double)ss);
-        double w1 = (1.0 + k) / (double)ss, w2 = k / (double)ss;
         double *row = out + npulse * n_out;
-        for (Py_ssize_t q = 0; q < n_out; q++) {
-            const double *b = cs + first + q * step;
-            double near = (b[sg + ss] - b[sg]) - (b[-sg] - b[-sg - ss]);
-            double far = (b[sg + 2 * ss] - b[sg + ss]) - (b[-sg - ss] - b[-sg - 2 * ss]);
-            row[q] = fabs(near * w1 - far * w2);
-        }
+        for (Py_ssize_t q = 0; q < n_out; q++)
+            row[q] = fabs(step_stat(cs + first + q * step, sg, ss));
     }
     Py_END_ALLOW_THREADS
     ret = Py_NewRef(Py_None);
@@ -704,16 +711,18 @@ static inline double zat(const double *z, Py_ssize_t nz, Py_ssize_t i)
     return (i >= 0 && i < nz) ? z[i] : NAN;
 }
 
-/* event_shape(z, nz, origin, reach, geo, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad, rss_ratio, out)
+/* event_shape(z, nz, origin, reach, geo, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad, rss_ratio,
+ *             extent_level, out)
  * estimator.events' measurement of one candidate on the local profile zl[i] = z[origin + i],
  * i = 0 .. 2 reach (NaN outside z), the candidate at i = reach:
  * out[0] 1 when measured, 0 when too little profile is held (fewer than 4 finite side points of
  *        the pulse statistic, or a NaN within +-peak_half);
  * out[1] the signed statistic `stat` at reach (estimator.events._stats' values: NaN when its windows
  *        hold a NaN);
- * out[2..4] (extreme, first, last) of the pulse (_measure_pulse) in the deviation from the line fit
- *        through the side windows of pulse statistic `pulse`, smoothed by a 3-point mean (np.convolve
- *        "same"), the extreme sought over the centre window and gaps, its sign that of out[1];
+ * out[2..4] (extreme, first, last) of the pulse (_measure_pulse: its extent down to extent_level x the
+ *        extreme) in the deviation from the line fit through the side windows of pulse statistic `pulse`,
+ *        smoothed by a 3-point mean (np.convolve "same"), the extreme sought over the centre window and
+ *        gaps, its sign that of out[1];
  * out[5..7] 1, the step's index, its height when a line plus a step at some point of [first - pad,
  *        last + pad] fits zl over reach +- w better than rss_ratio x a line plus the pulse's box
  *        (w = min(max(fit_w, (last - first) / 2 + fit_extra), reach - 1)), else 0, 0, 0.
@@ -724,9 +733,9 @@ static PyObject *event_shape(PyObject *self, PyObject *args)
 {
     Py_buffer bz = {0}, bg = {0}, bo = {0};
     Py_ssize_t nz, origin, reach, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad;
-    double rss_ratio;
-    if (!PyArg_ParseTuple(args, "y*nnny*nnnnnnndw*", &bz, &nz, &origin, &reach, &bg, &ngeo, &stat, &pulse,
-                          &peak_half, &fit_w, &fit_extra, &pad, &rss_ratio, &bo))
+    double rss_ratio, extent_level;
+    if (!PyArg_ParseTuple(args, "y*nnny*nnnnnnnddw*", &bz, &nz, &origin, &reach, &bg, &ngeo, &stat, &pulse,
+                          &peak_half, &fit_w, &fit_extra, &pad, &rss_ratio, &extent_level, &bo))
         return NULL;
     PyObject *ret = NULL;
     double *zl = NULL, *cs = NULL, *sm = NULL;
@@ -787,22 +796,9 @@ static PyObject *event_shape(PyObject *self, PyObject *args)
         acc = i == 0 ? v : acc + v;
         cs[i + 1] = acc;
     }
-    double r;
-    {
-        const double *b = cs + reach;
-        if (stat < npulse) {
-            long long c = geo[3 * stat], g = geo[3 * stat + 1], s = geo[3 * stat + 2], a = -(c / 2);
-            double side = (b[a - g] - b[a - g - s]) + (b[a + c + g + s] - b[a + c + g]);
-            r = (b[a + c] - b[a]) * (1.0 / (double)c) + side * (-0.5 / (double)s);
-        } else {
-            double k = (double)(2 * sg + ss) / (2.0 * (double)ss);
-            double near = (b[sg + ss] - b[sg]) - (b[-sg] - b[-sg - ss]);
-            double far = (b[sg + 2 * ss] - b[sg + ss]) - (b[-sg - ss] - b[-sg - 2 * ss]);
-            r = near * ((1.0 + k) / (double)ss) - far * (k / (double)ss);
-        }
-        if (nan_in_stat)
-            r = NAN;
-    }
+    double r = nan_in_stat ? NAN
+               : stat < npulse ? pulse_stat(cs + reach, geo[3 * stat], geo[3 * stat + 1], geo[3 * stat + 2])
+                               : step_stat(cs + reach, sg, ss);
     out[1] = r;
     /* the line through the finite side points of the pulse statistic */
     Py_ssize_t l0 = reach + pa - pg - ps, r0 = reach + pa + pc + pg;
@@ -850,7 +846,7 @@ static PyObject *event_shape(PyObject *self, PyObject *args)
         for (Py_ssize_t i = s0 + 1; i < s1; i++)
             if (r < 0 ? sm[i] < sm[m] : sm[i] > sm[m])
                 m = i;
-        double peak = sm[m], level = 0.25 * fabs(peak), sgn = peak >= 0 ? 1.0 : -1.0;
+        double peak = sm[m], level = extent_level * fabs(peak), sgn = peak >= 0 ? 1.0 : -1.0;
         Py_ssize_t lo = m, hi = m;
         while (lo > 0 && sgn * sm[lo - 1] >= level)
             lo--;
@@ -951,7 +947,8 @@ static PyMethodDef methods[] = {
     {"event_best", event_best, METH_VARARGS,
      "event_best(r, ns, rstride, col0, ncol, bc, med, nmed, row0, kb, factor, floor, inv, best)"},
     {"event_shape", event_shape, METH_VARARGS,
-     "event_shape(z, nz, origin, reach, geo, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad, rss_ratio, out)"},
+     "event_shape(z, nz, origin, reach, geo, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad, rss_ratio, "
+     "extent_level, out)"},
     {NULL, NULL, 0, NULL},
 };
 
