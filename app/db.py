@@ -21,9 +21,13 @@ from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 
 if TYPE_CHECKING:
+    from ctypes import Array, c_longlong
+
     from sqlalchemy.engine.interfaces import DBAPIConnection
     from sqlalchemy.orm import ORMExecuteState, UOWTransaction
     from sqlalchemy.pool import ConnectionPoolEntry, PoolProxiedConnection
+
+    SharedCounters = Array[c_longlong]
 
 NAMING_CONVENTION = {
     "ix": "ix_%(column_0_label)s",
@@ -191,16 +195,22 @@ class Database:
 
     ``write_seq`` changes after every commit (of a session from this factory) that changed a row of
     ``WATCHED_TABLES``: readers holding a copy (the road-ahead read model) compare it to know they are behind.
+
+    ``shared_seqs``: counters in shared memory (a ``multiprocessing`` ``RawArray``), one a process, whose sum
+    ``write_seq`` includes; with ``shared_slot``, such commits also count on that one (each has one writer,
+    so no lock). The embedded worker's child processes count on the API process's array
+    (``app.worker.processes``), so its read model sees their commits as its own.
     """
 
     _loop_conn: PoolProxiedConnection | None  # (set on first use: loop_connection)
 
-    def __init__(self, url: str):
+    def __init__(self, url: str, *, shared_seqs: SharedCounters | None = None, shared_slot: int | None = None):
         self.url = normalize_url(url)
         self.engine = make_engine(url)
         self.sessionmaker = sessionmaker(self.engine, expire_on_commit=False)
         self._seq = itertools.count(1)
-        self.write_seq = 0
+        self._own_seq = 0
+        self.shared_seqs, self.shared_slot = shared_seqs, shared_slot
         self._storage_fault: tuple[str, float] | None = None  # (reason, time.monotonic()) of the newest one
         event.listen(self.sessionmaker, "after_flush", self._after_flush)
         event.listen(self.sessionmaker, "do_orm_execute", self._orm_execute)
@@ -221,9 +231,17 @@ class Database:
             if getattr(getattr(state.statement, "table", None), "name", None) in WATCHED_TABLES:
                 state.session.info["watched_write"] = True
 
+    @property
+    def write_seq(self) -> int:
+        """Changes after each commit here (or counted on ``shared_seqs``) that changed ``WATCHED_TABLES``."""
+        shared = self.shared_seqs
+        return self._own_seq if shared is None else self._own_seq + sum(shared)
+
     def _after_commit(self, session: Session) -> None:
         if session.info.pop("watched_write", False):
-            self.write_seq = next(self._seq)  # next() on a count is atomic: no bump is lost
+            self._own_seq = next(self._seq)  # next() on a count is atomic: no bump is lost
+            if self.shared_seqs is not None and self.shared_slot is not None:
+                self.shared_seqs[self.shared_slot] += 1
 
     @staticmethod
     def _after_rollback(session: Session) -> None:

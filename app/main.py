@@ -36,7 +36,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db = Database(settings.database_url)
         metrics = Metrics()
-        # the embedded worker threads' caches (trip processors, vehicle models, observer designs): this app's own
+        # the caches of the embedded worker's threads (trip processors, vehicle models, observer designs): this
+        # app's own (with the worker in child processes, each child has its own: app.worker.processes)
         processing = app.state.processing = ProcessingContext()
         dispatcher = (EmbeddedDispatcher(db, settings, metrics, context=processing) if settings.embedded
                       else CeleryDispatcher(settings, metrics))

@@ -1,8 +1,9 @@
 """What a process that works on batches keeps in memory between them: one :class:`ProcessingContext`.
 
 Its owner makes it and hands it to ``app.batches.processing.process_batch`` (``context=``): the app,
-for its embedded worker threads (``app.main``); the Celery worker, one per worker process
-(``app.worker.celery_app``); ``roadahead reprocess``, one per command. A caller that passes none
+for its embedded worker threads (``app.main``); each embedded worker child process
+(``app.worker.processes``) and each Celery worker process (``app.worker.celery_app``), one of its own;
+``roadahead reprocess``, one per command. A caller that passes none
 (tests, benchmarks, scripts) shares the process's default, :func:`default_context`.
 
 What each part keeps, how much, and what makes an entry go:

@@ -7,6 +7,7 @@ placeholder value is refused outright (the full-stack-fastapi-template rule).
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Literal
 
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -18,11 +19,14 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="ROADAHEAD_", extra="ignore")
 
     database_url: str = "sqlite:///./roadahead.db"
-    broker_url: str | None = None  # unset: the in-process worker; set: Celery on this broker
+    broker_url: str | None = None  # unset: the embedded worker; set: Celery on this broker
     admin_token: SecretStr | None = None
     max_body_bytes: int = Field(32 * 1024 * 1024, gt=0)  # also the cap on an inflated gzip body
     max_small_body_bytes: int = Field(1024 * 1024, gt=0)  # every body but a batch's (app/guard.py)
-    worker_threads: int = Field(2, ge=1, le=64)
+    worker_threads: int = Field(2, ge=1, le=64)  # batches worked on at once (embedded: that many threads/processes)
+    # embedded: each batch processed in a child process of the API's ("process", app/worker/processes.py), so the
+    # processing does not hold the API's GIL; "thread": in a thread of the API process (lighter: no child processes)
+    embedded_worker: Literal["process", "thread"] = "process"
     chunk_wait_s: float = Field(600.0, ge=0)  # how long a chunk waits for its missing predecessor
     sweep_interval_s: float = Field(5.0, gt=0)
     # a received batch is worked on this long after it arrives, so a backlog's chunks come as one run

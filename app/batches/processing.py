@@ -202,6 +202,9 @@ _RELEASE_TRIED = (update(_B).where(_B.c.batch_id == bindparam("b_id"), _B.c.clai
                   .values(status="queued", claim_token=None, claimed_at=None, claimed_by=None))
 _STUCK = select(_B.c.attempts, _B.c.claim_token, _B.c.claimed_by, _B.c.claimed_at).where(
     _B.c.batch_id == bindparam("b_id"), _B.c.status == "processing", _B.c.claimed_at < bindparam("b_stuck_before"))
+# the claims of a worker known to be dead (take_over_lost)
+_LOST = (select(_B.c.batch_id, _B.c.attempts, _B.c.claim_token, _B.c.claimed_by, _B.c.claimed_at)
+         .where(_B.c.status == "processing", _B.c.claimed_by == bindparam("b_by")).order_by(_B.c.batch_id))
 
 
 def _others_stmt(sqlite: bool) -> Select[Any, Any]:
@@ -220,9 +223,10 @@ def _others_stmt(sqlite: bool) -> Select[Any, Any]:
 _OTHERS = {True: _others_stmt(True), False: _others_stmt(False)}
 
 
-def worker_name(settings: Settings) -> str:
-    """Who claims: ``ROADAHEAD_WORKER_NAME``, else this host and process (a Celery prefork child's own pid)."""
-    return settings.worker_name or f"{socket.gethostname()}:{os.getpid()}"
+def worker_name(settings: Settings, pid: int | None = None) -> str:
+    """Who claims: ``ROADAHEAD_WORKER_NAME``, else this host and process ``pid`` (default this one: a Celery
+    prefork child's own pid; the embedded worker names a child it lost by its pid)."""
+    return settings.worker_name or f"{socket.gethostname()}:{os.getpid() if pid is None else pid}"
 
 
 def _claim(session: Session, batch_id: str, by: str) -> str | None:
@@ -246,11 +250,29 @@ def _take_over_stuck(db: Database, settings: Settings, batch_id: str) -> Outcome
                                  "b_stuck_before": now - timedelta(seconds=settings.stuck_after_s)}).first()
         if row is None:
             return None
-        message = f"worker {row.claimed_by or '?'} lost mid-batch (claimed at {row.claimed_at}, not finished)"
-        out = _failure_outcome(settings, attempts=row.attempts, cause="worker lost", message=message)
-        s.execute(_outcome_update(out, message, now).where(Batch.batch_id == batch_id,
-                                                            Batch.claim_token == row.claim_token))
+        out = _lost(s, settings, batch_id, row, now)
         s.commit()
+    return out
+
+
+def take_over_lost(db: Database, settings: Settings, worker: str) -> dict[str, Outcome]:
+    """Every claim of ``worker`` (a ``claimed_by``), a process known to be dead (the embedded worker's child,
+    ``app.worker.processes``), taken over at once as :func:`_take_over_stuck` takes over a claim held too
+    long; ``{batch_id: outcome}``. Conditional on each claim's token, as there."""
+    with db.session() as s:
+        now = utcnow()
+        rows = s.execute(_LOST, {"b_by": worker}).all()
+        outs = {row.batch_id: _lost(s, settings, row.batch_id, row, now) for row in rows}
+        s.commit()
+    return outs
+
+
+def _lost(s: Session, settings: Settings, batch_id: str, row: Any, now: datetime) -> Outcome:
+    """Record that the claim ``row`` of ``batch_id`` was lost with its worker (a transient failure)."""
+    message = f"worker {row.claimed_by or '?'} lost mid-batch (claimed at {row.claimed_at}, not finished)"
+    out = _failure_outcome(settings, attempts=row.attempts, cause="worker lost", message=message)
+    s.execute(_outcome_update(out, message, now).where(Batch.batch_id == batch_id,
+                                                        Batch.claim_token == row.claim_token))
     log.warning("batch %s: %s; %s", batch_id, message, out.detail)
     return out
 

@@ -100,11 +100,12 @@ def decode_batch_json(raw: bytes) -> Any:
         raise Problem(422, "the body is not valid JSON", errors=[{"path": "$", "message": str(exc)[:200]}]) from None
 
 
-def _dispatch_after_commit(request: Request, batch_id: str) -> None:
+def _dispatch_after_commit(request: Request, batch_id: str, key: str | None = None) -> None:
     """Publish "work on ``batch_id``" (only after the commit): a broker that fails it is logged and counted,
-    not the caller's error; the batch is stored and queued, and the sweep dispatches it later."""
+    not the caller's error; the batch is stored and queued, and the sweep dispatches it later.
+    ``key``: the batch's trip (``Dispatcher.dispatch``)."""
     try:
-        request.app.state.dispatcher.dispatch(batch_id)
+        request.app.state.dispatcher.dispatch(batch_id, key=key)
     except Exception as exc:  # DispatchFailed, or whatever a dispatcher raises: never a 500 here
         log.warning("batch %s stored, its dispatch failed (the sweep retries): %s", batch_id, exc)
         request.app.state.metrics.dispatch_failures.inc()
@@ -147,7 +148,7 @@ def _accept(request: Request, vehicle_id: str, raw: bytes) -> JSONResponse:
         batch, created = service.store_batch(session=session, vehicle_id=vehicle_id, raw=raw, parsed=parsed)
         if not created:
             return JSONResponse(service.batch_out(session=session, batch=batch), status_code=200)
-    _dispatch_after_commit(request, batch.batch_id)
+    _dispatch_after_commit(request, batch.batch_id, f"{batch.vehicle_id}/{batch.trip_id}")
     request.app.state.metrics.batches_received.inc()
     # the BatchAccepted body as it is (response_model documents it; returning the response skips FastAPI's
     # validation and encoding of the model, a fixed cost every post)

@@ -55,7 +55,7 @@ def serve(host: str = typer.Option("127.0.0.1", help="Address to listen on."),
           port: int = typer.Option(8000, help="Port."),
           migrate: bool = typer.Option(True, "--migrate/--no-migrate", help="Apply pending migrations first."),
           workers: int = typer.Option(1, help="uvicorn worker processes (scaled: with ROADAHEAD_BROKER_URL).")) -> None:
-    """Run the API (embedded worker threads unless ROADAHEAD_BROKER_URL is set)."""
+    """Run the API (with its embedded worker, child processes, unless ROADAHEAD_BROKER_URL is set)."""
     import uvicorn
 
     from app import migrate as mig
@@ -64,7 +64,7 @@ def serve(host: str = typer.Option("127.0.0.1", help="Address to listen on."),
     if migrate:
         mig.upgrade(settings.database_url)
     if workers > 1 and settings.embedded:
-        raise CliError("--workers > 1 needs ROADAHEAD_BROKER_URL (embedded workers live in one process)")
+        raise CliError("--workers > 1 needs ROADAHEAD_BROKER_URL (the embedded worker belongs to one API process)")
     typer.echo(f"roadahead: serving on http://{host}:{port} ({'embedded' if settings.embedded else 'celery'} worker)",
                err=True)
     uvicorn.run("app.main:create_app", factory=True, host=host, port=port, workers=workers, log_level="info")
@@ -76,7 +76,7 @@ def worker(concurrency: int = typer.Option(2, help="Worker processes."),
     """Run a Celery worker on ROADAHEAD_BROKER_URL (the scaled deployment)."""
     settings = _settings()
     if settings.embedded:
-        raise CliError("ROADAHEAD_BROKER_URL is not set: the embedded server runs its own worker threads")
+        raise CliError("ROADAHEAD_BROKER_URL is not set: the embedded server runs its own worker")
     from app.worker.celery_app import make_celery
 
     celery = make_celery(settings)

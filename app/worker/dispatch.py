@@ -30,10 +30,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 from sqlalchemy import Connection, or_, select, text
 
 from app.batches.models import Batch
-from app.batches.processing import process_batch
+from app.batches.processing import process_batch, take_over_lost
 from app.db import Database, utcnow
 from app.processing_context import ProcessingContext
 from app.settings import Settings
+from app.worker.processes import WorkerLost, WorkerProcesses
 
 if TYPE_CHECKING:
     from app.ops.metrics import Metrics
@@ -89,10 +90,12 @@ class _Later(threading.Thread):
 
 
 class EmbeddedDispatcher:
-    """Threads inside the API process (the embedded default).
+    """The embedded default: ``worker_threads`` threads of the API process, each working on one batch at a
+    time, in a child process of its own (``embedded_worker="process"``: ``app.worker.processes``) or in the
+    thread itself (``"thread"``).
 
-    ``context``: the caches its threads share between batches (``app.processing_context``; the app makes
-    one); None: ``process_batch``'s process-wide default.
+    ``context``: the caches the threads share between batches (``app.processing_context``; the app makes
+    one); None: ``process_batch``'s process-wide default. Each child process has its own.
     """
 
     kind = "embedded"
@@ -103,21 +106,30 @@ class EmbeddedDispatcher:
         self.context = context
         # without one, process_batch is called with (db, settings, batch_id) only: its default context
         self._process_kwargs: dict[str, Any] = {} if context is None else {"context": context}
+        self.processes = (WorkerProcesses(settings, settings.worker_threads, db)
+                          if settings.embedded_worker == "process" else None)
         self.clock = clock  # seconds, monotonic; the dispatch delay is measured on it
         self.pool = ThreadPoolExecutor(max_workers=settings.worker_threads, thread_name_prefix="roadahead-worker")
+        self._keys: dict[str, str] = {}  # batch id -> its trip, while in flight (the home child of the trip)
         self._inflight: set[str] = set()
         self._delayed: set[str] = set()  # dispatched with a delay, not submitted yet
         self._lock = threading.Lock()
         self._later: _Later | None = None
 
-    def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None:
-        """Work on ``batch_id`` after ``delay_s`` (default ``dispatch_delay_s``; see the module's docstring)."""
+    def dispatch(self, batch_id: str, *, delay_s: float | None = None, key: str | None = None) -> None:
+        """Work on ``batch_id`` after ``delay_s`` (default ``dispatch_delay_s``; see the module's docstring).
+
+        ``key``: the batch's trip (``vehicle/trip``), when the caller knows it: the trip's batches then go to
+        one child process.
+        """
         delay = self.settings.dispatch_delay_s if delay_s is None else delay_s
         later = None
         with self._lock:
             if batch_id in self._inflight:
                 return
             self._inflight.add(batch_id)
+            if key is not None:
+                self._keys[batch_id] = key
             if delay > 0:
                 self._delayed.add(batch_id)
                 if self._later is None:
@@ -137,25 +149,53 @@ class EmbeddedDispatcher:
         self.pool.submit(self._work, batch_id)
 
     def _work(self, batch_id: str) -> None:
+        key = self._keys.get(batch_id)
+        retries: dict[str, float] = {}
         try:
-            out = process_batch(db=self.db, settings=self.settings, batch_id=batch_id, **self._process_kwargs)
+            if self.processes is not None:
+                out = self.processes.run(batch_id, key)
+            else:
+                out = process_batch(db=self.db, settings=self.settings, batch_id=batch_id, **self._process_kwargs)
             if self.metrics is not None:
                 self.metrics.observe_outcome(out)
+        except WorkerLost as exc:
+            log.error("batch %s: %s", batch_id, exc)
+            out, retries = None, self._take_over(exc)
+            retries.setdefault(batch_id, 0.0)  # not claimed yet when the child died (or done): claimed now, if due
         except Exception:  # a worker thread never dies of one batch
             log.exception("batch %s: worker error", batch_id)
             out = None
         finally:
             with self._lock:
                 self._inflight.discard(batch_id)
+                self._keys.pop(batch_id, None)
                 # the run's other chunks, still waiting out their own delay: done, so not claimed again
                 for bid in (out.covered if out is not None else ()):
                     if bid in self._delayed:
                         self._delayed.discard(bid)
                         self._inflight.discard(bid)
         if out is not None and out.next_batch_id:
-            self.dispatch(out.next_batch_id)
+            self.dispatch(out.next_batch_id, key=key)  # the run's next chunk: the same trip
         if out is not None and out.status == "retry" and out.retry_in_s is not None:
-            self.dispatch(batch_id, delay_s=out.retry_in_s)  # the sweep would too, once due
+            retries[batch_id] = out.retry_in_s
+        for bid, delay in retries.items():
+            self.dispatch(bid, delay_s=delay)  # the sweep would too, once due
+
+    def _take_over(self, lost: WorkerLost) -> dict[str, float]:
+        """The dead child's claims queued again now, not after ``stuck_after_s``: ``{batch_id: retry delay}``."""
+        if lost.worker is None:  # not to be told from the other children's: the sweep takes them over later
+            log.warning("the lost child's claims are taken over after %.0f s", self.settings.stuck_after_s)
+            return {}
+        try:
+            outs = take_over_lost(self.db, self.settings, lost.worker)
+        except Exception:  # the sweep takes them over after stuck_after_s
+            log.exception("taking over the claims of %s failed", lost.worker)
+            return {}
+        if self.metrics is not None:
+            for out in outs.values():
+                self.metrics.observe_outcome(out)
+        return {bid: out.retry_in_s for bid, out in outs.items()
+                if out.status == "retry" and out.retry_in_s is not None}
 
     def alive(self) -> bool:
         return not self.pool._shutdown
@@ -167,6 +207,8 @@ class EmbeddedDispatcher:
         if self._later is not None:
             self._later.stop()
         self.pool.shutdown(wait=True, cancel_futures=True)
+        if self.processes is not None:
+            self.processes.close()
 
 
 class DispatchFailed(RuntimeError):
@@ -188,8 +230,10 @@ class CeleryDispatcher:
         self.settings, self.metrics = settings, metrics
         self.celery = make_celery(settings)
 
-    def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None:
+    def dispatch(self, batch_id: str, *, delay_s: float | None = None, key: str | None = None) -> None:
         """Publish the task, due ``delay_s`` from now (default ``dispatch_delay_s``: Celery's countdown).
+
+        ``key`` (the batch's trip) is not used: the broker hands tasks to whichever worker is free.
 
         Raises :class:`DispatchFailed` when the broker cannot be reached (after one quick retry: the
         batch is stored, and the sweep dispatches it later).

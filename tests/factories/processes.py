@@ -39,6 +39,20 @@ def service_env(**settings) -> dict:
     return dict(child_env(**settings), PYTHONUNBUFFERED="1")
 
 
+def child_pids(pid: int) -> list[int]:
+    """The process ids of ``pid``'s live children (``/proc``; Linux)."""
+    out = []
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/stat") as fh:
+                    if int(fh.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(name))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
 def stop_process(process: subprocess.Popen, timeout_s: float = 15.0) -> None:
     """SIGTERM (uvicorn shuts down and runs the lifespan's cleanup), then SIGKILL if it hangs ``timeout_s``."""
     if process.poll() is not None:

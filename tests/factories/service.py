@@ -54,11 +54,17 @@ def database_with_vehicle(path: Path, vehicle_id: str = "v1"):
 
 
 def make_settings(database_url: str, admin_token: str | None, **overrides):
-    """Test settings: embedded worker (no broker even if the environment names one), fast sweep."""
+    """Test settings: embedded worker (no broker even if the environment names one), fast sweep.
+
+    The worker in threads of this process (``embedded_worker="thread"``): no child process started for each
+    test's app, and a test's patches reach the processing. The live servers (``tests.factories.processes``) and
+    ``tests/service/test_worker_processes.py`` run the default, child processes.
+    """
     from app.settings import Settings
 
     values = dict(database_url=database_url, admin_token=admin_token, broker_url=None, chunk_wait_s=2.0,
-                  sweep_interval_s=0.5, worker_threads=2, max_batch_age_days=TEST_MAX_BATCH_AGE_DAYS)
+                  sweep_interval_s=0.5, worker_threads=2, max_batch_age_days=TEST_MAX_BATCH_AGE_DAYS,
+                  embedded_worker="thread")
     values.update(overrides)
     return Settings(**values)
 

@@ -42,6 +42,7 @@ def test_a_demo_whose_batches_fail_says_why_and_exits_non_zero(tmp_path, monkeyp
         raise ValueError("a poisoned demo batch")
 
     monkeypatch.setattr(TripProcessor, "__init__", poisoned)
+    monkeypatch.setenv("ROADAHEAD_EMBEDDED_WORKER", "thread")  # the patch reaches this process's worker only
     monkeypatch.delenv("ROADAHEAD_ADMIN_TOKEN", raising=False)
     r = CliRunner().invoke(app, ["demo", "--exit", "--passes", "1", "--port", str(free_port()),
                                  "--database", str(tmp_path / "demo.db")])

@@ -60,7 +60,8 @@ def calls(monkeypatch, clock):
 
 
 def make(delay_s: float, clock: TestClock) -> dispatch_mod.EmbeddedDispatcher:
-    d = dispatch_mod.EmbeddedDispatcher(None, Settings(worker_threads=1, dispatch_delay_s=delay_s), clock=clock)
+    settings = Settings(worker_threads=1, dispatch_delay_s=delay_s, embedded_worker="thread")
+    d = dispatch_mod.EmbeddedDispatcher(None, settings, clock=clock)
     clock.dispatcher = d
     return d
 
