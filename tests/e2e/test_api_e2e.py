@@ -165,9 +165,13 @@ def fleet(live_server, road):
                 token, b, use_gzip = u[i]
                 r = post(f.http, token, b, gzip_body=use_gzip)
                 assert r.status_code == 202, r.text
+    for _label, _trip, token, ids in f.drives:
+        wait_done(f.http, token, ids, timeout=150)
+    # read once every drive is done: a batch names its segments as they are now, and a later commit's layout
+    # can regroup the atoms of an earlier drive's batches (the worker processes drives side by side)
     f.batches = {}
     for _label, _trip, token, ids in f.drives:
-        f.batches.update(wait_done(f.http, token, ids, timeout=150))
+        f.batches.update(wait_done(f.http, token, ids, timeout=10))
     f.features = all_features(f.http, f.viewer)
     yield f
     f.http.close()
