@@ -11,11 +11,14 @@ What is measured, all in one run:
 
 1. The server: ``create_app(Settings(...))`` under uvicorn in a *child process*
    on a free 127.0.0.1 port, SQLite (WAL) in a temporary directory, the
-   embedded dispatcher with ``worker_threads=1`` (so one thread processes
-   and "per core" means something). The child adds one route of its own,
-   ``/_bench/threads`` (thread names and native ids), so the CPU time of the
+   embedded dispatcher with ``worker_threads=1`` (so one process or thread
+   processes and "per core" means something). The child adds one route of its own,
+   ``/_bench/threads`` (thread names and native ids), so the CPU time of a
    worker thread can be told apart from the event loop's (read from
-   ``/proc/<pid>/task/<tid>/stat``). Twice: with the default
+   ``/proc/<pid>/task/<tid>/stat``); the worker's child process (the default,
+   ``ROADAHEAD_EMBEDDED_WORKER=process``) is counted from ``/proc/<pid>/stat``.
+   For ``--thread-worker-cases``, again with the worker in a thread of the
+   API process (``ROADAHEAD_EMBEDDED_WORKER=thread``), the baseline. Twice: with the default
    ``ROADAHEAD_DISPATCH_DELAY_S`` (a batch is worked on that long after it
    arrives, so chunks that come meanwhile are claimed with it as one run),
    and, for ``--baseline-cases``, with 0 (every chunk processed as it
@@ -101,7 +104,7 @@ from _report import TARGET_EVENTS_EXTRA, Table, cpu_model, verdict  # benchmarks
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 from tests.factories.batches import noisy_corner  # the corners the processing tests add too
-from tests.factories.processes import free_port, stop_process, wait_until_answering
+from tests.factories.processes import child_pids, free_port, stop_process, wait_until_answering
 
 TARGET_SAMPLES_PER_S = 1e6
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -143,15 +146,10 @@ def thread_cpu(pid: int) -> dict[int, float]:
 def child_cpu(pid: int) -> dict[int, float]:
     """CPU seconds of the live child processes of ``pid`` (worker processes, if a dispatcher uses them)."""
     out = {}
-    for name in os.listdir("/proc"):
-        if not name.isdigit():
-            continue
+    for kid in child_pids(pid):
         try:
-            with open(f"/proc/{name}/stat") as fh:
-                parts = fh.read().rsplit(")", 1)[1].split()
-            if int(parts[1]) == pid:
-                out[int(name)] = (int(parts[11]) + int(parts[12])) / CLK_TCK
-        except (OSError, IndexError, ValueError):
+            out[kid] = process_cpu(kid)
+        except OSError:  # it exited meanwhile
             pass
     return out
 
@@ -712,16 +710,18 @@ def profile_in_process(trips: list[Trip], tmp: Path, name: str, *, gz: bool) -> 
 
 
 def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_delay_s: float | None,
-                     default_delay_s: float, deadline: float, events: bool = True) -> list[dict]:
-    """A server (child process, fresh SQLite) with ``ROADAHEAD_DISPATCH_DELAY_S`` (None: its default) and
-    ``ROADAHEAD_EVENTS`` (``events``), warmed up, then each case uploaded and waited for; one row of figures per
-    case."""
+                     default_delay_s: float, deadline: float, events: bool = True,
+                     embedded_worker: str) -> list[dict]:
+    """A server (child process, fresh SQLite) with ``ROADAHEAD_DISPATCH_DELAY_S`` (None: its default),
+    ``ROADAHEAD_EVENTS`` (``events``) and ``ROADAHEAD_EMBEDDED_WORKER``, warmed up, then each case uploaded and
+    waited for; one row of figures per case."""
     import httpx
 
     from app import migrate
     from roadahead_sim.fleet import car_models
 
-    tag = ("default" if dispatch_delay_s is None else f"delay{dispatch_delay_s:g}") + ("" if events else "-noevents")
+    tag = (("default" if dispatch_delay_s is None else f"delay{dispatch_delay_s:g}") + ("" if events else "-noevents")
+           + f"-{embedded_worker}")
     db_path = tmp / f"server-{tag}.db"
     url = f"sqlite:///{db_path}"
     migrate.upgrade(url)
@@ -732,6 +732,7 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
     env.pop("ROADAHEAD_BROKER_URL", None)
     env.pop("ROADAHEAD_DISPATCH_DELAY_S", None)
     env["ROADAHEAD_EVENTS"] = "true" if events else "false"
+    env["ROADAHEAD_EMBEDDED_WORKER"] = embedded_worker
     if dispatch_delay_s is not None:
         env["ROADAHEAD_DISPATCH_DELAY_S"] = str(dispatch_delay_s)
     delay = default_delay_s if dispatch_delay_s is None else dispatch_delay_s
@@ -753,7 +754,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
         t0 = time.time()
         asyncio.run(upload(base, warm_trips, tokens, encoding="plain", clients=clients, deadline=deadline))
         w = wait_done(db_path, [t.trip_id for t in warm_trips], sum(len(t.bodies) for t in warm_trips), deadline)
-        print(f"server with dispatch delay {delay:g} s, events {'on' if events else 'OFF'}; "
+        print(f"server with dispatch delay {delay:g} s, events {'on' if events else 'OFF'}, "
+              f"the worker in a {embedded_worker}; "
               f"warm-up (observer design for 3 cars in the server): "
               f"{time.time() - t0:.1f} s, {w['status']}")
         threads = httpx.get(f"{base}/_bench/threads", timeout=5).json()
@@ -789,6 +791,7 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
             accept_cpu = (proc_acc_end - proc0) - worker_cpu_acc  # event loop + the accepting threads
             lat = sorted(x[1] - x[0] for x in ok)
             row = {"corners": corners, "encoding": enc, "dispatch_delay_s": delay, "events": events,
+                   "embedded_worker": embedded_worker,
                    "detections_stored": done["detections"], "batches": n_batches,
                    "samples": samples, "body_mb": nbytes / 1e6, "status_codes": sorted({x[2] for x in log}),
                    "batch_status": done["status"], "accept_wall_s": t_acc, "processed_wall_s": t_proc,
@@ -801,7 +804,8 @@ def serve_and_upload(cases, warm_trips, *, tmp: Path, clients: int, dispatch_del
                    "accept_msps_per_cpu_s": msps(acc_samples, accept_cpu),
                    "processed_msps_per_cpu_s": msps(samples, worker_cpu)}
             rows.append(row)
-            print(f"  {corners} corner(s) {enc:5s}, dispatch delay {delay:g} s, events {'on' if events else 'OFF'}: "
+            print(f"  {corners} corner(s) {enc:5s}, dispatch delay {delay:g} s, events {'on' if events else 'OFF'}, "
+                  f"worker {embedded_worker}: "
                   f"{done['detections']} detections stored, {n_batches} batches, "
                   f"{samples / 1e6:.2f} M samples, "
                   f"{nbytes / 1e6:.1f} MB sent; accepted in {t_acc:.2f} s, all processed in {t_proc:.2f} s "
@@ -828,6 +832,9 @@ def main() -> int:
     ap.add_argument("--events-off-cases", default="1:plain,4:plain",
                     help="cases run again on a server with ROADAHEAD_EVENTS=false (no road events), right after the "
                          "default one: the event stage's cost; empty: none")
+    ap.add_argument("--thread-worker-cases", default="1:plain,4:plain",
+                    help="cases run again on a server with ROADAHEAD_EMBEDDED_WORKER=thread (the batches processed "
+                         "in a thread of the API process), the baseline of the worker processes; empty: none")
     ap.add_argument("--no-features", action="store_true",
                     help="the plain demo route, without potholes, bumps and joints (the detector then has little work)")
     ap.add_argument("--serve", type=int, help=argparse.SUPPRESS)  # internal: the child server on this port
@@ -873,16 +880,21 @@ def main() -> int:
         wanted = {tuple(x.split(":")) for x in spec.split(",") if x.strip()}
         return [c for c in cases if (str(c[0]), c[1]) in wanted]
 
-    runs = [(None, True, cases)]  # the server as configured by default
+    worker = Settings.model_fields["embedded_worker"].default
+    runs = [(None, True, worker, cases)]  # the server as configured by default
     if args.events_off_cases:  # next to it, the same cases without road events (ROADAHEAD_EVENTS=false)
-        runs.append((None, False, chosen(args.events_off_cases)))
+        runs.append((None, False, worker, chosen(args.events_off_cases)))
+    if args.thread_worker_cases and worker != "thread":  # baseline: the worker in a thread of the API process
+        runs.append((None, True, "thread", chosen(args.thread_worker_cases)))
+        if args.events_off_cases:
+            runs.append((None, False, "thread", chosen(args.thread_worker_cases)))
     if args.baseline_cases and default_delay > 0:  # baseline: every chunk dispatched as it arrives
-        runs.append((0.0, True, chosen(args.baseline_cases)))
-    for delay, events, run_cases in runs:
+        runs.append((0.0, True, worker, chosen(args.baseline_cases)))
+    for delay, events, embedded_worker, run_cases in runs:
         if run_cases:
             results["cases"] += serve_and_upload(run_cases, warm_trips, tmp=tmp, clients=args.clients,
                                                  dispatch_delay_s=delay, default_delay_s=default_delay,
-                                                 deadline=deadline, events=events)
+                                                 deadline=deadline, events=events, embedded_worker=embedded_worker)
 
     # ---- baselines, same run, in this process
     base_trips = {(c, e): trips for c, e, trips in cases}
@@ -927,12 +939,12 @@ def main() -> int:
 
     # ---- report
     t = Table("Over HTTP (uvicorn child process, SQLite, worker_threads=1); M samples/s, samples = n x corners",
-              ["case", "dispatch delay s", "events (detections stored)", "batches",
+              ["case", "worker in a", "dispatch delay s", "events (detections stored)", "batches",
                "M samples", "MB sent", "accepted M/s", "processed M/s",
                "accept M/CPU-s", "process M/CPU-s", "chunks a run", "POST p50/p99 ms",
                "server CPU s (loop+accept / worker / read model)"])
     for r in results["cases"]:
-        t.add(f"{r['corners']} corner{'s' if r['corners'] > 1 else ''}, {r['encoding']}",
+        t.add(f"{r['corners']} corner{'s' if r['corners'] > 1 else ''}, {r['encoding']}", r["embedded_worker"],
               f"{r['dispatch_delay_s']:g}" + (" (baseline)" if r["dispatch_delay_s"] == 0 else ""),
               f"{'on' if r['events'] else 'OFF'} ({r['detections_stored']})", r["batches"],
               f"{r['samples'] / 1e6:.2f}", f"{r['body_mb']:.1f}", f"{r['accepted_msps']:.2f}",
@@ -993,7 +1005,7 @@ def main() -> int:
     # the two paths share (and one GIL), are printed beside them
     print("\nTargets (>= 1 M samples/s per core, decoding included; per CPU-second of the work's threads):")
     for r in results["cases"]:
-        name = f"{r['corners']} corner(s) {r['encoding']}, delay {r['dispatch_delay_s']:g} s"
+        name = f"{r['corners']} corner(s) {r['encoding']}, delay {r['dispatch_delay_s']:g} s, {r['embedded_worker']}"
         print(f"  {name:30s} accepted {r['accept_msps_per_cpu_s']:.2f} M/CPU-s ({r['accepted_msps']:.2f} M/s wall): "
               f"{verdict(r['accept_msps_per_cpu_s'] >= 1.0)}; "
               f"processed {r['processed_msps_per_cpu_s']:.2f} M/CPU-s of the worker ({r['processed_msps']:.2f} M/s "
@@ -1003,13 +1015,14 @@ def main() -> int:
     results["events_cost"] = []
     for on in results["cases"]:
         off = next((r for r in results["cases"] if not r["events"] and r["corners"] == on["corners"]
-                    and r["encoding"] == on["encoding"] and r["dispatch_delay_s"] == on["dispatch_delay_s"]), None)
+                    and r["encoding"] == on["encoding"] and r["dispatch_delay_s"] == on["dispatch_delay_s"]
+                    and r["embedded_worker"] == on["embedded_worker"]), None)
         if not on["events"] or off is None:
             continue
         extra = off["processed_msps_per_cpu_s"] / on["processed_msps_per_cpu_s"] - 1.0
-        results["events_cost"].append({"where": "http", "corners": on["corners"], "encoding": on["encoding"],
-                                       "extra": extra, "met": extra <= TARGET_EVENTS_EXTRA})
-        print(f"  over HTTP, {on['corners']} corner(s) {on['encoding']:5s}: processed "
+        results["events_cost"].append({"where": f"http, worker {on['embedded_worker']}", "corners": on["corners"],
+                                       "encoding": on["encoding"], "extra": extra, "met": extra <= TARGET_EVENTS_EXTRA})
+        print(f"  over HTTP, {on['corners']} corner(s) {on['encoding']:5s}, worker {on['embedded_worker']}: processed "
               f"{on['processed_msps_per_cpu_s']:.2f} "
               f"M/CPU-s with events ({on['detections_stored']} detections stored), "
               f"{off['processed_msps_per_cpu_s']:.2f} without: {extra:+.1%} {verdict(extra <= TARGET_EVENTS_EXTRA)}")
