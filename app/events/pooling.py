@@ -122,17 +122,25 @@ def clusters(detections: Iterable[Detection], gap_m: float = GAP_M) -> list[list
     """The detections cut into groups along the path: a new group wherever consecutive offsets differ by > ``gap_m``;
     then neighbouring groups at most ``JOIN_GAP_FACTOR * gap_m`` apart that no pass is in both of are joined (module
     docstring)."""
-    ordered = sorted(detections, key=lambda d: (d.offset_m, d.detection_id))
-    cut: list[list[Detection]] = []
-    for d in ordered:
-        if cut and d.offset_m - cut[-1][-1].offset_m <= gap_m:
-            cut[-1].append(d)
+    ds = list(detections)
+    groups = cluster_indices([d.offset_m for d in ds], [d.detection_id for d in ds], [d.pass_id for d in ds], gap_m)
+    return [[ds[k] for k in group] for group in groups]
+
+
+def cluster_indices(offsets_m: Sequence[float], detection_ids: Sequence[str], pass_ids: Sequence[str],
+                    gap_m: float = GAP_M) -> list[list[int]]:
+    """:func:`clusters` on columns: the groups as indices into them, each in offset order (ties by id)."""
+    order = sorted(range(len(offsets_m)), key=lambda k: (offsets_m[k], detection_ids[k]))
+    cut: list[list[int]] = []
+    for k in order:
+        if cut and offsets_m[k] - offsets_m[cut[-1][-1]] <= gap_m:
+            cut[-1].append(k)
         else:
-            cut.append([d])
-    out: list[list[Detection]] = []
+            cut.append([k])
+    out: list[list[int]] = []
     for group in cut:
-        if (out and group[0].offset_m - out[-1][-1].offset_m <= JOIN_GAP_FACTOR * gap_m
-                and not {d.pass_id for d in group} & {d.pass_id for d in out[-1]}):
+        if (out and offsets_m[group[0]] - offsets_m[out[-1][-1]] <= JOIN_GAP_FACTOR * gap_m
+                and not {pass_ids[k] for k in group} & {pass_ids[k] for k in out[-1]}):
             out[-1].extend(group)
         else:
             out.append(group)
@@ -146,10 +154,8 @@ def _robust_sd(xs: Sequence[float]) -> float:
     return MAD_TO_SD * statistics.median([abs(x - med) for x in xs])
 
 
-def _vote(members: Sequence[Detection]) -> str:
-    by_pass: dict[str, list[Detection]] = defaultdict(list)
-    for d in members:
-        by_pass[d.pass_id].append(d)
+def _vote(by_pass: dict[str, list[Detection]]) -> str:
+    """The kind of a cluster whose detections are ``by_pass`` (each pass's vote split among its detections)."""
     votes: dict[str, float] = defaultdict(float)
     for ds in by_pass.values():
         for d in ds:
@@ -163,17 +169,28 @@ class PassIndex:
     """The passes over a stretch, with their ranges as arrays: which of them hold an offset, in one comparison
     (made once for the many :func:`pool_cluster` calls on one stretch)."""
 
-    __slots__ = ("passes", "start_m", "end_m")
+    __slots__ = ("pass_ids", "times", "start_m", "end_m")
 
     def __init__(self, passes: Iterable[PassOver]):
-        self.passes = list(passes)
-        self.start_m = np.array([p.start_m for p in self.passes], dtype=float)
-        self.end_m = np.array([p.end_m for p in self.passes], dtype=float)
+        ps = list(passes)
+        self.pass_ids: Sequence[str] = [p.pass_id for p in ps]
+        self.times: Sequence[datetime] = [p.time for p in ps]
+        self.start_m = np.array([p.start_m for p in ps], dtype=float)
+        self.end_m = np.array([p.end_m for p in ps], dtype=float)
+
+    @classmethod
+    def of_columns(cls, pass_ids: Sequence[str], times: Sequence[datetime], start_m: np.ndarray,
+                   end_m: np.ndarray) -> PassIndex:
+        """The index of passes given as columns (no :class:`PassOver` made until one holds an offset)."""
+        index = cls.__new__(cls)
+        index.pass_ids, index.times, index.start_m, index.end_m = pass_ids, times, start_m, end_m
+        return index
 
     def holding(self, offset_m: float) -> list[PassOver]:
         """The passes whose range holds ``offset_m`` (``start_m <= offset_m <= end_m``), in their order."""
         hit = np.flatnonzero((self.start_m <= offset_m) & (offset_m <= self.end_m))
-        return [self.passes[k] for k in hit.tolist()]
+        return [PassOver(pass_id=self.pass_ids[k], time=self.times[k], start_m=float(self.start_m[k]),
+                         end_m=float(self.end_m[k])) for k in hit.tolist()]
 
 
 def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver] | PassIndex) -> PooledEvent:
@@ -204,7 +221,7 @@ def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver] | Pass
     agreement = 1.0 / (1.0 + (spread / AGREEMENT_M) ** 2)
     confidence = support * (detected / n_over) * agreement
     return PooledEvent(
-        event_id=event_id_of(first.detection_id), kind=_vote(members), offset_m=offset,
+        event_id=event_id_of(first.detection_id), kind=_vote(by_pass), offset_m=offset,
         amplitude_m=statistics.median(pass_amplitudes), length_m=statistics.median(pass_lengths),
         confidence=round(confidence, 3), passes_detected=detected, passes_over=n_over,
         vehicles=len({d.vehicle_id for d in members}), first_seen=first_seen, last_seen=last_seen,

@@ -44,7 +44,7 @@ from sqlalchemy import bindparam, delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.events.models import EventDetection, EventPassSpan, RoadEvent
-from app.events.pooling import Detection, PassIndex, PassOver, PooledEvent, clusters, pool_cluster
+from app.events.pooling import Detection, PassIndex, PooledEvent, cluster_indices, pool_cluster
 from app.segments.key import BUCKET_WIDTH_DEG, BUCKETS, bucket_centre_deg, segment_key
 from app.segments.layout import EARTH_RADIUS_M, heading_diff_deg
 
@@ -239,7 +239,7 @@ class OwnedEvent:
 class _Columns:
     """Rows of detections or pass spans with their coordinates as arrays, for the projections of many frames:
     ``lat``/``lon`` the detection's point or the span's start, ``lat1``/``lon1`` the span's end (a detection's
-    point again)."""
+    point again); ``ids`` the detections' ids (none for spans), ``pass_ids`` and ``times`` (a span's) as lists."""
 
     rows: Sequence[Any]
     heading: np.ndarray
@@ -247,17 +247,21 @@ class _Columns:
     lon: np.ndarray
     lat1: np.ndarray
     lon1: np.ndarray
+    ids: Sequence[str]
+    pass_ids: Sequence[str]
+    times: Sequence[datetime]
 
     @classmethod
     def of_detections(cls, rows: Sequence[Any]) -> _Columns:
         a = np.array([(r.heading_deg, r.lat, r.lon) for r in rows], dtype=float).reshape(-1, 3).T
-        return cls(rows, a[0], a[1], a[2], a[1], a[2])
+        return cls(rows, a[0], a[1], a[2], a[1], a[2], [r.detection_id for r in rows], [r.pass_id for r in rows],
+                   [r.detected_at for r in rows])
 
     @classmethod
     def of_spans(cls, rows: Sequence[Any]) -> _Columns:
         a = np.array([(r.heading_deg, r.start_lat, r.start_lon, r.end_lat, r.end_lon) for r in rows],
                      dtype=float).reshape(-1, 5).T
-        return cls(rows, a[0], a[1], a[2], a[3], a[4])
+        return cls(rows, a[0], a[1], a[2], a[3], a[4], [], [r.pass_id for r in rows], [r.passed_at for r in rows])
 
     def near(self, idx: np.ndarray, centre_deg: float) -> np.ndarray:
         """The indices of ``idx`` whose heading lies within ``NEAR_BUCKET_DEG`` of ``centre_deg``."""
@@ -301,44 +305,51 @@ def pool_key(cell: str, bucket: int, detections: Sequence[Any], spans: Sequence[
 
 def _pool_key(cell: str, bucket: int, d: _Columns, d_idx: np.ndarray, p: _Columns, p_idx: np.ndarray,
               h3_resolution: int) -> list[OwnedEvent]:
-    """:func:`pool_key` on the rows ``d_idx`` of ``d`` and ``p_idx`` of ``p``."""
+    """:func:`pool_key` on the rows ``d_idx`` of ``d`` and ``p_idx`` of ``p``.
+
+    Clustered on columns; the :class:`Detection` and :class:`PassOver` objects are made only for the clusters
+    that can lie in the key's cell, and the spans projected only when there is one (most of a key's rows are
+    its neighbours' and every pass leaves spans: this keeps a key's cost from growing with them).
+    """
     centre = bucket_centre_deg(cell, bucket)
     near = d.near(d_idx, centre)
     if not near.size:
         return []
     key = segment_key(cell, centre)
-    rows = [d.rows[i] for i in near.tolist()]
-    axis = circular_mean_deg(sorted(r.heading_deg for r in rows))
+    axis = circular_mean_deg(sorted(d.heading[near].tolist()))
     lat0, lon0 = h3.cell_to_latlng(cell)
-    along, across_m = _along_across(lat0, lon0, axis, d.lat[near], d.lon[near])
+    along_a, across_a = _along_across(lat0, lon0, axis, d.lat[near], d.lon[near])
     reach_m = _cell_radius_m(cell) + CELL_SLACK_M
-    if _box_distance_m(along, across_m) > reach_m:  # no cluster's box (below) can reach the cell either
+    if _box_distance_m(along_a, across_a) > reach_m:  # no cluster's box (below) can reach the cell either
         return []
-    across: dict[str, float] = {}
-    by_id: dict[str, Any] = {}
-    dets: list[Detection] = []
-    for r, u, v in zip(rows, along.tolist(), across_m.tolist(), strict=True):
-        across[r.detection_id] = v
-        by_id[r.detection_id] = r
-        dets.append(Detection(detection_id=r.detection_id, offset_m=u, time=r.detected_at, pass_id=r.pass_id,
-                              vehicle_id=r.vehicle_id, kind=r.kind, amplitude_m=r.amplitude_m, length_m=r.length_m))
+    rows = near.tolist()
+    along, across = along_a.tolist(), across_a.tolist()
+    ids = [d.ids[i] for i in rows]
+    groups = [g for g in cluster_indices(along, ids, [d.pass_ids[i] for i in rows])
+              # the pooled point (medians) lies in the box of its members': a box that cannot reach the cell makes
+              # an event the key does not own, so it is not pooled here
+              if _box_distance_m([along[k] for k in g], [across[k] for k in g]) <= reach_m]
+    if not groups:
+        return []
     sp = p.near(p_idx, centre)
     a, _ = _along_across(lat0, lon0, axis, p.lat[sp], p.lon[sp])
     b, _ = _along_across(lat0, lon0, axis, p.lat1[sp], p.lon1[sp])
-    passes = [PassOver(pass_id=p.rows[i].pass_id, time=p.rows[i].passed_at, start_m=lo, end_m=hi)
-              for i, lo, hi in zip(sp.tolist(), np.minimum(a, b).tolist(), np.maximum(a, b).tolist(), strict=True)]
-    over = PassIndex(passes)
+    sp_rows = sp.tolist()
+    over = PassIndex.of_columns([p.pass_ids[i] for i in sp_rows], [p.times[i] for i in sp_rows],
+                                np.minimum(a, b), np.maximum(a, b))
     out = []
-    for members in clusters(dets):
-        # the pooled point (medians) lies in the box of its members': a box that cannot reach the cell makes an
-        # event the key does not own, so it is not pooled here
-        if _box_distance_m([m.offset_m for m in members], [across[m.detection_id] for m in members]) > reach_m:
-            continue
+    for g in groups:
+        members = []
+        for k in g:
+            r = d.rows[rows[k]]
+            members.append(Detection(detection_id=ids[k], offset_m=along[k], time=r.detected_at, pass_id=r.pass_id,
+                                     vehicle_id=r.vehicle_id, kind=r.kind, amplitude_m=r.amplitude_m,
+                                     length_m=r.length_m))
         ev = pool_cluster(members, over)
-        mid = statistics.median(across[i] for i in ev.detection_ids)
+        mid = statistics.median(across[k] for k in g)
         lat, lon = offset_point(lat0, lon0, axis, ev.offset_m)
         lat, lon = offset_point(lat, lon, (axis + 90.0) % 360.0, mid)
-        heading = circular_mean_deg(sorted(by_id[i].heading_deg for i in ev.detection_ids))
+        heading = circular_mean_deg(sorted(d.heading[[rows[k] for k in g]].tolist()))
         home = h3.latlng_to_cell(lat, lon, h3_resolution)
         if segment_key(home, heading) == key:
             out.append(OwnedEvent(key=key, cell=home, lat=lat, lon=lon, heading_deg=heading, pooled=ev))
