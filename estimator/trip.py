@@ -370,9 +370,23 @@ class TripProcessor:
     def take_events(self) -> list[RoadEvent]:
         """The road events completed since the last call, in ``distance_m`` order (:mod:`estimator.events`).
 
-        An event is complete once the profile some 80 m past it is in; :meth:`finish` completes the rest.
+        An event is complete once the profile some 80 m past it is in; :meth:`finish` (or
+        :meth:`finish_events`) completes the rest.
         """
         return [] if self._detector is None else self._detector.take()
+
+    def finish_events(self) -> list[RoadEvent]:
+        """The events of the trip's last stretch, decided now as if the profile ended here (as :meth:`finish`
+        decides them), with any completed ones not taken yet; in ``distance_m`` order.
+
+        For a trip that has ended but whose end was never marked (a service's trip has no last chunk): the
+        processor is not to be fed after this (its detector has no context beyond this point).
+        """
+        if self._detector is None:
+            return []
+        done = self._detector.finish(self._gps if self._gps.shape[1] else None)
+        self.events.extend(done)
+        return self.take_events()
 
     def _add_gps(self, t_s, lat, lon, heading_deg, n_samples: int) -> None:
         """Keep GPS fixes at most ``GPS_KEEP_HZ`` (per-sample positions are thinned) for the window centres.

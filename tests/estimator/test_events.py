@@ -97,6 +97,22 @@ def test_events_carry_across_trip_states(drive):
     _same(tp2.take_events(), whole)  # the pending ones came across untaken, the rest after
 
 
+def test_finish_events_decides_the_last_stretch_of_a_trip_left_open(drive):
+    d, truth = drive
+    cut = int(31.0 * FS)  # some 465 m: the pothole at 420 m lies in the last ~80 m, not decided in the stream
+    tp = TripProcessor(CAR, FS)
+    tp.feed(**_inputs(d, slice(0, cut)))
+    streamed = tp.take_events()
+    tail = tp.finish_events()
+    x0 = d.distance_m[0]
+    assert [round(e.distance_m + x0) for e in tail] == [420] and tail[0].kind == truth[-1].kind == "pothole"
+    assert all(e.distance_m > streamed[-1].distance_m for e in tail)
+    ref = TripProcessor(CAR, FS)
+    ref.feed(**_inputs(d, slice(0, cut)))
+    _same(streamed + tail, ref.finish().events)  # what finish() would have given
+    assert tp.finish_events() == [] and tp.take_events() == []  # decided once
+
+
 def test_a_version_1_state_still_loads_and_detects_from_its_tail(drive):
     d, truth = drive
     tp = TripProcessor(CAR, FS)
