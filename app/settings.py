@@ -45,6 +45,9 @@ class Settings(BaseSettings):
     # road events (issue 11): detected on the trips processing starts, and their pass spans stored and pooled;
     # off, processing does neither (the events already stored stay and are served); docs/events.md
     events: bool = True
+    # a trip none of whose batches is waiting and whose state has not changed this long is closed by the sweep:
+    # the events of its last ~80 m decided (app/batches/trip_close.py); 0: never
+    trip_close_s: float = Field(1800.0, ge=0)
     worker_name: str | None = Field(None, max_length=100)  # written on the batches a worker claims; default host:pid
     node_modules_dir: str | None = None  # where `npm ci` put the map's Leaflet; unset: node_modules beside app/
     tile_url: str | None = None  # the map's tile layer, e.g. http://127.0.0.1:8080/{z}/{x}/{y}.png; unset: no tiles

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text
+from sqlalchemy import DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text, text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db import Base, utcnow
@@ -80,3 +80,8 @@ class TripState(Base):
     state: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
     version: Mapped[int] = mapped_column(Integer, default=0)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+    # the open trips by age, for the sweep that closes the idle ones (app.batches.trip_close); a closed trip's
+    # row (state NULL) stays out of it
+    __table_args__ = (Index("ix_trip_states_open_updated_at", "updated_at", sqlite_where=text("state IS NOT NULL"),
+                            postgresql_where=text("state IS NOT NULL")),)

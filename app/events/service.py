@@ -151,10 +151,12 @@ class EventWrites:
     spans: list[dict[str, Any]] = field(default_factory=list)
 
     def add_chunk(self, *, batch_id: str, vehicle_id: str, trip_id: str, corners: Sequence[CornerEvents],
-                  pass_corner: str) -> None:
+                  pass_corner: str, index_tag: str = "") -> None:
         """One chunk's corners: every corner's detections, and the spans of ``pass_corner``'s windows.
 
-        A detection without a position or heading cannot be placed on a road: it is not stored.
+        A detection without a position or heading cannot be placed on a road: it is not stored. Its id is
+        ``<batch_id>:<corner>:<index_tag><i>`` (a closed trip's last stretch: ``index_tag`` "end", beside the
+        detections of the batch it is attached to).
         """
         pid = pass_id_of(vehicle_id, trip_id)
         for c in corners:
@@ -162,7 +164,7 @@ class EventWrites:
                 if d.lat is None or d.lon is None or d.heading_deg is None:
                     continue
                 self.detections.append(dict(
-                    detection_id=f"{batch_id}:{c.corner}:{i}", event_id=None, batch_id=batch_id,
+                    detection_id=f"{batch_id}:{c.corner}:{index_tag}{i}", event_id=None, batch_id=batch_id,
                     vehicle_id=vehicle_id, pass_id=pid, corner=c.corner,
                     cell=h3.latlng_to_cell(d.lat, d.lon, self.h3_resolution), lat=d.lat, lon=d.lon,
                     heading_deg=d.heading_deg % 360.0, distance_m=d.distance_m, detected_at=c.time_of(d.center_time_s),

@@ -31,6 +31,7 @@ from sqlalchemy import Connection, or_, select, text
 
 from app.batches.models import Batch
 from app.batches.processing import process_batch, take_over_lost
+from app.batches.trip_close import close_idle_trips
 from app.db import Database, utcnow
 from app.processing_context import ProcessingContext
 from app.settings import Settings
@@ -304,28 +305,36 @@ class SweepLeadership:
 
 
 def sweep_once(*, db: Database, settings: Settings, dispatcher: Dispatcher,
-               leadership: SweepLeadership | None = None) -> int | None:
-    """Dispatch every batch queued and due, or processing for longer than ``stuck_after_s``.
+               leadership: SweepLeadership | None = None, context: ProcessingContext | None = None) -> int | None:
+    """Dispatch every batch queued and due, or processing for longer than ``stuck_after_s``; then close the
+    trips idle for ``trip_close_s`` (``app.batches.trip_close``, with ``context``'s caches; None: a new one).
 
     On PostgreSQL only one process sweeps at a time: the holder of ``leadership`` (the sweeper
     thread's), else whoever takes the advisory lock for this one sweep; None when another process
     holds it. A batch whose dispatch fails stays queued for the next sweep.
     """
+    kw: dict[str, Any] = {"db": db, "settings": settings, "dispatcher": dispatcher, "context": context}
     if db.is_sqlite:
-        return _sweep(db=db, settings=settings, dispatcher=dispatcher)
+        return _sweep(**kw)
     if leadership is not None:
-        return _sweep(db=db, settings=settings, dispatcher=dispatcher) if leadership.held() else None
+        return _sweep(**kw) if leadership.held() else None
     with db.engine.connect() as conn:
         if not conn.execute(text("SELECT pg_try_advisory_lock(:k)"), {"k": SWEEP_LOCK_KEY}).scalar():
             return None
         try:
-            return _sweep(db=db, settings=settings, dispatcher=dispatcher)
+            return _sweep(**kw)
         finally:
             conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": SWEEP_LOCK_KEY})
             conn.commit()
 
 
-def _sweep(*, db: Database, settings: Settings, dispatcher: Dispatcher) -> int:
+def _sweep(*, db: Database, settings: Settings, dispatcher: Dispatcher, context: ProcessingContext | None) -> int:
+    n = _sweep_batches(db=db, settings=settings, dispatcher=dispatcher)
+    close_idle_trips(db=db, settings=settings, context=context)
+    return n
+
+
+def _sweep_batches(*, db: Database, settings: Settings, dispatcher: Dispatcher) -> int:
     now = utcnow()
     with db.session() as s:
         ids = s.scalars(select(Batch.batch_id).where(or_(
@@ -344,9 +353,12 @@ def _sweep(*, db: Database, settings: Settings, dispatcher: Dispatcher) -> int:
 
 
 class Sweeper(threading.Thread):
+    """:func:`sweep_once` every ``sweep_interval_s``; ``context``: the caches of the trips it closes (its own)."""
+
     def __init__(self, *, db: Database, settings: Settings, dispatcher: Dispatcher) -> None:
         super().__init__(name="roadahead-sweep", daemon=True)
         self.db, self.settings, self.dispatcher = db, settings, dispatcher
+        self.context = ProcessingContext()
         self.stop_event = threading.Event()
 
     def run(self) -> None:
@@ -354,7 +366,8 @@ class Sweeper(threading.Thread):
         try:
             while not self.stop_event.wait(self.settings.sweep_interval_s):
                 try:
-                    sweep_once(db=self.db, settings=self.settings, dispatcher=self.dispatcher, leadership=leadership)
+                    sweep_once(db=self.db, settings=self.settings, dispatcher=self.dispatcher, leadership=leadership,
+                               context=self.context)
                 except Exception:  # the sweep keeps going
                     log.exception("sweep failed")
         finally:

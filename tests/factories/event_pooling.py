@@ -14,8 +14,9 @@ every status) and each true feature is matched to the nearest event on the groun
 Kept in ``tests/factories`` rather than ``roadahead_sim``: it runs the service, and the simulator imports
 nothing of ``app`` but the contract (``tests/estimator/test_layering.py``).
 
-A trip's last ~80 m of events complete only at ``TripProcessor.finish()``, which the service never calls
-(a trip has no end marker): every pass drives ``TAIL_M`` beyond the road's last feature.
+A trip's last ~80 m of events are decided only when the trip is closed (``app.batches.trip_close``: by the
+sweep, ``trip_close_s`` after its last chunk; a trip has no end marker), which this harness does not wait
+for: every pass drives ``TAIL_M`` beyond the road's last feature.
 
 Used by ``tests/service/test_events_pooled_accuracy.py`` (thresholds), ``test_events_repair.py`` and
 ``benchmarks/events_pooled_accuracy.py`` (the table).
@@ -106,15 +107,16 @@ def ground_m(lat_a: float, lon_a: float, lat_b: float, lon_b: float) -> tuple[fl
 
 
 class PooledRoad:
-    """One fresh SQLite database that passes over one road are processed into, in pass order."""
+    """One fresh database (SQLite by default) that passes over one road are processed into, in pass order."""
 
-    def __init__(self, directory: Path, name: str = "events.db"):
+    def __init__(self, directory: Path, name: str = "events.db", url: str | None = None):
+        """``url``: another database than the SQLite file ``directory / name`` (e.g. a fresh PostgreSQL one)."""
         from app import migrate
         from app.db import Database
         from app.processing_context import ProcessingContext
         from app.settings import Settings
 
-        url = f"sqlite:///{directory / name}"
+        url = url or f"sqlite:///{directory / name}"
         migrate.upgrade(url)
         self.db = Database(url)
         self.settings = Settings(database_url=url, admin_token=None, broker_url=None, chunk_wait_s=0.0,
