@@ -32,7 +32,8 @@ DEMO_SECTIONS = (("B", 500.0), ("D", 400.0), ("C", 600.0), ("E", 300.0), ("A", 7
 DEMO_START_LAT_LON = (57.7000, 11.9700)
 DEMO_HEADING_DEG = 60.0
 #: The demo route's features, on its smoother sections (B: 0-500 m, C: 900-1500 m, A: 1800-2500 m): the detector
-#: finds little on classes D-E (docs/events.md), and nothing in a trip's last ~80 m (the drive ends at 2470 m).
+#: finds little on classes D-E (docs/events.md), and a trip's last ~80 m only when the trip is closed, half an
+#: hour after it stops (the drive ends at 2470 m).
 #: Sizes well above what each section's roughness hides; the joint on class A, where joints are found best. (A
 #: 4 m trapezoidal hump there was found as a joint: its ramps read as steps, docs/events.md's "wrong kinds".)
 DEMO_FEATURES = (
