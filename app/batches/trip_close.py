@@ -20,6 +20,7 @@ every sweep. Only while ``Settings.events`` is on: off, no trip is closed and th
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
@@ -38,8 +39,11 @@ from app.settings import Settings
 
 log = logging.getLogger("roadahead.worker")
 
-#: Trips closed by one sweep at most (each reads its processors back and runs the estimator's last step).
+#: Trips closed by one sweep at most (each reads its processors back and runs the estimator's last step) ...
 TRIPS_A_SWEEP = 20
+#: ... and no new one begun after this long: after an upgrade every stored trip is open and idle, and the sweep
+#: (in the API process, embedded) works through them a little at a time. [s]
+SWEEP_BUDGET_S = 1.0
 
 _B, _TS = Batch.__table__, TripState.__table__
 _PENDING = ("queued", "processing")
@@ -71,21 +75,24 @@ def idle_trips(session: Session, settings: Settings, now: datetime,
 
 def close_idle_trips(*, db: Database, settings: Settings, context: ProcessingContext | None = None,
                      now: datetime | None = None) -> list[Closed]:
-    """Close the trips :func:`idle_trips` names (at most ``TRIPS_A_SWEEP``) with ``context``'s caches (None: new
-    ones); one that fails is logged, not raised."""
+    """Close the trips :func:`idle_trips` names (at most ``TRIPS_A_SWEEP``, none begun after ``SWEEP_BUDGET_S``)
+    with ``context``'s caches (None: new ones); one that fails is logged, not raised."""
     if not settings.events or settings.trip_close_s <= 0:
         return []
     with db.session() as s:
         trips = idle_trips(s, settings, now or utcnow())
     if trips and context is None:
         context = ProcessingContext()
-    out = []
+    out: list[Closed] = []
+    t0 = time.monotonic()
     for vehicle_id, trip_id in trips:
         try:
             assert context is not None
             out.append(close_trip(db=db, settings=settings, vehicle_id=vehicle_id, trip_id=trip_id, context=context))
         except Exception:  # the next sweep tries again
             log.exception("closing trip %s of vehicle %s failed", trip_id, vehicle_id)
+        if time.monotonic() - t0 > SWEEP_BUDGET_S:
+            break
     return out
 
 

@@ -7,7 +7,9 @@ Create Date: 2026-12-25
 A trip has no last chunk on the wire, so the detector never decides the road events of its last ~80 m. The
 sweep closes a trip whose state has not changed for ``ROADAHEAD_TRIP_CLOSE_S`` (``app.batches.trip_close``):
 it looks for ``trip_states`` rows with a state, oldest first. This partial index holds just those rows; a
-closed trip's row (its state dropped) leaves it. Nothing else changes: the rows stored stay as they are.
+closed trip's row (its state dropped) leaves it. Nothing else changes: the rows stored stay as they are. After
+the upgrade every stored trip is open and idle: the sweep closes them oldest first, at most 20 trips and about
+a second of work a sweep.
 """
 from collections.abc import Sequence
 

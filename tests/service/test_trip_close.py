@@ -135,3 +135,16 @@ def test_the_sweep_closes_the_idle_trips(driven):
     assert [k for k, at in _kinds_at(pr) if abs(at - LAST.center_m) < 5] == ["pothole"]
     with pr.db.session() as s:
         assert all(st is None for st in s.scalars(select(TripState.state)))
+
+
+def test_a_sweep_stops_closing_after_its_budget_and_the_next_goes_on(driven, monkeypatch):
+    import app.batches.trip_close as trip_close
+
+    pr = driven
+    pr.drive(_road(), PassSpec("hatchback", 15.0, 200.0, 32), DRIVE_M)  # a second idle trip
+    monkeypatch.setattr(trip_close, "SWEEP_BUDGET_S", 0.0)  # one trip a sweep
+    first = close_idle_trips(db=pr.db, settings=pr.settings, context=pr.context, now=_later())
+    second = close_idle_trips(db=pr.db, settings=pr.settings, context=pr.context, now=_later())
+    assert [c.status for c in first + second] == ["closed", "closed"]
+    assert first[0].trip_id != second[0].trip_id
+    assert close_idle_trips(db=pr.db, settings=pr.settings, context=pr.context, now=_later()) == []
