@@ -309,9 +309,10 @@ def _pool_key(cell: str, bucket: int, d: _Columns, d_idx: np.ndarray, p: _Column
               h3_resolution: int) -> list[OwnedEvent]:
     """:func:`pool_key` on the rows ``d_idx`` of ``d`` and ``p_idx`` of ``p``.
 
-    Clustered on columns; the :class:`Detection` and :class:`PassOver` objects are made only for the clusters
-    that can lie in the key's cell, and the spans projected only when there is one (most of a key's rows are
-    its neighbours' and every pass leaves spans: this keeps a key's cost from growing with them).
+    Clustered on columns; a cluster's point is placed first, as :func:`pool_cluster` places it, and only a
+    cluster whose point the key owns is pooled: its :class:`Detection` and :class:`PassOver` objects made, and
+    the key's spans projected (most of a key's rows are its neighbours' and every pass leaves spans: this keeps
+    a key's cost from growing with them).
     """
     centre = bucket_centre_deg(cell, bucket)
     near = d.near(d_idx, centre)
@@ -333,14 +334,29 @@ def _pool_key(cell: str, bucket: int, d: _Columns, d_idx: np.ndarray, p: _Column
               if _box_distance_m([along[k] for k in g], [across[k] for k in g]) <= reach_m]
     if not groups:
         return []
-    sp = p.near(p_idx, centre)
-    a, _ = _along_across(lat0, lon0, axis, p.lat[sp], p.lon[sp])
-    b, _ = _along_across(lat0, lon0, axis, p.lat1[sp], p.lon1[sp])
-    sp_rows = sp.tolist()
-    over = PassIndex.of_columns([p.pass_ids[i] for i in sp_rows], [p.times[i] for i in sp_rows],
-                                np.minimum(a, b), np.maximum(a, b))
+    over: PassIndex | None = None
     out = []
     for g in groups:
+        # where the event would lie, as pool_cluster places it (the median over the passes of each pass's median
+        # offset; the median across): a cluster whose point falls in another key is not pooled for this one
+        by_pass: dict[str, list[float]] = defaultdict(list)
+        for k in g:
+            by_pass[d.pass_ids[rows[k]]].append(along[k])
+        offset = statistics.median([statistics.median(us) for us in by_pass.values()])
+        mid = statistics.median(across[k] for k in g)
+        lat, lon = offset_point(lat0, lon0, axis, offset)
+        lat, lon = offset_point(lat, lon, (axis + 90.0) % 360.0, mid)
+        heading = circular_mean_deg(sorted(d.heading[[rows[k] for k in g]].tolist()))
+        home = h3.latlng_to_cell(lat, lon, h3_resolution)
+        if segment_key(home, heading) != key:
+            continue
+        if over is None:  # the key's passes, on its axis
+            sp = p.near(p_idx, centre)
+            a, _ = _along_across(lat0, lon0, axis, p.lat[sp], p.lon[sp])
+            b, _ = _along_across(lat0, lon0, axis, p.lat1[sp], p.lon1[sp])
+            sp_rows = sp.tolist()
+            over = PassIndex.of_columns([p.pass_ids[i] for i in sp_rows], [p.times[i] for i in sp_rows],
+                                        np.minimum(a, b), np.maximum(a, b))
         members = []
         for k in g:
             r = d.rows[rows[k]]
@@ -348,13 +364,7 @@ def _pool_key(cell: str, bucket: int, d: _Columns, d_idx: np.ndarray, p: _Column
                                      vehicle_id=r.vehicle_id, kind=r.kind, amplitude_m=r.amplitude_m,
                                      length_m=r.length_m))
         ev = pool_cluster(members, over)
-        mid = statistics.median(across[k] for k in g)
-        lat, lon = offset_point(lat0, lon0, axis, ev.offset_m)
-        lat, lon = offset_point(lat, lon, (axis + 90.0) % 360.0, mid)
-        heading = circular_mean_deg(sorted(d.heading[[rows[k] for k in g]].tolist()))
-        home = h3.latlng_to_cell(lat, lon, h3_resolution)
-        if segment_key(home, heading) == key:
-            out.append(OwnedEvent(key=key, cell=home, lat=lat, lon=lon, heading_deg=heading, pooled=ev))
+        out.append(OwnedEvent(key=key, cell=home, lat=lat, lon=lon, heading_deg=heading, pooled=ev))
     return out
 
 
