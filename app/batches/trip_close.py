@@ -14,7 +14,8 @@ none of whose batches is queued or processing, and whose stored state has not ch
   from a profile it has already ended), as after a gap.
 
 A state this code cannot read (``TripStateError``) is dropped with nothing decided, so that it is not tried at
-every sweep. Only while ``Settings.events`` is on: off, no trip is closed and the states stay.
+every sweep; a trip whose closing fails otherwise (logged) is tried again ``trip_close_s`` later. Only while
+``Settings.events`` is on: off, no trip is closed and the states stay.
 """
 
 from __future__ import annotations
@@ -89,11 +90,25 @@ def close_idle_trips(*, db: Database, settings: Settings, context: ProcessingCon
         try:
             assert context is not None
             out.append(close_trip(db=db, settings=settings, vehicle_id=vehicle_id, trip_id=trip_id, context=context))
-        except Exception:  # the next sweep tries again
-            log.exception("closing trip %s of vehicle %s failed", trip_id, vehicle_id)
+        except Exception:
+            log.exception("closing trip %s of vehicle %s failed; tried again in %.0f s", trip_id, vehicle_id,
+                          settings.trip_close_s)
+            _postpone(db, vehicle_id, trip_id)
         if time.monotonic() - t0 > SWEEP_BUDGET_S:
             break
     return out
+
+
+def _postpone(db: Database, vehicle_id: str, trip_id: str) -> None:
+    """A trip whose closing failed goes to the back of the queue (as if it had just had a chunk): tried again
+    after ``trip_close_s``, not at every sweep ahead of the others."""
+    try:
+        with db.session() as s:
+            s.execute(update(_TS).where(_TS.c.vehicle_id == vehicle_id, _TS.c.trip_id == trip_id,
+                                        _TS.c.state.is_not(None)).values(updated_at=utcnow()))
+            s.commit()
+    except Exception:  # the database itself failed: the next sweep finds it as it was
+        log.exception("postponing the close of trip %s of vehicle %s failed", trip_id, vehicle_id)
 
 
 def close_trip(*, db: Database, settings: Settings, vehicle_id: str, trip_id: str,

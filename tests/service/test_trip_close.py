@@ -148,3 +148,31 @@ def test_a_sweep_stops_closing_after_its_budget_and_the_next_goes_on(driven, mon
     assert [c.status for c in first + second] == ["closed", "closed"]
     assert first[0].trip_id != second[0].trip_id
     assert close_idle_trips(db=pr.db, settings=pr.settings, context=pr.context, now=_later()) == []
+
+
+def test_a_trip_whose_close_fails_is_tried_again_later_not_at_every_sweep(driven, monkeypatch):
+    import app.batches.trip_close as trip_close
+
+    pr = driven
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("a model that cannot be read")
+
+    monkeypatch.setattr(trip_close, "_last_stretch", broken)
+    assert close_idle_trips(db=pr.db, settings=pr.settings, context=pr.context, now=_later()) == []
+    with pr.db.session() as s:  # not idle any more: behind the others, after trip_close_s again
+        assert idle_trips(s, pr.settings, utcnow() + timedelta(seconds=CLOSE_S / 2)) == []
+        assert len(idle_trips(s, pr.settings, _later())) == 1
+        assert all(st is not None for st in s.scalars(select(TripState.state)))
+
+
+def test_a_state_that_cannot_be_read_is_dropped_with_nothing_decided(driven):
+    pr = driven
+    with pr.db.session() as s:
+        s.execute(update(TripState).values(state=b"not a trip state"))
+        s.commit()
+    (closed,) = close_idle_trips(db=pr.db, settings=pr.settings, context=pr.context, now=_later())
+    assert (closed.status, closed.detections) == ("closed", 0)
+    with pr.db.session() as s:
+        assert all(st is None for st in s.scalars(select(TripState.state)))
+    assert close_idle_trips(db=pr.db, settings=pr.settings, context=pr.context, now=_later()) == []
