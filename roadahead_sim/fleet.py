@@ -76,7 +76,8 @@ def simulate_fleet(*, sections=DEMO_SECTIONS, passes_per_car: int = 2, seed: int
 
     ``features`` are placed on the route (:func:`roadahead_sim.features.place_features`, under the tyre
     envelope; ``center_m`` from the route's start) and each pass carries their truth in ``Pass.features``.
-    Without features the route, and the random stream, are as before.
+    Without features the route, and the random stream, are as before. ``start_time``: the first trip's
+    (default: early enough that every trip has ended by now; the trips are 10 minutes apart).
     """
     rng = np.random.default_rng(seed)
     road, joins = sectioned_road(list(sections), rng=rng)
@@ -86,9 +87,12 @@ def simulate_fleet(*, sections=DEMO_SECTIONS, passes_per_car: int = 2, seed: int
         # the drive starts at the road's start (distance 0) on a straight path: the GPS track's truth
         truth = tuple(RouteFeature(p, *straight_path_lat_lon(DEMO_START_LAT_LON, DEMO_HEADING_DEG,
                                                              p.center_m - road.start_m)) for p in placed)
-    start_time = start_time or datetime.now(UTC) - timedelta(hours=2)
-    out = []
     names = list(cars or VALIDATION_CARS)
+    # the trips start 10 min apart: early enough that the last one has ended by now (a server refuses a batch
+    # ahead of its clock), and 2 h ago at the latest, as before for the few passes of the tests and the demo
+    n_trips = passes_per_car * len(names)
+    start_time = start_time or datetime.now(UTC) - max(timedelta(hours=2), timedelta(minutes=10 * n_trips + 30))
+    out = []
     k = 0
     for p in range(passes_per_car):
         for name in names:

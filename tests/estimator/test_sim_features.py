@@ -87,3 +87,20 @@ def test_a_fleet_drives_over_its_features_and_carries_their_place_on_the_ground(
     b = np.concatenate([b["corners"]["FL"]["deflection_m"] for b in plain[0].batches])
     assert with_features[0].speed_mps == plain[0].speed_mps
     assert np.max(np.abs(a[at_bump:] - b[at_bump:])) > 0.01
+
+
+def test_a_fleet_of_many_passes_has_driven_every_one_by_now():
+    """The server refuses a batch more than MAX_CLOCK_AHEAD_S (300 s) ahead of its clock: a fleet's trips, ten
+    minutes apart, all lie in the past however many passes there are (``roadahead demo --passes 6``)."""
+    from datetime import UTC, datetime, timedelta
+
+    from roadahead_sim.fleet import simulate_fleet
+
+    fleet, _ = simulate_fleet(sections=(("A", 60.0),), passes_per_car=6, seed=1)
+    assert len(fleet) == 18
+    now = datetime.now(UTC)
+    for p in fleet:
+        last = p.batches[-1]
+        n = len(last["corners"]["FL"]["deflection_m"])
+        end = datetime.fromisoformat(last["start_time"]) + timedelta(seconds=n / last["sample_rate_hz"])
+        assert end < now, (p.trip_id, end, now)
