@@ -382,11 +382,15 @@ class TripProcessor:
         For a trip that has ended but whose end was never marked (a service's trip has no last chunk): the
         processor is not to be fed after this (its detector has no context beyond this point).
         """
-        if self._detector is None:
-            return []
-        done = self._detector.finish(self._gps if self._gps.shape[1] else None)
-        self.events.extend(done)
+        self._decide_last_events()
         return self.take_events()
+
+    def _decide_last_events(self) -> None:
+        """The detector decides what is left of the profile, as at its end (its events kept and pending)."""
+        if self._detector is not None:
+            t_ev = time.perf_counter()
+            self.events.extend(self._detector.finish(self._gps if self._gps.shape[1] else None))
+            self.seconds["events"] += time.perf_counter() - t_ev
 
     def _add_gps(self, t_s, lat, lon, heading_deg, n_samples: int) -> None:
         """Keep GPS fixes at most ``GPS_KEEP_HZ`` (per-sample positions are thinned) for the window centres.
@@ -530,10 +534,7 @@ class TripProcessor:
         """Drive-level result from every window so far (no partial window is made)."""
         if self._pending_k:  # windows a deferred feed left undone
             self.flush_windows()
-        if self._detector is not None:
-            t_ev = time.perf_counter()
-            self.events.extend(self._detector.finish(self._gps if self._gps.shape[1] else None))
-            self.seconds["events"] += time.perf_counter() - t_ev
+        self._decide_last_events()
         t0 = time.perf_counter()
         n = None
         if self.windows:
