@@ -193,13 +193,22 @@ class PassIndex:
                          end_m=float(self.end_m[k])) for k in hit.tolist()]
 
 
+def pass_medians(values: Sequence[float], pass_ids: Sequence[str]) -> list[float]:
+    """Each pass's median of ``values`` (one a detection), the passes in the order they first appear: a pass
+    counts once however many of its corners detected the feature. The event's offset is the median of these."""
+    by_pass: dict[str, list[float]] = defaultdict(list)
+    for x, pid in zip(values, pass_ids, strict=True):
+        by_pass[pid].append(x)
+    return [statistics.median(xs) for xs in by_pass.values()]
+
+
 def pool_cluster(members: Sequence[Detection], passes: Iterable[PassOver] | PassIndex) -> PooledEvent:
     """One event from one cluster's detections and the passes over the stretch."""
     index = passes if isinstance(passes, PassIndex) else PassIndex(passes)
     by_pass: dict[str, list[Detection]] = defaultdict(list)
     for d in members:
         by_pass[d.pass_id].append(d)
-    pass_offsets = [statistics.median([d.offset_m for d in ds]) for ds in by_pass.values()]
+    pass_offsets = pass_medians([d.offset_m for d in members], [d.pass_id for d in members])
     pass_amplitudes = [statistics.median([d.amplitude_m for d in ds]) for ds in by_pass.values()]
     pass_lengths = [statistics.median([d.length_m for d in ds]) for ds in by_pass.values()]
     offset = statistics.median(pass_offsets)

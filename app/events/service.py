@@ -44,7 +44,7 @@ from sqlalchemy import bindparam, delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.events.models import EventDetection, EventPassSpan, RoadEvent
-from app.events.pooling import Detection, PassIndex, PooledEvent, cluster_indices, pool_cluster
+from app.events.pooling import Detection, PassIndex, PooledEvent, cluster_indices, pass_medians, pool_cluster
 from app.segments.key import BUCKET_WIDTH_DEG, BUCKETS, bucket_centre_deg, segment_key
 from app.segments.layout import EARTH_RADIUS_M, heading_diff_deg
 
@@ -241,7 +241,8 @@ class OwnedEvent:
 class _Columns:
     """Rows of detections or pass spans with their coordinates as arrays, for the projections of many frames:
     ``lat``/``lon`` the detection's point or the span's start, ``lat1``/``lon1`` the span's end (a detection's
-    point again); ``ids`` the detections' ids (none for spans), ``pass_ids`` and ``times`` (a span's) as lists."""
+    point again); ``ids`` the detections' ids (none for spans), ``pass_ids``, and ``times`` the spans' (none for
+    detections: a pooled detection's time is read from its row) as lists."""
 
     rows: Sequence[Any]
     heading: np.ndarray
@@ -256,8 +257,7 @@ class _Columns:
     @classmethod
     def of_detections(cls, rows: Sequence[Any]) -> _Columns:
         a = np.array([(r.heading_deg, r.lat, r.lon) for r in rows], dtype=float).reshape(-1, 3).T
-        return cls(rows, a[0], a[1], a[2], a[1], a[2], [r.detection_id for r in rows], [r.pass_id for r in rows],
-                   [r.detected_at for r in rows])
+        return cls(rows, a[0], a[1], a[2], a[1], a[2], [r.detection_id for r in rows], [r.pass_id for r in rows], [])
 
     @classmethod
     def of_spans(cls, rows: Sequence[Any]) -> _Columns:
@@ -337,12 +337,9 @@ def _pool_key(cell: str, bucket: int, d: _Columns, d_idx: np.ndarray, p: _Column
     over: PassIndex | None = None
     out = []
     for g in groups:
-        # where the event would lie, as pool_cluster places it (the median over the passes of each pass's median
-        # offset; the median across): a cluster whose point falls in another key is not pooled for this one
-        by_pass: dict[str, list[float]] = defaultdict(list)
-        for k in g:
-            by_pass[d.pass_ids[rows[k]]].append(along[k])
-        offset = statistics.median([statistics.median(us) for us in by_pass.values()])
+        # where the event would lie, as pool_cluster places it (its offset from pass_medians; the median across):
+        # a cluster whose point falls in another key is not pooled for this one
+        offset = statistics.median(pass_medians([along[k] for k in g], [d.pass_ids[rows[k]] for k in g]))
         mid = statistics.median(across[k] for k in g)
         lat, lon = offset_point(lat0, lon0, axis, offset)
         lat, lon = offset_point(lat, lon, (axis + 90.0) % 360.0, mid)
