@@ -498,14 +498,10 @@ def _compute(*, s: Session, model: VehicleModel, batch: LoadedBatch, tps: dict[s
     fs = parsed.sample_rate_hz
     t = np.arange(parsed.n_samples) / fs
     speed = np.interp(t, parsed.gps_t_s, parsed.gps_speed_mps)
-    from app.vehicles.designs import axle_chain  # the estimator, on the first batch (not at start)
-
     corners = {}
     for name, corner in parsed.corners.items():
-        car = model.axle(AXLE_OF_CORNER[name])
-        # the axle's stored design, discretised at this rate (first, so an unpickled state finds it cached)
-        chain = axle_chain(session=s, vehicle_id=batch.vehicle_id, axle=AXLE_OF_CORNER[name], car=car,
-                           sample_rate_hz=fs, memo=context.designs)
+        # (the chain first, so a stored state read back finds it cached)
+        car, chain = corner_chain(s, model, batch.vehicle_id, name, fs, context)
         tp = tps.get(name)
         if tp is None and continue_state:
             st = states.get(name)
@@ -539,6 +535,16 @@ def _compute(*, s: Session, model: VehicleModel, batch: LoadedBatch, tps: dict[s
     return ChunkResult(batch_id=batch.batch_id, vehicle_id=batch.vehicle_id, trip_id=batch.trip_id, seq=batch.seq,
                        start_time=_aware(batch.start_time), corners=corners,
                        samples=parsed.n_samples * len(parsed.corners))
+
+
+def corner_chain(s: Session, model: VehicleModel, vehicle_id: str, corner: str, fs: float,
+                 context: ProcessingContext) -> tuple[QuarterCar, RoadChain]:
+    """The quarter car of ``corner``'s axle and the axle's stored design, discretised at ``fs`` [Hz]."""
+    from app.vehicles.designs import axle_chain  # the estimator, on the first batch (not at start)
+
+    car = model.axle(AXLE_OF_CORNER[corner])
+    return car, axle_chain(session=s, vehicle_id=vehicle_id, axle=AXLE_OF_CORNER[corner], car=car,
+                           sample_rate_hz=fs, memo=context.designs)
 
 
 def _stored_processor(blob: bytes, batch: LoadedBatch, corner: str, car: QuarterCar,
@@ -667,6 +673,23 @@ def _pool_events(s: Session, chunks: list[ChunkResult], h3_resolution: int) -> N
     events.finish(s)
 
 
+def lock_for_pooling(db: Database, s: Session, cells: set[str]) -> None:
+    """Take, in ``s``'s transaction, what a writer that pools into ``cells`` holds before it reads.
+
+    SQLite: the write lock (pysqlite begins a transaction only at the first write, so two workers would read
+    the same segment sums and one update be lost). PostgreSQL: pooling reads an atom, adds to it and writes it
+    back, and may create one; the layout then reads the atoms of two rings around the touched cells and
+    rewrites the segments there (app.segments.layout), and event pooling reads two rings too: two workers near
+    one cell would lose an update or read a stale group. So every cell and two rings around it is locked, in
+    sorted order.
+    """
+    if db.is_sqlite:
+        s.connection().exec_driver_sql("BEGIN IMMEDIATE")
+    else:
+        for cell in sorted({c for home in cells for c in h3.grid_disk(home, 2)}):
+            s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
+
+
 def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkResult], blobs: dict[str, bytes],
             continue_state: bool, t0: float) -> Committed:
     """Pool, store the trip states and mark the chunks done, in one transaction."""
@@ -677,17 +700,7 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
     cells = {h3.latlng_to_cell(w.lat, w.lon, settings.h3_resolution) for w in every_window
              if not (w.lat is None or w.lon is None or w.heading_deg is None or w.gd_n0_m3 is None)}
     with db.session() as s:
-        if db.is_sqlite:
-            # Take the write lock before reading what is updated below: pysqlite begins a transaction only
-            # at the first write, so two workers would read the same segment sums and one update be lost.
-            s.connection().exec_driver_sql("BEGIN IMMEDIATE")
-        else:
-            # Pooling reads an atom, adds to it and writes it back, and may create one; the layout then reads
-            # the atoms of two rings around the touched cells and rewrites the segments there
-            # (app.segments.layout): two workers near one cell would lose an update or read a stale group.
-            # Lock every cell the run touches and two rings around it, in sorted order.
-            for cell in sorted({c for home in cells for c in h3.grid_disk(home, 2)}):
-                s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
+        lock_for_pooling(db, s, cells)
         # every chunk's and corner's atoms in one query, under the lock
         ctx = PoolContext(s)
         ctx.prefetch(cells)

@@ -32,7 +32,7 @@ from sqlalchemy import exists, func, select, text, update
 from sqlalchemy.orm import Session
 
 from app.batches.models import Batch, TripState
-from app.batches.processing import AXLE_OF_CORNER, _aware, _clock, _stored_processor, _vehicle_model
+from app.batches.processing import _aware, _clock, _stored_processor, _vehicle_model, corner_chain, lock_for_pooling
 from app.db import Database, utcnow
 from app.events.service import CornerEvents, DetectionRecord, EventWrites
 from app.processing_context import ProcessingContext
@@ -82,13 +82,13 @@ def close_idle_trips(*, db: Database, settings: Settings, context: ProcessingCon
         return []
     with db.session() as s:
         trips = idle_trips(s, settings, now or utcnow())
-    if trips and context is None:
-        context = ProcessingContext()
+    if not trips:
+        return []
+    context = context if context is not None else ProcessingContext()
     out: list[Closed] = []
     t0 = time.monotonic()
     for vehicle_id, trip_id in trips:
         try:
-            assert context is not None
             out.append(close_trip(db=db, settings=settings, vehicle_id=vehicle_id, trip_id=trip_id, context=context))
         except Exception:
             log.exception("closing trip %s of vehicle %s failed; tried again in %.0f s", trip_id, vehicle_id,
@@ -129,11 +129,7 @@ def close_trip(*, db: Database, settings: Settings, vehicle_id: str, trip_id: st
     cells = {h3.latlng_to_cell(d.lat, d.lon, settings.h3_resolution) for c in corners for d in c.detections
              if d.lat is not None and d.lon is not None}
     with db.session() as s:
-        if db.is_sqlite:
-            s.connection().exec_driver_sql("BEGIN IMMEDIATE")  # the write lock before the checks below
-        else:  # as a chunk's commit locks the cells it pools into (app.batches.processing._commit)
-            for cell in sorted({c for home in cells for c in h3.grid_disk(home, 2)}):
-                s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
+        lock_for_pooling(db, s, cells)  # as a chunk's commit does, before the checks below
         waiting = s.execute(select(func.count()).select_from(_B).where(
             _B.c.vehicle_id == vehicle_id, _B.c.trip_id == trip_id, _B.c.status.in_(_PENDING))).scalar()
         if waiting:
@@ -160,15 +156,11 @@ def close_trip(*, db: Database, settings: Settings, vehicle_id: str, trip_id: st
 def _last_stretch(s: Session, states: Sequence[Any], last: Any, vehicle_id: str,
                   context: ProcessingContext) -> list[CornerEvents]:
     """Each corner's detections of the last stretch, on the clock of the trip's last batch."""
-    from app.vehicles.designs import axle_chain  # the estimator: not at start
-
     model = _vehicle_model(s, vehicle_id, context.models)
     now = utcnow()
     out = []
     for st in states:
-        car = model.axle(AXLE_OF_CORNER[st.corner])
-        chain = axle_chain(session=s, vehicle_id=vehicle_id, axle=AXLE_OF_CORNER[st.corner], car=car,
-                           sample_rate_hz=float(last.sample_rate_hz), memo=context.designs)
+        car, chain = corner_chain(s, model, vehicle_id, st.corner, float(last.sample_rate_hz), context)
         tp = _stored_processor(st.state, last, st.corner, car, chain)
         if tp is None:  # unreadable (logged): dropped with the others, nothing decided
             continue
