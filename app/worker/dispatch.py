@@ -352,11 +352,14 @@ def _sweep_batches(*, db: Database, settings: Settings, dispatcher: Dispatcher) 
     return len(ids)
 
 
+SWEEPER_THREAD_NAME = "roadahead-sweep"
+
+
 class Sweeper(threading.Thread):
     """:func:`sweep_once` every ``sweep_interval_s``; ``context``: the caches of the trips it closes (its own)."""
 
     def __init__(self, *, db: Database, settings: Settings, dispatcher: Dispatcher) -> None:
-        super().__init__(name="roadahead-sweep", daemon=True)
+        super().__init__(name=SWEEPER_THREAD_NAME, daemon=True)
         self.db, self.settings, self.dispatcher = db, settings, dispatcher
         self.context = ProcessingContext()
         self.stop_event = threading.Event()

@@ -16,6 +16,7 @@ import pytest
 
 import app.batches.router as router
 import app.batches.service as service
+from app.worker.dispatch import SWEEPER_THREAD_NAME
 from tests.factories.batches import small_batch
 from tests.factories.service import post_batch, register_vehicle
 
@@ -32,12 +33,17 @@ def _on_the_loop() -> bool:
 
 @pytest.fixture
 def seen(client, monkeypatch):
-    """Where each blocking step of the accept path ran: (step, on an event loop, thread name)."""
+    """Where each blocking step of the accept path ran: (step, on an event loop, thread name).
+
+    The sweeper's own dispatches are left out: every ``sweep_interval_s`` it dispatches the batches still
+    queued (app.worker.dispatch), and a batch in its dispatch delay is one; that is not the accept path.
+    """
     steps: list[tuple[str, bool, str]] = []
 
     def watched(name, fn):
         def call(*a, **k):
-            steps.append((name, _on_the_loop(), threading.current_thread().name))
+            if threading.current_thread().name != SWEEPER_THREAD_NAME:
+                steps.append((name, _on_the_loop(), threading.current_thread().name))
             return fn(*a, **k)
         return call
 
