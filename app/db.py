@@ -187,7 +187,7 @@ MIN_FREE_BYTES = 1 << 20
 
 
 #: tables whose committed changes the road-ahead read model must see (``Database.write_seq``)
-WATCHED_TABLES = frozenset({"segments", "segment_links"})
+WATCHED_TABLES = frozenset({"segments", "segment_links", "road_events"})
 
 
 class Database:

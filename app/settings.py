@@ -45,6 +45,9 @@ class Settings(BaseSettings):
     # road events (issue 11): detected on the trips processing starts, and their pass spans stored and pooled;
     # off, processing does neither (the events already stored stay and are served); docs/events.md
     events: bool = True
+    # a batch's road events are pooled as it is marked done, unless other batches are queued: then with a later
+    # batch's, at most this long after (a backlog pooled once, not once a batch); 0: with every batch
+    event_pool_delay_s: float = Field(30.0, ge=0, le=3600)
     # a trip none of whose batches is waiting and whose state has not changed this long is closed by the sweep:
     # the events of its last ~80 m decided (app/batches/trip_close.py); 0: never
     trip_close_s: float = Field(1800.0, ge=0)

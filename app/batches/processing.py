@@ -59,10 +59,12 @@ from typing import TYPE_CHECKING, Any, cast
 
 import h3
 import numpy as np
-from sqlalchemy import ColumnElement, CursorResult, Row, Select, Update, bindparam, insert, or_, select, text, update
+from sqlalchemy import ColumnElement, CursorResult, Row, Select, Update, bindparam, insert, or_, select, update
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
+from app.batches.event_queue import pool_or_queue, pool_queued_events_logged
+from app.batches.locks import lock_for_pooling
 from app.batches.models import Batch, BatchBody, TripState
 from app.batches.retry import gave_up_message, retry_delay_s
 from app.batches.service import load_parsed, record_contributions
@@ -148,6 +150,7 @@ class Committed:
 
     outcome: Outcome
     state_versions: dict[str, int]
+    pool_after: bool = False  # road-event cells left queued for a pooling after the commit (app.batches.event_queue)
 
 
 # The statements run for every batch, built once (Core, on the tables: no ORM statement to build per call).
@@ -652,6 +655,8 @@ def _run(*, db: Database, settings: Settings, run: list[LoadedBatch], token: str
     _release_all(db, rest, token)
     if outcome.status == "done" and (failed is not None or rest):
         outcome = replace(outcome, next_batch_id=rest[0] if rest else outcome.next_batch_id)
+    if committed.pool_after:
+        pool_queued_events_logged(db, settings)
     return outcome
 
 
@@ -660,8 +665,8 @@ def _clock(start_time: datetime, trip_time_before_s: float, now: datetime) -> Ca
     return lambda t_s: pooling_time(pass_time(start_time, t_s - trip_time_before_s), now)
 
 
-def _pool_events(s: Session, chunks: list[ChunkResult], h3_resolution: int) -> None:
-    """The chunks' road-event detections and pass spans stored and pooled (``app.events.service``)."""
+def _store_events(s: Session, chunks: list[ChunkResult], h3_resolution: int) -> set[str]:
+    """The chunks' road-event detections and pass spans stored; the cells they landed in."""
     events = EventWrites(h3_resolution)
     now = utcnow()
     for chunk in chunks:
@@ -670,24 +675,7 @@ def _pool_events(s: Session, chunks: list[ChunkResult], h3_resolution: int) -> N
                              corner=name, detections=c.detections, windows=c.windows,
                              time_of=_clock(chunk.start_time, c.trip_time_before_s, now))
                              for name, c in chunk.corners.items()])
-    events.finish(s)
-
-
-def lock_for_pooling(db: Database, s: Session, cells: set[str]) -> None:
-    """Take, in ``s``'s transaction, what a writer that pools into ``cells`` holds before it reads.
-
-    SQLite: the write lock (pysqlite begins a transaction only at the first write, so two workers would read
-    the same segment sums and one update be lost). PostgreSQL: pooling reads an atom, adds to it and writes it
-    back, and may create one; the layout then reads the atoms of two rings around the touched cells and
-    rewrites the segments there (app.segments.layout), and event pooling reads two rings too: two workers near
-    one cell would lose an update or read a stale group. So every cell and two rings around it is locked, in
-    sorted order.
-    """
-    if db.is_sqlite:
-        s.connection().exec_driver_sql("BEGIN IMMEDIATE")
-    else:
-        for cell in sorted({c for home in cells for c in h3.grid_disk(home, 2)}):
-            s.execute(text("SELECT pg_advisory_xact_lock(hashtext(:cell))"), {"cell": cell})
+    return events.store(s)
 
 
 def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkResult], blobs: dict[str, bytes],
@@ -723,8 +711,10 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
             samples += chunk.samples
         # the pooled spectra written back, each touched segment refitted once; then what each batch added where
         record_contributions(s, ctx.finish())
+        pool_after = False
         if settings.events:  # off: no detection, no pass spans, no event pooling (Settings.events)
-            _pool_events(s, chunks, settings.h3_resolution)
+            # pooled here with the queued cells, or queued while a backlog is worked off (app.batches.event_queue)
+            pool_after = pool_or_queue(db, s, settings, _store_events(s, chunks, settings.h3_resolution))
         full, late, new = [], [], []
         written: dict[str, int] = {}
         for name, seq in last_seq.items():
@@ -752,4 +742,4 @@ def _commit(*, db: Database, settings: Settings, token: str, chunks: list[ChunkR
         s.commit()
         nxt = s.execute(_NEXT, {"b_vid": vehicle_id, "b_tid": trip_id, "b_seq": chunks[-1].seq + 1}).scalar()
         return Committed(Outcome("done", next_batch_id=nxt, seconds=seconds, samples=samples, batches=len(batch_ids),
-                                 covered=tuple(batch_ids)), written)
+                                 covered=tuple(batch_ids)), written, pool_after)

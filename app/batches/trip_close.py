@@ -31,8 +31,10 @@ import h3
 from sqlalchemy import exists, func, select, text, update
 from sqlalchemy.orm import Session
 
+from app.batches.event_queue import pool_or_queue
+from app.batches.locks import lock_for_pooling
 from app.batches.models import Batch, TripState
-from app.batches.processing import _aware, _clock, _stored_processor, _vehicle_model, corner_chain, lock_for_pooling
+from app.batches.processing import _aware, _clock, _stored_processor, _vehicle_model, corner_chain
 from app.db import Database, utcnow
 from app.events.service import CornerEvents, DetectionRecord, EventWrites
 from app.processing_context import ProcessingContext
@@ -147,7 +149,8 @@ def close_trip(*, db: Database, settings: Settings, vehicle_id: str, trip_id: st
             writes.add_chunk(batch_id=last.batch_id, vehicle_id=vehicle_id, trip_id=trip_id, corners=corners,
                              pass_corner=corners[0].corner, index_tag="end")
             n = len(writes.detections)
-            writes.finish(s)
+            # as a chunk's commit: pooled with the queue, or queued (the sweep pools the queue after the closes)
+            pool_or_queue(db, s, settings, writes.store(s))
         s.commit()
     log.info("trip %s of vehicle %s closed: %d detection(s) of its last stretch stored", trip_id, vehicle_id, n)
     return Closed(vehicle_id, trip_id, n, "closed")

@@ -7,6 +7,8 @@
   spans hold it (stored here, not derived from ``segment_passes``, which keeps no positions).
 * ``road_events``: the events, recomputed from the two tables above (``app.events.service``); ``atom_id`` is the
   key of the atom that owns the event (the one its pooled position and heading fall in).
+* ``event_pool_queue``: cells whose rows were stored and not pooled yet (``app.batches.event_queue``); a row per
+  cell and commit, deleted by the pooling that took it.
 """
 
 from __future__ import annotations
@@ -83,3 +85,11 @@ class EventPassSpan(Base):
     end_lat: Mapped[float] = mapped_column(Float)
     end_lon: Mapped[float] = mapped_column(Float)
     passed_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+
+
+class EventPoolQueue(Base):
+    __tablename__ = "event_pool_queue"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    cell: Mapped[str] = mapped_column(String(20))
+    queued_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), index=True)

@@ -174,17 +174,20 @@ class EventWrites:
                 self.spans += _spans(c, batch_id=batch_id, vehicle_id=vehicle_id, pass_id=pid,
                                      h3_resolution=self.h3_resolution)
 
-    def finish(self, session: Session) -> int:
-        """Write the rows and pool the events where they landed; returns the number of events rewritten."""
-        if not self.detections and not self.spans:
-            return 0
+    def store(self, session: Session) -> set[str]:
+        """Write the rows; returns the cells they landed in (to pool: :func:`repool`)."""
         if self.detections:
             session.execute(insert(EventDetection.__table__), self.detections)
         if self.spans:
             session.execute(insert(EventPassSpan.__table__), self.spans)
         cells = {r["cell"] for r in self.detections} | {r["cell"] for r in self.spans}
         self.detections, self.spans = [], []
-        return repool(session, cells, self.h3_resolution)
+        return cells
+
+    def finish(self, session: Session) -> int:
+        """Write the rows and pool the events where they landed; returns the number of events rewritten."""
+        cells = self.store(session)
+        return repool(session, cells, self.h3_resolution) if cells else 0
 
 
 def _spans(c: CornerEvents, *, batch_id: str, vehicle_id: str, pass_id: str,

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from sqlalchemy import Connection, or_, select, text
 
+from app.batches.event_queue import pool_queued_events_logged
 from app.batches.models import Batch
 from app.batches.processing import process_batch, take_over_lost
 from app.batches.trip_close import close_idle_trips
@@ -307,7 +308,8 @@ class SweepLeadership:
 def sweep_once(*, db: Database, settings: Settings, dispatcher: Dispatcher,
                leadership: SweepLeadership | None = None, context: ProcessingContext | None = None) -> int | None:
     """Dispatch every batch queued and due, or processing for longer than ``stuck_after_s``; then close the
-    trips idle for ``trip_close_s`` (``app.batches.trip_close``, with ``context``'s caches; None: a new one).
+    trips idle for ``trip_close_s`` (``app.batches.trip_close``, with ``context``'s caches; None: a new one);
+    then pool the road events queued, when due (``app.batches.event_queue``).
 
     On PostgreSQL only one process sweeps at a time: the holder of ``leadership`` (the sweeper
     thread's), else whoever takes the advisory lock for this one sweep; None when another process
@@ -331,6 +333,7 @@ def sweep_once(*, db: Database, settings: Settings, dispatcher: Dispatcher,
 def _sweep(*, db: Database, settings: Settings, dispatcher: Dispatcher, context: ProcessingContext | None) -> int:
     n = _sweep_batches(db=db, settings=settings, dispatcher=dispatcher)
     close_idle_trips(db=db, settings=settings, context=context)
+    pool_queued_events_logged(db, settings)  # a queue no commit pooled: its worker died, or its pooling failed
     return n
 
 
