@@ -5,6 +5,7 @@ Run from the repository root::
 
     .venv/bin/python benchmarks/events_ingest_callgrind.py              # 3 passes x 3 cars, 1 corner: ~10 min
     .venv/bin/python benchmarks/events_ingest_callgrind.py --passes 2 --corners 4
+    .venv/bin/python benchmarks/events_ingest_callgrind.py --pool-delay-s 0 --warm  # each commit pools; warm memos
 
 ``bench_ingest.py`` times the worker with events on and off over HTTP and in process; on a shared
 machine those times swing by a factor of two between runs a minute apart, more than what is measured.
@@ -17,7 +18,9 @@ designed). Each valgrind process copies that database and:
   store), then processes a warm-up trip's first two batches per car with events off (the chains made,
   lazy imports), nothing else;
 * ``on``: the same, then processes every batch (``app.batches.processing.process_batch``, one at a time
-  in trip order, as one worker thread does) with the default settings (events on);
+  in trip order, as one worker thread does) with the default settings (events on). All accepted first, the
+  input is a backlog: its events are pooled once, by the last commit (``app.batches.event_queue``);
+  ``--pool-delay-s 0`` pools after every commit, as a worker that finds nothing else pending does;
 * ``off``: the same with ``Settings(events=False)`` (no detection, no pass spans, no event pooling).
 
 So ``on - none`` is the processing with events, ``off - none`` without, and ``(on - off) / (off - none)``
@@ -57,7 +60,8 @@ def prepare(args, work: Path) -> None:
     vehicles = _template_db(work / "template.db")
     bodies = {"vehicles": vehicles,
               "measured": [(tr.car, raw) for tr in trips for raw in tr.plain],
-              "warm": [(tr.car, raw) for tr in warm_trips for raw in tr.plain[:2]]}
+              "warm": [(tr.car, raw) for tr in warm_trips for raw in tr.plain[:2]],
+              "warm_full": [(tr.car, raw) for tr in warm_trips for raw in tr.plain]}
     (work / "bodies.pickle").write_bytes(pickle.dumps(bodies))
     n = sum(len(tr.plain) for tr in trips)
     print(f"input: {len(trips)} trips ({args.passes} passes x 3 cars), {n} batches of 10 s, {args.corners} "
@@ -91,8 +95,11 @@ def _template_db(path: Path) -> dict[str, str]:
     return vehicles
 
 
-def run(mode: str, work: Path) -> None:
-    """What each valgrind process runs (``--run MODE``)."""
+def run(mode: str, work: Path, pool_delay_s: float | None = None, warm: bool = False) -> None:
+    """What each valgrind process runs (``--run MODE``); ``pool_delay_s``: ``Settings.event_pool_delay_s``
+    (None: its default); ``warm``: first, in every mode, the warm-up fleet's whole trips processed with events
+    on into a database of their own (the detector's memos on the chains warm, as in a worker that has run a
+    while; nothing of them in the measured database)."""
     from bench_ingest import _accept_one
     from sqlalchemy import func, select
 
@@ -107,8 +114,12 @@ def run(mode: str, work: Path) -> None:
     shutil.copyfile(work / "template.db", db_path)
     url = f"sqlite:///{db_path}"
     db = Database(url)
-    common = dict(database_url=url, admin_token=None, broker_url=None, worker_threads=1, chunk_wait_s=0.0,
-                  max_batch_age_days=36500)
+    common: dict = dict(database_url=url, admin_token=None, broker_url=None, worker_threads=1, chunk_wait_s=0.0,
+                        max_batch_age_days=36500)
+    if pool_delay_s is not None:
+        common["event_pool_delay_s"] = pool_delay_s
+    if warm:
+        _warm_memos(bodies, work, common)
     try:
         with db.session() as s:
             for part in ("warm", "measured"):
@@ -133,20 +144,54 @@ def run(mode: str, work: Path) -> None:
         db.dispose()
 
 
+def _warm_memos(bodies: dict, work: Path, common: dict) -> None:
+    """The warm-up fleet's whole trips, events on, processed into a copy of the template database."""
+    from bench_ingest import _accept_one
+    from sqlalchemy import select
+
+    from app.batches.models import Batch
+    from app.batches.processing import process_batch
+    from app.db import Database
+    from app.settings import Settings
+
+    path = work / f"warm-{os.getpid()}.db"
+    shutil.copyfile(work / "template.db", path)
+    url = f"sqlite:///{path}"
+    db = Database(url)
+    try:
+        with db.session() as s:
+            for car, raw in bodies["warm_full"]:
+                _accept_one(s, bodies["vehicles"][car], raw, False)
+            ids = list(s.scalars(select(Batch.batch_id).order_by(Batch.vehicle_id, Batch.trip_id, Batch.seq)))
+        settings = Settings(**dict(common, database_url=url))
+        for bid in ids:
+            process_batch(db=db, settings=settings, batch_id=bid)
+    finally:
+        db.dispose()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--passes", type=int, default=3, help="passes per car (3 cars) (3)")
     ap.add_argument("--corners", type=int, choices=(1, 4), default=1, help="corners per batch (1)")
     ap.add_argument("--no-features", action="store_true", help="the route without potholes, bumps, joints")
+    ap.add_argument("--pool-delay-s", type=float, default=None,
+                    help="ROADAHEAD_EVENT_POOL_DELAY_S (default: the setting's, 30: the input, all accepted first, "
+                         "is a backlog, pooled by its last commit; 0: pooled after every commit)")
+    ap.add_argument("--warm", action="store_true",
+                    help="warm the detector's memos first (the warm-up fleet's whole trips, events on, into a "
+                         "database of their own): a worker that has run a while, not a fresh one")
     ap.add_argument("--keep", action="store_true", help="keep the work directory")
     ap.add_argument("--run", choices=("none", "on", "off"), help=argparse.SUPPRESS)  # internal: one valgrind process
     ap.add_argument("--work", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.run:
-        run(args.run, args.work)
+        run(args.run, args.work, args.pool_delay_s, args.warm)
         return 0
+    extra = ([] if args.pool_delay_s is None else ["--pool-delay-s", str(args.pool_delay_s)]) + (
+        ["--warm"] if args.warm else [])
     counts = measure(Path(__file__).resolve(), prefix="events-ingest-callgrind-", keep=args.keep,
-                     prepare=lambda work: prepare(args, work), extra_args=[])
+                     prepare=lambda work: prepare(args, work), extra_args=extra)
     report_share(counts, "processing")
     return 0
 

@@ -7,7 +7,8 @@ Run from the repository root::
 
 For each number of passes per car: ``events_ingest_callgrind.py``'s input (the demo route with a feature every
 60-90 m, 1 corner) accepted into a fresh database and processed in process, one ``process_batch`` at a time
-in trip order, with ``app.events.service.repool`` timed (CPU seconds of this process) on every commit. Each
+in trip order, pooled after every commit (``event_pool_delay_s = 0``, as a worker that finds nothing else
+pending does), with ``app.events.service.repool`` timed (CPU seconds of this process) on every commit. Each
 commit pools every atom key near the cells it touched from every detection and pass span stored there, so
 its cost grows with the passes stored; the first and the last third of the commits are printed apart.
 """
@@ -24,7 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/
 import events_ingest_callgrind as ingest  # noqa: E402
 
-import app.events.service as event_service  # noqa: E402
+import app.batches.event_queue as event_queue  # noqa: E402
 
 
 def measure(passes: int) -> list[float]:
@@ -33,7 +34,7 @@ def measure(passes: int) -> list[float]:
     try:
         ingest.prepare(argparse.Namespace(passes=passes, corners=1, no_features=False), work)
         seconds: list[float] = []
-        real = event_service.repool
+        real = event_queue.repool
 
         def timed(session, cells, h3_resolution):
             t0 = time.process_time()
@@ -42,11 +43,11 @@ def measure(passes: int) -> list[float]:
             finally:
                 seconds.append(time.process_time() - t0)
 
-        event_service.repool = timed  # EventWrites.finish looks it up in the module at each call
+        event_queue.repool = timed  # pool_queued_events looks it up in the module at each call
         try:
-            ingest.run("on", work)
+            ingest.run("on", work, pool_delay_s=0.0)  # pooled after every commit, as with nothing else pending
         finally:
-            event_service.repool = real
+            event_queue.repool = real
         return seconds
     finally:
         shutil.rmtree(work, ignore_errors=True)
