@@ -69,6 +69,16 @@ def make_settings(database_url: str, admin_token: str | None, **overrides):
     return Settings(**values)
 
 
+class DispatchRecorder:
+    """A dispatcher for ``sweep_once`` that only records the batch ids it is given, in order."""
+
+    def __init__(self):
+        self.ids: list[str] = []
+
+    def dispatch(self, batch_id: str, *, delay_s: float | None = None) -> None:
+        self.ids.append(batch_id)
+
+
 def insert_vehicle_rows(conn, created_at: str = "2026-12-13 10:00:00") -> None:
     """Vehicle model ``m1`` and its vehicle ``v1`` written in SQL on ``conn``: for a database at an older
     revision, where the models of this code (and registration) do not fit the tables."""

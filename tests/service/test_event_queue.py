@@ -34,7 +34,7 @@ from app.worker.dispatch import sweep_once
 from roadahead_sim.features import Feature, place_features
 from roadahead_sim.roads import iso8608_road
 from tests.factories.event_pooling import CHUNK_S, HEADING_DEG, LAT0, LON0, T0, TAIL_M
-from tests.factories.service import insert_vehicle_rows
+from tests.factories.service import DispatchRecorder, insert_vehicle_rows
 
 LENGTH_M = 300.0
 FEATURES = [Feature("pothole", 80.0, 0.05, 0.8), Feature("bump", 160.0, 0.06, 1.5, shape="circular"),
@@ -174,14 +174,7 @@ def test_cells_left_queued_with_no_commit_to_come_are_pooled_by_the_sweep(passes
         road.process(docs)
     assert road.queued() > 0 and road.n_events() == 0
 
-    class Recorder:
-        def __init__(self):
-            self.ids = []
-
-        def dispatch(self, batch_id, *, delay_s=None):
-            self.ids.append(batch_id)
-
-    rec = Recorder()
+    rec = DispatchRecorder()
     sweep_once(db=road.db, settings=road.settings, dispatcher=rec)
     assert rec.ids == ["stays-queued"] and road.n_events() == 0  # a commit may still come: not due yet
     later = utcnow() + timedelta(seconds=31)

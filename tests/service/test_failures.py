@@ -25,7 +25,7 @@ from app.settings import Settings
 from estimator.observer import SynthesisError
 from estimator.trip import TripProcessor
 from tests.factories.batches import short_trip_batches
-from tests.factories.service import database_with_vehicle, store_docs
+from tests.factories.service import DispatchRecorder, database_with_vehicle, store_docs
 
 TIMEOUT_MESSAGE = "H-infinity synthesis did not finish within 30 s"  # estimator.observer's own wording
 
@@ -219,14 +219,7 @@ def test_the_sweep_skips_batches_not_due(world, monkeypatch):
     _failing_feed(monkeypatch, lambda: SynthesisError(TIMEOUT_MESSAGE), times=1)
     assert process_batch(db=world.db, settings=world.settings, batch_id=a).status == "retry"
 
-    class Recorder:
-        def __init__(self):
-            self.ids = []
-
-        def dispatch(self, batch_id, *, delay_s=None):
-            self.ids.append(batch_id)
-
-    rec = Recorder()
+    rec = DispatchRecorder()
     assert sweep_once(db=world.db, settings=world.settings, dispatcher=rec) == 1 and rec.ids == [b]
     world.make_due(a)
     rec.ids.clear()

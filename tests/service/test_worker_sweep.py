@@ -19,7 +19,7 @@ from sqlalchemy import create_engine, text
 
 from tests.factories.batches import short_trip_batches
 from tests.factories.processes import Stack, free_port, service_env
-from tests.factories.service import make_settings, post_batch, register_vehicle
+from tests.factories.service import DispatchRecorder, make_settings, post_batch, register_vehicle
 from tests.factories.services import libpq_url
 
 REDIS_DB7 = "redis://127.0.0.1:6379/7"  # this project's tests' Redis database on the shared server
@@ -93,21 +93,14 @@ def test_one_sweeper_at_a_time_on_postgresql(pg_url):
     from app.db import Database
     from app.worker.dispatch import SWEEP_LOCK_KEY, sweep_once
 
-    class Recorder:
-        def __init__(self):
-            self.ids = []
-
-        def dispatch(self, batch_id, *, delay_s=None):
-            self.ids.append(batch_id)
-
     db = Database(pg_url)
     settings = make_settings(pg_url, None)
     holder = psycopg.connect(libpq_url(pg_url), autocommit=True)
     try:
         holder.execute("SELECT pg_advisory_lock(%s)", (SWEEP_LOCK_KEY,))
-        assert sweep_once(db=db, settings=settings, dispatcher=Recorder()) is None  # another process sweeps
+        assert sweep_once(db=db, settings=settings, dispatcher=DispatchRecorder()) is None  # another process sweeps
         holder.execute("SELECT pg_advisory_unlock(%s)", (SWEEP_LOCK_KEY,))
-        assert sweep_once(db=db, settings=settings, dispatcher=Recorder()) == 0  # its turn (nothing queued)
+        assert sweep_once(db=db, settings=settings, dispatcher=DispatchRecorder()) == 0  # its turn (nothing queued)
         # and it let go: another session gets the lock at once
         assert holder.execute("SELECT pg_try_advisory_lock(%s)", (SWEEP_LOCK_KEY,)).fetchone()[0] is True
     finally:
@@ -119,21 +112,17 @@ def test_the_sweeper_keeps_the_lock_and_another_takes_over_when_it_goes(pg_url):
     from app.db import Database
     from app.worker.dispatch import SweepLeadership, sweep_once
 
-    class Recorder:
-        def dispatch(self, batch_id, *, delay_s=None):
-            pass
-
     db_a, db_b = Database(pg_url), Database(pg_url)
     settings = make_settings(pg_url, None)
     a, b = SweepLeadership(db_a), SweepLeadership(db_b)
     try:
-        assert sweep_once(db=db_a, settings=settings, dispatcher=Recorder(), leadership=a) == 0
+        assert sweep_once(db=db_a, settings=settings, dispatcher=DispatchRecorder(), leadership=a) == 0
         for _ in range(3):  # a keeps sweeping; b never does while a lives
-            assert sweep_once(db=db_b, settings=settings, dispatcher=Recorder(), leadership=b) is None
-            assert sweep_once(db=db_a, settings=settings, dispatcher=Recorder(), leadership=a) == 0
+            assert sweep_once(db=db_b, settings=settings, dispatcher=DispatchRecorder(), leadership=b) is None
+            assert sweep_once(db=db_a, settings=settings, dispatcher=DispatchRecorder(), leadership=a) == 0
         a.release()  # a's process goes (its connection closes)
-        assert sweep_once(db=db_b, settings=settings, dispatcher=Recorder(), leadership=b) == 0
-        assert sweep_once(db=db_a, settings=settings, dispatcher=Recorder(), leadership=a) is None
+        assert sweep_once(db=db_b, settings=settings, dispatcher=DispatchRecorder(), leadership=b) == 0
+        assert sweep_once(db=db_a, settings=settings, dispatcher=DispatchRecorder(), leadership=a) is None
     finally:
         a.release()
         b.release()
