@@ -4,7 +4,9 @@ Idempotent and safe to run twice or concurrently (a task takes a batch id
 and re-fetches): a batch is *claimed* by an atomic update (queued and due, to
 ``processing`` with a fresh claim token); the pooling, the trip state and
 ``done`` are written in one transaction that only commits while the claim is
-still ours, so a batch processed twice is counted once.
+still ours, so a batch processed twice is counted once. Its road events are
+stored in that transaction and pooled there, or, while a backlog is worked
+off, queued for a later commit (``app.batches.event_queue``).
 
 Failures (``app.batches.retry``): a transient one (``app.db.transient_cause``:
 a timeout, a lost connection, a storage fault, or a claim held longer than
