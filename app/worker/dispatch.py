@@ -333,7 +333,7 @@ def sweep_once(*, db: Database, settings: Settings, dispatcher: Dispatcher,
 def _sweep(*, db: Database, settings: Settings, dispatcher: Dispatcher, context: ProcessingContext | None) -> int:
     n = _sweep_batches(db=db, settings=settings, dispatcher=dispatcher)
     close_idle_trips(db=db, settings=settings, context=context)
-    pool_queued_events_logged(db, settings)  # a queue no commit pooled: its worker died, or its pooling failed
+    pool_queued_events_logged(db, settings)  # cells left queued with no commit to come (app.batches.event_queue)
     return n
 
 
