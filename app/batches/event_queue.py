@@ -30,6 +30,7 @@ from datetime import datetime, timedelta
 from sqlalchemy import delete, func, insert, or_, select, text
 from sqlalchemy.orm import Session
 
+from app.batches.locks import lock_for_pooling
 from app.batches.models import Batch
 from app.db import Database, utcnow
 from app.events.models import EventPoolQueue
@@ -116,28 +117,21 @@ def pool_or_queue(db: Database, session: Session, settings: Settings, cells: set
     now = utcnow()
     if defer(session, settings, now):
         _lock(db, session, shared=True)
-        if db.is_sqlite or defer(session, settings, now):  # checked again under the lock (PostgreSQL)
-            enqueue(session, cells, now)
-            return False
-        enqueue(session, cells, now)  # no commit to come may pool it: one after this commit does
-        return True
+        enqueue(session, cells, now)
+        # PostgreSQL: checked again under the lock; due now, no commit to come may pool it: one after this does
+        return not db.is_sqlite and not defer(session, settings, now)
     return _pool_with_queue(db, session, settings, cells)[1]
 
 
-def pool_queued_events(db: Database, settings: Settings, *, force: bool = False) -> int:
-    """Pool what is queued, in transactions of its own (the sweep's, or after a commit that left rows), when no
-    batch is queued and due or the oldest row waited ``event_pool_delay_s`` (any time with ``force``); returns
-    the number of events written. At most :data:`POOL_ROUNDS_AT_MOST` transactions."""
+def pool_queued_events(db: Database, settings: Settings) -> int:
+    """Pool what is queued, in transactions of its own (the sweep's, or after a commit that left rows), unless a
+    commit would leave its cells queued now (:func:`defer`); returns the number of events written. At most
+    :data:`POOL_ROUNDS_AT_MOST` transactions."""
     n = 0
     for _round in range(POOL_ROUNDS_AT_MOST):
         with db.session() as s:
-            if db.is_sqlite:
-                s.connection().exec_driver_sql("BEGIN IMMEDIATE")
-            now = utcnow()
-            if s.execute(select(_Q.c.id).limit(1)).first() is None:
-                return n
-            if not force and settings.event_pool_delay_s > 0 and _batches_pending(s, now) and not _oldest_waited(
-                    s, settings, now):
+            lock_for_pooling(db, s, set())  # SQLite: the write lock (PostgreSQL: no cell; _pool_with_queue's lock)
+            if s.execute(select(_Q.c.id).limit(1)).first() is None or defer(s, settings):
                 return n
             written, left = _pool_with_queue(db, s, settings, set())
             s.commit()
