@@ -6,7 +6,7 @@ out from the *local* roughness (docs/events.md gives the reasoning and the numbe
 
 1. **Residuals against a local baseline**, per point ``i`` and scale: for pulse scales ``L`` of 0.4,
    0.8, 1.6 and 3.2 m, the mean over a centre window of length ``L`` minus the mean of two side
-   windows (each ``max(L, 1 m)``, a gap ``L / 4`` away): a second difference at the feature's scale,
+   windows (each ``max(L, 0.5 m)``, a gap ``L / 10`` away): a second difference at the feature's scale,
    which removes the long waves that carry most of a road's roughness (ISO 8608's ``w = 2``); and a
    step statistic (right minus left mean over 1.5 m windows, less the slope the outer windows show).
 2. **A robust local scale** per statistic: ``sqrt(pi / 2) x`` the median over +-5 blocks of 10 m
@@ -59,6 +59,14 @@ THRESHOLD = 6.0
 FLOOR_M = 0.006
 #: Pulse scales (centre window lengths). [m]
 SCALES_M = (0.4, 0.8, 1.6, 3.2)
+#: A pulse's side windows: each ``max(L, PULSE_SIDE_MIN_M)`` long, ``PULSE_GAP_FRACTION x L`` from the centre
+#: window. An ISO road's slope is white (``w = 2``): what stands out of it is a feature's edges, so sides close
+#: to the edges and not longer than needed see more of the feature against less roughness (docs/events.md,
+#: "How far from the ideal"; sides max(L, 1 m) and a gap L / 4 found 61 % pooled, these 64 %). [m], [-]
+PULSE_SIDE_MIN_M, PULSE_GAP_FRACTION = 0.5, 0.1
+#: The sizing's side windows (the line an event's amplitude and extent are read from): longer and further out,
+#: clear of a long feature's flanks (with the detection's a 2 m bump read 27 % low). [m], [-]
+SIZE_SIDE_MIN_M, SIZE_GAP_FRACTION = 1.0, 0.25
 #: Step statistic: gap each side of the step and window length. [m]
 STEP_GAP_M, STEP_SIDE_M = 0.25, 1.5
 #: Half-width of the pulse-or-step fit, and how much better (residual ratio) a step must fit to be a joint. [m], [-]
@@ -133,12 +141,15 @@ class _Geometry:
     flat: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # the kernel's geo
 
     @classmethod
-    def of(cls, dx: float) -> _Geometry:
+    def of(cls, dx: float, side_min_m: float = PULSE_SIDE_MIN_M, gap_fraction: float = PULSE_GAP_FRACTION,
+           min_ctx: int = 0) -> _Geometry:
+        """The detection's windows (by default) or the sizing's (``SIZE_SIDE_MIN_M``, ``SIZE_GAP_FRACTION``);
+        ``ctx`` at least ``min_ctx``."""
         def pts(m):
             return max(1, int(round(m / dx)))
-        pulses = tuple((pts(L), pts(0.25 * L), pts(max(L, 1.0))) for L in SCALES_M)
+        pulses = tuple((pts(L), pts(gap_fraction * L), pts(max(L, side_min_m))) for L in SCALES_M)
         step = (pts(STEP_GAP_M), pts(STEP_SIDE_M))
-        reach = max(max(c // 2 + c % 2 + g + s for c, g, s in pulses), step[0] + 2 * step[1])
+        reach = max(max(c // 2 + c % 2 + g + s for c, g, s in pulses), step[0] + 2 * step[1], min_ctx - 2)
         geo = cls(dx, pulses, step, reach + 2, pts(BLOCK_M), pts(PEAK_HALF_M))
         flat = np.array([x for p in pulses for x in p] + list(step), dtype=np.int64)
         return cls(dx, pulses, step, reach + 2, pts(BLOCK_M), pts(PEAK_HALF_M), tuple(_stat_taps(geo)), flat)
@@ -597,7 +608,9 @@ class EventDetector:
     """
 
     def __init__(self, spacing_m: float, *, chain=None, force_measured: bool = False, moving_average_taps: int = 3):
-        self.geo = _Geometry.of(spacing_m)
+        # the sizing reads the line through its own, wider side windows: the context is the wider of the two
+        self.size_geo = _Geometry.of(spacing_m, SIZE_SIDE_MIN_M, SIZE_GAP_FRACTION)
+        self.geo = _Geometry.of(spacing_m, min_ctx=self.size_geo.ctx)
         self.spacing_m = float(spacing_m)
         self._resp = _response_for(chain, force_measured, spacing_m, moving_average_taps)
         self.start = 0  # global grid index of the raw buffer's first point
@@ -748,8 +761,8 @@ class EventDetector:
     def _event(self, gi: int, stat: int, pulse: int, score: float) -> RoadEvent | None:
         """The event at grid index ``gi``: ``stat`` the best statistic, ``pulse`` the best pulse statistic; its
         GPS position is left to ``_placed``."""
-        geo = self.geo
-        reach = 2 * geo.ctx
+        geo = self.size_geo
+        reach = 2 * self.geo.ctx
         shape = _shape(self.z, gi - reach - self.start, reach, geo, stat, pulse) if _COMPILED else \
             _shape_numpy(self._raw(gi - reach, gi + reach + 1), reach, geo, stat, pulse)
         if shape is None:
@@ -805,9 +818,9 @@ class EventDetector:
     # -- state ---------------------------------------------------------------
     def state_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
         """``(header fields, arrays)`` of the detector for the trip state."""
-        head = {"start": int(self.start), "next_stat_block": int(self.next_stat_block),
-                "r_block0": int(self.r_block0), "med_block0": int(self.med_block0),
-                "next_decide": int(self.next_decide)}
+        head = {"windows": self.geo.flat.tolist(), "start": int(self.start),
+                "next_stat_block": int(self.next_stat_block), "r_block0": int(self.r_block0),
+                "med_block0": int(self.med_block0), "next_decide": int(self.next_decide)}
         ev = self.pending
         arrays = {"events.z_m": np.array(self.z, dtype=float), "events.t_s": np.array(self.t, dtype=float),
                   "events.v_mps": np.array(self.v, dtype=float), "events.residual_m": np.array(self.r, dtype=float),

@@ -27,12 +27,15 @@ arrays
     (``feed(..., defer_windows=True)``); ``car.damper.velocity_mps``, ``car.damper.current_a``,
     ``car.damper.force_n``.
 
-Version 2 adds the event detector (:mod:`estimator.events`): header ``events`` (its counters:
+Version 2 adds the event detector (:mod:`estimator.events`): header ``events`` (``windows`` and its counters:
 ``start``, ``next_stat_block``, ``r_block0``, ``med_block0``, ``next_decide``; absent when the
 configuration detects none) and arrays ``events.z_m``, ``events.t_s``, ``events.v_mps`` (the grid
 points still needed), ``events.residual_m`` (absolute, statistics x points), ``events.block_median_m`` (blocks x
 statistics), ``events.pending_kind`` and ``events.pending`` (events completed, not yet taken). A version 1
-record still loads; its detector starts at the buffered tail's first point (fed that tail at once).
+record still loads; its detector starts at the buffered tail's first point (fed that tail at once). So does a
+version 2 record whose ``events.windows`` (the statistics' windows in grid points, ``_Geometry.flat``) are not
+this detector's, or that has none (written before the windows changed, 2026-12-25): its residuals are of other
+statistics.
 
 Not carried: the windows already returned (results, not state: a processor from a state starts with
 none, so its ``finish()`` covers the windows after the load) and the per-processor caches.
@@ -225,7 +228,9 @@ def _detector(tp: TripProcessor, header: dict, arrays: dict, version) -> None:
     det = tp._detector
     assert det is not None
     head = header.get("events")
-    if version == 1 or head is None:
+    # residuals of other statistics' windows (a state written before they changed: no "windows") are not
+    # comparable with this detector's: start it afresh over the buffered tail, as for version 1
+    if version == 1 or head is None or (isinstance(head, dict) and head.get("windows") != det.geo.flat.tolist()):
         det.start_at(tp._buf_start)
         if tp._buf_z.size:
             det.feed(tp._buf_z, tp._buf_t, tp._buf_v, tp._gps if tp._gps.shape[1] else None)

@@ -137,8 +137,8 @@ class ReferenceDetector(EventDetector):
 
     def _event(self, gi: int, stat: int, pulse: int, score: float, gps) -> RoadEvent | None:
         """The event at grid index ``gi``: ``stat`` the best statistic, ``pulse`` the best pulse statistic."""
-        geo = self.geo
-        reach = 2 * geo.ctx
+        geo = self.size_geo  # (the sizing's windows, estimator.events.SIZE_SIDE_MIN_M: since 2026-12-25)
+        reach = 2 * self.geo.ctx
         z = self._raw(gi - reach, gi + reach + 1)
         r = float(_stats(z, geo, reach, 1)[stat, 0])  # the signed residual, again
         step_best = stat == len(geo.pulses)

@@ -131,6 +131,31 @@ def test_a_version_1_state_still_loads_and_detects_from_its_tail(drive):
     assert all(e.distance_m >= tp._buf_start * 0.05 for e in res.events)
 
 
+@pytest.mark.parametrize("windows", ["absent", "other"])
+def test_a_state_of_other_statistics_windows_restarts_the_detector_at_its_tail(drive, windows):
+    """A version 2 state written before the windows changed (no ``windows``), or with others: its residuals are
+    not this detector's, so it starts afresh at the buffered tail, as from version 1; the same state with this
+    detector's windows continues where it was."""
+    d, truth = drive
+    tp = TripProcessor(CAR, FS)
+    cut = int(20.0 * FS)
+    tp.feed(**_inputs(d, slice(0, cut)))
+    header, arrays = tp.to_state()
+    assert header["events"]["windows"] == tp._detector.geo.flat.tolist()
+    head = {k: v for k, v in header["events"].items() if k != "windows"}
+    if windows == "other":
+        head["windows"] = [w + 1 for w in header["events"]["windows"]]
+    tp1 = TripProcessor.from_state(dict(header, events=head), arrays, car=CAR)
+    assert tp1._detector.start == tp._buf_start != tp._detector.start  # afresh, from the tail
+    tp1.feed(**_inputs(d, slice(cut, None)))
+    res = tp1.finish()
+    later = [t for t in truth if t.center_m - d.distance_m[0] > tp._buf_start * 0.05 + 10.0]
+    assert [e.kind for e in res.events][-len(later):] == [t.kind for t in later]
+    assert all(e.distance_m >= tp._buf_start * 0.05 for e in res.events)
+    same = TripProcessor.from_state(header, arrays, car=CAR)
+    assert same._detector.start == tp._detector.start
+
+
 def test_no_events_without_the_stage_and_severity_bands(drive):
     d, _ = drive
     tp = TripProcessor(CAR, FS, ProcessingConfig(events=False))
