@@ -43,5 +43,6 @@ def event_best(r: _In, ns: int, rstride: int, col0: int, ncol: int, bc: int, med
     """estimator.events' scores on columns [col0, col0 + ncol) of r (ns rows of rstride): inv (blocks, ns), best."""
 
 def event_shape(z: _In, nz: int, origin: int, reach: int, geo: _In, ngeo: int, stat: int, pulse: int, peak_half: int,
-                fit_w: int, fit_extra: int, pad: int, rss_ratio: float, extent_level: float, out: _Out, /) -> None:
-    """estimator.events' measurement of one candidate at z[origin + reach] (out: 8 values, see windows.c)."""
+                fit_w: int, fit_extra: int, pad: int, rss_ratio: float, extent_level: float, edge: int, out: _Out,
+                /) -> None:
+    """estimator.events' measurement of one candidate at z[origin + reach] (out: 10 values, see windows.c)."""

@@ -71,6 +71,15 @@ SIZE_SIDE_MIN_M, SIZE_GAP_FRACTION = 1.0, 0.25
 STEP_GAP_M, STEP_SIDE_M = 0.25, 1.5
 #: Half-width of the pulse-or-step fit, and how much better (residual ratio) a step must fit to be a joint. [m], [-]
 STEP_FIT_M, STEP_RSS_RATIO = 3.0, 0.65
+#: Edges: a short difference (the mean of ``e`` after a point minus the mean of ``e`` before it), with
+#: ``e = max(EDGE_MIN_M, speed x EDGE_TIME_S)`` (what the 40 Hz low-pass and the tyre leave of a sharp edge).
+#: A pulse has two edges of opposite sign, a step one: the rebuilt profile does not hold a step (it decays
+#: back over some metres), so a joint can read as a pulse whose far edge is soft. An edge balance (the weaker
+#: edge over the stronger) below EDGE_STEP_BALANCE makes a candidate a joint whatever the step fit says
+#: (docs/events.md: 0.35 and 0.5 tried on three sets of roads, 0.65 lost class C; a pulse made of balanced edges
+#: against a step fit's joint changed nothing). [m], [s], [-]
+EDGE_MIN_M, EDGE_TIME_S = 0.15, 0.02
+EDGE_STEP_BALANCE = 0.5
 #: The statistics are evaluated at every STAT_STEP-th grid point (0.1 m at 5 cm): the shortest window
 #: is 0.4 m, so the peak loses little; an event's size and place are read at full resolution. [-]
 STAT_STEP = 2
@@ -553,14 +562,72 @@ def _fit_widths(geo: _Geometry) -> tuple[int, int, int]:
     return int(round(STEP_FIT_M / geo.dx)), int(round(2.0 / geo.dx)), int(round(0.5 / geo.dx))
 
 
-_Shape = tuple[float, float, int, int, int | None, float | None]
+def _edge_balance(z: np.ndarray, lo: int, hi: int, e: int, sign: float) -> tuple[float, int] | None:
+    """(the weaker edge over the stronger, the stronger's index) of the pulse ``[lo, hi]`` on ``z`` (``sign`` +1 a
+    bump, -1 a pothole): each edge the largest short difference (the mean of ``e`` points after minus the mean
+    of ``e`` before) of the pulse's sign within ``e`` of its end, rising at ``lo`` and falling at ``hi``. None
+    when the pulse is shorter than two edges or the profile there is not held."""
+    if hi - lo < 2 * e or lo - 2 * e < 0 or hi + 2 * e + 1 > z.size:
+        return None
+    # d[q] = mean(seg[q + e : q + 2e]) - mean(seg[q : q + e]): the difference at seg index q + e
+    d = np.convolve(z[lo - 2 * e:hi + 2 * e + 1], _edge_kernel(e), mode="valid")
+    if not np.isfinite(d).all():
+        return None
+    rise = (sign * d[:2 * e + 1]).tolist()  # at seg indices e .. 3e, lo being 2e
+    fall = (-sign * d[hi - lo:hi - lo + 2 * e + 1]).tolist()
+    a, b = max(rise), max(fall)
+    if max(a, b) <= 0.0:
+        return None
+    strong = lo - e + (rise.index(a) if a >= b else hi - lo + fall.index(b))
+    return max(min(a, b), 0.0) / max(a, b), strong
 
 
-def _shape_numpy(z: np.ndarray, reach: int, geo: _Geometry, stat: int, pulse: int) -> _Shape | None:
+@functools.lru_cache(maxsize=64)
+def _edge_kernel(e: int) -> np.ndarray:
+    k = np.concatenate((np.full(e, 1.0 / e), np.full(e, -1.0 / e)))  # np.convolve flips it
+    k.setflags(write=False)
+    return k
+
+
+def _edge_kind(z: np.ndarray, geo: _Geometry, balance: float | None, strong: int, step_at: int | None,
+               step_m: float | None, step_best: bool, r: float) -> tuple[int | None, float | None, bool, float]:
+    """The step fit's verdict (``step_at``, ``step_m``, ``step_best``, ``r``) as the pulse's edges amend it
+    (``balance`` and ``strong``, :func:`_edge_balance` on ``z``): a pulse with one edge (a balance below
+    ``EDGE_STEP_BALANCE``) is a joint at that edge, sized by the step statistic there; else the verdict as it
+    was."""
+    if step_at is not None or balance is None or balance >= EDGE_STEP_BALANCE:
+        return step_at, step_m, step_best, r
+    r_step = _step_stat_at(z, geo, strong)
+    if not math.isfinite(r_step):
+        return step_at, step_m, step_best, r
+    return strong, r_step, True, r_step
+
+
+def _step_stat_at(z: np.ndarray, geo: _Geometry, p: int) -> float:
+    """The step statistic (signed) at index ``p`` of ``z`` from its four window sums (``_stats``' formula; NaN
+    when a window leaves ``z`` or holds a NaN)."""
+    g, s = geo.step
+    if p - g - 2 * s < 0 or p + g + 2 * s > z.size:
+        return math.nan
+    k = (2 * g + s) / (2.0 * s)
+    near = float(z[p + g:p + g + s].sum()) - float(z[p - g - s:p - g].sum())
+    far = float(z[p + g + s:p + g + 2 * s].sum()) - float(z[p - g - 2 * s:p - g - s].sum())
+    return near * ((1.0 + k) / s) - far * (k / s)
+
+
+def _edge_points(spacing_m: float, speed_mps: float) -> int:
+    return max(1, int(round(max(EDGE_MIN_M, speed_mps * EDGE_TIME_S) / spacing_m)))
+
+
+_Shape = tuple[float, float, int, int, int | None, float | None, float | None, int]
+
+
+def _shape_numpy(z: np.ndarray, reach: int, geo: _Geometry, stat: int, pulse: int, edge: int) -> _Shape | None:
     """A candidate's measurement on ``z`` (the profile at ``reach`` either side, NaN where not held): (the
     signed statistic ``stat``, the pulse's extreme, first and last index in the deviation from the line
-    through the side windows of statistic ``pulse``, the step's index and height or None), or None when
-    too little profile is held. The numpy path; :func:`_shape` runs it compiled."""
+    through the side windows of statistic ``pulse``, the step's index and height or None, the pulse's edge
+    balance or None and its stronger edge's index or -1, edges of ``edge`` points), or None when too little
+    profile is held. The numpy path; :func:`_shape` runs it compiled."""
     r = _stat_at(z, geo, reach, stat)  # the signed residual, again
     c, g, s = geo.pulses[pulse]
     a = -(c // 2)
@@ -579,21 +646,24 @@ def _shape_numpy(z: np.ndarray, reach: int, geo: _Geometry, stat: int, pulse: in
     m = span.start + int(np.argmin(seg) if r < 0 else np.argmax(seg))
     peak, lo, hi = _measure_pulse(smooth, m)
     step_at, step_m = _step_fit(z, reach, lo, hi, geo)
-    return r, peak, lo, hi, step_at, step_m
+    bal = _edge_balance(z, lo, hi, edge, 1.0 if peak > 0 else -1.0)
+    return r, peak, lo, hi, step_at, step_m, (bal[0] if bal else None), (bal[1] if bal else -1)
 
 
-def _shape(z: np.ndarray, origin: int, reach: int, geo: _Geometry, stat: int, pulse: int) -> _Shape | None:
+def _shape(z: np.ndarray, origin: int, reach: int, geo: _Geometry, stat: int, pulse: int,
+           edge: int) -> _Shape | None:
     """:func:`_shape_numpy` of ``z[origin : origin + 2 reach + 1]`` (NaN outside ``z``), compiled
     (``estimator._c_windows.event_shape``): the same quantities to rounding, the step fit in closed form
     (docs/events.md). One call per candidate instead of some sixty numpy calls."""
-    out = np.empty(8)
+    out = np.empty(10)
     fit_w, fit_extra, pad = _fit_widths(geo)
     _c_windows.event_shape(z, z.size, origin, reach, geo.flat, geo.flat.size, stat, pulse, geo.peak_half, fit_w,
-                           fit_extra, pad, STEP_RSS_RATIO, EXTENT_LEVEL, out)
-    held, r, peak, lo, hi, step, step_at, step_m = out.tolist()
+                           fit_extra, pad, STEP_RSS_RATIO, EXTENT_LEVEL, edge, out)
+    held, r, peak, lo, hi, step, step_at, step_m, balance, strong = out.tolist()
     if not held:
         return None
-    return r, peak, int(lo), int(hi), (int(step_at) if step else None), (step_m if step else None)
+    return (r, peak, int(lo), int(hi), (int(step_at) if step else None), (step_m if step else None),
+            (None if math.isnan(balance) else balance), int(strong))
 
 
 # --------------------------------------------------------------------------- the detector
@@ -763,13 +833,17 @@ class EventDetector:
         GPS position is left to ``_placed``."""
         geo = self.size_geo
         reach = 2 * self.geo.ctx
-        shape = _shape(self.z, gi - reach - self.start, reach, geo, stat, pulse) if _COMPILED else \
-            _shape_numpy(self._raw(gi - reach, gi + reach + 1), reach, geo, stat, pulse)
+        speed = self._speed(gi)
+        edge = _edge_points(self.spacing_m, speed)
+        shape = _shape(self.z, gi - reach - self.start, reach, geo, stat, pulse, edge) if _COMPILED else \
+            _shape_numpy(self._raw(gi - reach, gi + reach + 1), reach, geo, stat, pulse, edge)
         if shape is None:
             return None
-        r, peak, lo, hi, step_at, step_m = shape
+        r, peak, lo, hi, step_at, step_m, balance, strong = shape
         step_best = stat == len(geo.pulses)
-        speed = self._speed(gi)
+        if step_at is None and balance is not None and balance < EDGE_STEP_BALANCE:
+            step_at, step_m, step_best, r = _edge_kind(self._raw(gi - reach, gi + reach + 1), geo, balance, strong,
+                                                       step_at, step_m, step_best, r)
         if step_at is not None and step_m is not None:  # a step explains the profile better than a pulse: a joint
             kind = "joint"
             seen = r if step_best else step_m

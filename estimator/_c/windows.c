@@ -712,7 +712,7 @@ static inline double zat(const double *z, Py_ssize_t nz, Py_ssize_t i)
 }
 
 /* event_shape(z, nz, origin, reach, geo, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad, rss_ratio,
- *             extent_level, out)
+ *             extent_level, edge, out)
  * estimator.events' measurement of one candidate on the local profile zl[i] = z[origin + i],
  * i = 0 .. 2 reach (NaN outside z), the candidate at i = reach:
  * out[0] 1 when measured, 0 when too little profile is held (fewer than 4 finite side points of
@@ -725,29 +725,32 @@ static inline double zat(const double *z, Py_ssize_t nz, Py_ssize_t i)
  *        gaps, its sign that of out[1];
  * out[5..7] 1, the step's index, its height when a line plus a step at some point of [first - pad,
  *        last + pad] fits zl over reach +- w better than rss_ratio x a line plus the pulse's box
- *        (w = min(max(fit_w, (last - first) / 2 + fit_extra), reach - 1)), else 0, 0, 0.
+ *        (w = min(max(fit_w, (last - first) / 2 + fit_extra), reach - 1)), else 0, 0, 0;
+ * out[8..9] the pulse's edge balance and its stronger edge's index (estimator.events._edge_balance:
+ *        the short differences of `edge` points rising at first and falling at last, the pulse's sign
+ *        that of its extreme), or NaN, -1 when the pulse is shorter than two edges or zl there holds a NaN.
  * The step fit is _step_fit's least squares in closed form: the line basis [1, x] is orthogonal over
  * a centred x, so a column's projection off it needs only its sum and its x-weighted sum, and a step's
  * are suffix sums (O(w) for every step at once instead of a (steps x 2w) product). */
 static PyObject *event_shape(PyObject *self, PyObject *args)
 {
     Py_buffer bz = {0}, bg = {0}, bo = {0};
-    Py_ssize_t nz, origin, reach, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad;
+    Py_ssize_t nz, origin, reach, ngeo, stat, pulse, peak_half, fit_w, fit_extra, pad, edge;
     double rss_ratio, extent_level;
-    if (!PyArg_ParseTuple(args, "y*nnny*nnnnnnnddw*", &bz, &nz, &origin, &reach, &bg, &ngeo, &stat, &pulse,
-                          &peak_half, &fit_w, &fit_extra, &pad, &rss_ratio, &extent_level, &bo))
+    if (!PyArg_ParseTuple(args, "y*nnny*nnnnnnnddnw*", &bz, &nz, &origin, &reach, &bg, &ngeo, &stat, &pulse,
+                          &peak_half, &fit_w, &fit_extra, &pad, &rss_ratio, &extent_level, &edge, &bo))
         return NULL;
     PyObject *ret = NULL;
     double *zl = NULL, *cs = NULL, *sm = NULL;
     Py_ssize_t npulse = (ngeo - 2) / 3, n = 2 * reach + 1;
     if (ngeo < 5 || (ngeo - 2) % 3 != 0 || stat < 0 || stat > npulse || pulse < 0 || pulse >= npulse ||
         reach < 2 || reach > 1000000 || peak_half < 0 || peak_half > reach || fit_w < 1 || fit_extra < 0 ||
-        pad < 0) {
+        pad < 0 || edge < 1) {
         PyErr_SetString(PyExc_ValueError, "event_shape: bad geometry (stat, pulse, reach, widths)");
         goto done;
     }
     if (ra_check_len(&bz, nz, 8, "event_shape: z") || ra_check_len(&bg, ngeo, 8, "event_shape: geo") ||
-        ra_check_len(&bo, 8, 8, "event_shape: out"))
+        ra_check_len(&bo, 10, 8, "event_shape: out"))
         goto done;
     const int64_t *geo = (const int64_t *)bg.buf;
     long long lo_off = 0, hi_off = 0, sa = 0, ss = 1, sg = 0;
@@ -781,6 +784,8 @@ static PyObject *event_shape(PyObject *self, PyObject *args)
     Py_BEGIN_ALLOW_THREADS
     for (int k = 0; k < 8; k++)
         out[k] = 0.0;
+    out[8] = NAN;
+    out[9] = -1.0;
     /* the signed statistic: the running sum with NaN as 0 (as _stats), NaN when its windows hold one */
     int nan_in_stat = 0;
     double acc = 0.0;
@@ -856,6 +861,41 @@ static PyObject *event_shape(PyObject *self, PyObject *args)
         out[2] = peak;
         out[3] = (double)lo;
         out[4] = (double)hi;
+        /* the edges: D(p) = mean(zl[p, p + e)) - mean(zl[p - e, p)), rising (the pulse's sign) within e of lo,
+         * falling within e of hi; the first largest of each */
+        if (hi - lo >= 2 * edge && lo - 2 * edge >= 0 && hi + 2 * edge + 1 <= n) {
+            int edge_finite = 1;
+            for (Py_ssize_t i = lo - 2 * edge; i < hi + 2 * edge + 1; i++)
+                if (!isfinite(zl[i]))
+                    edge_finite = 0;
+            if (edge_finite) {
+                double es = peak > 0 ? 1.0 : -1.0, e = (double)edge, ea = -INFINITY, eb = -INFINITY;
+                Py_ssize_t pa_ = -1, pb_ = -1;
+                for (Py_ssize_t q = lo - edge; q <= lo + edge; q++) {
+                    double v = es * ((cs[q + edge] - cs[q]) - (cs[q] - cs[q - edge])) / e;
+                    if (v > ea) {
+                        ea = v;
+                        pa_ = q;
+                    }
+                }
+                for (Py_ssize_t q = hi - edge; q <= hi + edge; q++) {
+                    double v = -es * ((cs[q + edge] - cs[q]) - (cs[q] - cs[q - edge])) / e;
+                    if (v > eb) {
+                        eb = v;
+                        pb_ = q;
+                    }
+                }
+                if (ea < 0.0)
+                    ea = 0.0;
+                if (eb < 0.0)
+                    eb = 0.0;
+                double strong = ea >= eb ? ea : eb;
+                if (strong > 0.0) {
+                    out[8] = (ea >= eb ? eb : ea) / strong;
+                    out[9] = (double)(ea >= eb ? pa_ : pb_);
+                }
+            }
+        }
         /* the step fit over reach +- w */
         Py_ssize_t w = (hi - lo) / 2 + fit_extra;
         if (w < fit_w)

@@ -21,6 +21,9 @@ from estimator.events import (
     EventDetector,
     RoadEvent,
     _ChainResponse,
+    _edge_balance,
+    _edge_kind,
+    _edge_points,
     _Geometry,
     _measure_pulse,
     _stats,
@@ -159,6 +162,10 @@ class ReferenceDetector(EventDetector):
         m = span.start + int(np.argmin(seg) if r < 0 else np.argmax(seg))
         peak, lo, hi = _measure_pulse(smooth, m)
         step_at, step_m = _step_fit(z, reach, lo, hi, geo)
+        # (the edges' amendment, estimator.events._edge_kind: since 2026-12-25)
+        bal = _edge_balance(z, lo, hi, _edge_points(self.spacing_m, self._speed(gi)), 1.0 if peak > 0 else -1.0)
+        step_at, step_m, step_best, r = _edge_kind(z, geo, bal[0] if bal else None, bal[1] if bal else -1, step_at,
+                                                   step_m, step_best, r)
         if step_at is not None and step_m is not None:  # a step explains the profile better than a pulse: a joint
             kind = "joint"
             seen = r if step_best else step_m

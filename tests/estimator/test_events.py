@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from estimator import events as ev
 from estimator.events import EVENT_KINDS, RoadEvent, detect_profile_events, severity
 from estimator.trip import ProcessingConfig, TripProcessor
 from estimator.trip_state import STATE_VERSION
@@ -363,7 +364,7 @@ def test_the_compiled_candidate_measurement_equals_the_numpy_one():
     reach = 2 * geo.ctx
     n = 2 * reach + 1
     x = np.arange(n)
-    seen = {"held": 0, "steps": 0, "none": 0}
+    seen = {"held": 0, "steps": 0, "none": 0, "edges": 0}
     for t in range(400):
         z = np.cumsum(rng.standard_normal(n)) * 2e-4 + rng.uniform(-1.0, 1.0)
         length = int(rng.integers(4, 60))
@@ -377,16 +378,21 @@ def test_the_compiled_candidate_measurement_equals_the_numpy_one():
             buf[50 + reach + int(rng.integers(-reach, reach))] = np.inf
         local = np.array([buf[origin + i] if 0 <= origin + i < buf.size else np.nan for i in range(n)])
         stat, pulse = int(rng.integers(0, geo.n_stats)), int(rng.integers(0, len(geo.pulses)))
-        want = ev._shape_numpy(local, reach, geo, stat, pulse)
-        got = ev._shape(buf, origin, reach, geo, stat, pulse)
+        edge = int(rng.integers(1, 12))
+        want = ev._shape_numpy(local, reach, geo, stat, pulse, edge)
+        got = ev._shape(buf, origin, reach, geo, stat, pulse, edge)
         if want is None:
             assert got is None
             seen["none"] += 1
             continue
         seen["held"] += 1
         assert got is not None
-        r, peak, lo, hi, step_at, step_m = got
+        r, peak, lo, hi, step_at, step_m, balance, strong = got
         assert (lo, hi, step_at) == want[2:5]
+        assert strong == want[7] and (balance is None) == (want[6] is None)
+        if balance is not None:
+            seen["edges"] += 1
+            assert balance == pytest.approx(want[6], rel=1e-9, abs=1e-12)
         assert r == pytest.approx(want[0], rel=1e-9, abs=1e-15) or (math.isnan(r) and math.isnan(want[0]))
         assert peak == pytest.approx(want[1], rel=1e-9)
         if step_at is not None:
@@ -394,4 +400,20 @@ def test_the_compiled_candidate_measurement_equals_the_numpy_one():
             assert step_m == pytest.approx(want[5], rel=1e-7)
         else:
             assert want[5] is None
-    assert seen["held"] > 300 and seen["steps"] > 80 and seen["none"] > 5, seen
+    assert seen["held"] > 300 and seen["steps"] > 80 and seen["none"] > 5 and seen["edges"] > 50, seen
+
+
+def test_a_step_the_rebuild_lets_decay_is_a_joint_by_its_one_edge(monkeypatch):
+    """The rebuilt profile does not hold a step: it decays back over some metres (docs/events.md). On this class B
+    profile the step fit reads such a step as a bump; its edges (one sharp, one soft) make it a joint, while a
+    pothole's and a bump's two edges leave them as they are."""
+    rough = iso8608_road("B", length_m=300.0, rng=2)
+    road, _ = place_features(rough, [Feature("pothole", 100.0, 0.03, 0.8), Feature("bump", 250.0, 0.03, 1.5)],
+                             tyre_radius_m=None)
+    x, z = road.distance_m, road.elevation_m.copy()
+    z += np.where(x >= 180.0, 0.02 * np.exp(-(x - 180.0) / 3.0), 0.0)  # 20 mm up, decaying over 3 m
+    events = detect_profile_events(x, z)
+    assert [(e.kind, round(e.distance_m)) for e in events] == [("pothole", 100), ("joint", 180), ("bump", 250)]
+    assert abs(events[1].distance_m - 180.0) < 0.3 and 0.010 < events[1].amplitude_m < 0.025
+    monkeypatch.setattr(ev, "EDGE_STEP_BALANCE", 0.0)  # the step fit alone
+    assert [e.kind for e in detect_profile_events(x, z)] == ["pothole", "bump", "bump"]
