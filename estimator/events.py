@@ -17,8 +17,10 @@ out from the *local* roughness (docs/events.md gives the reasoning and the numbe
    of the best score over the statistics with score ``>= THRESHOLD``. The floor keeps sensor noise on a
    very smooth road from passing as millimetre features.
 4. **Kind**: ``joint`` when a line plus a step fits the profile around the event with less than
-   ``STEP_RSS_RATIO`` (0.65) of the residual of a line plus the pulse's box; else the sign of the
-   deviation: ``pothole`` below, ``bump`` above.
+   ``STEP_RSS_RATIO`` (0.65) of the residual of a line plus the pulse's box, or when the pulse has one
+   sharp edge only (its weaker edge under ``EDGE_STEP_BALANCE`` of its stronger: the rebuild lets a step
+   decay back, so a joint can look like a pulse); else the sign of the deviation: ``pothole`` below,
+   ``bump`` above.
 5. **Size**: the deviation from the straight line through the side windows; its extreme is the
    amplitude seen, its extent at a quarter of the extreme the length seen. Both are then corrected for
    what the chain passes at the car's speed: the detector's template (a flat-topped pulse with cosine

@@ -33,9 +33,9 @@ configuration detects none) and arrays ``events.z_m``, ``events.t_s``, ``events.
 points still needed), ``events.residual_m`` (absolute, statistics x points), ``events.block_median_m`` (blocks x
 statistics), ``events.pending_kind`` and ``events.pending`` (events completed, not yet taken). A version 1
 record still loads; its detector starts at the buffered tail's first point (fed that tail at once). So does a
-version 2 record whose ``events.windows`` (the statistics' windows in grid points, ``_Geometry.flat``) are not
-this detector's, or that has none (written before the windows changed, 2026-12-25): its residuals are of other
-statistics.
+version 2 record whose ``events`` header holds other ``windows`` (the statistics' windows in grid points,
+``_Geometry.flat``) than this detector's, or none (written before the windows changed, 2026-12-25): its
+residuals are of other statistics.
 
 Not carried: the windows already returned (results, not state: a processor from a state starts with
 none, so its ``finish()`` covers the windows after the load) and the per-processor caches.
