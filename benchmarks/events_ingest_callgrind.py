@@ -42,6 +42,7 @@ import itertools  # noqa: E402
 import os  # noqa: E402
 import pickle  # noqa: E402
 import shutil  # noqa: E402
+import time  # noqa: E402
 import uuid  # noqa: E402
 from unittest import mock  # noqa: E402
 
@@ -134,12 +135,14 @@ def run(mode: str, work: Path, pool_delay_s: float | None = None, warm: bool = F
         if mode != "none":
             settings = Settings(**common, events=mode == "on")
             statuses: dict[str, int] = {}
+            cpu0 = time.process_time()
             for bid in ids:
                 o = process_batch(db=db, settings=settings, batch_id=bid)
                 statuses[o.status] = statuses.get(o.status, 0) + 1
+            cpu_s = time.process_time() - cpu0  # read by events_ingest_timed.py
             with db.session() as s:
                 n_det = s.scalar(select(func.count()).select_from(EventDetection))
-            print(f"{mode}: {len(ids)} batches {statuses}, {n_det} detections stored")
+            print(f"{mode}: {len(ids)} batches {statuses}, {n_det} detections stored; processing_cpu_s={cpu_s:.4f}")
     finally:
         db.dispose()
 
