@@ -7,15 +7,20 @@ out from the *local* roughness (docs/events.md gives the reasoning and the numbe
 1. **Residuals against a local baseline**, per point ``i`` and scale: for pulse scales ``L`` of 0.4,
    0.8, 1.6 and 3.2 m, the mean over a centre window of length ``L`` minus the mean of two side
    windows (each ``max(L, 0.5 m)``, a gap ``L / 10`` away): a second difference at the feature's scale,
-   which removes the long waves that carry most of a road's roughness (ISO 8608's ``w = 2``); and a
-   step statistic (right minus left mean over 1.5 m windows, less the slope the outer windows show).
+   which removes the long waves that carry most of a road's roughness (ISO 8608's ``w = 2``); a
+   step statistic (right minus left mean over 1.5 m windows, less the slope the outer windows show);
+   and an edge statistic (the mean of 0.1 m after the point minus the mean of 0.1 m before it), matched
+   to a sharp edge where the road's slope is white.
 2. **A robust local scale** per statistic: ``sqrt(pi / 2) x`` the median over +-5 blocks of 10 m
    (110 m) of each block's mean ``|residual|``. A feature inflates its own block's mean, but the median
    over eleven blocks not at all; a class D road's scale is some four times a class B's, so its
    threshold is. The statistics are evaluated every ``STAT_STEP`` grid points (0.1 m).
 3. **Score** ``|residual| / max(scale, FLOOR_M / THRESHOLD)``: an event is a local maximum (+-2.5 m)
    of the best score over the statistics with score ``>= THRESHOLD``. The floor keeps sensor noise on a
-   very smooth road from passing as millimetre features.
+   very smooth road from passing as millimetre features. The edge statistic only adds events: its peaks
+   (score ``>= EDGE_THRESHOLD``) clear by ``EDGE_CLEAR_M`` of every point the others score ``>= THRESHOLD``;
+   one with an opposite edge of comparable strength within ``EDGE_PAIR_M`` is measured as the pulse between
+   the two, one without as a joint.
 4. **Kind**: ``joint`` when a line plus a step fits the profile around the event with less than
    ``STEP_RSS_RATIO`` (0.65) of the residual of a line plus the pulse's box, or when the pulse has one
    sharp edge only (its weaker edge under ``EDGE_STEP_BALANCE`` of its stronger: the rebuild lets a step
@@ -82,6 +87,16 @@ STEP_FIT_M, STEP_RSS_RATIO = 3.0, 0.65
 #: against a step fit's joint changed nothing). [m], [s], [-]
 EDGE_MIN_M, EDGE_TIME_S = 0.15, 0.02
 EDGE_STEP_BALANCE = 0.5
+#: The edge statistic: ``|mean(z[p : p + e]) - mean(z[p - e : p])|`` with ``e = EDGE_DETECT_M``, scored against
+#: its own local scale as the others are. What stands out of a road whose slope is white is a feature's edges,
+#: and this short difference is the statistic matched to a sharp one: on the benchmark's class C roads it reads
+#: 0.72 of an ideal detector's ``d`` at joints, where the best of the others reads 0.48 (docs/events.md, "How
+#: far from the ideal"). It only adds events: a peak of it (``>= EDGE_THRESHOLD``) within ``EDGE_CLEAR_M`` of
+#: a point the other statistics score ``>= THRESHOLD`` is left to them. An edge with an opposite edge of at
+#: least ``EDGE_STEP_BALANCE`` its strength within ``EDGE_PAIR_M`` is one edge of a pulse, measured at their
+#: middle as the others' events are; else it is a joint. [m], [-], [m], [m]
+EDGE_DETECT_M, EDGE_THRESHOLD, EDGE_CLEAR_M, EDGE_PAIR_M = 0.1, 6.0, 4.0, 4.0
+EDGE_SIZE_M = 0.2
 #: The statistics are evaluated at every STAT_STEP-th grid point (0.1 m at 5 cm): the shortest window
 #: is 0.4 m, so the peak loses little; an event's size and place are read at full resolution. [-]
 STAT_STEP = 2
@@ -201,9 +216,10 @@ def _stat_taps(geo: _Geometry) -> list[dict[int, float]]:
 
 
 def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1,
-           absolute: bool = False) -> np.ndarray:
+           absolute: bool = False, edge: int = 0) -> np.ndarray:
     """Residuals, shape (n_stats, count // step), at every ``step``-th local index from ``first`` on, below
-    ``first + count``, of ``z``.
+    ``first + count``, of ``z``; with ``edge`` > 0 one row more, the edge statistic of ``edge`` points
+    (:func:`_edges_at`'s formula on the same running sum).
 
     ``z`` must reach ``geo.ctx`` points past both ends (NaN where there is no profile); a statistic
     whose windows hold a NaN is NaN. Window sums from one running sum: ``sum(z[p + a : p + a + n]) =
@@ -214,10 +230,15 @@ def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1,
     """
     finite = np.isfinite(z)
     all_finite = bool(finite.all())
+    n_out = len(range(0, count, step))
     if all_finite and _COMPILED and absolute:
         z = np.ascontiguousarray(z, dtype=float)
-        out = np.empty((geo.n_stats, len(range(0, count, step))))
-        _c_windows.event_stats(z, z.size, first, count, step, geo.flat, geo.flat.size, np.empty(z.size + 1), out)
+        out = np.empty((geo.n_stats + (edge > 0), n_out))
+        cs = np.empty(z.size + 1)  # the kernel leaves the running sum there: the edge row reads it
+        _c_windows.event_stats(z, z.size, first, count, step, geo.flat, geo.flat.size, cs, out[:geo.n_stats])
+        if edge > 0:
+            _edge_row(cs, first, n_out, step, edge, out[-1])
+            np.abs(out[-1], out=out[-1])
         return out
     cs = np.empty(z.size + 1)
     cs[0] = 0.0
@@ -230,8 +251,7 @@ def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1,
             m = sums[n] = cs[n:] - cs[:-n]  # m[q] = sum z[q : q + n]
         return m[first + a:first + a + count:step]
 
-    n_out = len(range(0, count, step))
-    out = np.empty((geo.n_stats, n_out))
+    out = np.empty((geo.n_stats + (edge > 0), n_out))
     tmp = np.empty(n_out)
     for j, (c, g, s) in enumerate(geo.pulses):
         a = -(c // 2)
@@ -242,7 +262,7 @@ def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1,
         row += tmp
     g, s = geo.step
     k = (2 * g + s) / (2.0 * s)  # the slope's weight: slope * (2 g + s) with slope = (...) / (2 s)
-    row = out[-1]
+    row = out[geo.n_stats - 1]
     np.subtract(wsum(g, s), wsum(-g - s, s), out=row)  # r1 - l1
     np.subtract(wsum(g + s, s), wsum(-g - 2 * s, s), out=tmp)  # r2 - l2
     row *= (1.0 + k) / s
@@ -253,9 +273,25 @@ def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1,
         for j, taps in enumerate(geo.taps):
             lo, hi = min(taps), max(taps)
             out[j, cb[first + hi:first + hi + count:step] > cb[first + lo:first + lo + count:step]] = np.nan
+    if edge > 0:
+        _edge_row(cs, first, n_out, step, edge, out[-1])
+        if not all_finite:
+            out[-1, cb[first + edge:first + edge + count:step] > cb[first - edge:first - edge + count:step]] = np.nan
     if absolute:
         np.abs(out, out=out)
     return out
+
+
+def _edge_row(cs: np.ndarray, first: int, n_out: int, step: int, e: int, row: np.ndarray) -> None:
+    """The edge statistic (signed) into ``row`` from the running sum ``cs``, at ``first``, ``first + step``, ...:
+    ``((cs[p + e] - cs[p]) - (cs[p] - cs[p - e])) / e``, as :func:`_edges_at` (strided slices, no gathers)."""
+    def at(off: int) -> np.ndarray:
+        return cs[first + off:first + off + (n_out - 1) * step + 1:step]
+
+    tmp = np.subtract(at(0), at(-e))
+    np.subtract(at(e), at(0), out=row)
+    row -= tmp
+    row /= e
 
 
 def _stat_at(z: np.ndarray, geo: _Geometry, p: int, j: int) -> float:
@@ -285,6 +321,20 @@ def _stat_at(z: np.ndarray, geo: _Geometry, p: int, j: int) -> float:
     row = (wsum(g, s) - wsum(-g - s, s)) * ((1.0 + k) / s)
     tmp = (wsum(g + s, s) - wsum(-g - 2 * s, s)) * (k / s)
     return row - tmp
+
+
+def _edges_at(z: np.ndarray, p: np.ndarray, e: int) -> np.ndarray:
+    """``mean(z[q : q + e]) - mean(z[q - e : q])`` at the indices ``p`` of ``z`` (each within ``[e, z.size - e]``);
+    NaN where a window holds a NaN."""
+    finite = np.isfinite(z)
+    cs = np.empty(z.size + 1)
+    cs[0] = 0.0
+    np.cumsum(np.where(finite, z, 0.0), out=cs[1:])
+    out: np.ndarray = ((cs[p + e] - cs[p]) - (cs[p] - cs[p - e])) / e
+    if not finite.all():
+        cb = np.concatenate(([0], np.cumsum(~finite)))
+        out[cb[p + e] > cb[p - e]] = np.nan
+    return out
 
 
 def _nanmedian(a: np.ndarray) -> np.ndarray:
@@ -379,12 +429,13 @@ class _ChainResponse:
         # them alone, so computed once (the iterations of one event and events alike repeat them)
         self._pulse: dict[tuple[float, float], tuple[float, int, int]] = {}
         self._step: dict[float, tuple[float, int]] = {}
+        self._edge: dict[tuple[float, int], tuple[float, int]] = {}
         self._spectra: dict[float, np.ndarray] = {}  # rfft of the pulse template per trial length
         self._correction: dict[tuple[float, float], tuple[float, float, float]] = {}
 
     def clear_memos(self) -> None:
         """Forget what was measured through the chain per speed bin and length (the road-gain table stays)."""
-        for memo in (self._gain, self._pulse, self._step, self._spectra, self._correction):
+        for memo in (self._gain, self._pulse, self._step, self._edge, self._spectra, self._correction):
             memo.clear()
 
     def gain(self, speed_mps: float) -> np.ndarray:
@@ -459,6 +510,25 @@ class _ChainResponse:
             stat = _stats(y, geo, lo, hi - lo)[-1]
             k = int(np.argmax(stat))
             hit = self._step[key] = (float(stat[k]), lo + k - mid)
+        return hit
+
+
+    def edge(self, e: int, speed_mps: float) -> tuple[float, int]:
+        """(the edge statistic's extreme, its offset from the step) of a unit step through the chain, edges of
+        ``e`` points (memo per speed bin)."""
+        key = (round(float(speed_mps), 1), int(e))
+        hit = self._edge.get(key)
+        if hit is None:
+            n = _TEMPLATE_POINTS
+            mid = n // 2
+            x = np.arange(n)
+            y = self.through(((x >= mid) & (x < mid + n // 4)).astype(float), speed_mps)
+            at = np.arange(mid - n // 8, mid + n // 8)
+            d = _edges_at(y, at, e)
+            k = int(np.argmax(d))
+            if len(self._edge) > 1024:
+                self._edge.clear()
+            hit = self._edge[key] = (float(d[k]), int(at[k]) - mid)
         return hit
 
 
@@ -668,6 +738,22 @@ def _shape(z: np.ndarray, origin: int, reach: int, geo: _Geometry, stat: int, pu
             (None if math.isnan(balance) else balance), int(strong))
 
 
+def _local_peaks(s: np.ndarray, lo: int, hi: int, threshold: float, h: int) -> np.ndarray:
+    """The indices in ``[lo, hi)`` where ``s >= threshold`` and ``s`` is the maximum of ``s[i - h : i + h + 1]``
+    (ties: the first wins; NaN never)."""
+    return _peaks_of(s, np.flatnonzero(s[lo:hi] >= threshold) + lo, h)
+
+
+def _peaks_of(s: np.ndarray, cand: np.ndarray, h: int) -> np.ndarray:
+    """The indices of ``cand`` where ``s`` is the maximum of ``s[i - h : i + h + 1]`` (ties: the first wins)."""
+    if not cand.size:
+        return cand
+    padded = np.concatenate((np.zeros(h), s, np.zeros(h)))
+    win = np.nan_to_num(np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)[cand], nan=0.0)
+    out: np.ndarray = cand[np.argmax(win, axis=1) == h]
+    return out
+
+
 # --------------------------------------------------------------------------- the detector
 
 
@@ -685,14 +771,16 @@ class EventDetector:
         self.geo = _Geometry.of(spacing_m, min_ctx=self.size_geo.ctx)
         self.spacing_m = float(spacing_m)
         self._resp = _response_for(chain, force_measured, spacing_m, moving_average_taps)
+        self.edge_pts = max(1, int(round(EDGE_DETECT_M / spacing_m)))
         self.start = 0  # global grid index of the raw buffer's first point
         self.z = np.empty(0)
         self.t = np.empty(0)
         self.v = np.empty(0)
         self.next_stat_block = 0  # residuals and medians are known for blocks below
-        self.r = np.empty((self.geo.n_stats, 0))  # |residuals| from block r_block0
+        # rows: the pulse and step statistics (geo.n_stats), then the edge statistic
+        self.r = np.empty((self.n_rows, 0))  # |residuals| from block r_block0
         self.r_block0 = 0
-        self.med = np.empty((0, self.geo.n_stats))  # block medians from block r_block0 - med_lead
+        self.med = np.empty((0, self.n_rows))  # block medians from block r_block0 - med_lead
         self.med_block0 = 0
         self.next_decide = 0  # blocks below are decided
         self.pending: list[RoadEvent] = []
@@ -700,6 +788,16 @@ class EventDetector:
     @property
     def end(self) -> int:
         return self.start + self.z.size
+
+    @property
+    def n_rows(self) -> int:
+        """Rows of the residuals: the statistics of ``geo``, then the edge statistic."""
+        return self.geo.n_stats + 1
+
+    def window_spec(self) -> list[int]:
+        """The statistics' windows in grid points (``geo.flat``, then the edge's): a trip state's residuals
+        are this detector's only when its spec is this."""
+        return self.geo.flat.tolist() + [self.edge_pts]
 
     def start_at(self, grid_index: int) -> None:
         """Begin at ``grid_index`` (a trip continued from a state that had no detector): nothing before it."""
@@ -750,7 +848,8 @@ class EventDetector:
         if last_block > self.next_stat_block:
             lo, hi = self.next_stat_block * B, last_block * B
             # only |r| is kept: the sign is read again at a candidate
-            r = _stats(self._raw(lo - geo.ctx, hi + geo.ctx), geo, geo.ctx, hi - lo, STAT_STEP, absolute=True)
+            r = _stats(self._raw(lo - geo.ctx, hi + geo.ctx), geo, geo.ctx, hi - lo, STAT_STEP, absolute=True,
+                       edge=self.edge_pts)
             self.r = np.hstack((self.r, r))
             self.med = np.vstack((self.med, _block_medians(r, B // STAT_STEP)))
             self.next_stat_block = last_block
@@ -779,26 +878,29 @@ class EventDetector:
         self.pending.extend(events)
         return events
 
-    def _scores(self, b0: int, b1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-        """The best score over blocks [b0 - 1, b1 + 1) (clipped to the residuals known), at every
-        ``STAT_STEP``-th point: returns (|residuals| (n_stats, points), 1 / scale (blocks, n_stats), best score
-        (points), global index of the first point). Compiled (``_c_windows.event_best``) or numpy, equal."""
-        B, ns = self.geo.block, self.geo.n_stats
+    def _scores(self, b0: int, b1: int, rows: slice) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """The best score of the residuals' ``rows`` over blocks [b0 - 1, b1 + 1) (clipped to the residuals
+        known), at every ``STAT_STEP``-th point: returns (|residuals| (rows, points), 1 / scale (blocks, rows),
+        best score (points), global index of the first point). Compiled (``_c_windows.event_best``) or numpy,
+        equal."""
+        B = self.geo.block
+        r_all = self.r[rows]  # (a slice of rows of a C-contiguous array: C-contiguous, no copy)
+        ns = r_all.shape[0]
         lo_b, hi_b = max(b0 - 1, self.r_block0), min(b1 + 1, self.next_stat_block)
         bc = B // STAT_STEP
         c0, c1 = (lo_b - self.r_block0) * bc, (hi_b - self.r_block0) * bc
         floor = FLOOR_M / THRESHOLD
-        if _COMPILED:  # (self.r is C-contiguous: the kernel reads its columns in place)
-            med = np.ascontiguousarray(self.med)
+        if _COMPILED:  # (the rows are C-contiguous: the kernel reads their columns in place)
+            med = np.ascontiguousarray(self.med[:, rows])
             inv = np.empty((hi_b - lo_b, ns))
             best = np.empty(c1 - c0)
-            _c_windows.event_best(self.r, ns, self.r.shape[1], c0, c1 - c0, bc, med, med.shape[0],
+            _c_windows.event_best(r_all, ns, r_all.shape[1], c0, c1 - c0, bc, med, med.shape[0],
                                   lo_b - self.med_block0, K_BLOCKS, MEAN_ABS_TO_SIGMA, floor, inv, best)
-            return self.r[:, c0:c1], inv, best, lo_b * B
-        r = self.r[:, c0:c1]
+            return r_all[:, c0:c1], inv, best, lo_b * B
+        r = r_all[:, c0:c1]
         # scales: pad the block means with NaN rows so every block has +-K neighbours
         pad = np.full((K_BLOCKS, ns), np.nan)
-        med = np.vstack((pad, self.med, pad))  # row j + K_BLOCKS: block med_block0 + j
+        med = np.vstack((pad, self.med[:, rows], pad))  # row j + K_BLOCKS: block med_block0 + j
         sc = _scales(med[lo_b - self.med_block0:hi_b - self.med_block0 + 2 * K_BLOCKS])  # blocks lo_b .. hi_b
         inv = 1.0 / np.where(np.isfinite(sc), np.maximum(sc, floor), floor)  # (blocks, n_stats)
         score = (r.reshape(ns, hi_b - lo_b, bc) * inv.T[:, :, None]).reshape(ns, -1)
@@ -807,25 +909,20 @@ class EventDetector:
 
     def _decide(self, b0: int, b1: int, gps, final: bool) -> list[RoadEvent]:
         geo, B = self.geo, self.geo.block
-        r, inv, s, g0 = self._scores(b0, b1)
+        r, inv, s, g0 = self._scores(b0, b1, slice(0, geo.n_stats))
         bc = B // STAT_STEP
-        h = geo.peak_half // STAT_STEP
         lo, hi = (b0 * B - g0) // STAT_STEP, (b1 * B - g0) // STAT_STEP
-        cand = np.flatnonzero(s[lo:hi] >= THRESHOLD) + lo
         out: list[RoadEvent] = []
-        if not cand.size:
-            return out
-        padded = np.concatenate((np.zeros(h), s, np.zeros(h)))
-        win = np.nan_to_num(np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)[cand], nan=0.0)
-        # the local maximum (ties: the first wins)
-        peaks = cand[(np.argmax(win, axis=1) == h)]
-        cols = r[:, peaks] * inv[peaks // bc].T
-        cols = np.where(np.isfinite(cols), cols, -1.0)
-        stats, pulses = np.argmax(cols, axis=0).tolist(), np.argmax(cols[:-1], axis=0).tolist()
-        for i, stat, pulse in zip(peaks.tolist(), stats, pulses, strict=True):
-            ev = self._event(g0 + i * STAT_STEP, stat, pulse, float(s[i]))
-            if ev is not None:
-                out.append(ev)
+        peaks = _local_peaks(s, lo, hi, THRESHOLD, geo.peak_half // STAT_STEP)
+        if peaks.size:
+            cols = r[:, peaks] * inv[peaks // bc].T
+            cols = np.where(np.isfinite(cols), cols, -1.0)
+            stats, pulses = np.argmax(cols, axis=0).tolist(), np.argmax(cols[:-1], axis=0).tolist()
+            for i, stat, pulse in zip(peaks.tolist(), stats, pulses, strict=True):
+                ev = self._event(g0 + i * STAT_STEP, stat, pulse, float(s[i]))
+                if ev is not None:
+                    out.append(ev)
+        out += self._edge_events(b0, b1, s, g0, lo, hi)
         out = _placed(out, gps)
         out.sort(key=lambda e: e.distance_m)
         return out
@@ -858,6 +955,72 @@ class EventDetector:
             length = length_pts * self.spacing_m
         tc = self._at(self.t, centre)
         return RoadEvent(kind, centre * self.spacing_m, tc, None, None, None, float(amp), float(length), speed, score)
+
+    def _edge_events(self, b0: int, b1: int, s: np.ndarray, g0: int, lo: int, hi: int) -> list[RoadEvent]:
+        """The events of the edge statistic's peaks in ``[lo, hi)`` (of :meth:`_scores`' points from ``g0``) that
+        lie clear of every point the other statistics score ``>= THRESHOLD`` (``s``, their best). All of blocks
+        [b0 - 1, b1 + 1) is scored and the clearance is shorter than a block: the answer is the grid's, not the
+        chunks'. Unplaced (no GPS position)."""
+        geo = self.geo
+        _r, _inv, se, g0e = self._scores(b0, b1, slice(geo.n_stats, geo.n_stats + 1))
+        assert g0e == g0
+        edges = np.flatnonzero(se[lo:hi] >= EDGE_THRESHOLD) + lo
+        strong = np.flatnonzero(s >= THRESHOLD)
+        if edges.size and strong.size:  # (clear first: most of the edges' points are those of the others' events)
+            clear = int(round(EDGE_CLEAR_M / self.spacing_m)) // STAT_STEP
+            k = np.clip(np.searchsorted(strong, edges), 1, strong.size) - 1
+            near = np.minimum(np.abs(strong[k] - edges), np.abs(strong[np.minimum(k + 1, strong.size - 1)] - edges))
+            edges = edges[near > clear]
+        edges = _peaks_of(se, edges, geo.peak_half // STAT_STEP)
+        out = []
+        for i in edges.tolist():
+            ev = self._edge_event(g0 + i * STAT_STEP, float(se[i]))
+            if ev is not None:
+                out.append(ev)
+        return out
+
+    def _pulse_event(self, gi: int, stat: int, pulse: int, score: float) -> RoadEvent | None:
+        """:meth:`_event`, for the pulse an edge's peak makes (a subclass may measure it its own way)."""
+        return self._event(gi, stat, pulse, score)
+
+    def _edge_event(self, gi: int, score: float) -> RoadEvent | None:
+        """The event of the edge statistic's peak at grid index ``gi``: with an opposite edge of at least
+        ``EDGE_STEP_BALANCE`` its strength within ``EDGE_PAIR_M``, the pulse between them, measured at its
+        middle as :meth:`_event` measures (None when the opposite edge is the stronger: its own peak makes the
+        pulse); else a joint at the edge, sized by the edge through the chain (:meth:`_ChainResponse.edge`)."""
+        e = self.edge_pts
+        es = max(1, int(round(EDGE_SIZE_M / self.spacing_m)))
+        span = int(round(EDGE_PAIR_M / self.spacing_m))
+        reach = span + 2 * max(e, es)  # (what the pairing and the sizing read)
+        z = self._raw(gi - reach, gi + reach + 1)
+        c0 = reach
+        idx = np.arange(max(e, c0 - span), min(z.size - e, c0 + span) + 1)
+        edge = _edges_at(z, idx, e)
+        e0 = float(edge[c0 - idx[0]])
+        if not math.isfinite(e0) or e0 == 0.0:
+            return None
+        opposite = np.where(np.isfinite(edge) & (np.abs(idx - c0) > 2 * e), -math.copysign(1.0, e0) * edge, -np.inf)
+        j = int(np.argmax(opposite))
+        if opposite[j] >= EDGE_STEP_BALANCE * abs(e0):
+            if opposite[j] > abs(e0) or (opposite[j] == abs(e0) and idx[j] < c0):
+                return None
+            a, b = sorted((c0, int(idx[j])))
+            length_m = (b - a) * self.spacing_m
+            pulse = int(np.argmin([abs(math.log(L / length_m)) for L in SCALES_M]))
+            return self._pulse_event(gi - reach + (a + b) // 2, pulse, pulse, score)
+        # sized by an edge difference, as the chain passes a unit step to it: the step statistic's windows (1.5 m)
+        # hold more of a rough road's roughness than the edge that stood out of it
+        near = np.arange(max(es, c0 - e), min(z.size - es, c0 + e) + 1)
+        seen = math.copysign(1.0, e0) * _edges_at(z, near, es)
+        if not np.isfinite(seen).any():
+            return None
+        k = int(np.nanargmax(seen))
+        speed = self._speed(gi)
+        gain, offset = self._resp.edge(es, speed)
+        amp, centre = float(seen[k]) / max(gain, _MIN_GAIN), float(gi + int(near[k]) - c0 - offset)
+        tc = self._at(self.t, centre)
+        return RoadEvent("joint", centre * self.spacing_m, tc, None, None, None, float(amp), self.spacing_m, speed,
+                         score)
 
     def _speed(self, gi: int) -> float:
         v = self._at(self.v, float(gi))
@@ -894,7 +1057,7 @@ class EventDetector:
     # -- state ---------------------------------------------------------------
     def state_arrays(self) -> tuple[dict, dict[str, np.ndarray]]:
         """``(header fields, arrays)`` of the detector for the trip state."""
-        head = {"windows": self.geo.flat.tolist(), "start": int(self.start),
+        head = {"windows": self.window_spec(), "start": int(self.start),
                 "next_stat_block": int(self.next_stat_block), "r_block0": int(self.r_block0),
                 "med_block0": int(self.med_block0), "next_decide": int(self.next_decide)}
         ev = self.pending
@@ -912,10 +1075,10 @@ class EventDetector:
         for k in ("start", "next_stat_block", "r_block0", "med_block0", "next_decide"):
             setattr(self, k, int(head[k]))
         self.z, self.t, self.v = (np.array(arrays[f"events.{k}"], dtype=float) for k in ("z_m", "t_s", "v_mps"))
-        self.r = np.array(arrays["events.residual_m"], dtype=float).reshape(self.geo.n_stats, -1)
+        self.r = np.array(arrays["events.residual_m"], dtype=float).reshape(self.n_rows, -1)
         if self.r.shape[1] != (self.next_stat_block - self.r_block0) * (self.geo.block // STAT_STEP):
             raise ValueError("events.residual_m does not cover the blocks its counters say")
-        self.med = np.array(arrays["events.block_median_m"], dtype=float).reshape(-1, self.geo.n_stats)
+        self.med = np.array(arrays["events.block_median_m"], dtype=float).reshape(-1, self.n_rows)
         kinds, rows = arrays["events.pending_kind"], np.asarray(arrays["events.pending"], dtype=float).reshape(-1, 9)
         self.pending = [RoadEvent(EVENT_KINDS[int(k)], row[0], row[1], _none(row[2]), _none(row[3]), _none(row[4]),
                                   row[5], row[6], row[7], row[8]) for k, row in zip(kinds, rows.tolist(), strict=True)]

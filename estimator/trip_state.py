@@ -34,8 +34,9 @@ points still needed), ``events.residual_m`` (absolute, statistics x points), ``e
 statistics), ``events.pending_kind`` and ``events.pending`` (events completed, not yet taken). A version 1
 record still loads; its detector starts at the buffered tail's first point (fed that tail at once). So does a
 version 2 record whose ``events`` header holds other ``windows`` (the statistics' windows in grid points,
-``_Geometry.flat``) than this detector's, or none (written before the windows changed, 2026-12-25): its
-residuals are of other statistics.
+``EventDetector.window_spec()``: ``_Geometry.flat`` and the edge statistic's) than this detector's, or none
+(written before the windows changed, 2026-12-25; a record written before the edge statistic, later that day,
+has one number fewer): its residuals are of other statistics.
 
 Not carried: the windows already returned (results, not state: a processor from a state starts with
 none, so its ``finish()`` covers the windows after the load) and the per-processor caches.
@@ -230,7 +231,7 @@ def _detector(tp: TripProcessor, header: dict, arrays: dict, version) -> None:
     head = header.get("events")
     # residuals of other statistics' windows (a state written before they changed: no "windows") are not
     # comparable with this detector's: start it afresh over the buffered tail, as for version 1
-    if version == 1 or head is None or (isinstance(head, dict) and head.get("windows") != det.geo.flat.tolist()):
+    if version == 1 or head is None or (isinstance(head, dict) and head.get("windows") != det.window_spec()):
         det.start_at(tp._buf_start)
         if tp._buf_z.size:
             det.feed(tp._buf_z, tp._buf_t, tp._buf_v, tp._gps if tp._gps.shape[1] else None)
@@ -241,7 +242,7 @@ def _detector(tp: TripProcessor, header: dict, arrays: dict, version) -> None:
     loaded = {f"events.{k}": _array(arrays, f"events.{k}", 1) for k in ("z_m", "t_s", "v_mps")}
     if not loaded["events.z_m"].size == loaded["events.t_s"].size == loaded["events.v_mps"].size:
         raise TripStateError("events.z_m, events.t_s and events.v_mps must be of one length")
-    n_stats = det.geo.n_stats
+    n_stats = det.n_rows
     loaded["events.residual_m"] = _array(arrays, "events.residual_m", 2)
     loaded["events.block_median_m"] = _array(arrays, "events.block_median_m", 2)
     loaded["events.pending_kind"] = _array(arrays, "events.pending_kind", 1, _I8)

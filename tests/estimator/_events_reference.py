@@ -26,6 +26,7 @@ from estimator.events import (
     _edge_points,
     _Geometry,
     _measure_pulse,
+    _placed,
     _stats,
 )
 
@@ -118,13 +119,15 @@ class ReferenceDetector(EventDetector):
 
     def _decide(self, b0: int, b1: int, gps, final: bool) -> list[RoadEvent]:
         geo, B = self.geo, self.geo.block
-        r, inv, s, g0 = self._scores(b0, b1)
+        r, inv, s, g0 = self._scores(b0, b1, slice(0, geo.n_stats))
         bc = B // STAT_STEP
         h = geo.peak_half // STAT_STEP
         lo, hi = (b0 * B - g0) // STAT_STEP, (b1 * B - g0) // STAT_STEP
         cand = np.flatnonzero(s[lo:hi] >= THRESHOLD) + lo
-        out: list[RoadEvent] = []
+        # (the edge statistic's events, estimator.events._edge_events, since 2026-12-25: pulses measured here)
+        out: list[RoadEvent] = _placed(self._edge_events(b0, b1, s, g0, lo, hi), gps)
         if not cand.size:
+            out.sort(key=lambda e: e.distance_m)
             return out
         padded = np.concatenate((np.zeros(h), s, np.zeros(h)))
         win = np.nan_to_num(np.lib.stride_tricks.sliding_window_view(padded, 2 * h + 1)[cand], nan=0.0)
@@ -137,6 +140,9 @@ class ReferenceDetector(EventDetector):
                 out.append(ev)
         out.sort(key=lambda e: e.distance_m)
         return out
+
+    def _pulse_event(self, gi: int, stat: int, pulse: int, score: float) -> RoadEvent | None:
+        return self._event(gi, stat, pulse, score, None)
 
     def _event(self, gi: int, stat: int, pulse: int, score: float, gps) -> RoadEvent | None:
         """The event at grid index ``gi``: ``stat`` the best statistic, ``pulse`` the best pulse statistic."""

@@ -142,7 +142,7 @@ def test_a_state_of_other_statistics_windows_restarts_the_detector_at_its_tail(d
     cut = int(20.0 * FS)
     tp.feed(**_inputs(d, slice(0, cut)))
     header, arrays = tp.to_state()
-    assert header["events"]["windows"] == tp._detector.geo.flat.tolist()
+    assert header["events"]["windows"] == tp._detector.window_spec()
     head = {k: v for k, v in header["events"].items() if k != "windows"}
     if windows == "other":
         head["windows"] = [w + 1 for w in header["events"]["windows"]]
@@ -202,19 +202,24 @@ def test_compiled_statistics_equal_the_numpy_path(monkeypatch):
     # the scores themselves (event_best against np.fmax.reduce), NaN where every statistic is NaN included
     det = ev.EventDetector(0.05)
     det.feed(z[79_000:80_450], t[79_000:80_450], v[79_000:80_450])
-    scores = {}
-    for compiled in (True, False):
-        monkeypatch.setattr(ev, "_COMPILED", compiled)
-        scores[compiled] = det._scores(det.r_block0 + 1, det.next_stat_block - 1)
-    for a, b in zip(scores[True], scores[False], strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert np.isnan(scores[True][2]).any() and (scores[True][2] > 0).any()
+    for rows in (slice(0, det.geo.n_stats), slice(det.geo.n_stats, det.n_rows)):  # the statistics, the edge's
+        scores = {}
+        for compiled in (True, False):
+            monkeypatch.setattr(ev, "_COMPILED", compiled)
+            scores[compiled] = det._scores(det.r_block0 + 1, det.next_stat_block - 1, rows)
+        for a, b in zip(scores[True], scores[False], strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert np.isnan(scores[True][2]).any() and (scores[True][2] > 0).any()
     geo = ev._Geometry.of(0.05)
-    for step in (1, 2, 3):  # (the kernel reads the running sum by phase of the step)
+    for step, edge in ((1, 0), (2, 0), (3, 0), (2, 2), (3, 5)):  # (the kernel reads the running sum by phase)
         monkeypatch.setattr(ev, "_COMPILED", True)
-        a = ev._stats(z[:5000], geo, geo.ctx, 3001, step, absolute=True)
+        a = ev._stats(z[:5000], geo, geo.ctx, 3001, step, absolute=True, edge=edge)
         monkeypatch.setattr(ev, "_COMPILED", False)
-        np.testing.assert_array_equal(a, ev._stats(z[:5000], geo, geo.ctx, 3001, step, absolute=True))
+        np.testing.assert_array_equal(a, ev._stats(z[:5000], geo, geo.ctx, 3001, step, absolute=True, edge=edge))
+        assert a.shape[0] == geo.n_stats + (edge > 0)
+        if edge:  # the edge row is |_edges_at| of the same points, to rounding (another running sum's start)
+            want = np.abs(ev._edges_at(z[:5000], np.arange(geo.ctx, geo.ctx + 3001, step), edge))
+            np.testing.assert_allclose(a[-1], want, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="col0 <= rstride - ncol"):  # columns past the rows: refused, not read
         ev._c_windows.event_best(np.zeros(10), 1, 10, 5, 10, 5, np.zeros(2), 2, 0, 1, 1.0, 1e-3, np.zeros(2),
                                  np.zeros(10))
@@ -417,3 +422,20 @@ def test_a_step_the_rebuild_lets_decay_is_a_joint_by_its_one_edge(monkeypatch):
     assert abs(events[1].distance_m - 180.0) < 0.3 and 0.010 < events[1].amplitude_m < 0.025
     monkeypatch.setattr(ev, "EDGE_STEP_BALANCE", 0.0)  # the step fit alone
     assert [e.kind for e in detect_profile_events(x, z)] == ["pothole", "bump", "bump"]
+
+
+def test_the_edge_statistic_finds_the_features_a_rough_road_hides_from_the_others(monkeypatch):
+    """On this class C profile neither a 15 mm joint nor a 20 mm pothole of 0.8 m reaches the pulse and step
+    statistics' threshold; the edge statistic finds both: the joint's one edge as a joint, sized by the edge
+    (a rigid-circle tyre and the moving average leave some 80 % of its height to a 0.1 m difference), the
+    pothole's two edges as the pulse between them."""
+    rough = iso8608_road("C", length_m=300.0, rng=15)
+    road, _ = place_features(rough, [Feature("joint", 100.0, 0.015), Feature("pothole", 200.0, 0.02, 0.8)])
+    x, z = road.distance_m, road.elevation_m
+    events = detect_profile_events(x, z)
+    assert [(e.kind, round(e.distance_m)) for e in events] == [("joint", 100), ("pothole", 200)]
+    assert abs(events[0].distance_m - 100.0) < 0.3 and 0.010 < events[0].amplitude_m < 0.016
+    assert abs(events[1].distance_m - 200.0) < 0.3 and 0.014 < events[1].amplitude_m < 0.026
+    assert all(e.score >= ev.EDGE_THRESHOLD for e in events)
+    monkeypatch.setattr(ev, "EDGE_THRESHOLD", math.inf)  # the pulse and step statistics alone
+    assert detect_profile_events(x, z) == []
