@@ -96,6 +96,10 @@ EDGE_STEP_BALANCE = 0.5
 #: least ``EDGE_STEP_BALANCE`` its strength within ``EDGE_PAIR_M`` is one edge of a pulse, measured at their
 #: middle as the others' events are; else it is a joint. [m], [-], [m], [m]
 EDGE_DETECT_M, EDGE_THRESHOLD, EDGE_CLEAR_M, EDGE_PAIR_M = 0.1, 6.0, 4.0, 4.0
+#: A joint of the edge statistic is sized by an edge difference this long (over a unit step's through the chain):
+#: longer than the detecting one, so that the tyre's envelope of the step leaves more of its height (0.87 of 20 mm
+#: joints on class C profiles, 0.81 with 0.1 m), shorter than the step statistic's 1.5 m windows, which read
+#: 15 mm joints there as 0.6-31 mm (docs/events.md). [m]
 EDGE_SIZE_M = 0.2
 #: The statistics are evaluated at every STAT_STEP-th grid point (0.1 m at 5 cm): the shortest window
 #: is 0.4 m, so the peak loses little; an event's size and place are read at full resolution. [-]
