@@ -288,7 +288,7 @@ def _stats(z: np.ndarray, geo: _Geometry, first: int, count: int, step: int = 1,
 
 def _edge_row(cs: np.ndarray, first: int, n_out: int, step: int, e: int, row: np.ndarray) -> None:
     """The edge statistic (signed) into ``row`` from the running sum ``cs``, at ``first``, ``first + step``, ...:
-    ``((cs[p + e] - cs[p]) - (cs[p] - cs[p - e])) / e``, as :func:`_edges_at` (strided slices, no gathers)."""
+    ``((cs[p + e] - cs[p]) - (cs[p] - cs[p - e])) / e`` (strided slices, no gathers)."""
     def at(off: int) -> np.ndarray:
         return cs[first + off:first + off + (n_out - 1) * step + 1:step]
 
@@ -327,17 +327,18 @@ def _stat_at(z: np.ndarray, geo: _Geometry, p: int, j: int) -> float:
     return row - tmp
 
 
-def _edges_at(z: np.ndarray, p: np.ndarray, e: int) -> np.ndarray:
-    """``mean(z[q : q + e]) - mean(z[q - e : q])`` at the indices ``p`` of ``z`` (each within ``[e, z.size - e]``);
-    NaN where a window holds a NaN."""
+def _edges_at(z: np.ndarray, first: int, count: int, e: int, step: int = 1) -> np.ndarray:
+    """``mean(z[q : q + e]) - mean(z[q - e : q])`` at ``q = first, first + step, ...`` below ``first + count``
+    (each within ``[e, z.size - e]``), by :func:`_edge_row` on the running sum; NaN where a window holds a NaN."""
     finite = np.isfinite(z)
     cs = np.empty(z.size + 1)
     cs[0] = 0.0
     np.cumsum(np.where(finite, z, 0.0), out=cs[1:])
-    out: np.ndarray = ((cs[p + e] - cs[p]) - (cs[p] - cs[p - e])) / e
+    out = np.empty(len(range(0, count, step)))
+    _edge_row(cs, first, out.size, step, e, out)
     if not finite.all():
         cb = np.concatenate(([0], np.cumsum(~finite)))
-        out[cb[p + e] > cb[p - e]] = np.nan
+        out[cb[first + e:first + e + count:step] > cb[first - e:first - e + count:step]] = np.nan
     return out
 
 
@@ -434,12 +435,13 @@ class _ChainResponse:
         self._pulse: dict[tuple[float, float], tuple[float, int, int]] = {}
         self._step: dict[float, tuple[float, int]] = {}
         self._edge: dict[tuple[float, int], tuple[float, int]] = {}
+        self._step_y: dict[float, np.ndarray] = {}  # the unit step through the chain per speed bin
         self._spectra: dict[float, np.ndarray] = {}  # rfft of the pulse template per trial length
         self._correction: dict[tuple[float, float], tuple[float, float, float]] = {}
 
     def clear_memos(self) -> None:
         """Forget what was measured through the chain per speed bin and length (the road-gain table stays)."""
-        for memo in (self._gain, self._pulse, self._step, self._edge, self._spectra, self._correction):
+        for memo in (self._gain, self._pulse, self._step, self._edge, self._step_y, self._spectra, self._correction):
             memo.clear()
 
     def gain(self, speed_mps: float) -> np.ndarray:
@@ -506,16 +508,28 @@ class _ChainResponse:
         if hit is None:
             n = _TEMPLATE_POINTS
             mid = n // 2
-            # a unit step, made periodic for the FFT by stepping back far away (beyond any statistic's reach)
-            x = np.arange(n)
-            template = ((x >= mid) & (x < mid + n // 4)).astype(float) - 0.0
-            y = self.through(template, speed_mps)
+            y = self._unit_step(speed_mps)
             lo, hi = mid - n // 8, mid + n // 8
             stat = _stats(y, geo, lo, hi - lo)[-1]
             k = int(np.argmax(stat))
             hit = self._step[key] = (float(stat[k]), lo + k - mid)
         return hit
 
+    def _unit_step(self, speed_mps: float) -> np.ndarray:
+        """A unit step at the template's middle through the chain (memo per speed bin, read only): what
+        :meth:`step` and :meth:`edge` measure. Made periodic for the FFT by stepping back far away (beyond
+        any statistic's reach)."""
+        key = round(float(speed_mps), 1)
+        y = self._step_y.get(key)
+        if y is None:
+            n = _TEMPLATE_POINTS
+            x = np.arange(n)
+            y = self.through(((x >= n // 2) & (x < n // 2 + n // 4)).astype(float), speed_mps)
+            y.setflags(write=False)
+            if len(self._step_y) > 256:
+                self._step_y.clear()
+            self._step_y[key] = y
+        return y
 
     def edge(self, e: int, speed_mps: float) -> tuple[float, int]:
         """(the edge statistic's extreme, its offset from the step) of a unit step through the chain, edges of
@@ -524,15 +538,11 @@ class _ChainResponse:
         hit = self._edge.get(key)
         if hit is None:
             n = _TEMPLATE_POINTS
-            mid = n // 2
-            x = np.arange(n)
-            y = self.through(((x >= mid) & (x < mid + n // 4)).astype(float), speed_mps)
-            at = np.arange(mid - n // 8, mid + n // 8)
-            d = _edges_at(y, at, e)
+            d = _edges_at(self._unit_step(speed_mps), n // 2 - n // 8, n // 4, e)
             k = int(np.argmax(d))
             if len(self._edge) > 1024:
                 self._edge.clear()
-            hit = self._edge[key] = (float(d[k]), int(at[k]) - mid)
+            hit = self._edge[key] = (float(d[k]), k - n // 8)
         return hit
 
 
@@ -645,24 +655,15 @@ def _edge_balance(z: np.ndarray, lo: int, hi: int, e: int, sign: float) -> tuple
     when the pulse is shorter than two edges or the profile there is not held."""
     if hi - lo < 2 * e or lo - 2 * e < 0 or hi + 2 * e + 1 > z.size:
         return None
-    # d[q] = mean(seg[q + e : q + 2e]) - mean(seg[q : q + e]): the difference at seg index q + e
-    d = np.convolve(z[lo - 2 * e:hi + 2 * e + 1], _edge_kernel(e), mode="valid")
-    if not np.isfinite(d).all():
+    if not np.isfinite(z[lo - 2 * e:hi + 2 * e + 1]).all():
         return None
-    rise = (sign * d[:2 * e + 1]).tolist()  # at seg indices e .. 3e, lo being 2e
-    fall = (-sign * d[hi - lo:hi - lo + 2 * e + 1]).tolist()
+    rise = (sign * _edges_at(z, lo - e, 2 * e + 1, e)).tolist()  # at lo - e .. lo + e
+    fall = (-sign * _edges_at(z, hi - e, 2 * e + 1, e)).tolist()  # at hi - e .. hi + e
     a, b = max(rise), max(fall)
     if max(a, b) <= 0.0:
         return None
     strong = lo - e + (rise.index(a) if a >= b else hi - lo + fall.index(b))
     return max(min(a, b), 0.0) / max(a, b), strong
-
-
-@functools.lru_cache(maxsize=64)
-def _edge_kernel(e: int) -> np.ndarray:
-    k = np.concatenate((np.full(e, 1.0 / e), np.full(e, -1.0 / e)))  # np.convolve flips it
-    k.setflags(write=False)
-    return k
 
 
 def _edge_kind(z: np.ndarray, geo: _Geometry, balance: float | None, strong: int, step_at: int | None,
@@ -999,7 +1000,7 @@ class EventDetector:
         z = self._raw(gi - reach, gi + reach + 1)
         c0 = reach
         idx = np.arange(max(e, c0 - span), min(z.size - e, c0 + span) + 1)
-        edge = _edges_at(z, idx, e)
+        edge = _edges_at(z, int(idx[0]), idx.size, e)
         e0 = float(edge[c0 - idx[0]])
         if not math.isfinite(e0) or e0 == 0.0:
             return None
@@ -1015,7 +1016,7 @@ class EventDetector:
         # sized by an edge difference, as the chain passes a unit step to it: the step statistic's windows (1.5 m)
         # hold more of a rough road's roughness than the edge that stood out of it
         near = np.arange(max(es, c0 - e), min(z.size - es, c0 + e) + 1)
-        seen = math.copysign(1.0, e0) * _edges_at(z, near, es)
+        seen = math.copysign(1.0, e0) * _edges_at(z, int(near[0]), near.size, es)
         if not np.isfinite(seen).any():
             return None
         k = int(np.nanargmax(seen))

@@ -218,7 +218,7 @@ def test_compiled_statistics_equal_the_numpy_path(monkeypatch):
         np.testing.assert_array_equal(a, ev._stats(z[:5000], geo, geo.ctx, 3001, step, absolute=True, edge=edge))
         assert a.shape[0] == geo.n_stats + (edge > 0)
         if edge:  # the edge row is |_edges_at| of the same points, to rounding (another running sum's start)
-            want = np.abs(ev._edges_at(z[:5000], np.arange(geo.ctx, geo.ctx + 3001, step), edge))
+            want = np.abs(ev._edges_at(z[:5000], geo.ctx, 3001, edge, step))
             np.testing.assert_allclose(a[-1], want, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="col0 <= rstride - ncol"):  # columns past the rows: refused, not read
         ev._c_windows.event_best(np.zeros(10), 1, 10, 5, 10, 5, np.zeros(2), 2, 0, 1, 1.0, 1e-3, np.zeros(2),
